@@ -1,0 +1,187 @@
+"""Measurements: joint readings plus, per marker, a measured position (and orientation).
+
+Everything inside is SI: joint readings [rad] (prismatic [m]), positions [m] in the
+sensor frame, orientations as rotation matrices (given as roll-pitch-yaw [rad]). Values are
+checked where the object is made; errors name the source, row and column.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import MeasurementError, UnknownJoint
+from ..robot import Robot
+
+
+class KincalWarning(UserWarning):
+    """Suspicious but usable input (values that look like degrees or millimetres)."""
+
+
+@dataclass
+class MarkerData:
+    """One marker's measurements.
+
+    Attributes:
+        index: the k of the CSV columns ``x{k}, y{k}, z{k}, phix{k}, ...``.
+        frame: the link or frame of the robot that carries the marker.
+        position: (N, 3) measured positions in the sensor frame [m].
+        rotation: (N, 3, 3) measured orientations, or None (position-only sensor).
+    """
+
+    index: int
+    frame: str
+    position: np.ndarray
+    rotation: np.ndarray | None = None
+
+    @property
+    def has_orientation(self) -> bool:
+        return self.rotation is not None
+
+
+@dataclass
+class Measurements:
+    """A set of N measured poses.
+
+    Attributes:
+        joint_names: names of the joint columns, as in the URDF.
+        q: (N, len(joint_names)) joint readings [rad, or m for prismatic joints].
+        markers: the markers, one entry per marker index.
+        source: file name (or "arrays") for error messages.
+        rows: CSV row numbers (header = row 1) of each pose, for messages.
+        notes: things said about the input (ignored columns, defaults used).
+    """
+
+    joint_names: list[str]
+    q: np.ndarray
+    markers: list[MarkerData]
+    source: str = "arrays"
+    rows: np.ndarray | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        self.q = np.atleast_2d(np.asarray(self.q, dtype=float))
+        n = len(self.q)
+        if self.q.shape[1] != len(self.joint_names):
+            raise MeasurementError(f"q has {self.q.shape[1]} columns for "
+                                   f"{len(self.joint_names)} joint names", source=self.source)
+        if self.rows is None:
+            self.rows = np.arange(2, n + 2)
+        if not self.markers:
+            raise MeasurementError("no marker measurements", source=self.source)
+        for name, col in zip(self.joint_names, self.q.T):
+            self._finite(col, name)
+        for m in self.markers:
+            m.position = np.asarray(m.position, dtype=float).reshape(-1, 3)
+            if len(m.position) != n:
+                raise MeasurementError(f"marker {m.index}: {len(m.position)} positions for "
+                                       f"{n} joint rows", source=self.source)
+            for a, col in zip("xyz", m.position.T):
+                self._finite(col, f"{a}{m.index}")
+            if m.rotation is not None:
+                m.rotation = np.asarray(m.rotation, dtype=float).reshape(-1, 3, 3)
+                if len(m.rotation) != n:
+                    raise MeasurementError(f"marker {m.index}: {len(m.rotation)} orientations "
+                                           f"for {n} joint rows", source=self.source)
+            if np.nanmax(np.abs(m.position)) > 50.0:
+                self._warn(f"marker {m.index} positions reach {np.abs(m.position).max():.1f}; "
+                           "they look like millimetres, positions are expected in metres")
+
+    def _finite(self, col, name):
+        bad = np.flatnonzero(~np.isfinite(col))
+        if bad.size:
+            raise MeasurementError(f"value {col[bad[0]]!r} is not a finite number",
+                                   source=self.source, row=int(self.rows[bad[0]]), column=name)
+
+    def _warn(self, msg):
+        self.notes.append(msg)
+        warnings.warn(f"{self.source}: {msg}", KincalWarning, stacklevel=3)
+
+    def __len__(self) -> int:
+        return len(self.q)
+
+    @property
+    def equations_per_pose(self) -> int:
+        return sum(6 if m.has_orientation else 3 for m in self.markers)
+
+    def subset(self, idx) -> "Measurements":
+        idx = np.asarray(idx)
+        return Measurements(
+            self.joint_names, self.q[idx],
+            [MarkerData(m.index, m.frame, m.position[idx],
+                        None if m.rotation is None else m.rotation[idx]) for m in self.markers],
+            source=self.source, rows=self.rows[idx], notes=list(self.notes))
+
+    def bind(self, robot: Robot) -> np.ndarray:
+        """(N, nq) Pinocchio configurations of ``robot`` for these readings.
+
+        Joints the robot has but the data lacks are set to zero, with a note, unless a marker
+        depends on them (then UnknownJoint-style error listing the missing ones).
+        """
+        names = robot.joint_names
+        for n in self.joint_names:
+            if n not in names:
+                raise UnknownJoint(n, names, where=f"{self.source}, column {n!r}")
+        needed = set()
+        for m in self.markers:
+            robot.frame_id(m.frame)  # raises UnknownFrame
+            needed |= {robot.model.names[j] for j in robot.chain_joints(m.frame)
+                       if robot.model.joints[j].nv == 1}
+        missing = [n for n in names if n in needed and n not in self.joint_names]
+        if missing:
+            raise MeasurementError(
+                f"missing joint column(s) {', '.join(missing)}, needed by the marker link(s); "
+                f"the robot's joints are: {', '.join(names)}", source=self.source)
+        absent = [n for n in names if n not in self.joint_names]
+        if absent and not any("set to zero" in s for s in self.notes):
+            self.notes.append(f"joint(s) {', '.join(absent)} not in the data (no marker depends "
+                              "on them): set to zero")
+        col = {n: i for i, n in enumerate(self.joint_names)}
+        angles = np.zeros((len(self), len(names)))
+        for k, n in enumerate(names):
+            if n in col:
+                angles[:, k] = self.q[:, col[n]]
+        self._check_units(robot, angles)
+        return np.array([robot.configuration(a) for a in angles])
+
+    def _check_units(self, robot: Robot, angles: np.ndarray) -> None:
+        for k, n in enumerate(robot.joint_names):
+            if n not in self.joint_names:
+                continue
+            j = robot.model.getJointId(n)
+            if "P" in robot.model.joints[j].shortname().replace("JointModel", "")[:1]:
+                continue
+            big = np.abs(angles[:, k]).max()
+            if big > 2 * np.pi + 0.1 and not any(f"column {n!r}" in s for s in self.notes):
+                self._warn(f"column {n!r} reaches {big:.1f}: it looks like degrees; joint "
+                           "readings are expected in radians")
+
+
+def rpy_to_matrices(rpy: np.ndarray) -> np.ndarray:
+    """(N, 3) roll-pitch-yaw [rad] to (N, 3, 3), R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    return np.array([pin.rpy.rpyToMatrix(*r) for r in np.asarray(rpy, float).reshape(-1, 3)])
+
+
+def matrices_to_rpy(R: np.ndarray) -> np.ndarray:
+    return np.array([pin.rpy.matrixToRpy(r) for r in R])
+
+
+def from_arrays(joint_names, q, markers: dict) -> Measurements:
+    """Measurements from numpy arrays, no CSV needed.
+
+    Args:
+        joint_names: joint names as in the URDF, one per column of ``q``.
+        q: (N, J) joint readings [rad].
+        markers: ``{k: {"frame": link, "position": (N, 3) [m], "rpy": (N, 3) [rad]
+            (optional) or "rotation": (N, 3, 3)}}``.
+    """
+    ms = []
+    for k, spec in sorted(markers.items()):
+        rot = spec.get("rotation")
+        if rot is None and spec.get("rpy") is not None:
+            rot = rpy_to_matrices(spec["rpy"])
+        ms.append(MarkerData(int(k), spec["frame"], np.asarray(spec["position"]), rot))
+    return Measurements(list(joint_names), q, ms)

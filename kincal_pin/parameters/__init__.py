@@ -1,0 +1,14 @@
+"""Error models: named scalar parameters that perturb the Pinocchio model.
+
+One file per model: ``joint_placement`` (full, 6 per joint), ``joint_offsets``, ``dh``
+(DH and Hayati MDH), ``frames`` (sensor-to-base and marker transforms).
+"""
+
+from .base import ErrorModel, Parameter
+from .dh import DHErrors, convert_to_dh
+from .frames import FrameBlock
+from .joint_offsets import JointOffsets
+from .joint_placement import JointPlacementErrors
+
+__all__ = ["ErrorModel", "Parameter", "DHErrors", "convert_to_dh", "FrameBlock", "JointOffsets",
+           "JointPlacementErrors"]

@@ -1,0 +1,67 @@
+"""The error-model interface: named scalar parameters that perturb a Pinocchio model.
+
+A geometric error model owns a block of parameters ``x`` (zero = nominal). It knows how to
+perturb a copy of the nominal model exactly (``apply``), and how the placement of a frame
+moves, to first order, when ``x`` moves (``frame_jacobians``): a 6 x n matrix per pose of
+the frame's local twist [m, rad] per unit parameter, computed from Pinocchio quantities.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
+AXIS_UNITS = ("m", "m", "m", "rad", "rad", "rad")
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One scalar parameter: ``name`` (``<joint or frame>.<component>``), ``unit``, ``group``."""
+
+    name: str
+    unit: str
+    group: str
+
+
+class ErrorModel(ABC):
+    """A block of geometric parameters."""
+
+    #: short name used in reports and in ``params=`` ("full", "offsets", "dh", "mdh")
+    kind: str = ""
+
+    def __init__(self, parameters: list[Parameter]):
+        self.parameters = parameters
+
+    @property
+    def names(self) -> list[str]:
+        return [p.name for p in self.parameters]
+
+    def __len__(self) -> int:
+        return len(self.parameters)
+
+    @abstractmethod
+    def apply(self, model: pin.Model, x: np.ndarray) -> None:
+        """Perturb ``model`` (a copy of the nominal one) in place by parameter values ``x``."""
+
+    def offsets(self, x: np.ndarray, nv: int) -> np.ndarray | None:
+        """Tangent-space joint offsets added to every reading [rad or m], or None."""
+        return None
+
+    def prepare(self, model: pin.Model, x: np.ndarray) -> None:
+        """Cache what ``frame_jacobian`` needs at values ``x`` (called once per evaluation)."""
+
+    @abstractmethod
+    def frame_jacobian(self, model: pin.Model, data: pin.Data, frame_id: int) -> np.ndarray:
+        """(6, n) local-twist Jacobian [m or rad per unit parameter] of frame ``frame_id``.
+
+        Called after ``pin.forwardKinematics`` and ``pin.updateFramePlacement`` of the
+        perturbed ``model`` at one configuration.
+        """
+
+    def urdf_changes(self) -> str:
+        """How the exported URDF represents these parameters (for the report)."""
+        return "joint <origin> elements"

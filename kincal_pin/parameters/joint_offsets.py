@@ -1,0 +1,34 @@
+"""Joint offsets: the true joint value is the reading plus a constant [rad or m]."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .base import ErrorModel, Parameter
+
+
+class JointOffsets(ErrorModel):
+    kind = "offsets"
+
+    def __init__(self, model: pin.Model, joint_ids: list[int]):
+        self.joint_ids = [j for j in joint_ids if model.joints[j].nv == 1]
+        params = []
+        for j in self.joint_ids:
+            unit = "m" if "Prismatic" in model.joints[j].shortname() or model.joints[j].shortname().startswith("JointModelP") else "rad"
+            params.append(Parameter(f"{model.names[j]}.offset", unit, "offset"))
+        super().__init__(params)
+        self.v_idx = np.array([model.joints[j].idx_v for j in self.joint_ids], dtype=int)
+
+    def apply(self, model, x):
+        pass  # offsets act on the readings, see offsets()
+
+    def offsets(self, x, nv):
+        dv = np.zeros(nv)
+        dv[self.v_idx] = x
+        return dv
+
+    def frame_jacobian(self, model, data, frame_id):
+        # The kinematic regressor is not needed: d(frame)/d(offset) is the joint Jacobian column.
+        J = pin.getFrameJacobian(model, data, frame_id, pin.LOCAL)
+        return J[:, self.v_idx]

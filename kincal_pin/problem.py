@@ -1,0 +1,297 @@
+"""build_problem(): stack residuals and analytic Jacobians of one candidate error model.
+
+Parameter vector ``x`` = [geometric blocks..., base twist (6), marker twists (6 or 3 each)].
+Predicted marker pose in the sensor frame:
+
+    S_T_m(q) = B * oMf(q; geometry) * M_k        B = B_ref exp6(zeta), M_k = M_ref exp6(eta)
+
+Residuals are weighted by the sigmas: position [m] / sigma_position [m], orientation [rad] /
+sigma_orientation [rad], so the weighted residual is dimensionless.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ModelError, NotEnoughData
+from .measurements.dataset import Measurements
+from .measurements.pose import angle_errors, orientation_residual
+from .measurements.position import position_residual
+from .parameters import DHErrors, ErrorModel, FrameBlock, JointOffsets, JointPlacementErrors, Parameter
+from .robot import Robot
+
+CANDIDATES = ("frames", "offsets", "full", "dh", "mdh")
+
+
+@dataclass
+class Sigmas:
+    """Measurement noise used as weights: position [m], orientation [rad]."""
+
+    position: float = 1e-3
+    orientation: float = 1e-2
+    estimated: bool = True  # True: re-estimated from residuals; False: given by the user
+
+    def __post_init__(self):
+        if not (self.position > 0 and self.orientation > 0):
+            raise ValueError(f"sigmas must be positive, got position={self.position} m, "
+                             f"orientation={self.orientation} rad")
+
+
+@dataclass
+class Prediction:
+    """Predicted marker poses (sensor frame) per marker index: R (N,3,3), p (N,3)."""
+
+    R: dict = field(default_factory=dict)
+    p: dict = field(default_factory=dict)
+
+
+def _ad_inv(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Batched action matrix of T^-1 for T = (R, p): (N, 6, 6)."""
+    n = len(R)
+    Rt = np.transpose(R, (0, 2, 1))
+    px = np.zeros((n, 3, 3))
+    px[:, 0, 1], px[:, 0, 2], px[:, 1, 2] = -p[:, 2], p[:, 1], -p[:, 0]
+    px[:, 1, 0], px[:, 2, 0], px[:, 2, 1] = p[:, 2], -p[:, 1], p[:, 0]
+    A = np.zeros((n, 6, 6))
+    A[:, :3, :3] = Rt
+    A[:, 3:, 3:] = Rt
+    A[:, :3, 3:] = -Rt @ px
+    return A
+
+
+class Problem:
+    """One identification problem: robot, measurements, error model, frames, weights.
+
+    Inspect it before solving: ``parameters``, ``len(problem)``, ``jacobian(x)``.
+    """
+
+    def __init__(self, robot: Robot, meas: Measurements, blocks: list[ErrorModel],
+                 base: FrameBlock, markers: dict[int, FrameBlock], sigmas: Sigmas,
+                 kind: str):
+        self.robot, self.meas, self.blocks, self.kind = robot, meas, blocks, kind
+        self.base, self.markers, self.sigmas = base, markers, sigmas
+        self.nominal = robot.model
+        self.qs = meas.bind(robot)
+        self.frame_ids = {m.index: robot.frame_id(m.frame) for m in meas.markers}
+        self._uniq_frames = sorted(set(self.frame_ids.values()))
+        sizes = [len(b) for b in blocks] + [len(base)] + [len(markers[m.index]) for m in meas.markers]
+        self._slices, start = [], 0
+        for s in sizes:
+            self._slices.append(slice(start, start + s))
+            start += s
+        self.n = start
+        self.parameters: list[Parameter] = (
+            [p for b in blocks for p in b.parameters] + base.parameters
+            + [p for m in meas.markers for p in markers[m.index].parameters])
+        self.n_geometric = sum(len(b) for b in blocks)
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def names(self) -> list[str]:
+        return [p.name for p in self.parameters]
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __repr__(self) -> str:
+        return (f"Problem(kind={self.kind!r}, poses={len(self.meas)}, parameters={self.n}, "
+                f"residuals={self.n_residuals}, sigmas=({self.sigmas.position:.3g} m, "
+                f"{self.sigmas.orientation:.3g} rad))")
+
+    @property
+    def n_residuals(self) -> int:
+        return len(self.meas) * self.meas.equations_per_pose
+
+    def split(self, x):
+        nb = len(self.blocks)
+        geo = [x[s] for s in self._slices[:nb]]
+        base = x[self._slices[nb]]
+        mk = {m.index: x[s] for m, s in zip(self.meas.markers, self._slices[nb + 1:])}
+        return geo, base, mk
+
+    def model_at(self, x: np.ndarray) -> tuple[pin.Model, np.ndarray]:
+        """The perturbed model and the tangent joint offsets at parameters ``x``."""
+        geo, _, _ = self.split(np.asarray(x, float))
+        model = self.nominal.copy()
+        dv = np.zeros(model.nv)
+        for b, xb in zip(self.blocks, geo):
+            b.apply(model, xb)
+            off = b.offsets(xb, model.nv)
+            if off is not None:
+                dv += off
+        return model, dv
+
+    def _configs(self, model, dv, qs):
+        if not np.any(dv):
+            return qs
+        if model.nq == model.nv:
+            return qs + dv
+        return np.array([pin.integrate(model, q, dv) for q in qs])
+
+    # ------------------------------------------------------------------ kinematics
+    def link_poses(self, x: np.ndarray, qs: np.ndarray | None = None, jacobian: bool = False):
+        """World placement of each marker link, and optionally its geometric Jacobian.
+
+        Returns ({fid: R (N,3,3)}, {fid: p (N,3)}, {fid: J (N,6,n_geometric)} or None).
+        """
+        x = np.asarray(x, float)
+        model, dv = self.model_at(x)
+        data = model.createData()
+        geo, _, _ = self.split(x)
+        qs = self._configs(model, dv, self.qs if qs is None else qs)
+        n = len(qs)
+        R = {f: np.empty((n, 3, 3)) for f in self._uniq_frames}
+        p = {f: np.empty((n, 3)) for f in self._uniq_frames}
+        J = None
+        if jacobian:
+            J = {f: np.zeros((n, 6, self.n_geometric)) for f in self._uniq_frames}
+            for b, xb in zip(self.blocks, geo):
+                b.prepare(model, xb)
+        for i, q in enumerate(qs):
+            if jacobian:
+                pin.computeJointJacobians(model, data, q)
+            else:
+                pin.forwardKinematics(model, data, q)
+            for f in self._uniq_frames:
+                M = pin.updateFramePlacement(model, data, f)
+                R[f][i] = M.rotation
+                p[f][i] = M.translation
+                if jacobian:
+                    c = 0
+                    for b in self.blocks:
+                        J[f][i, :, c:c + len(b)] = b.frame_jacobian(model, data, f)
+                        c += len(b)
+        return R, p, J
+
+    def predict(self, x: np.ndarray, qs: np.ndarray | None = None) -> Prediction:
+        """Predicted marker poses in the sensor frame."""
+        R, p, _ = self.link_poses(x, qs)
+        return self._compose(x, R, p)
+
+    def _compose(self, x, R, p) -> Prediction:
+        _, xb, xm = self.split(np.asarray(x, float))
+        B = self.base.placement(xb)
+        out = Prediction()
+        for m in self.meas.markers:
+            f = self.frame_ids[m.index]
+            Mk = self.markers[m.index].placement(xm[m.index])
+            Rf = R[f] @ Mk.rotation
+            pf = np.einsum("nij,j->ni", R[f], Mk.translation) + p[f]
+            out.R[m.index] = B.rotation @ Rf
+            out.p[m.index] = pf @ B.rotation.T + B.translation
+        return out
+
+    # ------------------------------------------------------------------ residuals
+    def residuals(self, x: np.ndarray, jacobian: bool = True):
+        """Weighted residual vector (dimensionless) and its Jacobian (n_res, n)."""
+        x = np.asarray(x, float)
+        R, p, Jg = self.link_poses(x, jacobian=jacobian)
+        pred = self._compose(x, R, p)
+        nb = len(self.blocks)
+        _, xb, xm = self.split(x)
+        B = self.base.placement(xb)
+        res, jac = [], []
+        for m, sl in zip(self.meas.markers, self._slices[nb + 1:]):
+            k, f = m.index, self.frame_ids[m.index]
+            Jm = None
+            if jacobian:
+                mk = self.markers[k]
+                Mk = mk.placement(xm[k])
+                n = len(self.qs)
+                Jm = np.zeros((n, 6, self.n))
+                # geometry: local twist of the link frame carried to the marker frame
+                Jm[:, :, :self.n_geometric] = np.einsum("ij,njk->nik", Mk.inverse().action, Jg[f])
+                # base: B exp(zeta) * (oMf Mk)  ->  Ad((oMf Mk)^-1) Jexp6(zeta)
+                Rfm = R[f] @ Mk.rotation
+                pfm = np.einsum("nij,j->ni", R[f], Mk.translation) + p[f]
+                Jm[:, :, self._slices[nb]] = _ad_inv(Rfm, pfm) @ self.base.right_jacobian(xb)
+                Jm[:, :, sl] = mk.right_jacobian(xm[k])[None]
+            rp, jp = position_residual(pred.R[k], pred.p[k], m.position, Jm)
+            res.append(rp.ravel() / self.sigmas.position)
+            if jacobian:
+                jac.append(jp.reshape(-1, self.n) / self.sigmas.position)
+            if m.has_orientation:
+                ro, jo = orientation_residual(pred.R[k], m.rotation, Jm)
+                res.append(ro.ravel() / self.sigmas.orientation)
+                if jacobian:
+                    jac.append(jo.reshape(-1, self.n) / self.sigmas.orientation)
+        del B
+        r = np.concatenate(res)
+        return (r, np.vstack(jac)) if jacobian else (r, None)
+
+    def errors(self, x: np.ndarray, qs=None, meas: Measurements | None = None):
+        """Per-pose errors for metrics: {k: (position error vectors (N,3) [m],
+        orientation angles (N,) [rad] or None)}."""
+        meas = self.meas if meas is None else meas
+        pred = self.predict(x, qs)
+        out = {}
+        for m in meas.markers:
+            dp = pred.p[m.index] - m.position
+            da = angle_errors(pred.R[m.index], m.rotation) if m.has_orientation else None
+            out[m.index] = (dp, da)
+        return out
+
+
+def _chain(robot: Robot, meas: Measurements) -> list[int]:
+    """Movable joints that move the measured links (union of their chains, model order)."""
+    joints = set()
+    for m in meas.markers:
+        joints |= {j for j in robot.chain_joints(m.frame) if robot.model.joints[j].nv == 1}
+    return sorted(joints)
+
+
+def _single_chain(robot: Robot, meas: Measurements) -> tuple[list[int], int]:
+    chains = [(robot.chain_joints(m.frame), robot.frame_id(m.frame)) for m in meas.markers]
+    chains.sort(key=lambda c: len(c[0]))
+    longest, fid = chains[-1]
+    for c, _ in chains:
+        if c != longest[:len(c)]:
+            raise ModelError("DH/MDH models need all markers on one serial chain; the marker "
+                             "links lie on different branches: use params='full'")
+    return [j for j in longest if robot.model.joints[j].nv == 1], fid
+
+
+def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]:
+    """The geometric error blocks of a candidate model ``kind`` (see CANDIDATES)."""
+    model = robot.model
+    if kind == "frames":
+        return []
+    if kind == "offsets":
+        return [JointOffsets(model, _chain(robot, meas))]
+    if kind == "full":
+        return [JointPlacementErrors(model, _chain(robot, meas))]
+    if kind in ("dh", "mdh"):
+        joints, fid = _single_chain(robot, meas)
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, pin.neutral(model))
+        return [DHErrors(model, joints, data.oMf[fid].translation.copy(), beta=(kind == "mdh"))]
+    raise ModelError(f"unknown error model {kind!r}; choose one of: auto, " + ", ".join(CANDIDATES))
+
+
+def build_problem(robot: Robot, meas: Measurements, params: str = "full",
+                  sigmas: Sigmas | None = None, base: pin.SE3 | None = None,
+                  markers: dict | None = None) -> Problem:
+    """An inspectable problem for the error model ``params``.
+
+    Args:
+        base: reference sensor-to-base placement (default: closed-form estimate).
+        markers: reference marker placements on their links {k: SE3} (default: closed form).
+    """
+    from .solvers.frames_init import initial_frames
+
+    sigmas = sigmas or Sigmas()
+    blocks = make_blocks(robot, meas, params)
+    if base is None or markers is None:
+        b0, m0 = initial_frames(robot, meas)
+        base = b0 if base is None else base
+        markers = {**m0, **(markers or {})}
+    fb = FrameBlock("base", base, True)
+    mb = {m.index: FrameBlock(f"marker{m.index}", markers[m.index], m.has_orientation)
+          for m in meas.markers}
+    prob = Problem(robot, meas, blocks, fb, mb, sigmas, params)
+    if prob.n_residuals < prob.n and params == "frames":
+        raise NotEnoughData(len(meas), prob.n, meas.equations_per_pose, source=meas.source)
+    return prob

@@ -1,0 +1,323 @@
+"""Loading robots: URDF, xacro (without ROS), example-robot-data names, and robots/ entries.
+
+``load_robot(source)`` returns a :class:`Robot`: the Pinocchio model (kinematics only), the
+URDF text it came from (kept for a lossless corrected export) and notes about the load.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import numpy as np
+import pinocchio as pin
+from lxml import etree
+
+from .errors import RobotLoadError, UnknownFrame, UnknownJoint, UnknownRobot
+from .registry import REGISTRY, robot_path
+
+_XACRO_SUFFIXES = (".xacro", ".urdf.xacro")
+
+
+@dataclass
+class Robot:
+    """A loaded robot.
+
+    Attributes:
+        name: robot name (from the URDF ``<robot name>``).
+        model: Pinocchio kinematic model built from the URDF.
+        urdf_xml: the URDF text (xacro already expanded) the model was built from.
+        source: where it came from (file path or registry / example-robot-data name).
+        urdf_path: the URDF file on disk, if the source was a plain URDF file.
+        notes: things the user should know about the load (e.g. missing meshes).
+    """
+
+    name: str
+    model: pin.Model
+    urdf_xml: str
+    source: str
+    urdf_path: Path | None = None
+    package_dirs: list[Path] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    # ----------------------------------------------------------------- joints
+    @property
+    def joint_names(self) -> list[str]:
+        """Names of the movable one-degree-of-freedom joints, in model order."""
+        return [self.model.names[j] for j in range(1, self.model.njoints)
+                if self.model.joints[j].nv == 1]
+
+    def joint_id(self, name: str) -> int:
+        if not self.model.existJointName(name) or name == "universe":
+            raise UnknownJoint(name, self.joint_names)
+        return self.model.getJointId(name)
+
+    def frame_id(self, name: str) -> int:
+        """Id of a Pinocchio frame (link, joint or fixed-joint frame) by name."""
+        if not self.model.existFrame(name):
+            raise UnknownFrame(name, [f.name for f in self.model.frames
+                                      if f.type == pin.FrameType.BODY])
+        # Prefer the BODY frame when a link and a joint share a name.
+        for ftype in (pin.FrameType.BODY, pin.FrameType.OP_FRAME, pin.FrameType.FIXED_JOINT,
+                      pin.FrameType.JOINT):
+            if self.model.existFrame(name, ftype):
+                return self.model.getFrameId(name, ftype)
+        return self.model.getFrameId(name)
+
+    def chain_joints(self, frame: str) -> list[int]:
+        """Movable joint ids from the root to the joint carrying ``frame``."""
+        j = self.model.frames[self.frame_id(frame)].parentJoint
+        out = []
+        while j > 0:
+            out.append(j)
+            j = self.model.parents[j]
+        return out[::-1]
+
+    def configuration(self, angles: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration from joint readings [rad or m], one per ``joint_names``.
+
+        Handles continuous joints (nq = 2) through ``pin.integrate`` from the neutral pose.
+        """
+        v = np.asarray(angles, dtype=float)
+        if self.model.nq == self.model.nv:
+            return v.copy()
+        return pin.integrate(self.model, pin.neutral(self.model), v)
+
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper limits per ``joint_names`` [rad or m]; ±π where unbounded."""
+        lo, hi = [], []
+        for j in range(1, self.model.njoints):
+            jm = self.model.joints[j]
+            if jm.nv != 1:
+                continue
+            if jm.nq == 1:
+                a, b = self.model.lowerPositionLimit[jm.idx_q], self.model.upperPositionLimit[jm.idx_q]
+            else:
+                a, b = -np.pi, np.pi
+            if not np.isfinite(a) or not np.isfinite(b) or b - a > 1e6:
+                a, b = -np.pi, np.pi
+            lo.append(a)
+            hi.append(b)
+        return np.array(lo), np.array(hi)
+
+    def __repr__(self) -> str:
+        return (f"Robot({self.name!r}, joints={self.joint_names}, source={self.source!r}, "
+                f"notes={len(self.notes)})")
+
+
+# --------------------------------------------------------------------------- xacro
+@contextlib.contextmanager
+def _xacro_find(search_dirs: Sequence[Path]) -> Iterator[None]:
+    """Make xacro's ``$(find pkg)`` resolve against ``search_dirs`` instead of ROS."""
+    from xacro import substitution_args as sa
+
+    def find(pkg: str) -> str:
+        found = _find_package(pkg, search_dirs)
+        if found is None:
+            raise RobotLoadError(
+                pkg, "$(find %s): no folder named %r under %s" % (
+                    pkg, pkg, ", ".join(str(d) for d in search_dirs)))
+        return str(found)
+
+    old = sa._eval_find
+    sa._eval_find = find
+    try:
+        yield
+    finally:
+        sa._eval_find = old
+
+
+def _find_package(pkg: str, search_dirs: Sequence[Path]) -> Path | None:
+    for d in search_dirs:
+        d = Path(d)
+        if d.name == pkg and d.is_dir():
+            return d
+        if (d / pkg).is_dir():
+            return d / pkg
+        for parent in d.parents:
+            if parent.name == pkg:
+                return parent
+    return None
+
+
+def _process_xacro(path: Path, search_dirs: Sequence[Path], args: dict) -> str:
+    import xacro
+
+    mappings = {k: str(v) for k, v in args.items()}
+    err = io.StringIO()
+    try:
+        with _xacro_find(search_dirs), contextlib.redirect_stderr(err):
+            doc = xacro.process_file(str(path), mappings=mappings)
+    except RobotLoadError:
+        raise
+    except Exception as exc:  # xacro raises its own types, and xml.dom errors
+        detail = str(exc) or type(exc).__name__
+        where = err.getvalue().strip().replace("\n", "; ")
+        raise RobotLoadError(path, f"xacro failed: {detail}" + (f" ({where})" if where else ""),
+                             line=getattr(exc, "lineno", None)) from exc
+    return doc.toprettyxml(indent="  ")
+
+
+# --------------------------------------------------------------------------- URDF checks
+def _parse_urdf(text: str, source: str) -> etree._Element:
+    try:
+        root = etree.fromstring(text.encode() if isinstance(text, str) else text)
+    except etree.XMLSyntaxError as exc:
+        line = exc.lineno if exc.lineno else None
+        raise RobotLoadError(source, f"malformed XML: {exc.msg}", line=line) from exc
+    if root.tag != "robot":
+        raise RobotLoadError(source, f"root element is <{root.tag}>, expected <robot>",
+                             line=root.sourceline)
+    links = {e.get("name") for e in root.findall("link")}
+    if not links:
+        raise RobotLoadError(source, "no <link> element", line=root.sourceline)
+    for j in root.findall("joint"):
+        name = j.get("name")
+        if not name:
+            raise RobotLoadError(source, "<joint> without a name", line=j.sourceline)
+        jtype = j.get("type")
+        if jtype not in {"revolute", "continuous", "prismatic", "fixed", "floating", "planar"}:
+            raise RobotLoadError(source, f"joint {name!r} has unknown type {jtype!r}",
+                                 line=j.sourceline)
+        for tag in ("parent", "child"):
+            e = j.find(tag)
+            if e is None or e.get("link") not in links:
+                link = None if e is None else e.get("link")
+                raise RobotLoadError(
+                    source, f"joint {name!r}: <{tag}> link {link!r} is not a <link> of the robot",
+                    line=(e if e is not None else j).sourceline)
+        if jtype in ("revolute", "prismatic"):
+            lim = j.find("limit")
+            if lim is None or lim.get("lower") is None or lim.get("upper") is None:
+                raise RobotLoadError(source, f"{jtype} joint {name!r} needs <limit lower upper>",
+                                     line=j.sourceline)
+        origin = j.find("origin")
+        if origin is not None:
+            for attr in ("xyz", "rpy"):
+                val = origin.get(attr)
+                if val is None:
+                    continue
+                try:
+                    nums = [float(x) for x in val.split()]
+                except ValueError:
+                    nums = []
+                if len(nums) != 3:
+                    raise RobotLoadError(
+                        source, f"joint {name!r}: <origin {attr}={val!r}> needs three numbers",
+                        line=origin.sourceline)
+    return root
+
+
+def _missing_meshes(root: etree._Element, base: Path | None, package_dirs: Sequence[Path]) -> list[str]:
+    missing = []
+    for mesh in root.iter("mesh"):
+        fn = mesh.get("filename", "")
+        path = resolve_resource(fn, base, package_dirs)
+        if path is None or not path.exists():
+            missing.append(fn)
+    return missing
+
+
+def resolve_resource(uri: str, base: Path | None, package_dirs: Sequence[Path]) -> Path | None:
+    """Resolve ``package://pkg/rest``, ``file://`` or a relative path to a file, if found."""
+    if uri.startswith("package://"):
+        pkg, _, rest = uri[len("package://"):].partition("/")
+        root = _find_package(pkg, list(package_dirs) + ([base] if base else []))
+        return None if root is None else root / rest
+    if uri.startswith("file://"):
+        return Path(uri[len("file://"):])
+    p = Path(uri)
+    if not p.is_absolute() and base is not None:
+        p = base / p
+    return p
+
+
+def _build(text: str, source: str, urdf_path: Path | None, package_dirs: Sequence[Path],
+           notes: list[str]) -> Robot:
+    root = _parse_urdf(text, source)
+    base = urdf_path.parent if urdf_path else None
+    missing = _missing_meshes(root, base, package_dirs)
+    if missing:
+        notes.append(f"{len(missing)} mesh file(s) not found (kinematics unaffected), e.g. "
+                     f"{missing[0]}")
+    try:
+        model = pin.buildModelFromXML(text)
+    except Exception as exc:
+        raise RobotLoadError(source, f"Pinocchio could not build the model: {exc}") from exc
+    return Robot(name=root.get("name", "robot"), model=model, urdf_xml=text, source=source,
+                 urdf_path=urdf_path, package_dirs=list(package_dirs), notes=notes)
+
+
+def _erd_names() -> list[str]:
+    from example_robot_data.robots_loader import ROBOTS
+    return sorted(ROBOTS)
+
+
+def load_robot(source: str | os.PathLike, package_dirs: Sequence[str | os.PathLike] = (),
+               **xacro_args) -> Robot:
+    """Load a robot for calibration.
+
+    Args:
+        source: a path to ``.urdf``, ``.xacro`` or ``.urdf.xacro``; the name of a robot in
+            ``robots/`` (see ``kincal_pin.registry``); or an example-robot-data name
+            such as ``"ur10"`` or ``"panda"``.
+        package_dirs: folders against which ``$(find pkg)`` and ``package://pkg`` resolve,
+            besides the file's own folder and its parents.
+        **xacro_args: xacro arguments (``<xacro:arg>``), passed as strings.
+
+    Raises:
+        RobotLoadError: naming the file (and line where known) on any failure;
+            UnknownRobot (a subclass) for a name that is neither a file nor a robot.
+    """
+    dirs = [Path(d) for d in package_dirs]
+    src = str(source)
+    path = Path(src)
+    looks_like_file = path.suffix in (".urdf", ".xacro", ".xml") or os.sep in src
+    if path.exists() and path.is_file():
+        return _load_file(path, dirs, xacro_args)
+    if looks_like_file:
+        raise RobotLoadError(src, "file not found")
+    if src in REGISTRY:
+        entry = REGISTRY[src]
+        args = {**entry.xacro_args, **xacro_args}
+        robot = _load_file(robot_path(src), dirs, args)
+        robot.source = src
+        return robot
+    if src in _erd_names():
+        return _load_erd(src, dirs)
+    raise UnknownRobot(src, list(REGISTRY) + _erd_names())
+
+
+def _load_file(path: Path, dirs: list[Path], xacro_args: dict) -> Robot:
+    search = dirs + [path.parent]
+    notes: list[str] = []
+    if path.name.endswith(_XACRO_SUFFIXES):
+        text = _process_xacro(path, search, xacro_args)
+        urdf_path = None
+    else:
+        if xacro_args:
+            notes.append(f"xacro arguments {sorted(xacro_args)} ignored for a plain URDF")
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise RobotLoadError(path, f"cannot read: {exc}") from exc
+        urdf_path = path
+    robot = _build(text, str(path), path, search, notes)
+    robot.urdf_path = urdf_path
+    return robot
+
+
+def _load_erd(name: str, dirs: list[Path]) -> Robot:
+    from example_robot_data.robots_loader import ROBOTS
+    import example_robot_data
+
+    loader = ROBOTS[name]
+    sub = os.path.join(loader.path, loader.urdf_subpath, loader.urdf_filename)
+    model_dir = Path(example_robot_data.getModelPath(sub))  # .../share/example-robot-data/robots
+    robot = _load_file(model_dir / sub, dirs + [model_dir], {})
+    robot.source = name
+    return robot

@@ -1,0 +1,146 @@
+"""Closed-form initial frames, so that Levenberg–Marquardt starts near the answer.
+
+- Pose markers: robot-world / hand-eye ``A_i X = Z C_i`` solved by the Kronecker method
+  (Shah 2013): rotations from the null space of a linear system, then translations by
+  least squares. ``A_i`` = link pose from nominal kinematics, ``C_i`` = measured marker
+  pose, ``X`` = marker on link, ``Z`` = inverse of the sensor-to-base transform.
+- Position-only markers: the bilinear ``s_i = R_B (R_i p + t_i) + t_B`` linearized in
+  (vec R_B, p (x) R_B, t_B), projected onto SO(3); then alternating absolute-orientation
+  (Horn/Umeyama) and linear least squares steps, which only lower the error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..measurements.dataset import Measurements
+from ..robot import Robot
+
+
+def project_so3(M: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray) -> pin.SE3:
+    """Rigid transform T minimizing sum |T src_i - dst_i|^2 (absolute orientation)."""
+    ms, md = src.mean(0), dst.mean(0)
+    H = (src - ms).T @ (dst - md)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return pin.SE3(R, md - R @ ms)
+
+
+def hand_eye(RA, tA, RC, tC):
+    """Solve A_i X = Z C_i for X, Z (rotation by Kronecker null space, then translation)."""
+    n = len(RA)
+    I3 = np.eye(3)
+    K = np.zeros((9 * n, 18))
+    for i in range(n):
+        K[9 * i:9 * i + 9, :9] = np.kron(I3, RA[i])
+        K[9 * i:9 * i + 9, 9:] = -np.kron(RC[i].T, I3)
+    _, _, Vt = np.linalg.svd(K)
+    v = Vt[-1]
+    RX = v[:9].reshape(3, 3, order="F")
+    RZ = v[9:].reshape(3, 3, order="F")
+    s = np.sign(np.linalg.det(RX)) / abs(np.linalg.det(RX)) ** (1 / 3)
+    RX, RZ = project_so3(RX * s), project_so3(RZ * s)
+    A = np.zeros((3 * n, 6))
+    b = np.zeros(3 * n)
+    for i in range(n):
+        A[3 * i:3 * i + 3, :3] = RA[i]
+        A[3 * i:3 * i + 3, 3:] = -I3
+        b[3 * i:3 * i + 3] = RZ @ tC[i] - tA[i]
+    t = np.linalg.lstsq(A, b, rcond=None)[0]
+    return pin.SE3(RX, t[:3]), pin.SE3(RZ, t[3:])
+
+
+def _position_cost(B: pin.SE3, p, R, t, s):
+    pred = (np.einsum("nij,j->ni", R, p) + t) @ B.rotation.T + B.translation
+    return float(np.sum((pred - s) ** 2))
+
+
+def _alternate(B: pin.SE3, p, R, t, s, iters=200):
+    last = np.inf
+    for _ in range(iters):
+        # marker position given B:  R_i p = B^-1 s_i - t_i
+        local = (s - B.translation) @ B.rotation - t
+        p = np.linalg.lstsq(R.reshape(-1, 3), local.ravel(), rcond=None)[0]
+        B = umeyama(np.einsum("nij,j->ni", R, p) + t, s)
+        c = _position_cost(B, p, R, t, s)
+        if last - c <= 1e-14 * max(1.0, last):
+            break
+        last = c
+    return B, p
+
+
+def position_frames(R, t, s, base: pin.SE3 | None = None):
+    """Base and marker position for position-only data (R, t: link poses; s: measured)."""
+    if base is not None:
+        local = (s - base.translation) @ base.rotation - t
+        p = np.linalg.lstsq(R.reshape(-1, 3), local.ravel(), rcond=None)[0]
+        return base, p
+    n = len(R)
+    A = np.zeros((3 * n, 39))
+    for i in range(n):
+        for j in range(3):
+            for k in range(3):
+                A[3 * i:3 * i + 3, 3 * (3 * j + k):3 * (3 * j + k) + 3] = R[i, j, k] * np.eye(3)
+            A[3 * i:3 * i + 3, 27 + 3 * j:30 + 3 * j] = t[i, j] * np.eye(3)
+        A[3 * i:3 * i + 3, 36:] = np.eye(3)
+    sol = np.linalg.lstsq(A, s.ravel(), rcond=None)[0]
+    Rb = project_so3(sol[27:36].reshape(3, 3, order="F"))
+    W = sol[:27].reshape(3, 3, 3)  # W[j, k] = p_k * R_B[:, j]
+    p_lin = np.array([sum(Rb[:, j] @ W[j, k] for j in range(3)) / 3 for k in range(3)])
+    starts = [(umeyama(np.einsum("nij,j->ni", R, p_lin) + t, s), p_lin),
+              (umeyama(t, s), np.zeros(3))]
+    best = None
+    for B0, p0 in starts:
+        B, p = _alternate(B0, p0, R, t, s)
+        c = _position_cost(B, p, R, t, s)
+        if best is None or c < best[0]:
+            best = (c, B, p)
+    return best[1], best[2]
+
+
+def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = None):
+    """Closed-form sensor-to-base transform and marker placements from nominal kinematics.
+
+    Returns (B: SE3, {k: SE3}).
+    """
+    model = robot.model if model is None else model
+    data = model.createData()
+    qs = meas.bind(robot)
+    link = {}
+    for m in meas.markers:
+        f = robot.frame_id(m.frame)
+        if f in link:
+            continue
+        R, t = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3))
+        for i, q in enumerate(qs):
+            pin.forwardKinematics(model, data, q)
+            M = pin.updateFramePlacement(model, data, f)
+            R[i], t[i] = M.rotation, M.translation
+        link[f] = (R, t)
+    B = None
+    markers = {}
+    for m in sorted(meas.markers, key=lambda m: not m.has_orientation):
+        R, t = link[robot.frame_id(m.frame)]
+        if m.has_orientation:
+            if B is None:
+                X, Z = hand_eye(R, t, m.rotation, m.position)
+                B = Z.inverse()
+                markers[m.index] = X
+            else:  # base known: X_i = A_i^-1 B^-1 C_i, averaged
+                Binv = B.inverse()
+                Xs = [pin.SE3(Ri, ti).inverse() * Binv * pin.SE3(Rc, tc)
+                      for Ri, ti, Rc, tc in zip(R, t, m.rotation, m.position)]
+                Rm = project_so3(sum(x.rotation for x in Xs))
+                markers[m.index] = pin.SE3(Rm, np.mean([x.translation for x in Xs], 0))
+        else:
+            B, p = position_frames(R, t, m.position, B)
+            markers[m.index] = pin.SE3(np.eye(3), p)
+    return B, markers
