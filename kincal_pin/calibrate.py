@@ -1,0 +1,140 @@
+"""calibrate(): the main job, from a robot and measurements to a CalibrationResult."""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import KincalError, ModelError
+from .fit import Fit, estimate_sigmas, fit
+from .measurements.dataset import Measurements
+from .metrics import error_metrics, per_pose_errors
+from .problem import CANDIDATES, Sigmas, build_problem
+from .result import CalibrationResult, ModelMetrics
+from .robot import Robot, load_robot
+from .selection import Selection, cross_validate
+
+
+def _progress_printer(enabled: bool):
+    t0 = time.perf_counter()
+
+    def say(msg: str) -> None:
+        if enabled:
+            print(f"[kincal {time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+    return say
+
+
+def _usable_candidates(robot: Robot, meas: Measurements, notes: list) -> list[str]:
+    from .problem import make_blocks
+
+    out = []
+    for kind in CANDIDATES:
+        try:
+            make_blocks(robot, meas, kind)
+        except ModelError as exc:
+            notes.append(f"candidate {kind!r} skipped: {exc}")
+            continue
+        out.append(kind)
+    return out
+
+
+def _metrics(prob, x, meas_train, validation, robot, kind, sigmas):
+    train = prob.errors(x)
+    out = ModelMetrics(kind=kind, train=error_metrics(train), train_per_pose=per_pose_errors(train))
+    if validation is not None:
+        vp = build_problem(robot, validation, prob.kind, sigmas, base=prob.base.reference,
+                           markers={k: b.reference for k, b in prob.markers.items()})
+        val = vp.errors(x)
+        out.validation = error_metrics(val)
+        out.validation_per_pose = per_pose_errors(val)
+    return out
+
+
+def calibrate(robot: Robot | str, measurements: Measurements, params: str = "auto",
+              validation: Measurements | None = None,
+              sigmas: Sigmas | tuple[float, float] | None = None, loss: str = "linear",
+              folds: int | None = None, base: pin.SE3 | None = None,
+              markers: dict | None = None, verbose: bool = False) -> CalibrationResult:
+    """Identify the robot's geometric errors from measurements.
+
+    Args:
+        robot: a Robot, or anything ``load_robot`` accepts.
+        measurements: training measurements (``read_csv`` or ``from_arrays``).
+        params: "auto" (cross-validated choice among frames, offsets, full, dh, mdh), or one
+            of those names.
+        validation: held-out measurements for the report (never used to fit).
+        sigmas: measurement noise (position [m], orientation [rad]) used as weights; default
+            estimated from the residuals (two passes), starting from (1 mm, 0.01 rad).
+        loss: "linear", or a robust "huber" / "soft_l1" (threshold 3 sigma).
+        folds: k of k-fold cross-validation for params="auto"; default leave-one-out up to
+            30 poses, 5-fold beyond.
+        base, markers: known sensor-to-base and marker placements to start from (default:
+            closed-form estimates).
+        verbose: print progress to stderr.
+    """
+    say = _progress_printer(verbose)
+    if not isinstance(robot, Robot):
+        robot = load_robot(robot)
+    notes = list(robot.notes) + list(measurements.notes)
+    if isinstance(sigmas, tuple):
+        sigmas = Sigmas(*sigmas, estimated=False)
+    user_sigmas = sigmas is not None
+    sig = sigmas or Sigmas()
+    say(f"{len(measurements)} poses, {measurements.equations_per_pose} equations per pose")
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        nominal_prob = build_problem(robot, measurements, "frames", sig, base=base, markers=markers)
+        say("fitting the frames alone (geometry nominal)")
+        frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers, loss=loss)
+        if not user_sigmas:
+            sig = estimate_sigmas(frames_fit.problem, frames_fit.x, frames_fit.identifiability.rank)
+            frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers,
+                             loss=loss)
+        selection: Selection | None = None
+        if params == "auto":
+            cands = _usable_candidates(robot, measurements, notes)
+            selection = cross_validate(robot, measurements, cands, sig, k=folds, loss=loss,
+                                       progress=say)
+            chosen = selection.chosen
+            say(f"chosen model: {chosen}")
+        elif params in CANDIDATES:
+            chosen = params
+        else:
+            raise ModelError(f"unknown params {params!r}; choose auto or one of "
+                             + ", ".join(CANDIDATES))
+
+        def final_fit(s):
+            if chosen == "frames":
+                return fit(robot, measurements, "frames", s, base=base, markers=markers, loss=loss)
+            return fit(robot, measurements, chosen, s, base=frames_fit.base_placement(),
+                       markers=frames_fit.marker_placements(), loss=loss)
+
+        say(f"fitting the {chosen} model on all {len(measurements)} poses")
+        final: Fit = final_fit(sig)
+        if not user_sigmas and chosen != "frames":
+            sig = estimate_sigmas(final.problem, final.x, final.identifiability.rank)
+            final = final_fit(sig)
+        if not final.solution.converged:
+            notes.append(f"solver did not report convergence: {final.solution.message}")
+
+    metrics = {
+        "nominal": _metrics(nominal_prob, np.zeros(nominal_prob.n), measurements, validation,
+                            robot, "nominal", sig),
+        "frames": _metrics(frames_fit.problem, frames_fit.x, measurements, validation, robot,
+                           "frames", sig),
+        "calibrated": _metrics(final.problem, final.x, measurements, validation, robot, chosen,
+                               sig),
+    }
+    say("done")
+    return CalibrationResult(robot=robot, params=chosen, fit=final, frames_fit=frames_fit,
+                             sigmas=sig, metrics=metrics, selection=selection, notes=notes,
+                             n_train=len(measurements),
+                             n_validation=0 if validation is None else len(validation))
+
+
+__all__ = ["calibrate", "KincalError"]

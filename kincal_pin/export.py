@@ -1,0 +1,90 @@
+"""The corrected URDF, written into a copy of the original with lxml (lossless).
+
+Each joint's ``<origin>`` is recomputed from the calibrated Pinocchio model: the placement
+of its child link relative to its parent link, evaluated with the calibrated joint offsets
+folded in (so a consumer feeding raw readings gets the calibrated poses; ``<calibration>``
+tags, which consumers ignore, are not used). Meshes, inertias, comments and unknown
+elements are kept. Markers and the sensor frame are added as fixed links
+(``kincal_marker<k>``, ``kincal_sensor``) so the whole measurement chain is in the file.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pinocchio as pin
+from lxml import etree
+
+from .errors import ExportError
+from .io.files import atomic_write_text
+
+
+def _fmt(v) -> str:
+    return " ".join(repr(float(x)) if abs(x) > 1e-300 else "0" for x in v)
+
+
+def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
+                add_frames: bool = True) -> Path:
+    """Write the corrected URDF of ``result`` to ``path``.
+
+    Args:
+        overwrite: replace an existing ``path`` (never the input URDF itself).
+        add_frames: add ``kincal_marker<k>`` and ``kincal_sensor`` fixed links.
+    """
+    robot = result.robot
+    model, dv = result.calibrated_model()
+    q = pin.integrate(model, pin.neutral(model), dv)
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+
+    def link_pose(name: str) -> pin.SE3:
+        if not model.existFrame(name, pin.FrameType.BODY):
+            raise ExportError(f"link {name!r} of the URDF has no frame in the model")
+        return data.oMf[model.getFrameId(name, pin.FrameType.BODY)]
+
+    parser = etree.XMLParser(remove_blank_text=False, remove_comments=False)
+    root = etree.fromstring(robot.urdf_xml.encode(), parser)
+    for j in root.findall("joint"):
+        parent, child = j.find("parent").get("link"), j.find("child").get("link")
+        M = link_pose(parent).inverse() * link_pose(child)
+        origin = j.find("origin")
+        if origin is None:
+            origin = etree.Element("origin")
+            j.insert(0, origin)
+        origin.set("xyz", _fmt(M.translation))
+        origin.set("rpy", _fmt(pin.rpy.matrixToRpy(M.rotation)))
+    if add_frames:
+        links = {e.get("name") for e in root.findall("link")}
+        children = {j.find("child").get("link") for j in root.findall("joint")}
+        roots = [n for n in links if n not in children]
+        for k, Mk in result.markers.items():
+            frame = next(m.frame for m in result.fit.problem.meas.markers if m.index == k)
+            if frame not in links:
+                result.notes.append(f"marker {k}: {frame!r} is not a URDF link, not exported")
+                continue
+            fid = robot.frame_id(frame)
+            # marker placement is relative to the frame the user named; express it in the link
+            rel = link_pose(frame).inverse() * data.oMf[fid] * Mk
+            _add_fixed(root, f"kincal_marker{k}", frame, rel)
+        if len(roots) == 1:
+            _add_fixed(root, "kincal_sensor", roots[0],
+                       link_pose(roots[0]).inverse() * result.base.inverse())
+    comment = etree.Comment(
+        f" corrected by kincal_pin {__import__('kincal_pin').__version__}: model "
+        f"'{result.params}', {result.n_train} poses; joint offsets folded into <origin> ")
+    root.insert(0, comment)
+    text = etree.tostring(root, xml_declaration=True, encoding="utf-8").decode()
+    return atomic_write_text(path, text, overwrite=overwrite, protect=[robot.urdf_path])
+
+
+def _add_fixed(root, name: str, parent: str, M: pin.SE3) -> None:
+    for tag in ("link", "joint"):
+        for e in root.findall(tag):
+            if e.get("name") in (name, f"{name}_joint"):
+                root.remove(e)
+    root.append(etree.Element("link", name=name))
+    j = etree.SubElement(root, "joint", name=f"{name}_joint", type="fixed")
+    etree.SubElement(j, "parent", link=parent)
+    etree.SubElement(j, "child", link=name)
+    etree.SubElement(j, "origin", xyz=_fmt(M.translation), rpy=_fmt(pin.rpy.matrixToRpy(M.rotation)))

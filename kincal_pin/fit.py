@@ -1,0 +1,105 @@
+"""One fit of one candidate model: identifiability, solve on the base set, covariance."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import NotEnoughData
+from .identifiability import Identifiability, analyze
+from .measurements.dataset import Measurements
+from .problem import Problem, Sigmas, build_problem
+from .robot import Robot
+from .solvers.lm import SolveResult, solve
+
+
+@dataclass
+class Fit:
+    """A solved problem.
+
+    Attributes:
+        problem: the Problem (parameters, measurements, weights).
+        identifiability: rank analysis at the starting point.
+        solution: the solver's result (x, cost, convergence, history).
+        covariance: (n, n) covariance of all parameters (zero rows/cols for fixed ones),
+            in parameter units squared, scaled by the reduced chi-square.
+        dof: residual degrees of freedom.
+    """
+
+    problem: Problem
+    identifiability: Identifiability
+    solution: SolveResult
+    covariance: np.ndarray
+    dof: int
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.solution.x
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.covariance), 0, None))
+
+    def base_placement(self) -> pin.SE3:
+        _, xb, _ = self.problem.split(self.x)
+        return self.problem.base.placement(xb)
+
+    def marker_placements(self) -> dict:
+        _, _, xm = self.problem.split(self.x)
+        return {k: self.problem.markers[k].placement(v) for k, v in xm.items()}
+
+    def correlations(self, threshold: float = 0.95) -> list[tuple[str, str, float]]:
+        """Pairs of free parameters whose estimates correlate beyond ``threshold``."""
+        idx = np.flatnonzero(self.identifiability.free)
+        C = self.covariance[np.ix_(idx, idx)]
+        s = np.sqrt(np.clip(np.diag(C), 1e-300, None))
+        rho = C / np.outer(s, s)
+        out = []
+        for a in range(len(idx)):
+            for b in range(a + 1, len(idx)):
+                if abs(rho[a, b]) >= threshold:
+                    out.append((self.problem.names[idx[a]], self.problem.names[idx[b]],
+                                float(rho[a, b])))
+        return sorted(out, key=lambda t: -abs(t[2]))
+
+
+def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int) -> Sigmas:
+    """Noise sigmas from the residuals of a fit (position [m], orientation [rad])."""
+    r, _ = problem.residuals(x, jacobian=False)
+    m = len(r)
+    pos, ori = [], []
+    i = 0
+    n = len(problem.meas)
+    for mk in problem.meas.markers:
+        pos.append(r[i:i + 3 * n] * problem.sigmas.position)
+        i += 3 * n
+        if mk.has_orientation:
+            ori.append(r[i:i + 3 * n] * problem.sigmas.orientation)
+            i += 3 * n
+    share = max(1e-9, 1.0 - n_free / m)
+    sp = float(np.sqrt(np.mean(np.concatenate(pos) ** 2) / share))
+    so = float(np.sqrt(np.mean(np.concatenate(ori) ** 2) / share)) if ori else problem.sigmas.orientation
+    return Sigmas(max(sp, 1e-9), max(so, 1e-9), estimated=True)
+
+
+def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
+        base: pin.SE3 | None = None, markers: dict | None = None, loss: str = "linear",
+        rtol: float = 1e-6) -> Fit:
+    """Build, analyze and solve one candidate model on ``meas``."""
+    prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers)
+    x0 = np.zeros(prob.n)
+    _, J = prob.residuals(x0, jacobian=True)
+    ida = analyze(J, prob.names, [p.group for p in prob.parameters], rtol=rtol)
+    if prob.n_residuals <= ida.rank:
+        raise NotEnoughData(len(meas), ida.rank, meas.equations_per_pose, source=meas.source)
+    sol = solve(prob, x0, ida.free, loss=loss)
+    _, J = prob.residuals(sol.x, jacobian=True)
+    idx = np.flatnonzero(ida.free)
+    dof = prob.n_residuals - idx.size
+    s2 = 2 * sol.cost / dof
+    cov = np.zeros((prob.n, prob.n))
+    Jf = J[:, idx]
+    cov[np.ix_(idx, idx)] = s2 * np.linalg.pinv(Jf.T @ Jf)
+    return Fit(prob, ida, sol, cov, dof)

@@ -1,0 +1,128 @@
+"""Identifiability: which requested parameters these measurements can identify.
+
+The identification Jacobian at the starting point is column-normalized; parameters are
+taken group by group in priority order (frames, then offsets, then the rest) with QR and
+column pivoting on what the groups already taken leave unexplained. A parameter is
+identifiable when the part of its column that the others cannot explain is at least
+``rtol`` of its norm. Every other parameter is reported by name with the reason: no effect
+at all, or which identifiable parameters it is combined with (it is fixed at its nominal
+value, and its effect is carried by those).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+GROUP_PRIORITY = ("frames", "offset", "dh", "mdh", "placement")
+
+
+@dataclass
+class Dropped:
+    """A parameter that cannot be identified: ``reason`` is "no effect" or "combined";
+    ``combined_with`` lists (name, coefficient) such that its effect equals that of the
+    kept parameters moved by coefficient x its value."""
+
+    name: str
+    reason: str
+    combined_with: list = field(default_factory=list)
+
+    def __str__(self) -> str:
+        if self.reason == "no effect":
+            return f"{self.name}: no effect on these measurements"
+        terms = ", ".join(f"{n} ({c:+.3g})" for n, c in self.combined_with[:4])
+        more = f" and {len(self.combined_with) - 4} more" if len(self.combined_with) > 4 else ""
+        return f"{self.name}: combined with {terms}{more}"
+
+
+@dataclass
+class Identifiability:
+    """Rank analysis of one problem.
+
+    Attributes:
+        names: all requested parameter names.
+        free: boolean mask of the identifiable (base) parameters.
+        rank: number of identifiable parameters.
+        condition_number: of the column-normalized Jacobian restricted to the base set.
+        dropped: the others, each with its reason.
+        K: (n_base, n_dropped) base-parameter map: base_value = x_base + K x_dropped.
+    """
+
+    names: list
+    free: np.ndarray
+    rank: int
+    condition_number: float
+    dropped: list
+    K: np.ndarray
+    singular_values: np.ndarray
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """Map a full parameter vector to the values the base parameters take for it."""
+        x = np.asarray(x, float)
+        out = x.copy()
+        base = np.flatnonzero(self.free)
+        dep = np.flatnonzero(~self.free)
+        out[base] = x[base] + self.K @ x[dep]
+        out[dep] = 0.0
+        return out
+
+    def summary(self) -> str:
+        lines = [f"{len(self.names)} parameters requested, {self.rank} identifiable, "
+                 f"condition number {self.condition_number:.3g}"]
+        lines += [f"  not identifiable: {d}" for d in self.dropped]
+        return "\n".join(lines)
+
+
+def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6) -> Identifiability:
+    """Base parameter set of Jacobian ``J`` (n_res x n).
+
+    Args:
+        groups: the group of each parameter (see GROUP_PRIORITY), used for priority.
+        rtol: a column is dependent when less than ``rtol`` of its norm is unexplained.
+    """
+    n = J.shape[1]
+    norms = np.linalg.norm(J, axis=0)
+    scale = norms.max() if n else 1.0
+    dead = norms <= 1e-10 * scale
+    Js = np.where(dead, 0.0, J / np.where(dead, 1.0, norms))
+    order = range(len(GROUP_PRIORITY) + 1)
+    rank_of = {g: i for i, g in enumerate(GROUP_PRIORITY)}
+    group_idx: dict[int, list[int]] = {}
+    for i, g in enumerate(groups):
+        if not dead[i]:
+            group_idx.setdefault(rank_of.get(g, len(GROUP_PRIORITY)), []).append(i)
+    chosen: list[int] = []
+    Q = np.zeros((J.shape[0], 0))
+    for g in order:
+        cols = group_idx.get(g, [])
+        if not cols:
+            continue
+        A = Js[:, cols] - Q @ (Q.T @ Js[:, cols])
+        A = A - Q @ (Q.T @ A)  # re-orthogonalize once
+        _, R, piv = scipy.linalg.qr(A, mode="economic", pivoting=True)
+        d = np.abs(np.diag(R))
+        k = int(np.sum(d > rtol))
+        new = [cols[p] for p in piv[:k]]
+        chosen += new
+        if new:
+            Q, _ = np.linalg.qr(Js[:, chosen])
+    free = np.zeros(n, bool)
+    free[chosen] = True
+    base = np.flatnonzero(free)
+    dep = np.flatnonzero(~free)
+    K = np.zeros((base.size, dep.size))
+    if dep.size and base.size:
+        K = np.linalg.lstsq(J[:, base], J[:, dep], rcond=None)[0]
+    dropped = []
+    for c, i in enumerate(dep):
+        if dead[i]:
+            dropped.append(Dropped(names[i], "no effect"))
+            continue
+        rel = np.abs(K[:, c]) * norms[base] / norms[i]
+        partners = [(names[base[b]], float(K[b, c])) for b in np.argsort(-rel) if rel[b] > 1e-6]
+        dropped.append(Dropped(names[i], "combined", partners))
+    s = np.linalg.svd(Js[:, base], compute_uv=False) if base.size else np.array([0.0])
+    cond = float(s[0] / s[-1]) if s[-1] > 0 else np.inf
+    return Identifiability(list(names), free, int(base.size), cond, dropped, K, s)

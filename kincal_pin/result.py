@@ -1,0 +1,194 @@
+"""CalibrationResult: parameters, uncertainty, metrics, model choice; text and JSON."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .fit import Fit
+from .io.files import atomic_write_text
+from .problem import Sigmas
+from .robot import Robot
+from .selection import Selection
+
+
+@dataclass
+class ModelMetrics:
+    """Figures of one model (nominal / frames / calibrated) on training and validation."""
+
+    kind: str
+    train: dict
+    train_per_pose: dict
+    validation: dict | None = None
+    validation_per_pose: dict | None = None
+
+
+def se3_dict(M: pin.SE3) -> dict:
+    return {"matrix": M.homogeneous.tolist(), "xyz_m": M.translation.tolist(),
+            "rpy_rad": pin.rpy.matrixToRpy(M.rotation).tolist()}
+
+
+@dataclass
+class CalibrationResult:
+    """The outcome of ``calibrate()``.
+
+    Attributes:
+        robot: the robot calibrated.
+        params: the error model used ("frames", "offsets", "full", "dh", "mdh").
+        fit: the final fit (problem, identifiability, solution, covariance).
+        frames_fit: the frames-only fit (nominal geometry), the fair "before".
+        sigmas: the weights used (position [m], orientation [rad]).
+        metrics: {"nominal", "frames", "calibrated"} -> ModelMetrics.
+        selection: cross-validation table when params="auto", else None.
+        notes: what the user should know (ignored columns, skipped candidates, ...).
+    """
+
+    robot: Robot
+    params: str
+    fit: Fit
+    frames_fit: Fit
+    sigmas: Sigmas
+    metrics: dict
+    selection: Selection | None = None
+    notes: list = field(default_factory=list)
+    n_train: int = 0
+    n_validation: int = 0
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def converged(self) -> bool:
+        return self.fit.solution.converged
+
+    @property
+    def identifiability(self):
+        return self.fit.identifiability
+
+    def parameters(self) -> list[dict]:
+        """One row per requested parameter: name, value, std (standard error), unit,
+        identifiable. Fixed parameters have value 0 and std None."""
+        prob, ida = self.fit.problem, self.fit.identifiability
+        std = self.fit.std
+        return [{"name": p.name, "value": float(self.fit.x[i]),
+                 "std": float(std[i]) if ida.free[i] else None, "unit": p.unit,
+                 "group": p.group, "identifiable": bool(ida.free[i])}
+                for i, p in enumerate(prob.parameters)]
+
+    def values(self) -> dict:
+        return {p["name"]: p["value"] for p in self.parameters()}
+
+    @property
+    def base(self) -> pin.SE3:
+        """Sensor-to-robot-base placement (robot base frame expressed in the sensor frame)."""
+        return self.fit.base_placement()
+
+    @property
+    def markers(self) -> dict:
+        """Marker placements on their links {k: SE3}."""
+        return self.fit.marker_placements()
+
+    def calibrated_model(self) -> tuple[pin.Model, np.ndarray]:
+        """The corrected Pinocchio model and the joint offsets (tangent) to add to readings."""
+        return self.fit.problem.model_at(self.fit.x)
+
+    # ------------------------------------------------------------------ output
+    def to_dict(self) -> dict:
+        ida = self.fit.identifiability
+        sol = self.fit.solution
+        d = {
+            "kincal_pin_version": __import__("kincal_pin").__version__,
+            "robot": {"name": self.robot.name, "source": self.robot.source,
+                      "urdf_path": str(self.robot.urdf_path) if self.robot.urdf_path else None,
+                      "joints": self.robot.joint_names},
+            "params": self.params,
+            "n_train_poses": self.n_train,
+            "n_validation_poses": self.n_validation,
+            "markers": [{"index": m.index, "link": m.frame, "orientation": m.has_orientation}
+                        for m in self.fit.problem.meas.markers],
+            "sigmas": {"position_m": self.sigmas.position,
+                       "orientation_rad": self.sigmas.orientation,
+                       "estimated_from_residuals": self.sigmas.estimated},
+            "identifiability": {
+                "n_requested": len(ida.names), "rank": ida.rank,
+                "condition_number": ida.condition_number,
+                "dropped": [{"name": x.name, "reason": x.reason,
+                             "combined_with": [[n, c] for n, c in x.combined_with]}
+                            for x in ida.dropped]},
+            "parameters": self.parameters(),
+            "correlations": [[a, b, r] for a, b, r in self.fit.correlations()],
+            "base_in_sensor": se3_dict(self.base),
+            "marker_on_link": {str(k): se3_dict(v) for k, v in self.markers.items()},
+            "solver": {"converged": sol.converged, "message": sol.message, "nfev": sol.nfev,
+                       "cost": sol.cost, "history": sol.history, "dof": self.fit.dof},
+            "metrics": {k: {"train": m.train, "validation": m.validation,
+                            "train_per_pose": m.train_per_pose,
+                            "validation_per_pose": m.validation_per_pose}
+                        for k, m in self.metrics.items()},
+            "selection": None,
+            "notes": self.notes,
+        }
+        if self.selection is not None:
+            d["selection"] = {"scheme": self.selection.scheme, "chosen": self.selection.chosen,
+                              "candidates": [vars(s) for s in self.selection.scores]}
+        return d
+
+    def to_json(self, path: str | os.PathLike, overwrite: bool = False):
+        """Write everything as JSON (SI units, keys say _m / _rad)."""
+        return atomic_write_text(path, json.dumps(self.to_dict(), indent=1) + "\n",
+                                 overwrite=overwrite)
+
+    def export_urdf(self, path: str | os.PathLike, overwrite: bool = False, **kw):
+        """Write the corrected URDF (see ``kincal_pin.export.export_urdf``)."""
+        from .export import export_urdf
+        return export_urdf(self, path, overwrite=overwrite, **kw)
+
+    def report(self) -> str:
+        """A readable text report."""
+        ida = self.fit.identifiability
+        L = [f"kincal_pin calibration of {self.robot.name} ({self.robot.source})",
+             f"  {self.n_train} training poses, {self.n_validation} validation poses; markers: "
+             + ", ".join(f"{m.index} on {m.frame} ({'pose' if m.has_orientation else 'position'})"
+                         for m in self.fit.problem.meas.markers),
+             f"  weights: sigma position {self.sigmas.position * 1e3:.4g} mm, orientation "
+             f"{np.rad2deg(self.sigmas.orientation):.4g} deg "
+             f"({'estimated from residuals' if self.sigmas.estimated else 'given'})", ""]
+        if self.selection is not None:
+            L += [self.selection.table(), ""]
+        L += [f"model: {self.params}", "identifiability: " + ida.summary().replace("\n", "\n  "),
+              ""]
+        L.append("metrics (position [mm]: RMS / mean / max; orientation [deg]: RMS / max):")
+        for split in ("train", "validation"):
+            for name, m in self.metrics.items():
+                fig = getattr(m, split)
+                if fig is None:
+                    continue
+                p = fig["position_m"]["norm"]
+                line = (f"  {split:10s} {name:10s} {1e3 * p['rms']:9.4f} {1e3 * p['mean']:9.4f} "
+                        f"{1e3 * p['max']:9.4f}")
+                o = fig["orientation_rad"]
+                if o:
+                    line += f"   {np.rad2deg(o['norm']['rms']):8.4f} {np.rad2deg(o['norm']['max']):8.4f}"
+                L.append(line)
+        L += ["", "parameters (value ± standard error):"]
+        for p in self.parameters():
+            if p["identifiable"] and p["group"] != "frames":
+                scale, unit = (1e3, "mm") if p["unit"] == "m" else (np.rad2deg(1), "deg")
+                L.append(f"  {p['name']:32s} {p['value'] * scale:+10.4f} ± {p['std'] * scale:.4f} {unit}")
+        B = self.base
+        L += ["", "base in sensor frame: xyz [m] " + np.array2string(B.translation, precision=5)
+              + ", rpy [rad] " + np.array2string(pin.rpy.matrixToRpy(B.rotation), precision=5)]
+        for k, M in self.markers.items():
+            L.append(f"marker {k} on its link: xyz [m] " + np.array2string(M.translation, precision=5)
+                     + ", rpy [rad] " + np.array2string(pin.rpy.matrixToRpy(M.rotation), precision=5))
+        corr = self.fit.correlations()
+        if corr:
+            L += ["", f"strongly correlated pairs (|rho| >= 0.95): {len(corr)}"]
+            L += [f"  {a} ~ {b}: {r:+.3f}" for a, b, r in corr[:10]]
+        L.append(f"\nsolver: {'converged' if self.converged else 'NOT converged'} "
+                 f"({self.fit.solution.nfev} evaluations): {self.fit.solution.message}")
+        if self.notes:
+            L += ["", "notes:"] + [f"  - {n}" for n in self.notes]
+        return "\n".join(L)

@@ -1,0 +1,116 @@
+"""Model choice that protects held-out accuracy: cross-validation over candidate models.
+
+Each fold refits everything a user would refit (frames by closed form + LM, then the
+candidate's geometry) on the training poses only, and scores the held-out poses. The
+score is the mean weighted squared error per held-out pose, with the same sigmas for every
+candidate, so position and orientation count as the data's own noise says. The candidate
+with the lowest score wins; a simpler one wins ties within 1 %.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import KincalError
+from .measurements.dataset import Measurements
+from .problem import Sigmas, build_problem
+from .robot import Robot
+
+
+@dataclass
+class CandidateScore:
+    """Held-out figures of one candidate (None where it could not be fitted)."""
+
+    kind: str
+    n_parameters: int | None = None
+    n_identifiable: int | None = None
+    score: float | None = None
+    position_rms_m: float | None = None
+    orientation_rms_rad: float | None = None
+    note: str = ""
+
+
+@dataclass
+class Selection:
+    """Cross-validation result: the scores, the folds scheme, and the chosen candidate."""
+
+    scheme: str
+    scores: list = field(default_factory=list)
+    chosen: str = "frames"
+
+    def table(self) -> str:
+        lines = [f"model choice by {self.scheme} (held-out figures; lower is better):",
+                 f"  {'model':8s} {'params':>6s} {'ident.':>6s} {'score':>9s} "
+                 f"{'pos RMS [mm]':>12s} {'ori RMS [deg]':>13s}"]
+        for s in self.scores:
+            if s.score is None:
+                lines.append(f"  {s.kind:8s} not fitted: {s.note}")
+                continue
+            ori = "-" if s.orientation_rms_rad is None else f"{np.rad2deg(s.orientation_rms_rad):.4f}"
+            mark = "  <- chosen" if s.kind == self.chosen else ""
+            lines.append(f"  {s.kind:8s} {s.n_parameters:6d} {s.n_identifiable:6d} {s.score:9.4g} "
+                         f"{1e3 * s.position_rms_m:12.4f} {ori:>13s}{mark}")
+        return "\n".join(lines)
+
+
+def folds(n: int, k: int | None, seed: int = 0):
+    """Index arrays of the held-out poses: leave-one-out when k is None and n <= 30."""
+    if k is None:
+        k = n if n <= 30 else 5
+    k = max(2, min(k, n))
+    perm = np.random.default_rng(seed).permutation(n)
+    scheme = "leave-one-out" if k == n else f"{k}-fold cross-validation"
+    return scheme, [np.sort(perm[i::k]) for i in range(k)]
+
+
+def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
+                   k: int | None = None, loss: str = "linear", progress=None) -> Selection:
+    from .fit import fit
+
+    scheme, test_sets = folds(len(meas), k)
+    sel = Selection(scheme)
+    n = len(meas)
+    for kind in candidates:
+        sc = CandidateScore(kind)
+        sq_p, sq_o, score, count = [], [], 0.0, 0
+        try:
+            for f, test in enumerate(test_sets):
+                if progress:
+                    progress(f"cross-validation: {kind}, fold {f + 1}/{len(test_sets)}")
+                train = np.setdiff1d(np.arange(n), test)
+                tr, te = meas.subset(train), meas.subset(test)
+                fr = fit(robot, tr, "frames", sigmas, loss=loss)
+                res = fr if kind == "frames" else fit(
+                    robot, tr, kind, sigmas, base=fr.base_placement(),
+                    markers=fr.marker_placements(), loss=loss)
+                prob = res.problem
+                held = build_problem(robot, te, kind, sigmas, base=prob.base.reference,
+                                     markers={i: b.reference for i, b in prob.markers.items()})
+                for dp, da in held.errors(res.x).values():
+                    sq_p.append(np.sum(dp ** 2, axis=1))
+                    score += float(np.sum(dp ** 2)) / sigmas.position ** 2
+                    if da is not None:
+                        sq_o.append(da ** 2)
+                        score += float(np.sum(da ** 2)) / sigmas.orientation ** 2
+                count += len(test)
+                sc.n_parameters = res.problem.n
+                sc.n_identifiable = res.identifiability.rank
+        except KincalError as exc:
+            sc.note = str(exc)
+            sel.scores.append(sc)
+            continue
+        sc.score = score / count
+        sc.position_rms_m = float(np.sqrt(np.mean(np.concatenate(sq_p))))
+        if sq_o:
+            sc.orientation_rms_rad = float(np.sqrt(np.mean(np.concatenate(sq_o))))
+        sel.scores.append(sc)
+    fitted = [s for s in sel.scores if s.score is not None]
+    if not fitted:
+        raise KincalError("no candidate model could be fitted: " +
+                          "; ".join(f"{s.kind}: {s.note}" for s in sel.scores))
+    best = min(s.score for s in fitted)
+    within = [s for s in fitted if s.score <= best * 1.01]
+    sel.chosen = min(within, key=lambda s: s.n_identifiable).kind
+    return sel
