@@ -1,2 +1,237 @@
-def main(argv=None):
-    raise SystemExit("not yet")
+"""The ``kincal`` command: thin over the Python API."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .errors import KincalError
+
+DESCRIPTION = """Model-based kinematic calibration on Pinocchio and URDF.
+
+ROBOT is a .urdf / .xacro file, a robot of robots/ (kincal robots), or an
+example-robot-data name such as ur10 or panda. Units: joints [rad], positions [m],
+orientations roll-pitch-yaw [rad]."""
+
+
+def _markers(items) -> dict[int, str]:
+    out = {}
+    for it in items or []:
+        k, sep, link = it.partition("=")
+        if not sep or not k.strip().isdigit() or not link:
+            raise KincalError(f"--marker {it!r}: expected K=LINK, e.g. --marker 1=tool0")
+        out[int(k)] = link.strip()
+    return out
+
+
+def _xacro_args(items) -> dict:
+    out = {}
+    for it in items or []:
+        k, sep, v = it.partition("=")
+        if not sep:
+            raise KincalError(f"--xacro-arg {it!r}: expected NAME=VALUE")
+        out[k] = v
+    return out
+
+
+def _load(args):
+    from .robot import load_robot
+    return load_robot(args.robot, package_dirs=args.package_dir or (), **_xacro_args(args.xacro_arg))
+
+
+def _add_robot_args(p):
+    p.add_argument("robot", metavar="ROBOT", help="URDF/xacro file, robots/ name or example-robot-data name")
+    p.add_argument("--package-dir", action="append", metavar="DIR",
+                   help="folder to resolve $(find pkg) and package:// against (repeatable)")
+    p.add_argument("--xacro-arg", action="append", metavar="NAME=VALUE", help="xacro argument (repeatable)")
+
+
+def cmd_calibrate(args) -> int:
+    from .calibrate import calibrate
+    from .measurements import read_csv
+    from .problem import Sigmas
+
+    robot = _load(args)
+    markers = _markers(args.marker)
+    if not markers:
+        raise KincalError("give the link of each marker: --marker 1=LINK")
+    meas = read_csv(args.data, markers, robot.joint_names)
+    val = read_csv(args.validate, markers, robot.joint_names) if args.validate else None
+    sig = None
+    if args.sigma_position is not None or args.sigma_orientation is not None:
+        sig = Sigmas(args.sigma_position or 1e-3,
+                     np.deg2rad(args.sigma_orientation) if args.sigma_orientation else 1e-2,
+                     estimated=False)
+    for out in (args.export_urdf, args.json):
+        if out and Path(out).exists() and not args.overwrite:
+            raise KincalError(f"{out}: exists; pass --overwrite to replace it")
+    res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
+                    folds=args.folds, verbose=not args.quiet)
+    print(res.report())
+    if args.json:
+        print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite)}")
+    if args.export_urdf:
+        print(f"wrote {res.export_urdf(args.export_urdf, overwrite=args.overwrite)}")
+    return 0
+
+
+def _simulate(robot, args, markers, seed, n, sim_truth=None):
+    from .simulate import simulate
+    kw = {}
+    if sim_truth is not None:
+        kw = dict(errors=sim_truth.truth, base=sim_truth.base, marker_placements=sim_truth.markers)
+    return simulate(robot, n, markers, params=args.params, orientation=not args.position_only,
+                    tolerance=(args.tolerance_mm * 1e-3, np.deg2rad(args.tolerance_deg)),
+                    noise=(args.noise_mm * 1e-3, np.deg2rad(args.noise_deg)), seed=seed, **kw)
+
+
+def _truth_json(sim) -> dict:
+    from .result import se3_dict
+    return {"params": sim.params, "errors": sim.truth, "base_in_sensor": se3_dict(sim.base),
+            "marker_on_link": {str(k): se3_dict(v) for k, v in sim.markers.items()},
+            "noise": {"position_m": sim.noise.position, "orientation_rad": sim.noise.orientation}}
+
+
+def cmd_simulate(args) -> int:
+    from .io.files import atomic_write_text
+    from .measurements import write_csv
+    from .registry import REGISTRY
+
+    robot = _load(args)
+    markers = _markers(args.marker)
+    if not markers:
+        entry = REGISTRY.get(args.robot)
+        markers = {1: entry.markers[0] if entry and entry.markers else robot.model.frames[-1].name}
+    sim = _simulate(robot, args, markers, args.seed, args.n)
+    print(f"wrote {write_csv(sim.measurements, args.output, overwrite=args.overwrite)} "
+          f"({args.n} poses, markers {markers})")
+    if args.validation_output:
+        val = _simulate(robot, args, markers, args.seed + 1000, args.n_validation, sim)
+        print(f"wrote {write_csv(val.measurements, args.validation_output, overwrite=args.overwrite)}"
+              f" ({args.n_validation} poses, same truth)")
+    if args.truth:
+        atomic_write_text(args.truth, json.dumps(_truth_json(sim), indent=1), overwrite=args.overwrite)
+        print(f"wrote {args.truth}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """Simulate a UR10 with errors, calibrate it, report and export."""
+    from .calibrate import calibrate
+    from .io.files import atomic_write_text
+    from .measurements import write_csv
+    from .robot import load_robot
+    from .simulate import simulate
+
+    out = Path(args.out) / time.strftime("%Y%m%d-%H%M%S")
+    while out.exists():
+        out = out.with_name(out.name + "+")
+    out.mkdir(parents=True)
+    robot = load_robot(args.robot)
+    markers = {1: args.link}
+    print(f"[demo] robot {robot.name}: simulating {args.n} training and {args.n} validation poses "
+          "(errors ~1 mm / 0.1 deg, noise 50 um / 0.01 deg)", file=sys.stderr)
+    sim = simulate(robot, args.n, markers, seed=args.seed)
+    val = simulate(robot, args.n, markers, seed=args.seed + 1, errors=sim.truth, base=sim.base,
+                   marker_placements=sim.markers)
+    write_csv(sim.measurements, out / "train.csv")
+    write_csv(val.measurements, out / "validation.csv")
+    atomic_write_text(out / "truth.json", json.dumps(_truth_json(sim), indent=1))
+    res = calibrate(robot, sim.measurements, params="auto", validation=val.measurements,
+                    verbose=True)
+    print(res.report())
+    res.to_json(out / "result.json")
+    res.export_urdf(out / f"{robot.name}_calibrated.urdf")
+    (out / "report.txt").write_text(res.report() + "\n")
+    print(f"\n[demo] wrote {out}/: train.csv validation.csv truth.json result.json report.txt "
+          f"{robot.name}_calibrated.urdf")
+    return 0
+
+
+def cmd_robots(args) -> int:
+    from .registry import REGISTRY
+    for name, e in REGISTRY.items():
+        print(f"{name:12s} {e.description}")
+    print("\nplus every example-robot-data name, e.g. ur10, panda")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="kincal", description=DESCRIPTION,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    c = sub.add_parser("calibrate", help="identify geometric errors from a measurement CSV",
+                       description="Identify the robot's geometric errors from DATA.csv "
+                       "(joint columns [rad] named as in the URDF; x{k},y{k},z{k} [m] and "
+                       "optionally phix{k},phiy{k},phiz{k} [rad] per marker k).")
+    _add_robot_args(c)
+    c.add_argument("data", metavar="DATA.csv")
+    c.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K (repeatable)")
+    c.add_argument("--validate", metavar="VAL.csv", help="held-out measurements for the report")
+    c.add_argument("--params", default="auto", choices=["auto", "frames", "offsets", "full", "dh", "mdh"],
+                   help="error model; auto = cross-validated choice (default)")
+    c.add_argument("--loss", default="linear", choices=["linear", "huber", "soft_l1"],
+                   help="robust loss (threshold 3 sigma)")
+    c.add_argument("--folds", type=int, help="k of k-fold CV (default LOO up to 30 poses, else 5)")
+    c.add_argument("--sigma-position", type=float, metavar="M", help="position noise [m] (default: estimated)")
+    c.add_argument("--sigma-orientation", type=float, metavar="DEG", help="orientation noise [deg] (default: estimated)")
+    c.add_argument("--export-urdf", metavar="OUT.urdf", help="write the corrected URDF")
+    c.add_argument("--json", metavar="OUT.json", help="write everything as JSON")
+    c.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    c.add_argument("--quiet", action="store_true", help="no progress messages")
+    c.set_defaults(func=cmd_calibrate)
+
+    s = sub.add_parser("simulate", help="simulate measurements of a robot with known errors")
+    _add_robot_args(s)
+    s.add_argument("-n", type=int, default=100, help="number of poses (default 100)")
+    s.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K")
+    s.add_argument("-o", "--output", required=True, metavar="OUT.csv")
+    s.add_argument("--validation-output", metavar="VAL.csv", help="also simulate validation poses")
+    s.add_argument("--n-validation", type=int, default=100)
+    s.add_argument("--truth", metavar="TRUTH.json", help="write the injected truth")
+    s.add_argument("--params", default="full", choices=["offsets", "full", "dh", "mdh"],
+                   help="error model of the injected errors")
+    s.add_argument("--position-only", action="store_true", help="measure positions only")
+    s.add_argument("--tolerance-mm", type=float, default=1.0, help="std of length errors [mm]")
+    s.add_argument("--tolerance-deg", type=float, default=0.1, help="std of angle errors [deg]")
+    s.add_argument("--noise-mm", type=float, default=0.05, help="position noise std [mm]")
+    s.add_argument("--noise-deg", type=float, default=0.01, help="orientation noise std [deg]")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--overwrite", action="store_true")
+    s.set_defaults(func=cmd_simulate)
+
+    d = sub.add_parser("demo", help="simulate + calibrate + report + export on a bundled robot")
+    d.add_argument("--robot", default="ur10")
+    d.add_argument("--link", default="tool0", help="marker link (default tool0)")
+    d.add_argument("-n", type=int, default=100)
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--out", default="demo_output", help="parent folder of the timestamped output")
+    d.set_defaults(func=cmd_demo)
+
+    r = sub.add_parser("robots", help="list the robots of robots/")
+    r.set_defaults(func=cmd_robots)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("always")
+            warnings.showwarning = lambda m, c, f, l, file=None, line=None: print(
+                f"warning: {m}", file=sys.stderr)
+            return args.func(args)
+    except KincalError as exc:
+        print(f"kincal: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

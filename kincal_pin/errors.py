@@ -72,11 +72,14 @@ class MeasurementError(KincalError):
 
 
 class NotEnoughData(MeasurementError):
-    def __init__(self, n_rows: int, n_params: int, n_equations_per_row: int, source=None):
+    def __init__(self, n_rows: int, n_params: int, n_equations_per_row: int, source=None,
+                 n_requested: int | None = None):
         self.n_rows, self.n_params = n_rows, n_params
+        req = f" ({n_requested} requested)" if n_requested is not None else ""
         super().__init__(
-            f"{n_rows} measurement rows give {n_rows * n_equations_per_row} equations, fewer "
-            f"than the {n_params} parameters requested; add rows or request fewer parameters",
+            f"{n_rows} measurement rows give {n_rows * n_equations_per_row} equations, not more "
+            f"than the {n_params} parameters to identify{req}; add rows or request fewer "
+            "parameters (e.g. params='frames' or 'offsets')",
             source=source,
         )
 

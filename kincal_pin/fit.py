@@ -93,7 +93,8 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     _, J = prob.residuals(x0, jacobian=True)
     ida = analyze(J, prob.names, [p.group for p in prob.parameters], rtol=rtol)
     if prob.n_residuals <= ida.rank:
-        raise NotEnoughData(len(meas), ida.rank, meas.equations_per_pose, source=meas.source)
+        raise NotEnoughData(len(meas), ida.rank, meas.equations_per_pose, source=meas.source,
+                            n_requested=prob.n)
     sol = solve(prob, x0, ida.free, loss=loss)
     _, J = prob.residuals(sol.x, jacobian=True)
     idx = np.flatnonzero(ida.free)

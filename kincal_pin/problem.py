@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from .errors import ModelError, NotEnoughData
+from .errors import ModelError
 from .measurements.dataset import Measurements
 from .measurements.pose import angle_errors, orientation_residual
 from .measurements.position import position_residual
@@ -291,7 +291,4 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
     fb = FrameBlock("base", base, True)
     mb = {m.index: FrameBlock(f"marker{m.index}", markers[m.index], m.has_orientation)
           for m in meas.markers}
-    prob = Problem(robot, meas, blocks, fb, mb, sigmas, params)
-    if prob.n_residuals < prob.n and params == "frames":
-        raise NotEnoughData(len(meas), prob.n, meas.equations_per_pose, source=meas.source)
-    return prob
+    return Problem(robot, meas, blocks, fb, mb, sigmas, params)

@@ -1,0 +1,41 @@
+"""Every analytic Jacobian against central finite differences, at random parameters."""
+
+import numpy as np
+import pytest
+
+from kincal_pin.problem import CANDIDATES, build_problem
+from kincal_pin.simulate import simulate
+
+CASES = [("ur10", "tool0"), ("panda", "panda_hand"), ("cmm3dof", "tip")]
+
+
+def _fd(prob, x, eps=1e-7):
+    J = np.zeros((prob.n_residuals, prob.n))
+    for i in range(prob.n):
+        xp, xm = x.copy(), x.copy()
+        xp[i] += eps
+        xm[i] -= eps
+        J[:, i] = (prob.residuals(xp, False)[0] - prob.residuals(xm, False)[0]) / (2 * eps)
+    return J
+
+
+@pytest.mark.parametrize("robot_name,link", CASES)
+@pytest.mark.parametrize("orientation", [True, False], ids=["pose", "position"])
+@pytest.mark.parametrize("kind", CANDIDATES)
+def test_residual_jacobian_matches_finite_differences(request, robot_name, link, orientation, kind):
+    robot = request.getfixturevalue({"ur10": "ur10", "panda": "panda", "cmm3dof": "cmm"}[robot_name])
+    sim = simulate(robot, 6, {1: link}, orientation=orientation, seed=1)
+    prob = build_problem(robot, sim.measurements, kind)
+    x = np.random.default_rng(7).normal(0, 2e-2, prob.n)  # away from zero: exp6 Jacobians matter
+    _, J = prob.residuals(x)
+    Jfd = _fd(prob, x)
+    scale = max(1.0, np.abs(Jfd).max())
+    assert np.abs(J - Jfd).max() / scale < 1e-6
+
+
+def test_two_markers_on_different_links(ur10):
+    sim = simulate(ur10, 6, {1: "tool0", 2: "forearm_link"}, seed=2)
+    prob = build_problem(ur10, sim.measurements, "full")
+    x = np.random.default_rng(3).normal(0, 1e-2, prob.n)
+    _, J = prob.residuals(x)
+    assert np.abs(J - _fd(prob, x)).max() / max(1, np.abs(J).max()) < 1e-6
