@@ -17,6 +17,7 @@ from .problem import CANDIDATES, Sigmas, build_problem
 from .result import CalibrationResult, ModelMetrics
 from .robot import Robot, load_robot
 from .selection import Selection, cross_validate
+from .solvers.frames_init import initial_frames
 
 
 def _progress_printer(enabled: bool):
@@ -88,6 +89,11 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
+        if base is None or markers is None:
+            say("closed-form sensor-to-base and marker frames")
+            b0, m0 = initial_frames(robot, measurements)
+            base = b0 if base is None else base
+            markers = {**m0, **(markers or {})}
         nominal_prob = build_problem(robot, measurements, "frames", sig, base=base, markers=markers)
         say("fitting the frames alone (geometry nominal)")
         frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers, loss=loss)

@@ -95,7 +95,7 @@ def _truth_json(sim) -> dict:
     from .result import se3_dict
     return {"params": sim.params, "errors": sim.truth, "base_in_sensor": se3_dict(sim.base),
             "marker_on_link": {str(k): se3_dict(v) for k, v in sim.markers.items()},
-            "noise": {"position_m": sim.noise.position, "orientation_rad": sim.noise.orientation}}
+            "noise": {"position_m": sim.noise[0], "orientation_rad": sim.noise[1]}}
 
 
 def cmd_simulate(args) -> int:

@@ -90,7 +90,7 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     """Build, analyze and solve one candidate model on ``meas``."""
     prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers)
     x0 = np.zeros(prob.n)
-    _, J = prob.residuals(x0, jacobian=True)
+    _, J = prob.residuals(x0, jacobian=True, kinematic=True)
     ida = analyze(J, prob.names, [p.group for p in prob.parameters], rtol=rtol)
     if prob.n_residuals <= ida.rank:
         raise NotEnoughData(len(meas), ida.rank, meas.equations_per_pose, source=meas.source,

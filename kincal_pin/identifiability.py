@@ -1,10 +1,9 @@
 """Identifiability: which requested parameters these measurements can identify.
 
 The identification Jacobian at the starting point is column-normalized; parameters are
-taken group by group in priority order (frames, then offsets, then the rest) with QR and
-column pivoting on what the groups already taken leave unexplained. A parameter is
-identifiable when the part of its column that the others cannot explain is at least
-``rtol`` of its norm. Every other parameter is reported by name with the reason: no effect
+taken in priority order (frames, then offsets, then the rest). A parameter is
+identifiable when the part of its column that the parameters kept before it cannot
+explain is at least ``rtol`` of its norm (Gram-Schmidt / unpivoted QR). Every other parameter is reported by name with the reason: no effect
 at all, or which identifiable parameters it is combined with (it is fixed at its nominal
 value, and its effect is carried by those).
 """
@@ -14,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 GROUP_PRIORITY = ("frames", "offset", "dh", "mdh", "placement")
 
@@ -78,36 +76,30 @@ class Identifiability:
 def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6) -> Identifiability:
     """Base parameter set of Jacobian ``J`` (n_res x n).
 
-    Args:
-        groups: the group of each parameter (see GROUP_PRIORITY), used for priority.
-        rtol: a column is dependent when less than ``rtol`` of its norm is unexplained.
+    Columns are taken in priority order (``GROUP_PRIORITY``, then the model's own order):
+    a parameter is kept when less than ``rtol`` of its normalized column lies in the span of
+    the parameters kept before it (unpivoted QR). Among equivalent parameters the first one
+    is therefore kept, deterministically: e.g. a base-frame parameter rather than the first
+    joint's placement, the earlier joint rather than the later.
     """
     n = J.shape[1]
     norms = np.linalg.norm(J, axis=0)
     scale = norms.max() if n else 1.0
     dead = norms <= 1e-10 * scale
     Js = np.where(dead, 0.0, J / np.where(dead, 1.0, norms))
-    order = range(len(GROUP_PRIORITY) + 1)
     rank_of = {g: i for i, g in enumerate(GROUP_PRIORITY)}
-    group_idx: dict[int, list[int]] = {}
-    for i, g in enumerate(groups):
-        if not dead[i]:
-            group_idx.setdefault(rank_of.get(g, len(GROUP_PRIORITY)), []).append(i)
+    order = sorted(range(n), key=lambda i: (rank_of.get(groups[i], len(GROUP_PRIORITY)), i))
+    order = [i for i in order if not dead[i]]
     chosen: list[int] = []
     Q = np.zeros((J.shape[0], 0))
-    for g in order:
-        cols = group_idx.get(g, [])
-        if not cols:
-            continue
-        A = Js[:, cols] - Q @ (Q.T @ Js[:, cols])
-        A = A - Q @ (Q.T @ A)  # re-orthogonalize once
-        _, R, piv = scipy.linalg.qr(A, mode="economic", pivoting=True)
-        d = np.abs(np.diag(R))
-        k = int(np.sum(d > rtol))
-        new = [cols[p] for p in piv[:k]]
-        chosen += new
-        if new:
-            Q, _ = np.linalg.qr(Js[:, chosen])
+    for i in order:
+        c = Js[:, i] - Q @ (Q.T @ Js[:, i])
+        c = c - Q @ (Q.T @ c)  # re-orthogonalize (Gram-Schmidt twice is enough)
+        nc = np.linalg.norm(c)
+        if nc > rtol:
+            chosen.append(i)
+            Q = np.column_stack([Q, c / nc])
+    chosen.sort()
     free = np.zeros(n, bool)
     free[chosen] = True
     base = np.flatnonzero(free)

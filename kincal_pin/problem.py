@@ -18,7 +18,7 @@ import pinocchio as pin
 
 from .errors import ModelError
 from .measurements.dataset import Measurements
-from .measurements.pose import angle_errors, orientation_residual
+from .measurements.pose import angle_errors, jlog3_batch, orientation_residual
 from .measurements.position import position_residual
 from .parameters import DHErrors, ErrorModel, FrameBlock, JointOffsets, JointPlacementErrors, Parameter
 from .robot import Robot
@@ -136,34 +136,47 @@ class Problem:
         """World placement of each marker link, and optionally its geometric Jacobian.
 
         Returns ({fid: R (N,3,3)}, {fid: p (N,3)}, {fid: J (N,6,n_geometric)} or None).
+        Per pose only Pinocchio calls run in Python; everything else is batched.
         """
         x = np.asarray(x, float)
         model, dv = self.model_at(x)
         data = model.createData()
         geo, _, _ = self.split(x)
         qs = self._configs(model, dv, self.qs if qs is None else qs)
-        n = len(qs)
-        R = {f: np.empty((n, 3, 3)) for f in self._uniq_frames}
-        p = {f: np.empty((n, 3)) for f in self._uniq_frames}
+        n, frames = len(qs), self._uniq_frames
+        H = {f: np.empty((n, 4, 4)) for f in frames}
+        blocks = self.blocks if jacobian else []
+        raw = {}
+        for b, xb in zip(blocks, geo):
+            b.prepare(model, xb)
+        jj = any(b.needs == "joint_jacobians" for b in blocks)
+        ufp = not (len(blocks) == 1 and blocks[0].updates_frame)
+        fk = pin.computeJointJacobians if jj else pin.forwardKinematics
+        for f in frames:
+            for k, b in enumerate(blocks):
+                # shape of one record, from the first pose
+                fk(model, data, qs[0])
+                pin.updateFramePlacement(model, data, f)
+                raw[f, k] = np.empty((n,) + b.record(model, data, f).shape)
+        stores = [(f, [(b.record, raw[f, k]) for k, b in enumerate(blocks)], H[f]) for f in frames]
+        oMf, update = data.oMf, pin.updateFramePlacement  # attribute look-ups cost ~0.3 us each
+        for i, q in enumerate(qs):
+            fk(model, data, q)
+            for f, recs, Hf in stores:
+                if ufp:
+                    update(model, data, f)
+                for rec, out in recs:
+                    out[i] = rec(model, data, f)
+                Hf[i] = oMf[f].homogeneous
+        R = {f: H[f][:, :3, :3] for f in frames}
+        p = {f: H[f][:, :3, 3] for f in frames}
         J = None
         if jacobian:
-            J = {f: np.zeros((n, 6, self.n_geometric)) for f in self._uniq_frames}
-            for b, xb in zip(self.blocks, geo):
-                b.prepare(model, xb)
-        for i, q in enumerate(qs):
-            if jacobian:
-                pin.computeJointJacobians(model, data, q)
-            else:
-                pin.forwardKinematics(model, data, q)
-            for f in self._uniq_frames:
-                M = pin.updateFramePlacement(model, data, f)
-                R[f][i] = M.rotation
-                p[f][i] = M.translation
-                if jacobian:
-                    c = 0
-                    for b in self.blocks:
-                        J[f][i, :, c:c + len(b)] = b.frame_jacobian(model, data, f)
-                        c += len(b)
+            J = {}
+            for f in frames:
+                parts = [b.finish(raw[f, k]) for k, b in enumerate(blocks)]
+                J[f] = (parts[0] if len(parts) == 1 else
+                        np.concatenate(parts, axis=2) if parts else np.zeros((n, 6, 0)))
         return R, p, J
 
     def predict(self, x: np.ndarray, qs: np.ndarray | None = None) -> Prediction:
@@ -179,48 +192,54 @@ class Problem:
             f = self.frame_ids[m.index]
             Mk = self.markers[m.index].placement(xm[m.index])
             Rf = R[f] @ Mk.rotation
-            pf = np.einsum("nij,j->ni", R[f], Mk.translation) + p[f]
+            pf = R[f] @ Mk.translation + p[f]
             out.R[m.index] = B.rotation @ Rf
             out.p[m.index] = pf @ B.rotation.T + B.translation
         return out
 
     # ------------------------------------------------------------------ residuals
-    def residuals(self, x: np.ndarray, jacobian: bool = True):
-        """Weighted residual vector (dimensionless) and its Jacobian (n_res, n)."""
+    def residuals(self, x: np.ndarray, jacobian: bool = True, kinematic: bool = False):
+        """Weighted residual vector (dimensionless) and its Jacobian (n_res, n).
+
+        ``kinematic=True`` gives, for orientation rows, the Jacobian of the predicted
+        orientation itself (no ``Jlog3`` of the measured error): it does not depend on the
+        measured values, which keeps the identifiability analysis independent of the noise.
+        """
         x = np.asarray(x, float)
         R, p, Jg = self.link_poses(x, jacobian=jacobian)
         pred = self._compose(x, R, p)
-        nb = len(self.blocks)
+        nb, ng, n = len(self.blocks), self.n_geometric, len(self.qs)
         _, xb, xm = self.split(x)
-        B = self.base.placement(xb)
-        res, jac = [], []
+        r = np.empty(self.n_residuals)
+        J = np.zeros((self.n_residuals, self.n)) if jacobian else None
+        row = 0
         for m, sl in zip(self.meas.markers, self._slices[nb + 1:]):
             k, f = m.index, self.frame_ids[m.index]
-            Jm = None
+            blocks = [(position_residual(pred.R[k], pred.p[k], m.position)[0], self.sigmas.position,
+                       pred.R[k])]
+            if m.has_orientation:
+                ro = orientation_residual(pred.R[k], m.rotation)[0]
+                blocks.append((ro, self.sigmas.orientation,
+                               np.broadcast_to(np.eye(3), (n, 3, 3)) if kinematic else jlog3_batch(ro)))
             if jacobian:
                 mk = self.markers[k]
                 Mk = mk.placement(xm[k])
-                n = len(self.qs)
-                Jm = np.zeros((n, 6, self.n))
-                # geometry: local twist of the link frame carried to the marker frame
-                Jm[:, :, :self.n_geometric] = np.einsum("ij,njk->nik", Mk.inverse().action, Jg[f])
+                Ad_mk = Mk.inverse().action
                 # base: B exp(zeta) * (oMf Mk)  ->  Ad((oMf Mk)^-1) Jexp6(zeta)
-                Rfm = R[f] @ Mk.rotation
-                pfm = np.einsum("nij,j->ni", R[f], Mk.translation) + p[f]
-                Jm[:, :, self._slices[nb]] = _ad_inv(Rfm, pfm) @ self.base.right_jacobian(xb)
-                Jm[:, :, sl] = mk.right_jacobian(xm[k])[None]
-            rp, jp = position_residual(pred.R[k], pred.p[k], m.position, Jm)
-            res.append(rp.ravel() / self.sigmas.position)
-            if jacobian:
-                jac.append(jp.reshape(-1, self.n) / self.sigmas.position)
-            if m.has_orientation:
-                ro, jo = orientation_residual(pred.R[k], m.rotation, Jm)
-                res.append(ro.ravel() / self.sigmas.orientation)
+                Jb = _ad_inv(R[f] @ Mk.rotation, R[f] @ Mk.translation + p[f]) @ self.base.right_jacobian(xb)
+                Jk = mk.right_jacobian(xm[k])
+            for half, (res, sigma, L) in enumerate(blocks):
+                # rows: position  R_m [Ad(Mk^-1) J]_lin ; orientation  Jlog3 [Ad(Mk^-1) J]_ang
+                r[row:row + 3 * n] = res.ravel() / sigma
                 if jacobian:
-                    jac.append(jo.reshape(-1, self.n) / self.sigmas.orientation)
-        del B
-        r = np.concatenate(res)
-        return (r, np.vstack(jac)) if jacobian else (r, None)
+                    rows = slice(3 * half, 3 * half + 3)
+                    Jr = J[row:row + 3 * n].reshape(n, 3, self.n)
+                    if ng:
+                        Jr[:, :, :ng] = (L @ (Ad_mk[rows] / sigma)) @ Jg[f]
+                    Jr[:, :, self._slices[nb]] = L @ (Jb[:, rows] / sigma)
+                    Jr[:, :, sl] = L @ (Jk[rows] / sigma)
+                row += 3 * n
+        return r, J
 
     def errors(self, x: np.ndarray, qs=None, meas: Measurements | None = None):
         """Per-pose errors for metrics: {k: (position error vectors (N,3) [m],

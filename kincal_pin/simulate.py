@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from .measurements.dataset import MarkerData, Measurements
-from .problem import Sigmas, build_problem
+from .problem import build_problem
 from .robot import Robot
 
 
@@ -27,6 +27,7 @@ class Simulation:
         params: the error model the truth was drawn in ("full", "offsets", "dh", "mdh").
         base: true sensor-to-base placement. markers: true marker placements {k: SE3}.
         noise: the noise sigmas (position [m], orientation [rad]).
+        x_true: the injected geometric errors as a vector, in the order of ``truth``.
     """
 
     measurements: Measurements
@@ -34,12 +35,8 @@ class Simulation:
     params: str
     base: pin.SE3
     markers: dict
-    noise: Sigmas
+    noise: tuple
     x_true: np.ndarray
-
-    def noise_free_problem(self, meas: Measurements | None = None):
-        return build_problem(self.measurements_robot, meas or self.measurements, self.params,
-                             base=self.base, markers=self.markers)
 
 
 def sample_configurations(robot: Robot, n: int, rng: np.random.Generator,
@@ -104,6 +101,5 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
         ms.append(MarkerData(k, f, p, R))
     meas = Measurements(names, q, ms, source="simulation")
     truth = {n: float(v) for n, v in zip(prob.names[:prob.n_geometric], x)}
-    sim = Simulation(meas, truth, params, base, marker_placements, Sigmas(*noise, estimated=False), x)
-    sim.measurements_robot = robot
+    sim = Simulation(meas, truth, params, base, marker_placements, tuple(noise), x)
     return sim

@@ -39,3 +39,17 @@ def test_two_markers_on_different_links(ur10):
     x = np.random.default_rng(3).normal(0, 1e-2, prob.n)
     _, J = prob.residuals(x)
     assert np.abs(J - _fd(prob, x)).max() / max(1, np.abs(J).max()) < 1e-6
+
+
+def test_batched_log3_jlog3_match_pinocchio():
+    import pinocchio as pin
+    from kincal_pin.measurements.pose import jlog3_batch, log3_batch
+
+    rng = np.random.default_rng(0)
+    axes = rng.normal(size=(40, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([[0.0, 1e-9, 1e-5, 1e-3], rng.uniform(0, np.pi, 32), [np.pi - 1e-4, np.pi - 1e-2, 3.0, 1.0]])
+    R = np.array([pin.exp3(a * w) for a, w in zip(angles, axes)])
+    w = log3_batch(R)
+    assert np.allclose(w, [pin.log3(r) for r in R], atol=1e-9)
+    assert np.allclose(jlog3_batch(w), [pin.Jlog3(r) for r in R], atol=1e-7)

@@ -1,7 +1,9 @@
 """Orientation part of a pose measurement (camera, optical tracker, attitude sensor) [rad].
 
 Residual: ``log3(R_meas^T R_pred)`` [rad]; Jacobian: ``Jlog3`` times the angular part of the
-marker frame's local twist (Pinocchio's ``log3``/``Jlog3``, exact, not small-angle).
+marker frame's local twist. ``log3``/``Jlog3`` are Pinocchio's, batched here over poses with
+numpy (same formulas; checked against Pinocchio in the tests), falling back to Pinocchio
+itself near a half turn.
 """
 
 from __future__ import annotations
@@ -10,18 +12,50 @@ import numpy as np
 import pinocchio as pin
 
 
+def _skew(w: np.ndarray) -> np.ndarray:
+    S = np.zeros(w.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    return S
+
+
+def log3_batch(E: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotations -> (N, 3) rotation vectors [rad]."""
+    c = np.clip((np.trace(E, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    th = np.arccos(c)
+    v = np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], 1)
+    small = th < 1e-4
+    s = np.sin(th)
+    k = np.where(small, 0.5 + th ** 2 / 12, th / (2 * np.where(small, 1.0, s)))
+    w = k[:, None] * v
+    for i in np.flatnonzero(th > np.pi - 1e-3):
+        w[i] = pin.log3(E[i])
+    return w
+
+
+def jlog3_batch(w: np.ndarray) -> np.ndarray:
+    """(N, 3) rotation vectors -> (N, 3, 3) Jacobians of log3 (inverse right Jacobian)."""
+    th = np.linalg.norm(w, axis=1)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1 / 12 + th ** 2 / 720,
+                 1 / ths ** 2 - (1 + np.cos(ths)) / (2 * ths * np.sin(np.where(small, 1.0, ths))))
+    S = _skew(w)
+    J = np.eye(3)[None] + 0.5 * S + a[:, None, None] * (S @ S)
+    for i in np.flatnonzero(th > np.pi - 1e-3):
+        J[i] = pin.Jlog3(pin.exp3(w[i]))
+    return J
+
+
 def orientation_residual(R_m: np.ndarray, R_meas: np.ndarray, Jm: np.ndarray | None = None):
     """Residual (N, 3) [rad] and, if ``Jm`` (N, 6, n) is given, its Jacobian (N, 3, n)."""
-    E = np.einsum("nji,njk->nik", R_meas, R_m)
-    r = np.array([pin.log3(e) for e in E])
+    E = np.transpose(R_meas, (0, 2, 1)) @ R_m
+    r = log3_batch(E)
     if Jm is None:
         return r, None
-    Jl = np.array([pin.Jlog3(e) for e in E])
-    return r, np.einsum("nij,njk->nik", Jl, Jm[:, 3:, :])
+    return r, jlog3_batch(r) @ Jm[:, 3:, :]
 
 
 def angle_errors(R_m: np.ndarray, R_meas: np.ndarray) -> np.ndarray:
     """(N,) angle of the rotation between predicted and measured orientation [rad]."""
-    E = np.einsum("nji,njk->nik", R_meas, R_m)
-    c = np.clip((np.trace(E, axis1=1, axis2=2) - 1) / 2, -1, 1)
-    return np.arccos(c)
+    return np.linalg.norm(log3_batch(np.transpose(R_meas, (0, 2, 1)) @ R_m), axis=1)

@@ -15,4 +15,4 @@ def position_residual(R_m: np.ndarray, p_m: np.ndarray, p_meas: np.ndarray,
     r = p_m - p_meas
     if Jm is None:
         return r, None
-    return r, np.einsum("nij,njk->nik", R_m, Jm[:, :3, :])
+    return r, R_m @ Jm[:, :3, :]

@@ -2,8 +2,9 @@
 
 A geometric error model owns a block of parameters ``x`` (zero = nominal). It knows how to
 perturb a copy of the nominal model exactly (``apply``), and how the placement of a frame
-moves, to first order, when ``x`` moves (``frame_jacobians``): a 6 x n matrix per pose of
-the frame's local twist [m, rad] per unit parameter, computed from Pinocchio quantities.
+moves, to first order, when ``x`` moves: a 6 x n matrix per pose of the frame's local twist
+[m, rad] per unit parameter, from Pinocchio quantities recorded per pose (``record``) and
+combined for all poses at once with numpy (``finish``).
 """
 
 from __future__ import annotations
@@ -51,16 +52,27 @@ class ErrorModel(ABC):
         """Tangent-space joint offsets added to every reading [rad or m], or None."""
         return None
 
+    #: the per-pose Pinocchio quantities ``record`` reads: "fk" (joint placements only) or
+    #: "joint_jacobians" (``computeJointJacobians`` was called for this pose)
+    needs: str = "fk"
+    #: True when ``record`` itself updates ``data.oMf[frame_id]`` (saves a call per pose)
+    updates_frame: bool = False
+
     def prepare(self, model: pin.Model, x: np.ndarray) -> None:
-        """Cache what ``frame_jacobian`` needs at values ``x`` (called once per evaluation)."""
+        """Cache what ``record``/``finish`` need at values ``x`` (once per evaluation)."""
 
     @abstractmethod
-    def frame_jacobian(self, model: pin.Model, data: pin.Data, frame_id: int) -> np.ndarray:
-        """(6, n) local-twist Jacobian [m or rad per unit parameter] of frame ``frame_id``.
+    def record(self, model: pin.Model, data: pin.Data, frame_id: int) -> np.ndarray:
+        """Per-pose raw Jacobian data of frame ``frame_id`` (an array of fixed shape).
 
-        Called after ``pin.forwardKinematics`` and ``pin.updateFramePlacement`` of the
-        perturbed ``model`` at one configuration.
+        Called after the kinematics of one configuration of the perturbed ``model``; kept
+        to the Pinocchio call(s) alone, the rest is batched in ``finish``.
         """
+
+    def finish(self, raw: np.ndarray) -> np.ndarray:
+        """(N, 6, n) local-twist Jacobian [m or rad per unit parameter] from the stacked
+        ``record`` outputs of N poses."""
+        return raw
 
     def urdf_changes(self) -> str:
         """How the exported URDF represents these parameters (for the report)."""

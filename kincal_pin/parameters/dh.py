@@ -193,7 +193,7 @@ class DHErrors(ErrorModel):
             s = dh_body_derivatives(tab[i], self.comp)
             self.S[i] = (self.Q[i].inverse() * self.D0[i]).action @ s
 
-    def frame_jacobian(self, model, data, frame_id):
+    def record(self, model, data, frame_id):
         out = np.zeros((6, len(self)))
         oMf = data.oMf[frame_id]
         anc = self._ancestors[frame_id]

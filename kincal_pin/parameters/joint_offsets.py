@@ -28,7 +28,11 @@ class JointOffsets(ErrorModel):
         dv[self.v_idx] = x
         return dv
 
-    def frame_jacobian(self, model, data, frame_id):
-        # The kinematic regressor is not needed: d(frame)/d(offset) is the joint Jacobian column.
-        J = pin.getFrameJacobian(model, data, frame_id, pin.LOCAL)
-        return J[:, self.v_idx]
+    needs = "joint_jacobians"
+
+    def record(self, model, data, frame_id):
+        # d(frame)/d(offset) is the joint Jacobian column: no regressor needed
+        return pin.getFrameJacobian(model, data, frame_id, pin.LOCAL)
+
+    def finish(self, raw):
+        return raw[:, :, self.v_idx]

@@ -23,22 +23,29 @@ class JointPlacementErrors(ErrorModel):
         super().__init__(params)
         self._nominal = [model.jointPlacements[j].copy() for j in self.joint_ids]
         cols = np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in self.joint_ids])
-        self._cols = cols
-        self._jr = np.zeros((len(self.joint_ids), 6, 6))
+        self._cols = None if np.array_equal(cols, np.arange(6 * (model.njoints - 1))) else cols
+        self._jr = np.eye(6 * len(self.joint_ids))
 
     def apply(self, model, x):
         for k, j in enumerate(self.joint_ids):
             model.jointPlacements[j] = self._nominal[k] * pin.exp6(x[6 * k:6 * k + 6])
 
-    def prepare(self, model, x):
-        for k in range(len(self.joint_ids)):
-            self._jr[k] = pin.Jexp6(x[6 * k:6 * k + 6])
-        self._jr_identity = bool(np.allclose(x, 0.0))
+    #: the regressor call updates data.oMf[frame] itself
+    updates_frame = True
 
-    def frame_jacobian(self, model, data, frame_id):
-        reg = pin.computeFrameKinematicRegressor(model, data, frame_id, pin.LOCAL)
-        J = reg[:, self._cols]
+    def prepare(self, model, x):
+        # block-diagonal right Jacobians of exp6, applied to all poses in one matrix product
+        for k in range(len(self.joint_ids)):
+            self._jr[6 * k:6 * k + 6, 6 * k:6 * k + 6] = pin.Jexp6(x[6 * k:6 * k + 6])
+        self._jr_identity = not np.any(x)
+
+    def record(self, model, data, frame_id):
+        # also updates data.oMf[frame_id]
+        return pin.computeFrameKinematicRegressor(model, data, frame_id, pin.LOCAL)
+
+    def finish(self, raw):
+        J = raw if self._cols is None else raw[:, :, self._cols]
         if self._jr_identity:
             return J
-        n = len(self.joint_ids)
-        return np.einsum("iak,akl->ial", J.reshape(6, n, 6), self._jr).reshape(6, 6 * n)
+        n = J.shape[-1]
+        return (J.reshape(-1, n) @ self._jr).reshape(J.shape)

@@ -38,11 +38,13 @@ def hand_eye(RA, tA, RC, tC):
     """Solve A_i X = Z C_i for X, Z (rotation by Kronecker null space, then translation)."""
     n = len(RA)
     I3 = np.eye(3)
-    K = np.zeros((9 * n, 18))
-    for i in range(n):
-        K[9 * i:9 * i + 9, :9] = np.kron(I3, RA[i])
-        K[9 * i:9 * i + 9, 9:] = -np.kron(RC[i].T, I3)
-    _, _, Vt = np.linalg.svd(K)
+    K = np.zeros((n, 9, 18))
+    for a in range(3):  # kron(I3, RA_i): RA_i on the diagonal blocks
+        K[:, 3 * a:3 * a + 3, 3 * a:3 * a + 3] = RA
+    # -kron(RC_i^T, I3): block (a, b) is RC_i[b, a] * I3
+    K[:, :, 9:] = -np.einsum("nba,rc->narbc", RC, I3).reshape(n, 9, 9)
+    K = K.reshape(9 * n, 18)
+    _, _, Vt = np.linalg.svd(K, full_matrices=False)
     v = Vt[-1]
     RX = v[:9].reshape(3, 3, order="F")
     RZ = v[9:].reshape(3, 3, order="F")

@@ -1,0 +1,76 @@
+#!/usr/bin/env python3
+"""Core benchmark: UR10, full joint-placement model, simulated full-pose measurements.
+
+Prints, for 100 and 1000 poses, side by side in one run:
+- wall time of ``calibrate(params="full")`` (closed-form frames, frames-only fit, full fit,
+  sigma re-estimation and refit: the whole job) and of one ``fit()`` (one solve);
+- time of one identification-Jacobian evaluation (``Problem.residuals``);
+- the floor: N plain calls of Pinocchio's frame kinematic regressor (with the forward
+  kinematics it needs), and the ratio of the Jacobian to it.
+Times are the median of repeated runs [ms]. Targets (issue 2): <= 50 ms for 100 poses,
+<= 0.5 s for 1000, Jacobian within 3x of the floor.
+
+    python benchmarks/bench_core.py
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+import pinocchio as pin
+
+import kincal_pin as kp
+from kincal_pin.calibrate import calibrate
+from kincal_pin.fit import fit
+from kincal_pin.problem import Sigmas, build_problem
+from kincal_pin.simulate import simulate
+
+
+def median_ms(fn, repeat):
+    out = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t)
+    return 1e3 * statistics.median(out)
+
+
+def main():
+    robot = kp.load_robot("ur10")
+    model, data = robot.model, robot.model.createData()
+    fid = robot.frame_id("tool0")
+    print(f"{'poses':>6s} {'calibrate':>10s} {'one fit':>9s} {'jacobian':>9s} {'floor':>8s} "
+          f"{'(reg only)':>10s} {'jac/floor':>9s}   [ms]")
+    for n in (100, 1000):
+        sim = simulate(robot, n, {1: "tool0"}, seed=0)
+        rep = 15 if n == 100 else 5
+        calibrate(robot, sim.measurements, params="full")  # warm-up
+        t_cal = median_ms(lambda: calibrate(robot, sim.measurements, params="full"), rep)
+        sig = Sigmas(50e-6, np.deg2rad(0.01), estimated=False)
+        t_fit = median_ms(lambda: fit(robot, sim.measurements, "full", sig), rep)
+        prob = build_problem(robot, sim.measurements, "full", sig, base=sim.base,
+                             markers=sim.markers)
+        x = np.random.default_rng(0).normal(0, 1e-4, prob.n)
+        t_jac = median_ms(lambda: prob.residuals(x, jacobian=True), 4 * rep)
+        qs = prob.qs
+        reg, fk, L = pin.computeFrameKinematicRegressor, pin.forwardKinematics, pin.LOCAL
+
+        def floor():
+            for q in qs:
+                fk(model, data, q)
+                reg(model, data, fid, L)
+
+        def reg_only():
+            for _ in qs:
+                reg(model, data, fid, L)
+
+        t_floor = median_ms(floor, 4 * rep)
+        t_reg = median_ms(reg_only, 4 * rep)
+        print(f"{n:6d} {t_cal:10.1f} {t_fit:9.1f} {t_jac:9.2f} {t_floor:8.2f} {t_reg:10.2f} "
+              f"{t_jac / t_floor:9.2f}")
+
+
+if __name__ == "__main__":
+    main()

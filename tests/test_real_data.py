@@ -1,0 +1,40 @@
+"""The real UR10 camera data set of shared/data (23 poses): the CLI end to end.
+
+Needs ../shared/data next to the repository (present on the developers' machines and CI);
+the package itself never reads it.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import SHARED_DATA
+from kincal_pin.cli import main
+
+CSV = SHARED_DATA / "ur10_camera" / "calibration.csv"
+pytestmark = pytest.mark.skipif(not CSV.exists(), reason="shared/data not next to the repository")
+
+
+def test_real_ur10_camera_cli(tmp_path, capsys):
+    out = tmp_path / "real.json"
+    assert main(["calibrate", "ur10", str(CSV), "--marker", "1=wrist_3_link", "--json", str(out),
+                 "--export-urdf", str(tmp_path / "ur10_cal.urdf"), "--quiet"]) == 0
+    d = json.loads(out.read_text())
+    sel = d["selection"]
+    assert sel["scheme"] == "leave-one-out"
+    cands = {c["kind"]: c for c in sel["candidates"]}
+    assert set(cands) == {"frames", "offsets", "full", "dh", "mdh"}
+    chosen = cands[sel["chosen"]]
+    # the chosen model has the lowest held-out score of all fitted candidates
+    assert chosen["score"] == min(c["score"] for c in cands.values() if c["score"] is not None)
+    # and it predicts held-out poses better than registering the frames alone
+    assert chosen["position_rms_m"] < cands["frames"]["position_rms_m"]
+    train = d["metrics"]["calibrated"]["train"]
+    print("\nLOO held-out:", {k: (round(1e3 * c["position_rms_m"], 3),
+                                  round(np.rad2deg(c["orientation_rms_rad"]), 4)) for k, c in cands.items()},
+          "chosen", sel["chosen"], "train", 1e3 * train["position_m"]["norm"]["rms"],
+          np.rad2deg(train["orientation_rad"]["norm"]["rms"]))
+    if sel["chosen"] == "full":  # same model as FIGAROH's published figure: 2.95 mm, 0.333 deg
+        assert abs(1e3 * train["position_m"]["norm"]["rms"] - 2.95) < 0.05
+        assert abs(np.rad2deg(train["orientation_rad"]["norm"]["rms"]) - 0.333) < 0.005

@@ -1,0 +1,74 @@
+"""Inject known errors, simulate noisy measurements, calibrate, and check the recovery.
+
+Done-when of the core issue: ur10 and panda, placement errors ~1 mm / 0.1 deg, unknown base
+and marker, noise 50 um (0.01 deg), 100 training poses. Statistics are pooled over three
+independent simulations so that one unlucky draw neither hides nor fakes a defect.
+"""
+
+import numpy as np
+import pytest
+
+from kincal_pin.calibrate import calibrate
+from kincal_pin.fit import fit
+from kincal_pin.metrics import error_metrics
+from kincal_pin.problem import build_problem
+from kincal_pin.simulate import simulate
+
+SEEDS = (0, 1, 2)
+
+
+def _base_truth(robot, sim, res):
+    """The values the base parameters take for the truth: fit the same base set to
+    noise-free data of the true robot (exact, nonlinear definition of base parameters)."""
+    clean = simulate(robot, len(sim.measurements), {m.index: m.frame for m in sim.measurements.markers},
+                     errors=sim.truth, base=sim.base, marker_placements=sim.markers,
+                     q=sim.measurements.q, noise=(0.0, 0.0),
+                     orientation=sim.measurements.markers[0].has_orientation)
+    prob = res.fit.problem
+    f = fit(robot, clean.measurements, res.params, res.sigmas, base=prob.base.reference,
+            markers={k: b.reference for k, b in prob.markers.items()})
+    assert np.array_equal(f.identifiability.free, res.fit.identifiability.free)
+    return f.x
+
+
+def _run(robot, link, orientation, seed):
+    sim = simulate(robot, 100, {1: link}, orientation=orientation, seed=seed)
+    val = simulate(robot, 100, {1: link}, orientation=orientation, seed=1000 + seed,
+                   errors=sim.truth, base=sim.base, marker_placements=sim.markers)
+    res = calibrate(robot, sim.measurements, params="full", validation=val.measurements)
+    true_prob = build_problem(robot, val.measurements, "full", base=sim.base, markers=sim.markers)
+    floor = error_metrics(true_prob.errors(sim.x_true))
+    got = res.metrics["calibrated"].validation
+    free = res.fit.identifiability.free
+    z = (res.fit.x[free] - _base_truth(robot, sim, res)[free]) / res.fit.std[free]
+    return res, floor, got, z
+
+
+@pytest.mark.parametrize("name,link", [("ur10", "tool0"), ("panda", "panda_hand")])
+def test_recovery_pose_measurements(request, name, link):
+    robot = request.getfixturevalue(name)
+    ratios_p, ratios_o, zs = [], [], []
+    for seed in SEEDS:
+        res, floor, got, z = _run(robot, link, True, seed)
+        assert res.converged
+        ratios_p.append(got["position_m"]["norm"]["rms"] / floor["position_m"]["norm"]["rms"])
+        ratios_o.append(got["orientation_rad"]["norm"]["rms"] / floor["orientation_rad"]["norm"]["rms"])
+        zs.append(z)
+        # the frames-only "before" is far from the floor: the test is not trivially met
+        assert res.metrics["frames"].validation["position_m"]["norm"]["rms"] > 5 * floor["position_m"]["norm"]["rms"]
+    z = np.concatenate(zs)
+    print(f"{name}: position RMS / floor {np.round(ratios_p, 4)}, orientation {np.round(ratios_o, 4)}, "
+          f"within 2 SE {np.mean(np.abs(z) < 2):.3f} of {z.size}")
+    assert np.mean(ratios_p) <= 1.05 and np.mean(ratios_o) <= 1.05
+    assert max(ratios_p + ratios_o) <= 1.10
+    assert np.mean(np.abs(z) < 2) >= 0.90
+
+
+def test_recovery_position_only(ur10):
+    """Laser-tracker case: fewer equations per pose, so a larger statistical excess
+    (about sqrt(1 + 27/300) = 1.044 expected) — checked against that, not against 5 %."""
+    res, floor, got, z = _run(ur10, "tool0", False, 0)
+    ratio = got["position_m"]["norm"]["rms"] / floor["position_m"]["norm"]["rms"]
+    assert res.identifiability.rank == 27
+    assert ratio < 1.10
+    assert np.mean(np.abs(z) < 2) >= 0.85

@@ -1,0 +1,40 @@
+"""params="auto": cross-validation picks the model that predicts new poses best."""
+
+import numpy as np
+
+from kincal_pin.calibrate import calibrate
+from kincal_pin.selection import folds
+from kincal_pin.simulate import simulate
+
+
+def test_folds_cover_every_pose_once():
+    scheme, sets = folds(23, None)
+    assert scheme == "leave-one-out" and len(sets) == 23
+    scheme, sets = folds(100, None)
+    assert scheme == "5-fold cross-validation"
+    assert sorted(np.concatenate(sets).tolist()) == list(range(100))
+
+
+def test_exact_geometry_small_noisy_data_chooses_frames(ur10):
+    """Nothing to calibrate but the frames, few poses, 1 mm noise: a full model fits the
+    training poses better and new poses worse; auto must notice and keep the frames."""
+    sim = simulate(ur10, 20, {1: "tool0"}, errors={}, noise=(1e-3, np.deg2rad(0.1)), seed=1)
+    val = simulate(ur10, 200, {1: "tool0"}, errors={}, base=sim.base,
+                   marker_placements=sim.markers, noise=(1e-3, np.deg2rad(0.1)), seed=2)
+    full = calibrate(ur10, sim.measurements, params="full", validation=val.measurements)
+    m = full.metrics
+    assert m["calibrated"].train["position_m"]["norm"]["rms"] < m["frames"].train["position_m"]["norm"]["rms"]
+    assert m["calibrated"].validation["position_m"]["norm"]["rms"] > m["frames"].validation["position_m"]["norm"]["rms"]
+    auto = calibrate(ur10, sim.measurements, params="auto", validation=val.measurements)
+    assert auto.params == "frames"
+    assert "<- chosen" in auto.report() and "leave-one-out" in auto.report()
+    d = auto.to_dict()["selection"]
+    assert d["chosen"] == "frames" and {c["kind"] for c in d["candidates"]} >= {"frames", "full", "offsets"}
+
+
+def test_real_errors_choose_a_geometric_model(ur10):
+    sim = simulate(ur10, 60, {1: "tool0"}, seed=3)
+    res = calibrate(ur10, sim.measurements, params="auto")
+    assert res.params in ("full", "mdh")
+    scores = {s.kind: s for s in res.selection.scores}
+    assert scores[res.params].position_rms_m < 0.2 * scores["frames"].position_rms_m
