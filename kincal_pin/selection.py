@@ -76,9 +76,9 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
         sc = CandidateScore(kind)
         sq_p, sq_o, score, count = [], [], 0.0, 0
         try:
+            if progress:
+                progress(f"{scheme}: {kind}")
             for f, test in enumerate(test_sets):
-                if progress:
-                    progress(f"cross-validation: {kind}, fold {f + 1}/{len(test_sets)}")
                 train = np.setdiff1d(np.arange(n), test)
                 tr, te = meas.subset(train), meas.subset(test)
                 fr = fit(robot, tr, "frames", sigmas, loss=loss)
