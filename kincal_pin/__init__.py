@@ -1,7 +1,22 @@
-"""kincal_pin: model-based kinematic calibration on Pinocchio and URDF."""
+"""kincal_pin: model-based kinematic calibration on Pinocchio and URDF.
 
-from .errors import KincalError
+The public API fits on one screen: load a robot, read or simulate measurements, build or
+solve the problem, and use the result (report, JSON, corrected URDF).
+"""
+
+from .calibrate import calibrate
+from .errors import (KincalError, MeasurementError, ModelError, NotEnoughData, RobotLoadError,
+                     UnknownFrame, UnknownJoint, UnknownRobot)
+from .measurements import Measurements, from_arrays, read_csv, write_csv
+from .problem import CANDIDATES, Problem, Sigmas, build_problem
+from .result import CalibrationResult
 from .robot import Robot, load_robot
+from .simulate import Simulation, simulate
 
 __version__ = "0.1.0"
-__all__ = ["KincalError", "Robot", "load_robot"]
+__all__ = [
+    "CANDIDATES", "CalibrationResult", "KincalError", "MeasurementError", "Measurements",
+    "ModelError", "NotEnoughData", "Problem", "Robot", "RobotLoadError", "Sigmas", "Simulation",
+    "UnknownFrame", "UnknownJoint", "UnknownRobot", "build_problem", "calibrate", "from_arrays",
+    "load_robot", "read_csv", "simulate", "write_csv",
+]
