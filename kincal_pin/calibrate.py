@@ -98,7 +98,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         say("fitting the frames alone (geometry nominal)")
         frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers, loss=loss)
         if not user_sigmas:
-            sig = estimate_sigmas(frames_fit.problem, frames_fit.x, frames_fit.identifiability.rank)
+            sig = estimate_sigmas(frames_fit.problem, frames_fit.x, frames_fit.identifiability.rank,
+                                  robust=loss != "linear")
             frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers,
                              loss=loss)
         selection: Selection | None = None
@@ -114,17 +115,25 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             raise ModelError(f"unknown params {params!r}; choose auto or one of "
                              + ", ".join(CANDIDATES))
 
-        def final_fit(s):
+        def final_fit(s, start=None):
             if chosen == "frames":
-                return fit(robot, measurements, "frames", s, base=base, markers=markers, loss=loss)
+                return fit(robot, measurements, "frames", s, base=base, markers=markers, loss=loss,
+                           start=start)
             return fit(robot, measurements, chosen, s, base=frames_fit.base_placement(),
-                       markers=frames_fit.marker_placements(), loss=loss)
+                       markers=frames_fit.marker_placements(), loss=loss, start=start)
 
         say(f"fitting the {chosen} model on all {len(measurements)} poses")
         final: Fit = final_fit(sig)
-        if not user_sigmas and chosen != "frames":
-            sig = estimate_sigmas(final.problem, final.x, final.identifiability.rank)
-            final = final_fit(sig)
+        # re-estimate the weights from the calibrated residuals until they settle
+        for _ in range(0 if user_sigmas or chosen == "frames" else 6):
+            new = estimate_sigmas(final.problem, final.x, final.identifiability.rank,
+                                  robust=loss != "linear")
+            change = max(abs(np.log(new.position / sig.position)),
+                         abs(np.log(new.orientation / sig.orientation)))
+            sig = new
+            final = final_fit(sig, start=final)
+            if change < 0.05:
+                break
         if not final.solution.converged:
             notes.append(f"solver did not report convergence: {final.solution.message}")
 

@@ -65,8 +65,12 @@ class Fit:
         return sorted(out, key=lambda t: -abs(t[2]))
 
 
-def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int) -> Sigmas:
-    """Noise sigmas from the residuals of a fit (position [m], orientation [rad])."""
+def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int, robust: bool = False) -> Sigmas:
+    """Noise sigmas from the residuals of a fit (position [m], orientation [rad]).
+
+    ``robust``: from the median absolute residual (1.4826 MAD), so that outliers do not
+    inflate the scale that a robust loss measures them against.
+    """
     r, _ = problem.residuals(x, jacobian=False)
     m = len(r)
     pos, ori = [], []
@@ -79,15 +83,25 @@ def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int) -> Sigmas:
             ori.append(r[i:i + 3 * n] * problem.sigmas.orientation)
             i += 3 * n
     share = max(1e-9, 1.0 - n_free / m)
-    sp = float(np.sqrt(np.mean(np.concatenate(pos) ** 2) / share))
-    so = float(np.sqrt(np.mean(np.concatenate(ori) ** 2) / share)) if ori else problem.sigmas.orientation
+
+    def scale(v):
+        if robust:
+            return float(1.4826 * np.median(np.abs(v)) / np.sqrt(share))
+        return float(np.sqrt(np.mean(v ** 2) / share))
+
+    sp = scale(np.concatenate(pos))
+    so = scale(np.concatenate(ori)) if ori else problem.sigmas.orientation
     return Sigmas(max(sp, 1e-9), max(so, 1e-9), estimated=True)
 
 
 def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
         base: pin.SE3 | None = None, markers: dict | None = None, loss: str = "linear",
-        rtol: float = 1e-6) -> Fit:
-    """Build, analyze and solve one candidate model on ``meas``."""
+        rtol: float = 1e-6, start: Fit | None = None) -> Fit:
+    """Build, analyze and solve one candidate model on ``meas``.
+
+    ``start``: a previous fit of the same model and data (e.g. with other weights) whose
+    solution is the starting point.
+    """
     prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers)
     x0 = np.zeros(prob.n)
     _, J = prob.residuals(x0, jacobian=True, kinematic=True)
@@ -95,6 +109,8 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     if prob.n_residuals <= ida.rank:
         raise NotEnoughData(len(meas), ida.rank, meas.equations_per_pose, source=meas.source,
                             n_requested=prob.n)
+    if start is not None and start.problem.names == prob.names:
+        x0 = np.where(ida.free, start.x, 0.0)
     sol = solve(prob, x0, ida.free, loss=loss)
     _, J = prob.residuals(sol.x, jacobian=True)
     idx = np.flatnonzero(ida.free)

@@ -91,14 +91,15 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6) -> Ide
     order = sorted(range(n), key=lambda i: (rank_of.get(groups[i], len(GROUP_PRIORITY)), i))
     order = [i for i in order if not dead[i]]
     chosen: list[int] = []
-    Q = np.zeros((J.shape[0], 0))
+    Qall = np.zeros((J.shape[0], len(order)))
     for i in order:
+        Q = Qall[:, :len(chosen)]
         c = Js[:, i] - Q @ (Q.T @ Js[:, i])
         c = c - Q @ (Q.T @ c)  # re-orthogonalize (Gram-Schmidt twice is enough)
         nc = np.linalg.norm(c)
         if nc > rtol:
+            Qall[:, len(chosen)] = c / nc
             chosen.append(i)
-            Q = np.column_stack([Q, c / nc])
     chosen.sort()
     free = np.zeros(n, bool)
     free[chosen] = True

@@ -12,26 +12,32 @@ def _stats(v: np.ndarray) -> dict:
             "max": float(np.max(np.abs(v))), "std": float(np.std(v))}
 
 
-def error_metrics(errors: dict) -> dict:
-    """Figures from ``Problem.errors`` output ({k: (dp (N,3) [m], angles (N,) [rad] or None)}).
+def _figures(v: np.ndarray, axes: str) -> dict:
+    """Stats of the norm and of each component of (N, 3) error vectors."""
+    return {"norm": _stats(np.linalg.norm(v, axis=1)),
+            **{a: _stats(v[:, i]) for i, a in enumerate(axes)}}
 
-    Returns {"n_poses", "position_m": {"norm": stats, "x"/"y"/"z": stats},
-    "orientation_rad": {"norm": stats} or None}, all markers pooled.
+
+def error_metrics(errors: dict) -> dict:
+    """Figures from ``Problem.errors`` output ({k: (dp (N,3) [m], do (N,3) [rad] or None)}).
+
+    Returns {"n_poses", "position_m": {"norm", "x", "y", "z"}, "orientation_rad": {"norm",
+    "rx", "ry", "rz"} or None}, each a dict of rms / mean / max / std, markers pooled. The
+    orientation error is the rotation vector log3(R_meas^T R_pred); its norm is the angle.
     """
     dps = np.vstack([dp for dp, _ in errors.values()])
     out = {"n_poses": int(len(next(iter(errors.values()))[0])),
-           "position_m": {"norm": _stats(np.linalg.norm(dps, axis=1)),
-                          **{a: _stats(dps[:, i]) for i, a in enumerate("xyz")}},
-           "orientation_rad": None}
-    angs = [a for _, a in errors.values() if a is not None]
-    if angs:
-        out["orientation_rad"] = {"norm": _stats(np.concatenate(angs))}
+           "position_m": _figures(dps, "xyz"), "orientation_rad": None}
+    dos = [do for _, do in errors.values() if do is not None]
+    if dos:
+        out["orientation_rad"] = _figures(np.vstack(dos), ("rx", "ry", "rz"))
     return out
 
 
 def per_pose_errors(errors: dict) -> dict:
-    """{"position_m": (N,) norm per pose (markers pooled by max), "orientation_rad": (N,)}."""
+    """{"position_m": (N,) error norm per pose, "orientation_rad": (N,) angle per pose};
+    with several markers, the largest per pose."""
     pos = np.max([np.linalg.norm(dp, axis=1) for dp, _ in errors.values()], axis=0)
-    angs = [a for _, a in errors.values() if a is not None]
+    angs = [np.linalg.norm(do, axis=1) for _, do in errors.values() if do is not None]
     return {"position_m": pos.tolist(),
             "orientation_rad": np.max(angs, axis=0).tolist() if angs else None}

@@ -18,7 +18,7 @@ import pinocchio as pin
 
 from .errors import ModelError
 from .measurements.dataset import Measurements
-from .measurements.pose import angle_errors, jlog3_batch, orientation_residual
+from .measurements.pose import jlog3_batch, orientation_residual
 from .measurements.position import position_residual
 from .parameters import DHErrors, ErrorModel, FrameBlock, JointOffsets, JointPlacementErrors, Parameter
 from .robot import Robot
@@ -243,14 +243,14 @@ class Problem:
 
     def errors(self, x: np.ndarray, qs=None, meas: Measurements | None = None):
         """Per-pose errors for metrics: {k: (position error vectors (N,3) [m],
-        orientation angles (N,) [rad] or None)}."""
+        orientation error rotation vectors log3(R_meas^T R_pred) (N,3) [rad] or None)}."""
         meas = self.meas if meas is None else meas
         pred = self.predict(x, qs)
         out = {}
         for m in meas.markers:
             dp = pred.p[m.index] - m.position
-            da = angle_errors(pred.R[m.index], m.rotation) if m.has_orientation else None
-            out[m.index] = (dp, da)
+            do = orientation_residual(pred.R[m.index], m.rotation)[0] if m.has_orientation else None
+            out[m.index] = (dp, do)
         return out
 
 

@@ -92,7 +92,7 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                     sq_p.append(np.sum(dp ** 2, axis=1))
                     score += float(np.sum(dp ** 2)) / sigmas.position ** 2
                     if da is not None:
-                        sq_o.append(da ** 2)
+                        sq_o.append(np.sum(da ** 2, axis=1))
                         score += float(np.sum(da ** 2)) / sigmas.orientation ** 2
                 count += len(test)
                 sc.n_parameters = res.problem.n

@@ -72,3 +72,19 @@ def test_recovery_position_only(ur10):
     assert res.identifiability.rank == 27
     assert ratio < 1.10
     assert np.mean(np.abs(z) < 2) >= 0.85
+
+
+def test_robust_loss_resists_outliers(ur10):
+    """Five poses with 5 mm gross errors: Huber keeps the fit near the noise floor."""
+    sim = simulate(ur10, 100, {1: "tool0"}, seed=7)
+    bad = sim.measurements.markers[0].position
+    bad[[3, 17, 40, 66, 90]] += np.array([5e-3, -4e-3, 3e-3])
+    val = simulate(ur10, 100, {1: "tool0"}, seed=8, errors=sim.truth, base=sim.base,
+                   marker_placements=sim.markers)
+    lin = calibrate(ur10, sim.measurements, params="full", validation=val.measurements)
+    hub = calibrate(ur10, sim.measurements, params="full", validation=val.measurements, loss="huber")
+    floor = error_metrics(build_problem(ur10, val.measurements, "full", base=sim.base,
+                                        markers=sim.markers).errors(sim.x_true))["position_m"]["norm"]["rms"]
+    r_lin = lin.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
+    r_hub = hub.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
+    assert r_hub < 1.2 * floor < 1.2 * 1.5 * floor < r_lin
