@@ -107,19 +107,34 @@ def test_joint_with_unknown_link_names_joint_and_line(tmp_path):
         kp.load_robot(p)
 
 
-def test_xacro_error_names_file(tmp_path):
-    p = tmp_path / "broken.urdf.xacro"
-    p.write_text('<robot name="x" xmlns:xacro="http://www.ros.org/wiki/xacro">'
-                 '<link name="${undefined_property}"/></robot>')
-    with pytest.raises(RobotLoadError, match=r"broken.urdf.xacro.*xacro failed.*undefined_property"):
+XACRO_HEAD = '<robot name="x" xmlns:xacro="http://www.ros.org/wiki/xacro">'
+
+
+@pytest.mark.parametrize("body,pattern", [
+    ('<link name="${undefined_property}"/>', r"r.urdf.xacro.*xacro failed.*undefined_property"),
+    ('<xacro:include filename="$(find nopkg)/a.xacro"/>', r"nopkg.*no folder named 'nopkg'"),
+])
+def test_xacro_errors_name_file_and_culprit(tmp_path, body, pattern):
+    p = tmp_path / "r.urdf.xacro"
+    p.write_text(XACRO_HEAD + body + "</robot>")
+    with pytest.raises(RobotLoadError, match=pattern):
         kp.load_robot(p)
 
 
-def test_xacro_missing_package_names_it(tmp_path):
-    p = tmp_path / "r.urdf.xacro"
-    p.write_text('<robot name="x" xmlns:xacro="http://www.ros.org/wiki/xacro">'
-                 '<xacro:include filename="$(find nopkg)/a.xacro"/></robot>')
-    with pytest.raises(RobotLoadError, match="nopkg"):
+@pytest.mark.parametrize("edit,pattern", [
+    (('<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>\n  <joint name="j2"', '</joint>\n  <joint name="j2"'),
+     r"bad.urdf:6: revolute joint 'j1' needs <limit lower upper>"),
+    (('type="revolute"><parent link="l1"', 'type="hinge"><parent link="l1"'),
+     r"bad.urdf:9: joint 'j2' has unknown type 'hinge'"),
+    (('xyz="0.5 0 0"', 'xyz="0.5 0"'), r"bad.urdf:10: joint 'j2': <origin xyz='0.5 0'> needs three numbers"),
+    (('<robot name="two">', '<robt name="two">'), r"bad.urdf:\d+: malformed XML"),
+])
+def test_urdf_errors_name_file_line_and_joint(tmp_path, edit, pattern):
+    p = tmp_path / "bad.urdf"
+    text = URDF.replace(*edit)
+    assert text != URDF
+    p.write_text(text)
+    with pytest.raises(RobotLoadError, match=pattern):
         kp.load_robot(p)
 
 

@@ -49,20 +49,18 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
         x[idx] = z
         return x
 
-    def fun(z):
+    def evaluate(z):
         key = z.tobytes()
-        if key not in cache:
+        if key not in cache:  # fun and jac at the same point share one evaluation
             cache.clear()
             cache[key] = problem.residuals(full(z), jacobian=True)
-        r = cache[key][0]
-        return r
+        return cache[key]
+
+    def fun(z):
+        return evaluate(z)[0]
 
     def jac(z):
-        key = z.tobytes()
-        if key not in cache:
-            cache.clear()
-            cache[key] = problem.residuals(full(z), jacobian=True)
-        r, J = cache[key]
+        r, J = evaluate(z)
         history.append(0.5 * float(r @ r))
         return J[:, idx]
 
