@@ -23,6 +23,12 @@ from .registry import REGISTRY, robot_path
 _XACRO_SUFFIXES = (".xacro", ".urdf.xacro")
 
 
+def is_prismatic(model: pin.Model, joint_id: int) -> bool:
+    """True for a translational one-dof joint of a Pinocchio model."""
+    short = model.joints[joint_id].shortname()
+    return "Prismatic" in short or short.startswith("JointModelP")
+
+
 @dataclass
 class Robot:
     """A loaded robot.
@@ -55,6 +61,10 @@ class Robot:
         if not self.model.existJointName(name) or name == "universe":
             raise UnknownJoint(name, self.joint_names)
         return self.model.getJointId(name)
+
+    def is_prismatic(self, joint_id: int) -> bool:
+        """True for a translational one-dof joint (readings in m, not rad)."""
+        return is_prismatic(self.model, joint_id)
 
     def frame_id(self, name: str) -> int:
         """Id of a Pinocchio frame (link, joint or fixed-joint frame) by name."""

@@ -151,8 +151,7 @@ class Measurements:
         for k, n in enumerate(robot.joint_names):
             if n not in self.joint_names:
                 continue
-            j = robot.model.getJointId(n)
-            if "P" in robot.model.joints[j].shortname().replace("JointModel", "")[:1]:
+            if robot.is_prismatic(robot.model.getJointId(n)):
                 continue
             big = np.abs(angles[:, k]).max()
             if big > 2 * np.pi + 0.1 and not any(f"column {n!r}" in s for s in self.notes):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..robot import is_prismatic
 from .base import ErrorModel, Parameter
 
 
@@ -13,10 +14,8 @@ class JointOffsets(ErrorModel):
 
     def __init__(self, model: pin.Model, joint_ids: list[int]):
         self.joint_ids = [j for j in joint_ids if model.joints[j].nv == 1]
-        params = []
-        for j in self.joint_ids:
-            unit = "m" if "Prismatic" in model.joints[j].shortname() or model.joints[j].shortname().startswith("JointModelP") else "rad"
-            params.append(Parameter(f"{model.names[j]}.offset", unit, "offset"))
+        params = [Parameter(f"{model.names[j]}.offset", "m" if is_prismatic(model, j) else "rad",
+                            "offset") for j in self.joint_ids]
         super().__init__(params)
         self.v_idx = np.array([model.joints[j].idx_v for j in self.joint_ids], dtype=int)
 
