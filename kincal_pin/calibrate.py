@@ -149,7 +149,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
     return CalibrationResult(robot=robot, params=chosen, fit=final, frames_fit=frames_fit,
                              sigmas=sig, metrics=metrics, selection=selection, notes=notes,
                              n_train=len(measurements),
-                             n_validation=0 if validation is None else len(validation))
+                             n_validation=0 if validation is None else len(validation),
+                             validation=validation)
 
 
 __all__ = ["calibrate", "KincalError"]

@@ -27,6 +27,30 @@ class ModelMetrics:
     validation_per_pose: dict | None = None
 
 
+def measurements_dict(meas) -> dict:
+    """Measurements as JSON-ready lists (joint readings [rad], positions [m], rpy [rad])."""
+    from .measurements.dataset import matrices_to_rpy
+    return {"source": meas.source, "joint_names": meas.joint_names, "q_rad": meas.q.tolist(),
+            "markers": [{"index": m.index, "frame": m.frame, "position_m": m.position.tolist(),
+                         "rpy_rad": None if m.rotation is None else matrices_to_rpy(m.rotation).tolist()}
+                        for m in meas.markers]}
+
+
+def measurements_from_dict(d: dict):
+    from .measurements.dataset import from_arrays
+    m = from_arrays(d["joint_names"], np.array(d["q_rad"]),
+                    {mk["index"]: {"frame": mk["frame"], "position": np.array(mk["position_m"]),
+                                   "rpy": None if mk["rpy_rad"] is None else np.array(mk["rpy_rad"])}
+                     for mk in d["markers"]})
+    m.source = d.get("source", "result file")
+    return m
+
+
+def se3_from_dict(d: dict) -> pin.SE3:
+    H = np.array(d["matrix"])
+    return pin.SE3(H[:3, :3], H[:3, 3])
+
+
 def se3_dict(M: pin.SE3) -> dict:
     return {"matrix": M.homogeneous.tolist(), "xyz_m": M.translation.tolist(),
             "rpy_rad": pin.rpy.matrixToRpy(M.rotation).tolist()}
@@ -57,6 +81,7 @@ class CalibrationResult:
     notes: list = field(default_factory=list)
     n_train: int = 0
     n_validation: int = 0
+    validation: object = None
 
     # ------------------------------------------------------------------ accessors
     @property
@@ -102,7 +127,7 @@ class CalibrationResult:
             "kincal_pin_version": __import__("kincal_pin").__version__,
             "robot": {"name": self.robot.name, "source": self.robot.source,
                       "urdf_path": str(self.robot.urdf_path) if self.robot.urdf_path else None,
-                      "joints": self.robot.joint_names},
+                      "joints": self.robot.joint_names, "load": self.robot.load_args},
             "params": self.params,
             "n_train_poses": self.n_train,
             "n_validation_poses": self.n_validation,
@@ -121,6 +146,12 @@ class CalibrationResult:
             "correlations": [[a, b, r] for a, b, r in self.fit.correlations()],
             "base_in_sensor": se3_dict(self.base),
             "marker_on_link": {str(k): se3_dict(v) for k, v in self.markers.items()},
+            "frames_only": {"base_in_sensor": se3_dict(self.frames_fit.base_placement()),
+                            "marker_on_link": {str(k): se3_dict(v) for k, v in
+                                               self.frames_fit.marker_placements().items()}},
+            "data": {"train": measurements_dict(self.fit.problem.meas),
+                     "validation": (measurements_dict(self.validation)
+                                    if self.validation is not None else None)},
             "solver": {"converged": sol.converged, "message": sol.message, "nfev": sol.nfev,
                        "cost": sol.cost, "history": sol.history, "dof": self.fit.dof},
             "metrics": {k: {"train": m.train, "validation": m.validation,

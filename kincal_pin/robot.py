@@ -49,6 +49,8 @@ class Robot:
     urdf_path: Path | None = None
     package_dirs: list[Path] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    #: the arguments of ``load_robot`` that rebuild this robot (saved in result files)
+    load_args: dict = field(default_factory=dict)
 
     # ----------------------------------------------------------------- joints
     @property
@@ -113,6 +115,20 @@ class Robot:
             lo.append(a)
             hi.append(b)
         return np.array(lo), np.array(hi)
+
+    def mesh_package_dirs(self) -> list[str]:
+        """Folders that make this URDF's ``package://`` meshes resolvable by Pinocchio."""
+        root = etree.fromstring(self.urdf_xml.encode())
+        base = self.urdf_path.parent if self.urdf_path else None
+        out = []
+        for mesh in root.iter("mesh"):
+            uri = mesh.get("filename", "")
+            if uri.startswith("package://"):
+                pkg = uri[len("package://"):].partition("/")[0]
+                found = _find_package(pkg, list(self.package_dirs) + ([base] if base else []))
+                if found is not None and str(found.parent) not in out:
+                    out.append(str(found.parent))
+        return out
 
     def __repr__(self) -> str:
         return (f"Robot({self.name!r}, joints={self.joint_names}, source={self.source!r}, "
@@ -283,6 +299,15 @@ def load_robot(source: str | os.PathLike, package_dirs: Sequence[str | os.PathLi
         RobotLoadError: naming the file (and line where known) on any failure;
             UnknownRobot (a subclass) for a name that is neither a file nor a robot.
     """
+    robot = _load_robot(source, package_dirs, xacro_args)
+    src = Path(str(source))
+    robot.load_args = {"source": str(src.resolve()) if src.is_file() else str(source),
+                       "package_dirs": [str(Path(d).resolve()) for d in package_dirs],
+                       "xacro_args": {k: str(v) for k, v in xacro_args.items()}}
+    return robot
+
+
+def _load_robot(source, package_dirs, xacro_args) -> Robot:
     dirs = [Path(d) for d in package_dirs]
     src = str(source)
     path = Path(src)
