@@ -149,8 +149,76 @@ def cmd_demo(args) -> int:
     res.to_json(out / "result.json")
     res.export_urdf(out / f"{robot.name}_calibrated.urdf")
     (out / "report.txt").write_text(res.report() + "\n")
+    from .view.report import write_report
+    print("[demo] rendering the HTML report", file=sys.stderr)
+    write_report(res.to_dict(), out / "report.html")
     print(f"\n[demo] wrote {out}/: train.csv validation.csv truth.json result.json report.txt "
-          f"{robot.name}_calibrated.urdf")
+          f"report.html {robot.name}_calibrated.urdf\n[demo] look at it: kincal view "
+          f"{out}/result.json (live) or --png view.png")
+    return 0
+
+
+def cmd_view(args) -> int:
+    """Live meshcat viewer of a result file, or a static page / PNG screenshot of it."""
+    import contextlib
+    import io
+
+    from .io.files import atomic_write_text
+    from .view.data import ResultData
+    from .view.scene import SceneBuilder, new_visualizer, static_html, stop
+
+    for out in (args.static, args.png):
+        if out and Path(out).exists() and not args.overwrite:
+            raise KincalError(f"{out}: exists; pass --overwrite to replace it")
+    print(f"[view] loading {args.result}", file=sys.stderr)
+    data = ResultData.from_json(args.result)
+    if args.static or args.png:
+        print("[view] building the scene (meshcat server on 127.0.0.1, stopped afterwards)",
+              file=sys.stderr)
+        with contextlib.redirect_stdout(io.StringIO()):
+            page = static_html(data, residuals=not args.no_residuals, split=args.split, pose=args.pose)
+        if args.static:
+            print(f"wrote {atomic_write_text(args.static, page, overwrite=args.overwrite)}")
+        if args.png:
+            import tempfile
+
+            from .view.browser import screenshot
+            print("[view] rendering with headless Chromium", file=sys.stderr)
+            with tempfile.TemporaryDirectory() as tmp:
+                page_path = Path(tmp) / "scene.html"
+                page_path.write_text(page)
+                shot = screenshot(page_path, Path(tmp) / "scene.png", size=(args.width, args.height))
+                import shutil
+                if Path(args.png).exists() and args.overwrite:
+                    Path(args.png).unlink()
+                Path(args.png).parent.mkdir(parents=True, exist_ok=True)
+                shutil.move(str(shot), args.png)
+            print(f"wrote {args.png}")
+        return 0
+    with contextlib.redirect_stdout(io.StringIO()):
+        vis = new_visualizer()
+    try:
+        legend = SceneBuilder(data, args.split).draw(vis, residuals=not args.no_residuals, pose=args.pose)
+        print("\n".join(legend.lines()))
+        print(f"meshcat viewer: {vis.url()}  (Ctrl-C to stop)", flush=True)
+        try:
+            while True:
+                time.sleep(1)
+        except KeyboardInterrupt:
+            pass
+    finally:
+        stop(vis)
+    return 0
+
+
+def cmd_report(args) -> int:
+    import json as _json
+
+    from .view.report import write_report
+    d = _json.loads(Path(args.result).read_text())
+    print("[report] rendering plots and tables", file=sys.stderr)
+    for p in write_report(d, args.output, markdown=args.markdown, overwrite=args.overwrite):
+        print(f"wrote {p}")
     return 0
 
 
@@ -215,6 +283,28 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="demo_output", help="parent folder of the timestamped output")
     d.set_defaults(func=cmd_demo)
 
+    v = sub.add_parser("view", help="view a result in meshcat (live, static HTML or PNG)",
+                       description="Nominal (ghost) vs calibrated robot, measured and predicted "
+                       "points, scaled residual vectors; one animation frame per pose. Without "
+                       "--static/--png, starts a live viewer on 127.0.0.1 and prints its URL.")
+    v.add_argument("result", metavar="RESULT.json")
+    v.add_argument("--static", metavar="OUT.html", help="write a self-contained page")
+    v.add_argument("--png", metavar="OUT.png", help="write a screenshot (headless Chromium)")
+    v.add_argument("--split", default="train", choices=["train", "validation"])
+    v.add_argument("--pose", type=int, default=0, help="pose shown first (0-based)")
+    v.add_argument("--no-residuals", action="store_true", help="hide the residual vectors")
+    v.add_argument("--width", type=int, default=1280)
+    v.add_argument("--height", type=int, default=800)
+    v.add_argument("--overwrite", action="store_true")
+    v.set_defaults(func=cmd_view)
+
+    rp = sub.add_parser("report", help="write the HTML (and Markdown) report of a result")
+    rp.add_argument("result", metavar="RESULT.json")
+    rp.add_argument("-o", "--output", required=True, metavar="report.html")
+    rp.add_argument("--markdown", metavar="report.md", help="also write Markdown (plots beside it)")
+    rp.add_argument("--overwrite", action="store_true")
+    rp.set_defaults(func=cmd_report)
+
     r = sub.add_parser("robots", help="list the robots of robots/")
     r.set_defaults(func=cmd_robots)
     return ap
@@ -223,8 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        from .measurements import KincalWarning
         with warnings.catch_warnings():
-            warnings.simplefilter("always")
+            warnings.simplefilter("always", KincalWarning)
             warnings.showwarning = lambda m, c, f, l, file=None, line=None: print(
                 f"warning: {m}", file=sys.stderr)
             return args.func(args)

@@ -183,9 +183,10 @@ class CalibrationResult:
              f"  {self.n_train} training poses, {self.n_validation} validation poses; markers: "
              + ", ".join(f"{m.index} on {m.frame} ({'pose' if m.has_orientation else 'position'})"
                          for m in self.fit.problem.meas.markers),
-             f"  weights: sigma position {self.sigmas.position * 1e3:.4g} mm, orientation "
-             f"{np.rad2deg(self.sigmas.orientation):.4g} deg "
-             f"({'estimated from residuals' if self.sigmas.estimated else 'given'})", ""]
+             f"  weights: sigma position {self.sigmas.position * 1e3:.4g} mm"
+             + (f", orientation {np.rad2deg(self.sigmas.orientation):.4g} deg"
+                if any(m.has_orientation for m in self.fit.problem.meas.markers) else "")
+             + f" ({'estimated from residuals' if self.sigmas.estimated else 'given'})", ""]
         if self.selection is not None:
             L += [self.selection.table(), ""]
         L += [f"model: {self.params}", "identifiability: " + ida.summary().replace("\n", "\n  "),

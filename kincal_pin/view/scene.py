@@ -39,7 +39,7 @@ class Legend:
 
     def lines(self) -> list[str]:
         out = [f"{self.robot}: {self.model} model vs nominal ({self.split} data, {self.n_poses} poses)",
-               "blue: calibrated robot and its predicted points; orange ghost: nominal",
+               "blue: calibrated robot and its predicted points; orange: nominal (skeleton ghost)",
                "green: measured points"]
         if self.residuals:
             out += [f"residuals, calibrated: x{self.scale_calibrated:g}, colour blue -> red = 0 -> "
@@ -127,23 +127,38 @@ def _skeleton(model: pin.Model, size: float):
 
 
 def _visual_meshes(robot):
-    """[(joint id, 4x4 placement, meshcat geometry)] from the URDF visuals, or None."""
+    """[(joint id, 4x4 placement in the joint frame, meshcat geometry)] from the URDF
+    ``<visual><mesh>`` elements (read with lxml: no collision structures are built), or None
+    when the robot has no mesh that can be found."""
     import meshcat.geometry as g
+    from lxml import etree
 
-    try:
-        gm = pin.buildGeomFromUrdfString(robot.model, robot.urdf_xml, pin.GeometryType.VISUAL,
-                                         package_dirs=robot.mesh_package_dirs())
-    except (ValueError, RuntimeError):
-        return None
+    from ..robot import resolve_resource
+
+    loaders = {"dae": g.DaeMeshGeometry, "stl": g.StlMeshGeometry, "obj": g.ObjMeshGeometry}
+    root = etree.fromstring(robot.urdf_xml.encode())
+    base = robot.urdf_path.parent if robot.urdf_path else None
+    model = robot.model
     out = []
-    for go in gm.geometryObjects:
-        path = str(go.meshPath)
-        ext = path.lower().rsplit(".", 1)[-1]
-        loader = {"dae": g.DaeMeshGeometry, "stl": g.StlMeshGeometry, "obj": g.ObjMeshGeometry}.get(ext)
-        if loader is None:
+    for link in root.findall("link"):
+        name = link.get("name")
+        if not model.existFrame(name, pin.FrameType.BODY):
             continue
-        H = go.placement.homogeneous @ np.diag([*go.meshScale, 1.0])
-        out.append((go.parentJoint, H, loader.from_file(path)))
+        frame = model.frames[model.getFrameId(name, pin.FrameType.BODY)]
+        for vis in link.findall("visual"):
+            mesh = vis.find("geometry/mesh")
+            if mesh is None:
+                continue
+            path = resolve_resource(mesh.get("filename", ""), base, robot.package_dirs)
+            loader = loaders.get(str(path).lower().rsplit(".", 1)[-1]) if path else None
+            if loader is None or not path.exists():
+                continue
+            o = vis.find("origin")
+            xyz = [float(v) for v in (o.get("xyz", "0 0 0") if o is not None else "0 0 0").split()]
+            rpy = [float(v) for v in (o.get("rpy", "0 0 0") if o is not None else "0 0 0").split()]
+            scale = [float(v) for v in mesh.get("scale", "1 1 1").split()]
+            M = frame.placement * pin.SE3(pin.rpy.rpyToMatrix(*rpy), np.array(xyz))
+            out.append((frame.parentJoint, M.homogeneous @ np.diag([*scale, 1.0]), loader.from_file(str(path))))
     return out or None
 
 
@@ -185,11 +200,9 @@ class SceneBuilder:
         for name, st, color, opacity in (("nominal", nom, NOM_COLOR, 0.35),
                                           ("calibrated", cal, CAL_COLOR, 1.0)):
             model, _ = st.problem.model_at(st.x)
-            parts = self.meshes if (self.meshes and name == "calibrated") else None
-            if parts is None and self.meshes and name == "nominal":
-                parts = self.meshes  # same meshes, drawn as a ghost
-            if parts is None:
-                parts = _skeleton(model, self.size)
+            # the calibrated robot with its meshes where it has them; the nominal ghost always
+            # as its kinematic skeleton (light, and legible through the meshes)
+            parts = self.meshes if (self.meshes and name == "calibrated") else _skeleton(model, self.size)
             mat = g.MeshLambertMaterial(color=color, opacity=opacity, transparent=opacity < 1)
             for k, (j, H, geom) in enumerate(parts):
                 vis["kincal"][name][f"j{j}"][f"g{k}"].set_object(geom, mat)
@@ -268,3 +281,23 @@ def static_html(data: ResultData, residuals: bool = True, split: str = "train",
     finally:
         stop(vis)
     return page.replace("</body>", legend.html() + "</body>", 1)
+
+
+def show(result, residuals: bool = True, split: str = "train"):
+    """Start the live viewer on a CalibrationResult, ResultData or result-file path.
+
+    Returns (visualizer, url, legend); the meshcat server (bound to 127.0.0.1) stops when
+    this process exits, or with ``stop(visualizer)``.
+    """
+    data = as_data(result)
+    vis = new_visualizer()
+    legend = SceneBuilder(data, split).draw(vis, residuals=residuals)
+    return vis, vis.url(), legend
+
+
+def as_data(result) -> ResultData:
+    if isinstance(result, ResultData):
+        return result
+    if hasattr(result, "to_dict") and hasattr(result, "robot"):
+        return ResultData.from_result(result)
+    return ResultData.from_json(result)

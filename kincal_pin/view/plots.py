@@ -1,0 +1,156 @@
+"""Plots of a calibration result (matplotlib, PNG and SVG), all read from the result dict:
+error per pose for each model, box plots, histograms, the spatial error map (seed 002
+Figs. 7d / 9d: measured positions coloured by error), and the solver's convergence."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+MODELS = ("nominal", "frames", "calibrated")
+COLORS = {"nominal": "#f08a24", "frames": "#9b59b6", "calibrated": "#4a78c2"}
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _per_pose(d: dict, split: str, kind: str):
+    out = {}
+    for m in MODELS:
+        pp = d["metrics"][m].get(f"{split}_per_pose")
+        if pp and pp.get(kind) is not None:
+            out[m] = np.array(pp[kind]) * (1e3 if kind == "position_m" else np.rad2deg(1))
+    return out
+
+
+def _quantities(d: dict, split: str):
+    q = [("position_m", "position error [mm]")]
+    if _per_pose(d, split, "orientation_rad"):
+        q.append(("orientation_rad", "orientation error [deg]"))
+    return q
+
+
+def per_pose(d: dict, split: str = "train"):
+    plt = _plt()
+    qs = _quantities(d, split)
+    fig, axes = plt.subplots(len(qs), 1, figsize=(9, 3.2 * len(qs)), squeeze=False)
+    for ax, (kind, label) in zip(axes[:, 0], qs):
+        for m, v in _per_pose(d, split, kind).items():
+            ax.plot(np.arange(1, len(v) + 1), v, "o-", ms=3, lw=1, color=COLORS[m], label=m)
+        ax.set_xlabel("pose")
+        ax.set_ylabel(label)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    axes[0, 0].set_title(f"error per pose ({split})")
+    fig.tight_layout()
+    return fig
+
+
+def boxes(d: dict, split: str = "train"):
+    plt = _plt()
+    qs = _quantities(d, split)
+    fig, axes = plt.subplots(1, len(qs), figsize=(4.5 * len(qs), 3.6), squeeze=False)
+    for ax, (kind, label) in zip(axes[0], qs):
+        data = _per_pose(d, split, kind)
+        ax.boxplot(list(data.values()), tick_labels=list(data))
+        ax.set_ylabel(label)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"errors per model ({split})")
+    fig.tight_layout()
+    return fig
+
+
+def histograms(d: dict, split: str = "train"):
+    plt = _plt()
+    qs = _quantities(d, split)
+    fig, axes = plt.subplots(1, len(qs), figsize=(4.5 * len(qs), 3.4), squeeze=False)
+    for ax, (kind, label) in zip(axes[0], qs):
+        data = _per_pose(d, split, kind)
+        allv = np.concatenate(list(data.values()))
+        bins = np.logspace(np.log10(max(allv.min(), 1e-9)), np.log10(allv.max() * 1.01), 30)
+        for m, v in data.items():
+            ax.hist(v, bins=bins, alpha=0.5, color=COLORS[m], label=m)
+        ax.set_xscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel("poses")
+        ax.legend()
+    fig.suptitle(f"error distribution ({split})")
+    fig.tight_layout()
+    return fig
+
+
+def spatial_map(d: dict, split: str = "train"):
+    """Measured marker positions in the sensor frame, coloured by position error."""
+    plt = _plt()
+    pts = np.array(d["data"][split]["markers"][0]["position_m"])
+    fig = plt.figure(figsize=(10, 4.4))
+    data = _per_pose(d, split, "position_m")
+    shown = [m for m in ("nominal", "calibrated") if m in data]
+    for k, m in enumerate(shown):
+        ax = fig.add_subplot(1, len(shown), k + 1, projection="3d")
+        sc = ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=data[m], cmap="viridis", s=18)
+        fig.colorbar(sc, ax=ax, shrink=0.7, label="position error [mm]")
+        ax.set_title(f"{m} ({split})")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+    fig.suptitle("spatial error map (marker 1, sensor frame)")
+    fig.tight_layout()
+    return fig
+
+
+def convergence(d: dict):
+    plt = _plt()
+    h = np.array(d["solver"]["history"], float)
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.semilogy(np.arange(len(h)), h, "o-", color=COLORS["calibrated"])
+    ax.set_xlabel("Jacobian evaluation")
+    ax.set_ylabel("cost (0.5 sum of squared weighted residuals)")
+    ax.set_title(f"solver convergence ({d['params']} model)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def all_figures(d: dict) -> dict:
+    """{name: matplotlib figure} for every plot the result supports."""
+    splits = [s for s in ("train", "validation") if d["metrics"]["calibrated"].get(s)]
+    figs = {}
+    for s in splits:
+        figs[f"per_pose_{s}"] = per_pose(d, s)
+        figs[f"boxes_{s}"] = boxes(d, s)
+        figs[f"histograms_{s}"] = histograms(d, s)
+        figs[f"spatial_map_{s}"] = spatial_map(d, s)
+    figs["convergence"] = convergence(d)
+    return figs
+
+
+def save_figures(d: dict, out_dir: str | Path, formats=("png", "svg")) -> dict:
+    """Write every plot to ``out_dir`` in each format; returns {name: {format: path}}."""
+    plt = _plt()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for name, fig in all_figures(d).items():
+        paths[name] = {}
+        for fmt in formats:
+            p = out_dir / f"{name}.{fmt}"
+            fig.savefig(p, dpi=110)
+            paths[name][fmt] = p
+        plt.close(fig)
+    return paths
+
+
+def png_bytes(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    _plt().close(fig)
+    return buf.getvalue()

@@ -1,0 +1,157 @@
+"""Seeing the result: report numbers equal the JSON, plots are written, the meshcat scene
+renders in a real headless browser and shows the residuals, the live server is local."""
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import kincal_pin as kp
+from kincal_pin.view.browser import find_chromium, screenshot
+from kincal_pin.view.data import ResultData
+from kincal_pin.view.plots import save_figures
+from kincal_pin.view.report import render_html, write_report
+from kincal_pin.view.scene import show, static_html, stop
+
+needs_chromium = pytest.mark.skipif(find_chromium() is None,
+                                    reason="no Chromium on this machine (.ci/run installs Debian's)")
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory, request):
+    out = {}
+    tmp = tmp_path_factory.mktemp("results")
+    for name, link, ori in (("ur10", "tool0", True), ("cmm3dof", "tip", False)):
+        robot = kp.load_robot(name)
+        sim = kp.simulate(robot, 30, {1: link}, orientation=ori, seed=0)
+        val = kp.simulate(robot, 20, {1: link}, orientation=ori, seed=1, errors=sim.truth,
+                          base=sim.base, marker_placements=sim.markers)
+        res = kp.calibrate(robot, sim.measurements, params="auto", validation=val.measurements)
+        path = res.to_json(tmp / f"{name}.json")
+        out[name] = (res, path)
+    return out
+
+
+def _lookup(d, key):
+    parts = key.split(".")
+    if parts[0] == "parameters":
+        row = next(p for p in d["parameters"] if p["name"] == ".".join(parts[1:-1]))
+        return row[parts[-1]]
+    if parts[0] == "selection":
+        return next(c for c in d["selection"]["candidates"] if c["kind"] == parts[1])[parts[2]]
+    v = d
+    for p in parts:
+        v = v[p]
+    return v
+
+
+def test_report_numbers_equal_result_json(results):
+    res, path = results["ur10"]
+    d = json.loads(Path(path).read_text())
+    page = render_html(d, figures={})
+    cells = re.findall(r'data-value="([^"]+)" data-key="([^"]+)">([^<]*)<', page)
+    assert len(cells) > 40
+    keys = {k for _, k, _ in cells}
+    assert "metrics.calibrated.validation.position_m.norm.rms" in keys
+    assert "selection.full.position_rms_m" in keys or "selection.mdh.position_rms_m" in keys
+    for value, key, shown in cells:
+        truth = _lookup(d, key)
+        assert float(value) == truth, key
+        unit_deg = "orientation" in key or (key.startswith("parameters.") and
+                                             next(p for p in d["parameters"] if key.startswith("parameters." + p["name"] + "."))["unit"] == "rad")
+        if "score" in key:
+            expect = f"{truth:.4g}"
+        else:
+            expect = f"{np.rad2deg(truth):.4f}" if unit_deg else f"{1e3 * truth:.4f}"
+        assert shown == expect, key
+    assert f"{d['identifiability']['rank']}</span> identifiable" in page
+
+
+def test_report_files_and_plots(results, tmp_path):
+    res, path = results["cmm3dof"]
+    d = json.loads(Path(path).read_text())
+    html_out, md_out = tmp_path / "r.html", tmp_path / "md" / "r.md"
+    write_report(d, html_out, markdown=md_out)
+    page = html_out.read_text()
+    assert page.count("data:image/png;base64,") >= 9  # 4 plots per split x 2 + convergence
+    md = md_out.read_text()
+    assert "| train | calibrated | position [mm] |" in md and "![spatial_map_train](r_plots/spatial_map_train.png)" in md
+    plots = save_figures(d, tmp_path / "p")
+    for name in ("per_pose_train", "boxes_validation", "histograms_train", "spatial_map_validation", "convergence"):
+        assert plots[name]["png"].stat().st_size > 5000 and plots[name]["svg"].read_text().startswith("<?xml")
+    with pytest.raises(kp.KincalError, match="exists"):
+        write_report(d, html_out)
+
+
+def test_result_data_reproduces_stored_figures(results):
+    res, path = results["ur10"]
+    data = ResultData.from_json(path)
+    for split in ("train", "validation"):
+        for model, key in (("calibrated", "calibrated"), ("nominal", "frames")):
+            e = data.errors(split, model)
+            dp = np.vstack([v[0] for v in e.values()])
+            rms = np.sqrt(np.mean(np.sum(dp ** 2, axis=1)))
+            assert np.isclose(rms, data.d["metrics"][key][split]["position_m"]["norm"]["rms"], rtol=1e-9)
+
+
+def _pixels(png):
+    import matplotlib.image as mpimg
+    return mpimg.imread(str(png))[..., :3]
+
+
+@needs_chromium
+@pytest.mark.parametrize("name", ["ur10", "cmm3dof"])
+def test_scene_renders_in_headless_browser(results, tmp_path, name):
+    res, path = results[name]
+    data = ResultData.from_json(path)
+    shots = {}
+    for resid in (True, False):
+        page = tmp_path / f"{resid}.html"
+        page.write_text(static_html(data, residuals=resid))
+        shots[resid] = _pixels(screenshot(page, tmp_path / f"{resid}.png", size=(900, 600)))
+    img = shots[True]
+    background = np.median(img.reshape(-1, 3), axis=0)
+    # not blank: many pixels differ from the background, with real structure
+    assert np.mean(np.abs(img - img.mean(axis=(0, 1))).sum(axis=2) > 0.1) > 0.01
+    assert img.std() > 0.05, background
+    # the residual vectors are visible: the two pictures differ in a measurable area
+    diff = np.abs(shots[True] - shots[False]).sum(axis=2) > 0.05
+    assert diff.mean() > 1e-4 and diff.sum() > 50
+
+
+@needs_chromium
+def test_report_opens_in_browser(results, tmp_path):
+    res, path = results["ur10"]
+    out = tmp_path / "report.html"
+    write_report(json.loads(Path(path).read_text()), out)
+    img = _pixels(screenshot(out, tmp_path / "report.png", size=(1000, 1400)))
+    assert img.std() > 0.05  # text, tables and plots drawn, not an empty page
+
+
+def test_live_viewer_binds_localhost_and_stops(results):
+    res, _ = results["cmm3dof"]
+    vis, url, legend = show(res)
+    try:
+        assert url.startswith("http://127.0.0.1:")
+        proc = vis.window.server_proc
+        assert proc.poll() is None
+        assert legend.scale_calibrated > legend.scale_nominal > 0
+    finally:
+        stop(vis)
+    assert proc.poll() is not None
+
+
+def test_view_cli_static_and_errors(results, tmp_path, capsys):
+    from kincal_pin.cli import main
+    _, path = results["cmm3dof"]
+    out = tmp_path / "scene.html"
+    assert main(["view", str(path), "--static", str(out)]) == 0
+    text = out.read_text()
+    assert "kincal-legend" in text and "residuals, calibrated: x" in text
+    assert main(["view", str(path), "--static", str(out)]) == 2
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    assert main(["view", str(bad), "--static", str(tmp_path / "x.html")]) == 2
+    assert "not a kincal result file" in capsys.readouterr().err
