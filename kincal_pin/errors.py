@@ -90,3 +90,22 @@ class ModelError(KincalError):
 
 class ExportError(KincalError):
     """The corrected URDF could not be written."""
+
+
+class LoopDefinitionError(RobotLoadError):
+    """A malformed loop definition: names the element and its line."""
+
+
+class LoopNotClosed(KincalError):
+    """A configuration where a loop cannot close (unreachable pose, singularity).
+
+    Attributes:
+        loops: names of the loops left open; residual: the largest closure residual
+            [m or rad].
+    """
+
+    def __init__(self, loops, residual: float, detail: str = ""):
+        self.loops = list(loops)
+        self.residual = float(residual)
+        super().__init__(f"loop(s) {', '.join(self.loops)} do not close: residual "
+                         f"{self.residual:.3g} (m / rad){': ' + detail if detail else ''}")

@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 from lxml import etree
 
-from .errors import RobotLoadError, UnknownFrame, UnknownJoint, UnknownRobot
+from .errors import KincalError, RobotLoadError, UnknownFrame, UnknownJoint, UnknownRobot
 from .registry import REGISTRY, robot_path
 
 _XACRO_SUFFIXES = (".xacro", ".urdf.xacro")
@@ -51,6 +51,26 @@ class Robot:
     notes: list[str] = field(default_factory=list)
     #: the arguments of ``load_robot`` that rebuild this robot (saved in result files)
     load_args: dict = field(default_factory=dict)
+    #: loop definitions (``kincal:`` elements of the description), empty for a tree
+    loops: object = None
+
+    def reference_configuration(self) -> np.ndarray:
+        """Neutral configuration with the loops' reference joint values (nominal assembly)."""
+        q = pin.neutral(self.model)
+        for name, value in (self.loops.reference.items() if self.loops else ()):
+            j = self.model.getJointId(name)
+            q[self.model.joints[j].idx_q] = value
+        return q
+
+    def closed_loop(self):
+        """Loop-closure kinematics (``kincal_pin.loops.ClosedLoop``), closed at the reference."""
+        from .loops.closure import ClosedLoop
+        if not self.loops:
+            raise KincalError(f"robot {self.name!r} has no loops")
+        cl = ClosedLoop(self.model, self.loops, self.reference_configuration())
+        q0 = cl.solve(cl.q[cl.actuated_q])
+        cl.check_mobility(q0)
+        return cl
 
     # ----------------------------------------------------------------- joints
     @property
@@ -274,8 +294,11 @@ def _build(text: str, source: str, urdf_path: Path | None, package_dirs: Sequenc
         model = pin.buildModelFromXML(text)
     except Exception as exc:
         raise RobotLoadError(source, f"Pinocchio could not build the model: {exc}") from exc
+    from .loops.definition import parse_loops
+    loops = parse_loops(root, source, {e.get("name") for e in root.findall("link")},
+                        {e.get("name"): e.get("type") for e in root.findall("joint")})
     return Robot(name=root.get("name", "robot"), model=model, urdf_xml=text, source=source,
-                 urdf_path=urdf_path, package_dirs=list(package_dirs), notes=notes)
+                 urdf_path=urdf_path, package_dirs=list(package_dirs), notes=notes, loops=loops)
 
 
 def _erd_names() -> list[str]:

@@ -1,0 +1,216 @@
+"""Loop-closure kinematics on Pinocchio constraint models.
+
+Each loop becomes a Pinocchio 4 constraint model between its two frames:
+``PointAnchorConstraintModel`` for point and planar loops (residual: position of frame b in
+frame a; planar keeps its two in-plane components), ``FrameAnchorConstraintModel`` for rigid
+ones (residual ``log6(aMb)``, Jacobian ``Jlog6 Ad(bMa)`` times the constraint's own).
+
+Given the actuated joints, the passive ones solve ``c(q) = 0`` by damped Gauss–Newton,
+warm-started from the last solution. Derivatives follow from the implicit function theorem:
+``dq_p = -C_p^+ (C_a dq_a + C_theta dtheta)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import LoopDefinitionError, LoopNotClosed
+from .definition import LoopSpec
+
+
+def _skew(t):
+    return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+
+
+class ClosedLoop:
+    """Closed-loop kinematics of a model with loops.
+
+    Attributes:
+        model: a copy of the model with one frame per loop side
+            (``kincal_loop_<name>_a`` / ``_b``).
+        actuated_v / passive_v: velocity indices of the actuated and passive joints.
+        q: the last closed configuration (the warm start of the next solve).
+    """
+
+    def __init__(self, model: pin.Model, spec: LoopSpec, q_reference: np.ndarray | None = None,
+                 tol: float = 1e-12, max_iter: int = 60):
+        self.spec, self.tol, self.max_iter = spec, tol, max_iter
+        self.model = model.copy()
+        m = self.model
+        self.loop_frames = []
+        self.constraints = []
+        for lp in spec.loops:
+            ids = []
+            for side, fr in (("a", lp.a), ("b", lp.b)):
+                body = m.frames[m.getFrameId(fr.link, pin.FrameType.BODY)]
+                placement = body.placement * fr.placement
+                ids.append(m.addFrame(pin.Frame(f"kincal_loop_{lp.name}_{side}", body.parentJoint,
+                                                m.getFrameId(fr.link, pin.FrameType.BODY),
+                                                placement, pin.FrameType.OP_FRAME)))
+            self.loop_frames.append(tuple(ids))
+            fa, fb = m.frames[ids[0]], m.frames[ids[1]]
+            C = pin.FrameAnchorConstraintModel if lp.kind == "rigid" else pin.PointAnchorConstraintModel
+            cm = C(m, fa.parentJoint, fa.placement, fb.parentJoint, fb.placement)
+            self.constraints.append((lp, cm, cm.createData()))
+        self.data = m.createData()
+        names = {m.names[j]: j for j in range(1, m.njoints)}
+        self.actuated_joints = [names[n] for n in spec.actuated]
+        for j in self.actuated_joints:
+            if m.joints[j].nq != 1:
+                raise LoopDefinitionError(spec.source, f"actuated joint {m.names[j]!r} must be "
+                                          "revolute or prismatic")
+        self.actuated_v = np.array([m.joints[j].idx_v for j in self.actuated_joints], dtype=int)
+        self.actuated_q = np.array([m.joints[j].idx_q for j in self.actuated_joints], dtype=int)
+        self.passive_v = np.setdiff1d(np.arange(m.nv), self.actuated_v)
+        self.n_rows = sum(lp.size for lp in spec.loops)
+        self.q = pin.neutral(m) if q_reference is None else np.asarray(q_reference, float).copy()
+
+    # ------------------------------------------------------------------ residual
+    def residual(self, q: np.ndarray, jacobian: bool = True):
+        """Stacked closure residual c(q) [m, rad] and its Jacobian (rows, nv)."""
+        m, d = self.model, self.data
+        if jacobian:
+            pin.computeJointJacobians(m, d, q)
+        else:
+            pin.forwardKinematics(m, d, q)
+        r, J = [], []
+        for lp, cm, cd in self.constraints:
+            cm.calc(m, d, cd)
+            e = np.array(cd.constraint_position_error)
+            Jc = cm.jacobian(m, d, cd) if jacobian else None
+            if lp.kind == "planar":
+                e, Jc = e[:2], (Jc[:2] if jacobian else None)
+            elif lp.kind == "rigid" and jacobian:
+                M = pin.exp6(e)  # aMb
+                Jc = pin.Jlog6(M) @ M.inverse().action @ Jc
+            r.append(e)
+            if jacobian:
+                J.append(Jc)
+        return np.concatenate(r), (np.vstack(J) if jacobian else None)
+
+    def loop_residuals(self, q) -> dict:
+        """{loop name: |residual|} at q."""
+        r, _ = self.residual(q, jacobian=False)
+        out, i = {}, 0
+        for lp, _, _ in self.constraints:
+            out[lp.name] = float(np.abs(r[i:i + lp.size]).max())
+            i += lp.size
+        return out
+
+    # ------------------------------------------------------------------ solve
+    def set_actuated(self, q: np.ndarray, q_act: np.ndarray) -> np.ndarray:
+        q = q.copy()
+        q[self.actuated_q] = q_act
+        return q
+
+    def solve(self, q_act: np.ndarray, q_guess: np.ndarray | None = None) -> np.ndarray:
+        """The closed configuration for actuated values ``q_act`` [rad, m].
+
+        Raises:
+            LoopNotClosed: naming the loops left open and the residual.
+        """
+        m = self.model
+        q = self.set_actuated(self.q if q_guess is None else q_guess, np.asarray(q_act, float))
+        r, J = self.residual(q)
+        cost = float(r @ r)
+        lam = 0.0
+        polished = False
+        for _ in range(self.max_iter):
+            if np.abs(r).max() < self.tol:
+                if polished:
+                    self.q = q
+                    return q
+                polished = True  # one more Newton step: quadratic convergence to round-off
+            Jp = J[:, self.passive_v]
+            if lam == 0.0:
+                step = np.linalg.lstsq(Jp, -r, rcond=None)[0]
+            else:
+                step = np.linalg.solve(Jp.T @ Jp + lam * np.eye(Jp.shape[1]), -Jp.T @ r)
+            dv = np.zeros(m.nv)
+            dv[self.passive_v] = step
+            qn = pin.integrate(m, q, dv)
+            rn, Jn = self.residual(qn)
+            cn = float(rn @ rn)
+            if cn < cost:
+                q, r, J, cost = qn, rn, Jn, cn
+                lam = 0.0 if lam < 1e-12 else lam / 10
+            elif polished:
+                self.q = q
+                return q
+            else:
+                lam = max(1e-9, 10 * lam) if lam else 1e-6
+                if lam > 1e8:
+                    break
+        res = self.loop_residuals(q)
+        worst = max(res.values())
+        if worst < max(self.tol * 1e3, 1e-10):
+            self.q = q
+            return q
+        raise LoopNotClosed([n for n, v in res.items() if v >= 1e-9] or list(res), worst,
+                            f"at actuated {np.round(np.asarray(q_act, float), 6).tolist()}")
+
+    # ------------------------------------------------------------------ derivatives
+    def closeness_to_singularity(self, q: np.ndarray) -> float:
+        """Smallest singular value of the passive constraint Jacobian (0 at a singularity)."""
+        _, J = self.residual(q)
+        return float(np.linalg.svd(J[:, self.passive_v], compute_uv=False).min())
+
+    def passive_sensitivity(self, q: np.ndarray) -> np.ndarray:
+        """d q_passive / d q_actuated (n_passive, n_actuated), implicit function theorem."""
+        _, J = self.residual(q)
+        return -np.linalg.lstsq(J[:, self.passive_v], J[:, self.actuated_v], rcond=None)[0]
+
+    def frame_jacobian(self, frame_id: int, q: np.ndarray) -> np.ndarray:
+        """Local-twist Jacobian of a frame w.r.t. the actuated joints, loops closed (6, n_a)."""
+        S = self.passive_sensitivity(q)
+        m, d = self.model, self.data
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        Jf = pin.getFrameJacobian(m, d, frame_id, pin.LOCAL)
+        return Jf[:, self.actuated_v] + Jf[:, self.passive_v] @ S
+
+    def constraint_parameter_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """d c / d xi for joint-placement perturbations ``M_j <- M_j exp6(xi_j)`` of every
+        joint (rows, 6 (njoints - 1)), from the frame kinematic regressors of the loop frames."""
+        m, d = self.model, self.data
+        pin.forwardKinematics(m, d, q)
+        rows = []
+        for (lp, cm, cd), (fa, fb) in zip(self.constraints, self.loop_frames):
+            Ra = pin.computeFrameKinematicRegressor(m, d, fa, pin.LOCAL)
+            Rb = pin.computeFrameKinematicRegressor(m, d, fb, pin.LOCAL)
+            aMb = d.oMf[fa].inverse() * d.oMf[fb]
+            if lp.kind == "rigid":
+                rows.append(pin.Jlog6(aMb) @ (Rb - aMb.inverse().action @ Ra))
+                continue
+            t = aMb.translation
+            dt = aMb.rotation @ Rb[:3] - Ra[:3] + _skew(t) @ Ra[3:]
+            rows.append(dt[:2] if lp.kind == "planar" else dt)
+        return np.vstack(rows)
+
+    def frame_parameter_jacobian(self, frame_id: int, q: np.ndarray) -> np.ndarray:
+        """Local-twist Jacobian of a frame w.r.t. all joint-placement perturbations, the
+        passive joints moving to keep the loops closed (6, 6 (njoints - 1))."""
+        Cth = self.constraint_parameter_jacobian(q)
+        _, J = self.residual(q)
+        dqp = -np.linalg.lstsq(J[:, self.passive_v], Cth, rcond=None)[0]
+        m, d = self.model, self.data
+        pin.computeJointJacobians(m, d, q)
+        reg = pin.computeFrameKinematicRegressor(m, d, frame_id, pin.LOCAL)
+        Jf = pin.getFrameJacobian(m, d, frame_id, pin.LOCAL)
+        return reg + Jf[:, self.passive_v] @ dqp
+
+    # ------------------------------------------------------------------ checks
+    def check_mobility(self, q: np.ndarray) -> None:
+        """Raise if the loops over-constrain the tree at q (dependent closure equations)."""
+        _, J = self.residual(q)
+        Jp = J[:, self.passive_v]
+        s = np.linalg.svd(Jp, compute_uv=False)
+        rank = int(np.sum(s > 1e-9 * max(1.0, s.max())))
+        if rank < self.n_rows:
+            names = ", ".join(lp.name for lp in self.spec.loops)
+            raise LoopDefinitionError(
+                self.spec.source, f"loops ({names}) over-constrain the tree: {self.n_rows} "
+                f"closure equations but only {rank} independent ones on {len(self.passive_v)} "
+                "passive joint velocities; use a planar or point loop where the mechanism allows "
+                "motion", line=self.spec.loops[0].line)

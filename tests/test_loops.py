@@ -1,0 +1,219 @@
+"""Loop layer: definitions, closure on Pinocchio constraint models, derivatives, errors."""
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import kincal_pin as kp
+from kincal_pin.errors import LoopDefinitionError, LoopNotClosed, RobotLoadError
+from kincal_pin.loops.fourbar import first_order_error, output_angle
+
+CHAIN = Path(__file__).parent / "data" / "fourbar_chain.urdf.xacro"
+NOMINAL = dict(l1_1=0.100, l2_1=0.050, l3_1=0.100, l4_1=0.050, l1_2=0.074, l2_2=0.040,
+               l3_2=0.074, l4_2=0.040, l1_3=0.024, l2_3=0.030, l3_3=0.024, l4_3=0.030)
+
+
+def _chain(stages=1, **lengths):
+    args = {**NOMINAL, **lengths}
+    return kp.load_robot(CHAIN, stages=stages, **{k: repr(float(v)) for k, v in args.items()})
+
+
+def _joint(robot, cl, q, name):
+    return q[robot.model.joints[robot.model.getJointId(name)].idx_q]
+
+
+def test_ideal_parallelogram_transmits_exactly():
+    robot = _chain(3)
+    cl = robot.closed_loop()
+    for phi in np.linspace(0.3, 2.8, 12):
+        q = cl.solve([phi])
+        for k in (1, 2, 3):
+            assert abs(_joint(robot, cl, q, f"output_{k}") - phi) < 1e-12
+
+
+def test_perturbed_fourbar_matches_freudenstein():
+    d = dict(l1_1=0.1004, l2_1=0.0497, l3_1=0.0995, l4_1=0.0503)
+    robot = _chain(1, **d)
+    cl = robot.closed_loop()
+    worst = 0.0
+    for phi in np.linspace(0.4, 2.7, 15):
+        q = cl.solve([phi])
+        exact = output_angle(phi, d["l1_1"], d["l2_1"], d["l3_1"], d["l4_1"])
+        worst = max(worst, abs(_joint(robot, cl, q, "output_1") - exact))
+    assert worst < 1e-10
+
+
+def test_seed002_eq7_is_first_order():
+    """The gap between the closed loop and eq. 7 shrinks as the square of the length error."""
+    phi = 1.1
+    gaps = []
+    for scale in (1.0, 0.5, 0.25):
+        dl = scale * np.array([4e-4, -3e-4, -5e-4, 3e-4])
+        l = np.array([0.1, 0.05, 0.1, 0.05]) + dl
+        robot = _chain(1, l1_1=l[0], l2_1=l[1], l3_1=l[2], l4_1=l[3])
+        q = robot.closed_loop().solve([phi])
+        actual = _joint(robot, None, q, "output_1") - phi
+        predicted = first_order_error(phi, 0.05, *dl)
+        assert abs(predicted) > 1e-4 * scale  # a real effect, not zero
+        gaps.append(abs(actual - predicted))
+    assert 3.0 < gaps[0] / gaps[1] < 5.0 and 3.0 < gaps[1] / gaps[2] < 5.0
+
+
+def test_multistage_chain_composes_as_eqs_8_9():
+    """The closed loops equal the exact composition of the stages (eq. 9) to 1e-10, and the
+    first-order composition (eqs. 7-8) to second order in the length errors."""
+    d = dict(l1_1=0.1003, l2_1=0.0498, l3_1=0.0996, l4_1=0.0501,
+             l1_2=0.0742, l2_2=0.0399, l3_2=0.0737, l4_2=0.0402,
+             l1_3=0.0241, l2_3=0.0302, l3_3=0.0238, l4_3=0.0299)
+    gaps = []
+    for scale in (1.0, 0.5):
+        lengths = {k: NOMINAL[k] + scale * (v - NOMINAL[k]) for k, v in d.items()}
+        robot = _chain(3, **lengths)
+        cl = robot.closed_loop()
+        gap = 0.0
+        for phi in (0.6, 1.0, 1.5, 2.2):
+            q = cl.solve([phi])
+            exact, first = phi, phi
+            for k in (1, 2, 3):
+                L = [lengths[f"l{i}_{k}"] for i in (1, 2, 3, 4)]
+                exact = output_angle(exact, *L)  # eq. 9: each stage's input is the previous output
+                n = [NOMINAL[f"l{i}_{k}"] for i in (1, 2, 3, 4)]
+                first = first + first_order_error(first, n[1], *(np.array(L) - n))  # eq. 8
+                assert abs(_joint(robot, cl, q, f"output_{k}") - exact) < 1e-10
+            gap = max(gap, abs(exact - first))
+        gaps.append(gap)
+    assert 3.0 < gaps[0] / gaps[1] < 5.0
+
+
+def test_derivatives_against_finite_differences():
+    d = dict(l1_1=0.1004, l2_1=0.0497, l3_1=0.0995, l4_1=0.0503)
+    robot = _chain(2, **d)
+    cl = robot.closed_loop()
+    fid = cl.model.getFrameId("output_2_link")
+    phi, eps = 1.1, 1e-7
+    q = cl.solve([phi])
+
+    def fk(model_cl, a):
+        qq = model_cl.solve([a])
+        data = model_cl.model.createData()
+        pin.framesForwardKinematics(model_cl.model, data, qq)
+        return data.oMf[fid].copy()
+
+    M0 = fk(cl, phi)
+    J = cl.frame_jacobian(fid, q)
+    Jfd = pin.log6(M0.inverse() * fk(cl, phi + eps)).vector / eps
+    assert np.abs(J[:, 0] - Jfd).max() < 1e-6
+    # geometric parameters: joint placement twists, loops re-closed
+    Jp = cl.frame_parameter_jacobian(fid, q)
+    rng = np.random.default_rng(0)
+    for col in rng.choice(Jp.shape[1], 8, replace=False):
+        j, k = int(col // 6 + 1), int(col % 6)
+        pert = []
+        for s in (+1, -1):
+            m2 = cl.model.copy()
+            xi = np.zeros(6)
+            xi[k] = s * eps
+            m2.jointPlacements[j] = m2.jointPlacements[j] * pin.exp6(xi)
+            cl2 = type(cl)(m2, cl.spec, q)
+            cl2.loop_frames, cl2.constraints = cl.loop_frames, _rebuild(cl, m2)
+            pert.append(fk(cl2, phi))
+        fd = pin.log6(pert[1].inverse() * pert[0]).vector / (2 * eps)
+        assert np.abs(Jp[:, col] - fd).max() < 1e-5, (j, k)
+
+
+def _rebuild(cl, model):
+    """Constraint models of ``cl``'s loops on a perturbed copy of its model."""
+    out = []
+    for (lp, _, _), (fa, fb) in zip(cl.constraints, cl.loop_frames):
+        a, b = model.frames[fa], model.frames[fb]
+        C = pin.FrameAnchorConstraintModel if lp.kind == "rigid" else pin.PointAnchorConstraintModel
+        cm = C(model, a.parentJoint, a.placement, b.parentJoint, b.placement)
+        out.append((lp, cm, cm.createData()))
+    return out
+
+
+def test_unreachable_raises_loop_not_closed():
+    robot = _chain(1, l3_1=0.055)  # coupler far too short: closes only near the fold
+    with pytest.raises(LoopNotClosed) as e:
+        cl = robot.closed_loop()
+        cl.solve([2.5])
+    assert e.value.loops == ["stage1"] and e.value.residual > 1e-3
+
+
+def test_singularity_measure():
+    cl = _chain(1).closed_loop()
+    near_fold = cl.closeness_to_singularity(cl.solve([0.02]))
+    good = cl.closeness_to_singularity(cl.solve([1.5]))
+    assert near_fold < 0.05 * good
+
+
+BASE = """<?xml version="1.0"?>
+<robot name="fb" xmlns:kincal="https://kincal-pin.org/loops">
+  <link name="ground"/><link name="crank"/><link name="coupler"/><link name="out"/>
+  <joint name="motor" type="revolute"><parent link="ground"/><child link="crank"/>
+    <axis xyz="0 0 1"/><limit lower="-6" upper="6" effort="1" velocity="1"/></joint>
+  <joint name="cj" type="revolute"><parent link="crank"/><child link="coupler"/><origin xyz="0.05 0 0"/>
+    <axis xyz="0 0 1"/><limit lower="-6" upper="6" effort="1" velocity="1"/></joint>
+  <joint name="oj" type="revolute"><parent link="ground"/><child link="out"/><origin xyz="0.1 0 0"/>
+    <axis xyz="0 0 1"/><limit lower="-6" upper="6" effort="1" velocity="1"/></joint>
+  LOOPS
+</robot>"""
+GOOD = """<kincal:actuated joints="motor"/>
+  <kincal:reference joint="motor" value="1"/><kincal:reference joint="cj" value="-1"/>
+  <kincal:reference joint="oj" value="1"/>
+  <kincal:loop name="L" type="planar">
+    <kincal:frame link="coupler" xyz="0.1 0 0"/>
+    <kincal:frame link="out" xyz="0.05 0 0"/>
+  </kincal:loop>"""
+
+
+def _load(tmp_path, loops):
+    p = tmp_path / "fb.urdf"
+    p.write_text(BASE.replace("LOOPS", loops))
+    return kp.load_robot(p)
+
+
+def test_good_definition_closes(tmp_path):
+    cl = _load(tmp_path, GOOD).closed_loop()
+    assert np.allclose(cl.solve([0.7]), [0.7, -0.7, 0.7], atol=1e-12)
+
+
+@pytest.mark.parametrize("edit,pattern", [
+    (('link="out" xyz', 'link="outt" xyz'), r"fb.urdf:\d+: <kincal:loop name='L'>: frame link 'outt' is not a link"),
+    (('type="planar"', 'type="hinge"'), r"fb.urdf:\d+: <kincal:loop name='L'>: type 'hinge' is not one of planar, point, rigid"),
+    (('<kincal:actuated joints="motor"/>', ''), r"fb.urdf:\d+: the robot has loops but no <kincal:actuated"),
+    (('joints="motor"', 'joints="motr"'), r"fb.urdf:\d+: <kincal:actuated>: joint 'motr' is not a joint"),
+    (('<kincal:frame link="out" xyz="0.05 0 0"/>', ''), r"needs exactly two <kincal:frame>, found 1"),
+    (('xyz="0.1 0 0"/>\n', 'xyz="0.1 0"/>\n'), r"xyz='0.1 0': needs 3 finite numbers"),
+    (('<kincal:actuated', '<kincal:actuatd'), r"unknown element <kincal:actuatd>"),
+])
+def test_malformed_definitions_name_element_and_line(tmp_path, edit, pattern):
+    text = GOOD.replace(*edit)
+    assert text != GOOD
+    with pytest.raises(LoopDefinitionError, match=pattern) as e:
+        _load(tmp_path, text)
+    assert e.value.line is not None
+
+
+def test_overconstraining_loop_is_refused(tmp_path):
+    robot = _load(tmp_path, GOOD.replace('type="planar"', 'type="rigid"'))
+    with pytest.raises((LoopDefinitionError, LoopNotClosed), match="over-constrain|do not close"):
+        robot.closed_loop()
+
+
+@settings(max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.sampled_from([
+    "<kincal:loop", " name=\"L\"", " type=\"point\"", " type=\"planar\"", " type=\"x\"", ">",
+    "</kincal:loop>", "<kincal:frame link=\"out\"", " link=\"crank\"", " xyz=\"1 2 3\"",
+    " xyz=\"nan 0 0\"", " rpy=\"0 0\"", "/>", "<kincal:actuated joints=\"motor\"/>",
+    "<kincal:actuated joints=\"\"/>", "<kincal:reference joint=\"cj\" value=\"q\"/>", "<", "&", "\"",
+]), max_size=14))
+def test_loop_parser_fuzz_never_crashes(tmp_path, pieces):
+    try:
+        _load(tmp_path, "".join(pieces))
+    except RobotLoadError:  # LoopDefinitionError is one; malformed XML is another
+        pass
