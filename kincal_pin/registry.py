@@ -29,6 +29,16 @@ class RobotEntry:
 
 
 REGISTRY: dict[str, RobotEntry] = dict(sorted({
+    "hybrid5dof": RobotEntry(
+        xacro="hybrid5dof/hybrid5dof.urdf.xacro",
+        description="5-DOF serial-parallel hybrid arm (seed 002): parallelogram-driven elbow, RUS wrist on three-stage parallelogram drives",
+        markers=("tool",),
+    ),
+    "docking_pus": RobotEntry(
+        xacro="docking_pus/docking_pus.urdf.xacro",
+        description="3-3-PUS 6-DOF docking simulator (seed 004): six rails, S joints on a 900 mm circle",
+        markers=("platform",),
+    ),
     "cmm3dof": RobotEntry(
         xacro="cmm3dof/cmm3dof.urdf.xacro",
         description="3-DOF arm used as a CMM (seed 003, Table 1 modified-DH parameters)",

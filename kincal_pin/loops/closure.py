@@ -34,8 +34,8 @@ class ClosedLoop:
     """
 
     def __init__(self, model: pin.Model, spec: LoopSpec, q_reference: np.ndarray | None = None,
-                 tol: float = 1e-12, max_iter: int = 60):
-        self.spec, self.tol, self.max_iter = spec, tol, max_iter
+                 tol: float = 1e-12, max_iter: int = 60, max_step: float = 0.25):
+        self.spec, self.tol, self.max_iter, self.max_step = spec, tol, max_iter, max_step
         self.model = model.copy()
         m = self.model
         self.loop_frames = []
@@ -63,6 +63,9 @@ class ClosedLoop:
         self.actuated_v = np.array([m.joints[j].idx_v for j in self.actuated_joints], dtype=int)
         self.actuated_q = np.array([m.joints[j].idx_q for j in self.actuated_joints], dtype=int)
         self.passive_v = np.setdiff1d(np.arange(m.nv), self.actuated_v)
+        from ..robot import is_prismatic
+        self._revolute_q = np.array([m.joints[j].idx_q for j in range(1, m.njoints)
+                                     if m.joints[j].nq == 1 and not is_prismatic(m, j)], dtype=int)
         self.n_rows = sum(lp.size for lp in spec.loops)
         self.q = pin.neutral(m) if q_reference is None else np.asarray(q_reference, float).copy()
 
@@ -105,13 +108,39 @@ class ClosedLoop:
         return q
 
     def solve(self, q_act: np.ndarray, q_guess: np.ndarray | None = None) -> np.ndarray:
-        """The closed configuration for actuated values ``q_act`` [rad, m].
+        """The closed configuration for actuated values ``q_act`` [rad, m] (forward kinematics).
 
         Raises:
             LoopNotClosed: naming the loops left open and the residual.
         """
+        q_act = np.asarray(q_act, float)
+        q = (self.q if q_guess is None else np.asarray(q_guess, float)).copy()
+        where = f"at actuated {np.round(q_act, 6).tolist()}"
+        # continuation: walk from the warm start in steps of at most max_step [rad or m], so
+        # the solution stays on the branch of the nominal assembly
+        start = q[self.actuated_q].copy()
+        n = max(1, int(np.ceil(np.abs(q_act - start).max() / self.max_step)))
+        for k in range(1, n + 1):
+            q = self.close(self.set_actuated(q, start + (q_act - start) * k / n), self.passive_v, where)
+        q = self._wrap(q)
+        self.q = q
+        return q
+
+    def _wrap(self, q: np.ndarray) -> np.ndarray:
+        """Revolute angles back into (-pi, pi]."""
+        q = q.copy()
+        q[self._revolute_q] = np.arctan2(np.sin(q[self._revolute_q]), np.cos(q[self._revolute_q]))
+        return q
+
+    def close(self, q: np.ndarray, free_v: np.ndarray, where: str = "") -> np.ndarray:
+        """Close the loops moving only the velocity indices ``free_v`` (damped Gauss-Newton).
+
+        With ``free_v`` the passive joints this is forward kinematics; with the actuated
+        joints and the passive ones a target does not fix, it is a numeric inverse
+        kinematics on the loop model.
+        """
         m = self.model
-        q = self.set_actuated(self.q if q_guess is None else q_guess, np.asarray(q_act, float))
+        free_v = np.asarray(free_v, dtype=int)
         r, J = self.residual(q)
         cost = float(r @ r)
         lam = 0.0
@@ -119,16 +148,15 @@ class ClosedLoop:
         for _ in range(self.max_iter):
             if np.abs(r).max() < self.tol:
                 if polished:
-                    self.q = q
                     return q
                 polished = True  # one more Newton step: quadratic convergence to round-off
-            Jp = J[:, self.passive_v]
+            Jp = J[:, free_v]
             if lam == 0.0:
                 step = np.linalg.lstsq(Jp, -r, rcond=None)[0]
             else:
                 step = np.linalg.solve(Jp.T @ Jp + lam * np.eye(Jp.shape[1]), -Jp.T @ r)
             dv = np.zeros(m.nv)
-            dv[self.passive_v] = step
+            dv[free_v] = step
             qn = pin.integrate(m, q, dv)
             rn, Jn = self.residual(qn)
             cn = float(rn @ rn)
@@ -136,7 +164,6 @@ class ClosedLoop:
                 q, r, J, cost = qn, rn, Jn, cn
                 lam = 0.0 if lam < 1e-12 else lam / 10
             elif polished:
-                self.q = q
                 return q
             else:
                 lam = max(1e-9, 10 * lam) if lam else 1e-6
@@ -145,10 +172,17 @@ class ClosedLoop:
         res = self.loop_residuals(q)
         worst = max(res.values())
         if worst < max(self.tol * 1e3, 1e-10):
-            self.q = q
             return q
-        raise LoopNotClosed([n for n, v in res.items() if v >= 1e-9] or list(res), worst,
-                            f"at actuated {np.round(np.asarray(q_act, float), 6).tolist()}")
+        raise LoopNotClosed([n for n, v in res.items() if v >= 1e-9] or list(res), worst, where)
+
+    def joint_v(self, names) -> np.ndarray:
+        """Velocity indices of the named joints (all their dofs)."""
+        m = self.model
+        out = []
+        for n in names:
+            j = m.getJointId(n)
+            out += list(range(m.joints[j].idx_v, m.joints[j].idx_v + m.joints[j].nv))
+        return np.array(out, dtype=int)
 
     # ------------------------------------------------------------------ derivatives
     def closeness_to_singularity(self, q: np.ndarray) -> float:
