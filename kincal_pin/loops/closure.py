@@ -77,20 +77,28 @@ class ClosedLoop:
             pin.computeJointJacobians(m, d, q)
         else:
             pin.forwardKinematics(m, d, q)
-        r, J = [], []
+        r = np.empty(self.n_rows)
+        J = np.empty((self.n_rows, m.nv)) if jacobian else None
+        i = 0
         for lp, cm, cd in self.constraints:
             cm.calc(m, d, cd)
-            e = np.array(cd.constraint_position_error)
-            Jc = cm.jacobian(m, d, cd) if jacobian else None
+            n = lp.size
             if lp.kind == "planar":
-                e, Jc = e[:2], (Jc[:2] if jacobian else None)
-            elif lp.kind == "rigid" and jacobian:
-                M = pin.exp6(e)  # aMb
-                Jc = pin.Jlog6(M) @ M.inverse().action @ Jc
-            r.append(e)
-            if jacobian:
-                J.append(Jc)
-        return np.concatenate(r), (np.vstack(J) if jacobian else None)
+                r[i:i + 2] = cd.constraint_position_error[:2]
+                if jacobian:
+                    J[i:i + 2] = cm.jacobian(m, d, cd)[:2]
+            elif lp.kind == "point":
+                r[i:i + 3] = cd.constraint_position_error
+                if jacobian:
+                    J[i:i + 3] = cm.jacobian(m, d, cd)
+            else:
+                e = cd.constraint_position_error
+                r[i:i + 6] = e
+                if jacobian:
+                    M = pin.exp6(e)  # aMb
+                    J[i:i + 6] = pin.Jlog6(M) @ M.inverse().action @ cm.jacobian(m, d, cd)
+            i += n
+        return r, J
 
     def loop_residuals(self, q) -> dict:
         """{loop name: |residual|} at q."""
@@ -115,7 +123,8 @@ class ClosedLoop:
         """
         q_act = np.asarray(q_act, float)
         q = (self.q if q_guess is None else np.asarray(q_guess, float)).copy()
-        where = f"at actuated {np.round(q_act, 6).tolist()}"
+        def where():
+            return f"at actuated {np.round(q_act, 6).tolist()}"
         # continuation: walk from the warm start in steps of at most max_step [rad or m], so
         # the solution stays on the branch of the nominal assembly
         start = q[self.actuated_q].copy()
@@ -144,27 +153,23 @@ class ClosedLoop:
         r, J = self.residual(q)
         cost = float(r @ r)
         lam = 0.0
-        polished = False
         for _ in range(self.max_iter):
-            if np.abs(r).max() < self.tol:
-                if polished:
-                    return q
-                polished = True  # one more Newton step: quadratic convergence to round-off
             Jp = J[:, free_v]
-            if lam == 0.0:
-                step = np.linalg.lstsq(Jp, -r, rcond=None)[0]
-            else:
-                step = np.linalg.solve(Jp.T @ Jp + lam * np.eye(Jp.shape[1]), -Jp.T @ r)
+            if np.abs(r).max() < self.tol:
+                # one simplified-Newton step with this Jacobian: converges to round-off
+                dv = np.zeros(m.nv)
+                dv[free_v] = self._step(Jp, r, 0.0)
+                qn = pin.integrate(m, q, dv)
+                rn, _ = self.residual(qn, jacobian=False)
+                return qn if float(rn @ rn) <= cost else q
             dv = np.zeros(m.nv)
-            dv[free_v] = step
+            dv[free_v] = self._step(Jp, r, lam)
             qn = pin.integrate(m, q, dv)
             rn, Jn = self.residual(qn)
             cn = float(rn @ rn)
             if cn < cost:
                 q, r, J, cost = qn, rn, Jn, cn
                 lam = 0.0 if lam < 1e-12 else lam / 10
-            elif polished:
-                return q
             else:
                 lam = max(1e-9, 10 * lam) if lam else 1e-6
                 if lam > 1e8:
@@ -173,7 +178,20 @@ class ClosedLoop:
         worst = max(res.values())
         if worst < max(self.tol * 1e3, 1e-10):
             return q
-        raise LoopNotClosed([n for n, v in res.items() if v >= 1e-9] or list(res), worst, where)
+        raise LoopNotClosed([n for n, v in res.items() if v >= 1e-9] or list(res), worst,
+                            where() if callable(where) else where)
+
+    @staticmethod
+    def _step(Jp, r, lam):
+        """Gauss-Newton step (square: LU; otherwise least squares), damped when lam > 0."""
+        if lam == 0.0:
+            if Jp.shape[0] == Jp.shape[1]:
+                try:
+                    return np.linalg.solve(Jp, -r)
+                except np.linalg.LinAlgError:
+                    pass
+            return np.linalg.lstsq(Jp, -r, rcond=None)[0]
+        return np.linalg.solve(Jp.T @ Jp + lam * np.eye(Jp.shape[1]), -Jp.T @ r)
 
     def joint_v(self, names) -> np.ndarray:
         """Velocity indices of the named joints (all their dofs)."""

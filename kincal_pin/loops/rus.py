@@ -40,27 +40,38 @@ class RUSWrist:
         return K11, K12, K13, K21, K22, K23
 
     @staticmethod
-    def _solve(K1, K2, K3, near, eps=1e-12):
-        """Both roots of K1 cos q + K2 sin q = K3 (eqs. 29-35), the one closest to ``near``."""
-        a = K1 + K3
+    def _solve(K1, K2, K3, branch="nominal"):
+        """Roots of K1 cos q + K2 sin q = K3 (eqs. 29-35).
+
+        Eq. 33's roots t = (K2 +- sqrt(K1^2 + K2^2 - K3^2)) / (K1 + K3): the nominal one is
+        written in the equivalent form t = (K3 - K1) / (K2 - sqrt(...)), which stays finite
+        when K1 + K3 = 0 and then is eq. 34, t = (K3 - K1) / (2 K2); the other goes to
+        q = pi there. ``branch="nominal"`` is the root that is
+        q = 0 in the home pose and follows it continuously; ``"other"`` the
+        second assembly; a number picks the root closest to it.
+        """
         disc = K1 ** 2 + K2 ** 2 - K3 ** 2
         if np.any(disc < -1e-15):
-            raise LoopNotClosed(["wrist"], float(np.sqrt(-disc.min())),
+            raise LoopNotClosed(["wrist"], float(np.sqrt(-np.min(disc))),
                                 "the orientation is out of the wrist's reach")
         sq = np.sqrt(np.clip(disc, 0, None))
-        linear = np.abs(a) < eps * np.maximum(1.0, np.abs(K3))
-        a_safe = np.where(linear, 1.0, a)
-        t1 = np.where(linear, (K3 - K1) / (2 * np.where(K2 == 0, 1e-300, K2)), (K2 + sq) / a_safe)
-        t2 = np.where(linear, t1, (K2 - sq) / a_safe)
-        q1, q2 = 2 * np.arctan(t1), 2 * np.arctan(t2)  # eq. 35, four-quadrant through 2 atan
-        if np.any(linear):  # eq. 34 gives one root; the other is q = pi (u -> infinity)
-            q2 = np.where(linear, np.pi, q2)
-        return np.where(np.abs(q1 - near) <= np.abs(q2 - near), q1, q2)
+        # the '+' root of eq. 33, (K2 + sq) / (K1 + K3) = (K3 - K1) / (K2 - sq), is q = 0 at home
+        q_nom = 2 * np.arctan2(K3 - K1, K2 - sq)  # eq. 35 through 2 atan, any quadrant
+        q_oth = 2 * np.arctan2(K2 - sq, K1 + K3)  # the '-' root: q = pi when K1 + K3 = 0
+        wrap = lambda x: (x + np.pi) % (2 * np.pi) - np.pi
+        q_nom, q_oth = wrap(q_nom), wrap(q_oth)
+        if isinstance(branch, str):
+            return q_nom if branch == "nominal" else q_oth
+        return np.where(np.abs(wrap(q_nom - branch)) <= np.abs(wrap(q_oth - branch)), q_nom, q_oth)
 
-    def inverse(self, gamma, beta, near=(0.0, 0.0)):
-        """Crank angles (q1, q2) [rad] for platform angles gamma (about x4), beta (about y4)."""
+    def inverse(self, gamma, beta, branch="nominal"):
+        """Crank angles (q1, q2) [rad] for platform angles gamma (about x4), beta (about y4).
+
+        ``branch``: "nominal" (continuous with the home assembly), "other", or a pair of
+        angles to stay closest to (continuity along a trajectory)."""
         K11, K12, K13, K21, K22, K23 = self.coefficients(np.asarray(gamma, float), np.asarray(beta, float))
-        return self._solve(K11, K12, K13, near[0]), self._solve(K21, K22, K23, near[1])
+        b1, b2 = (branch, branch) if isinstance(branch, str) else branch
+        return self._solve(K11, K12, K13, b1), self._solve(K21, K22, K23, b2)
 
     @classmethod
     def from_closed_loop(cls, closed) -> "RUSWrist":
