@@ -17,7 +17,8 @@ import numpy as np
 import pinocchio as pin
 from lxml import etree
 
-from .errors import KincalError, RobotLoadError, UnknownFrame, UnknownJoint, UnknownRobot
+from .errors import (KincalError, LoopDefinitionError, RobotLoadError, UnknownFrame, UnknownJoint,
+                     UnknownRobot)
 from .registry import REGISTRY, robot_path
 
 _XACRO_SUFFIXES = (".xacro", ".urdf.xacro")
@@ -69,7 +70,14 @@ class Robot:
             raise KincalError(f"robot {self.name!r} has no loops")
         cl = ClosedLoop(self.model, self.loops, self.reference_configuration())
         q0 = cl.solve(cl.q[cl.actuated_q])
-        cl.check_mobility(q0)
+        try:
+            cl.check_mobility(q0)
+        except LoopDefinitionError as exc:
+            if self.urdf_xml is not None:
+                raise
+            # MJCF has no planar closure: its connect constraints on planar mechanisms carry
+            # redundant (consistent) equations. Say so instead of refusing the file.
+            self.notes.append(f"redundant closure equations: {exc}")
         return cl
 
     # ----------------------------------------------------------------- joints
@@ -307,7 +315,7 @@ def _erd_names() -> list[str]:
 
 
 def load_robot(source: str | os.PathLike, package_dirs: Sequence[str | os.PathLike] = (),
-               **xacro_args) -> Robot:
+               loops: str | os.PathLike | None = None, **xacro_args) -> Robot:
     """Load a robot for calibration.
 
     Args:
@@ -316,6 +324,10 @@ def load_robot(source: str | os.PathLike, package_dirs: Sequence[str | os.PathLi
             such as ``"ur10"`` or ``"panda"``.
         package_dirs: folders against which ``$(find pkg)`` and ``package://pkg`` resolve,
             besides the file's own folder and its parents.
+        loops: a loop sidecar (Gepetto example-parallel-robots ``robot.yaml``) for a URDF
+            without ``kincal:`` loop elements; by default a ``robot.yaml`` beside the file is
+            read when present. An MJCF file (``.xml`` with ``<mujoco>``) brings its own loops
+            (``<equality>`` connect / weld).
         **xacro_args: xacro arguments (``<xacro:arg>``), passed as strings.
 
     Raises:
@@ -324,6 +336,15 @@ def load_robot(source: str | os.PathLike, package_dirs: Sequence[str | os.PathLi
     """
     robot = _load_robot(source, package_dirs, xacro_args)
     src = Path(str(source))
+    sidecar = Path(loops) if loops is not None else (src.parent / "robot.yaml" if src.is_file() else None)
+    if robot.urdf_xml is not None and not robot.loops and sidecar is not None and sidecar.is_file():
+        from .loops.definition import loops_from_yaml
+        root = etree.fromstring(robot.urdf_xml.encode())
+        robot.loops = loops_from_yaml(sidecar, {e.get("name") for e in root.findall("link")},
+                                      {e.get("name"): e.get("type") for e in root.findall("joint")})
+        robot.notes.append(f"loops read from {sidecar}")
+    elif loops is not None and not Path(loops).is_file():
+        raise RobotLoadError(loops, "loop sidecar not found")
     robot.load_args = {"source": str(src.resolve()) if src.is_file() else str(source),
                        "package_dirs": [str(Path(d).resolve()) for d in package_dirs],
                        "xacro_args": {k: str(v) for k, v in xacro_args.items()}}
@@ -350,9 +371,36 @@ def _load_robot(source, package_dirs, xacro_args) -> Robot:
     raise UnknownRobot(src, list(REGISTRY) + _erd_names())
 
 
+def _load_mjcf(path: Path) -> Robot:
+    from .loops.definition import loops_from_mjcf
+
+    try:
+        root = etree.parse(str(path)).getroot()
+    except etree.XMLSyntaxError as exc:
+        raise RobotLoadError(path, f"malformed XML: {exc.msg}", line=exc.lineno) from exc
+    world = root.find("worldbody")
+    bodies = [] if world is None else world.findall("body")
+    if len(bodies) != 1:
+        raise RobotLoadError(path, f"Pinocchio parses only the first <body> under <worldbody>; this "
+                             f"file has {len(bodies)} ({', '.join(b.get('name', '?') for b in bodies)}): "
+                             "wrap the mechanism in one root body", line=None if world is None else world.sourceline)
+    try:
+        model, points, frames = pin.buildModelAndConstraintsFromMJCF(str(path))
+    except Exception as exc:
+        raise RobotLoadError(path, f"Pinocchio could not read the MJCF: {exc}") from exc
+    spec = loops_from_mjcf(path, model, points, frames)
+    return Robot(name=root.get("model", path.stem), model=model, urdf_xml=None, source=str(path),
+                 urdf_path=None, notes=["MJCF model: kinematics and loops only (no URDF export)"],
+                 loops=spec)
+
+
 def _load_file(path: Path, dirs: list[Path], xacro_args: dict) -> Robot:
     search = dirs + [path.parent]
     notes: list[str] = []
+    if path.suffix == ".xml":
+        head = path.read_text(errors="replace")[:2000]
+        if "<mujoco" in head:
+            return _load_mjcf(path)
     if path.name.endswith(_XACRO_SUFFIXES):
         text = _process_xacro(path, search, xacro_args)
         urdf_path = None

@@ -217,3 +217,34 @@ def test_loop_parser_fuzz_never_crashes(tmp_path, pieces):
         _load(tmp_path, "".join(pieces))
     except RobotLoadError:  # LoopDefinitionError is one; malformed XML is another
         pass
+
+
+def test_mjcf_equality_connect_loops():
+    path = Path(__file__).parent / "data" / "fourbar.mjcf.xml"
+    robot = kp.load_robot(path)
+    assert robot.loops.actuated == ["motor"] and [l.kind for l in robot.loops.loops] == ["point"]
+    robot.loops.reference.update({"motor": 1.0, "cj": -1.0, "oj": 1.0})
+    cl = robot.closed_loop()
+    assert np.allclose(cl.solve([0.7]), [0.7, -0.7, 0.7], atol=1e-12)
+    assert any("redundant" in n for n in robot.notes)  # 3D connect on a planar four-bar
+
+
+def test_mjcf_with_several_root_bodies_is_refused(tmp_path):
+    p = tmp_path / "two.xml"
+    p.write_text('<mujoco><worldbody><body name="a"/><body name="b"/></worldbody></mujoco>')
+    with pytest.raises(RobotLoadError, match=r"only the first <body> under <worldbody>; this file has 2 \(a, b\)"):
+        kp.load_robot(p)
+
+
+def test_gepetto_yaml_sidecar(tmp_path):
+    urdf = BASE.replace("LOOPS", "").replace('<link name="out"/>', '<link name="out"/><link name="pa"/><link name="pb"/>')
+    urdf = urdf.replace("</robot>", """<joint name="fa" type="fixed"><parent link="coupler"/><child link="pa"/><origin xyz="0.1 0 0"/></joint>
+  <joint name="fb" type="fixed"><parent link="out"/><child link="pb"/><origin xyz="0.05 0 0"/></joint></robot>""")
+    (tmp_path / "fb.urdf").write_text(urdf)
+    (tmp_path / "robot.yaml").write_text("closed_loop: [['pa', 'pb']]\ntype: ['3d']\nname_mot: ['mot']\n")
+    robot = kp.load_robot(tmp_path / "fb.urdf")
+    assert robot.loops.actuated == ["motor"] and robot.loops.loops[0].kind == "point"
+    assert any("robot.yaml" in n for n in robot.notes)
+    (tmp_path / "robot.yaml").write_text("closed_loop: [['pa', 'pz']]\ntype: ['3d']\nname_mot: ['mot']\n")
+    with pytest.raises(LoopDefinitionError, match="robot.yaml.*'pz' is not a link"):
+        kp.load_robot(tmp_path / "fb.urdf")

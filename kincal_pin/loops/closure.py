@@ -43,11 +43,16 @@ class ClosedLoop:
         for lp in spec.loops:
             ids = []
             for side, fr in (("a", lp.a), ("b", lp.b)):
-                body = m.frames[m.getFrameId(fr.link, pin.FrameType.BODY)]
-                placement = body.placement * fr.placement
-                ids.append(m.addFrame(pin.Frame(f"kincal_loop_{lp.name}_{side}", body.parentJoint,
-                                                m.getFrameId(fr.link, pin.FrameType.BODY),
-                                                placement, pin.FrameType.OP_FRAME)))
+                if fr.link is None:  # given on a joint (MJCF constraints)
+                    parent_joint, parent_frame, placement = fr.joint, 0, fr.placement
+                    parent_frame = next((f for f in range(m.nframes) if m.frames[f].parentJoint == fr.joint
+                                         and m.frames[f].type == pin.FrameType.JOINT), 0)
+                else:
+                    body = m.frames[m.getFrameId(fr.link, pin.FrameType.BODY)]
+                    parent_joint, placement = body.parentJoint, body.placement * fr.placement
+                    parent_frame = m.getFrameId(fr.link, pin.FrameType.BODY)
+                ids.append(m.addFrame(pin.Frame(f"kincal_loop_{lp.name}_{side}", parent_joint,
+                                                parent_frame, placement, pin.FrameType.OP_FRAME)))
             self.loop_frames.append(tuple(ids))
             fa, fb = m.frames[ids[0]], m.frames[ids[1]]
             C = pin.FrameAnchorConstraintModel if lp.kind == "rigid" else pin.PointAnchorConstraintModel

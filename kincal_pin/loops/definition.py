@@ -36,10 +36,12 @@ KINDS = {"planar": 2, "point": 3, "rigid": 6}
 
 @dataclass(frozen=True)
 class LoopFrame:
-    """One side of a closure: a link and a placement in it."""
+    """One side of a closure: a link and a placement in it, or (loops read from MJCF) a
+    Pinocchio joint id and a placement in that joint's frame."""
 
-    link: str
+    link: str | None
     placement: pin.SE3
+    joint: int | None = None
 
 
 @dataclass
@@ -162,4 +164,82 @@ def parse_loops(root: etree._Element, source: str, links: set[str],
     if spec.loops and not spec.actuated:
         raise LoopDefinitionError(source, "the robot has loops but no <kincal:actuated joints=\"...\"/>: "
                                   "say which joints are driven", line=root.sourceline)
+    return spec
+
+
+YAML_TYPES = {"6d": "rigid", "3d": "point"}
+
+
+def loops_from_yaml(path, links: set[str], joints: dict[str, str]) -> LoopSpec:
+    """Loops of a Gepetto example-parallel-robots sidecar (``robot.yaml``).
+
+    Keys: ``closed_loop`` (pairs of frame names: here, links), ``type`` ("6d" rigid,
+    "3d" point), ``name_mot`` (actuated joints: exact names, or a substring every actuated
+    joint contains, as in that project), ``joint_name`` / ``joint_type`` (joints the sidecar
+    would turn into spherical or universal ones: not supported; describe them as revolute
+    chains in the URDF instead).
+    """
+    import yaml
+
+    src = str(path)
+    try:
+        with open(path) as fh:
+            d = yaml.safe_load(fh) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        line = getattr(getattr(exc, "problem_mark", None), "line", None)
+        raise LoopDefinitionError(src, f"cannot read the loop sidecar: {exc}",
+                                  line=None if line is None else line + 1) from exc
+    if not isinstance(d, dict):
+        raise LoopDefinitionError(src, "expected a mapping with closed_loop, type, name_mot")
+    pairs, types = d.get("closed_loop") or [], d.get("type") or []
+    if len(pairs) != len(types):
+        raise LoopDefinitionError(src, f"{len(pairs)} closed_loop pairs but {len(types)} types")
+    if d.get("joint_name") or d.get("joint_type"):
+        raise LoopDefinitionError(src, "joint_name/joint_type (joints replaced by spherical or "
+                                  "universal models) are not supported: write them as revolute "
+                                  "chains in the URDF")
+    spec = LoopSpec(source=src)
+    for k, (pair, t) in enumerate(zip(pairs, types)):
+        if t not in YAML_TYPES:
+            raise LoopDefinitionError(src, f"closed_loop {k}: type {t!r} is not one of 6d, 3d")
+        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+            raise LoopDefinitionError(src, f"closed_loop {k}: expected two frame names, got {pair!r}")
+        for f in pair:
+            if f not in links:
+                raise LoopDefinitionError(src, f"closed_loop {k}: {f!r} is not a link of the robot")
+        spec.loops.append(LoopDef(f"{pair[0]}-{pair[1]}", YAML_TYPES[t],
+                                  LoopFrame(pair[0], pin.SE3.Identity()),
+                                  LoopFrame(pair[1], pin.SE3.Identity())))
+    for name in d.get("name_mot") or []:
+        hits = [name] if name in joints else sorted(j for j in joints if name in j)
+        if not hits:
+            raise LoopDefinitionError(src, f"name_mot {name!r} matches no joint (joints: "
+                                      f"{', '.join(sorted(joints))})")
+        spec.actuated += [h for h in hits if h not in spec.actuated]
+    if spec.loops and not spec.actuated:
+        raise LoopDefinitionError(src, "loops but no name_mot (actuated joints)")
+    return spec
+
+
+def loops_from_mjcf(path, model: pin.Model, point_constraints, frame_constraints) -> LoopSpec:
+    """Loops of an MJCF file (``<equality>`` connect / weld, as Pinocchio's
+    ``buildModelAndConstraintsFromMJCF`` returns them); actuated joints from ``<actuator>``."""
+    src = str(path)
+    spec = LoopSpec(source=src)
+    for kind, cms in (("point", point_constraints), ("rigid", frame_constraints)):
+        for k, cm in enumerate(cms):
+            name = cm.name or f"{kind}{k}"
+            spec.loops.append(LoopDef(name, kind, LoopFrame(None, cm.joint1_placement, cm.joint1_id),
+                                      LoopFrame(None, cm.joint2_placement, cm.joint2_id)))
+    root = etree.parse(src).getroot()
+    for act in root.iter():
+        if isinstance(act.tag, str) and act.getparent() is not None and act.getparent().tag == "actuator":
+            j = act.get("joint")
+            if j and j not in spec.actuated:
+                if not model.existJointName(j):
+                    raise LoopDefinitionError(src, f"<{act.tag} joint={j!r}>: no such joint", line=act.sourceline)
+                spec.actuated.append(j)
+    if spec.loops and not spec.actuated:
+        raise LoopDefinitionError(src, "the MJCF has equality constraints but no <actuator> naming "
+                                  "a joint: say which joints are driven", line=root.sourceline)
     return spec
