@@ -171,12 +171,22 @@ def cmd_view(args) -> int:
         if out and Path(out).exists() and not args.overwrite:
             raise KincalError(f"{out}: exists; pass --overwrite to replace it")
     print(f"[view] loading {args.result}", file=sys.stderr)
-    data = ResultData.from_json(args.result)
+    robot_only = not (Path(args.result).suffix == ".json" and Path(args.result).is_file())
+    if robot_only:  # a robot, not a result: draw it with its loops
+        from .robot import load_robot
+        robot = load_robot(args.result)
+        q_act = [float(v) for v in args.actuated.split(",")] if args.actuated else None
+    else:
+        data = ResultData.from_json(args.result)
     if args.static or args.png:
         print("[view] building the scene (meshcat server on 127.0.0.1, stopped afterwards)",
               file=sys.stderr)
         with contextlib.redirect_stdout(io.StringIO()):
-            page = static_html(data, residuals=not args.no_residuals, split=args.split, pose=args.pose)
+            if robot_only:
+                from .view.scene import robot_static_html
+                page = robot_static_html(robot, q_act, loops=not args.no_residuals)
+            else:
+                page = static_html(data, residuals=not args.no_residuals, split=args.split, pose=args.pose)
         if args.static:
             print(f"wrote {atomic_write_text(args.static, page, overwrite=args.overwrite)}")
         if args.png:
@@ -198,8 +208,12 @@ def cmd_view(args) -> int:
     with contextlib.redirect_stdout(io.StringIO()):
         vis = new_visualizer()
     try:
-        legend = SceneBuilder(data, args.split).draw(vis, residuals=not args.no_residuals, pose=args.pose)
-        print("\n".join(legend.lines()))
+        if robot_only:
+            from .view.scene import draw_robot
+            print("\n".join(draw_robot(vis, robot, q_act)))
+        else:
+            legend = SceneBuilder(data, args.split).draw(vis, residuals=not args.no_residuals, pose=args.pose)
+            print("\n".join(legend.lines()))
         print(f"meshcat viewer: {vis.url()}  (Ctrl-C to stop)", flush=True)
         try:
             while True:
@@ -287,12 +301,15 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Nominal (ghost) vs calibrated robot, measured and predicted "
                        "points, scaled residual vectors; one animation frame per pose. Without "
                        "--static/--png, starts a live viewer on 127.0.0.1 and prints its URL.")
-    v.add_argument("result", metavar="RESULT.json")
+    v.add_argument("result", metavar="RESULT.json|ROBOT",
+                   help="a result file, or a robot (drawn alone, loops closed and marked)")
+    v.add_argument("--actuated", metavar="V1,V2,...", help="actuated joint values for a robot [rad, m]")
     v.add_argument("--static", metavar="OUT.html", help="write a self-contained page")
     v.add_argument("--png", metavar="OUT.png", help="write a screenshot (headless Chromium)")
     v.add_argument("--split", default="train", choices=["train", "validation"])
     v.add_argument("--pose", type=int, default=0, help="pose shown first (0-based)")
-    v.add_argument("--no-residuals", action="store_true", help="hide the residual vectors")
+    v.add_argument("--no-residuals", action="store_true",
+                   help="hide the residual vectors (for a robot: the loop markers)")
     v.add_argument("--width", type=int, default=1280)
     v.add_argument("--height", type=int, default=800)
     v.add_argument("--overwrite", action="store_true")

@@ -155,3 +155,19 @@ def test_view_cli_static_and_errors(results, tmp_path, capsys):
     bad.write_text("{}")
     assert main(["view", str(bad), "--static", str(tmp_path / "x.html")]) == 2
     assert "not a kincal result file" in capsys.readouterr().err
+
+
+@needs_chromium
+def test_closed_loop_robot_drawn_with_its_loops(tmp_path):
+    """hybrid5dof drawn from its kinematics with loops closed; the loop markers show."""
+    from kincal_pin.view.scene import robot_static_html
+    robot = kp.load_robot("hybrid5dof")
+    shots = {}
+    for loops in (True, False):
+        page = tmp_path / f"{loops}.html"
+        page.write_text(robot_static_html(robot, [0.3, 0.4, 0.9, 0.2, 0.6], loops=loops))
+        shots[loops] = _pixels(screenshot(page, tmp_path / f"{loops}.png", size=(900, 600)))
+    assert shots[True].std() > 0.05
+    diff = np.abs(shots[True] - shots[False]).sum(axis=2) > 0.05
+    assert diff.sum() > 50
+    assert "largest closure residual" in (tmp_path / "True.html").read_text()

@@ -107,7 +107,7 @@ def _skeleton(model: pin.Model, size: float):
     out = []
     r = 0.012 * size
     for j in range(model.njoints):
-        if j > 0:
+        if j > 0 and model.joints[j].nv == 1:  # no axis to draw for a free body
             out.append((j, np.eye(4), g.Sphere(1.6 * r)))
             col = pin.getJointJacobian(model, data, j, pin.LOCAL)[:, model.joints[j].idx_v]
             axis = col[3:] if np.linalg.norm(col[3:]) > 1e-9 else col[:3]
@@ -301,3 +301,63 @@ def as_data(result) -> ResultData:
     if hasattr(result, "to_dict") and hasattr(result, "robot"):
         return ResultData.from_result(result)
     return ResultData.from_json(result)
+
+
+def draw_robot(vis, robot, q_act=None, loops: bool = True) -> list[str]:
+    """Draw a robot alone from its kinematics, its loops closed (at the reference assembly or
+    at actuated values ``q_act``), each loop's two closure frames marked and joined.
+
+    Returns the legend lines.
+    """
+    import meshcat.geometry as g
+    import meshcat.transformations as tf
+
+    size = reach(robot)
+    if robot.loops:
+        cl = robot.closed_loop()
+        q = cl.solve(q_act) if q_act is not None else cl.q
+        model = cl.model
+    else:
+        model, q = robot.model, pin.neutral(robot.model) if q_act is None else robot.configuration(q_act)
+        cl = None
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    vis["kincal"].delete()
+    mat = g.MeshLambertMaterial(color=CAL_COLOR)
+    for k, (j, H, geom) in enumerate(_skeleton(model, size)):
+        vis["kincal"]["robot"][f"j{j}"][f"g{k}"].set_object(geom, mat)
+        vis["kincal"]["robot"][f"j{j}"][f"g{k}"].set_transform(H)
+    for j in range(model.njoints):
+        vis["kincal"]["robot"][f"j{j}"].set_transform(data.oMi[j].homogeneous)
+    lines = [f"{robot.name}: {model.njoints - 1} joints" + (f", {len(robot.loops.loops)} loops" if robot.loops else "")]
+    pts = [data.oMi[j].translation for j in range(model.njoints)]
+    if cl is not None and loops:
+        worst = max(cl.loop_residuals(q).values())
+        seg = []
+        for (lp, _, _), (fa, fb) in zip(cl.constraints, cl.loop_frames):
+            a, b = data.oMf[fa].translation, data.oMf[fb].translation
+            for name, p, col in (("a", a, 0xd62728), ("b", b, MEAS_COLOR)):
+                node = vis["kincal"]["loops"][lp.name][name]
+                node.set_object(g.Sphere(0.012 * size), g.MeshLambertMaterial(color=col))
+                node.set_transform(tf.translation_matrix(p))
+            seg += [a, b]
+        vis["kincal"]["loops"]["cuts"].set_object(g.LineSegments(
+            g.PointsGeometry(np.array(seg).T), g.LineBasicMaterial(color=0xd62728)))
+        lines.append(f"red / green spheres: the two closure frames of each loop "
+                     f"(largest closure residual {worst:.1e} m)")
+        lines.append("actuated: " + ", ".join(robot.loops.actuated))
+    SceneBuilder._camera(None, vis, np.array(pts))
+    return lines
+
+
+def robot_static_html(robot, q_act=None, loops: bool = True) -> str:
+    vis = new_visualizer()
+    try:
+        lines = draw_robot(vis, robot, q_act, loops)
+        page = vis.static_html()
+    finally:
+        stop(vis)
+    rows = "".join(f"<div>{html.escape(s)}</div>" for s in lines)
+    return page.replace("</body>", '<div id="kincal-legend" style="position:fixed;left:8px;top:8px;'
+                        'z-index:10;background:rgba(255,255,255,0.85);padding:6px 10px;'
+                        f'font:13px sans-serif;border-radius:4px">{rows}</div></body>', 1)
