@@ -200,9 +200,31 @@ def test_malformed_definitions_name_element_and_line(tmp_path, edit, pattern):
 
 
 def test_overconstraining_loop_is_refused(tmp_path):
-    robot = _load(tmp_path, GOOD.replace('type="planar"', 'type="rigid"'))
-    with pytest.raises((LoopDefinitionError, LoopNotClosed), match="over-constrain|do not close"):
+    """A 6-D weld on a planar four-bar closes at the reference (the frames are aligned there)
+    but gives 6 equations for 2 passive joints: refused, naming the loop and its line."""
+    text = GOOD.replace('type="planar"', 'type="rigid"').replace(
+        '<kincal:frame link="coupler" xyz="0.1 0 0"/>', '<kincal:frame link="coupler" xyz="0.1 0 0" rpy="0 0 1"/>')
+    robot = _load(tmp_path, text)
+    with pytest.raises(LoopDefinitionError, match=r"fb.urdf:\d+: loops \(L\) over-constrain the tree: 6 closure equations"):
         robot.closed_loop()
+
+
+@pytest.mark.parametrize("kind", ["planar", "point", "rigid"])
+def test_closure_residual_jacobian_against_finite_differences(tmp_path, kind):
+    """Jacobians of the closure residuals built on Pinocchio's constraint models (the
+    rigid one through Jlog6) at an open configuration, every kind."""
+    text = GOOD.replace('type="planar"', f'type="{kind}"').replace(
+        '<kincal:frame link="coupler" xyz="0.1 0 0"/>', '<kincal:frame link="coupler" xyz="0.1 0.01 0.02" rpy="0.3 -0.2 1"/>')
+    robot = _load(tmp_path, text)
+    from kincal_pin.loops.closure import ClosedLoop
+    cl = ClosedLoop(robot.model, robot.loops)
+    q = np.array([0.7, -0.4, 1.3])
+    r, J = cl.residual(q)
+    eps = 1e-7
+    Jfd = np.column_stack([(cl.residual(q + eps * e, False)[0] - cl.residual(q - eps * e, False)[0]) / (2 * eps)
+                           for e in np.eye(3)])
+    assert np.abs(r).max() > 1e-3  # open: a real test of the derivative, not of zero
+    assert np.abs(J - Jfd).max() < 1e-7
 
 
 @settings(max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
