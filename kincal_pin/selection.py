@@ -78,7 +78,7 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
         try:
             if progress:
                 progress(f"{scheme}: {kind}")
-            for f, test in enumerate(test_sets):
+            for test in test_sets:
                 train = np.setdiff1d(np.arange(n), test)
                 tr, te = meas.subset(train), meas.subset(test)
                 fr = fit(robot, tr, "frames", sigmas, loss=loss)

@@ -4,8 +4,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from kincal_pin.parameters.dh import DHErrors, dh_transform
-from kincal_pin.problem import build_problem, make_blocks
+from kincal_pin.parameters.dh import dh_transform
+from kincal_pin.problem import make_blocks
 from kincal_pin.simulate import simulate
 
 
