@@ -241,13 +241,12 @@ class Problem:
                 row += 3 * n
         return r, J
 
-    def errors(self, x: np.ndarray, qs=None, meas: Measurements | None = None):
+    def errors(self, x: np.ndarray):
         """Per-pose errors for metrics: {k: (position error vectors (N,3) [m],
         orientation error rotation vectors log3(R_meas^T R_pred) (N,3) [rad] or None)}."""
-        meas = self.meas if meas is None else meas
-        pred = self.predict(x, qs)
+        pred = self.predict(x)
         out = {}
-        for m in meas.markers:
+        for m in self.meas.markers:
             dp = pred.p[m.index] - m.position
             do = orientation_residual(pred.R[m.index], m.rotation)[0] if m.has_orientation else None
             out[m.index] = (dp, do)

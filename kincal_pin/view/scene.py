@@ -242,19 +242,20 @@ class SceneBuilder:
                     for j in range(poses[name].shape[1]):
                         frame["kincal"][name][f"j{j}"].set_transform(poses[name][i, j])
         vis.set_animation(anim, play=False)
-        self._camera(vis, np.vstack([measured, poses["calibrated"][pose, :, :3, 3]]))
+        frame_camera(vis, np.vstack([measured, poses["calibrated"][pose, :, :3, 3]]))
         return Legend(self.data.robot.name, self.data.params, self.split, len(measured) // len(meas.markers),
                       sc, sn, float(mc), float(mn), residuals)
 
-    def _camera(self, vis, pts: np.ndarray) -> None:
-        import meshcat.transformations as tf
+def frame_camera(vis, pts: np.ndarray) -> None:
+    """Point meshcat's camera at the points ``pts`` (N, 3) [m]."""
+    import meshcat.transformations as tf
 
-        # meshcat's camera orbits the origin: bring the middle of the scene there
-        center = (pts.min(0) + pts.max(0)) / 2
-        span = max(float(np.ptp(pts, axis=0).max()), 0.2)
-        vis["kincal"].set_transform(tf.translation_matrix(-center))
-        # camera offset in three.js coordinates (y up): front-right, above
-        vis["/Cameras/default/rotated/<object>"].set_property("position", [0.8 * span, 0.6 * span, 0.8 * span])
+    # meshcat's camera orbits the origin: bring the middle of the scene there
+    center = (pts.min(0) + pts.max(0)) / 2
+    span = max(float(np.ptp(pts, axis=0).max()), 0.2)
+    vis["kincal"].set_transform(tf.translation_matrix(-center))
+    # camera offset in three.js coordinates (y up): front-right, above
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.8 * span, 0.6 * span, 0.8 * span])
 
 
 def new_visualizer():
@@ -346,7 +347,7 @@ def draw_robot(vis, robot, q_act=None, loops: bool = True) -> list[str]:
         lines.append(f"red / green spheres: the two closure frames of each loop "
                      f"(largest closure residual {worst:.1e} m)")
         lines.append("actuated: " + ", ".join(robot.loops.actuated))
-    SceneBuilder._camera(None, vis, np.array(pts))
+    frame_camera(vis, np.array(pts))
     return lines
 
 
