@@ -183,3 +183,19 @@ def test_unreachable_pose_raises(docking):
     with pytest.raises(LoopNotClosed) as e:
         cl.solve(np.array([2.5, 2.5, 2.5, 0.0, 0.0, 0.0]), q_guess=robot.reference_configuration())
     assert e.value.loops and e.value.residual > 0
+
+
+def test_hybrid_link_length_error_changes_transmitted_angle():
+    """A 0.155 mm coupler error (seed 002 Table 2, l_t) in stage 3 of wrist drive a: the
+    wrist crank turns as the exact four-bar says, not as the ideal parallelogram."""
+    from kincal_pin.loops.fourbar import output_angle
+    dl = 0.155e-3
+    robot = kp.load_robot("hybrid5dof", dl_a3=repr(dl))
+    cl = robot.closed_loop()
+    q = cl.solve(np.array([0.3, 0.2, 0.5, 0.4, 0.1]))
+    idler2 = q[_qidx(cl, "wrist_a_idler2")]
+    # stage 3: input crank on idler 2 at 90 deg + idler2, output crank at 90 deg - q1
+    psi = output_angle(np.pi / 2 + idler2, 0.024, 0.074, 0.024 + dl, 0.074)
+    assert abs(q[_qidx(cl, "wrist_a_crank")] - (np.pi / 2 - psi)) < 1e-10
+    assert abs(q[_qidx(cl, "wrist_a_crank")] + idler2) > 1e-3  # a real transmission error
+    assert abs(q[_qidx(cl, "wrist_b_crank")] - 0.4) < 1e-12  # drive b stays ideal

@@ -18,6 +18,9 @@
   <xacro:arg name="u" default="0.049"/>
   <xacro:arg name="lp1" default="0.05"/> <xacro:arg name="lp2" default="0.1"/>
   <xacro:arg name="lp3" default="0.074"/> <xacro:arg name="lp4" default="0.024"/>
+  <!-- coupler length errors of the wrist drives' stages [m] (0 = ideal parallelograms) -->
+  <xacro:arg name="dl_a1" default="0"/> <xacro:arg name="dl_a2" default="0"/> <xacro:arg name="dl_a3" default="0"/>
+  <xacro:arg name="dl_b1" default="0"/> <xacro:arg name="dl_b2" default="0"/> <xacro:arg name="dl_b3" default="0"/>
   <xacro:property name="a2" value="$(arg a2)"/> <xacro:property name="a3" value="$(arg a3)"/>
   <xacro:property name="ls" value="$(arg ls)"/> <xacro:property name="r" value="$(arg r)"/>
   <xacro:property name="s" value="$(arg s)"/> <xacro:property name="u" value="$(arg u)"/>
@@ -56,18 +59,18 @@
   <xacro:parallelogram name="arm_parallelogram" coupler="motor3_coupler_link" output="forearm" a="${a2}" b="${ls}"/>
 
   <!-- wrist drive chain X (a: crank q1 at y4 = -r/2, b: crank q2 at y4 = +r/2) -->
-  <xacro:macro name="wrist_chain" params="X side">
+  <xacro:macro name="wrist_chain" params="X side dl1 dl2 dl3">
     <xacro:rev name="wrist_${X}_motor" parent="link1" child="wrist_${X}_crank1" xyz="0 0 $(arg d1)" rpy="${90*deg} 0 0"/>
     <xacro:rev name="wrist_${X}_c1" parent="wrist_${X}_crank1" child="wrist_${X}_coupler1" xyz="0 ${lp1} 0"/>
     <xacro:rev name="wrist_${X}_idler1" parent="upper_arm" child="wrist_${X}_idler1_link" xyz="${a2} 0 0"/>
-    <xacro:parallelogram name="wrist_${X}_stage1" coupler="wrist_${X}_coupler1" output="wrist_${X}_idler1_link" a="${a2}" b="${lp1}"/>
+    <xacro:parallelogram name="wrist_${X}_stage1" coupler="wrist_${X}_coupler1" output="wrist_${X}_idler1_link" a="${a2 + dl1}" b="${lp1}"/>
     <xacro:rev name="wrist_${X}_c2" parent="wrist_${X}_idler1_link" child="wrist_${X}_coupler2" xyz="0 ${lp2} 0"/>
     <xacro:rev name="wrist_${X}_idler2" parent="forearm" child="wrist_${X}_idler2_link" xyz="${a3 - lp4} 0 0"/>
-    <xacro:parallelogram name="wrist_${X}_stage2" coupler="wrist_${X}_coupler2" output="wrist_${X}_idler2_link" a="${a3 - lp4}" b="${lp2}"/>
+    <xacro:parallelogram name="wrist_${X}_stage2" coupler="wrist_${X}_coupler2" output="wrist_${X}_idler2_link" a="${a3 - lp4 + dl2}" b="${lp2}"/>
     <xacro:rev name="wrist_${X}_c3" parent="wrist_${X}_idler2_link" child="wrist_${X}_coupler3" xyz="0 ${lp3} 0"/>
     <!-- the wrist crank q about the R1-R2 axis (y4 = forearm z; axis -z makes q > 0 lift U up) -->
     <xacro:rev name="wrist_${X}_crank" parent="forearm" child="wrist_${X}_crank_link" xyz="${a3} 0 ${side*r/2}" axis="0 0 -1" lim="1.5"/>
-    <xacro:parallelogram name="wrist_${X}_stage3" coupler="wrist_${X}_coupler3" output="wrist_${X}_crank_link" a="${lp4}" b="${lp3}"/>
+    <xacro:parallelogram name="wrist_${X}_stage3" coupler="wrist_${X}_coupler3" output="wrist_${X}_crank_link" a="${lp4 + dl3}" b="${lp3}"/>
     <!-- RUS leg: universal joint at the crank tip U, link of length u to the S joint -->
     <xacro:rev name="wrist_${X}_u1" parent="wrist_${X}_crank_link" child="wrist_${X}_ucross" xyz="${s} 0 0" lim="1.5"/>
     <xacro:rev name="wrist_${X}_u2" parent="wrist_${X}_ucross" child="wrist_${X}_leg" axis="1 0 0" lim="1.5"/>
@@ -76,8 +79,8 @@
       <kincal:frame link="wrist_platform" xyz="${s} ${side*r/2} 0"/>
     </kincal:loop>
   </xacro:macro>
-  <xacro:wrist_chain X="a" side="-1"/>
-  <xacro:wrist_chain X="b" side="1"/>
+  <xacro:wrist_chain X="a" side="-1" dl1="$(arg dl_a1)" dl2="$(arg dl_a2)" dl3="$(arg dl_a3)"/>
+  <xacro:wrist_chain X="b" side="1" dl1="$(arg dl_b1)" dl2="$(arg dl_b2)" dl3="$(arg dl_b3)"/>
 
   <!-- central universal joint at o4 and the moving platform o5 at distance u -->
   <xacro:rev name="wrist_beta" parent="wrist_base" child="wrist_cross" axis="0 1 0" lim="1.2"/>
