@@ -104,15 +104,18 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     """
     prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers)
     x0 = np.zeros(prob.n)
+    same = start is not None and start.problem.names == prob.names
     _, J = prob.residuals(x0, jacobian=True, kinematic=True)
     ida = analyze(J, prob.names, [p.group for p in prob.parameters], rtol=rtol)
     if prob.n_residuals <= ida.rank:
         raise NotEnoughData(len(meas), ida.rank, meas.equations_per_pose, source=meas.source,
                             n_requested=prob.n)
-    if start is not None and start.problem.names == prob.names:
+    if same:
         x0 = np.where(ida.free, start.x, 0.0)
     sol = solve(prob, x0, ida.free, loss=loss)
-    _, J = prob.residuals(sol.x, jacobian=True)
+    J = sol.jacobian
+    if J is None:
+        _, J = prob.residuals(sol.x, jacobian=True)
     idx = np.flatnonzero(ida.free)
     dof = prob.n_residuals - idx.size
     s2 = 2 * sol.cost / dof

@@ -26,6 +26,9 @@ class SolveResult:
     nfev: int
     message: str
     history: list = field(default_factory=list)
+    #: weighted residuals and full Jacobian at x (kept from the last evaluation when it was x)
+    residuals: np.ndarray | None = None
+    jacobian: np.ndarray | None = None
 
 
 def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
@@ -75,7 +78,7 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     kw["max_nfev"] = max_nfev or (100 * (idx.size + 1) if method == "lm" else 200)
     sol = least_squares(fun, x0[idx], **kw)
     x = full(sol.x)
-    r, _ = problem.residuals(x, jacobian=False)
+    r, J = evaluate(np.asarray(sol.x, float))  # usually the last point evaluated: no new work
     cost = 0.5 * float(r @ r)
     history.append(cost)
-    return SolveResult(x, cost, bool(sol.success), int(sol.nfev), str(sol.message), history)
+    return SolveResult(x, cost, bool(sol.success), int(sol.nfev), str(sol.message), history, r, J)
