@@ -59,3 +59,12 @@ def test_correlations_and_standard_errors_reported(ur10):
     assert all(p["std"] > 0 for p in rows)
     for a, b, r in res.fit.correlations(0.0)[:3]:
         assert -1 <= r <= 1 and a != b
+
+
+def test_two_markers_on_two_links(ur10):
+    """Pose markers on the forearm and the tool: each marker's frame is estimated, the
+    geometry between them too (36 identifiable = 30 + 6 for the second marker)."""
+    sim = simulate(ur10, 60, {1: "tool0", 2: "forearm_link"}, seed=3)
+    res = calibrate(ur10, sim.measurements, params="full")
+    assert res.identifiability.rank == 36 and set(res.markers) == {1, 2}
+    assert res.metrics["calibrated"].train["position_m"]["norm"]["rms"] < 2 * np.sqrt(3) * 50e-6
