@@ -205,6 +205,13 @@ def cmd_view(args) -> int:
                 shutil.move(str(shot), args.png)
             print(f"wrote {args.png}")
         return 0
+    import signal
+
+    def _stop_on_signal(signum, frame):
+        raise KeyboardInterrupt  # so that the finally below stops the meshcat server
+
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _stop_on_signal)
     with contextlib.redirect_stdout(io.StringIO()):
         vis = new_visualizer()
     try:

@@ -171,3 +171,32 @@ def test_closed_loop_robot_drawn_with_its_loops(tmp_path):
     diff = np.abs(shots[True] - shots[False]).sum(axis=2) > 0.05
     assert diff.sum() > 50
     assert "largest closure residual" in (tmp_path / "True.html").read_text()
+
+
+def test_live_cli_viewer_stops_its_server_on_sigterm(results):
+    """`kincal view RESULT.json` serves on 127.0.0.1; when the command is terminated, the
+    meshcat server it started is gone too."""
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    _, path = results["cmm3dof"]
+    proc = subprocess.Popen([sys.executable, "-m", "kincal_pin.cli", "view", str(path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        url = None
+        t0 = time.time()
+        while time.time() - t0 < 60:
+            line = proc.stdout.readline()
+            if line.startswith("meshcat viewer: "):
+                url = line.split()[2]
+                break
+        assert url and url.startswith("http://127.0.0.1:")
+        assert urllib.request.urlopen(url, timeout=10).status == 200
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    time.sleep(0.5)
+    with pytest.raises(OSError):
+        urllib.request.urlopen(url, timeout=5)
