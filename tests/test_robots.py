@@ -199,3 +199,10 @@ def test_hybrid_link_length_error_changes_transmitted_angle():
     assert abs(q[_qidx(cl, "wrist_a_crank")] - (np.pi / 2 - psi)) < 1e-10
     assert abs(q[_qidx(cl, "wrist_a_crank")] + idler2) > 1e-3  # a real transmission error
     assert abs(q[_qidx(cl, "wrist_b_crank")] - 0.4) < 1e-12  # drive b stays ideal
+
+
+def test_calibrating_a_loop_robot_says_it_is_not_supported_yet(hybrid):
+    robot, _ = hybrid
+    meas = kp.from_arrays(["theta1"], np.zeros((5, 1)), {1: {"frame": "tool", "position": np.zeros((5, 3))}})
+    with pytest.raises(kp.ModelError, match="hybrid5dof.*closed loops.*not available yet"):
+        kp.calibrate(robot, meas)
