@@ -53,27 +53,30 @@ def per_pose(d: dict, split: str = "train"):
     return fig
 
 
-def boxes(d: dict, split: str = "train"):
+def _panels(d: dict, split: str, title: str, height: float, draw):
+    """One panel per measured quantity (position, orientation); ``draw(ax, data, label)``
+    fills a panel from {model: per-pose errors}."""
     plt = _plt()
     qs = _quantities(d, split)
-    fig, axes = plt.subplots(1, len(qs), figsize=(4.5 * len(qs), 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(qs), figsize=(4.5 * len(qs), height), squeeze=False)
     for ax, (kind, label) in zip(axes[0], qs):
-        data = _per_pose(d, split, kind)
-        ax.boxplot(list(data.values()), tick_labels=list(data))
-        ax.set_ylabel(label)
-        ax.set_yscale("log")
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"errors per model ({split})")
+        draw(ax, _per_pose(d, split, kind), label)
+    fig.suptitle(f"{title} ({split})")
     fig.tight_layout()
     return fig
 
 
+def boxes(d: dict, split: str = "train"):
+    def draw(ax, data, label):
+        ax.boxplot(list(data.values()), tick_labels=list(data))
+        ax.set_ylabel(label)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    return _panels(d, split, "errors per model", 3.6, draw)
+
+
 def histograms(d: dict, split: str = "train"):
-    plt = _plt()
-    qs = _quantities(d, split)
-    fig, axes = plt.subplots(1, len(qs), figsize=(4.5 * len(qs), 3.4), squeeze=False)
-    for ax, (kind, label) in zip(axes[0], qs):
-        data = _per_pose(d, split, kind)
+    def draw(ax, data, label):
         allv = np.concatenate(list(data.values()))
         bins = np.logspace(np.log10(max(allv.min(), 1e-9)), np.log10(allv.max() * 1.01), 30)
         for m, v in data.items():
@@ -82,9 +85,7 @@ def histograms(d: dict, split: str = "train"):
         ax.set_xlabel(label)
         ax.set_ylabel("poses")
         ax.legend()
-    fig.suptitle(f"error distribution ({split})")
-    fig.tight_layout()
-    return fig
+    return _panels(d, split, "error distribution", 3.4, draw)
 
 
 def spatial_map(d: dict, split: str = "train"):
