@@ -43,7 +43,7 @@ def _usable_candidates(robot: Robot, meas: Measurements, notes: list) -> list[st
     return out
 
 
-def _metrics(prob, x, meas_train, validation, robot, kind, sigmas):
+def _metrics(prob, x, validation, robot, kind, sigmas):
     train = prob.errors(x)
     out = ModelMetrics(kind=kind, train=error_metrics(train), train_per_pose=per_pose_errors(train))
     if validation is not None:
@@ -143,11 +143,11 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             notes.append(f"solver did not report convergence: {final.solution.message}")
 
     metrics = {
-        "nominal": _metrics(nominal_prob, np.zeros(nominal_prob.n), measurements, validation,
+        "nominal": _metrics(nominal_prob, np.zeros(nominal_prob.n), validation,
                             robot, "nominal", sig),
-        "frames": _metrics(frames_fit.problem, frames_fit.x, measurements, validation, robot,
+        "frames": _metrics(frames_fit.problem, frames_fit.x, validation, robot,
                            "frames", sig),
-        "calibrated": _metrics(final.problem, final.x, measurements, validation, robot, chosen,
+        "calibrated": _metrics(final.problem, final.x, validation, robot, chosen,
                                sig),
     }
     say("done")

@@ -144,20 +144,6 @@ class Robot:
             hi.append(b)
         return np.array(lo), np.array(hi)
 
-    def mesh_package_dirs(self) -> list[str]:
-        """Folders that make this URDF's ``package://`` meshes resolvable by Pinocchio."""
-        root = etree.fromstring(self.urdf_xml.encode())
-        base = self.urdf_path.parent if self.urdf_path else None
-        out = []
-        for mesh in root.iter("mesh"):
-            uri = mesh.get("filename", "")
-            if uri.startswith("package://"):
-                pkg = uri[len("package://"):].partition("/")[0]
-                found = _find_package(pkg, list(self.package_dirs) + ([base] if base else []))
-                if found is not None and str(found.parent) not in out:
-                    out.append(str(found.parent))
-        return out
-
     def __repr__(self) -> str:
         return (f"Robot({self.name!r}, joints={self.joint_names}, source={self.source!r}, "
                 f"notes={len(self.notes)})")

@@ -54,8 +54,3 @@ def orientation_residual(R_m: np.ndarray, R_meas: np.ndarray, Jm: np.ndarray | N
     if Jm is None:
         return r, None
     return r, jlog3_batch(r) @ Jm[:, 3:, :]
-
-
-def angle_errors(R_m: np.ndarray, R_meas: np.ndarray) -> np.ndarray:
-    """(N,) angle of the rotation between predicted and measured orientation [rad]."""
-    return np.linalg.norm(log3_batch(np.transpose(R_meas, (0, 2, 1)) @ R_m), axis=1)

@@ -73,7 +73,3 @@ class ErrorModel(ABC):
         """(N, 6, n) local-twist Jacobian [m or rad per unit parameter] from the stacked
         ``record`` outputs of N poses."""
         return raw
-
-    def urdf_changes(self) -> str:
-        """How the exported URDF represents these parameters (for the report)."""
-        return "joint <origin> elements"

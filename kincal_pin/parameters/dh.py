@@ -206,6 +206,3 @@ class DHErrors(ErrorModel):
             rest = (data.oMi[j] * self.X[i]).inverse() * oMf
             out[:, i * self.k:(i + 1) * self.k] = rest.inverse().action @ self.S[i]
         return out
-
-    def urdf_changes(self):
-        return "origins of the child joints and fixed frames of each DH link"
