@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 import warnings
@@ -9,7 +10,9 @@ import warnings
 import numpy as np
 import pinocchio as pin
 
-from .errors import KincalError, ModelError
+from .diagnostics import PLAUSIBLE
+from .diagnostics import check as check_diagnostics
+from .errors import KincalError, ModelError, NotEnoughData
 from .fit import Fit, estimate_sigmas, fit
 from .measurements.dataset import Measurements
 from .metrics import error_metrics, per_pose_errors
@@ -59,7 +62,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
               validation: Measurements | None = None,
               sigmas: Sigmas | tuple[float, float] | None = None, loss: str = "linear",
               folds: int | None = None, base: pin.SE3 | None = None,
-              markers: dict | None = None, verbose: bool = False) -> CalibrationResult:
+              markers: dict | None = None, verbose: bool = False,
+              plausible: tuple[float, float] = PLAUSIBLE) -> CalibrationResult:
     """Identify the robot's geometric errors from measurements.
 
     Args:
@@ -76,6 +80,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         base, markers: known sensor-to-base and marker placements to start from (default:
             closed-form estimates).
         verbose: print progress to stderr.
+        plausible: corrections beyond (length [m], angle [rad]) are flagged in the
+            diagnostics (``result.diagnostics``); default (20 mm, 2 deg).
     """
     say = _progress_printer(verbose)
     if not isinstance(robot, Robot):
@@ -86,13 +92,16 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                          "(robot.closed_loop()) gives their kinematics, their calibration is "
                          "not available yet")
     notes = list(robot.notes) + list(measurements.notes)
+    _check_enough(measurements, "training")
+    if validation is not None:
+        _check_enough(validation, "validation", minimum=1)
     if isinstance(sigmas, tuple):
         sigmas = Sigmas(*sigmas, estimated=False)
     user_sigmas = sigmas is not None
     sig = sigmas or Sigmas()
     say(f"{len(measurements)} poses, {measurements.equations_per_pose} equations per pose")
 
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _numerical_failures(measurements):
         warnings.simplefilter("ignore", RuntimeWarning)
         if base is None or markers is None:
             say("closed-form sensor-to-base and marker frames")
@@ -139,8 +148,6 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             final = final_fit(sig, start=final)
             if change < 0.05:
                 break
-        if not final.solution.converged:
-            notes.append(f"solver did not report convergence: {final.solution.message}")
 
     metrics = {
         "nominal": _metrics(nominal_prob, np.zeros(nominal_prob.n), validation,
@@ -150,12 +157,36 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         "calibrated": _metrics(final.problem, final.x, validation, robot, chosen,
                                sig),
     }
+    result = CalibrationResult(robot=robot, params=chosen, fit=final, frames_fit=frames_fit,
+                               sigmas=sig, metrics=metrics, selection=selection, notes=notes,
+                               n_train=len(measurements),
+                               n_validation=0 if validation is None else len(validation),
+                               validation=validation)
+    result.diagnostics = check_diagnostics(result, plausible, loss, user_sigmas)
+    for dg in result.diagnostics:
+        say(f"warning: {dg.message}")
     say("done")
-    return CalibrationResult(robot=robot, params=chosen, fit=final, frames_fit=frames_fit,
-                             sigmas=sig, metrics=metrics, selection=selection, notes=notes,
-                             n_train=len(measurements),
-                             n_validation=0 if validation is None else len(validation),
-                             validation=validation)
+    return result
+
+
+def _check_enough(meas: Measurements, what: str, minimum: int = 3) -> None:
+    """The frames alone need three poses (positions of one marker determine a rigid
+    transform from three non-collinear points)."""
+    if len(meas) < minimum:
+        raise NotEnoughData(len(meas), 6 + sum(6 if m.has_orientation else 3
+                                               for m in meas.markers),
+                            meas.equations_per_pose, source=meas.source)
+
+
+@contextlib.contextmanager
+def _numerical_failures(meas: Measurements):
+    """Numerical breakdowns (degenerate data) as one error naming the data."""
+    try:
+        yield
+    except (np.linalg.LinAlgError, FloatingPointError) as exc:
+        raise KincalError(f"{meas.source}: the measurements do not determine the problem "
+                          f"({exc}): too few or degenerate poses (all alike, collinear "
+                          "points), or constant joint readings") from exc
 
 
 __all__ = ["calibrate", "KincalError"]

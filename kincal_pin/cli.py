@@ -20,13 +20,45 @@ example-robot-data name such as ur10 or panda. Units: joints [rad], positions [m
 orientations roll-pitch-yaw [rad]."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse whose usage errors end, like every other error, in one ``kincal: error:`` line."""
+
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        print(f"kincal: error: {self.prog}: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
+def _number(kind, low=None, strict=True, what="a number"):
+    def parse(text):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+        if not np.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text!r} is not finite")
+        if low is not None and (v <= low if strict else v < low):
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {'>' if strict else '>='} {low}")
+        return v
+    return parse
+
+
+POSITIVE_INT = _number(int, 0, what="a whole number")
+POSITIVE = _number(float, 0.0)
+NONNEGATIVE = _number(float, 0.0, strict=False)
+
+
 def _markers(items) -> dict[int, str]:
     out = {}
     for it in items or []:
         k, sep, link = it.partition("=")
-        if not sep or not k.strip().isdigit() or not link:
+        k, link = k.strip(), link.strip()
+        if not sep or not (k.isascii() and k.isdigit()) or not link:
             raise KincalError(f"--marker {it!r}: expected K=LINK, e.g. --marker 1=tool0")
-        out[int(k)] = link.strip()
+        if int(k) in out:
+            raise KincalError(f"--marker {it!r}: marker {int(k)} was already given as "
+                              f"{out[int(k)]!r}; give each marker once")
+        out[int(k)] = link
     return out
 
 
@@ -34,9 +66,11 @@ def _xacro_args(items) -> dict:
     out = {}
     for it in items or []:
         k, sep, v = it.partition("=")
-        if not sep:
+        if not sep or not k.strip():
             raise KincalError(f"--xacro-arg {it!r}: expected NAME=VALUE")
-        out[k] = v
+        if k.strip() in out:
+            raise KincalError(f"--xacro-arg {it!r}: {k.strip()!r} given twice")
+        out[k.strip()] = v
     return out
 
 
@@ -57,22 +91,27 @@ def cmd_calibrate(args) -> int:
     from .measurements import read_csv
     from .problem import Sigmas
 
-    robot = _load(args)
+    from .io.files import check_outputs
+
     markers = _markers(args.marker)
     if not markers:
         raise KincalError("give the link of each marker: --marker 1=LINK")
+    robot = _load(args)
+    inputs = [*robot.input_files, args.data, args.validate]
+    check_outputs({"--export-urdf": args.export_urdf, "--json": args.json}, inputs, args.overwrite)
     meas = read_csv(args.data, markers, robot.joint_names)
     val = read_csv(args.validate, markers, robot.joint_names) if args.validate else None
     sig = None
     if args.sigma_position is not None or args.sigma_orientation is not None:
-        sig = Sigmas(args.sigma_position or 1e-3,
-                     np.deg2rad(args.sigma_orientation) if args.sigma_orientation else 1e-2,
+        sig = Sigmas(1e-3 if args.sigma_position is None else args.sigma_position,
+                     1e-2 if args.sigma_orientation is None else np.deg2rad(args.sigma_orientation),
                      estimated=False)
-    for out in (args.export_urdf, args.json):
-        if out and Path(out).exists() and not args.overwrite:
-            raise KincalError(f"{out}: exists; pass --overwrite to replace it")
+        if args.sigma_position is None or args.sigma_orientation is None:
+            print("note: only one sigma given; the other is its default (1 mm / 0.573 deg)",
+                  file=sys.stderr)
     res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
-                    folds=args.folds, verbose=not args.quiet)
+                    folds=args.folds, verbose=not args.quiet,
+                    plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)))
     print(res.report())
     if args.json:
         print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite)}")
@@ -103,20 +142,26 @@ def cmd_simulate(args) -> int:
     from .measurements import write_csv
     from .registry import REGISTRY
 
-    robot = _load(args)
+    from .io.files import check_outputs
+
     markers = _markers(args.marker)
+    robot = _load(args)
+    inputs = robot.input_files
+    check_outputs({"-o": args.output, "--validation-output": args.validation_output,
+                   "--truth": args.truth}, inputs, args.overwrite)
     if not markers:
         entry = REGISTRY.get(args.robot)
         markers = {1: entry.markers[0] if entry and entry.markers else robot.model.frames[-1].name}
     sim = _simulate(robot, args, markers, args.seed, args.n)
-    print(f"wrote {write_csv(sim.measurements, args.output, overwrite=args.overwrite)} "
+    w = dict(overwrite=args.overwrite, protect=inputs)
+    print(f"wrote {write_csv(sim.measurements, args.output, **w)} "
           f"({args.n} poses, markers {markers})")
     if args.validation_output:
         val = _simulate(robot, args, markers, args.seed + 1000, args.n_validation, sim)
-        print(f"wrote {write_csv(val.measurements, args.validation_output, overwrite=args.overwrite)}"
+        print(f"wrote {write_csv(val.measurements, args.validation_output, **w)}"
               f" ({args.n_validation} poses, same truth)")
     if args.truth:
-        atomic_write_text(args.truth, json.dumps(_truth_json(sim), indent=1), overwrite=args.overwrite)
+        atomic_write_text(args.truth, json.dumps(_truth_json(sim), indent=1), **w)
         print(f"wrote {args.truth}")
     return 0
 
@@ -158,26 +203,52 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _actuated_values(robot, text: str | None):
+    """``--actuated V1,V2,...`` as numbers, one per actuated joint of the robot."""
+    if text is None:
+        return None
+    names = list(robot.loops.actuated) if robot.loops else robot.joint_names
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise KincalError(f"--actuated {text!r}: expected numbers separated by commas "
+                          f"[rad, m], one per joint: {', '.join(names)}") from None
+    if len(vals) != len(names) or not np.all(np.isfinite(vals)):
+        raise KincalError(f"--actuated {text!r}: {len(vals)} value(s) for the {len(names)} "
+                          f"{'actuated ' if robot.loops else ''}joints {', '.join(names)}")
+    return vals
+
+
 def cmd_view(args) -> int:
     """Live meshcat viewer of a result file, or a static page / PNG screenshot of it."""
     import contextlib
     import io
 
-    from .io.files import atomic_write_text
-    from .view.data import ResultData
+    from .io.files import atomic_write_bytes, atomic_write_text, check_outputs
     from .view.scene import SceneBuilder, new_visualizer, static_html, stop
 
-    for out in (args.static, args.png):
-        if out and Path(out).exists() and not args.overwrite:
-            raise KincalError(f"{out}: exists; pass --overwrite to replace it")
     print(f"[view] loading {args.result}", file=sys.stderr)
-    robot_only = not (Path(args.result).suffix == ".json" and Path(args.result).is_file())
+    robot_only = Path(args.result).suffix.lower() != ".json"
     if robot_only:  # a robot, not a result: draw it with its loops
         from .robot import load_robot
         robot = load_robot(args.result)
-        q_act = [float(v) for v in args.actuated.split(",")] if args.actuated else None
+        inputs = robot.input_files
+        q_act = _actuated_values(robot, args.actuated)
     else:
+        from .view.data import ResultData
         data = ResultData.from_json(args.result)
+        inputs = [args.result, *data.robot.input_files]
+        if args.split not in data.splits:
+            raise KincalError(f"{args.result}: no {args.split!r} data in this result (it has: "
+                              f"{', '.join(data.splits)})")
+        n = len(data.splits[args.split]["calibrated"].problem.meas)
+        if not 0 <= args.pose < n:
+            raise KincalError(f"--pose {args.pose}: the {args.split} data have {n} poses "
+                              f"(0 to {n - 1})")
+    check_outputs({"--static": args.static, "--png": args.png}, inputs, args.overwrite)
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"warning: the viewer will listen on {args.host}: anyone who can reach this "
+              "machine there can open it", file=sys.stderr)
     if args.static or args.png:
         print("[view] building the scene (meshcat server on 127.0.0.1, stopped afterwards)",
               file=sys.stderr)
@@ -187,8 +258,9 @@ def cmd_view(args) -> int:
                 page = robot_static_html(robot, q_act, loops=not args.no_residuals)
             else:
                 page = static_html(data, residuals=not args.no_residuals, split=args.split, pose=args.pose)
+        w = dict(overwrite=args.overwrite, protect=inputs)
         if args.static:
-            print(f"wrote {atomic_write_text(args.static, page, overwrite=args.overwrite)}")
+            print(f"wrote {atomic_write_text(args.static, page, **w)}")
         if args.png:
             import tempfile
 
@@ -198,11 +270,7 @@ def cmd_view(args) -> int:
                 page_path = Path(tmp) / "scene.html"
                 page_path.write_text(page)
                 shot = screenshot(page_path, Path(tmp) / "scene.png", size=(args.width, args.height))
-                import shutil
-                if Path(args.png).exists() and args.overwrite:
-                    Path(args.png).unlink()
-                Path(args.png).parent.mkdir(parents=True, exist_ok=True)
-                shutil.move(str(shot), args.png)
+                atomic_write_bytes(args.png, Path(shot).read_bytes(), **w)
             print(f"wrote {args.png}")
         return 0
     import signal
@@ -213,7 +281,7 @@ def cmd_view(args) -> int:
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _stop_on_signal)
     with contextlib.redirect_stdout(io.StringIO()):
-        vis = new_visualizer()
+        vis = new_visualizer(args.host)
     try:
         if robot_only:
             from .view.scene import draw_robot
@@ -233,12 +301,13 @@ def cmd_view(args) -> int:
 
 
 def cmd_report(args) -> int:
-    import json as _json
-
+    from .result_schema import load_result
     from .view.report import write_report
-    d = _json.loads(Path(args.result).read_text())
+
+    d = load_result(args.result)
     print("[report] rendering plots and tables", file=sys.stderr)
-    for p in write_report(d, args.output, markdown=args.markdown, overwrite=args.overwrite):
+    for p in write_report(d, args.output, markdown=args.markdown, overwrite=args.overwrite,
+                          protect=[args.result]):
         print(f"wrote {p}")
     return 0
 
@@ -252,7 +321,7 @@ def cmd_robots(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="kincal", description=DESCRIPTION,
+    ap = _Parser(prog="kincal", description=DESCRIPTION,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -268,9 +337,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="error model; auto = cross-validated choice (default)")
     c.add_argument("--loss", default="linear", choices=["linear", "huber", "soft_l1"],
                    help="robust loss (threshold 3 sigma)")
-    c.add_argument("--folds", type=int, help="k of k-fold CV (default LOO up to 30 poses, else 5)")
-    c.add_argument("--sigma-position", type=float, metavar="M", help="position noise [m] (default: estimated)")
-    c.add_argument("--sigma-orientation", type=float, metavar="DEG", help="orientation noise [deg] (default: estimated)")
+    c.add_argument("--folds", type=_number(int, 1, what="a whole number"),
+                   help="k of k-fold CV, >= 2 (default LOO up to 30 poses, else 5)")
+    c.add_argument("--sigma-position", type=POSITIVE, metavar="M", help="position noise [m] (default: estimated)")
+    c.add_argument("--sigma-orientation", type=POSITIVE, metavar="DEG", help="orientation noise [deg] (default: estimated)")
+    c.add_argument("--plausible-mm", type=POSITIVE, default=20.0, metavar="MM",
+                   help="length corrections beyond this are flagged as implausible [mm] (default 20)")
+    c.add_argument("--plausible-deg", type=POSITIVE, default=2.0, metavar="DEG",
+                   help="angle corrections beyond this are flagged as implausible [deg] (default 2)")
     c.add_argument("--export-urdf", metavar="OUT.urdf", help="write the corrected URDF")
     c.add_argument("--json", metavar="OUT.json", help="write everything as JSON")
     c.add_argument("--overwrite", action="store_true", help="replace existing output files")
@@ -279,19 +353,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="simulate measurements of a robot with known errors")
     _add_robot_args(s)
-    s.add_argument("-n", type=int, default=100, help="number of poses (default 100)")
+    s.add_argument("-n", type=POSITIVE_INT, default=100, help="number of poses (default 100)")
     s.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K")
     s.add_argument("-o", "--output", required=True, metavar="OUT.csv")
     s.add_argument("--validation-output", metavar="VAL.csv", help="also simulate validation poses")
-    s.add_argument("--n-validation", type=int, default=100)
+    s.add_argument("--n-validation", type=POSITIVE_INT, default=100)
     s.add_argument("--truth", metavar="TRUTH.json", help="write the injected truth")
     s.add_argument("--params", default="full", choices=["offsets", "full", "dh", "mdh"],
                    help="error model of the injected errors")
     s.add_argument("--position-only", action="store_true", help="measure positions only")
-    s.add_argument("--tolerance-mm", type=float, default=1.0, help="std of length errors [mm]")
-    s.add_argument("--tolerance-deg", type=float, default=0.1, help="std of angle errors [deg]")
-    s.add_argument("--noise-mm", type=float, default=0.05, help="position noise std [mm]")
-    s.add_argument("--noise-deg", type=float, default=0.01, help="orientation noise std [deg]")
+    s.add_argument("--tolerance-mm", type=NONNEGATIVE, default=1.0, help="std of length errors [mm]")
+    s.add_argument("--tolerance-deg", type=NONNEGATIVE, default=0.1, help="std of angle errors [deg]")
+    s.add_argument("--noise-mm", type=NONNEGATIVE, default=0.05, help="position noise std [mm]")
+    s.add_argument("--noise-deg", type=NONNEGATIVE, default=0.01, help="orientation noise std [deg]")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--overwrite", action="store_true")
     s.set_defaults(func=cmd_simulate)
@@ -299,7 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="simulate + calibrate + report + export on a bundled robot")
     d.add_argument("--robot", default="ur10")
     d.add_argument("--link", default="tool0", help="marker link (default tool0)")
-    d.add_argument("-n", type=int, default=100)
+    d.add_argument("-n", type=_number(int, 9, what="a whole number"), default=100,
+                   help="poses (>= 10, default 100)")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="demo_output", help="parent folder of the timestamped output")
     d.set_defaults(func=cmd_demo)
@@ -314,11 +389,14 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--static", metavar="OUT.html", help="write a self-contained page")
     v.add_argument("--png", metavar="OUT.png", help="write a screenshot (headless Chromium)")
     v.add_argument("--split", default="train", choices=["train", "validation"])
-    v.add_argument("--pose", type=int, default=0, help="pose shown first (0-based)")
+    v.add_argument("--pose", type=_number(int, 0, strict=False, what="a whole number"), default=0,
+                   help="pose shown first (0-based)")
+    v.add_argument("--host", default="127.0.0.1",
+                   help="address the live viewer listens on (default 127.0.0.1: this machine only)")
     v.add_argument("--no-residuals", action="store_true",
                    help="hide the residual vectors (for a robot: the loop markers)")
-    v.add_argument("--width", type=int, default=1280)
-    v.add_argument("--height", type=int, default=800)
+    v.add_argument("--width", type=POSITIVE_INT, default=1280)
+    v.add_argument("--height", type=POSITIVE_INT, default=800)
     v.add_argument("--overwrite", action="store_true")
     v.set_defaults(func=cmd_view)
 
@@ -335,16 +413,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run ``kincal``; every failure ends in one ``kincal: error:`` line and exit status 2
+    (``KINCAL_DEBUG=1`` shows the traceback of an unexpected one)."""
+    import os
+
     args = build_parser().parse_args(argv)
     try:
         from .measurements import KincalWarning
+        from .robot import RobotWarning
         with warnings.catch_warnings():
             warnings.simplefilter("always", KincalWarning)
+            warnings.simplefilter("always", RobotWarning)
             warnings.showwarning = lambda m, c, f, l, file=None, line=None: print(
                 f"warning: {m}", file=sys.stderr)
             return args.func(args)
     except KincalError as exc:
         print(f"kincal: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("kincal: error: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug of ours, or an input nothing above checks: still one line
+        if os.environ.get("KINCAL_DEBUG") == "1":
+            raise
+        print(f"kincal: error: unexpected {type(exc).__name__}: {exc} (please report it; "
+              "KINCAL_DEBUG=1 shows where)", file=sys.stderr)
         return 2
 
 

@@ -75,7 +75,7 @@ def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
         f"'{result.params}', {result.n_train} poses; joint offsets folded into <origin> ")
     root.insert(0, comment)
     text = etree.tostring(root, xml_declaration=True, encoding="utf-8").decode()
-    return atomic_write_text(path, text, overwrite=overwrite, protect=[robot.urdf_path])
+    return atomic_write_text(path, text, overwrite=overwrite, protect=result.input_files())
 
 
 def _add_fixed(root, name: str, parent: str, M: pin.SE3) -> None:

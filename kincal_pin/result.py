@@ -82,6 +82,8 @@ class CalibrationResult:
     n_train: int = 0
     n_validation: int = 0
     validation: object = None
+    #: plausibility findings (``kincal_pin.diagnostics``); empty when nothing looks wrong
+    diagnostics: list = field(default_factory=list)
 
     # ------------------------------------------------------------------ accessors
     @property
@@ -123,7 +125,9 @@ class CalibrationResult:
     def to_dict(self) -> dict:
         ida = self.fit.identifiability
         sol = self.fit.solution
+        from .result_schema import SCHEMA_VERSION
         d = {
+            "schema_version": SCHEMA_VERSION,
             "kincal_pin_version": __import__("kincal_pin").__version__,
             "robot": {"name": self.robot.name, "source": self.robot.source,
                       "urdf_path": str(self.robot.urdf_path) if self.robot.urdf_path else None,
@@ -160,16 +164,27 @@ class CalibrationResult:
                         for k, m in self.metrics.items()},
             "selection": None,
             "notes": self.notes,
+            "diagnostics": [dg.to_dict() for dg in self.diagnostics],
         }
         if self.selection is not None:
             d["selection"] = {"scheme": self.selection.scheme, "chosen": self.selection.chosen,
-                              "candidates": [vars(s) for s in self.selection.scores]}
+                              "candidates": [vars(s) for s in self.selection.scores],
+                              "tie": self.selection.tie, "rule": self.selection.RULE}
         return d
+
+    def input_files(self) -> list:
+        """Every file this result was made from (robot description and includes, CSVs):
+        no output may replace one."""
+        files = list(self.robot.input_files)
+        for m in (self.fit.problem.meas, self.validation):
+            if m is not None and m.source not in ("arrays", "simulation", "result file"):
+                files.append(m.source)
+        return files
 
     def to_json(self, path: str | os.PathLike, overwrite: bool = False):
         """Write everything as JSON (SI units, keys say _m / _rad)."""
         return atomic_write_text(path, json.dumps(self.to_dict(), indent=1) + "\n",
-                                 overwrite=overwrite)
+                                 overwrite=overwrite, protect=self.input_files())
 
     def export_urdf(self, path: str | os.PathLike, overwrite: bool = False, **kw):
         """Write the corrected URDF (see ``kincal_pin.export.export_urdf``)."""
@@ -187,6 +202,9 @@ class CalibrationResult:
              + (f", orientation {np.rad2deg(self.sigmas.orientation):.4g} deg"
                 if any(m.has_orientation for m in self.fit.problem.meas.markers) else "")
              + f" ({'estimated from residuals' if self.sigmas.estimated else 'given'})", ""]
+        if self.diagnostics:
+            L += [f"DIAGNOSTICS: {len(self.diagnostics)} finding(s) to check before using this "
+                  "result:"] + [f"  ! [{dg.code}] {dg.message}" for dg in self.diagnostics] + [""]
         if self.selection is not None:
             L += [self.selection.table(), ""]
         L += [f"model: {self.params}", "identifiability: " + ida.summary().replace("\n", "\n  "),

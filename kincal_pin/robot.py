@@ -11,7 +11,7 @@ import io
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -19,6 +19,7 @@ from lxml import etree
 
 from .errors import (KincalError, LoopDefinitionError, RobotLoadError, UnknownFrame, UnknownJoint,
                      UnknownRobot)
+from .io.paths import ResourceRoots
 from .registry import REGISTRY, robot_path
 
 _XACRO_SUFFIXES = (".xacro", ".urdf.xacro")
@@ -54,6 +55,10 @@ class Robot:
     load_args: dict = field(default_factory=dict)
     #: loop definitions (``kincal:`` elements of the description), empty for a tree
     loops: object = None
+    #: the folders the description may read from (meshes, includes): its own and the given ones
+    resources: ResourceRoots = field(default_factory=ResourceRoots)
+    #: every file the load read (description, xacro includes, loop sidecar): never an output
+    input_files: list[Path] = field(default_factory=list)
 
     def reference_configuration(self) -> np.ndarray:
         """Neutral configuration with the loops' reference joint values (nominal assembly)."""
@@ -150,56 +155,55 @@ class Robot:
 
 
 # --------------------------------------------------------------------------- xacro
-@contextlib.contextmanager
-def _xacro_find(search_dirs: Sequence[Path]) -> Iterator[None]:
-    """Make xacro's ``$(find pkg)`` resolve against ``search_dirs`` instead of ROS."""
-    from xacro import substitution_args as sa
+def _process_xacro(path: Path, roots: ResourceRoots, args: dict) -> tuple[str, list[Path]]:
+    """Expand a xacro file without executing code from it (``kincal_pin.io.xacro_safe``).
+
+    Returns the URDF text and the files xacro read (the description's inputs)."""
+    import xacro
+
+    from .io.xacro_safe import safe_xacro
 
     def find(pkg: str) -> str:
-        found = _find_package(pkg, search_dirs)
+        found = roots.find_package(pkg)
         if found is None:
-            raise RobotLoadError(
-                pkg, "$(find %s): no folder named %r under %s" % (
-                    pkg, pkg, ", ".join(str(d) for d in search_dirs)))
+            raise RobotLoadError(path, f"$(find {pkg}): no folder named {pkg!r} among "
+                                 f"{roots.describe()}; pass its parent with --package-dir")
         return str(found)
-
-    old = sa._eval_find
-    sa._eval_find = find
-    try:
-        yield
-    finally:
-        sa._eval_find = old
-
-
-def _find_package(pkg: str, search_dirs: Sequence[Path]) -> Path | None:
-    for d in search_dirs:
-        d = Path(d)
-        if d.name == pkg and d.is_dir():
-            return d
-        if (d / pkg).is_dir():
-            return d / pkg
-        for parent in d.parents:
-            if parent.name == pkg:
-                return parent
-    return None
-
-
-def _process_xacro(path: Path, search_dirs: Sequence[Path], args: dict) -> str:
-    import xacro
 
     mappings = {k: str(v) for k, v in args.items()}
     err = io.StringIO()
     try:
-        with _xacro_find(search_dirs), contextlib.redirect_stderr(err):
+        with safe_xacro(roots, find) as read, contextlib.redirect_stderr(err):
             doc = xacro.process_file(str(path), mappings=mappings)
     except RobotLoadError:
         raise
     except Exception as exc:  # xacro raises its own types, and xml.dom errors
+        inner = getattr(exc, "exc", None)
+        if isinstance(inner, RobotLoadError):  # ours, wrapped by xacro
+            raise inner from None
         detail = str(exc) or type(exc).__name__
         where = err.getvalue().strip().replace("\n", "; ")
         raise RobotLoadError(path, f"xacro failed: {detail}" + (f" ({where})" if where else ""),
                              line=getattr(exc, "lineno", None)) from exc
-    return doc.toprettyxml(indent="  ")
+    unused = sorted(set(mappings) - _declared_xacro_args(path, read))
+    if unused:
+        raise RobotLoadError(path, f"xacro argument(s) {', '.join(unused)} not declared by the "
+                             "description (<xacro:arg name=...>); check the spelling")
+    return doc.toprettyxml(indent="  "), [path.resolve()] + [Path(f).resolve() for f in read]
+
+
+def _declared_xacro_args(path: Path, included) -> set[str]:
+    """Names of the ``<xacro:arg>`` of a description and its includes."""
+    names: set[str] = set()
+    for f in [path, *included]:
+        try:
+            root = etree.parse(str(f)).getroot()
+        except (etree.XMLSyntaxError, OSError):
+            continue
+        for e in root.iter("{http://www.ros.org/wiki/xacro}arg", "{http://ros.org/wiki/xacro}arg"):
+            if e.get("name"):
+                names.add(e.get("name"))
+    return names
 
 
 # --------------------------------------------------------------------------- URDF checks
@@ -215,6 +219,8 @@ def _parse_urdf(text: str, source: str) -> etree._Element:
     links = {e.get("name") for e in root.findall("link")}
     if not links:
         raise RobotLoadError(source, "no <link> element", line=root.sourceline)
+    seen_joints: dict[str, int] = {}
+    parent_of: dict[str, tuple[str, int]] = {}
     for j in root.findall("joint"):
         name = j.get("name")
         if not name:
@@ -230,11 +236,45 @@ def _parse_urdf(text: str, source: str) -> etree._Element:
                 raise RobotLoadError(
                     source, f"joint {name!r}: <{tag}> link {link!r} is not a <link> of the robot",
                     line=(e if e is not None else j).sourceline)
+        if name in seen_joints:
+            raise RobotLoadError(source, f"joint {name!r} defined twice (first at line "
+                                 f"{seen_joints[name]})", line=j.sourceline)
+        seen_joints[name] = j.sourceline
+        child = j.find("child").get("link")
+        if child in parent_of:
+            other, line = parent_of[child]
+            raise RobotLoadError(source, f"link {child!r} is the child of two joints, {other!r} "
+                                 f"(line {line}) and {name!r}: a URDF is a tree; declare the "
+                                 "second one as a kincal:loop", line=j.sourceline)
+        parent_of[child] = (name, j.sourceline)
         if jtype in ("revolute", "prismatic"):
             lim = j.find("limit")
             if lim is None or lim.get("lower") is None or lim.get("upper") is None:
                 raise RobotLoadError(source, f"{jtype} joint {name!r} needs <limit lower upper>",
                                      line=j.sourceline)
+            try:
+                lo, hi = float(lim.get("lower")), float(lim.get("upper"))
+            except ValueError:
+                raise RobotLoadError(source, f"joint {name!r}: <limit lower={lim.get('lower')!r} "
+                                     f"upper={lim.get('upper')!r}> are not numbers",
+                                     line=lim.sourceline) from None
+            if not (np.isfinite(lo) and np.isfinite(hi)) or lo > hi:
+                raise RobotLoadError(source, f"joint {name!r}: <limit lower={lo:g} upper={hi:g}> "
+                                     "is reversed or not finite (lower <= upper)",
+                                     line=lim.sourceline)
+        if jtype in ("revolute", "continuous", "prismatic", "planar"):
+            ax = j.find("axis")
+            if ax is not None:
+                try:
+                    v = [float(x) for x in ax.get("xyz", "1 0 0").split()]
+                except ValueError:
+                    v = []
+                if len(v) != 3 or not np.all(np.isfinite(v)):
+                    raise RobotLoadError(source, f"joint {name!r}: <axis xyz={ax.get('xyz')!r}> "
+                                         "needs three numbers", line=ax.sourceline)
+                if np.linalg.norm(v) < 1e-9:
+                    raise RobotLoadError(source, f"joint {name!r}: <axis xyz={ax.get('xyz')!r}> "
+                                         "is zero; a joint needs a direction", line=ax.sourceline)
         origin = j.find("origin")
         if origin is not None:
             for attr in ("xyz", "rpy"):
@@ -252,38 +292,29 @@ def _parse_urdf(text: str, source: str) -> etree._Element:
     return root
 
 
-def _missing_meshes(root: etree._Element, base: Path | None, package_dirs: Sequence[Path]) -> list[str]:
-    missing = []
+def _mesh_notes(root: etree._Element, roots: ResourceRoots) -> list[str]:
+    """Notes on meshes that cannot be found or that lie outside the robot's folders."""
+    missing, refused = [], []
     for mesh in root.iter("mesh"):
         fn = mesh.get("filename", "")
-        path = resolve_resource(fn, base, package_dirs)
-        if path is None or not path.exists():
+        path, why = roots.resolve(fn)
+        if path is None and ("outside" in why or "leaves" in why):
+            refused.append(why)
+        elif path is None or not path.is_file():
             missing.append(fn)
-    return missing
-
-
-def resolve_resource(uri: str, base: Path | None, package_dirs: Sequence[Path]) -> Path | None:
-    """Resolve ``package://pkg/rest``, ``file://`` or a relative path to a file, if found."""
-    if uri.startswith("package://"):
-        pkg, _, rest = uri[len("package://"):].partition("/")
-        root = _find_package(pkg, list(package_dirs) + ([base] if base else []))
-        return None if root is None else root / rest
-    if uri.startswith("file://"):
-        return Path(uri[len("file://"):])
-    p = Path(uri)
-    if not p.is_absolute() and base is not None:
-        p = base / p
-    return p
-
-
-def _build(text: str, source: str, urdf_path: Path | None, package_dirs: Sequence[Path],
-           notes: list[str]) -> Robot:
-    root = _parse_urdf(text, source)
-    base = urdf_path.parent if urdf_path else None
-    missing = _missing_meshes(root, base, package_dirs)
+    notes = []
     if missing:
         notes.append(f"{len(missing)} mesh file(s) not found (kinematics unaffected), e.g. "
                      f"{missing[0]}")
+    if refused:
+        notes.append(f"{len(refused)} mesh file(s) refused (not read, not drawn): {refused[0]}")
+    return notes
+
+
+def _build(text: str, source: str, roots: ResourceRoots, package_dirs: Sequence[Path],
+           notes: list[str]) -> Robot:
+    root = _parse_urdf(text, source)
+    notes.extend(_mesh_notes(root, roots))
     try:
         model = pin.buildModelFromXML(text)
     except Exception as exc:
@@ -292,7 +323,8 @@ def _build(text: str, source: str, urdf_path: Path | None, package_dirs: Sequenc
     loops = parse_loops(root, source, {e.get("name") for e in root.findall("link")},
                         {e.get("name"): e.get("type") for e in root.findall("joint")})
     return Robot(name=root.get("name", "robot"), model=model, urdf_xml=text, source=source,
-                 urdf_path=urdf_path, package_dirs=list(package_dirs), notes=notes, loops=loops)
+                 urdf_path=None, package_dirs=list(package_dirs), notes=notes, loops=loops,
+                 resources=roots)
 
 
 def _erd_names() -> list[str]:
@@ -329,6 +361,7 @@ def load_robot(source: str | os.PathLike, package_dirs: Sequence[str | os.PathLi
         robot.loops = loops_from_yaml(sidecar, {e.get("name") for e in root.findall("link")},
                                       {e.get("name"): e.get("type") for e in root.findall("joint")})
         robot.notes.append(f"loops read from {sidecar}")
+        robot.input_files.append(sidecar.resolve())
     elif loops is not None and not Path(loops).is_file():
         raise RobotLoadError(loops, "loop sidecar not found")
     robot.load_args = {"source": str(src.resolve()) if src.is_file() else str(source),
@@ -381,14 +414,17 @@ def _load_mjcf(path: Path) -> Robot:
 
 
 def _load_file(path: Path, dirs: list[Path], xacro_args: dict) -> Robot:
-    search = dirs + [path.parent]
+    roots = ResourceRoots.for_file(path, dirs)
     notes: list[str] = []
+    inputs = [path.resolve()]
     if path.suffix == ".xml":
         head = path.read_text(errors="replace")[:2000]
         if "<mujoco" in head:
-            return _load_mjcf(path)
+            robot = _load_mjcf(path)
+            robot.input_files = inputs
+            return robot
     if path.name.endswith(_XACRO_SUFFIXES):
-        text = _process_xacro(path, search, xacro_args)
+        text, inputs = _process_xacro(path, roots, xacro_args)
         urdf_path = None
     else:
         if xacro_args:
@@ -398,8 +434,9 @@ def _load_file(path: Path, dirs: list[Path], xacro_args: dict) -> Robot:
         except (OSError, UnicodeDecodeError) as exc:
             raise RobotLoadError(path, f"cannot read: {exc}") from exc
         urdf_path = path
-    robot = _build(text, str(path), path, search, notes)
+    robot = _build(text, str(path), roots, dirs, notes)
     robot.urdf_path = urdf_path
+    robot.input_files = inputs
     return robot
 
 
@@ -412,4 +449,27 @@ def _load_erd(name: str, dirs: list[Path]) -> Robot:
     model_dir = Path(example_robot_data.getModelPath(sub))  # .../share/example-robot-data/robots
     robot = _load_file(model_dir / sub, dirs + [model_dir], {})
     robot.source = name
+    if _other_model(name, Path(loader.urdf_filename).stem, robot.name):
+        import warnings
+
+        msg = (f"example-robot-data maps {name!r} to {loader.urdf_filename} (robot "
+               f"{robot.name!r}): that is the model loaded, check that it is your robot")
+        robot.notes.append(msg)
+        warnings.warn(msg, RobotWarning, stacklevel=3)
     return robot
+
+
+def _other_model(name: str, *loaded: str) -> bool:
+    """True when ``name`` reads as one model (``ur3``) and what was loaded as another of the
+    same family (``ur5_robot.urdf``): same letters, other number."""
+    import re
+
+    m = re.match(r"([a-z]+)(\d+)", name.lower())
+    if not m:
+        return False
+    tokens = {t for s in loaded for t in re.findall(r"[a-z]+\d+", s.lower())}
+    return m.group(0) not in tokens and any(t.rstrip("0123456789") == m.group(1) for t in tokens)
+
+
+class RobotWarning(UserWarning):
+    """A load that worked but may not be what was asked (an alias of another model)."""

@@ -39,6 +39,10 @@ class Selection:
     scheme: str
     scores: list = field(default_factory=list)
     chosen: str = "frames"
+    #: candidates whose score is within 1 % of the best, when more than one (a tie)
+    tie: list = field(default_factory=list)
+    RULE = ("lowest held-out score; candidates within 1 % of the best are a tie, broken by "
+            "the fewest identifiable parameters, then by the order frames, offsets, full, dh, mdh")
 
     def table(self) -> str:
         lines = [f"model choice by {self.scheme} (held-out figures; lower is better):",
@@ -52,6 +56,11 @@ class Selection:
             mark = "  <- chosen" if s.kind == self.chosen else ""
             lines.append(f"  {s.kind:8s} {s.n_parameters:6d} {s.n_identifiable:6d} {s.score:9.4g} "
                          f"{1e3 * s.position_rms_m:12.4f} {ori:>13s}{mark}")
+        if len(self.tie) > 1:
+            lines.append(f"  tie: {', '.join(self.tie)} score within 1 % of the best; kept "
+                         f"{self.chosen} (rule: {self.RULE})")
+        else:
+            lines.append(f"  rule: {self.RULE}")
         return "\n".join(lines)
 
 
@@ -113,4 +122,5 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
     best = min(s.score for s in fitted)
     within = [s for s in fitted if s.score <= best * 1.01]
     sel.chosen = min(within, key=lambda s: s.n_identifiable).kind
+    sel.tie = [s.kind for s in within] if len(within) > 1 else []
     return sel

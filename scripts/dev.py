@@ -4,17 +4,22 @@
     python3 scripts/dev.py demo    # venv + install, then simulate, calibrate, report, export
     python3 scripts/dev.py test    # venv + install, then the test suite (pytest)
 
-The virtual environment lives in ``.venv/`` at the top of the repository; it is created
-on first use and reinstalled when ``pyproject.toml`` changes. Extra arguments after the
-command are passed on (to ``kincal demo`` or to ``pytest``).
+What gets tested is what a user gets: each run builds the wheel from a clean copy of the
+source tree (no in-tree ``build/`` can leak into it), installs it non-editable into the
+virtual environment ``.venv/`` at the top of the repository, and runs the tests against the
+installed package (``tests/conftest.py`` refuses to run against the source tree). The venv
+is created on first use; the dependencies are reinstalled when ``pyproject.toml`` changes.
+Extra arguments after the command are passed on (to ``kincal demo`` or to ``pytest``).
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import venv
 from pathlib import Path
 
@@ -23,20 +28,49 @@ VENV = ROOT / ".venv"
 BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 PY = BIN / ("python.exe" if os.name == "nt" else "python")
 STAMP = VENV / ".kincal-installed"
+#: never copied into the build: local environments, earlier builds, outputs
+IGNORED = (".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache",
+           ".hypothesis", "demo_output", "out")
+
+
+def pip(*args: str) -> None:
+    subprocess.run([str(PY), "-m", "pip", "--disable-pip-version-check", "--quiet", *args],
+                   check=True)
+
+
+def build_wheel(dest: Path) -> Path:
+    """The wheel of a clean copy of the source tree, written into ``dest``."""
+    with tempfile.TemporaryDirectory(prefix="kincal-build-") as tmp:
+        src = Path(tmp) / "src"
+        shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(*IGNORED))
+        pip("wheel", "--no-deps", "--no-build-isolation", "-w", str(dest), str(src))
+    wheels = sorted(dest.glob("kincal_pin-*.whl"), key=lambda p: p.stat().st_mtime)
+    return wheels[-1]
 
 
 def ensure_env() -> None:
     digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
-    if STAMP.exists() and STAMP.read_text() == digest and PY.exists():
-        return
-    if not PY.exists():
+    fresh = not PY.exists()
+    if fresh:
         print(f"[setup] creating {VENV}", flush=True)
         venv.EnvBuilder(with_pip=True).create(VENV)
-    print("[setup] installing kincal_pin and its dependencies (first run takes a minute)",
-          flush=True)
-    subprocess.run([str(PY), "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
-                    "-e", f"{ROOT}[test,view]"], check=True)
-    STAMP.write_text(digest)
+    deps = fresh or not STAMP.exists() or STAMP.read_text() != digest
+    if deps:
+        print("[setup] installing the build tools", flush=True)
+        pip("install", "setuptools>=68", "wheel")
+    wheelhouse = VENV / "wheelhouse"
+    shutil.rmtree(wheelhouse, ignore_errors=True)
+    print("[setup] building the kincal_pin wheel from a clean copy of the source", flush=True)
+    wheel = build_wheel(wheelhouse)
+    if deps:
+        print("[setup] installing kincal_pin and its dependencies (first run takes a minute)",
+              flush=True)
+        pip("install", "--force-reinstall", "--no-deps", str(wheel))
+        pip("install", f"{wheel}[test]")
+        STAMP.write_text(digest)
+    else:
+        pip("install", "--force-reinstall", "--no-deps", str(wheel))
+    print(f"[setup] installed {wheel.name} (non-editable)", flush=True)
 
 
 def main(argv: list[str]) -> int:
@@ -44,11 +78,14 @@ def main(argv: list[str]) -> int:
         print(__doc__)
         return 2
     ensure_env()
+    env = dict(os.environ, KINCAL_TEST_INSTALLED="1")
     if argv[0] == "demo":
         cmd = [str(BIN / "kincal"), "demo", *argv[1:]]
     else:
-        cmd = [str(PY), "-m", "pytest", "-q", *argv[1:]]
-    return subprocess.run(cmd, cwd=ROOT).returncode
+        # the pytest script, not ``python -m pytest``: the latter puts the working directory
+        # (the source tree) first on sys.path and would test the sources, not the install
+        cmd = [str(BIN / "pytest"), "-q", *argv[1:]]
+    return subprocess.run(cmd, cwd=ROOT, env=env).returncode
 
 
 if __name__ == "__main__":

@@ -1,12 +1,27 @@
-"""Shared fixtures: robots load once per session."""
+"""Shared fixtures: robots load once per session.
 
+The suite tests the installed package (``scripts/dev.py test`` builds the wheel and installs
+it non-editable): importing kincal_pin from the source tree is refused unless
+``KINCAL_TEST_SOURCE=1`` says that is meant (a developer's quick loop).
+"""
+
+import os
 from pathlib import Path
 
 import pytest
 
 import kincal_pin as kp
 
-SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+ROOT = Path(__file__).resolve().parents[1]
+#: real data sets copied into the repository (provenance in tests/data/real/README.md)
+REAL_DATA = ROOT / "tests" / "data" / "real"
+
+if (Path(kp.__file__).resolve().is_relative_to(ROOT / "kincal_pin")
+        and os.environ.get("KINCAL_TEST_SOURCE") != "1"):
+    raise pytest.UsageError(
+        f"kincal_pin was imported from the source tree ({kp.__file__}), not from an installed "
+        "wheel: run the tests with `python3 scripts/dev.py test` (or set KINCAL_TEST_SOURCE=1 "
+        "to test the sources on purpose)")
 
 
 @pytest.fixture(scope="session")

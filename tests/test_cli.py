@@ -37,7 +37,7 @@ def test_simulate_then_calibrate(tmp_path, capsys):
     # a second run refuses to overwrite
     assert main(["calibrate", "ur10", str(train), "--marker", "1=tool0", "--params", "frames",
                  "--json", str(out_json), "--quiet"]) == 2
-    assert "exists; pass --overwrite" in capsys.readouterr().err
+    assert "exists; pass overwrite=True (CLI: --overwrite)" in capsys.readouterr().err
 
 
 def test_bad_input_exits_2_with_message(tmp_path, capsys):

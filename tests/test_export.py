@@ -112,5 +112,5 @@ def test_refuses_to_overwrite_input(tmp_path):
     robot = kp.load_robot(src)
     sim = simulate(robot, 30, {1: "tip"}, orientation=False, seed=0)
     res = calibrate(robot, sim.measurements, params="offsets")
-    with pytest.raises(KincalError, match="refusing to overwrite the input"):
+    with pytest.raises(KincalError, match="is an input of this run"):
         res.export_urdf(src, overwrite=True)

@@ -36,8 +36,8 @@ def test_roundtrip_figaroh_layout(tmp_path, ur10):
 
 
 def test_real_data_reads(ur10):
-    from conftest import SHARED_DATA
-    m = read_csv(SHARED_DATA / "ur10_camera" / "calibration.csv", {1: "wrist_3_link"}, ur10.joint_names)
+    from conftest import REAL_DATA
+    m = read_csv(REAL_DATA / "ur10_camera" / "calibration.csv", {1: "wrist_3_link"}, ur10.joint_names)
     assert len(m) == 23 and m.markers[0].has_orientation
 
 

@@ -1,19 +1,12 @@
-"""The real UR10 camera data set of shared/data (23 poses): the CLI end to end.
-
-Needs ../shared/data next to the repository (present on the developers' machines and CI);
-the package itself never reads it.
-"""
+"""The real UR10 camera data set (23 poses, copied into tests/data/real): the CLI end to end."""
 
 import json
 
 import numpy as np
-import pytest
-
-from conftest import SHARED_DATA
+from conftest import REAL_DATA
 from kincal_pin.cli import main
 
-CSV = SHARED_DATA / "ur10_camera" / "calibration.csv"
-pytestmark = pytest.mark.skipif(not CSV.exists(), reason="shared/data not next to the repository")
+CSV = REAL_DATA / "ur10_camera" / "calibration.csv"
 
 
 def test_real_ur10_camera_cli(tmp_path, capsys):
@@ -35,6 +28,8 @@ def test_real_ur10_camera_cli(tmp_path, capsys):
                                   round(np.rad2deg(c["orientation_rms_rad"]), 4)) for k, c in cands.items()},
           "chosen", sel["chosen"], "train", 1e3 * train["position_m"]["norm"]["rms"],
           np.rad2deg(train["orientation_rad"]["norm"]["rms"]))
-    if sel["chosen"] == "full":  # same model as FIGAROH's published figure: 2.95 mm, 0.333 deg
-        assert abs(1e3 * train["position_m"]["norm"]["rms"] - 2.95) < 0.05
-        assert abs(np.rad2deg(train["orientation_rad"]["norm"]["rms"]) - 0.333) < 0.005
+    # full and mdh tie on this data (the same span): the rule keeps the first listed, full,
+    # the same model as FIGAROH's published figure: 2.95 mm, 0.333 deg
+    assert sel["chosen"] == "full"
+    assert abs(1e3 * train["position_m"]["norm"]["rms"] - 2.95) < 0.05
+    assert abs(np.rad2deg(train["orientation_rad"]["norm"]["rms"]) - 0.333) < 0.005

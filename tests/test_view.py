@@ -154,7 +154,7 @@ def test_view_cli_static_and_errors(results, tmp_path, capsys):
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
     assert main(["view", str(bad), "--static", str(tmp_path / "x.html")]) == 2
-    assert "not a kincal result file" in capsys.readouterr().err
+    assert "not a valid kincal result file: key 'schema_version' missing" in capsys.readouterr().err
 
 
 @needs_chromium

@@ -117,8 +117,11 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
     return Measurements(names, q, mdata, source=src, rows=np.arange(2, len(body) + 2), notes=notes)
 
 
-def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = False) -> Path:
-    """Write measurements in the CSV contract (marker columns first, then joints)."""
+def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = False,
+              protect=()) -> Path:
+    """Write measurements in the CSV contract (marker columns first, then joints).
+
+    ``protect``: files that must not be replaced (the inputs of the run)."""
     from ..io.files import atomic_write_text
 
     header, cols = [], []
@@ -132,4 +135,4 @@ def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = Fal
     cols.append(meas.q)
     table = np.hstack(cols)
     lines = [",".join(header)] + [",".join(repr(float(v)) for v in row) for row in table]
-    return atomic_write_text(path, "\n".join(lines) + "\n", overwrite=overwrite)
+    return atomic_write_text(path, "\n".join(lines) + "\n", overwrite=overwrite, protect=protect)

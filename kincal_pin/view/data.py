@@ -50,8 +50,9 @@ class ResultData:
             "calibrated": ModelState}.
     """
 
-    def __init__(self, d: dict, robot: Robot | None = None):
+    def __init__(self, d: dict, robot: Robot | None = None, source: str = "result"):
         self.d = d
+        self.source = source
         if robot is None:
             load = d["robot"].get("load") or {"source": d["robot"]["source"]}
             robot = load_robot(load["source"], package_dirs=load.get("package_dirs", ()),
@@ -71,6 +72,11 @@ class ResultData:
                 continue
             meas = measurements_from_dict(md)
             cal = build_problem(robot, meas, self.params, sig, base=cal_base, markers=cal_mk)
+            unknown = sorted(set(values) - set(cal.names))
+            if unknown:
+                from ..result_schema import ResultFileError
+                raise ResultFileError(f"{source}: key 'parameters': {unknown[0]!r} is not a "
+                                      f"parameter of the {self.params!r} model of {robot.name}")
             x = np.array([values.get(n, 0.0) if i < cal.n_geometric else 0.0
                           for i, n in enumerate(cal.names)])
             nom = build_problem(robot, meas, "frames", sig, base=nom_base, markers=nom_mk)
@@ -79,16 +85,8 @@ class ResultData:
 
     @classmethod
     def from_json(cls, path: str | os.PathLike) -> "ResultData":
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise KincalError(f"{path}: not a readable kincal result file: {exc}") from exc
-        for key in ("robot", "params", "parameters", "data", "frames_only"):
-            if key not in d:
-                raise KincalError(f"{path}: not a kincal result file (no {key!r}); write it "
-                                  "with CalibrationResult.to_json or kincal calibrate --json")
-        return cls(d)
+        from ..result_schema import load_result
+        return cls(load_result(path), source=str(path))
 
     @classmethod
     def from_result(cls, result) -> "ResultData":

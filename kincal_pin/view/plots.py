@@ -134,20 +134,27 @@ def all_figures(d: dict) -> dict:
     return figs
 
 
-def save_figures(d: dict, out_dir: str | Path, formats=("png", "svg")) -> dict:
-    """Write every plot to ``out_dir`` in each format; returns {name: {format: path}}."""
+def save_figures(d: dict, out_dir: str | Path, formats=("png", "svg"), overwrite: bool = False,
+                 protect=()) -> dict:
+    """Write every plot to ``out_dir`` in each format; returns {name: {format: path}}.
+
+    Existing plot files are replaced only with ``overwrite``; ``protect`` are never."""
+    from ..io.files import atomic_write_bytes, check_target
+
     plt = _plt()
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {}
-    for name, fig in all_figures(d).items():
-        paths[name] = {}
-        for fmt in formats:
-            p = out_dir / f"{name}.{fmt}"
-            fig.savefig(p, dpi=110)
-            paths[name][fmt] = p
+    figs = all_figures(d)
+    targets = {name: {fmt: out_dir / f"{name}.{fmt}" for fmt in formats} for name in figs}
+    for by_fmt in targets.values():  # refuse before writing anything
+        for p in by_fmt.values():
+            check_target(p, overwrite, protect)
+    for name, fig in figs.items():
+        for fmt, p in targets[name].items():
+            buf = io.BytesIO()
+            fig.savefig(buf, format=fmt, dpi=110)
+            atomic_write_bytes(p, buf.getvalue(), overwrite, protect)
         plt.close(fig)
-    return paths
+    return targets
 
 
 def png_bytes(fig) -> bytes:

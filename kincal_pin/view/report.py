@@ -68,6 +68,10 @@ def render_html(d: dict, figures: dict | None = None) -> str:
         + (f", σ orientation {_deg(d['sigmas']['orientation_rad'])}°"
            if any(m['orientation'] for m in d['markers']) else " (no orientation measured)")
         + f" ({'estimated from the residuals' if d['sigmas']['estimated_from_residuals'] else 'given'})</p>")))
+    if d.get("diagnostics"):
+        parts.append(_section("Diagnostics: check before using this result", "<ul>" + "".join(
+            f"<li class='diag'><b>{html.escape(x.get('code', ''))}</b>: {html.escape(x['message'])}</li>"
+            for x in d["diagnostics"]) + "</ul>"))
     if d.get("selection"):
         sel = d["selection"]
         rows = []
@@ -85,7 +89,10 @@ def render_html(d: dict, figures: dict | None = None) -> str:
                         + "</tr>")
         parts.append(_section(f"Model choice ({sel['scheme']})", _table(
             ["model", "parameters", "identifiable", "held-out score", "position RMS [mm]",
-             "orientation RMS [deg]"], rows) + f"<p>chosen: <b>{sel['chosen']}</b></p>"))
+             "orientation RMS [deg]"], rows) + f"<p>chosen: <b>{sel['chosen']}</b>"
+            + (f"; tie between {', '.join(sel['tie'])} (within 1 % of the best score)"
+               if len(sel.get("tie", [])) > 1 else "")
+            + (f". Rule: {html.escape(sel['rule'])}" if sel.get("rule") else "") + "</p>"))
     drops = "".join(
         f"<li><code>{html.escape(x['name'])}</code>: " + (
             "no effect on these measurements" if x["reason"] == "no effect" else
@@ -155,6 +162,9 @@ def render_markdown(d: dict, plot_paths: dict, base: Path) -> str:
          f"{d['n_train_poses']} training poses, {d['n_validation_poses']} validation poses; model "
          f"**{d['params']}**: {ida['n_requested']} parameters requested, {ida['rank']} identifiable, "
          f"condition number {ida['condition_number']:.3g}.", ""]
+    if d.get("diagnostics"):
+        L += ["## Diagnostics: check before using this result", ""]
+        L += [f"- **{x.get('code', '')}**: {x['message']}" for x in d["diagnostics"]] + [""]
     if d.get("selection"):
         sel = d["selection"]
         L += [f"## Model choice ({sel['scheme']})", "",
@@ -192,14 +202,17 @@ def render_markdown(d: dict, plot_paths: dict, base: Path) -> str:
 
 
 def write_report(d: dict, out: str | os.PathLike, markdown: str | os.PathLike | None = None,
-                 overwrite: bool = False) -> list[Path]:
-    """Write the HTML report (and the Markdown one with its plot files beside it)."""
-    written = [atomic_write_text(out, render_html(d), overwrite=overwrite)]
+                 overwrite: bool = False, protect=()) -> list[Path]:
+    """Write the HTML report (and the Markdown one with its plot files beside it).
+
+    Nothing is replaced without ``overwrite``; ``protect`` (the inputs) never is."""
+    from ..io.files import check_outputs
+    check_outputs({"report": out, "markdown": markdown}, protect, overwrite)
+    written = [atomic_write_text(out, render_html(d), overwrite=overwrite, protect=protect)]
     if markdown:
         md = Path(markdown)
-        if md.exists() and not overwrite:
-            from ..io.files import FileExists
-            raise FileExists(md)
-        plots = save_figures(d, md.parent / f"{md.stem}_plots")
-        written.append(atomic_write_text(md, render_markdown(d, plots, md.parent), overwrite=overwrite))
+        plots = save_figures(d, md.parent / f"{md.stem}_plots", overwrite=overwrite,
+                             protect=protect)
+        written.append(atomic_write_text(md, render_markdown(d, plots, md.parent),
+                                         overwrite=overwrite, protect=protect))
     return written

@@ -133,11 +133,8 @@ def _visual_meshes(robot):
     import meshcat.geometry as g
     from lxml import etree
 
-    from ..robot import resolve_resource
-
     loaders = {"dae": g.DaeMeshGeometry, "stl": g.StlMeshGeometry, "obj": g.ObjMeshGeometry}
     root = etree.fromstring(robot.urdf_xml.encode())
-    base = robot.urdf_path.parent if robot.urdf_path else None
     model = robot.model
     out = []
     for link in root.findall("link"):
@@ -149,9 +146,10 @@ def _visual_meshes(robot):
             mesh = vis.find("geometry/mesh")
             if mesh is None:
                 continue
-            path = resolve_resource(mesh.get("filename", ""), base, robot.package_dirs)
+            # only files inside the robot's folders are read (and embedded in static pages)
+            path, _ = robot.resources.resolve(mesh.get("filename", ""))
             loader = loaders.get(str(path).lower().rsplit(".", 1)[-1]) if path else None
-            if loader is None or not path.exists():
+            if loader is None or not path.is_file():
                 continue
             o = vis.find("origin")
             xyz = [float(v) for v in (o.get("xyz", "0 0 0") if o is not None else "0 0 0").split()]
@@ -258,11 +256,18 @@ def frame_camera(vis, pts: np.ndarray) -> None:
     vis["/Cameras/default/rotated/<object>"].set_property("position", [0.8 * span, 0.6 * span, 0.8 * span])
 
 
-def new_visualizer():
-    """A meshcat Visualizer whose server binds 127.0.0.1 (meshcat's default) and is
-    stopped when this process exits."""
+def new_visualizer(host: str = "127.0.0.1"):
+    """A meshcat Visualizer whose server (``kincal_pin.view.server``) listens on ``host``
+    only and is stopped when this process exits, however it exits."""
     import meshcat
-    return meshcat.Visualizer()
+    from meshcat.visualizer import ViewerWindow
+
+    from .server import start
+
+    proc, zmq_url, _ = start(host)
+    window = ViewerWindow(zmq_url=zmq_url, start_server=False, server_args=[])
+    window.server_proc = proc
+    return meshcat.Visualizer(window=window)
 
 
 def stop(vis) -> None:

@@ -1,0 +1,62 @@
+"""What a user installs: the wheel holds every module and every robot file, and works."""
+
+import json
+import os
+import subprocess
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import pytest
+
+import kincal_pin
+from conftest import ROOT
+
+INSTALLED = os.environ.get("KINCAL_TEST_INSTALLED") == "1"
+needs_install = pytest.mark.skipif(
+    not INSTALLED, reason="the package is tested from the source tree (KINCAL_TEST_SOURCE=1); "
+    "scripts/dev.py test installs the wheel and runs these")
+
+
+def _installed_files() -> set[str]:
+    return {str(f).replace("\\", "/") for f in metadata.files("kincal_pin") or []}
+
+
+@needs_install
+def test_imported_from_the_installed_wheel_not_the_sources():
+    here = Path(kincal_pin.__file__).resolve()
+    assert not here.is_relative_to(ROOT / "kincal_pin"), here
+    assert "site-packages" in here.parts
+    dist = metadata.distribution("kincal_pin")
+    # a non-editable install: no direct_url pointing back at the source tree as editable
+    direct = json.loads(dist.read_text("direct_url.json") or "{}")
+    assert not direct.get("dir_info", {}).get("editable"), direct
+    assert direct.get("url", "").endswith(".whl"), direct
+
+
+@needs_install
+def test_wheel_has_every_module_and_every_robot_file():
+    files = _installed_files()
+    modules = {f"kincal_pin/{p.relative_to(ROOT / 'kincal_pin').as_posix()}"
+               for p in (ROOT / "kincal_pin").rglob("*.py")}
+    robots = {f"kincal_pin/robots_data/{p.relative_to(ROOT / 'robots').as_posix()}"
+              for p in (ROOT / "robots").rglob("*") if p.is_file() and "__pycache__" not in p.parts}
+    assert modules and robots
+    assert not modules - files, f"modules missing from the wheel: {sorted(modules - files)}"
+    assert not robots - files, f"robot files missing from the wheel: {sorted(robots - files)}"
+
+
+@needs_install
+def test_installed_cli_runs_every_subcommand_help_and_loads_robots(tmp_path):
+    exe = Path(sys.executable).with_name("kincal")
+    assert exe.exists()
+    for sub in ("calibrate", "simulate", "view", "report", "demo", "robots"):
+        r = subprocess.run([str(exe), sub, "--help"], capture_output=True, text=True, cwd=tmp_path)
+        assert r.returncode == 0, (sub, r.stderr)
+    code = ("import kincal_pin as kp, kincal_pin.loops.closure, kincal_pin.view.scene, "
+            "kincal_pin.view.report\n"
+            "for n in ('ur10', 'cmm3dof', 'hybrid5dof', 'docking_pus'): kp.load_robot(n)\n"
+            "print(kp.__file__)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "site-packages" in r.stdout
