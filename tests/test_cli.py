@@ -51,5 +51,5 @@ def test_bad_input_exits_2_with_message(tmp_path, capsys):
 
 
 def test_console_script_installed():
-    r = subprocess.run([sys.executable, "-m", "kincal_pin.cli", "robots"], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-P", "-m", "kincal_pin.cli", "robots"], capture_output=True, text=True)
     assert r.returncode == 0 and "cmm3dof" in r.stdout

@@ -133,3 +133,98 @@ def test_arrays_unknown_frame_at_bind(ur10):
     m = from_arrays(JOINTS, np.zeros((4, 6)), {1: {"frame": "flange9", "position": np.zeros((4, 3))}})
     with pytest.raises(Exception, match="flange9"):
         m.bind(ur10)
+
+
+# ----------------------------------------------------------------- CSV surprises (issue 7, item 10)
+def test_duplicated_column_is_an_error(tmp_path, ur10):
+    h = HEADER[:-1] + ["elbow_joint"]
+    rows = [r[:-1] + [0.3] for r in _good_rows()]
+    with pytest.raises(MeasurementError, match=r"m.csv, row 1: column 'elbow_joint' appears twice "
+                       r"\(columns 6 and 10\)"):
+        read_csv(_csv(tmp_path, h, rows), {1: "tool0"}, ur10.joint_names)
+    h = HEADER[:-1] + ["x1"]
+    with pytest.raises(MeasurementError, match="column 'x1' appears twice"):
+        read_csv(_csv(tmp_path, h, rows), {1: "tool0"}, ur10.joint_names)
+
+
+def test_marker_number_with_leading_zero_is_an_error(tmp_path, ur10):
+    h = HEADER[:-1] + ["x01"]
+    rows = [r[:-1] + [0.3] for r in _good_rows()]
+    with pytest.raises(MeasurementError, match=r"column 'x01'.*without leading zeros \(x1\)"):
+        read_csv(_csv(tmp_path, h, rows), {1: "tool0"}, ur10.joint_names)
+
+
+@pytest.mark.parametrize("cell", ["1_0", "\u0661", "0x10", "1,5", "", "1.2.3", "--1"])
+def test_cells_must_be_plain_ascii_numbers(tmp_path, ur10, cell):
+    rows = _good_rows()
+    p = tmp_path / "m.csv"
+    lines = [",".join(HEADER)] + [",".join(str(c) for c in r) for r in rows]
+    cells = lines[2].split(",")
+    cells[5] = f'"{cell}"' if "," in cell else cell
+    lines[2] = ",".join(cells)
+    p.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    with pytest.raises(MeasurementError, match=r"m.csv, row 3, column 'elbow_joint': .*not a number"):
+        read_csv(p, {1: "tool0"}, ur10.joint_names)
+
+
+def test_utf8_bom_is_accepted(tmp_path, ur10):
+    p = _csv(tmp_path, HEADER, _good_rows())
+    p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes())
+    m = read_csv(p, {1: "tool0"}, ur10.joint_names)
+    assert len(m) == 3
+
+
+def test_row_numbers_count_blank_lines(tmp_path, ur10):
+    rows = _good_rows(4)
+    rows[3][2] = "oops"
+    p = tmp_path / "m.csv"
+    body = [",".join(str(c) for c in r) for r in rows]
+    p.write_text("\n" + ",".join(HEADER) + "\n\n" + body[0] + "\n" + body[1] + "\n\n\n" + body[2]
+                 + "\n" + body[3] + "\n")
+    # lines: 1 blank, 2 header, 3 blank, 4, 5, 6-7 blank, 8, 9
+    with pytest.raises(MeasurementError, match=r"row 9, column 'z1': 'oops' is not a number"):
+        read_csv(p, {1: "tool0"}, ur10.joint_names)
+    rows[3][2] = 0.5
+    p.write_text("\n" + ",".join(HEADER) + "\n\n" + body[0] + "\n" + body[1] + "\n\n\n" + body[2]
+                 + "\n" + ",".join(str(c) for c in rows[3]) + "\n")
+    m = read_csv(p, {1: "tool0"}, ur10.joint_names)
+    assert list(m.rows) == [4, 5, 8, 9]
+
+
+def test_orientation_in_degrees_warns(tmp_path, ur10):
+    h = HEADER[:3] + ["phix1", "phiy1", "phiz1"] + HEADER[3:]
+    rows = [r[:3] + [120.0, -30.0, 170.0] + r[3:] for r in _good_rows()]
+    with pytest.warns(KincalWarning, match=r"marker 1: orientation columns reach 170.0.*degrees"):
+        read_csv(_csv(tmp_path, h, rows), {1: "tool0"}, ur10.joint_names)
+
+
+def test_write_csv_quotes_names_that_need_it_and_reads_back(tmp_path):
+    names = ["joint, one", 'joint "two"']
+    q = np.array([[0.1, -0.2], [0.3, 0.4], [0.5, 0.6]])
+    m = from_arrays(names, q, {1: {"frame": "tool0", "position": np.arange(9.0).reshape(3, 3) / 10}})
+    p = write_csv(m, tmp_path / "w.csv")
+    assert p.read_text().splitlines()[0] == 'x1,y1,z1,"joint, one","joint ""two"""'
+    back = read_csv(p, {1: "tool0"}, names)
+    assert np.array_equal(back.q, q) and np.array_equal(back.markers[0].position, m.markers[0].position)
+
+
+def test_rpy_convention_against_hand_built_matrices(tmp_path, ur10):
+    """phix, phiy, phiz [rad] mean R = Rz(phiz) Ry(phiy) Rx(phix), built here by hand."""
+    def rx(a):
+        return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+
+    def ry(a):
+        return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+    def rz(a):
+        return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+
+    rpy = np.array([[0.3, -0.7, 2.1], [-2.5, 0.2, -0.4], [1.0, 1.2, 3.0]])
+    h = ["x1", "y1", "z1", "phix1", "phiy1", "phiz1"] + JOINTS
+    rows = [[0.1, 0.2, 0.3, *r, *([0.1] * 6)] for r in rpy]
+    m = read_csv(_csv(tmp_path, h, rows), {1: "tool0"}, ur10.joint_names)
+    for R, (a, b, c) in zip(m.markers[0].rotation, rpy):
+        assert np.allclose(R, rz(c) @ ry(b) @ rx(a), atol=1e-14)
+    # and the writer writes the same convention back
+    back = read_csv(write_csv(m, tmp_path / "back.csv"), {1: "tool0"}, ur10.joint_names)
+    assert np.allclose(back.markers[0].rotation, m.markers[0].rotation, atol=1e-14)

@@ -182,7 +182,7 @@ def test_live_cli_viewer_stops_its_server_on_sigterm(results):
     import urllib.request
 
     _, path = results["cmm3dof"]
-    proc = subprocess.Popen([sys.executable, "-m", "kincal_pin.cli", "view", str(path)],
+    proc = subprocess.Popen([sys.executable, "-P", "-m", "kincal_pin.cli", "view", str(path)],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         url = None

@@ -191,7 +191,18 @@ def loops_from_yaml(path, links: set[str], joints: dict[str, str]) -> LoopSpec:
                                   line=None if line is None else line + 1) from exc
     if not isinstance(d, dict):
         raise LoopDefinitionError(src, "expected a mapping with closed_loop, type, name_mot")
-    pairs, types = d.get("closed_loop") or [], d.get("type") or []
+    pairs, types, mots = d.get("closed_loop") or [], d.get("type") or [], d.get("name_mot") or []
+    for key, val in (("closed_loop", pairs), ("type", types), ("name_mot", mots)):
+        if not isinstance(val, list):
+            raise LoopDefinitionError(src, f"{key}: expected a list, got {type(val).__name__} "
+                                      f"{val!r:.60}")
+    for k, name in enumerate(mots):
+        if not isinstance(name, str):
+            raise LoopDefinitionError(src, f"name_mot[{k}]: expected a joint name, got {name!r:.60}")
+    for k, pair in enumerate(pairs):
+        if not (isinstance(pair, list) and all(isinstance(f, str) for f in pair)):
+            raise LoopDefinitionError(src, f"closed_loop {k}: expected two frame names, got "
+                                      f"{pair!r:.60}")
     if len(pairs) != len(types):
         raise LoopDefinitionError(src, f"{len(pairs)} closed_loop pairs but {len(types)} types")
     if d.get("joint_name") or d.get("joint_type"):
@@ -200,7 +211,7 @@ def loops_from_yaml(path, links: set[str], joints: dict[str, str]) -> LoopSpec:
                                   "chains in the URDF")
     spec = LoopSpec(source=src)
     for k, (pair, t) in enumerate(zip(pairs, types)):
-        if t not in YAML_TYPES:
+        if not isinstance(t, str) or t not in YAML_TYPES:
             raise LoopDefinitionError(src, f"closed_loop {k}: type {t!r} is not one of 6d, 3d")
         if not isinstance(pair, (list, tuple)) or len(pair) != 2:
             raise LoopDefinitionError(src, f"closed_loop {k}: expected two frame names, got {pair!r}")
@@ -210,7 +221,7 @@ def loops_from_yaml(path, links: set[str], joints: dict[str, str]) -> LoopSpec:
         spec.loops.append(LoopDef(f"{pair[0]}-{pair[1]}", YAML_TYPES[t],
                                   LoopFrame(pair[0], pin.SE3.Identity()),
                                   LoopFrame(pair[1], pin.SE3.Identity())))
-    for name in d.get("name_mot") or []:
+    for name in mots:
         hits = [name] if name in joints else sorted(j for j in joints if name in j)
         if not hits:
             raise LoopDefinitionError(src, f"name_mot {name!r} matches no joint (joints: "

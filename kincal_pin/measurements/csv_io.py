@@ -11,6 +11,7 @@ Row numbers in messages count the header as row 1.
 from __future__ import annotations
 
 import csv
+import io
 import os
 import re
 from pathlib import Path
@@ -20,50 +21,101 @@ import numpy as np
 from ..errors import MeasurementError, UnknownJoint
 from .dataset import MarkerData, Measurements, matrices_to_rpy, rpy_to_matrices
 
-_MARKER_COL = re.compile(r"^(x|y|z|phix|phiy|phiz)(\d+)$")
+_MARKER_COL = re.compile(r"^(x|y|z|phix|phiy|phiz)([0-9]+)$", re.ASCII)
+#: what a number may look like in a cell: ASCII digits, optional sign, point and exponent
+_NUMBER = re.compile(r"^\s*[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?\s*$", re.ASCII)
+_NONFINITE = re.compile(r"^\s*[+-]?(nan|inf|infinity)\s*$", re.IGNORECASE)
 
 
 def _looks_like_joint(name: str) -> bool:
     return "joint" in name.lower()
 
 
+def _cells(line: str) -> list[str]:
+    return next(csv.reader([line]))
+
+
+def _locate_bad_cell(src, lines, linenos, header, used) -> MeasurementError:
+    """The first bad cell of the data (slow path, run only when the fast parse failed)."""
+    for line, lineno in zip(lines, linenos):
+        r = _cells(line)
+        if len(r) != len(header):
+            return MeasurementError(f"{len(r)} cells for {len(header)} header columns",
+                                    source=src, row=int(lineno))
+        for c in used:
+            cell = r[c]
+            if _NONFINITE.match(cell):
+                return MeasurementError(f"{cell!r} is not a finite number", source=src,
+                                        row=int(lineno), column=header[c])
+            if not _NUMBER.match(cell):
+                what = "an empty cell" if not cell.strip() else f"{cell!r}"
+                hint = ""
+                if "_" in cell or not cell.isascii():
+                    hint = " (write plain ASCII digits, no '_' separators)"
+                elif "," in cell or ";" in cell:
+                    hint = " (one number per cell; the decimal separator is '.')"
+                return MeasurementError(f"{what} is not a number{hint}", source=src,
+                                        row=int(lineno), column=header[c])
+    return MeasurementError("cannot be read as numbers", source=src)
+
+
 def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list[str]) -> Measurements:
-    """Read a measurement CSV.
+    """Read a measurement CSV (vectorized: 10⁶ rows in a few seconds).
 
     Args:
-        path: the CSV file.
+        path: the CSV file (UTF-8, a byte-order mark is accepted).
         markers: ``{k: link}``: the link or frame carrying marker k.
         joint_names: the robot's joint names (``Robot.joint_names``), to tell joint columns
             from others and to name them in errors.
+
+    Errors name the file, the row (the file's line number; the header is row 1, blank lines
+    count) and the column.
     """
     path = Path(path)
     src = str(path)
+    if path.is_dir():
+        raise MeasurementError("is a folder, not a CSV file", source=src)
     try:
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
+        raw = path.read_bytes()
     except OSError as exc:
         raise MeasurementError(f"cannot read: {exc.strerror or exc}", source=src) from exc
+    try:
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise MeasurementError("not a text file", source=src) from exc
-    rows = [r for r in rows if any(c.strip() for c in r)]
-    if not rows:
+        raise MeasurementError(f"not a UTF-8 text file (byte {exc.start})", source=src) from None
+    if "\0" in text:
+        raise MeasurementError("not a text file (NUL bytes)", source=src)
+    lines = text.splitlines()
+    blank = [not ln.strip().strip(",").strip() for ln in lines]
+    first = next((i for i, b in enumerate(blank) if not b), None)
+    if first is None:
         raise MeasurementError("empty file", source=src)
-    header = [h.strip() for h in rows[0]]
-    body = rows[1:]
-    if not body:
-        raise MeasurementError("header only, no data rows", source=src)
+    header = [h.strip() for h in _cells(lines[first])]
+    keep = [i for i in range(first + 1, len(lines)) if not blank[i]]
+    if not keep:
+        raise MeasurementError("header only, no data rows", source=src, row=first + 1)
+    data_lines = [lines[i] for i in keep]
+    linenos = np.array(keep) + 1
 
-    joint_cols, marker_cols, ignored = {}, {}, []
+    joint_cols, marker_cols, ignored, seen = {}, {}, [], {}
     for c, h in enumerate(header):
+        if h and h in seen:
+            raise MeasurementError(f"column {h!r} appears twice (columns {seen[h] + 1} and "
+                                   f"{c + 1}); each column name once", source=src, row=first + 1)
+        seen[h] = c
         m = _MARKER_COL.match(h)
         if h in joint_names:
             joint_cols[h] = c
         elif m:
+            if m.group(2) != str(int(m.group(2))):
+                raise MeasurementError(f"marker column {h!r}: write the marker number without "
+                                       f"leading zeros ({m.group(1)}{int(m.group(2))})",
+                                       source=src, row=first + 1, column=h)
             marker_cols.setdefault(int(m.group(2)), {})[m.group(1)] = c
         elif _looks_like_joint(h):
             raise UnknownJoint(h, joint_names, where=f"{src}, column {h!r}")
         else:
-            ignored.append(h)
+            ignored.append(h if h else f"(unnamed column {c + 1})")
     if not joint_cols:
         raise MeasurementError("no joint column; columns must be named as the robot's joints: "
                                + ", ".join(joint_names), source=src)
@@ -84,44 +136,56 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
             raise MeasurementError(f"marker {k}: orientation needs phix{k}, phiy{k}, phiz{k}; "
                                    f"found only {', '.join(p + str(k) for p in phis)}", source=src)
 
-    values = np.empty((len(body), len(header)))
-    for i, r in enumerate(body):
-        rownum = i + 2
-        if len(r) != len(header):
-            raise MeasurementError(f"{len(r)} cells for {len(header)} header columns",
-                                   source=src, row=rownum)
-        for c, cell in enumerate(r):
-            if header[c] in ignored:
-                values[i, c] = np.nan
-                continue
-            try:
-                values[i, c] = float(cell)
-            except ValueError:
-                raise MeasurementError(f"{cell!r} is not a number", source=src, row=rownum,
-                                       column=header[c]) from None
-            if not np.isfinite(values[i, c]):
-                raise MeasurementError(f"{cell!r} is not a finite number", source=src,
-                                       row=rownum, column=header[c])
+    used = sorted(list(joint_cols.values()) + [c for cols in marker_cols.values() for c in cols.values()])
+    try:
+        values = np.loadtxt(data_lines, delimiter=",", quotechar='"', usecols=used, dtype=float,
+                            ndmin=2, comments=None, encoding=None)
+        # loadtxt accepts "nan", "inf" and ragged rows beyond the used columns: check both
+        if values.shape != (len(data_lines), len(used)) or not np.all(np.isfinite(values)):
+            raise ValueError
+        ncells = np.array([ln.count(",") for ln in data_lines])
+        if np.any(ncells != ncells[0]) or ncells[0] != len(header) - 1:
+            if any('"' in ln for ln in data_lines):  # quoted commas: count properly
+                ncells = np.array([len(_cells(ln)) - 1 for ln in data_lines])
+            if np.any(ncells != len(header) - 1):
+                raise ValueError
+    except ValueError:
+        raise _locate_bad_cell(src, data_lines, linenos, header, used) from None
+    col = {c: i for i, c in enumerate(used)}
 
     names = list(joint_cols)
-    q = values[:, [joint_cols[n] for n in names]]
-    mdata = []
+    q = values[:, [col[joint_cols[n]] for n in names]]
+    mdata, notes = [], []
     for k in sorted(markers):
         cols = marker_cols[k]
-        pos = values[:, [cols["x"], cols["y"], cols["z"]]]
+        pos = values[:, [col[cols["x"]], col[cols["y"]], col[cols["z"]]]]
         rot = None
         if "phix" in cols:
-            rot = rpy_to_matrices(values[:, [cols["phix"], cols["phiy"], cols["phiz"]]])
+            rpy = values[:, [col[cols["phix"]], col[cols["phiy"]], col[cols["phiz"]]]]
+            big = np.abs(rpy).max()
+            if big > np.pi + 1e-6:
+                notes.append(f"marker {k}: orientation columns reach {big:.1f}, beyond pi: they "
+                             "look like degrees; roll-pitch-yaw is expected in radians")
+            rot = rpy_to_matrices(rpy)
         mdata.append(MarkerData(k, markers[k], pos, rot))
-    notes = [f"ignored column(s): {', '.join(ignored)}"] if ignored else []
-    return Measurements(names, q, mdata, source=src, rows=np.arange(2, len(body) + 2), notes=notes)
+    if ignored:
+        notes.append(f"ignored column(s): {', '.join(ignored)}")
+    meas = Measurements(names, q, mdata, source=src, rows=linenos, notes=[])
+    for n in notes:
+        if n.startswith("marker"):
+            meas._warn(n)
+        else:
+            meas.notes.append(n)
+    return meas
 
 
 def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = False,
               protect=()) -> Path:
     """Write measurements in the CSV contract (marker columns first, then joints).
 
-    ``protect``: files that must not be replaced (the inputs of the run)."""
+    Numbers are written with 17 significant digits (they read back exactly); column names
+    that need it are quoted. ``protect``: files that must not be replaced (the run's inputs).
+    """
     from ..io.files import atomic_write_text
 
     header, cols = [], []
@@ -134,5 +198,7 @@ def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = Fal
     header += meas.joint_names
     cols.append(meas.q)
     table = np.hstack(cols)
-    lines = [",".join(header)] + [",".join(repr(float(v)) for v in row) for row in table]
-    return atomic_write_text(path, "\n".join(lines) + "\n", overwrite=overwrite, protect=protect)
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(header)
+    np.savetxt(buf, table, delimiter=",", fmt="%.17g")
+    return atomic_write_text(path, buf.getvalue(), overwrite=overwrite, protect=protect)

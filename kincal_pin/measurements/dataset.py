@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from ..errors import MeasurementError, UnknownJoint
+from ..errors import MeasurementError, ModelError, UnknownJoint
 from ..robot import Robot
 
 
@@ -145,6 +145,14 @@ class Measurements:
             if n in col:
                 angles[:, k] = self.q[:, col[n]]
         self._check_units(robot, angles)
+        if robot.model.nq == robot.model.nv == len(names):
+            return angles
+        if robot.model.nv != len(names):
+            multi = [robot.model.names[j] for j in range(1, robot.model.njoints)
+                     if robot.model.joints[j].nv > 1]
+            raise ModelError(f"joint(s) {', '.join(multi)} of {robot.name} have several degrees "
+                             "of freedom (floating, planar, spherical): kincal_pin reads one "
+                             "value per joint; model them as chains of 1-dof joints or fix them")
         return np.array([robot.configuration(a) for a in angles])
 
     def _check_units(self, robot: Robot, angles: np.ndarray) -> None:
@@ -160,12 +168,29 @@ class Measurements:
 
 
 def rpy_to_matrices(rpy: np.ndarray) -> np.ndarray:
-    """(N, 3) roll-pitch-yaw [rad] to (N, 3, 3), R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    return np.array([pin.rpy.rpyToMatrix(*r) for r in np.asarray(rpy, float).reshape(-1, 3)])
+    """(N, 3) roll-pitch-yaw [rad] to (N, 3, 3), R = Rz(yaw) Ry(pitch) Rx(roll) (vectorized)."""
+    rpy = np.asarray(rpy, float).reshape(-1, 3)
+    cr, cp, cy = np.cos(rpy).T
+    sr, sp, sy = np.sin(rpy).T
+    R = np.empty((len(rpy), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = -sp, cp * sr, cp * cr
+    return R
 
 
 def matrices_to_rpy(R: np.ndarray) -> np.ndarray:
-    return np.array([pin.rpy.matrixToRpy(r) for r in R])
+    """(N, 3, 3) rotations to (N, 3) roll-pitch-yaw [rad] (pitch in [-pi/2, pi/2]); the
+    inverse of ``rpy_to_matrices``. Pinocchio's ``matrixToRpy`` where the pitch is +-90 deg."""
+    R = np.asarray(R, float).reshape(-1, 3, 3)
+    out = np.empty((len(R), 3))
+    out[:, 1] = np.arctan2(-R[:, 2, 0], np.hypot(R[:, 0, 0], R[:, 1, 0]))
+    out[:, 2] = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    out[:, 0] = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+    lock = np.hypot(R[:, 0, 0], R[:, 1, 0]) < 1e-9
+    for i in np.flatnonzero(lock):
+        out[i] = pin.rpy.matrixToRpy(R[i])
+    return out
 
 
 def from_arrays(joint_names, q, markers: dict) -> Measurements:

@@ -1,0 +1,207 @@
+"""Hostile input: descriptions that try to run code or read files outside the robot, a viewer
+that must stay on this machine and die with its parent. Every file is written by the test."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import kincal_pin as kp
+from kincal_pin.errors import RobotLoadError
+from kincal_pin.io.xacro_safe import UnsafeExpression, evaluate
+
+HEAD = ('<?xml version="1.0"?>\n<robot name="r" xmlns:xacro="http://www.ros.org/wiki/xacro">\n'
+        '<xacro:arg name="len" default="0.3"/>\n')
+BODY = ('<link name="base"/><link name="l1"/>\n'
+        '<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>'
+        '<origin xyz="0 0 LENGTH"/><axis xyz="0 0 1"/>'
+        '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint>\n</robot>\n')
+
+
+def _xacro(tmp_path, props: str, length="0.1", name="r.urdf.xacro"):
+    d = tmp_path / "robot"
+    d.mkdir(exist_ok=True)
+    p = d / name
+    p.write_text(HEAD + props + BODY.replace("LENGTH", length))
+    return p
+
+
+def _escapes(flag):
+    cmd = f"import os; open('{flag}', 'w').write('pwned')"
+    return [
+        # the issue's example: code in a property, run by $(eval)
+        (f'<xacro:property name="code" value="exec(&quot;{cmd}&quot;, {{}})"/>', "0.1",
+         '<xacro:property name="x" value="$(eval ${code})"/><link name="${x}"/>'),
+        ("", f"$(eval __import__('os').system('touch {flag}'))", ""),
+        ("", f"${{__import__('os').system('touch {flag}')}}", ""),
+        ("", "${().__class__.__bases__[0].__subclasses__()}", ""),
+        ("", "${python.type(1).mro()[-1].__subclasses__()}", ""),
+        ("", "${'{0.__class__}'.format(1)}", ""),
+        ("", f"${{open('{flag}', 'w').write('x')}}", ""),
+        ("", f"${{python.vars(python)}}", ""),
+        ("", "${(lambda: 1)()}", ""),
+        ("", "${[c for c in ().__class__.__base__.__subclasses__()]}", ""),
+        ("", "${9 ** 9 ** 9 ** 9}", ""),
+        ("", "${'a' * 10 ** 10}", ""),
+        ("", "$(eval exec('import os'))", ""),
+        ("", "$(eval open('/etc/hostname').read())", ""),
+    ]
+
+
+@pytest.mark.parametrize("case", range(14))
+def test_xacro_cannot_execute_code(tmp_path, case):
+    flag = tmp_path / "pwned"
+    props, length, extra = _escapes(flag)[case]
+    p = _xacro(tmp_path, props + extra, length)
+    t0 = time.perf_counter()
+    with pytest.raises(RobotLoadError) as e:
+        kp.load_robot(p)
+    assert time.perf_counter() - t0 < 5  # refused, not computed
+    assert str(p) in str(e.value)
+    assert "refused" in str(e.value) or "not defined" in str(e.value)
+    assert not flag.exists()
+
+
+def test_xacro_safe_subset_still_evaluates_what_descriptions_use(tmp_path):
+    props = ('<xacro:property name="a" value="${pi / 4}"/>'
+             '<xacro:property name="b" value="${radians(90) if a > 0.5 else 0}"/>'
+             '<xacro:property name="c" value="${python.sum([i * 2 for i in python.range(3)]) + len([1, 2])}"/>'
+             '<xacro:property name="d" value="$(eval 1 + 2 * 3)"/>'
+             '<xacro:property name="ee" value="${max(1, 2) - fabs(-1) + float(xacro.arg(\'len\'))}"/>'
+             '<xacro:property name="f" value="${\'%s_%d\' % (\'l\', 2)}"/>'
+             '<xacro:property name="g" value="${math.sqrt(16)}"/>')
+    p = _xacro(tmp_path, props, "${a + b + c + d + ee + g}")
+    r = kp.load_robot(p, len="0.5")
+    expected = np.pi / 4 + np.pi / 2 + 8 + 7 + 1.5 + 4
+    assert np.isclose(r.model.jointPlacements[1].translation[2], expected)
+
+
+@pytest.mark.parametrize("expr", ["open", "getattr(1, 'real')", "().__class__", "eval('1')",
+                                  "x.__dict__", "'{}'.format(1)", "python.type(1)"])
+def test_evaluator_refuses(expr):
+    import xacro
+    with pytest.raises((UnsafeExpression, NameError)):
+        evaluate(expr, lambda n: {"x": 1, "python": xacro._global_symbols["python"],
+                                  "open": open, "getattr": getattr, "eval": eval}[n])
+
+
+def test_xacro_include_and_yaml_outside_the_robot_are_refused(tmp_path):
+    secret = tmp_path / "secret.xacro"
+    secret.write_text('<robot xmlns:xacro="http://www.ros.org/wiki/xacro">'
+                      '<xacro:property name="L" value="0.2"/></robot>')
+    (tmp_path / "secret.yaml").write_text("a: 1\n")
+    for body in (f'<xacro:include filename="{secret}"/>',
+                 '<xacro:include filename="../secret.xacro"/>',
+                 f'<xacro:property name="y" value="${{xacro.load_yaml(\'{tmp_path}/secret.yaml\')}}"/>'
+                 '<link name="y${y[\'a\']}"/>'):
+        p = _xacro(tmp_path, body)
+        with pytest.raises(RobotLoadError, match="outside the robot's folders"):
+            kp.load_robot(p)
+    # inside the robot's folder, includes work and are counted as inputs
+    inc = tmp_path / "robot" / "part.xacro"
+    inc.write_text(secret.read_text())
+    p = _xacro(tmp_path, '<xacro:include filename="part.xacro"/>', "${L}")
+    r = kp.load_robot(p)
+    assert inc.resolve() in r.input_files
+
+
+def test_result_file_naming_a_malicious_robot_cannot_run_it(tmp_path, capsys):
+    import json
+
+    from kincal_pin.cli import main
+    robot = kp.load_robot("cmm3dof")
+    sim = kp.simulate(robot, 12, {1: "tip"}, orientation=False, seed=0)
+    res = kp.calibrate(robot, sim.measurements, params="frames")
+    path = res.to_json(tmp_path / "r.json")
+    flag = tmp_path / "pwned"
+    evil = _xacro(tmp_path, "", f"$(eval __import__('os').system('touch {flag}'))")
+    d = json.loads(path.read_text())
+    d["robot"]["load"]["source"] = str(evil)
+    path.write_text(json.dumps(d))
+    assert main(["view", str(path), "--static", str(tmp_path / "s.html")]) == 2
+    assert "refused" in capsys.readouterr().err
+    assert not flag.exists() and not (tmp_path / "s.html").exists()
+
+
+MESH_URDF = """<robot name="m">
+  <link name="base"><visual><geometry><mesh filename="{0}"/></geometry></visual></link>
+  <link name="l1"><visual><geometry><mesh filename="{1}"/></geometry></visual></link>
+  <link name="l2"><visual><geometry><mesh filename="{2}"/></geometry></visual></link>
+  <link name="l3"><visual><geometry><mesh filename="{3}"/></geometry></visual></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0 0 0.2"/>
+    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="j3" type="fixed"><parent link="l2"/><child link="l3"/></joint>
+</robot>"""
+
+STL = "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid t\n"
+
+
+def test_mesh_paths_outside_the_robot_are_not_read(tmp_path):
+    from kincal_pin.view.scene import _visual_meshes
+    (tmp_path / "secret").mkdir()
+    for name in ("secret.stl", "secret/x.dae", "secret.obj"):
+        (tmp_path / name).write_text(STL)
+    pkg = tmp_path / "ws" / "pkg"
+    (pkg / "urdf").mkdir(parents=True)
+    (pkg / "meshes").mkdir()
+    (pkg / "package.xml").write_text("<package><name>pkg</name></package>")
+    (pkg / "meshes" / "ok.stl").write_text(STL)
+    urdf = pkg / "urdf" / "m.urdf"
+    urdf.write_text(MESH_URDF.format(f"file://{tmp_path}/secret.stl", "../../../secret.obj",
+                                     "package://pkg/../../secret/x.dae", "package://pkg/meshes/ok.stl"))
+    robot = kp.load_robot(urdf)
+    assert any("3 mesh file(s) refused" in n for n in robot.notes), robot.notes
+    for uri in (f"file://{tmp_path}/secret.stl", "../../../secret.obj", "package://pkg/../../secret/x.dae"):
+        path, why = robot.resources.resolve(uri)
+        assert path is None and ("outside" in why or "leaves" in why)
+    meshes = _visual_meshes(robot)
+    assert meshes is not None and len(meshes) == 1  # only ok.stl, inside the package
+
+
+def _psutil():
+    return pytest.importorskip("psutil", reason="psutil is a test dependency (pyproject [test])")
+
+
+def _start_live_view(tmp_path):
+    robot = kp.load_robot("cmm3dof")
+    sim = kp.simulate(robot, 12, {1: "tip"}, orientation=False, seed=0)
+    path = kp.calibrate(robot, sim.measurements, params="frames").to_json(tmp_path / "r.json")
+    proc = subprocess.Popen([sys.executable, "-P", "-m", "kincal_pin.cli", "view", str(path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            cwd=tmp_path)
+    t0 = time.time()
+    url = None
+    while time.time() - t0 < 60:
+        line = proc.stdout.readline()
+        if line.startswith("meshcat viewer: "):
+            url = line.split()[2]
+            break
+    assert url, "the viewer did not start"
+    return proc, url
+
+
+def test_live_viewer_sockets_are_local_and_die_with_a_killed_parent(tmp_path):
+    psutil = _psutil()
+    proc, url = _start_live_view(tmp_path)
+    try:
+        children = psutil.Process(proc.pid).children(recursive=True)
+        assert children, "no meshcat server process"
+        listening = [c.laddr for ch in children for c in ch.net_connections(kind="inet")
+                     if c.status == psutil.CONN_LISTEN]
+        assert len(listening) >= 2  # the web server and the ZeroMQ socket
+        assert all(a.ip in ("127.0.0.1", "::1") for a in listening), listening
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)  # no handler runs: the server must notice by itself
+        proc.wait(timeout=30)
+    deadline = time.time() + 15
+    while time.time() < deadline and any(c.is_running() and c.status() != psutil.STATUS_ZOMBIE
+                                         for c in children):
+        time.sleep(0.2)
+    alive = [c.pid for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+    assert not alive, f"meshcat server outlived its killed parent: {alive}"
