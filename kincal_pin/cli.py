@@ -97,6 +97,8 @@ def cmd_calibrate(args) -> int:
     if not markers:
         raise KincalError("give the link of each marker: --marker 1=LINK")
     robot = _load(args)
+    for link in markers.values():
+        robot.check_chain(link)
     inputs = [*robot.input_files, args.data, args.validate]
     check_outputs({"--export-urdf": args.export_urdf, "--json": args.json}, inputs, args.overwrite)
     meas = read_csv(args.data, markers, robot.joint_names)
@@ -412,6 +414,10 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _one_line(exc) -> str:
+    return "; ".join(part.strip() for part in str(exc).splitlines() if part.strip())
+
+
 def main(argv=None) -> int:
     """Run ``kincal``; every failure ends in one ``kincal: error:`` line and exit status 2
     (``KINCAL_DEBUG=1`` shows the traceback of an unexpected one)."""
@@ -428,7 +434,7 @@ def main(argv=None) -> int:
                 f"warning: {m}", file=sys.stderr)
             return args.func(args)
     except KincalError as exc:
-        print(f"kincal: error: {exc}", file=sys.stderr)
+        print(f"kincal: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("kincal: error: interrupted", file=sys.stderr)
@@ -436,7 +442,7 @@ def main(argv=None) -> int:
     except Exception as exc:  # a bug of ours, or an input nothing above checks: still one line
         if os.environ.get("KINCAL_DEBUG") == "1":
             raise
-        print(f"kincal: error: unexpected {type(exc).__name__}: {exc} (please report it; "
+        print(f"kincal: error: unexpected {type(exc).__name__}: {_one_line(exc)} (please report it; "
               "KINCAL_DEBUG=1 shows where)", file=sys.stderr)
         return 2
 

@@ -17,8 +17,8 @@ import numpy as np
 import pinocchio as pin
 from lxml import etree
 
-from .errors import (KincalError, LoopDefinitionError, RobotLoadError, UnknownFrame, UnknownJoint,
-                     UnknownRobot)
+from .errors import (KincalError, LoopDefinitionError, ModelError, RobotLoadError, UnknownFrame,
+                     UnknownJoint, UnknownRobot)
 from .io.paths import ResourceRoots
 from .registry import REGISTRY, robot_path
 
@@ -96,6 +96,21 @@ class Robot:
         if not self.model.existJointName(name) or name == "universe":
             raise UnknownJoint(name, self.joint_names)
         return self.model.getJointId(name)
+
+    def check_chain(self, frame: str) -> None:
+        """Refuse a marker link moved by a joint of several degrees of freedom (floating,
+        planar): readings are one value per joint."""
+        j = self.model.frames[self.frame_id(frame)].parentJoint
+        multi = []
+        while j > 0:
+            if self.model.joints[j].nv != 1:
+                multi.append(f"{self.model.names[j]} ({self.model.joints[j].shortname()}, "
+                             f"{self.model.joints[j].nv} dof)")
+            j = self.model.parents[j]
+        if multi:
+            raise ModelError(f"{self.name}: the link {frame!r} is moved by joint(s) with several "
+                             f"degrees of freedom: {', '.join(multi)}; kincal_pin reads one value "
+                             "per joint: describe them as chains of 1-dof joints, or fix them")
 
     def is_prismatic(self, joint_id: int) -> bool:
         """True for a translational one-dof joint (readings in m, not rad)."""

@@ -122,12 +122,13 @@ class Measurements:
         depends on them (then UnknownJoint-style error listing the missing ones).
         """
         names = robot.joint_names
+        for m in self.markers:
+            robot.check_chain(m.frame)  # raises UnknownFrame, or ModelError for multi-dof joints
         for n in self.joint_names:
             if n not in names:
                 raise UnknownJoint(n, names, where=f"{self.source}, column {n!r}")
         needed = set()
         for m in self.markers:
-            robot.frame_id(m.frame)  # raises UnknownFrame
             needed |= {robot.model.names[j] for j in robot.chain_joints(m.frame)
                        if robot.model.joints[j].nv == 1}
         missing = [n for n in names if n in needed and n not in self.joint_names]
