@@ -52,13 +52,28 @@ def test_project_maps_truth_to_base_values():
     assert np.allclose(J @ p, J @ x) and p[2] == 0
 
 
-def test_correlations_and_standard_errors_reported(ur10):
+def test_standard_errors_match_the_spread_of_repeated_calibrations(ur10):
+    """The reported standard errors and correlations are what repeating the measurement
+    would show: 30 noise draws on the same poses and truth, fitted with the given sigmas."""
+    from kincal_pin.problem import Sigmas
     sim = simulate(ur10, 40, {1: "tool0"}, seed=5)
-    res = calibrate(ur10, sim.measurements, params="full")
-    rows = [p for p in res.parameters() if p["identifiable"]]
-    assert all(p["std"] > 0 for p in rows)
-    for a, b, r in res.fit.correlations(0.0)[:3]:
-        assert -1 <= r <= 1 and a != b
+    sig = Sigmas(50e-6, np.deg2rad(0.01), estimated=False)
+    first = calibrate(ur10, sim.measurements, params="full", sigmas=sig)
+    free = first.fit.identifiability.free
+    xs = []
+    for seed in range(30):
+        rep = simulate(ur10, 40, {1: "tool0"}, errors=sim.truth, base=sim.base,
+                       marker_placements=sim.markers, q=sim.measurements.q, seed=100 + seed)
+        r = calibrate(ur10, rep.measurements, params="full", sigmas=sig)
+        assert np.array_equal(r.fit.identifiability.free, free)
+        xs.append(r.fit.x[free])
+    xs = np.array(xs)
+    ratio = xs.std(axis=0, ddof=1) / first.fit.std[free]
+    assert 0.75 < np.median(ratio) < 1.3, np.median(ratio)
+    (a, b, rho), = first.fit.correlations(0.0)[:1]
+    names = [n for n, f in zip(first.fit.problem.names, free) if f]
+    emp = np.corrcoef(xs[:, names.index(a)], xs[:, names.index(b)])[0, 1]
+    assert abs(emp - rho) < 0.2, (a, b, rho, emp)
 
 
 def test_two_markers_on_two_links(ur10):

@@ -31,5 +31,6 @@ def test_real_ur10_camera_cli(tmp_path, capsys):
     # full and mdh tie on this data (the same span): the rule keeps the first listed, full,
     # the same model as FIGAROH's published figure: 2.95 mm, 0.333 deg
     assert sel["chosen"] == "full"
+    assert sel["tie"] == ["full", "mdh"] and "fewest identifiable parameters" in sel["rule"]
     assert abs(1e3 * train["position_m"]["norm"]["rms"] - 2.95) < 0.05
     assert abs(np.rad2deg(train["orientation_rad"]["norm"]["rms"]) - 0.333) < 0.005

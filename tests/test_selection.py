@@ -15,6 +15,38 @@ def test_folds_cover_every_pose_once():
     assert sorted(np.concatenate(sets).tolist()) == list(range(100))
 
 
+def test_folds_are_disjoint_and_cross_validation_never_trains_on_held_out_rows(ur10, monkeypatch):
+    for n, k in ((23, None), (100, None), (50, 7)):
+        _, sets = folds(n, k)
+        for i, a in enumerate(sets):
+            for b in sets[:i]:
+                assert not set(a) & set(b)
+    import kincal_pin.fit as fit_module
+    from kincal_pin.selection import cross_validate
+    seen = []
+    real_fit = fit_module.fit
+
+    def spy(robot, meas, kind, *a, **kw):
+        seen.append(set(meas.rows.tolist()))
+        return real_fit(robot, meas, kind, *a, **kw)
+
+    monkeypatch.setattr(fit_module, "fit", spy)
+    sim = simulate(ur10, 40, {1: "tool0"}, seed=0)
+    sel = cross_validate(ur10, sim.measurements, ["frames", "offsets"], kp_sigmas(), k=4)
+    _, sets = folds(40, 4)
+    held = [set(sim.measurements.rows[s].tolist()) for s in sets]
+    assert len(seen) == 4 * 3  # per fold: frames for frames; frames + offsets for offsets
+    for rows in seen:
+        assert sum(1 for h in held if not rows & h) == 1  # disjoint from exactly one held-out set
+        assert len(rows) == 30
+    assert sel.chosen in ("frames", "offsets")
+
+
+def kp_sigmas():
+    from kincal_pin.problem import Sigmas
+    return Sigmas(50e-6, 1.7e-4, estimated=False)
+
+
 def test_exact_geometry_small_noisy_data_chooses_frames(ur10):
     """Nothing to calibrate but the frames, few poses, 1 mm noise: a full model fits the
     training poses better and new poses worse; auto must notice and keep the frames."""
