@@ -70,12 +70,33 @@ def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
         if len(roots) == 1:
             _add_fixed(root, "kincal_sensor", roots[0],
                        link_pose(roots[0]).inverse() * result.base.inverse())
+    _rewrite_mesh_paths(root, robot, Path(path), result.notes)
     comment = etree.Comment(
         f" corrected by kincal_pin {__import__('kincal_pin').__version__}: model "
         f"'{result.params}', {result.n_train} poses; joint offsets folded into <origin> ")
     root.insert(0, comment)
     text = etree.tostring(root, xml_declaration=True, encoding="utf-8").decode()
     return atomic_write_text(path, text, overwrite=overwrite, protect=result.input_files())
+
+
+def _rewrite_mesh_paths(root, robot, out: Path, notes: list) -> None:
+    """Relative and ``file://`` mesh paths, rewritten relative to the exported file's folder
+    so that it finds the same meshes; ``package://`` URIs are kept as they are."""
+    out_dir = Path(os.path.realpath(out.parent if str(out.parent) else "."))
+    lost = []
+    for mesh in root.iter("mesh"):
+        fn = mesh.get("filename", "")
+        if not fn or fn.startswith("package://"):
+            continue
+        resolved, _ = robot.resources.resolve(fn)
+        if resolved is None or not resolved.is_file():
+            lost.append(fn)
+            continue
+        mesh.set("filename", os.path.relpath(resolved, out_dir))
+    if lost:
+        notes.append(f"export: {len(lost)} mesh path(s) could not be resolved and were kept as "
+                     f"written (e.g. {lost[0]}); copy the meshes beside the exported file or use "
+                     "package:// URIs")
 
 
 def _add_fixed(root, name: str, parent: str, M: pin.SE3) -> None:

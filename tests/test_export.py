@@ -114,3 +114,29 @@ def test_refuses_to_overwrite_input(tmp_path):
     res = calibrate(robot, sim.measurements, params="offsets")
     with pytest.raises(KincalError, match="is an input of this run"):
         res.export_urdf(src, overwrite=True)
+
+
+def test_export_to_another_folder_keeps_relative_meshes_found(tmp_path):
+    """A relative mesh path of the input is rewritten relative to the exported file."""
+    import os
+    src = tmp_path / "robot"
+    (src / "meshes").mkdir(parents=True)
+    (src / "meshes" / "l1.stl").write_text("solid x\nendsolid x\n")
+    text = kp.load_robot("cmm3dof").urdf_xml.replace(
+        '<link name="link1"/>',
+        '<link name="link1"><visual><geometry><mesh filename="meshes/l1.stl"/></geometry></visual></link>', 1)
+    assert "meshes/l1.stl" in text
+    (src / "r.urdf").write_text(text)
+    robot = kp.load_robot(src / "r.urdf")
+    sim = simulate(robot, 20, {1: "tip"}, orientation=False, seed=0)
+    res = calibrate(robot, sim.measurements, params="offsets")
+    out = res.export_urdf(tmp_path / "elsewhere" / "deep" / "r_cal.urdf")
+    from lxml import etree
+    fn = etree.parse(str(out)).getroot().find(".//mesh").get("filename")
+    assert fn != "meshes/l1.stl"
+    assert os.path.samefile(out.parent / fn, src / "meshes" / "l1.stl")
+    # our own loader reads meshes only inside the robot's folders: given the mesh folder, it
+    # finds the file from there; without it, it says it refused the path (it never reads it)
+    again = kp.load_robot(out, package_dirs=[src])
+    assert not any("mesh" in n for n in again.notes), again.notes
+    assert any("1 mesh file(s) refused" in n for n in kp.load_robot(out).notes)
