@@ -115,7 +115,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             sig = estimate_sigmas(frames_fit.problem, frames_fit.x, frames_fit.identifiability.rank,
                                   robust=loss != "linear")
             frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers,
-                             loss=loss)
+                             loss=loss, start=frames_fit)
         selection: Selection | None = None
         if params == "auto":
             cands = _usable_candidates(robot, measurements, notes)
@@ -136,8 +136,11 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             return fit(robot, measurements, chosen, s, base=frames_fit.base_placement(),
                        markers=frames_fit.marker_placements(), loss=loss, start=start)
 
-        say(f"fitting the {chosen} model on all {len(measurements)} poses")
-        final: Fit = final_fit(sig)
+        if chosen == "frames":  # fitted above, with these weights: nothing to fit twice
+            final: Fit = frames_fit
+        else:
+            say(f"fitting the {chosen} model on all {len(measurements)} poses")
+            final = final_fit(sig)
         # re-estimate the weights from the calibrated residuals until they settle
         for _ in range(0 if user_sigmas or chosen == "frames" else 6):
             new = estimate_sigmas(final.problem, final.x, final.identifiability.rank,

@@ -83,6 +83,10 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6) -> Ide
     joint's placement, the earlier joint rather than the later.
     """
     n = J.shape[1]
+    if J.shape[0] > 2 * n:
+        # J = Q R: R has the same column norms, inner products and least-squares relations,
+        # so the analysis of the n x n factor is that of J, at a fraction of the cost
+        J = np.linalg.qr(J, mode="r")
     norms = np.linalg.norm(J, axis=0)
     scale = norms.max() if n else 1.0
     dead = norms <= 1e-10 * scale

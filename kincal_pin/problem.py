@@ -87,6 +87,7 @@ class Problem:
             [p for b in blocks for p in b.parameters] + base.parameters
             + [p for m in meas.markers for p in markers[m.index].parameters])
         self.n_geometric = sum(len(b) for b in blocks)
+        self._static = None  # link poses of a model without geometric blocks (constant)
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -139,6 +140,15 @@ class Problem:
         Per pose only Pinocchio calls run in Python; everything else is batched.
         """
         x = np.asarray(x, float)
+        if not self.blocks and qs is None:
+            # nominal geometry: the link poses do not depend on x; compute them once
+            if self._static is None:
+                self._static = self._link_poses(x, None, False)[:2]
+            R, p = self._static
+            return R, p, ({f: np.zeros((len(self.qs), 6, 0)) for f in R} if jacobian else None)
+        return self._link_poses(x, qs, jacobian)
+
+    def _link_poses(self, x, qs, jacobian):
         model, dv = self.model_at(x)
         data = model.createData()
         geo, _, _ = self.split(x)

@@ -88,3 +88,20 @@ def test_robust_loss_resists_outliers(ur10):
     r_lin = lin.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
     r_hub = hub.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
     assert r_hub < 1.2 * floor < 1.2 * 1.5 * floor < r_lin
+
+
+def test_tall_problem_solver_reaches_the_minpack_optimum(ur10, monkeypatch):
+    """normal_lm (used from TALL_ROWS residuals on) finds MINPACK's optimum."""
+    import kincal_pin.solvers.lm as lm
+    from kincal_pin.problem import Sigmas
+    sim = simulate(ur10, 150, {1: "tool0"}, seed=9)
+    sig = Sigmas(50e-6, np.deg2rad(0.01), estimated=False)
+    ref = fit(ur10, sim.measurements, "full", sig)
+    monkeypatch.setattr(lm, "TALL_ROWS", 100)
+    monkeypatch.setattr(lm, "TALL_RATIO", 1)
+    tall = fit(ur10, sim.measurements, "full", sig, base=ref.problem.base.reference,
+               markers={k: b.reference for k, b in ref.problem.markers.items()})
+    assert tall.solution.message.startswith(("ftol", "xtol"))
+    assert tall.solution.converged
+    assert abs(tall.solution.cost - ref.solution.cost) <= 1e-9 * ref.solution.cost
+    assert np.allclose(tall.x, ref.x, atol=1e-9)

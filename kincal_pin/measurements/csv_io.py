@@ -27,6 +27,29 @@ _NUMBER = re.compile(r"^\s*[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?\s*$
 _NONFINITE = re.compile(r"^\s*[+-]?(nan|inf|infinity)\s*$", re.IGNORECASE)
 
 
+def _data_end(raw: bytes, start: int) -> int:
+    """Index after the last byte of data: trailing blanks and newlines excluded."""
+    stop = len(raw)
+    while stop > start and raw[stop - 1] in b" \t\r\n":
+        stop -= 1
+    return stop
+
+
+_STARTS_BLANK = np.zeros(256, bool)
+_STARTS_BLANK[[ord(c) for c in "\n\r, \t"]] = True
+
+
+def _maybe_blank_lines(raw: bytes, start: int) -> bool:
+    """True if a line after ``start`` may be blank (it starts with a newline, space, tab or
+    comma) before the end of the data: one vectorized pass, erring on the side of True."""
+    stop = _data_end(raw, start)
+    if stop <= start:
+        return False
+    b = np.frombuffer(raw, np.uint8, count=stop - start, offset=start)
+    after = np.flatnonzero(b[:-1] == 10) + 1
+    return bool(_STARTS_BLANK[b[0]] or np.any(_STARTS_BLANK[b[after]]))
+
+
 def _looks_like_joint(name: str) -> bool:
     return "joint" in name.lower()
 
@@ -79,23 +102,46 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
         raw = path.read_bytes()
     except OSError as exc:
         raise MeasurementError(f"cannot read: {exc.strerror or exc}", source=src) from exc
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise MeasurementError(f"not a UTF-8 text file (byte {exc.start})", source=src) from None
-    if "\0" in text:
+    if b"\0" in raw:
         raise MeasurementError("not a text file (NUL bytes)", source=src)
-    lines = text.splitlines()
-    blank = [not ln.strip().strip(",").strip() for ln in lines]
-    first = next((i for i, b in enumerate(blank) if not b), None)
-    if first is None:
+    if not raw.isascii():
+        try:
+            raw.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise MeasurementError(f"not a UTF-8 text file (byte {exc.start})", source=src) from None
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
+    # the header: the first line that is not blank
+    pos, lineno, header_line = 0, 0, None
+    while pos < len(raw):
+        end = raw.find(b"\n", pos)
+        end = len(raw) if end < 0 else end
+        lineno += 1
+        if raw[pos:end].strip(b" \t\r,"):
+            header_line = raw[pos:end].decode("utf-8")
+            break
+        pos = end + 1
+    if header_line is None:
         raise MeasurementError("empty file", source=src)
-    header = [h.strip() for h in _cells(lines[first])]
-    keep = [i for i in range(first + 1, len(lines)) if not blank[i]]
-    if not keep:
+    first = lineno - 1  # 0-based index of the header line
+    header = [h.strip() for h in _cells(header_line)]
+    # fast path: no blank line and no quote after the header (the usual file): numpy reads
+    # it in C; otherwise the lines are split in Python so that blank lines keep their numbers
+    fast = raw.find(b'"', end + 1) < 0 and not _maybe_blank_lines(raw, end + 1)
+    if fast:
+        stop = _data_end(raw, end + 1)
+        n_data = raw.count(b"\n", end + 1, stop) + 1 if stop > end + 1 else 0
+        data_lines = None
+        linenos = np.arange(lineno + 1, lineno + 1 + n_data)
+    else:
+        text = raw.decode("utf-8")
+        lines = text.splitlines()
+        blank = [not ln.strip().strip(",").strip() for ln in lines]
+        keep = [i for i in range(first + 1, len(lines)) if not blank[i]]
+        data_lines = [lines[i] for i in keep]
+        linenos = np.array(keep, dtype=int) + 1
+    if not len(linenos):
         raise MeasurementError("header only, no data rows", source=src, row=first + 1)
-    data_lines = [lines[i] for i in keep]
-    linenos = np.array(keep) + 1
 
     joint_cols, marker_cols, ignored, seen = {}, {}, [], {}
     for c, h in enumerate(header):
@@ -137,20 +183,31 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
                                    f"found only {', '.join(p + str(k) for p in phis)}", source=src)
 
     used = sorted(list(joint_cols.values()) + [c for cols in marker_cols.values() for c in cols.values()])
+
+    def lines_of_data():
+        if data_lines is not None:
+            return data_lines
+        return raw[end + 1:].decode("utf-8").splitlines()
+
     try:
-        values = np.loadtxt(data_lines, delimiter=",", quotechar='"', usecols=used, dtype=float,
-                            ndmin=2, comments=None, encoding=None)
-        # loadtxt accepts "nan", "inf" and ragged rows beyond the used columns: check both
-        if values.shape != (len(data_lines), len(used)) or not np.all(np.isfinite(values)):
+        if data_lines is not None:
+            source, skip = data_lines, 0
+        else:
+            source, skip = io.BytesIO(raw), lineno
+        values = np.loadtxt(source, delimiter=",", quotechar='"', usecols=used, dtype=float,
+                            ndmin=2, comments=None, encoding="utf-8", skiprows=skip)
+        # loadtxt accepts "nan", "inf", and rows with more or fewer cells than the header
+        # beyond the used columns: check both
+        if values.shape != (len(linenos), len(used)) or not np.all(np.isfinite(values)):
             raise ValueError
-        ncells = np.array([ln.count(",") for ln in data_lines])
-        if np.any(ncells != ncells[0]) or ncells[0] != len(header) - 1:
-            if any('"' in ln for ln in data_lines):  # quoted commas: count properly
-                ncells = np.array([len(_cells(ln)) - 1 for ln in data_lines])
-            if np.any(ncells != len(header) - 1):
-                raise ValueError
+        if data_lines is None:
+            ragged = raw.count(b",", end + 1) != (len(header) - 1) * len(linenos)
+        else:
+            ragged = any(len(_cells(ln)) != len(header) for ln in data_lines)
+        if ragged:
+            raise ValueError
     except ValueError:
-        raise _locate_bad_cell(src, data_lines, linenos, header, used) from None
+        raise _locate_bad_cell(src, lines_of_data(), linenos, header, used) from None
     col = {c: i for i, c in enumerate(used)}
 
     names = list(joint_cols)

@@ -108,13 +108,21 @@ def position_frames(R, t, s, base: pin.SE3 | None = None):
     return best[1], best[2]
 
 
+#: poses used by the closed forms at most (evenly spread over the data)
+INIT_POSES = 5000
+
+
 def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = None):
-    """Closed-form sensor-to-base transform and marker placements from nominal kinematics.
+    """Closed-form sensor-to-base transform and marker placements from nominal kinematics
+    (from at most ``INIT_POSES`` poses, evenly spread: it is the fit's starting point).
 
     Returns (B: SE3, {k: SE3}).
     """
     model = robot.model if model is None else model
     data = model.createData()
+    if len(meas) > INIT_POSES:
+        # a starting point for the fit: an evenly spread subset determines it as well
+        meas = meas.subset(np.linspace(0, len(meas) - 1, INIT_POSES).round().astype(int))
     qs = meas.bind(robot)
     link = {}
     for m in meas.markers:

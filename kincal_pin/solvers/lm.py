@@ -3,6 +3,13 @@
 Plain least squares uses MINPACK's Levenberg–Marquardt; a robust loss (Huber, soft-L1)
 uses SciPy's trust-region reflective method, which supports it. The Jacobian always comes
 from ``Problem.residuals`` (Pinocchio), never from finite differences.
+
+Tall problems (more than ``TALL_ROWS`` residuals and 50 per parameter, e.g. 10⁵–10⁶ poses)
+use the same Levenberg–Marquardt iteration on the normal equations (``normal_lm``): MINPACK
+factors the whole m x n Jacobian at every step with unblocked code, which dominates there;
+the p x p system ``JᵀJ + mu diag(JᵀJ)`` costs one matrix product. It is safe at the
+condition numbers of calibration problems (the identifiability analysis has already removed
+the parameters that would make ``JᵀJ`` singular) and reaches MINPACK's optimum (a test).
 """
 
 from __future__ import annotations
@@ -13,6 +20,10 @@ import numpy as np
 from scipy.optimize import least_squares
 
 LOSSES = ("linear", "huber", "soft_l1")
+#: residual count from which plain least squares uses ``normal_lm``
+TALL_ROWS = 200_000
+#: ... and residuals per free parameter
+TALL_RATIO = 50
 
 
 @dataclass
@@ -71,6 +82,8 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
         r, _ = problem.residuals(x0, jacobian=False)
         return SolveResult(x0, 0.5 * float(r @ r), True, 1, "no free parameter", [])
     n_res = problem.n_residuals
+    if loss == "linear" and n_res >= TALL_ROWS and n_res >= TALL_RATIO * idx.size:
+        return normal_lm(problem, x0, idx, max_iter=max_nfev or 100)
     method = "lm" if (loss == "linear" and n_res >= idx.size) else "trf"
     kw = dict(jac=jac, method=method, x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
     if method == "trf":
@@ -82,3 +95,62 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     cost = 0.5 * float(r @ r)
     history.append(cost)
     return SolveResult(x, cost, bool(sol.success), int(sol.nfev), str(sol.message), history, r, J)
+
+
+def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
+              ftol: float = 1e-12, xtol: float = 1e-12) -> SolveResult:
+    """Levenberg–Marquardt on the normal equations (Marquardt's diagonal scaling, Nielsen's
+    damping update), for problems with many more residuals than parameters.
+
+    Stops when a step reduces the cost by less than ``ftol`` relative, or changes the free
+    parameters by less than ``xtol`` relative.
+    """
+    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+    x = np.asarray(x0, float).copy()
+    r, J = problem.residuals(x, jacobian=True)
+    nfev = 1
+    cost = 0.5 * float(r @ r)
+    history = [cost]
+
+    def normal(J, r):
+        Jf = J[:, idx]
+        return Jf.T @ Jf, Jf.T @ r
+
+    A, g = normal(J, r)
+    mu, nu = 1e-3, 2.0
+    converged, message = False, "maximum number of iterations reached"
+    for _ in range(max_iter):
+        d = np.maximum(np.diag(A), 1e-300)
+        try:
+            h = -cho_solve(cho_factor(A + mu * np.diag(d)), g)
+        except (LinAlgError, ValueError):
+            mu, nu = mu * nu, nu * 2
+            continue
+        if np.linalg.norm(h) <= xtol * (np.linalg.norm(x[idx]) + xtol):
+            converged, message = True, "xtol: the step is below the tolerance"
+            break
+        trial = x.copy()
+        trial[idx] += h
+        r_new, _ = problem.residuals(trial, jacobian=False)
+        nfev += 1
+        cost_new = 0.5 * float(r_new @ r_new)
+        predicted = 0.5 * float(h @ (mu * d * h - g))
+        rho = (cost - cost_new) / predicted if predicted > 0 else -1.0
+        if rho > 0:
+            drop = cost - cost_new
+            x, cost = trial, cost_new
+            r, J = problem.residuals(x, jacobian=True)
+            A, g = normal(J, r)
+            history.append(cost)
+            mu *= max(1 / 3, 1 - (2 * rho - 1) ** 3)
+            nu = 2.0
+            if drop <= ftol * cost:
+                converged, message = True, "ftol: the cost reduction is below the tolerance"
+                break
+        else:
+            mu, nu = mu * nu, nu * 2
+            if mu > 1e16:
+                converged, message = True, "no step reduces the cost further"
+                break
+    return SolveResult(x, cost, converged, nfev, message, history, r, J)
