@@ -85,8 +85,11 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6) -> Ide
     n = J.shape[1]
     if J.shape[0] > 2 * n:
         # J = Q R: R has the same column norms, inner products and least-squares relations,
-        # so the analysis of the n x n factor is that of J, at a fraction of the cost
-        J = np.linalg.qr(J, mode="r")
+        # so the analysis of the n x n factor is that of J, at a fraction of the cost;
+        # factored by blocks of rows (the R of stacked R factors is the R of J)
+        step = max(20 * n, 65536)
+        parts = [np.linalg.qr(J[i:i + step], mode="r") for i in range(0, J.shape[0], step)]
+        J = np.linalg.qr(np.vstack(parts), mode="r") if len(parts) > 1 else parts[0]
     norms = np.linalg.norm(J, axis=0)
     scale = norms.max() if n else 1.0
     dead = norms <= 1e-10 * scale

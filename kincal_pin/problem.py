@@ -62,6 +62,12 @@ def _ad_inv(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return A
 
 
+def _rmul(A: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """A[i] @ C for every i, as one BLAS product: (N, r, k) x (k, c) -> (N, r, c)."""
+    n, r, k = A.shape
+    return (A.reshape(n * r, k) @ C).reshape(n, r, C.shape[1])
+
+
 class Problem:
     """One identification problem: robot, measurements, error model, frames, weights.
 
@@ -88,6 +94,7 @@ class Problem:
             + [p for m in meas.markers for p in markers[m.index].parameters])
         self.n_geometric = sum(len(b) for b in blocks)
         self._static = None  # link poses of a model without geometric blocks (constant)
+        self._ad_static: dict = {}  # their Ad(oMf^-1), (N, 6, 6)
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -143,7 +150,13 @@ class Problem:
         if not self.blocks and qs is None:
             # nominal geometry: the link poses do not depend on x; compute them once
             if self._static is None:
-                self._static = self._link_poses(x, None, False)[:2]
+                # shared by every nominal-geometry problem on these measurements and robot
+                cache = self.meas.__dict__.setdefault("_nominal_link_poses", {})
+                key = (id(self.robot.model), tuple(self._uniq_frames))
+                if key not in cache:
+                    cache.clear()
+                    cache[key] = self._link_poses(x, None, False)[:2]
+                self._static = cache[key]
             R, p = self._static
             return R, p, ({f: np.zeros((len(self.qs), 6, 0)) for f in R} if jacobian else None)
         return self._link_poses(x, qs, jacobian)
@@ -236,7 +249,14 @@ class Problem:
                 Mk = mk.placement(xm[k])
                 Ad_mk = Mk.inverse().action
                 # base: B exp(zeta) * (oMf Mk)  ->  Ad((oMf Mk)^-1) Jexp6(zeta)
-                Jb = _ad_inv(R[f] @ Mk.rotation, R[f] @ Mk.translation + p[f]) @ self.base.right_jacobian(xb)
+                #                                = Ad(Mk^-1) Ad(oMf^-1) Jexp6(zeta)
+                if self._static is not None:
+                    if f not in self._ad_static:
+                        self._ad_static[f] = _ad_inv(R[f], p[f])
+                    Jb = Ad_mk @ _rmul(self._ad_static[f], self.base.right_jacobian(xb))
+                else:
+                    Jb = (_ad_inv(R[f] @ Mk.rotation, R[f] @ Mk.translation + p[f])
+                          @ self.base.right_jacobian(xb))
                 Jk = mk.right_jacobian(xm[k])
             for half, (res, sigma, L) in enumerate(blocks):
                 # rows: position  R_m [Ad(Mk^-1) J]_lin ; orientation  Jlog3 [Ad(Mk^-1) J]_ang

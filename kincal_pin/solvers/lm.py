@@ -113,8 +113,10 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
     cost = 0.5 * float(r @ r)
     history = [cost]
 
+    every = idx.size == len(x)
+
     def normal(J, r):
-        Jf = J[:, idx]
+        Jf = J if every else J[:, idx]
         return Jf.T @ Jf, Jf.T @ r
 
     A, g = normal(J, r)
