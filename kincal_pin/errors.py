@@ -84,6 +84,10 @@ class NotEnoughData(MeasurementError):
         )
 
 
+class InvalidArgument(KincalError, ValueError):
+    """An argument of the API out of its range (a negative sigma, an unknown loss ...)."""
+
+
 class ModelError(KincalError):
     """An error model that does not fit the robot (e.g. DH on a prismatic joint)."""
 

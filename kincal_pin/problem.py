@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from .errors import ModelError
+from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
 from .measurements.pose import jlog3_batch, orientation_residual
 from .measurements.position import position_residual
@@ -35,9 +35,10 @@ class Sigmas:
     estimated: bool = True  # True: re-estimated from residuals; False: given by the user
 
     def __post_init__(self):
-        if not (self.position > 0 and self.orientation > 0):
-            raise ValueError(f"sigmas must be positive, got position={self.position} m, "
-                             f"orientation={self.orientation} rad")
+        if not (self.position > 0 and self.orientation > 0
+                and np.isfinite(self.position) and np.isfinite(self.orientation)):
+            raise InvalidArgument(f"sigmas must be positive and finite, got position="
+                                  f"{self.position} m, orientation={self.orientation} rad")
 
 
 @dataclass

@@ -41,6 +41,8 @@ URDFS = {
     "not_robot.urdf": "<model/>",
     "floating.urdf": _variant('type="revolute"><parent link="l1"/>', 'type="floating"><parent link="l1"/>'),
     "binary.urdf": "\x00\x01\x02",
+    "mesh_dir.urdf": _variant('<link name="l1"/>', '<link name="l1"><visual><geometry><mesh '
+                              'filename="meshdir"/></geometry></visual></link>'),
 }
 XACROS = {
     "eval.urdf.xacro": '<robot name="e" xmlns:xacro="http://www.ros.org/wiki/xacro"><link name="$(eval __import__(\'os\').getcwd())"/></robot>',
@@ -63,6 +65,7 @@ def d(tmp_path_factory):
     (rob / "two.urdf").write_text(TWO)
     for name, text in {**URDFS, **XACROS}.items():
         (rob / name).write_text(text)
+    (rob / "meshdir").mkdir()
     (root / "outside.xacro").write_text('<robot xmlns:xacro="http://www.ros.org/wiki/xacro"/>')
     for name, text in YAMLS.items():
         (root / name).mkdir()
@@ -188,6 +191,8 @@ CASES = [
     ("xacro include outside", _cal_robot("include_out.urdf.xacro"), "outside the robot's folders"),
     ("xacro find", _cal_robot("find.urdf.xacro"), "$(find nopkg)"),
     ("xacro misspelled arg", CAL + ["--xacro-arg", "a4=0.2"], "xacro argument(s) a4 not declared"),
+    ("mesh is a folder", ["view", "{d}/robot/mesh_dir.urdf", "--actuated", "0.1", "--static",
+                          "{t}/s.html"], "1 value(s) for the 2 joints"),
     ("robot unknown name", ["calibrate", "ur99", "{d}/data.csv", "--marker", "1=tip"], "ur99: unknown robot"),
     ("robot missing file", _cal_robot("nope.urdf"), "nope.urdf: file not found"),
     ("unknown marker link", CAL[:4] + ["1=tipp"] + CAL[5:], "unknown link or frame 'tipp'"),
@@ -265,3 +270,17 @@ def test_bad_input_ends_in_one_error_line(d, tmp_path, capsys, name, argv, culpr
     assert culprit.replace("{d}", str(d)) in errors[0], errors[0]
     assert _hashes(d) == before, "an input file changed"
     assert not list(d.rglob("*.kincal-partial-*")), "a partial file was left behind"
+
+
+def test_a_mesh_that_is_a_folder_is_skipped_with_a_note(d, tmp_path):
+    robot = kp.load_robot(d / "robot" / "mesh_dir.urdf")
+    assert any("1 mesh file(s) not found" in n for n in robot.notes)
+    assert main(["view", str(d / "robot" / "mesh_dir.urdf"), "--static", str(tmp_path / "s.html")]) == 0
+
+
+@pytest.mark.parametrize("sig", [(-1e-3, 1e-2), (float("nan"), 1e-2), (1e-3, 0.0), (float("inf"), 1)])
+def test_api_rejects_bad_sigmas_with_a_kincal_error(sig):
+    robot = kp.load_robot("cmm3dof")
+    sim = kp.simulate(robot, 12, {1: "tip"}, orientation=False, seed=0)
+    with pytest.raises(kp.KincalError, match="sigmas must be positive and finite"):
+        kp.calibrate(robot, sim.measurements, params="frames", sigmas=sig)

@@ -51,7 +51,8 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
             weighted-residual units (sigmas).
     """
     if loss not in LOSSES:
-        raise ValueError(f"unknown loss {loss!r}; choose one of {', '.join(LOSSES)}")
+        from ..errors import InvalidArgument
+        raise InvalidArgument(f"unknown loss {loss!r}; choose one of {', '.join(LOSSES)}")
     x0 = np.asarray(x0, float).copy()
     free = np.asarray(free, bool)
     idx = np.flatnonzero(free)
