@@ -2,8 +2,9 @@
 
 Each fold refits everything a user would refit (frames by closed form + LM, then the
 candidate's geometry) on the training poses only, and scores the held-out poses. The
-score is the mean weighted squared error per held-out pose, with the same sigmas for every
-candidate, so position and orientation count as the data's own noise says. The candidate
+score is the mean weighted squared error per held-out pose (with a robust loss, that loss of
+the weighted errors), with the same sigmas for every candidate, so position and orientation
+count as the data's own noise says. The candidate
 with the lowest score wins; a simpler one wins ties within 1 %.
 """
 
@@ -64,6 +65,18 @@ class Selection:
         return "\n".join(lines)
 
 
+def _score(z: np.ndarray, loss: str, c: float = 3.0) -> float:
+    """Held-out cost of weighted residuals ``z``, measured with the fit's own loss (so that
+    with a robust loss a few gross outliers among the held-out poses do not pick the model)."""
+    z2 = np.square(z)
+    if loss == "huber":
+        a = np.sqrt(z2)
+        return float(np.sum(np.where(a <= c, z2, 2 * c * a - c * c)))
+    if loss == "soft_l1":
+        return float(np.sum(2 * c * c * (np.sqrt(1 + z2 / (c * c)) - 1)))
+    return float(np.sum(z2))
+
+
 def folds(n: int, k: int | None, seed: int = 0):
     """Index arrays of the held-out poses: leave-one-out when k is None and n <= 30."""
     if k is None:
@@ -99,10 +112,10 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                                      markers={i: b.reference for i, b in prob.markers.items()})
                 for dp, da in held.errors(res.x).values():
                     sq_p.append(np.sum(dp ** 2, axis=1))
-                    score += float(np.sum(dp ** 2)) / sigmas.position ** 2
+                    score += _score(dp / sigmas.position, loss)
                     if da is not None:
                         sq_o.append(np.sum(da ** 2, axis=1))
-                        score += float(np.sum(da ** 2)) / sigmas.orientation ** 2
+                        score += _score(da / sigmas.orientation, loss)
                 count += len(test)
                 sc.n_parameters = res.problem.n
                 sc.n_identifiable = res.identifiability.rank

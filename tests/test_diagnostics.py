@@ -34,6 +34,10 @@ def test_outlier_rows_are_named_and_a_robust_loss_is_advised(ur10):
     hub = kp.calibrate(ur10, sim.measurements, params="full", validation=val.measurements, loss="huber")
     v = lambda r: r.metrics["calibrated"].validation["position_m"]["norm"]["rms"]  # noqa: E731
     assert v(hub) < 0.5 * v(res)
+    # the model choice scores held-out poses with the same robust loss: outliers among them
+    # do not pick the model, and the result reaches the noise floor (50 um per axis)
+    auto = kp.calibrate(ur10, sim.measurements, validation=val.measurements, loss="huber")
+    assert auto.params in ("full", "mdh") and v(auto) < 1.2 * np.sqrt(3) * 50e-6
 
 
 def test_pure_noise_is_flagged_implausible(ur10):
