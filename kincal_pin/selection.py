@@ -2,8 +2,8 @@
 
 Each fold refits everything a user would refit (frames by closed form + LM, then the
 candidate's geometry) on the training poses only, and scores the held-out poses. The
-score is the mean weighted squared error per held-out pose (with a robust loss, that loss of
-the weighted errors), with the same sigmas for every candidate, so position and orientation
+score is the mean weighted squared error per held-out pose (with a robust loss, squares capped
+at 5 sigmas), with the same sigmas for every candidate, so position and orientation
 count as the data's own noise says. The candidate
 with the lowest score wins; a simpler one wins ties within 1 %.
 """
@@ -65,15 +65,13 @@ class Selection:
         return "\n".join(lines)
 
 
-def _score(z: np.ndarray, loss: str, c: float = 3.0) -> float:
-    """Held-out cost of weighted residuals ``z``, measured with the fit's own loss (so that
-    with a robust loss a few gross outliers among the held-out poses do not pick the model)."""
+def _score(z: np.ndarray, loss: str, cap: float = 5.0) -> float:
+    """Held-out cost of weighted residuals ``z``: their squares, capped at ``cap`` sigmas
+    when the fit uses a robust loss (a gross outlier among the held-out poses then costs
+    every candidate the same, and does not pick the model)."""
     z2 = np.square(z)
-    if loss == "huber":
-        a = np.sqrt(z2)
-        return float(np.sum(np.where(a <= c, z2, 2 * c * a - c * c)))
-    if loss == "soft_l1":
-        return float(np.sum(2 * c * c * (np.sqrt(1 + z2 / (c * c)) - 1)))
+    if loss != "linear":
+        z2 = np.minimum(z2, cap * cap)
     return float(np.sum(z2))
 
 
