@@ -86,11 +86,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
     say = _progress_printer(verbose)
     if not isinstance(robot, Robot):
         robot = load_robot(robot)
-    if robot.loops:
-        raise ModelError(f"robot {robot.name!r} has closed loops ({len(robot.loops.loops)}); "
-                         "calibrate() identifies tree (serial) robots so far: the loop layer "
-                         "(robot.closed_loop()) gives their kinematics, their calibration is "
-                         "not available yet")
+    robot.require_tree("calibrate()")
     notes = list(robot.notes) + list(measurements.notes)
     _check_enough(measurements, "training")
     if validation is not None:

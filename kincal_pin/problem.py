@@ -331,6 +331,7 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
     """
     from .solvers.frames_init import initial_frames
 
+    robot.require_tree("build_problem()")  # tree kinematics would ignore the loops
     sigmas = sigmas or Sigmas()
     blocks = make_blocks(robot, meas, params)
     if base is None or markers is None:

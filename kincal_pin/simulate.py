@@ -66,6 +66,7 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
             ~0.1 m from their link).
         q: (n, J) joint readings; default uniform within joint limits.
     """
+    robot.require_tree("simulate()")  # sampling joints independently would open the loops
     rng = np.random.default_rng(seed)
     if markers is None:
         markers = {1: robot.model.frames[-1].name}

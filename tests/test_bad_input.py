@@ -284,3 +284,19 @@ def test_api_rejects_bad_sigmas_with_a_kincal_error(sig):
     sim = kp.simulate(robot, 12, {1: "tip"}, orientation=False, seed=0)
     with pytest.raises(kp.KincalError, match="sigmas must be positive and finite"):
         kp.calibrate(robot, sim.measurements, params="frames", sigmas=sig)
+
+
+@pytest.mark.parametrize("robot", ["hybrid5dof", "docking_pus"])
+def test_closed_loop_robots_are_refused_where_only_trees_work(tmp_path, capsys, robot):
+    """simulate and build_problem used to accept them and ignore the loops (open loops,
+    residual 0.94) or fail inside Pinocchio; calibrate already refused them."""
+    r = kp.load_robot(robot)
+    link = kp.registry.REGISTRY[robot].markers[0]
+    with pytest.raises(kp.ModelError, match="closed loops"):
+        kp.simulate(r, 10, {1: link})
+    meas = kp.measurements.from_arrays(r.joint_names, np.zeros((5, len(r.joint_names))),
+                                       {1: {"frame": link, "position": np.zeros((5, 3))}})
+    with pytest.raises(kp.ModelError, match="closed loops"):
+        kp.build_problem(r, meas)
+    assert main(["simulate", robot, "-o", str(tmp_path / "s.csv")]) == 2
+    assert "closed loops" in capsys.readouterr().err
