@@ -84,6 +84,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             diagnostics (``result.diagnostics``); default (20 mm, 2 deg).
     """
     say = _progress_printer(verbose)
+    from .problem import Problem
+    evals0, t0 = Problem.evaluations, time.perf_counter()
     if not isinstance(robot, Robot):
         robot = load_robot(robot)
     robot.require_tree("calibrate()")
@@ -162,6 +164,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                                n_validation=0 if validation is None else len(validation),
                                validation=validation)
     result.diagnostics = check_diagnostics(result, plausible, loss, user_sigmas)
+    result.totals = {"residual_evaluations": Problem.evaluations - evals0,
+                     "wall_time_s": time.perf_counter() - t0}
     for dg in result.diagnostics:
         say(f"warning: {dg.message}")
     say("done")

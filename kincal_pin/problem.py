@@ -75,6 +75,9 @@ class Problem:
     Inspect it before solving: ``parameters``, ``len(problem)``, ``jacobian(x)``.
     """
 
+    #: residual evaluations of every Problem in this process (with or without Jacobian)
+    evaluations = 0
+
     def __init__(self, robot: Robot, meas: Measurements, blocks: list[ErrorModel],
                  base: FrameBlock, markers: dict[int, FrameBlock], sigmas: Sigmas,
                  kind: str):
@@ -229,6 +232,7 @@ class Problem:
         orientation itself (no ``Jlog3`` of the measured error): it does not depend on the
         measured values, which keeps the identifiability analysis independent of the noise.
         """
+        Problem.evaluations += 1
         x = np.asarray(x, float)
         R, p, Jg = self.link_poses(x, jacobian=jacobian)
         pred = self._compose(x, R, p)

@@ -84,6 +84,8 @@ class CalibrationResult:
     validation: object = None
     #: plausibility findings (``kincal_pin.diagnostics``); empty when nothing looks wrong
     diagnostics: list = field(default_factory=list)
+    #: the whole calibration: residual evaluations (every fit, fold and metric), wall time [s]
+    totals: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------------ accessors
     @property
@@ -157,7 +159,8 @@ class CalibrationResult:
                      "validation": (measurements_dict(self.validation)
                                     if self.validation is not None else None)},
             "solver": {"converged": sol.converged, "message": sol.message, "nfev": sol.nfev,
-                       "cost": sol.cost, "history": sol.history, "dof": self.fit.dof},
+                       "cost": sol.cost, "history": sol.history, "dof": self.fit.dof,
+                       **{f"total_{k}": v for k, v in self.totals.items()}},
             "metrics": {k: {"train": m.train, "validation": m.validation,
                             "train_per_pose": m.train_per_pose,
                             "validation_per_pose": m.validation_per_pose}
@@ -238,7 +241,10 @@ class CalibrationResult:
             L += ["", f"strongly correlated pairs (|rho| >= 0.95): {len(corr)}"]
             L += [f"  {a} ~ {b}: {r:+.3f}" for a, b, r in corr[:10]]
         L.append(f"\nsolver: {'converged' if self.converged else 'NOT converged'} "
-                 f"({self.fit.solution.nfev} evaluations): {self.fit.solution.message}")
+                 f"(final fit: {self.fit.solution.nfev} evaluations): {self.fit.solution.message}")
+        if self.totals:
+            L.append(f"the whole calibration: {self.totals['residual_evaluations']} residual "
+                     f"evaluations (every fit, fold and figure) in {self.totals['wall_time_s']:.2f} s")
         if self.notes:
             L += ["", "notes:"] + [f"  - {n}" for n in self.notes]
         return "\n".join(L)

@@ -53,3 +53,17 @@ def test_bad_input_exits_2_with_message(tmp_path, capsys):
 def test_console_script_installed():
     r = subprocess.run([sys.executable, "-P", "-m", "kincal_pin.cli", "robots"], capture_output=True, text=True)
     assert r.returncode == 0 and "cmm3dof" in r.stdout
+
+
+def test_report_states_the_total_work(tmp_path, capsys):
+    """Not just the final fit's evaluations: every fit, fold and figure of the calibration."""
+    import kincal_pin as kp
+    from kincal_pin.problem import Problem
+    robot = kp.load_robot("cmm3dof")
+    sim = kp.simulate(robot, 15, {1: "tip"}, orientation=False, seed=0)
+    before = Problem.evaluations
+    res = kp.calibrate(robot, sim.measurements, params="auto")
+    total = Problem.evaluations - before
+    assert res.totals["residual_evaluations"] == total > 10 * res.fit.solution.nfev
+    assert f"the whole calibration: {total} residual evaluations" in res.report()
+    assert res.to_dict()["solver"]["total_residual_evaluations"] == total

@@ -144,7 +144,10 @@ def render_html(d: dict, figures: dict | None = None) -> str:
     parts.append(_section("Plots", imgs))
     s = d["solver"]
     parts.append(f"<p>solver: {'converged' if s['converged'] else 'NOT converged'} "
-                 f"({s['nfev']} evaluations): {html.escape(s['message'])}</p>")
+                 f"(final fit: {s['nfev']} evaluations): {html.escape(s['message'])}"
+                 + (f"; the whole calibration: {s['total_residual_evaluations']} residual "
+                    f"evaluations in {s['total_wall_time_s']:.2f} s"
+                    if "total_residual_evaluations" in s else "") + "</p>")
     if d["notes"]:
         parts.append(_section("Notes", "<ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in d["notes"]) + "</ul>"))
     style = ("body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}"
