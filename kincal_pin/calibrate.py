@@ -16,7 +16,7 @@ from .errors import KincalError, ModelError, NotEnoughData
 from .fit import Fit, estimate_sigmas, fit
 from .measurements.dataset import Measurements
 from .metrics import error_metrics, per_pose_errors
-from .problem import CANDIDATES, Sigmas, build_problem
+from .problem import AUTO_CANDIDATES, CANDIDATES, Sigmas, build_problem
 from .result import CalibrationResult, ModelMetrics
 from .robot import Robot, load_robot
 from .selection import Selection, cross_validate
@@ -36,7 +36,7 @@ def _usable_candidates(robot: Robot, meas: Measurements, notes: list) -> list[st
     from .problem import make_blocks
 
     out = []
-    for kind in CANDIDATES:
+    for kind in AUTO_CANDIDATES:
         try:
             make_blocks(robot, meas, kind)
         except ModelError as exc:
@@ -63,14 +63,15 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
               sigmas: Sigmas | tuple[float, float] | None = None, loss: str = "linear",
               folds: int | None = None, base: pin.SE3 | None = None,
               markers: dict | None = None, verbose: bool = False,
-              plausible: tuple[float, float] = PLAUSIBLE) -> CalibrationResult:
+              plausible: tuple[float, float] = PLAUSIBLE,
+              prior: tuple[float, float] | None = None) -> CalibrationResult:
     """Identify the robot's geometric errors from measurements.
 
     Args:
         robot: a Robot, or anything ``load_robot`` accepts.
         measurements: training measurements (``read_csv`` or ``from_arrays``).
         params: "auto" (cross-validated choice among frames, offsets, full, dh, mdh), or one
-            of those names.
+            of those names, or "shrunk" (full with a Gaussian prior toward nominal, ``prior``).
         validation: held-out measurements for the report (never used to fit).
         sigmas: measurement noise (position [m], orientation [rad]) used as weights; default
             estimated from the residuals (two passes), starting from (1 mm, 0.01 rad).
@@ -82,6 +83,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         verbose: print progress to stderr.
         plausible: corrections beyond (length [m], angle [rad]) are flagged in the
             diagnostics (``result.diagnostics``); default (20 mm, 2 deg).
+        prior: standard deviations (length [m], angle [rad]) of the ``shrunk`` model's
+            Gaussian prior on the geometric errors; default (1 mm, 0.1 deg).
     """
     say = _progress_printer(verbose)
     from .problem import Problem
@@ -118,7 +121,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         if params == "auto":
             cands = _usable_candidates(robot, measurements, notes)
             selection = cross_validate(robot, measurements, cands, sig, k=folds, loss=loss,
-                                       progress=say)
+                                       progress=say, prior=prior)
             chosen = selection.chosen
             say(f"chosen model: {chosen}")
         elif params in CANDIDATES:
@@ -132,7 +135,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                 return fit(robot, measurements, "frames", s, base=base, markers=markers, loss=loss,
                            start=start)
             return fit(robot, measurements, chosen, s, base=frames_fit.base_placement(),
-                       markers=frames_fit.marker_placements(), loss=loss, start=start)
+                       markers=frames_fit.marker_placements(), loss=loss, start=start,
+                       prior=prior)
 
         if chosen == "frames":  # fitted above, with these weights: nothing to fit twice
             final: Fit = frames_fit

@@ -113,7 +113,8 @@ def cmd_calibrate(args) -> int:
                   file=sys.stderr)
     res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
                     folds=args.folds, verbose=not args.quiet,
-                    plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)))
+                    plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)),
+                    prior=(args.prior_mm * 1e-3, np.deg2rad(args.prior_deg)))
     print(res.report())
     if args.json:
         print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite)}")
@@ -335,8 +336,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("data", metavar="DATA.csv")
     c.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K (repeatable)")
     c.add_argument("--validate", metavar="VAL.csv", help="held-out measurements for the report")
-    c.add_argument("--params", default="auto", choices=["auto", "frames", "offsets", "full", "dh", "mdh"],
-                   help="error model; auto = cross-validated choice (default)")
+    c.add_argument("--params", default="auto",
+                   choices=["auto", "frames", "offsets", "full", "dh", "mdh", "shrunk"],
+                   help="error model; auto = cross-validated choice (default); shrunk = full "
+                   "with a Gaussian prior toward the nominal model")
+    c.add_argument("--prior-mm", type=POSITIVE, default=1.0, metavar="MM",
+                   help="prior std of length errors for shrunk [mm] (default 1)")
+    c.add_argument("--prior-deg", type=POSITIVE, default=0.1, metavar="DEG",
+                   help="prior std of angle errors for shrunk [deg] (default 0.1)")
     c.add_argument("--loss", default="linear", choices=["linear", "huber", "soft_l1"],
                    help="robust loss (threshold 3 sigma)")
     c.add_argument("--folds", type=_number(int, 1, what="a whole number"),

@@ -72,6 +72,7 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
             "the data, before using this result"))
     # --- residual level and shape
     r, _ = fit.problem.residuals(fit.x, jacobian=False)
+    r = r[:fit.problem.n_measurement_residuals]  # not the prior's rows
     dof = max(fit.dof, 1)
     if user_sigmas:
         ratio = float(np.sqrt(np.sum(r ** 2) / dof))

@@ -33,6 +33,9 @@ class Fit:
     solution: SolveResult
     covariance: np.ndarray
     dof: int
+    #: effective number of fitted parameters (trace of the hat matrix): the rank without a
+    #: prior, less with one (``shrunk``)
+    n_effective: float = 0.0
 
     @property
     def x(self) -> np.ndarray:
@@ -72,7 +75,7 @@ def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int, robust: bool =
     inflate the scale that a robust loss measures them against.
     """
     r, _ = problem.residuals(x, jacobian=False)
-    m = len(r)
+    m = problem.n_measurement_residuals
     pos, ori = [], []
     i = 0
     n = len(problem.meas)
@@ -96,13 +99,15 @@ def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int, robust: bool =
 
 def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
         base: pin.SE3 | None = None, markers: dict | None = None, loss: str = "linear",
-        rtol: float = 1e-6, start: Fit | None = None) -> Fit:
+        rtol: float = 1e-6, start: Fit | None = None, prior=None) -> Fit:
     """Build, analyze and solve one candidate model on ``meas``.
 
     ``start``: a previous fit of the same model and data (e.g. with other weights) whose
-    solution is the starting point.
+    solution is the starting point. ``prior``: (length [m], angle [rad]) standard deviations
+    of the ``shrunk`` model's prior (default ``problem.PRIOR``).
     """
-    prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers)
+    kw = {} if prior is None else {"prior": prior}
+    prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers, **kw)
     x0 = np.zeros(prob.n)
     same = start is not None and start.problem.names == prob.names
     _, J = prob.residuals(x0, jacobian=True, kinematic=True)
@@ -121,5 +126,8 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     s2 = 2 * sol.cost / dof
     cov = np.zeros((prob.n, prob.n))
     Jf = J[:, idx]
-    cov[np.ix_(idx, idx)] = s2 * np.linalg.pinv(Jf.T @ Jf)
-    return Fit(prob, ida, sol, cov, dof)
+    H_inv = np.linalg.pinv(Jf.T @ Jf)
+    cov[np.ix_(idx, idx)] = s2 * H_inv
+    Jm = Jf[:prob.n_measurement_residuals]
+    n_eff = float(np.trace(H_inv @ (Jm.T @ Jm))) if prob.n_residuals > len(Jm) else float(idx.size)
+    return Fit(prob, ida, sol, cov, dof, n_eff)

@@ -23,7 +23,13 @@ from .measurements.position import position_residual
 from .parameters import DHErrors, ErrorModel, FrameBlock, JointOffsets, JointPlacementErrors, Parameter
 from .robot import Robot
 
-CANDIDATES = ("frames", "offsets", "full", "dh", "mdh")
+CANDIDATES = ("frames", "offsets", "full", "dh", "mdh", "shrunk")
+#: the candidates ``params="auto"`` cross-validates (shrunk, with its fixed default prior,
+#: is asked for by name: on the real UR10 data its 1 mm prior is too tight, LOO 5.78 mm
+#: against 4.03 mm for full; a prior weight chosen by cross-validation is future work)
+AUTO_CANDIDATES = ("frames", "offsets", "full", "dh", "mdh")
+#: default prior standard deviations of geometric errors (``shrunk``): length [m], angle [rad]
+PRIOR = (1e-3, np.deg2rad(0.1))
 
 
 @dataclass
@@ -98,6 +104,7 @@ class Problem:
             + [p for m in meas.markers for p in markers[m.index].parameters])
         self.n_geometric = sum(len(b) for b in blocks)
         self._static = None  # link poses of a model without geometric blocks (constant)
+        self._prior_idx, self._prior_w = np.zeros(0, int), np.zeros(0)
         self._ad_static: dict = {}  # their Ad(oMf^-1), (N, 6, 6)
 
     # ------------------------------------------------------------------ helpers
@@ -114,8 +121,20 @@ class Problem:
                 f"{self.sigmas.orientation:.3g} rad))")
 
     @property
-    def n_residuals(self) -> int:
+    def n_measurement_residuals(self) -> int:
         return len(self.meas) * self.meas.equations_per_pose
+
+    @property
+    def n_residuals(self) -> int:
+        """Measurement rows, then one row per parameter with a prior (``shrunk``)."""
+        return self.n_measurement_residuals + len(self._prior_idx)
+
+    def set_prior(self, sigma: np.ndarray) -> None:
+        """Gaussian prior N(0, sigma_i^2) on each parameter (inf: none), as residual rows
+        x_i / sigma_i after the measurement rows: maximum a posteriori identification."""
+        sigma = np.asarray(sigma, float)
+        self._prior_idx = np.flatnonzero(np.isfinite(sigma))
+        self._prior_w = 1.0 / sigma[self._prior_idx]
 
     def split(self, x):
         nb = len(self.blocks)
@@ -274,6 +293,10 @@ class Problem:
                     Jr[:, :, self._slices[nb]] = L @ (Jb[:, rows] / sigma)
                     Jr[:, :, sl] = L @ (Jk[rows] / sigma)
                 row += 3 * n
+        if self._prior_idx.size:
+            r[row:] = x[self._prior_idx] * self._prior_w
+            if jacobian:
+                J[row + np.arange(self._prior_idx.size), self._prior_idx] = self._prior_w
         return r, J
 
     def errors(self, x: np.ndarray):
@@ -314,7 +337,7 @@ def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]
         return []
     if kind == "offsets":
         return [JointOffsets(model, _chain(robot, meas))]
-    if kind == "full":
+    if kind in ("full", "shrunk"):
         return [JointPlacementErrors(model, _chain(robot, meas))]
     if kind in ("dh", "mdh"):
         joints, fid = _single_chain(robot, meas)
@@ -326,8 +349,13 @@ def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]
 
 def build_problem(robot: Robot, meas: Measurements, params: str = "full",
                   sigmas: Sigmas | None = None, base: pin.SE3 | None = None,
-                  markers: dict | None = None) -> Problem:
+                  markers: dict | None = None, prior: tuple[float, float] = PRIOR) -> Problem:
     """An inspectable problem for the error model ``params``.
+
+    ``shrunk`` is the full model with a Gaussian prior on every geometric parameter,
+    standard deviation ``prior`` (length [m], angle [rad]): the estimate is pulled toward
+    the nominal model as far as the data do not say otherwise, and parameters the data
+    cannot separate stay near nominal instead of being dropped.
 
     Args:
         base: reference sensor-to-base placement (default: closed-form estimate).
@@ -345,4 +373,10 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
     fb = FrameBlock("base", base, True)
     mb = {m.index: FrameBlock(f"marker{m.index}", markers[m.index], m.has_orientation)
           for m in meas.markers}
-    return Problem(robot, meas, blocks, fb, mb, sigmas, params)
+    prob = Problem(robot, meas, blocks, fb, mb, sigmas, params)
+    if params == "shrunk":
+        sd = np.full(prob.n, np.inf)
+        for i, p in enumerate(prob.parameters[:prob.n_geometric]):
+            sd[i] = prior[0] if p.unit == "m" else prior[1]
+        prob.set_prior(sd)
+    return prob

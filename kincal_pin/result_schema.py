@@ -232,6 +232,8 @@ def validate(d) -> None:
                 _num(_get(c, "position_rms_m", k), f"{k}.position_rms_m")
                 _type(_get(c, "n_parameters", k), int, f"{k}.n_parameters", "an integer")
                 _type(_get(c, "n_identifiable", k), int, f"{k}.n_identifiable", "an integer")
+                _num(_get(c, "n_effective", k), f"{k}.n_effective")
+                _num(_get(c, "score_se", k), f"{k}.score_se")
                 if c.get("orientation_rms_rad") is not None:
                     _num(c["orientation_rms_rad"], f"{k}.orientation_rms_rad")
             else:

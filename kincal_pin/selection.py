@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import KincalError
 from .measurements.dataset import Measurements
-from .problem import Sigmas, build_problem
+from .problem import CANDIDATES, Sigmas, build_problem
 from .robot import Robot
 
 
@@ -27,7 +27,11 @@ class CandidateScore:
     kind: str
     n_parameters: int | None = None
     n_identifiable: int | None = None
+    #: effective number of fitted parameters (= identifiable ones, fewer with a prior)
+    n_effective: float | None = None
     score: float | None = None
+    #: standard error of the score (spread of the held-out poses' scores / sqrt(count))
+    score_se: float | None = None
     position_rms_m: float | None = None
     orientation_rms_rad: float | None = None
     note: str = ""
@@ -42,37 +46,40 @@ class Selection:
     chosen: str = "frames"
     #: candidates whose score is within 1 % of the best, when more than one (a tie)
     tie: list = field(default_factory=list)
+    #: the candidate with the lowest score
+    best: str = ""
     RULE = ("lowest held-out score; candidates within 1 % of the best are a tie, broken by "
             "the fewest identifiable parameters, then by the order frames, offsets, full, dh, mdh")
 
     def table(self) -> str:
         lines = [f"model choice by {self.scheme} (held-out figures; lower is better):",
-                 f"  {'model':8s} {'params':>6s} {'ident.':>6s} {'score':>9s} "
-                 f"{'pos RMS [mm]':>12s} {'ori RMS [deg]':>13s}"]
+                 f"  {'model':8s} {'params':>6s} {'ident.':>6s} {'eff.':>6s} {'score':>9s} "
+                 f"{'± SE':>8s} {'pos RMS [mm]':>12s} {'ori RMS [deg]':>13s}"]
         for s in self.scores:
             if s.score is None:
                 lines.append(f"  {s.kind:8s} not fitted: {s.note}")
                 continue
             ori = "-" if s.orientation_rms_rad is None else f"{np.rad2deg(s.orientation_rms_rad):.4f}"
             mark = "  <- chosen" if s.kind == self.chosen else ""
-            lines.append(f"  {s.kind:8s} {s.n_parameters:6d} {s.n_identifiable:6d} {s.score:9.4g} "
+            lines.append(f"  {s.kind:8s} {s.n_parameters:6d} {s.n_identifiable:6d} "
+                         f"{s.n_effective:6.1f} {s.score:9.4g} {s.score_se:8.3g} "
                          f"{1e3 * s.position_rms_m:12.4f} {ori:>13s}{mark}")
         if len(self.tie) > 1:
             lines.append(f"  tie: {', '.join(self.tie)} score within 1 % of the best; kept "
-                         f"{self.chosen} (rule: {self.RULE})")
-        else:
-            lines.append(f"  rule: {self.RULE}")
+                         f"{self.chosen}")
+        lines.append(f"  rule: {self.RULE}; ± SE: standard error of the score over the "
+                     "held-out poses")
         return "\n".join(lines)
 
 
-def _score(z: np.ndarray, loss: str, cap: float = 5.0) -> float:
-    """Held-out cost of weighted residuals ``z``: their squares, capped at ``cap`` sigmas
-    when the fit uses a robust loss (a gross outlier among the held-out poses then costs
-    every candidate the same, and does not pick the model)."""
+def _score(z: np.ndarray, loss: str, cap: float = 5.0) -> np.ndarray:
+    """Held-out cost per pose of weighted residuals ``z`` (N, 3): their squares, capped at
+    ``cap`` sigmas when the fit uses a robust loss (a gross outlier among the held-out poses
+    then costs every candidate the same, and does not pick the model)."""
     z2 = np.square(z)
     if loss != "linear":
         z2 = np.minimum(z2, cap * cap)
-    return float(np.sum(z2))
+    return z2.sum(axis=1)
 
 
 def folds(n: int, k: int | None, seed: int = 0):
@@ -86,7 +93,8 @@ def folds(n: int, k: int | None, seed: int = 0):
 
 
 def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
-                   k: int | None = None, loss: str = "linear", progress=None) -> Selection:
+                   k: int | None = None, loss: str = "linear", progress=None,
+                   prior=None) -> Selection:
     from .fit import fit
 
     scheme, test_sets = folds(len(meas), k)
@@ -94,7 +102,7 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
     n = len(meas)
     for kind in candidates:
         sc = CandidateScore(kind)
-        sq_p, sq_o, score, count = [], [], 0.0, 0
+        sq_p, sq_o, per_pose = [], [], []
         try:
             if progress:
                 progress(f"{scheme}: {kind}")
@@ -104,24 +112,28 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                 fr = fit(robot, tr, "frames", sigmas, loss=loss)
                 res = fr if kind == "frames" else fit(
                     robot, tr, kind, sigmas, base=fr.base_placement(),
-                    markers=fr.marker_placements(), loss=loss)
+                    markers=fr.marker_placements(), loss=loss, prior=prior)
                 prob = res.problem
                 held = build_problem(robot, te, kind, sigmas, base=prob.base.reference,
                                      markers={i: b.reference for i, b in prob.markers.items()})
+                pose_score = np.zeros(len(test))
                 for dp, da in held.errors(res.x).values():
                     sq_p.append(np.sum(dp ** 2, axis=1))
-                    score += _score(dp / sigmas.position, loss)
+                    pose_score += _score(dp / sigmas.position, loss)
                     if da is not None:
                         sq_o.append(np.sum(da ** 2, axis=1))
-                        score += _score(da / sigmas.orientation, loss)
-                count += len(test)
+                        pose_score += _score(da / sigmas.orientation, loss)
+                per_pose.append(pose_score)
                 sc.n_parameters = res.problem.n
                 sc.n_identifiable = res.identifiability.rank
+                sc.n_effective = res.n_effective
         except KincalError as exc:
             sc.note = str(exc)
             sel.scores.append(sc)
             continue
-        sc.score = score / count
+        pp = np.concatenate(per_pose)
+        sc.score = float(pp.mean())
+        sc.score_se = float(pp.std(ddof=1) / np.sqrt(len(pp))) if len(pp) > 1 else 0.0
         sc.position_rms_m = float(np.sqrt(np.mean(np.concatenate(sq_p))))
         if sq_o:
             sc.orientation_rms_rad = float(np.sqrt(np.mean(np.concatenate(sq_o))))
@@ -130,8 +142,10 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
     if not fitted:
         raise KincalError("no candidate model could be fitted: " +
                           "; ".join(f"{s.kind}: {s.note}" for s in sel.scores))
-    best = min(s.score for s in fitted)
-    within = [s for s in fitted if s.score <= best * 1.01]
-    sel.chosen = min(within, key=lambda s: s.n_identifiable).kind
+    best = min(fitted, key=lambda s: s.score)
+    within = [s for s in fitted if s.score <= best.score * 1.01]
+    order = {k: i for i, k in enumerate(CANDIDATES)}
+    sel.chosen = min(within, key=lambda s: (s.n_identifiable, order.get(s.kind, 99))).kind
+    sel.best = best.kind
     sel.tie = [s.kind for s in within] if len(within) > 1 else []
     return sel

@@ -70,3 +70,42 @@ def test_real_errors_choose_a_geometric_model(ur10):
     assert res.params in ("full", "mdh")
     scores = {s.kind: s for s in res.selection.scores}
     assert scores[res.params].position_rms_m < 0.2 * scores["frames"].position_rms_m
+
+
+def test_shrunk_model_pulls_toward_nominal_where_full_overfits(ur10):
+    """Exact geometry, 20 poses, 1 mm noise: full fits noise; the prior (1 mm, 0.1 deg) keeps
+    the estimate near nominal, so held-out poses are predicted better, every parameter is
+    estimated (none dropped) and fewer parameters are effectively fitted."""
+    sim = simulate(ur10, 20, {1: "tool0"}, errors={}, noise=(1e-3, np.deg2rad(0.1)), seed=1)
+    val = simulate(ur10, 200, {1: "tool0"}, errors={}, base=sim.base,
+                   marker_placements=sim.markers, noise=(1e-3, np.deg2rad(0.1)), seed=2)
+    v = lambda r: r.metrics["calibrated"].validation["position_m"]["norm"]["rms"]  # noqa: E731
+    full = calibrate(ur10, sim.measurements, params="full", validation=val.measurements)
+    shrunk = calibrate(ur10, sim.measurements, params="shrunk", validation=val.measurements)
+    assert v(shrunk) < v(full)
+    assert shrunk.identifiability.rank == len(shrunk.fit.problem.names)  # nothing dropped
+    assert shrunk.fit.n_effective < full.fit.n_effective == full.identifiability.rank
+    d = shrunk.to_dict()
+    assert d["params"] == "shrunk"
+    from kincal_pin.result_schema import check_result
+    check_result(json_roundtrip(d))
+
+
+def json_roundtrip(d):
+    import json
+    return json.loads(json.dumps(d))
+
+
+def test_prior_rows_jacobian_matches_finite_differences(ur10):
+    from kincal_pin.problem import build_problem
+    sim = simulate(ur10, 8, {1: "tool0"}, seed=0)
+    prob = build_problem(ur10, sim.measurements, "shrunk")
+    x = np.random.default_rng(0).normal(0, 1e-3, prob.n)
+    r, J = prob.residuals(x)
+    assert len(r) == prob.n_measurement_residuals + prob.n_geometric
+    eps = 1e-7
+    for i in (0, 5, prob.n_geometric - 1, prob.n_geometric + 2):
+        dx = np.zeros(prob.n)
+        dx[i] = eps
+        fd = (prob.residuals(x + dx, jacobian=False)[0] - prob.residuals(x - dx, jacobian=False)[0]) / (2 * eps)
+        assert np.allclose(J[:, i], fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
