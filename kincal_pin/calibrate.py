@@ -19,7 +19,7 @@ from .metrics import error_metrics, per_pose_errors
 from .problem import AUTO_CANDIDATES, CANDIDATES, Sigmas, build_problem
 from .result import CalibrationResult, ModelMetrics
 from .robot import Robot, load_robot
-from .selection import Selection, cross_validate
+from .selection import Selection, cross_validate, same_span_as
 from .solvers.frames_init import initial_frames
 
 
@@ -120,8 +120,13 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         selection: Selection | None = None
         if params == "auto":
             cands = _usable_candidates(robot, measurements, notes)
+            say("comparing the candidates' parameter spans")
+            twins = same_span_as(robot, measurements, cands, sig, base=base, markers=markers)
+            for b, (a, _) in twins.items():
+                notes.append(f"candidate {b!r} spans the same parameter space as {a!r} on these "
+                             "poses: not cross-validated again, its held-out figures apply")
             selection = cross_validate(robot, measurements, cands, sig, k=folds, loss=loss,
-                                       progress=say, prior=prior)
+                                       progress=say, prior=prior, same_span=twins)
             chosen = selection.chosen
             say(f"chosen model: {chosen}")
         elif params in CANDIDATES:

@@ -92,16 +92,60 @@ def folds(n: int, k: int | None, seed: int = 0):
     return scheme, [np.sort(perm[i::k]) for i in range(k)]
 
 
+def same_span_as(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
+                 base=None, markers=None) -> dict:
+    """{candidate: (earlier candidate with the same parameter span, the candidate's own
+    parameter count)}: two error models whose
+    identification Jacobians (frames included, at the nominal model, on all poses) span the
+    same space fit the data identically to first order, so cross-validating both is wasted
+    work (full and mdh on a UR10, full, dh and mdh on TALOS's arm)."""
+    from .identifiability import analyze
+
+    J, rank, size = {}, {}, {}
+    for kind in candidates:
+        if kind == "frames":
+            continue
+        prob = build_problem(robot, meas, kind, sigmas, base=base, markers=markers)
+        _, Jk = prob.residuals(np.zeros(prob.n), jacobian=True, kinematic=True)
+        Jk = Jk[:prob.n_measurement_residuals]
+        J[kind] = Jk
+        size[kind] = prob.n
+        rank[kind] = analyze(Jk, prob.names, [q.group for q in prob.parameters]).rank
+    out: dict = {}
+    kinds = list(J)
+    for i, b in enumerate(kinds):
+        for a in kinds[:i]:
+            if a in out or rank[a] != rank[b]:
+                continue
+            both = np.hstack([J[a], J[b]])
+            if analyze(both, [str(c) for c in range(both.shape[1])], ["placement"] * both.shape[1]).rank == rank[a]:
+                out[b] = (a, size[b])
+                break
+    return out
+
+
 def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                    k: int | None = None, loss: str = "linear", progress=None,
-                   prior=None) -> Selection:
+                   prior=None, same_span: dict | None = None) -> Selection:
     from .fit import fit
 
     scheme, test_sets = folds(len(meas), k)
     sel = Selection(scheme)
     n = len(meas)
+    same_span = same_span or {}
     for kind in candidates:
         sc = CandidateScore(kind)
+        if kind in same_span:
+            twin_kind, n_params = same_span[kind]
+            twin = next((x for x in sel.scores if x.kind == twin_kind), None)
+            if twin is not None and twin.score is not None:
+                sc = CandidateScore(**{**vars(twin), "kind": kind, "n_parameters": n_params})
+                sc.note = (f"same parameter span as {twin.kind}: not cross-validated again, "
+                           "its held-out figures apply")
+                if progress:
+                    progress(f"{scheme}: {kind} skipped (same span as {twin.kind})")
+                sel.scores.append(sc)
+                continue
         sq_p, sq_o, per_pose = [], [], []
         try:
             if progress:

@@ -109,3 +109,21 @@ def test_prior_rows_jacobian_matches_finite_differences(ur10):
         dx[i] = eps
         fd = (prob.residuals(x + dx, jacobian=False)[0] - prob.residuals(x - dx, jacobian=False)[0]) / (2 * eps)
         assert np.allclose(J[:, i], fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+
+
+def test_candidates_with_the_same_span_are_cross_validated_once(ur10):
+    """On a UR10, mdh spans what full spans (dh does not: parallel axes); cross-validating
+    both gives the same scores, so auto reuses full's and says so."""
+    from kincal_pin.problem import Sigmas
+    from kincal_pin.selection import cross_validate, same_span_as
+    sim = simulate(ur10, 24, {1: "tool0"}, seed=4)
+    sig = Sigmas(50e-6, np.deg2rad(0.01), estimated=False)
+    twins = same_span_as(ur10, sim.measurements, ["frames", "offsets", "full", "dh", "mdh"], sig)
+    assert set(twins) == {"mdh"} and twins["mdh"][0] == "full"
+    both = cross_validate(ur10, sim.measurements, ["full", "mdh"], sig)
+    a, b = both.scores
+    assert abs(a.score - b.score) <= 1e-6 * a.score  # what the skip relies on
+    res = calibrate(ur10, sim.measurements, params="auto", sigmas=sig)
+    mdh = next(s for s in res.selection.scores if s.kind == "mdh")
+    assert "same parameter span as full" in mdh.note and mdh.n_parameters == 42
+    assert any("'mdh' spans the same parameter space as 'full'" in n for n in res.notes)
