@@ -1,6 +1,7 @@
 <?xml version="1.0"?>
 <!-- docking_pus: the 3-3-PUS perpendicular parallel docking simulator of seed 004.
-     Frame O (base): x up (the docking axis), y-z horizontal; at the initial pose the
+     Frame O (base): x down along the docking axis (seed 004: poses with x < 0 lie "above
+     the yOz plane"), y-z horizontal; vertical rails on the -x side; at the initial pose the
      platform frame P coincides with O. Six PUS chains: a prismatic rail (actuated), a
      universal joint (two revolutes), a link of length L to a spherical joint on the platform.
      The S joints lie on a circle of diameter 900 mm in the platform's y-z plane; three
