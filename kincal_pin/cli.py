@@ -315,6 +315,38 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_plan(args) -> int:
+    """Choose the poses to measure, and predict the accuracy they will give."""
+    from .io.files import check_outputs
+    from .planning import plan
+
+    markers = _markers(args.marker)
+    if not markers:
+        raise KincalError("give the link of each marker: --marker 1=LINK")
+    robot = _load(args)
+    cand = None
+    inputs = list(robot.input_files)
+    if args.candidates_csv:
+        from .measurements.csv_io import read_joint_csv
+        cand = read_joint_csv(args.candidates_csv, robot.joint_names)
+        inputs.append(args.candidates_csv)
+    json_out = str(Path(args.output).with_suffix(".json"))
+    check_outputs({"-o": args.output, "companion JSON": json_out}, inputs, args.overwrite)
+    p = plan(robot, args.n, markers, params=args.params, candidates=args.candidates,
+             criterion=args.criterion, noise=(args.noise_mm * 1e-3, np.deg2rad(args.noise_deg)),
+             orientation=not args.position_only, candidate_q=cand,
+             min_distance=args.min_distance, seed=args.seed, verbose=not args.quiet)
+    print(p.summary())
+    print("predicted held-out position RMS [mm] against the number of poses:")
+    for row in p.curve:
+        f = lambda v: "-" if v is None else f"{1e3 * v:.4f}"  # noqa: E731
+        print(f"  n = {row['n']:4d}: planned {f(row['planned_position_rms_m'])}, random "
+              f"{f(row['random_position_rms_m'])}")
+    for w in p.write(args.output, overwrite=args.overwrite, protect=inputs):
+        print(f"wrote {w}")
+    return 0
+
+
 def cmd_robots(args) -> int:
     from .registry import REGISTRY
     for name, e in REGISTRY.items():
@@ -415,6 +447,32 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--markdown", metavar="report.md", help="also write Markdown (plots beside it)")
     rp.add_argument("--overwrite", action="store_true")
     rp.set_defaults(func=cmd_report)
+
+    pl = sub.add_parser("plan", help="choose the poses to measure and predict their accuracy",
+                        description="Choose N configurations among candidates sampled within "
+                        "the joint limits (or --candidates-csv) by an optimality criterion of "
+                        "the identification Jacobian (D-optimal by default), and predict the "
+                        "standard errors and the held-out RMS they will give. Writes OUT.csv "
+                        "(joint columns [rad, m]) and OUT.json (the prediction).")
+    _add_robot_args(pl)
+    pl.add_argument("-n", type=POSITIVE_INT, default=30, help="poses to plan (default 30)")
+    pl.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K")
+    pl.add_argument("-o", "--output", required=True, metavar="OUT.csv")
+    pl.add_argument("--params", default="full", choices=["offsets", "full", "dh", "mdh"])
+    pl.add_argument("--criterion", default="D", choices=["D", "A", "I", "E", "O1", "O4"])
+    pl.add_argument("--candidates", type=POSITIVE_INT, default=5000,
+                    help="candidates sampled within the limits (default 5000)")
+    pl.add_argument("--candidates-csv", metavar="Q.csv", help="candidate configurations instead "
+                    "(joint columns named as in the URDF)")
+    pl.add_argument("--min-distance", type=NONNEGATIVE, default=0.0, metavar="RAD",
+                    help="minimum joint-space distance between planned poses [rad]")
+    pl.add_argument("--noise-mm", type=POSITIVE, default=0.05, help="position noise std [mm]")
+    pl.add_argument("--noise-deg", type=POSITIVE, default=0.01, help="orientation noise std [deg]")
+    pl.add_argument("--position-only", action="store_true", help="the sensor measures positions only")
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--quiet", action="store_true")
+    pl.add_argument("--overwrite", action="store_true")
+    pl.set_defaults(func=cmd_plan)
 
     r = sub.add_parser("robots", help="list the robots of robots/")
     r.set_defaults(func=cmd_robots)

@@ -259,3 +259,32 @@ def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = Fal
     csv.writer(buf, lineterminator="\n").writerow(header)
     np.savetxt(buf, table, delimiter=",", fmt="%.17g")
     return atomic_write_text(path, buf.getvalue(), overwrite=overwrite, protect=protect)
+
+
+def read_joint_csv(path, joint_names: list[str]) -> np.ndarray:
+    """(N, J) joint values [rad, m] from a CSV of joint columns (e.g. candidate
+    configurations for planning), one column per joint in ``joint_names``' order."""
+    path = Path(path)
+    src = str(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MeasurementError(f"cannot read: {exc}", source=src) from None
+    lines = text.splitlines()
+    keep = [i for i, ln in enumerate(lines) if ln.strip().strip(",").strip()]
+    if len(keep) < 2:
+        raise MeasurementError("needs a header and at least one row", source=src)
+    header = [h.strip() for h in _cells(lines[keep[0]])]
+    missing = [n for n in joint_names if n not in header]
+    if missing:
+        raise MeasurementError(f"missing joint column(s) {', '.join(missing)}", source=src)
+    cols = [header.index(n) for n in joint_names]
+    body = [lines[i] for i in keep[1:]]
+    linenos = np.array(keep[1:]) + 1
+    try:
+        q = np.loadtxt(body, delimiter=",", usecols=cols, ndmin=2, comments=None)
+        if not np.all(np.isfinite(q)):
+            raise ValueError
+    except ValueError:
+        raise _locate_bad_cell(src, body, linenos, header, cols) from None
+    return q

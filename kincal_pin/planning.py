@@ -1,0 +1,344 @@
+"""Pose planning: which configurations to measure, and what accuracy they will give, before
+anyone measures.
+
+Candidates are sampled within the joint limits (or given). At the nominal model, each
+candidate's rows of the identification Jacobian (weighted by the instrument noise, frames
+included) are computed once; the base parameter set is the identifiable set of all
+candidates together. The plan is chosen greedily — each step adds the candidate that
+improves the criterion most (D-optimal by default: the log-determinant of the information
+matrix ``M = Σ J_iᵀ J_i``, through rank-k updates of ``M⁻¹``) — then refined by exchange
+(Fedorov: swap a chosen pose for a candidate while the criterion improves).
+
+Criteria (``criterion=``): ``"D"`` log det M; ``"A"`` −trace M⁻¹ (mean parameter variance);
+``"I"`` −trace(W M⁻¹), W the moment matrix of the workspace's rows (the mean prediction
+variance over the workspace: what the held-out RMS measures);
+``"E"`` smallest eigenvalue of M; ``"O1"`` (σ₁…σₚ)^(1/p) / √m; ``"O4"`` σ_min² / σ_max (the
+observability indices of Sun and Hollerbach, on the singular values σ of the weighted
+Jacobian). D, A and I are evaluated for every candidate at every step; E, O1 and O4 on the
+64 best candidates by D gain.
+
+Prediction (linearized, Gaussian noise): the covariance of the base parameters is ``M⁻¹``
+(weighted units), so the predicted standard error of each one follows; the predicted held-out
+error at a workspace configuration is the instrument noise plus the model uncertainty
+``J_w M⁻¹ J_wᵀ`` (in metres / radians), averaged over workspace configurations the plan
+does not contain.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import InvalidArgument
+from .identifiability import analyze
+from .measurements.dataset import MarkerData, Measurements
+from .problem import Sigmas, build_problem
+from .robot import Robot
+from .simulate import sample_configurations
+
+CRITERIA = ("D", "A", "I", "E", "O1", "O4")
+
+
+@dataclass
+class Plan:
+    """A planned set of configurations and its predicted accuracy.
+
+    Attributes:
+        q: (n, J) joint values to measure [rad, m], one column per ``joint_names``.
+        indices: their rows among the candidates.
+        criterion / value: the optimality criterion and its value for the plan.
+        predicted_std: {base parameter: predicted standard error [m or rad]}.
+        predicted_rms: predicted held-out RMS of the position error norm [m] and of the
+            orientation error angle [rad] (None without orientation) over the workspace.
+        curve: [{"n", "planned_position_rms_m", "random_position_rms_m"}] — predicted
+            held-out RMS against the number of poses, for the greedy order and random poses.
+        closest: smallest joint-space distance between two planned poses [rad].
+    """
+
+    joint_names: list
+    q: np.ndarray
+    indices: np.ndarray
+    criterion: str
+    value: float
+    predicted_std: dict
+    predicted_rms: dict
+    curve: list = field(default_factory=list)
+    noise: tuple = (50e-6, np.deg2rad(0.01))
+    n_candidates: int = 0
+    closest: float = 0.0
+    #: unit of each parameter of ``predicted_std`` ("m" or "rad")
+    units: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"joint_names": self.joint_names, "q_rad": self.q.tolist(),
+                "criterion": self.criterion, "value": self.value,
+                "noise": {"position_m": self.noise[0], "orientation_rad": self.noise[1]},
+                "n_candidates": self.n_candidates, "closest_pair_rad": self.closest,
+                "predicted_std": self.predicted_std, "units": self.units,
+                "predicted_rms": self.predicted_rms,
+                "curve": self.curve}
+
+    def write(self, csv_path, overwrite: bool = False, protect=()) -> tuple:
+        """The CSV of joint columns (ready for the controller; after measurement, add the
+        marker columns and it is the calibration input) and its companion JSON beside it."""
+        import csv
+        import io
+
+        from .io.files import atomic_write_text, check_outputs
+        csv_path = os.fspath(csv_path)
+        json_path = os.path.splitext(csv_path)[0] + ".json"
+        check_outputs({"csv": csv_path, "json": json_path}, protect, overwrite)
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(self.joint_names)
+        np.savetxt(buf, self.q, delimiter=",", fmt="%.17g")
+        a = atomic_write_text(csv_path, buf.getvalue(), overwrite, protect)
+        b = atomic_write_text(json_path, json.dumps(self.to_dict(), indent=1) + "\n", overwrite,
+                              protect)
+        return a, b
+
+    def summary(self) -> str:
+        L = [f"planned {len(self.q)} poses of {self.n_candidates} candidates, criterion "
+             f"{self.criterion} = {self.value:.6g}; closest pair {self.closest:.3f} rad apart",
+             f"predicted held-out RMS (noise {self.noise[0] * 1e3:.4g} mm / "
+             f"{np.rad2deg(self.noise[1]):.4g} deg): position "
+             f"{self.predicted_rms['position_m'] * 1e3:.4f} mm"
+             + ("" if self.predicted_rms.get("orientation_rad") is None else
+                f", orientation {np.rad2deg(self.predicted_rms['orientation_rad']):.4f} deg")]
+        for unit, scale, name in (("m", 1e3, "mm"), ("rad", np.rad2deg(1), "deg")):
+            items = [(k, v) for k, v in self.predicted_std.items() if self.units.get(k) == unit]
+            worst = sorted(items, key=lambda kv: -kv[1])[:3]
+            if worst:
+                L.append(f"largest predicted standard errors [{name}]: " + ", ".join(
+                    f"{k} {v * scale:.4f}" for k, v in worst))
+        return "\n".join(L)
+
+
+def _pose_jacobians(robot, q, markers, params, orientation, sigmas, base, marker_placements):
+    """(N, k, p) weighted Jacobian rows per configuration, and the problem."""
+    n = len(q)
+    meas = Measurements(robot.joint_names, q,
+                        [MarkerData(k, f, np.zeros((n, 3)),
+                                    np.tile(np.eye(3), (n, 1, 1)) if orientation else None)
+                         for k, f in sorted(markers.items())], source="planning")
+    prob = build_problem(robot, meas, params, sigmas, base=base, markers=marker_placements)
+    _, J = prob.residuals(np.zeros(prob.n), jacobian=True, kinematic=True)
+    blocks = J[:prob.n_measurement_residuals].reshape(-1, n, 3, prob.n)
+    return np.concatenate(list(blocks), axis=1), prob
+
+
+def _criterion(kind: str, M: np.ndarray, m_rows: int, W: np.ndarray | None = None) -> float:
+    if kind == "I":
+        try:
+            return -float(np.trace(W @ np.linalg.inv(M)))
+        except np.linalg.LinAlgError:
+            return -np.inf
+    if kind == "D":
+        sign, ld = np.linalg.slogdet(M)
+        return ld if sign > 0 else -np.inf
+    if kind == "A":
+        try:
+            return -float(np.trace(np.linalg.inv(M)))
+        except np.linalg.LinAlgError:
+            return -np.inf
+    ev = np.clip(np.linalg.eigvalsh(M), 0, None)
+    if kind == "E":
+        return float(ev[0])
+    s = np.sqrt(ev)
+    if kind == "O1":
+        return float(np.exp(np.mean(np.log(np.maximum(s, 1e-300)))) / np.sqrt(max(m_rows, 1)))
+    return float(s[0] ** 2 / max(s[-1], 1e-300))  # O4
+
+
+def _gains(Minv, Jc, kind, W=None):
+    """Criterion gain of adding each candidate, batched: D, the log-det increase; A (W = I)
+    and I, the decrease of trace(W M^-1) (Woodbury: trace(W M^-1 J^T (I + J M^-1 J^T)^-1 J M^-1))."""
+    n, k, p = Jc.shape
+    T = (Jc.reshape(n * k, p) @ Minv).reshape(n, k, p)  # J M^-1, one BLAS product
+    S = T @ Jc.transpose(0, 2, 1)
+    I = np.eye(k)
+    if kind in ("A", "I"):
+        X = np.linalg.solve(I + S, T)
+        TW = T if kind == "A" else (T.reshape(n * k, p) @ W).reshape(n, k, p)
+        return np.einsum("nkq,nkq->n", TW, X)
+    sign, ld = np.linalg.slogdet(I + S)
+    return np.where(sign > 0, ld, -np.inf)
+
+
+def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: int = 5000,
+         criterion: str = "D", noise: tuple = (50e-6, np.deg2rad(0.01)), orientation: bool = True,
+         candidate_q: np.ndarray | None = None, min_distance: float = 0.0, seed: int = 0,
+         base: pin.SE3 | None = None, marker_placements: dict | None = None,
+         exchange_passes: int = 3, workspace: int = 500, evaluate=None,
+         verbose: bool = False) -> Plan:
+    """Choose ``n`` configurations to measure (see the module docstring).
+
+    Args:
+        markers: {k: link} as for calibration.
+        params: the error model to identify (its base parameter set is what is optimized).
+        candidates: how many configurations to sample within the joint limits (ignored when
+            ``candidate_q`` (N, J) [rad, m] is given).
+        criterion: "D" (default), "A", "E", "O1" or "O4".
+        noise: instrument noise (position [m], orientation [rad]): the weights, and the noise
+            of the prediction.
+        min_distance: minimum joint-space distance between planned poses [rad].
+        base, marker_placements: the expected sensor-to-base and marker placements (default:
+            identity; the marker offset changes the geometry's effect slightly).
+        workspace: configurations (not planned) over which the held-out RMS is predicted.
+        evaluate: indices of candidates to evaluate as they are (no selection): the
+            criterion and the predicted accuracy of a design you already have.
+    """
+    if criterion not in CRITERIA:
+        raise InvalidArgument(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)}")
+    robot.require_tree("plan()")
+    t0 = time.perf_counter()
+
+    def say(msg):
+        if verbose:
+            print(f"[plan {time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    rng = np.random.default_rng(seed)
+    if candidate_q is None:
+        cand = sample_configurations(robot, candidates, rng)
+    else:
+        cand = np.atleast_2d(np.asarray(candidate_q, float))
+        if cand.shape[1] != len(robot.joint_names) or not np.all(np.isfinite(cand)):
+            raise InvalidArgument(f"candidate configurations must be (N, {len(robot.joint_names)}) "
+                                  f"finite values, one column per joint {robot.joint_names}")
+    if evaluate is None and not 0 < n <= len(cand):
+        raise InvalidArgument(f"cannot plan {n} poses from {len(cand)} candidates")
+    sig = Sigmas(noise[0], noise[1], estimated=False)
+    base = pin.SE3.Identity() if base is None else base
+    marker_placements = marker_placements or {k: pin.SE3.Identity() for k in markers}
+    say(f"identification Jacobian of {len(cand)} candidates")
+    Jc, prob = _pose_jacobians(robot, cand, markers, params, orientation, sig, base,
+                               marker_placements)
+    ida = analyze(Jc.reshape(-1, prob.n), prob.names, [p.group for p in prob.parameters])
+    free = np.flatnonzero(ida.free)
+    Jc = np.ascontiguousarray(Jc[:, :, free])
+    p = free.size
+    k_rows = Jc.shape[1]
+    say(f"{p} identifiable parameters; greedy {criterion}-optimal selection of {n}")
+    eps = 1e-9 * np.trace(np.einsum("nkp,nkq->pq", Jc, Jc)) / p
+    chosen: list[int] = []
+    available = np.ones(len(cand), bool)
+    M = eps * np.eye(p)
+    order_kind = criterion if criterion in ("A", "I") else "D"
+    work_idx = rng.choice(len(cand), min(workspace, len(cand)), replace=False)
+    Jw2 = Jc[work_idx].reshape(-1, p)
+    W = Jw2.T @ Jw2 / len(work_idx)  # workspace moment matrix of the prediction rows
+
+    def exact_best(M, pool):
+        vals = [_criterion(criterion, M + Jc[i].T @ Jc[i], (len(chosen) + 1) * k_rows, W)
+                for i in pool]
+        return pool[int(np.argmax(vals))]
+
+    def best_candidate(M, mask):
+        Minv = np.linalg.inv(M)
+        g = _gains(Minv, Jc, order_kind, W)
+        g[~mask] = -np.inf
+        if criterion in ("D", "A", "I"):
+            return int(np.argmax(g))
+        pool = np.argsort(-g)[:64]
+        pool = pool[np.isfinite(g[pool])]
+        return int(exact_best(M, pool))
+
+    def exclude_near(i, mask):
+        mask[i] = False
+        if min_distance > 0:
+            mask &= np.linalg.norm(cand - cand[i], axis=1) >= min_distance
+
+    steps = n if evaluate is None else 0
+    if evaluate is not None:
+        chosen = [int(i) for i in evaluate]
+        n = len(chosen)
+        for i in chosen:
+            M = M + Jc[i].T @ Jc[i]
+        exchange_passes = 0
+    for _ in range(steps):
+        if not available.any():
+            raise InvalidArgument(f"only {len(chosen)} candidates are at least {min_distance} rad "
+                                  "apart; lower min_distance or add candidates")
+        i = best_candidate(M, available)
+        chosen.append(i)
+        M = M + Jc[i].T @ Jc[i]
+        exclude_near(i, available)
+    greedy_order = list(chosen)
+    value = _criterion(criterion, M, n * k_rows, W)
+    for pass_ in range(exchange_passes):
+        improved = False
+        for slot in range(n):
+            out = chosen[slot]
+            M_out = M - Jc[out].T @ Jc[out]
+            mask = np.ones(len(cand), bool)
+            for j in chosen:
+                if j != out:
+                    exclude_near(j, mask)
+            mask[out] = False
+            if not mask.any():
+                continue
+            i = best_candidate(M_out, mask)
+            M_new = M_out + Jc[i].T @ Jc[i]
+            v = _criterion(criterion, M_new, n * k_rows, W)
+            if v > value + 1e-12 * abs(value):
+                chosen[slot], M, value, improved = i, M_new, v, True
+        say(f"exchange pass {pass_ + 1}: {criterion} = {value:.6g}")
+        if not improved:
+            break
+    chosen_arr = np.array(chosen)
+    # --- prediction
+    cov = np.linalg.inv(M - eps * np.eye(p) + 1e-300 * np.eye(p))
+    names = [prob.names[j] for j in free]
+    std = np.sqrt(np.clip(np.diag(cov), 0, None))
+    unit = np.array([prob.parameters[j].unit for j in free])
+    std_si = std  # parameters are in SI units (m, rad); the weights are in the rows only
+    work_idx = np.setdiff1d(work_idx, chosen_arr)
+    pred = _predict(Jc[work_idx], cov, noise, orientation)
+    curve = []
+    for m in sorted({max(1, p // k_rows + 1), n // 2, n, 2 * n} - {0}):
+        if m > len(cand):
+            continue
+        planned = greedy_order[:m] if m <= n else greedy_order + list(rng.choice(
+            np.setdiff1d(np.arange(len(cand)), greedy_order), m - n, replace=False))
+        rand = rng.choice(len(cand), m, replace=False)
+        row = {"n": m}
+        for key, idx in (("planned", planned), ("random", rand)):
+            Mm = sum(Jc[i].T @ Jc[i] for i in idx)
+            try:
+                cm = np.linalg.inv(Mm) if np.linalg.matrix_rank(Mm) == p else None
+            except np.linalg.LinAlgError:
+                cm = None
+            row[f"{key}_position_rms_m"] = (None if cm is None else
+                                            _predict(Jc[work_idx], cm, noise, orientation)["position_m"])
+        curve.append(row)
+    d = np.linalg.norm(cand[chosen_arr][:, None] - cand[chosen_arr][None], axis=2)
+    closest = float(np.min(d[np.triu_indices(n, 1)])) if n > 1 else 0.0
+    say("done")
+    return Plan(list(robot.joint_names), cand[chosen_arr], chosen_arr, criterion, float(value),
+                {nm: float(s) for nm, s in zip(names, std_si)}, pred, curve, tuple(noise),
+                len(cand), closest, {nm: str(u) for nm, u in zip(names, unit)})
+
+
+def _predict(Jw: np.ndarray, cov: np.ndarray, noise: tuple, orientation: bool) -> dict:
+    """Predicted held-out RMS: instrument noise plus model uncertainty, raw units."""
+    n, k, p = Jw.shape
+    T = (Jw.reshape(n * k, p) @ cov).reshape(n, k, p)
+    diag = np.einsum("nkp,nkp->nk", T, Jw)  # diagonal of J cov J^T, weighted units
+    out = {"position_m": None, "orientation_rad": None}
+    # rows per pose: position 3 (then orientation 3) per marker, each weighted by its sigma
+    blocks = k // (6 if orientation else 3)
+    pos, ori = [], []
+    for b in range(blocks):
+        base_row = b * (6 if orientation else 3)
+        pos.append(diag[:, base_row:base_row + 3].sum(1) * noise[0] ** 2 + 3 * noise[0] ** 2)
+        if orientation:
+            ori.append(diag[:, base_row + 3:base_row + 6].sum(1) * noise[1] ** 2 + 3 * noise[1] ** 2)
+    out["position_m"] = float(np.sqrt(np.mean(np.concatenate(pos))))
+    if orientation:
+        out["orientation_rad"] = float(np.sqrt(np.mean(np.concatenate(ori))))
+    return out

@@ -1,0 +1,85 @@
+"""Pose planning: optimal designs beat random ones on their criterion, and the predicted
+held-out accuracy is what calibrating on the planned poses then measures."""
+
+import json
+
+import numpy as np
+import pytest
+
+import kincal_pin as kp
+from kincal_pin.cli import main
+from kincal_pin.planning import CRITERIA, plan
+
+
+def test_prediction_matches_the_measured_held_out_rms(ur10):
+    """Plan 30 poses, simulate measuring them on a robot with errors, calibrate, and compare
+    with the prediction made before measuring (within 20 %, each of 5 seeds)."""
+    ratios = []
+    for seed in range(5):
+        sim = kp.simulate(ur10, 10, {1: "tool0"}, seed=seed)  # the truth only
+        val = kp.simulate(ur10, 200, {1: "tool0"}, seed=500 + seed, errors=sim.truth,
+                          base=sim.base, marker_placements=sim.markers)
+        p = plan(ur10, 30, {1: "tool0"}, candidates=1500, seed=seed)
+        meas = kp.simulate(ur10, 30, {1: "tool0"}, q=p.q, seed=900 + seed, errors=sim.truth,
+                           base=sim.base, marker_placements=sim.markers)
+        res = kp.calibrate(ur10, meas.measurements, params="full", validation=val.measurements)
+        got = res.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
+        ratios.append(p.predicted_rms["position_m"] / got)
+    print("predicted / measured held-out RMS:", np.round(ratios, 3))
+    assert all(0.8 < r < 1.2 for r in ratios)
+
+
+def test_planned_poses_beat_random_ones_on_every_criterion(ur10):
+    n = 30
+    rng = np.random.default_rng(3)
+    from kincal_pin.simulate import sample_configurations
+    cand = sample_configurations(ur10, 1200, rng)
+    for crit in CRITERIA:
+        p = plan(ur10, n, {1: "tool0"}, candidate_q=cand, criterion=crit, seed=1)
+        assert set(p.indices) <= set(range(len(cand))) and len(set(p.indices)) == n
+        assert np.array_equal(p.q, cand[p.indices])
+        randoms = [plan_value(ur10, cand, rng.choice(len(cand), n, replace=False), crit)
+                   for _ in range(10)]
+        assert p.value > max(randoms), (crit, p.value, max(randoms))
+    d = plan(ur10, n, {1: "tool0"}, candidate_q=cand, criterion="D", seed=1)
+    i = plan(ur10, n, {1: "tool0"}, candidate_q=cand, criterion="I", seed=1)
+    assert i.predicted_rms["position_m"] <= d.predicted_rms["position_m"] * 1.01
+    row = next(r for r in d.curve if r["n"] == n)
+    assert row["planned_position_rms_m"] < row["random_position_rms_m"]
+
+
+def plan_value(robot, cand, idx, crit):
+    """The criterion of a given subset of the same candidates, as plan() computes its own."""
+    return plan(robot, len(idx), {1: "tool0"}, candidate_q=cand, criterion=crit, seed=1,
+                evaluate=idx).value
+
+
+def test_min_distance_and_bad_arguments(ur10):
+    p = plan(ur10, 10, {1: "tool0"}, candidates=400, min_distance=2.0)
+    assert p.closest >= 2.0
+    with pytest.raises(kp.KincalError, match="unknown criterion"):
+        plan(ur10, 10, {1: "tool0"}, candidates=100, criterion="Z")
+    with pytest.raises(kp.KincalError, match="cannot plan 50 poses from 20 candidates"):
+        plan(ur10, 50, {1: "tool0"}, candidates=20)
+    with pytest.raises(kp.ModelError, match="closed loops"):
+        plan(kp.load_robot("hybrid5dof"), 5, {1: "tool"}, candidates=50)
+
+
+def test_plan_cli_writes_joint_csv_and_prediction(tmp_path, capsys):
+    out = tmp_path / "poses.csv"
+    assert main(["plan", "ur10", "-n", "12", "--marker", "1=tool0", "-o", str(out),
+                 "--candidates", "600", "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "predicted held-out RMS" in text and "planned" in text
+    header = out.read_text().splitlines()[0].split(",")
+    assert header == kp.load_robot("ur10").joint_names
+    d = json.loads((tmp_path / "poses.json").read_text())
+    assert len(d["q_rad"]) == 12 and d["predicted_rms"]["position_m"] > 0
+    # the planned file is a candidate list too
+    out2 = tmp_path / "again.csv"
+    assert main(["plan", "ur10", "-n", "5", "--marker", "1=tool0", "-o", str(out2),
+                 "--candidates-csv", str(out), "--quiet"]) == 0
+    again = np.loadtxt(out2, delimiter=",", skiprows=1)
+    cands = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert all(any(np.allclose(a, c) for c in cands) for a in again)
+    assert main(["plan", "ur10", "-n", "5", "--marker", "1=tool0", "-o", str(out)]) == 2
