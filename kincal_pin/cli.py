@@ -331,11 +331,20 @@ def cmd_plan(args) -> int:
         cand = read_joint_csv(args.candidates_csv, robot.joint_names)
         inputs.append(args.candidates_csv)
     json_out = str(Path(args.output).with_suffix(".json"))
-    check_outputs({"-o": args.output, "companion JSON": json_out}, inputs, args.overwrite)
+    check_outputs({"-o": args.output, "companion JSON": json_out, "--curve": args.curve},
+                  inputs + ([args.srdf] if args.srdf else []), args.overwrite)
+    box = cone = None
+    if args.box:
+        v = _floats(args.box, 6, "--box")
+        box = (v[:3], v[3:])
+    if args.cone:
+        v = _floats(args.cone, (7, 8), "--cone")
+        cone = (v[:3], v[3:6], np.deg2rad(v[6]), v[7] if len(v) > 7 else None)
     p = plan(robot, args.n, markers, params=args.params, candidates=args.candidates,
              criterion=args.criterion, noise=(args.noise_mm * 1e-3, np.deg2rad(args.noise_deg)),
              orientation=not args.position_only, candidate_q=cand,
-             min_distance=args.min_distance, seed=args.seed, verbose=not args.quiet)
+             min_distance=args.min_distance, seed=args.seed, verbose=not args.quiet,
+             collisions=not args.no_collisions, srdf=args.srdf, box=box, cone=cone)
     print(p.summary())
     print("predicted held-out position RMS [mm] against the number of poses:")
     for row in p.curve:
@@ -344,7 +353,21 @@ def cmd_plan(args) -> int:
               f"{f(row['random_position_rms_m'])}")
     for w in p.write(args.output, overwrite=args.overwrite, protect=inputs):
         print(f"wrote {w}")
+    if args.curve:
+        print(f"wrote {p.plot_curve(args.curve, overwrite=args.overwrite, protect=inputs)}")
     return 0
+
+
+def _floats(text: str, count, option: str) -> list[float]:
+    counts = (count,) if isinstance(count, int) else count
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) not in counts or not np.all(np.isfinite(v)):
+        raise KincalError(f"{option} {text!r}: expected {' or '.join(map(str, counts))} numbers "
+                          "separated by commas")
+    return v
 
 
 def cmd_robots(args) -> int:
@@ -469,6 +492,16 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--noise-mm", type=POSITIVE, default=0.05, help="position noise std [mm]")
     pl.add_argument("--noise-deg", type=POSITIVE, default=0.01, help="orientation noise std [deg]")
     pl.add_argument("--position-only", action="store_true", help="the sensor measures positions only")
+    pl.add_argument("--no-collisions", action="store_true",
+                    help="keep candidates in self-collision (default: rejected where the URDF "
+                    "has collision geometry)")
+    pl.add_argument("--srdf", metavar="FILE.srdf", help="disabled collision pairs")
+    pl.add_argument("--box", metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
+                    help="the sensor's working volume, a box in the robot base frame [m]")
+    pl.add_argument("--cone", metavar="X,Y,Z,AX,AY,AZ,HALF_DEG[,RANGE]",
+                    help="the sensor's field of view: apex, axis (base frame) [m], half angle "
+                    "[deg], maximum range [m]")
+    pl.add_argument("--curve", metavar="OUT.png", help="plot predicted RMS against poses")
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--quiet", action="store_true")
     pl.add_argument("--overwrite", action="store_true")
@@ -504,6 +537,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("kincal: error: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of our output went away (| head): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
     except Exception as exc:  # a bug of ours, or an input nothing above checks: still one line
         if os.environ.get("KINCAL_DEBUG") == "1":
             raise

@@ -51,7 +51,7 @@ class Plan:
 
     Attributes:
         q: (n, J) joint values to measure [rad, m], one column per ``joint_names``.
-        indices: their rows among the candidates.
+        indices: their rows among the candidates (as given or sampled).
         criterion / value: the optimality criterion and its value for the plan.
         predicted_std: {base parameter: predicted standard error [m or rad]}.
         predicted_rms: predicted held-out RMS of the position error norm [m] and of the
@@ -72,6 +72,8 @@ class Plan:
     noise: tuple = (50e-6, np.deg2rad(0.01))
     n_candidates: int = 0
     closest: float = 0.0
+    #: candidates rejected before planning, by reason
+    rejected: dict = field(default_factory=dict)
     #: unit of each parameter of ``predicted_std`` ("m" or "rad")
     units: dict = field(default_factory=dict)
 
@@ -79,7 +81,8 @@ class Plan:
         return {"joint_names": self.joint_names, "q_rad": self.q.tolist(),
                 "criterion": self.criterion, "value": self.value,
                 "noise": {"position_m": self.noise[0], "orientation_rad": self.noise[1]},
-                "n_candidates": self.n_candidates, "closest_pair_rad": self.closest,
+                "n_candidates": self.n_candidates, "rejected": self.rejected,
+                "closest_pair_rad": self.closest,
                 "predicted_std": self.predicted_std, "units": self.units,
                 "predicted_rms": self.predicted_rms,
                 "curve": self.curve}
@@ -102,8 +105,37 @@ class Plan:
                               protect)
         return a, b
 
+    def plot_curve(self, path, overwrite: bool = False, protect=()) -> str:
+        """PNG of the predicted held-out position RMS against the number of poses, planned
+        and random: "how many poses do I need"."""
+        import io
+
+        from .io.files import atomic_write_bytes
+        from .view.plots import _plt
+        plt = _plt()
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for key, style in (("planned", "o-"), ("random", "s--")):
+            pts = [(r["n"], 1e3 * r[f"{key}_position_rms_m"]) for r in self.curve
+                   if r[f"{key}_position_rms_m"] is not None]
+            if pts:
+                ax.plot(*zip(*pts), style, label=f"{key} poses")
+        ax.axhline(1e3 * self.noise[0] * np.sqrt(3), color="grey", lw=0.8,
+                   label="noise floor (perfect model)")
+        ax.axvline(len(self.q), color="k", lw=0.6, ls=":")
+        ax.set_xlabel("poses measured")
+        ax.set_ylabel("predicted held-out position RMS [mm]")
+        ax.set_title(f"{self.criterion}-optimal plan of {len(self.q)} poses")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
+        plt.close(fig)
+        return str(atomic_write_bytes(path, buf.getvalue(), overwrite, protect))
+
     def summary(self) -> str:
-        L = [f"planned {len(self.q)} poses of {self.n_candidates} candidates, criterion "
+        rej = "".join(f", {v} rejected ({k})" for k, v in self.rejected.items())
+        L = [f"planned {len(self.q)} poses of {self.n_candidates} candidates{rej}, criterion "
              f"{self.criterion} = {self.value:.6g}; closest pair {self.closest:.3f} rad apart",
              f"predicted held-out RMS (noise {self.noise[0] * 1e3:.4g} mm / "
              f"{np.rad2deg(self.noise[1]):.4g} deg): position "
@@ -170,11 +202,91 @@ def _gains(Minv, Jc, kind, W=None):
     return np.where(sign > 0, ld, -np.inf)
 
 
+def collision_checker(robot: Robot, srdf: str | os.PathLike | None = None):
+    """A function ``colliding(q (N, J)) -> (N,) bool`` from the URDF's collision geometry
+    (Pinocchio's collision model, coal), or None when the robot has none.
+
+    Pairs of geometries on the same or on adjacent links are never checked; the SRDF's
+    ``<disable_collisions>`` pairs are removed too when given. Mesh files are read only
+    inside the robot's folders (``robot.resources``); collision elements whose mesh is
+    refused or missing are left out (``robot.notes`` says how many).
+    """
+    from lxml import etree
+
+    if robot.urdf_xml is None:
+        return None
+    root = etree.fromstring(robot.urdf_xml.encode())
+    dropped = 0
+    found = 0
+    for link in root.findall("link"):
+        for col in link.findall("collision"):
+            mesh = col.find("geometry/mesh")
+            if mesh is not None:
+                path, _ = robot.resources.resolve(mesh.get("filename", ""))
+                if path is None or not path.is_file():
+                    link.remove(col)
+                    dropped += 1
+                    continue
+                mesh.set("filename", str(path))
+            found += 1
+    if dropped:
+        robot.notes.append(f"planning: {dropped} collision mesh(es) not found or outside the "
+                           "robot's folders, left out of the self-collision check")
+    if not found:
+        return None
+    model = robot.model
+    geom = pin.buildGeomFromUrdfString(model, etree.tostring(root).decode(), pin.COLLISION)
+    geom.addAllCollisionPairs()
+    if srdf is not None:
+        from pathlib import Path
+        from .errors import RobotLoadError
+        try:
+            text = Path(srdf).read_text()
+            pin.removeCollisionPairsFromXML(model, geom, text)
+        except (OSError, RuntimeError, ValueError) as exc:
+            raise RobotLoadError(srdf, f"cannot use the SRDF: {exc}") from None
+    for k in reversed(range(len(geom.collisionPairs))):
+        cp = geom.collisionPairs[k]
+        j1 = geom.geometryObjects[cp.first].parentJoint
+        j2 = geom.geometryObjects[cp.second].parentJoint
+        if j1 == j2 or model.parents[j1] == j2 or model.parents[j2] == j1:
+            geom.removeCollisionPair(cp)
+    gdata, data = pin.GeometryData(geom), model.createData()
+
+    def colliding(q):
+        qs = np.array([robot.configuration(a) for a in np.atleast_2d(q)])
+        return np.array([pin.computeCollisions(model, data, geom, gdata, qi, True) for qi in qs])
+
+    colliding.n_pairs = len(geom.collisionPairs)
+    return colliding
+
+
+def inside_volume(points: np.ndarray, box=None, cone=None) -> np.ndarray:
+    """(N,) True where marker positions (N, 3) [m, robot base frame] are inside the sensor's
+    working volume: a ``box`` ((xmin, ymin, zmin), (xmax, ymax, zmax)) and/or a ``cone``
+    (apex (3), axis (3), half angle [rad], max range [m] or None) — a camera's field of view."""
+    ok = np.ones(len(points), bool)
+    if box is not None:
+        lo, hi = np.asarray(box[0], float), np.asarray(box[1], float)
+        ok &= np.all((points >= lo) & (points <= hi), axis=1)
+    if cone is not None:
+        apex, axis, half, rng = cone
+        axis = np.asarray(axis, float) / np.linalg.norm(axis)
+        v = points - np.asarray(apex, float)
+        dist = np.linalg.norm(v, axis=1)
+        along = v @ axis
+        ok &= along > np.cos(half) * dist
+        if rng is not None:
+            ok &= dist <= rng
+    return ok
+
+
 def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: int = 5000,
          criterion: str = "D", noise: tuple = (50e-6, np.deg2rad(0.01)), orientation: bool = True,
          candidate_q: np.ndarray | None = None, min_distance: float = 0.0, seed: int = 0,
          base: pin.SE3 | None = None, marker_placements: dict | None = None,
          exchange_passes: int = 3, workspace: int = 500, evaluate=None,
+         collisions: bool = True, srdf=None, box=None, cone=None,
          verbose: bool = False) -> Plan:
     """Choose ``n`` configurations to measure (see the module docstring).
 
@@ -192,6 +304,10 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
         workspace: configurations (not planned) over which the held-out RMS is predicted.
         evaluate: indices of candidates to evaluate as they are (no selection): the
             criterion and the predicted accuracy of a design you already have.
+        collisions: reject candidates in self-collision (when the URDF has collision
+            geometry; ``srdf`` adds its disabled pairs).
+        box, cone: the sensor's working volume in the robot base frame (``inside_volume``):
+            candidates whose markers fall outside are rejected.
     """
     if criterion not in CRITERIA:
         raise InvalidArgument(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)}")
@@ -210,8 +326,34 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
         if cand.shape[1] != len(robot.joint_names) or not np.all(np.isfinite(cand)):
             raise InvalidArgument(f"candidate configurations must be (N, {len(robot.joint_names)}) "
                                   f"finite values, one column per joint {robot.joint_names}")
+    rejected = {}
+    orig = np.arange(len(cand))  # rows of the candidates as given or sampled
+    if evaluate is None and collisions:
+        check = collision_checker(robot, srdf)
+        if check is not None:
+            say(f"self-collision check of {len(cand)} candidates ({check.n_pairs} pairs)")
+            hit = check(cand)
+            rejected["self-collision"] = int(hit.sum())
+            cand, orig = cand[~hit], orig[~hit]
+    if evaluate is None and (box is not None or cone is not None):
+        data = robot.model.createData()
+        keep = np.ones(len(cand), bool)
+        for k, link in markers.items():
+            fid = robot.frame_id(link)
+            Mk = (marker_placements or {}).get(k, pin.SE3.Identity())
+            pts = np.empty((len(cand), 3))
+            for i, a in enumerate(cand):
+                pin.framesForwardKinematics(robot.model, data, robot.configuration(a))
+                pts[i] = (data.oMf[fid] * Mk).translation
+            keep &= inside_volume(pts, box, cone)
+        rejected["outside the sensor's volume"] = int((~keep).sum())
+        cand, orig = cand[keep], orig[keep]
+    if rejected:
+        say("rejected: " + ", ".join(f"{v} {k}" for k, v in rejected.items()))
     if evaluate is None and not 0 < n <= len(cand):
-        raise InvalidArgument(f"cannot plan {n} poses from {len(cand)} candidates")
+        raise InvalidArgument(f"cannot plan {n} poses from {len(cand)} candidates"
+                              + (f" ({', '.join(f'{v} rejected: {k}' for k, v in rejected.items())})"
+                                 if rejected else ""))
     sig = Sigmas(noise[0], noise[1], estimated=False)
     base = pin.SE3.Identity() if base is None else base
     marker_placements = marker_placements or {k: pin.SE3.Identity() for k in markers}
@@ -300,13 +442,14 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     work_idx = np.setdiff1d(work_idx, chosen_arr)
     pred = _predict(Jc[work_idx], cov, noise, orientation)
     curve = []
-    for m in sorted({max(1, p // k_rows + 1), n // 2, n, 2 * n} - {0}):
+    lo_n = max(1, p // k_rows + 1)
+    for m in sorted(set(np.linspace(lo_n, 2 * n, 10).astype(int)) | {n}):
         if m > len(cand):
             continue
         planned = greedy_order[:m] if m <= n else greedy_order + list(rng.choice(
             np.setdiff1d(np.arange(len(cand)), greedy_order), m - n, replace=False))
         rand = rng.choice(len(cand), m, replace=False)
-        row = {"n": m}
+        row = {"n": int(m)}
         for key, idx in (("planned", planned), ("random", rand)):
             Mm = sum(Jc[i].T @ Jc[i] for i in idx)
             try:
@@ -319,9 +462,9 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     d = np.linalg.norm(cand[chosen_arr][:, None] - cand[chosen_arr][None], axis=2)
     closest = float(np.min(d[np.triu_indices(n, 1)])) if n > 1 else 0.0
     say("done")
-    return Plan(list(robot.joint_names), cand[chosen_arr], chosen_arr, criterion, float(value),
+    return Plan(list(robot.joint_names), cand[chosen_arr], orig[chosen_arr], criterion, float(value),
                 {nm: float(s) for nm, s in zip(names, std_si)}, pred, curve, tuple(noise),
-                len(cand), closest, {nm: str(u) for nm, u in zip(names, unit)})
+                len(cand), closest, rejected, {nm: str(u) for nm, u in zip(names, unit)})
 
 
 def _predict(Jw: np.ndarray, cov: np.ndarray, noise: tuple, orientation: bool) -> dict:

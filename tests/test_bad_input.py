@@ -229,6 +229,18 @@ CASES = [
     ("arg params", CAL[:-1] + ["bogus"], "--params"),
     ("arg command", ["calibrat"], "invalid choice"),
     ("arg xacro-arg syntax", CAL + ["--xacro-arg", "a3"], "expected NAME=VALUE"),
+    # --- planning
+    ("plan box", ["plan", "cmm3dof", "--marker", "1=tip", "-o", "{t}/p.csv", "--box", "0,0,1"],
+     "--box '0,0,1': expected 6 numbers"),
+    ("plan cone", ["plan", "cmm3dof", "--marker", "1=tip", "-o", "{t}/p.csv", "--cone", "a"],
+     "--cone 'a': expected 7 or 8 numbers"),
+    ("plan too many", ["plan", "cmm3dof", "--marker", "1=tip", "-o", "{t}/p.csv", "-n", "50",
+                       "--candidates", "20"], "cannot plan 50 poses from 20 candidates"),
+    ("plan candidates csv", ["plan", "cmm3dof", "--marker", "1=tip", "-o", "{t}/p.csv",
+                             "--candidates-csv", "{d}/unknown_joint.csv"], "missing joint column(s) joint3"),
+    ("plan closed loop", ["plan", "hybrid5dof", "--marker", "1=tool", "-o", "{t}/p.csv"], "closed loops"),
+    ("plan over input", ["plan", "cmm3dof", "--marker", "1=tip", "-o", "{d}/data_copy.csv",
+                         "--candidates-csv", "{d}/data_copy.csv", "--overwrite"], "is an input"),
     # --- outputs that would destroy an input or are not files
     ("out json over csv", CAL + ["--json", "{d}/data.csv", "--overwrite"], "is an input of this run"),
     ("out urdf over csv", CAL + ["--export-urdf", "{d}/data.csv", "--overwrite"], "is an input"),

@@ -59,7 +59,7 @@ def test_min_distance_and_bad_arguments(ur10):
     assert p.closest >= 2.0
     with pytest.raises(kp.KincalError, match="unknown criterion"):
         plan(ur10, 10, {1: "tool0"}, candidates=100, criterion="Z")
-    with pytest.raises(kp.KincalError, match="cannot plan 50 poses from 20 candidates"):
+    with pytest.raises(kp.KincalError, match=r"cannot plan 50 poses from \d+ candidates"):
         plan(ur10, 50, {1: "tool0"}, candidates=20)
     with pytest.raises(kp.ModelError, match="closed loops"):
         plan(kp.load_robot("hybrid5dof"), 5, {1: "tool"}, candidates=50)
@@ -83,3 +83,34 @@ def test_plan_cli_writes_joint_csv_and_prediction(tmp_path, capsys):
     cands = np.loadtxt(out, delimiter=",", skiprows=1)
     assert all(any(np.allclose(a, c) for c in cands) for a in again)
     assert main(["plan", "ur10", "-n", "5", "--marker", "1=tool0", "-o", str(out)]) == 2
+
+
+def test_self_collisions_and_sensor_volume_are_respected(ur10, tmp_path):
+    import pinocchio as pin
+    from kincal_pin.planning import collision_checker, inside_volume
+    from kincal_pin.simulate import sample_configurations
+    cand = sample_configurations(ur10, 800, np.random.default_rng(0))
+    check = collision_checker(ur10)
+    hit = check(cand)
+    assert 0 < hit.sum() < len(cand)  # some candidates collide, most do not
+    # an obviously folded configuration collides (elbow folded onto the upper arm)
+    folded = np.array([[0, -1.57, 3.1, 0, 0, 0]])
+    assert check(folded)[0]
+    p = plan(ur10, 20, {1: "tool0"}, candidate_q=cand)
+    assert p.rejected["self-collision"] == int(hit.sum())
+    assert not check(p.q).any()
+    # a box in front of the robot: every planned tool position inside it
+    box = ((0.2, -0.8, -0.3), (1.2, 0.8, 1.2))
+    p = plan(ur10, 10, {1: "tool0"}, candidate_q=cand, box=box)
+    d = ur10.model.createData()
+    fid = ur10.frame_id("tool0")
+    pts = []
+    for q in p.q:
+        pin.framesForwardKinematics(ur10.model, d, q)
+        pts.append(d.oMf[fid].translation.copy())
+    assert inside_volume(np.array(pts), box=box).all() and p.rejected["outside the sensor's volume"] > 0
+    cone = ((2.5, 0, 0.5), (-1, 0, 0), np.deg2rad(25), 3.5)
+    p = plan(ur10, 10, {1: "tool0"}, candidate_q=cand, cone=cone)
+    assert p.rejected["outside the sensor's volume"] > 0
+    assert p.plot_curve(tmp_path / "curve.png").endswith("curve.png")
+    assert (tmp_path / "curve.png").read_bytes()[:4] == b"\x89PNG"
