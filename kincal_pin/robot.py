@@ -75,6 +75,7 @@ class Robot:
             raise KincalError(f"robot {self.name!r} has no loops")
         cl = ClosedLoop(self.model, self.loops, self.reference_configuration())
         q0 = cl.solve(cl.q[cl.actuated_q])
+        cl.q_reference = q0.copy()
         try:
             cl.check_mobility(q0)
         except LoopDefinitionError as exc:

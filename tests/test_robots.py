@@ -206,3 +206,36 @@ def test_calibrating_a_loop_robot_says_it_is_not_supported_yet(hybrid):
     meas = kp.from_arrays(["theta1"], np.zeros((5, 1)), {1: {"frame": "tool", "position": np.zeros((5, 3))}})
     with pytest.raises(kp.ModelError, match="hybrid5dof.*closed loops.*not available yet"):
         kp.calibrate(robot, meas)
+
+
+def test_assembly_branch_kept_over_1000_random_configurations(hybrid):
+    """1000 random configurations within the joints' limits, solved in sequence with the warm
+    start (big jumps between them) and from the reference: every one on the reference
+    branch. Oracle: the ideal parallelograms transmit exactly (Freudenstein's parallelogram
+    branch: theta3 = motor3 - theta2, crank = theta2 + theta3 - motor), and the RUS closed
+    form on its nominal branch gives back the cranks from the platform angles."""
+    from kincal_pin.errors import LoopNotClosed
+    robot, cl = hybrid
+    wrist = RUSWrist.from_closed_loop(cl)
+    rng = np.random.default_rng(42)
+    n = 1000
+    t1, t2 = rng.uniform(-2.9, 2.9, n), rng.uniform(-1.55, 1.55, n)
+    t3, qa, qb = rng.uniform(-1.35, 1.35, n), rng.uniform(-0.7, 0.7, n), rng.uniform(-0.7, 0.7, n)
+    act = np.stack([t1, t2, t3 + t2, t2 + t3 - qa, t2 + t3 - qb], 1)
+    wrap = lambda x: (x + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
+    wrong = failed = 0
+    for mode in ("warm", "reference"):
+        for i in range(n):
+            if mode == "reference":
+                cl.q = cl.q_reference.copy()
+            try:
+                q = cl.solve(act[i])
+            except LoopNotClosed:
+                failed += 1
+                continue
+            got = np.array([q[_qidx(cl, j)] for j in ("theta3", "wrist_a_crank", "wrist_b_crank")])
+            q1, q2 = wrist.inverse(q[_qidx(cl, "wrist_gamma")], q[_qidx(cl, "wrist_beta")])
+            err = max(np.abs(wrap(got - [t3[i], qa[i], qb[i]])).max(),
+                      abs(wrap(q1 - qa[i])), abs(wrap(q2 - qb[i])))
+            wrong += err > 1e-8
+    assert wrong == 0 and failed == 0, (wrong, failed)

@@ -34,8 +34,11 @@ class ClosedLoop:
     """
 
     def __init__(self, model: pin.Model, spec: LoopSpec, q_reference: np.ndarray | None = None,
-                 tol: float = 1e-12, max_iter: int = 60, max_step: float = 0.25):
+                 tol: float = 1e-12, max_iter: int = 60, max_step: float = 0.25,
+                 jump_tol: float = 0.05):
         self.spec, self.tol, self.max_iter, self.max_step = spec, tol, max_iter, max_step
+        #: largest passive-joint change [rad, m] a corrector may make beyond the prediction
+        self.jump_tol = jump_tol
         self.model = model.copy()
         m = self.model
         self.loop_frames = []
@@ -73,6 +76,8 @@ class ClosedLoop:
                                      if m.joints[j].nq == 1 and not is_prismatic(m, j)], dtype=int)
         self.n_rows = sum(lp.size for lp in spec.loops)
         self.q = pin.neutral(m) if q_reference is None else np.asarray(q_reference, float).copy()
+        #: the reference assembly (closed by the first solve): where a failed walk restarts
+        self.q_reference = None
 
     # ------------------------------------------------------------------ residual
     def residual(self, q: np.ndarray, jacobian: bool = True):
@@ -121,23 +126,78 @@ class ClosedLoop:
         return q
 
     def solve(self, q_act: np.ndarray, q_guess: np.ndarray | None = None) -> np.ndarray:
-        """The closed configuration for actuated values ``q_act`` [rad, m] (forward kinematics).
+        """The closed configuration for actuated values ``q_act`` [rad, m] (forward kinematics),
+        on the assembly branch of the reference configuration.
+
+        Predictor-corrector continuation along the straight actuated path: each step
+        predicts the passive joints to first order (implicit function theorem) and closes the
+        loops from there; a step whose closure lands farther than ``jump_tol`` from the
+        prediction (a jump to another assembly branch, near a singularity) is halved. The
+        walk starts from the warm start (the last solution, or ``q_guess``); when that walk
+        fails it starts again from the reference configuration, whose branch is the nominal
+        assembly by definition.
 
         Raises:
-            LoopNotClosed: naming the loops left open and the residual.
+            LoopNotClosed: naming the loops left open (unreachable or singular on the path
+                from the reference assembly).
         """
         q_act = np.asarray(q_act, float)
-        q = (self.q if q_guess is None else np.asarray(q_guess, float)).copy()
+        starts = [self.q if q_guess is None else np.asarray(q_guess, float)]
+        if self.q_reference is not None:
+            starts.append(self.q_reference)
+        err = None
+        for start in starts:
+            try:
+                q = self._walk(start.copy(), q_act)
+            except LoopNotClosed as exc:
+                err = exc
+                continue
+            self.q = self._wrap(q)
+            return self.q
+        raise err
+
+    def _walk(self, q: np.ndarray, q_act: np.ndarray) -> np.ndarray:
+        m = self.model
+
         def where():
             return f"at actuated {np.round(q_act, 6).tolist()}"
-        # continuation: walk from the warm start in steps of at most max_step [rad or m], so
-        # the solution stays on the branch of the nominal assembly
-        start = q[self.actuated_q].copy()
-        n = max(1, int(np.ceil(np.abs(q_act - start).max() / self.max_step)))
-        for k in range(1, n + 1):
-            q = self.close(self.set_actuated(q, start + (q_act - start) * k / n), self.passive_v, where)
-        q = self._wrap(q)
-        self.q = q
+        if np.abs(self.residual(q, jacobian=False)[0]).max() > self.tol:
+            q = self.close(q, self.passive_v, where)
+        a0 = q[self.actuated_q].copy()
+        delta = q_act - a0
+        span = float(np.abs(delta).max())
+        if span == 0.0:
+            return q
+        t, h = 0.0, min(1.0, self.max_step / span)
+        while t < 1.0 - 1e-15:
+            h = min(h, 1.0 - t)
+            da = delta * h
+            dv = np.zeros(m.nv)
+            dv[self.actuated_v] = da
+            dv[self.passive_v] = self.passive_sensitivity(q) @ da
+            q_pred = pin.integrate(m, q, dv)
+            try:
+                q_new = self.close(q_pred, self.passive_v, where)
+                jump = np.abs(pin.difference(m, q_pred, q_new)[self.passive_v]).max()
+            except LoopNotClosed:
+                jump = np.inf
+            if jump <= self.jump_tol:
+                q, t = q_new, t + h
+                h = min(2 * h, self.max_step / span)
+                continue
+            h /= 2
+            if h * span < 1e-6:
+                # no step forward on this branch: say why, with the residual at the target
+                detail = (f"{where()}: the path meets a singularity at actuated "
+                          f"{np.round(q[self.actuated_q], 6).tolist()} (closest "
+                          f"{self.closeness_to_singularity(q):.2e})")
+                try:
+                    self.close(self.set_actuated(q, q_act), self.passive_v, where)
+                except LoopNotClosed as exc:
+                    raise LoopNotClosed(exc.loops, exc.residual, f"{detail}; unreachable") from None
+                res = self.loop_residuals(q_pred)  # where the branch could not be followed
+                raise LoopNotClosed(list(res), max(res.values()), f"{detail}; it closes there "
+                                    "only on another assembly branch")
         return q
 
     def _wrap(self, q: np.ndarray) -> np.ndarray:
