@@ -91,7 +91,6 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
     evals0, t0 = Problem.evaluations, time.perf_counter()
     if not isinstance(robot, Robot):
         robot = load_robot(robot)
-    robot.require_tree("calibrate()")
     notes = list(robot.notes) + list(measurements.notes)
     _check_enough(measurements, "training")
     if validation is not None:

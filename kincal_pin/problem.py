@@ -104,6 +104,7 @@ class Problem:
             + [p for m in meas.markers for p in markers[m.index].parameters])
         self.n_geometric = sum(len(b) for b in blocks)
         self._static = None  # link poses of a model without geometric blocks (constant)
+        self._closed_cache = None  # closed configurations of the last evaluation (loops)
         self._prior_idx, self._prior_w = np.zeros(0, int), np.zeros(0)
         self._ad_static: dict = {}  # their Ad(oMf^-1), (N, 6, 6)
 
@@ -170,6 +171,8 @@ class Problem:
         Per pose only Pinocchio calls run in Python; everything else is batched.
         """
         x = np.asarray(x, float)
+        if self.robot.loops:
+            return self._closed_link_poses(x, jacobian)
         if not self.blocks and qs is None:
             # nominal geometry: the link poses do not depend on x; compute them once
             if self._static is None:
@@ -183,6 +186,67 @@ class Problem:
             R, p = self._static
             return R, p, ({f: np.zeros((len(self.qs), 6, 0)) for f in R} if jacobian else None)
         return self._link_poses(x, qs, jacobian)
+
+    def closed_configurations(self, x: np.ndarray) -> np.ndarray:
+        """(N, nq) configurations of the perturbed model with its loops closed (closed-loop
+        robots; the readings' configurations otherwise)."""
+        if not self.robot.loops:
+            model, dv = self.model_at(x)
+            return self._configs(model, dv, self.qs)
+        self._closed_link_poses(np.asarray(x, float), False)
+        return self._closed_cache.copy()
+
+    def _closed_link_poses(self, x, jacobian):
+        """Marker-link poses of a closed-loop robot: each pose's loops closed on the perturbed
+        model (warm-started from the last evaluation, on the reference assembly branch), and
+        the parameter Jacobian by the implicit function theorem (the passive joints move to
+        keep the loops closed: ``ClosedLoop.frame_parameter_jacobian``)."""
+        from .errors import LoopNotClosed
+        from .loops.closure import ClosedLoop
+
+        if not self.blocks and self._static is not None:
+            R, p = self._static
+            return R, p, ({f: np.zeros((len(self.qs), 6, 0)) for f in R} if jacobian else None)
+        model, _ = self.model_at(x)
+        cl = ClosedLoop(model, self.robot.loops, self.robot.reference_configuration())
+        cl.q_reference = cl.solve(cl.q[cl.actuated_q])
+        geo, _, _ = self.split(x)
+        for b, xb in zip(self.blocks, geo):
+            b.prepare(model, xb)
+        n, frames = len(self.qs), self._uniq_frames
+        Q = np.empty((n, model.nq))
+        H = {f: np.empty((n, 4, 4)) for f in frames}
+        raw = {f: None for f in frames}
+        data = cl.model.createData()
+        warm = self._closed_cache
+        for i in range(n):
+            if warm is not None:
+                cl.q = warm[i]
+            try:
+                q = cl.solve(self.qs[i, cl.actuated_q])
+            except LoopNotClosed as exc:
+                raise LoopNotClosed(exc.loops, exc.residual,
+                                    f"{self.meas.source} row {int(self.meas.rows[i])}: "
+                                    f"{exc}") from None
+            Q[i] = q
+            pin.framesForwardKinematics(cl.model, data, q)
+            for f in frames:
+                H[f][i] = data.oMf[f].homogeneous
+                if jacobian and self.blocks:
+                    P = cl.frame_parameter_jacobian(f, q)
+                    if raw[f] is None:
+                        raw[f] = np.empty((n,) + P.shape)
+                    raw[f][i] = P
+        self._closed_cache = Q
+        R = {f: H[f][:, :3, :3] for f in frames}
+        p = {f: H[f][:, :3, 3] for f in frames}
+        if not self.blocks:
+            self._static = (R, p)
+        J = None
+        if jacobian:
+            J = {f: (np.concatenate([b.finish(raw[f]) for b in self.blocks], axis=2)
+                     if self.blocks else np.zeros((n, 6, 0))) for f in frames}
+        return R, p, J
 
     def _link_poses(self, x, qs, jacobian):
         model, dv = self.model_at(x)
@@ -335,8 +399,14 @@ def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]
     model = robot.model
     if kind == "frames":
         return []
+    if robot.loops and kind != "full":
+        raise ModelError(f"the {kind!r} model is not available for closed-loop robots yet; "
+                         "use params='full' (every joint placement) or 'frames'")
     if kind == "offsets":
         return [JointOffsets(model, _chain(robot, meas))]
+    if robot.loops:  # every joint moves the markers through the loops
+        return [JointPlacementErrors(model, [j for j in range(1, model.njoints)
+                                             if model.joints[j].nv == 1])]
     if kind in ("full", "shrunk"):
         return [JointPlacementErrors(model, _chain(robot, meas))]
     if kind in ("dh", "mdh"):
@@ -363,7 +433,6 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
     """
     from .solvers.frames_init import initial_frames
 
-    robot.require_tree("build_problem()")  # tree kinematics would ignore the loops
     sigmas = sigmas or Sigmas()
     blocks = make_blocks(robot, meas, params)
     if base is None or markers is None:

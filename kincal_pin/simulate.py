@@ -47,6 +47,70 @@ def sample_configurations(robot: Robot, n: int, rng: np.random.Generator,
     return rng.uniform(lo + margin * span, hi - margin * span, size=(n, len(lo)))
 
 
+def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
+                                 margin: float = 0.05, min_singularity: float = 0.05,
+                                 max_tries: int = 50) -> np.ndarray:
+    """(n, n_actuated) actuated values within their limits (shrunk by ``margin``) at which the
+    loops close on the reference branch and stay clear of singularities (smallest singular
+    value of the passive constraint Jacobian above ``min_singularity`` times its reference
+    value, all along the straight actuated path from the reference). Refused samples are
+    counted in ``sample_closed_configurations.refused``."""
+    from .errors import KincalError, LoopNotClosed
+    cl = robot.closed_loop()
+    m = cl.model
+    lo, hi = m.lowerPositionLimit[cl.actuated_q], m.upperPositionLimit[cl.actuated_q]
+    lo, hi = np.where(np.isfinite(lo), lo, -np.pi), np.where(np.isfinite(hi), hi, np.pi)
+    span = hi - lo
+    s_ref = cl.closeness_to_singularity(cl.q_reference)
+    out, refused = [], {"unreachable": 0, "near-singular": 0, "passive limits": 0}
+    # passive joints kept inside their limits shrunk like the actuated ones: a perturbed
+    # parallelogram folds a few degrees before its nominal flat configuration
+    pspan = np.where(np.isfinite(m.upperPositionLimit - m.lowerPositionLimit),
+                     m.upperPositionLimit - m.lowerPositionLimit, 0.0)
+    pspan = np.where(pspan > 1e6, 0.0, pspan)
+    plo, phi = m.lowerPositionLimit + margin * pspan, m.upperPositionLimit - margin * pspan
+    plo[cl.actuated_q], phi[cl.actuated_q] = -np.inf, np.inf
+    # first-order screen: the passive joints predicted from the reference by the implicit
+    # function theorem (exact for ideal parallelograms), before any loop is closed
+    S = cl.passive_sensitivity(cl.q_reference)
+    a_ref = cl.q_reference[cl.actuated_q]
+    pv = cl.passive_v  # velocity indices; equal to configuration indices when nq == nv
+    same = all(m.joints[j].nq == m.joints[j].nv for j in range(1, m.njoints))
+    for _ in range(max_tries * n):
+        if len(out) == n:
+            break
+        a = rng.uniform(lo + margin * span, hi - margin * span)
+        if same:
+            pred = cl.q_reference[pv] + S @ (a - a_ref)
+            if np.any(pred < plo[pv] - 0.2) or np.any(pred > phi[pv] + 0.2):
+                refused["passive limits"] += 1
+                continue
+        cl.q = cl.q_reference.copy()
+        try:
+            q = cl.solve(a)
+        except LoopNotClosed:
+            refused["unreachable"] += 1
+            continue
+        if np.any((q < plo - 1e-9) | (q > phi + 1e-9)):
+            refused["passive limits"] += 1
+            continue
+        # the straight actuated path from the reference must stay clear of singularities too:
+        # a perturbed robot cannot pass where the nominal one is singular
+        cl.q = cl.q_reference.copy()
+        worst = np.inf
+        for t in np.linspace(0.2, 1.0, 5):
+            worst = min(worst, cl.closeness_to_singularity(cl.solve(a_ref + t * (a - a_ref))))
+        if worst < min_singularity * s_ref:
+            refused["near-singular"] += 1
+            continue
+        out.append(a)
+    sample_closed_configurations.refused = refused
+    if len(out) < n:
+        raise KincalError(f"{robot.name}: only {len(out)} of {n} sampled configurations close on "
+                          f"the reference branch clear of singularities ({refused})")
+    return np.array(out)
+
+
 def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = None,
              params: str = "full", errors: dict | None = None,
              tolerance: tuple[float, float] = (1e-3, np.deg2rad(0.1)),
@@ -66,13 +130,16 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
             ~0.1 m from their link).
         q: (n, J) joint readings; default uniform within joint limits.
     """
-    robot.require_tree("simulate()")  # sampling joints independently would open the loops
     rng = np.random.default_rng(seed)
     if markers is None:
         markers = {1: robot.model.frames[-1].name}
+    names = robot.joint_names
+    if robot.loops:
+        names = list(robot.loops.actuated)
+        if q is None:
+            q = sample_closed_configurations(robot, n_poses, rng)
     if q is None:
         q = sample_configurations(robot, n_poses, rng)
-    names = robot.joint_names
     dummy = Measurements(names, q, [MarkerData(k, f, np.zeros((len(q), 3)),
                                                np.tile(np.eye(3), (len(q), 1, 1)) if orientation else None)
                                     for k, f in sorted(markers.items())], source="simulation")

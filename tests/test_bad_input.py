@@ -239,6 +239,8 @@ CASES = [
     ("plan candidates csv", ["plan", "cmm3dof", "--marker", "1=tip", "-o", "{t}/p.csv",
                              "--candidates-csv", "{d}/unknown_joint.csv"], "missing joint column(s) joint3"),
     ("plan closed loop", ["plan", "hybrid5dof", "--marker", "1=tool", "-o", "{t}/p.csv"], "closed loops"),
+    ("closed-loop other robot's data", ["calibrate", "hybrid5dof", "{d}/data.csv", "--marker", "1=tool",
+                                        "--params", "full"], "unknown joint 'joint1'"),
     ("plan over input", ["plan", "cmm3dof", "--marker", "1=tip", "-o", "{d}/data_copy.csv",
                          "--candidates-csv", "{d}/data_copy.csv", "--overwrite"], "is an input"),
     # --- outputs that would destroy an input or are not files
@@ -298,17 +300,14 @@ def test_api_rejects_bad_sigmas_with_a_kincal_error(sig):
         kp.calibrate(robot, sim.measurements, params="frames", sigmas=sig)
 
 
-@pytest.mark.parametrize("robot", ["hybrid5dof", "docking_pus"])
-def test_closed_loop_robots_are_refused_where_only_trees_work(tmp_path, capsys, robot):
-    """simulate and build_problem used to accept them and ignore the loops (open loops,
-    residual 0.94) or fail inside Pinocchio; calibrate already refused them."""
-    r = kp.load_robot(robot)
-    link = kp.registry.REGISTRY[robot].markers[0]
-    with pytest.raises(kp.ModelError, match="closed loops"):
-        kp.simulate(r, 10, {1: link})
-    meas = kp.measurements.from_arrays(r.joint_names, np.zeros((5, len(r.joint_names))),
-                                       {1: {"frame": link, "position": np.zeros((5, 3))}})
-    with pytest.raises(kp.ModelError, match="closed loops"):
-        kp.build_problem(r, meas)
-    assert main(["simulate", robot, "-o", str(tmp_path / "s.csv")]) == 2
-    assert "closed loops" in capsys.readouterr().err
+def test_closed_loop_data_carry_actuated_joints_only(tmp_path, capsys):
+    """A passive-joint column is an error that says so; a missing actuated one too."""
+    r = kp.load_robot("hybrid5dof")
+    q = np.zeros((5, len(r.joint_names)))
+    meas = kp.measurements.from_arrays(r.joint_names, q, {1: {"frame": "tool", "position": np.zeros((5, 3))}})
+    with pytest.raises(kp.MeasurementError, match="are passive joints of the closed-loop robot"):
+        meas.bind(r)
+    meas = kp.measurements.from_arrays(["theta1", "theta2"], np.zeros((5, 2)),
+                                       {1: {"frame": "tool", "position": np.zeros((5, 3))}})
+    with pytest.raises(kp.MeasurementError, match="missing actuated joint column.*motor3"):
+        meas.bind(r)

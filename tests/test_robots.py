@@ -201,11 +201,13 @@ def test_hybrid_link_length_error_changes_transmitted_angle():
     assert abs(q[_qidx(cl, "wrist_b_crank")] - 0.4) < 1e-12  # drive b stays ideal
 
 
-def test_calibrating_a_loop_robot_says_it_is_not_supported_yet(hybrid):
-    robot, _ = hybrid
-    meas = kp.from_arrays(["theta1"], np.zeros((5, 1)), {1: {"frame": "tool", "position": np.zeros((5, 3))}})
-    with pytest.raises(kp.ModelError, match="hybrid5dof.*closed loops.*not available yet"):
-        kp.calibrate(robot, meas)
+def test_loop_robot_models_not_yet_available_say_so(hybrid):
+    robot, cl = hybrid
+    act = list(robot.loops.actuated)
+    meas = kp.from_arrays(act, np.zeros((5, len(act))), {1: {"frame": "tool", "position": np.zeros((5, 3))}})
+    for kind in ("dh", "mdh", "offsets"):
+        with pytest.raises(kp.ModelError, match=f"the '{kind}' model is not available for closed-loop"):
+            kp.build_problem(robot, meas, kind)
 
 
 def test_assembly_branch_kept_over_1000_random_configurations(hybrid):

@@ -121,6 +121,8 @@ class Measurements:
         Joints the robot has but the data lacks are set to zero, with a note, unless a marker
         depends on them (then UnknownJoint-style error listing the missing ones).
         """
+        if robot.loops:
+            return self._bind_closed(robot)
         names = robot.joint_names
         for m in self.markers:
             robot.check_chain(m.frame)  # raises UnknownFrame, or ModelError for multi-dof joints
@@ -155,6 +157,32 @@ class Measurements:
                              "of freedom (floating, planar, spherical): kincal_pin reads one "
                              "value per joint; model them as chains of 1-dof joints or fix them")
         return np.array([robot.configuration(a) for a in angles])
+
+    def _bind_closed(self, robot: Robot) -> np.ndarray:
+        """A closed-loop robot's readings are its actuated joints only: (N, nq) reference
+        configurations with the actuated values set (the loops are closed by the problem)."""
+        act = list(robot.loops.actuated)
+        for m in self.markers:
+            robot.frame_id(m.frame)
+        passive = [n for n in self.joint_names if n not in act and n in robot.joint_names]
+        if passive:
+            raise MeasurementError(
+                f"column(s) {', '.join(passive)} are passive joints of the closed-loop robot "
+                f"{robot.name}: the data carry the actuated joints only ({', '.join(act)})",
+                source=self.source, column=passive[0])
+        for n in self.joint_names:
+            if n not in act:
+                raise UnknownJoint(n, act, where=f"{self.source}, column {n!r}")
+        missing = [a for a in act if a not in self.joint_names]
+        if missing:
+            raise MeasurementError(f"missing actuated joint column(s) {', '.join(missing)}; the "
+                                   f"robot's actuated joints are: {', '.join(act)}",
+                                   source=self.source)
+        q = np.tile(robot.reference_configuration(), (len(self), 1))
+        model = robot.model
+        for k, n in enumerate(self.joint_names):
+            q[:, model.joints[model.getJointId(n)].idx_q] = self.q[:, k]
+        return q
 
     def _check_units(self, robot: Robot, angles: np.ndarray) -> None:
         for k, n in enumerate(robot.joint_names):

@@ -124,6 +124,10 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
         # a starting point for the fit: an evenly spread subset determines it as well
         meas = meas.subset(np.linspace(0, len(meas) - 1, INIT_POSES).round().astype(int))
     qs = meas.bind(robot)
+    if robot.loops:  # the readings are the actuated joints: close the loops (nominal model)
+        cl = robot.closed_loop()
+        qs = np.array([cl.solve(q[cl.actuated_q]) for q in qs])
+        model, data = cl.model, cl.model.createData()
     link = {}
     for m in meas.markers:
         f = robot.frame_id(m.frame)

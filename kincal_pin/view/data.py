@@ -36,8 +36,7 @@ class ModelState:
 
     def configurations(self) -> np.ndarray:
         """Pinocchio configurations with this model's joint offsets applied."""
-        model, dv = self.problem.model_at(self.x)
-        return self.problem._configs(model, dv, self.problem.qs)
+        return self.problem.closed_configurations(self.x)
 
 
 class ResultData:

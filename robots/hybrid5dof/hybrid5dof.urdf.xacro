@@ -62,10 +62,11 @@
   <xacro:macro name="wrist_chain" params="X side dl1 dl2 dl3">
     <xacro:rev name="wrist_${X}_motor" parent="link1" child="wrist_${X}_crank1" xyz="0 0 $(arg d1)" rpy="${90*deg} 0 0"/>
     <xacro:rev name="wrist_${X}_c1" parent="wrist_${X}_crank1" child="wrist_${X}_coupler1" xyz="0 ${lp1} 0"/>
-    <xacro:rev name="wrist_${X}_idler1" parent="upper_arm" child="wrist_${X}_idler1_link" xyz="${a2} 0 0"/>
+    <!-- idlers within 85 deg of home: 5 deg clear of the flat (transmission-singular) stage -->
+    <xacro:rev name="wrist_${X}_idler1" parent="upper_arm" child="wrist_${X}_idler1_link" xyz="${a2} 0 0" lim="1.4835"/>
     <xacro:parallelogram name="wrist_${X}_stage1" coupler="wrist_${X}_coupler1" output="wrist_${X}_idler1_link" a="${a2 + dl1}" b="${lp1}"/>
     <xacro:rev name="wrist_${X}_c2" parent="wrist_${X}_idler1_link" child="wrist_${X}_coupler2" xyz="0 ${lp2} 0"/>
-    <xacro:rev name="wrist_${X}_idler2" parent="forearm" child="wrist_${X}_idler2_link" xyz="${a3 - lp4} 0 0"/>
+    <xacro:rev name="wrist_${X}_idler2" parent="forearm" child="wrist_${X}_idler2_link" xyz="${a3 - lp4} 0 0" lim="1.4835"/>
     <xacro:parallelogram name="wrist_${X}_stage2" coupler="wrist_${X}_coupler2" output="wrist_${X}_idler2_link" a="${a3 - lp4 + dl2}" b="${lp2}"/>
     <xacro:rev name="wrist_${X}_c3" parent="wrist_${X}_idler2_link" child="wrist_${X}_coupler3" xyz="0 ${lp3} 0"/>
     <!-- the wrist crank q about the R1-R2 axis (y4 = forearm z; axis -z makes q > 0 lift U up) -->
