@@ -64,7 +64,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
               folds: int | None = None, base: pin.SE3 | None = None,
               markers: dict | None = None, verbose: bool = False,
               plausible: tuple[float, float] = PLAUSIBLE,
-              prior: tuple[float, float] | None = None) -> CalibrationResult:
+              prior: tuple[float, float] | None = None,
+              known_base: pin.SE3 | None = None, known_markers: dict | None = None) -> CalibrationResult:
     """Identify the robot's geometric errors from measurements.
 
     Args:
@@ -85,6 +86,9 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             diagnostics (``result.diagnostics``); default (20 mm, 2 deg).
         prior: standard deviations (length [m], angle [rad]) of the ``shrunk`` model's
             Gaussian prior on the geometric errors; default (1 mm, 0.1 deg).
+        known_base, known_markers: frames known from elsewhere (robot base in the sensor
+            frame; {k: marker placement on its link}): fixed, never estimated, and the
+            identifiability analysis keeps the geometric parameters they would have absorbed.
     """
     say = _progress_printer(verbose)
     from .problem import Problem
@@ -99,23 +103,31 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         sigmas = Sigmas(*sigmas, estimated=False)
     user_sigmas = sigmas is not None
     sig = sigmas or Sigmas()
+    known = set()
+    if known_base is not None:
+        base, known = known_base, known | {"base"}
+    if known_markers:
+        markers = {**(markers or {}), **known_markers}
+        known |= {f"marker{k}" for k in known_markers}
     say(f"{len(measurements)} poses, {measurements.equations_per_pose} equations per pose")
 
     with warnings.catch_warnings(), _numerical_failures(measurements):
         warnings.simplefilter("ignore", RuntimeWarning)
-        if base is None or markers is None:
+        if base is None or markers is None or set(markers) != {m.index for m in measurements.markers}:
             say("closed-form sensor-to-base and marker frames")
             b0, m0 = initial_frames(robot, measurements)
             base = b0 if base is None else base
             markers = {**m0, **(markers or {})}
-        nominal_prob = build_problem(robot, measurements, "frames", sig, base=base, markers=markers)
+        nominal_prob = build_problem(robot, measurements, "frames", sig, base=base, markers=markers,
+                                     known=known)
         say("fitting the frames alone (geometry nominal)")
-        frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers, loss=loss)
+        frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers, loss=loss,
+                         known=known)
         if not user_sigmas:
             sig = estimate_sigmas(frames_fit.problem, frames_fit.x, frames_fit.identifiability.rank,
                                   robust=loss != "linear")
             frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers,
-                             loss=loss, start=frames_fit)
+                             loss=loss, start=frames_fit, known=known)
         selection: Selection | None = None
         if params == "auto":
             cands = _usable_candidates(robot, measurements, notes)
@@ -125,7 +137,9 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                 notes.append(f"candidate {b!r} spans the same parameter space as {a!r} on these "
                              "poses: not cross-validated again, its held-out figures apply")
             selection = cross_validate(robot, measurements, cands, sig, k=folds, loss=loss,
-                                       progress=say, prior=prior, same_span=twins)
+                                       progress=say, prior=prior, same_span=twins,
+                                       known={**({"base": base} if "base" in known else {}),
+                                              **{f"marker{k}": v for k, v in (known_markers or {}).items()}})
             chosen = selection.chosen
             say(f"chosen model: {chosen}")
         elif params in CANDIDATES:
@@ -137,10 +151,11 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         def final_fit(s, start=None):
             if chosen == "frames":
                 return fit(robot, measurements, "frames", s, base=base, markers=markers, loss=loss,
+                           known=known,
                            start=start)
             return fit(robot, measurements, chosen, s, base=frames_fit.base_placement(),
                        markers=frames_fit.marker_placements(), loss=loss, start=start,
-                       prior=prior)
+                       prior=prior, known=known)
 
         if chosen == "frames":  # fitted above, with these weights: nothing to fit twice
             final: Fit = frames_fit

@@ -111,7 +111,18 @@ def cmd_calibrate(args) -> int:
         if args.sigma_position is None or args.sigma_orientation is None:
             print("note: only one sigma given; the other is its default (1 mm / 0.573 deg)",
                   file=sys.stderr)
+    known_base = known_markers = None
+    if args.base:
+        known_base = _se3(_floats(args.base, 6, "--base"))
+    for item in args.marker_pose or []:
+        k, sep, rest = item.partition("=")
+        if not sep or not (k.strip().isascii() and k.strip().isdigit()) or int(k) not in markers:
+            raise KincalError(f"--marker-pose {item!r}: expected K=x,y,z[,roll,pitch,yaw] for a "
+                              f"marker K given with --marker ({sorted(markers)})")
+        v = _floats(rest, (3, 6), "--marker-pose")
+        known_markers = {**(known_markers or {}), int(k): _se3(v + [0.0] * (6 - len(v)))}
     res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
+                    known_base=known_base, known_markers=known_markers,
                     folds=args.folds, verbose=not args.quiet,
                     plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)),
                     prior=(args.prior_mm * 1e-3, np.deg2rad(args.prior_deg)))
@@ -358,6 +369,11 @@ def cmd_plan(args) -> int:
     return 0
 
 
+def _se3(v) -> "object":
+    import pinocchio as pin
+    return pin.SE3(pin.rpy.rpyToMatrix(*v[3:6]), np.array(v[:3]))
+
+
 def _floats(text: str, count, option: str) -> list[float]:
     counts = (count,) if isinstance(count, int) else count
     try:
@@ -409,6 +425,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="length corrections beyond this are flagged as implausible [mm] (default 20)")
     c.add_argument("--plausible-deg", type=POSITIVE, default=2.0, metavar="DEG",
                    help="angle corrections beyond this are flagged as implausible [deg] (default 2)")
+    c.add_argument("--base", metavar="X,Y,Z,ROLL,PITCH,YAW",
+                   help="known robot base in the sensor frame [m, rad]: fixed, not estimated")
+    c.add_argument("--marker-pose", action="append", metavar="K=X,Y,Z[,R,P,Y]",
+                   help="known placement of marker K on its link [m, rad] (repeatable)")
     c.add_argument("--export-urdf", metavar="OUT.urdf", help="write the corrected URDF")
     c.add_argument("--json", metavar="OUT.json", help="write everything as JSON")
     c.add_argument("--overwrite", action="store_true", help="replace existing output files")

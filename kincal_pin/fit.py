@@ -99,7 +99,8 @@ def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int, robust: bool =
 
 def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
         base: pin.SE3 | None = None, markers: dict | None = None, loss: str = "linear",
-        rtol: float = 1e-6, start: Fit | None = None, prior=None) -> Fit:
+        rtol: float = 1e-6, start: Fit | None = None, prior=None,
+        known: frozenset | set = frozenset()) -> Fit:
     """Build, analyze and solve one candidate model on ``meas``.
 
     ``start``: a previous fit of the same model and data (e.g. with other weights) whose
@@ -107,11 +108,22 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     of the ``shrunk`` model's prior (default ``problem.PRIOR``).
     """
     kw = {} if prior is None else {"prior": prior}
-    prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers, **kw)
+    prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers,
+                         known=known, **kw)
     x0 = np.zeros(prob.n)
     same = start is not None and start.problem.names == prob.names
     _, J = prob.residuals(x0, jacobian=True, kinematic=True)
-    ida = analyze(J, prob.names, [p.group for p in prob.parameters], rtol=rtol)
+    fixed = prob.known_mask
+    if fixed.any():  # known frames: analyze the others only (they keep what frames absorbed)
+        keep = np.flatnonzero(~fixed)
+        sub = analyze(J[:, keep], [prob.names[i] for i in keep],
+                      [prob.parameters[i].group for i in keep], rtol=rtol)
+        free = np.zeros(prob.n, bool)
+        free[keep[sub.free]] = True
+        ida = Identifiability(list(prob.names), free, sub.rank, sub.condition_number,
+                              sub.dropped, sub.K, sub.singular_values)
+    else:
+        ida = analyze(J, prob.names, [p.group for p in prob.parameters], rtol=rtol)
     if prob.n_residuals <= ida.rank:
         raise NotEnoughData(len(meas), ida.rank, meas.equations_per_pose, source=meas.source,
                             n_requested=prob.n)

@@ -113,6 +113,16 @@ class Problem:
     def names(self) -> list[str]:
         return [p.name for p in self.parameters]
 
+    @property
+    def known_mask(self) -> np.ndarray:
+        """True for the parameters of frames the user gave as known (never estimated)."""
+        out = np.zeros(self.n, bool)
+        nb = len(self.blocks)
+        blocks = [self.base] + [self.markers[m.index] for m in self.meas.markers]
+        for blk, sl in zip(blocks, self._slices[nb:]):
+            out[sl] = blk.known
+        return out
+
     def __len__(self) -> int:
         return self.n
 
@@ -419,7 +429,8 @@ def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]
 
 def build_problem(robot: Robot, meas: Measurements, params: str = "full",
                   sigmas: Sigmas | None = None, base: pin.SE3 | None = None,
-                  markers: dict | None = None, prior: tuple[float, float] = PRIOR) -> Problem:
+                  markers: dict | None = None, prior: tuple[float, float] = PRIOR,
+                  known: frozenset | set = frozenset()) -> Problem:
     """An inspectable problem for the error model ``params``.
 
     ``shrunk`` is the full model with a Gaussian prior on every geometric parameter,
@@ -428,6 +439,8 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
     cannot separate stay near nominal instead of being dropped.
 
     Args:
+        known: names of frames whose placement is known ("base", "marker<k>"): given as
+            ``base`` / ``markers``, never estimated.
         base: reference sensor-to-base placement (default: closed-form estimate).
         markers: reference marker placements on their links {k: SE3} (default: closed form).
     """
@@ -435,12 +448,13 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
 
     sigmas = sigmas or Sigmas()
     blocks = make_blocks(robot, meas, params)
-    if base is None or markers is None:
+    if base is None or markers is None or any(m.index not in markers for m in meas.markers):
         b0, m0 = initial_frames(robot, meas)
         base = b0 if base is None else base
         markers = {**m0, **(markers or {})}
-    fb = FrameBlock("base", base, True)
-    mb = {m.index: FrameBlock(f"marker{m.index}", markers[m.index], m.has_orientation)
+    fb = FrameBlock("base", base, True, known="base" in known)
+    mb = {m.index: FrameBlock(f"marker{m.index}", markers[m.index], m.has_orientation,
+                              known=f"marker{m.index}" in known)
           for m in meas.markers}
     prob = Problem(robot, meas, blocks, fb, mb, sigmas, params)
     if params == "shrunk":

@@ -126,7 +126,7 @@ def same_span_as(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
 
 def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                    k: int | None = None, loss: str = "linear", progress=None,
-                   prior=None, same_span: dict | None = None) -> Selection:
+                   prior=None, same_span: dict | None = None, known: dict | None = None) -> Selection:
     from .fit import fit
 
     scheme, test_sets = folds(len(meas), k)
@@ -153,10 +153,14 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
             for test in test_sets:
                 train = np.setdiff1d(np.arange(n), test)
                 tr, te = meas.subset(train), meas.subset(test)
-                fr = fit(robot, tr, "frames", sigmas, loss=loss)
+                kb = (known or {}).get("base")
+                km = {int(k[6:]): v for k, v in (known or {}).items() if k.startswith("marker")}
+                fr = fit(robot, tr, "frames", sigmas, loss=loss, base=kb, markers=km or None,
+                         known=set(known or {}))
                 res = fr if kind == "frames" else fit(
                     robot, tr, kind, sigmas, base=fr.base_placement(),
-                    markers=fr.marker_placements(), loss=loss, prior=prior)
+                    markers=fr.marker_placements(), loss=loss, prior=prior,
+                    known=set(known or {}))
                 prob = res.problem
                 held = build_problem(robot, te, kind, sigmas, base=prob.base.reference,
                                      markers={i: b.reference for i, b in prob.markers.items()})

@@ -229,6 +229,8 @@ CASES = [
     ("arg params", CAL[:-1] + ["bogus"], "--params"),
     ("arg command", ["calibrat"], "invalid choice"),
     ("arg xacro-arg syntax", CAL + ["--xacro-arg", "a3"], "expected NAME=VALUE"),
+    ("arg base", CAL + ["--base", "1,2,3"], "--base '1,2,3': expected 6 numbers"),
+    ("arg marker-pose", CAL + ["--marker-pose", "2=0,0,0"], "for a marker K given with --marker"),
     # --- planning
     ("plan box", ["plan", "cmm3dof", "--marker", "1=tip", "-o", "{t}/p.csv", "--box", "0,0,1"],
      "--box '0,0,1': expected 6 numbers"),

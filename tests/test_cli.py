@@ -67,3 +67,17 @@ def test_report_states_the_total_work(tmp_path, capsys):
     assert res.totals["residual_evaluations"] == total > 10 * res.fit.solution.nfev
     assert f"the whole calibration: {total} residual evaluations" in res.report()
     assert res.to_dict()["solver"]["total_residual_evaluations"] == total
+
+
+def test_known_base_from_the_command_line(tmp_path):
+    train, truth, out = tmp_path / "t.csv", tmp_path / "truth.json", tmp_path / "r.json"
+    assert main(["simulate", "cmm3dof", "-n", "20", "--marker", "1=tip", "--position-only",
+                 "-o", str(train), "--truth", str(truth)]) == 0
+    t = json.loads(truth.read_text())
+    base = t["base_in_sensor"]["xyz_m"] + t["base_in_sensor"]["rpy_rad"]
+    assert main(["calibrate", "cmm3dof", str(train), "--marker", "1=tip", "--params", "frames",
+                 "--base", ",".join(repr(v) for v in base), "--json", str(out), "--quiet"]) == 0
+    d = json.loads(out.read_text())
+    import numpy as np
+    assert np.allclose(d["base_in_sensor"]["matrix"], t["base_in_sensor"]["matrix"], atol=1e-12)
+    assert not any(p["identifiable"] for p in d["parameters"] if p["name"].startswith("base."))

@@ -83,3 +83,30 @@ def test_two_markers_on_two_links(ur10):
     res = calibrate(ur10, sim.measurements, params="full")
     assert res.identifiability.rank == 36 and set(res.markers) == {1, 2}
     assert res.metrics["calibrated"].train["position_m"]["norm"]["rms"] < 2 * np.sqrt(3) * 50e-6
+
+
+def test_known_frames_are_fixed_and_free_what_they_absorbed(ur10):
+    """With the sensor-to-base and marker placements known (as seeds 003 and 004 calibrate),
+    they are not estimated, and the first joint's placement — which the unknown base
+    absorbs — becomes identifiable; recovery reaches the noise floor."""
+    from kincal_pin.metrics import error_metrics
+    from kincal_pin.problem import build_problem
+    sim = simulate(ur10, 80, {1: "tool0"}, seed=2)
+    val = simulate(ur10, 60, {1: "tool0"}, seed=3, errors=sim.truth, base=sim.base,
+                   marker_placements=sim.markers)
+    free_unknown = calibrate(ur10, sim.measurements, params="full").fit.identifiability
+    res = calibrate(ur10, sim.measurements, params="full", validation=val.measurements,
+                    known_base=sim.base, known_markers=sim.markers)
+    names = res.fit.problem.names
+    ida = res.identifiability
+    assert not free_unknown.free[free_unknown.names.index("shoulder_pan_joint.tx")]
+    assert ida.free[names.index("shoulder_pan_joint.tx")]
+    assert not any(ida.free[i] for i, n in enumerate(names) if n.startswith(("base.", "marker1.")))
+    assert np.allclose(res.base.homogeneous, sim.base.homogeneous)
+    assert np.allclose(res.markers[1].homogeneous, sim.markers[1].homogeneous)
+    floor = error_metrics(build_problem(ur10, val.measurements, "full", base=sim.base,
+                                        markers=sim.markers).errors(sim.x_true))
+    got = res.metrics["calibrated"].validation
+    assert got["position_m"]["norm"]["rms"] < 1.1 * floor["position_m"]["norm"]["rms"]
+    auto = calibrate(ur10, sim.measurements, known_base=sim.base, known_markers=sim.markers)
+    assert auto.params in ("full", "mdh") and np.allclose(auto.base.homogeneous, sim.base.homogeneous)

@@ -23,11 +23,14 @@ class FrameBlock:
         name: ``"base"`` or ``"marker<k>"``.
         reference: the placement at zero parameters.
         full: six parameters (pose) or three (position only).
+        known: the placement is known (given by the user): its parameters stay at zero and
+            the identifiability analysis does not count them.
     """
 
     name: str
     reference: pin.SE3
     full: bool = True
+    known: bool = False
 
     @property
     def parameters(self) -> list[Parameter]:
