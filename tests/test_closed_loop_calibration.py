@@ -71,3 +71,27 @@ def test_closed_loop_cli_end_to_end_and_export(tmp_path):
     cal = rd.splits["train"]["calibrated"]
     qs = cal.configurations()
     assert np.all(np.isfinite(qs))
+
+
+def test_exported_closed_loop_urdf_reproduces_the_calibrated_poses(tmp_path):
+    """Export writes the calibrated joint origins and keeps the kincal: loops; loading the
+    file and closing its loops gives the calibrated tool poses (plain load, no kincal model)."""
+    import pinocchio as pin
+    robot = kp.load_robot("hybrid5dof")
+    sim = kp.simulate(robot, 30, {1: "tool"}, noise=NOISE, tolerance=(1e-4, np.deg2rad(0.01)), seed=5)
+    res = kp.calibrate(robot, sim.measurements, params="full")
+    out = res.export_urdf(tmp_path / "cal.urdf")
+    again = kp.load_robot(out)
+    cl = again.closed_loop()
+    fid = cl.model.getFrameId("tool")
+    prob = res.fit.problem
+    R, p, _ = prob.link_poses(res.fit.x)
+    f = prob.frame_ids[1]
+    data = cl.model.createData()
+    worst = 0.0
+    for i, a in enumerate(sim.measurements.q):
+        q = cl.solve(a)
+        pin.framesForwardKinematics(cl.model, data, q)
+        worst = max(worst, np.abs(data.oMf[fid].translation - p[f][i]).max(),
+                    np.abs(data.oMf[fid].rotation - R[f][i]).max())
+    assert worst < 1e-9, worst
