@@ -95,3 +95,56 @@ def test_exported_closed_loop_urdf_reproduces_the_calibrated_poses(tmp_path):
         worst = max(worst, np.abs(data.oMf[fid].translation - p[f][i]).max(),
                     np.abs(data.oMf[fid].rotation - R[f][i]).max())
     assert worst < 1e-9, worst
+
+
+def test_closed_loop_calibration_against_a_perturbed_urdf(tmp_path):
+    """Independent oracle: the true hybrid5dof is its URDF with every joint origin perturbed
+    (0.05 mm, 0.005 deg; loops kept), measured by closing that file's loops with plain
+    Pinocchio forward kinematics; the nominal robot is calibrated from the CSV."""
+    import csv
+
+    import pinocchio as pin
+    from lxml import etree
+    from scipy.spatial.transform import Rotation
+    nominal = kp.load_robot("hybrid5dof")
+    rng = np.random.default_rng(8)
+    root = etree.fromstring(nominal.urdf_xml.encode())
+    for j in root.findall("joint"):
+        o = j.find("origin")
+        if o is None:
+            o = etree.SubElement(j, "origin")
+        xyz = np.array([float(v) for v in o.get("xyz", "0 0 0").split()])
+        rpy = np.array([float(v) for v in o.get("rpy", "0 0 0").split()])
+        o.set("xyz", " ".join(repr(float(v)) for v in xyz + rng.normal(0, 5e-5, 3)))
+        o.set("rpy", " ".join(repr(float(v)) for v in rpy + rng.normal(0, np.deg2rad(0.005), 3)))
+    (tmp_path / "true.urdf").write_bytes(etree.tostring(root))
+    truth = kp.load_robot(tmp_path / "true.urdf")
+    cl = truth.closed_loop()
+    fid = cl.model.getFrameId("tool")
+    data = cl.model.createData()
+    B = pin.SE3(pin.exp3(np.array([0.1, -0.2, 0.3])), np.array([1.0, 0.2, -0.3]))
+    from kincal_pin.simulate import sample_closed_configurations
+    act = sample_closed_configurations(nominal, 70, rng)
+    names = list(nominal.loops.actuated)
+    for split, rows in (("train", act[:40]), ("val", act[40:])):
+        with open(tmp_path / f"{split}.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["x1", "y1", "z1", "phix1", "phiy1", "phiz1", *names])
+            for a in rows:
+                pin.framesForwardKinematics(cl.model, data, cl.solve(a))
+                T = B * data.oMf[fid]
+                p = T.translation + rng.normal(0, NOISE[0], 3)
+                Rm = T.rotation @ pin.exp3(rng.normal(0, NOISE[1], 3))
+                yaw, pitch, roll = Rotation.from_matrix(Rm).as_euler("ZYX")
+                w.writerow([repr(float(v)) for v in (*p, roll, pitch, yaw, *a)])
+    out = tmp_path / "r.json"
+    assert main(["calibrate", "hybrid5dof", str(tmp_path / "train.csv"), "--marker", "1=tool",
+                 "--params", "full", "--validate", str(tmp_path / "val.csv"), "--json", str(out),
+                 "--quiet"]) == 0
+    d = json.loads(out.read_text())
+    v, fr = d["metrics"]["calibrated"]["validation"], d["metrics"]["frames"]["validation"]
+    floor = NOISE[0] * np.sqrt(3)
+    print("perturbed-URDF oracle: validation", 1e3 * v["position_m"]["norm"]["rms"], "mm; frames-only",
+          1e3 * fr["position_m"]["norm"]["rms"], "mm; floor", 1e3 * floor)
+    assert fr["position_m"]["norm"]["rms"] > 3 * floor
+    assert v["position_m"]["norm"]["rms"] < 1.6 * floor
