@@ -65,7 +65,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
               markers: dict | None = None, verbose: bool = False,
               plausible: tuple[float, float] = PLAUSIBLE,
               prior: tuple[float, float] | None = None,
-              known_base: pin.SE3 | None = None, known_markers: dict | None = None) -> CalibrationResult:
+              known_base: pin.SE3 | None = None, known_markers: dict | None = None,
+              cv_order: str = "auto") -> CalibrationResult:
     """Identify the robot's geometric errors from measurements.
 
     Args:
@@ -86,6 +87,9 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             diagnostics (``result.diagnostics``); default (20 mm, 2 deg).
         prior: standard deviations (length [m], angle [rad]) of the ``shrunk`` model's
             Gaussian prior on the geometric errors; default (1 mm, 0.1 deg).
+        cv_order: folds of the model choice: "random", "acquisition" (contiguous blocks in
+            row order, later poses held out) or "auto" (acquisition when the CSV has a time
+            column such as ``t``).
         known_base, known_markers: frames known from elsewhere (robot base in the sensor
             frame; {k: marker placement on its link}): fixed, never estimated, and the
             identifiability analysis keeps the geometric parameters they would have absorbed.
@@ -137,7 +141,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                 notes.append(f"candidate {b!r} spans the same parameter space as {a!r} on these "
                              "poses: not cross-validated again, its held-out figures apply")
             selection = cross_validate(robot, measurements, cands, sig, k=folds, loss=loss,
-                                       progress=say, prior=prior, same_span=twins,
+                                       progress=say, prior=prior, same_span=twins, order=cv_order,
                                        known={**({"base": base} if "base" in known else {}),
                                               **{f"marker{k}": v for k, v in (known_markers or {}).items()}})
             chosen = selection.chosen

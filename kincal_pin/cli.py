@@ -122,7 +122,7 @@ def cmd_calibrate(args) -> int:
         v = _floats(rest, (3, 6), "--marker-pose")
         known_markers = {**(known_markers or {}), int(k): _se3(v + [0.0] * (6 - len(v)))}
     res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
-                    known_base=known_base, known_markers=known_markers,
+                    known_base=known_base, known_markers=known_markers, cv_order=args.cv_order,
                     folds=args.folds, verbose=not args.quiet,
                     plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)),
                     prior=(args.prior_mm * 1e-3, np.deg2rad(args.prior_deg)))
@@ -417,6 +417,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="prior std of angle errors for shrunk [deg] (default 0.1)")
     c.add_argument("--loss", default="linear", choices=["linear", "huber", "soft_l1"],
                    help="robust loss (threshold 3 sigma)")
+    c.add_argument("--cv-order", default="auto", choices=["auto", "random", "acquisition"],
+                   help="model-choice folds: random, or contiguous blocks in row order "
+                   "(acquisition); auto = acquisition when the CSV has a time column")
     c.add_argument("--folds", type=_number(int, 1, what="a whole number"),
                    help="k of k-fold CV, >= 2 (default LOO up to 30 poses, else 5)")
     c.add_argument("--sigma-position", type=POSITIVE, metavar="M", help="position noise [m] (default: estimated)")

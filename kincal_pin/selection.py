@@ -82,8 +82,16 @@ def _score(z: np.ndarray, loss: str, cap: float = 5.0) -> np.ndarray:
     return z2.sum(axis=1)
 
 
-def folds(n: int, k: int | None, seed: int = 0):
-    """Index arrays of the held-out poses: leave-one-out when k is None and n <= 30."""
+def folds(n: int, k: int | None, seed: int = 0, order: str = "random"):
+    """Index arrays of the held-out poses.
+
+    ``order="random"``: leave-one-out when k is None and n <= 30, else k-fold (default 5)
+    on a seeded permutation. ``order="acquisition"``: k contiguous blocks in row order
+    (default 5), so that a pose is never predicted from its neighbours in time."""
+    if order == "acquisition":
+        k = max(2, min(5 if k is None else k, n))
+        return (f"{k}-fold cross-validation by acquisition order (contiguous blocks)",
+                [b for b in np.array_split(np.arange(n), k)])
     if k is None:
         k = n if n <= 30 else 5
     k = max(2, min(k, n))
@@ -126,10 +134,13 @@ def same_span_as(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
 
 def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                    k: int | None = None, loss: str = "linear", progress=None,
-                   prior=None, same_span: dict | None = None, known: dict | None = None) -> Selection:
+                   prior=None, same_span: dict | None = None, known: dict | None = None,
+                   order: str = "auto") -> Selection:
     from .fit import fit
 
-    scheme, test_sets = folds(len(meas), k)
+    if order == "auto":
+        order = "acquisition" if meas.ordered else "random"
+    scheme, test_sets = folds(len(meas), k, order=order)
     sel = Selection(scheme)
     n = len(meas)
     same_span = same_span or {}

@@ -34,3 +34,25 @@ def test_real_ur10_camera_cli(tmp_path, capsys):
     assert sel["tie"] == ["full", "mdh"] and "fewest identifiable parameters" in sel["rule"]
     assert abs(1e3 * train["position_m"]["norm"]["rms"] - 2.95) < 0.05
     assert abs(np.rad2deg(train["orientation_rad"]["norm"]["rms"]) - 0.333) < 0.005
+
+
+def test_talos_time_series_is_cross_validated_by_acquisition_order(tmp_path):
+    """TALOS rows carry a time column: the model choice holds out contiguous blocks; the
+    last third by time, held out from everything, is predicted by the chosen model."""
+    import kincal_pin as kp
+    from kincal_pin.measurements import read_csv
+    robot = kp.load_robot(REAL_DATA / "talos_left_arm" / "talos_full_v2.urdf")
+    m = read_csv(REAL_DATA / "talos_left_arm" / "talos_left_arm_02_10_contact.csv",
+                 {1: "gripper_left_base_link"}, robot.joint_names)
+    assert m.ordered and any("time series" in n for n in m.notes)
+    n = len(m)
+    cut = int(round(2 * n / 3))
+    train, held = m.subset(np.arange(cut)), m.subset(np.arange(cut, n))
+    res = kp.calibrate(robot, train, validation=held)
+    assert res.selection.scheme.startswith("5-fold cross-validation by acquisition order")
+    got = {s.kind: s for s in res.selection.scores}
+    assert res.params == "full" and got["dh"].note.startswith("same parameter span as full")
+    held_rms = res.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
+    frames = res.metrics["frames"].validation["position_m"]["norm"]["rms"]
+    print("TALOS last third: chosen", res.params, 1e3 * held_rms, "mm; frames-only", 1e3 * frames)
+    assert held_rms < 0.2 * frames

@@ -127,3 +127,10 @@ def test_candidates_with_the_same_span_are_cross_validated_once(ur10):
     mdh = next(s for s in res.selection.scores if s.kind == "mdh")
     assert "same parameter span as full" in mdh.note and mdh.n_parameters == 42
     assert any("'mdh' spans the same parameter space as 'full'" in n for n in res.notes)
+
+
+def test_acquisition_order_folds_are_contiguous_blocks():
+    scheme, sets = folds(23, None, order="acquisition")
+    assert "acquisition order" in scheme and len(sets) == 5
+    assert np.array_equal(np.concatenate(sets), np.arange(23))
+    assert all(np.array_equal(s, np.arange(s[0], s[-1] + 1)) for s in sets)

@@ -21,6 +21,8 @@ import numpy as np
 from ..errors import MeasurementError, UnknownJoint
 from .dataset import MarkerData, Measurements, matrices_to_rpy, rpy_to_matrices
 
+#: column names that mark the rows as a time series (acquisition order)
+TIME_COLUMNS = ("t", "time", "timestamp", "stamp", "time_s")
 _MARKER_COL = re.compile(r"^(x|y|z|phix|phiy|phiz)([0-9]+)$", re.ASCII)
 #: what a number may look like in a cell: ASCII digits, optional sign, point and exponent
 _NUMBER = re.compile(r"^\s*[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?\s*$", re.ASCII)
@@ -227,7 +229,12 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
         mdata.append(MarkerData(k, markers[k], pos, rot))
     if ignored:
         notes.append(f"ignored column(s): {', '.join(ignored)}")
-    meas = Measurements(names, q, mdata, source=src, rows=linenos, notes=[])
+    time_cols = [h for h in header if h.lower() in TIME_COLUMNS]
+    meas = Measurements(names, q, mdata, source=src, rows=linenos, notes=[],
+                        ordered=bool(time_cols))
+    if time_cols:
+        notes.append(f"column {time_cols[0]!r} marks the rows as a time series: model choice holds "
+                     "out contiguous blocks of poses")
     for n in notes:
         if n.startswith("marker"):
             meas._warn(n)

@@ -61,6 +61,9 @@ class Measurements:
     source: str = "arrays"
     rows: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
+    #: the rows are in acquisition order (the file has a time column): neighbouring poses are
+    #: not independent, so cross-validation holds out contiguous blocks
+    ordered: bool = False
 
     def __post_init__(self):
         self.q = np.atleast_2d(np.asarray(self.q, dtype=float))
@@ -113,7 +116,7 @@ class Measurements:
             self.joint_names, self.q[idx],
             [MarkerData(m.index, m.frame, m.position[idx],
                         None if m.rotation is None else m.rotation[idx]) for m in self.markers],
-            source=self.source, rows=self.rows[idx], notes=list(self.notes))
+            source=self.source, rows=self.rows[idx], notes=list(self.notes), ordered=self.ordered)
 
     def bind(self, robot: Robot) -> np.ndarray:
         """(N, nq) Pinocchio configurations of ``robot`` for these readings.
