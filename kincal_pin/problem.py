@@ -230,8 +230,9 @@ class Problem:
         data = cl.model.createData()
         warm = self._closed_cache
         for i in range(n):
-            if warm is not None:
-                cl.q = warm[i]
+            # each pose from its own last closure, or from the reference: never from another
+            # pose (a path between two poses may lead to another assembly mode)
+            cl.q = warm[i] if warm is not None else cl.q_reference.copy()
             try:
                 q = cl.solve(self.qs[i, cl.actuated_q])
             except LoopNotClosed as exc:

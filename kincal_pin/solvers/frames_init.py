@@ -126,7 +126,7 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
     qs = meas.bind(robot)
     if robot.loops:  # the readings are the actuated joints: close the loops (nominal model)
         cl = robot.closed_loop()
-        qs = np.array([cl.solve(q[cl.actuated_q]) for q in qs])
+        qs = np.array([cl.solve(q[cl.actuated_q], cl.q_reference) for q in qs])
         model, data = cl.model, cl.model.createData()
     link = {}
     for m in meas.markers:
