@@ -142,8 +142,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                              "poses: not cross-validated again, its held-out figures apply")
             selection = cross_validate(robot, measurements, cands, sig, k=folds, loss=loss,
                                        progress=say, prior=prior, same_span=twins, order=cv_order,
-                                       known={**({"base": base} if "base" in known else {}),
-                                              **{f"marker{k}": v for k, v in (known_markers or {}).items()}})
+                                       known_base=known_base, known_markers=known_markers)
             chosen = selection.chosen
             say(f"chosen model: {chosen}")
         elif params in CANDIDATES:

@@ -438,7 +438,6 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     names = [prob.names[j] for j in free]
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     unit = np.array([prob.parameters[j].unit for j in free])
-    std_si = std  # parameters are in SI units (m, rad); the weights are in the rows only
     work_idx = np.setdiff1d(work_idx, chosen_arr)
     pred = _predict(Jc[work_idx], cov, noise, orientation)
     curve = []
@@ -463,7 +462,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     closest = float(np.min(d[np.triu_indices(n, 1)])) if n > 1 else 0.0
     say("done")
     return Plan(list(robot.joint_names), cand[chosen_arr], orig[chosen_arr], criterion, float(value),
-                {nm: float(s) for nm, s in zip(names, std_si)}, pred, curve, tuple(noise),
+                {nm: float(s) for nm, s in zip(names, std)}, pred, curve, tuple(noise),
                 len(cand), closest, rejected, {nm: str(u) for nm, u in zip(names, unit)})
 
 

@@ -187,10 +187,9 @@ class Problem:
             # nominal geometry: the link poses do not depend on x; compute them once
             if self._static is None:
                 # shared by every nominal-geometry problem on these measurements and robot
-                cache = self.meas.__dict__.setdefault("_nominal_link_poses", {})
-                key = (id(self.robot.model), tuple(self._uniq_frames))
+                cache = self.meas.cache
+                key = ("nominal_link_poses", id(self.robot.model), tuple(self._uniq_frames))
                 if key not in cache:
-                    cache.clear()
                     cache[key] = self._link_poses(x, None, False)[:2]
                 self._static = cache[key]
             R, p = self._static

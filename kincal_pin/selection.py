@@ -134,8 +134,8 @@ def same_span_as(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
 
 def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                    k: int | None = None, loss: str = "linear", progress=None,
-                   prior=None, same_span: dict | None = None, known: dict | None = None,
-                   order: str = "auto") -> Selection:
+                   prior=None, same_span: dict | None = None, known_base=None,
+                   known_markers: dict | None = None, order: str = "auto") -> Selection:
     from .fit import fit
 
     if order == "auto":
@@ -144,6 +144,8 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
     sel = Selection(scheme)
     n = len(meas)
     same_span = same_span or {}
+    known = (({"base"} if known_base is not None else set())
+             | {f"marker{k}" for k in (known_markers or {})})
     for kind in candidates:
         sc = CandidateScore(kind)
         if kind in same_span:
@@ -164,14 +166,11 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
             for test in test_sets:
                 train = np.setdiff1d(np.arange(n), test)
                 tr, te = meas.subset(train), meas.subset(test)
-                kb = (known or {}).get("base")
-                km = {int(k[6:]): v for k, v in (known or {}).items() if k.startswith("marker")}
-                fr = fit(robot, tr, "frames", sigmas, loss=loss, base=kb, markers=km or None,
-                         known=set(known or {}))
+                fr = fit(robot, tr, "frames", sigmas, loss=loss, base=known_base,
+                         markers=known_markers, known=known)
                 res = fr if kind == "frames" else fit(
                     robot, tr, kind, sigmas, base=fr.base_placement(),
-                    markers=fr.marker_placements(), loss=loss, prior=prior,
-                    known=set(known or {}))
+                    markers=fr.marker_placements(), loss=loss, prior=prior, known=known)
                 prob = res.problem
                 held = build_problem(robot, te, kind, sigmas, base=prob.base.reference,
                                      markers={i: b.reference for i, b in prob.markers.items()})

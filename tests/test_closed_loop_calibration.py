@@ -101,23 +101,11 @@ def test_closed_loop_calibration_against_a_perturbed_urdf(tmp_path):
     """Independent oracle: the true hybrid5dof is its URDF with every joint origin perturbed
     (0.05 mm, 0.005 deg; loops kept), measured by closing that file's loops with plain
     Pinocchio forward kinematics; the nominal robot is calibrated from the CSV."""
-    import csv
-
     import pinocchio as pin
-    from lxml import etree
-    from scipy.spatial.transform import Rotation
+    from oracle import perturbed_urdf, write_pose_csv
     nominal = kp.load_robot("hybrid5dof")
     rng = np.random.default_rng(8)
-    root = etree.fromstring(nominal.urdf_xml.encode())
-    for j in root.findall("joint"):
-        o = j.find("origin")
-        if o is None:
-            o = etree.SubElement(j, "origin")
-        xyz = np.array([float(v) for v in o.get("xyz", "0 0 0").split()])
-        rpy = np.array([float(v) for v in o.get("rpy", "0 0 0").split()])
-        o.set("xyz", " ".join(repr(float(v)) for v in xyz + rng.normal(0, 5e-5, 3)))
-        o.set("rpy", " ".join(repr(float(v)) for v in rpy + rng.normal(0, np.deg2rad(0.005), 3)))
-    (tmp_path / "true.urdf").write_bytes(etree.tostring(root))
+    (tmp_path / "true.urdf").write_text(perturbed_urdf(nominal.urdf_xml, rng, mm=0.05, deg=0.005))
     truth = kp.load_robot(tmp_path / "true.urdf")
     cl = truth.closed_loop()
     fid = cl.model.getFrameId("tool")
@@ -127,16 +115,13 @@ def test_closed_loop_calibration_against_a_perturbed_urdf(tmp_path):
     act = sample_closed_configurations(nominal, 70, rng)
     names = list(nominal.loops.actuated)
     for split, rows in (("train", act[:40]), ("val", act[40:])):
-        with open(tmp_path / f"{split}.csv", "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["x1", "y1", "z1", "phix1", "phiy1", "phiz1", *names])
-            for a in rows:
-                pin.framesForwardKinematics(cl.model, data, cl.solve(a))
-                T = B * data.oMf[fid]
-                p = T.translation + rng.normal(0, NOISE[0], 3)
-                Rm = T.rotation @ pin.exp3(rng.normal(0, NOISE[1], 3))
-                yaw, pitch, roll = Rotation.from_matrix(Rm).as_euler("ZYX")
-                w.writerow([repr(float(v)) for v in (*p, roll, pitch, yaw, *a)])
+        P, R = [], []
+        for a in rows:
+            pin.framesForwardKinematics(cl.model, data, cl.solve(a))
+            T = B * data.oMf[fid]
+            P.append(T.translation + rng.normal(0, NOISE[0], 3))
+            R.append(T.rotation @ pin.exp3(rng.normal(0, NOISE[1], 3)))
+        write_pose_csv(tmp_path / f"{split}.csv", names, rows, P, R)
     out = tmp_path / "r.json"
     assert main(["calibrate", "hybrid5dof", str(tmp_path / "train.csv"), "--marker", "1=tool",
                  "--params", "full", "--validate", str(tmp_path / "val.csv"), "--json", str(out),

@@ -4,16 +4,13 @@ Euler angles, Python's csv), so a convention error shared by our simulator, read
 writer cannot cancel out. One robot is the UR10, one has a prismatic joint (read in metres).
 """
 
-import csv
-
 import numpy as np
 import pinocchio as pin
 import pytest
-from lxml import etree
-from scipy.spatial.transform import Rotation
 
 import kincal_pin as kp
 from kincal_pin.cli import main
+from oracle import perturbed_urdf, write_pose_csv
 
 RPRR = """<robot name="rprr">
   <link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="tool"/>
@@ -26,19 +23,6 @@ RPRR = """<robot name="rprr">
   <joint name="j4" type="revolute"><parent link="l3"/><child link="tool"/><origin xyz="0.15 0 0" rpy="0 -1.5707963 0"/>
     <axis xyz="0 0 1"/><limit lower="-2.5" upper="2.5" effort="1" velocity="1"/></joint>
 </robot>"""
-
-
-def _perturbed(text: str, rng, mm=1.0, deg=0.1) -> str:
-    root = etree.fromstring(text.encode())
-    for j in root.findall("joint"):
-        o = j.find("origin")
-        if o is None:
-            o = etree.SubElement(j, "origin")
-        xyz = np.array([float(v) for v in o.get("xyz", "0 0 0").split()])
-        rpy = np.array([float(v) for v in o.get("rpy", "0 0 0").split()])
-        o.set("xyz", " ".join(repr(float(v)) for v in xyz + rng.normal(0, mm * 1e-3, 3)))
-        o.set("rpy", " ".join(repr(float(v)) for v in rpy + rng.normal(0, np.deg2rad(deg), 3)))
-    return etree.tostring(root).decode()
 
 
 def _measure(urdf_path, joints, link, q, B, M, noise, rng):
@@ -55,16 +39,6 @@ def _measure(urdf_path, joints, link, q, B, M, noise, rng):
     return np.array(P), np.array(R)
 
 
-def _write(path, joints, q, P, R):
-    # phix, phiy, phiz with R = Rz(phiz) Ry(phiy) Rx(phix): scipy's intrinsic "ZYX" angles
-    zyx = Rotation.from_matrix(R).as_euler("ZYX")
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["x1", "y1", "z1", "phix1", "phiy1", "phiz1", *joints])
-        for p, (yaw, pitch, roll), qi in zip(P, zyx, q):
-            w.writerow([repr(float(v)) for v in (*p, roll, pitch, yaw, *qi)])
-
-
 @pytest.mark.parametrize("name", ["ur10", "rprr"])
 def test_calibration_against_a_perturbed_urdf(tmp_path, name, capsys):
     rng = np.random.default_rng(11)
@@ -76,7 +50,7 @@ def test_calibration_against_a_perturbed_urdf(tmp_path, name, capsys):
         nominal = kp.load_robot(tmp_path / "rprr.urdf")
         link = "tool"
     truth = tmp_path / "true.urdf"
-    truth.write_text(_perturbed(nominal.urdf_xml, rng))
+    truth.write_text(perturbed_urdf(nominal.urdf_xml, rng))
     joints = nominal.joint_names
     lo, hi = nominal.joint_limits()
     B = pin.SE3(pin.exp3(np.array([0.2, -0.1, 0.4])), np.array([1.2, -0.4, 0.3]))
@@ -86,7 +60,7 @@ def test_calibration_against_a_perturbed_urdf(tmp_path, name, capsys):
          for s, n in (("train", 80), ("val", 60))}
     for s in q:
         P, R = _measure(truth, joints, link, q[s], B, M, noise, rng)
-        _write(tmp_path / f"{s}.csv", joints, q[s], P, R)
+        write_pose_csv(tmp_path / f"{s}.csv", joints, q[s], P, R)
     out = tmp_path / "cal.urdf"
     src = "ur10" if name == "ur10" else str(tmp_path / "rprr.urdf")
     assert main(["calibrate", src, str(tmp_path / "train.csv"), "--marker", f"1={link}",

@@ -64,6 +64,8 @@ class Measurements:
     #: the rows are in acquisition order (the file has a time column): neighbouring poses are
     #: not independent, so cross-validation holds out contiguous blocks
     ordered: bool = False
+    #: derived data that depends on these measurements only (nominal link poses), per robot
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
         self.q = np.atleast_2d(np.asarray(self.q, dtype=float))

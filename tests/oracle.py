@@ -1,0 +1,35 @@
+"""Independent-oracle helpers for the tests: a "true" robot as a perturbed URDF text, and a
+measurement CSV written by hand (Python's csv, scipy's Euler angles), so that nothing of
+kincal_pin's own simulator, writer or perturbation convention is involved."""
+
+import csv
+
+import numpy as np
+from lxml import etree
+from scipy.spatial.transform import Rotation
+
+
+def perturbed_urdf(text: str, rng, mm: float = 1.0, deg: float = 0.1) -> str:
+    """``text`` with every joint origin moved by N(0, mm [mm]) and turned by N(0, deg [deg])
+    per component (roll-pitch-yaw added); everything else, loops included, kept."""
+    root = etree.fromstring(text.encode())
+    for j in root.findall("joint"):
+        o = j.find("origin")
+        if o is None:
+            o = etree.SubElement(j, "origin")
+        xyz = np.array([float(v) for v in o.get("xyz", "0 0 0").split()])
+        rpy = np.array([float(v) for v in o.get("rpy", "0 0 0").split()])
+        o.set("xyz", " ".join(repr(float(v)) for v in xyz + rng.normal(0, mm * 1e-3, 3)))
+        o.set("rpy", " ".join(repr(float(v)) for v in rpy + rng.normal(0, np.deg2rad(deg), 3)))
+    return etree.tostring(root).decode()
+
+
+def write_pose_csv(path, joints, q, P, R) -> None:
+    """Marker 1 positions P (N, 3) [m] and orientations R (N, 3, 3) with joint readings q
+    (N, J): phix, phiy, phiz such that R = Rz(phiz) Ry(phiy) Rx(phix) (scipy's intrinsic ZYX)."""
+    zyx = Rotation.from_matrix(np.asarray(R)).as_euler("ZYX")
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["x1", "y1", "z1", "phix1", "phiy1", "phiz1", *joints])
+        for p, (yaw, pitch, roll), qi in zip(P, zyx, q):
+            w.writerow([repr(float(v)) for v in (*p, roll, pitch, yaw, *qi)])
