@@ -120,8 +120,12 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
                       [prob.parameters[i].group for i in keep], rtol=rtol)
         free = np.zeros(prob.n, bool)
         free[keep[sub.free]] = True
+        # base-parameter map over every non-free parameter (known frames: zero columns)
+        dep_full = np.flatnonzero(~free)
+        K = np.zeros((sub.rank, dep_full.size))
+        K[:, np.searchsorted(dep_full, keep[~sub.free])] = sub.K
         ida = Identifiability(list(prob.names), free, sub.rank, sub.condition_number,
-                              sub.dropped, sub.K, sub.singular_values)
+                              sub.dropped, K, sub.singular_values)
     else:
         ida = analyze(J, prob.names, [p.group for p in prob.parameters], rtol=rtol)
     if prob.n_residuals <= ida.rank:

@@ -104,6 +104,9 @@ def test_known_frames_are_fixed_and_free_what_they_absorbed(ur10):
     assert not any(ida.free[i] for i, n in enumerate(names) if n.startswith(("base.", "marker1.")))
     assert np.allclose(res.base.homogeneous, sim.base.homogeneous)
     assert np.allclose(res.markers[1].homogeneous, sim.markers[1].homogeneous)
+    x = np.random.default_rng(0).normal(0, 1e-3, len(names))
+    px = ida.project(x)  # the base-parameter map covers the fixed frames too (zero there)
+    assert px.shape == x.shape and not np.any(px[~ida.free])
     floor = error_metrics(build_problem(ur10, val.measurements, "full", base=sim.base,
                                         markers=sim.markers).errors(sim.x_true))
     got = res.metrics["calibrated"].validation

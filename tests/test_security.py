@@ -164,10 +164,6 @@ def test_mesh_paths_outside_the_robot_are_not_read(tmp_path):
     assert meshes is not None and len(meshes) == 1  # only ok.stl, inside the package
 
 
-def _psutil():
-    return pytest.importorskip("psutil", reason="psutil is a test dependency (pyproject [test])")
-
-
 def _start_live_view(tmp_path):
     robot = kp.load_robot("cmm3dof")
     sim = kp.simulate(robot, 12, {1: "tip"}, orientation=False, seed=0)
@@ -187,7 +183,7 @@ def _start_live_view(tmp_path):
 
 
 def test_live_viewer_sockets_are_local_and_die_with_a_killed_parent(tmp_path):
-    psutil = _psutil()
+    import psutil  # a test dependency (pyproject [test]): never skipped
     proc, url = _start_live_view(tmp_path)
     try:
         children = psutil.Process(proc.pid).children(recursive=True)
