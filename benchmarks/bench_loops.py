@@ -5,6 +5,13 @@
 
 Targets (issue 3): FK <= 200 us per pose, closed-form IK <= 20 us per pose (vectorized).
 
+Calibration of the closed-loop robots (issue 8), side by side in one run: wall time of
+``calibrate`` (declared physical parameters, pose data 20 um / 0.005 deg) for hybrid5dof and
+docking_pus at 100 poses, both residual kinds for docking_pus; one residual + Jacobian
+evaluation per pose for the closure residual (loops closed per pose, implicit-function
+Jacobian) against the actuator-space residual (closed-form IK, no loop solve). Target: IK at
+least 10x faster per evaluation.
+
     python benchmarks/bench_loops.py [N]     # default N = 10000
 """
 
@@ -67,5 +74,46 @@ def main(n):
     print(f"RUS wrist closed-form IK, vectorized:   {1e6 * t_rus / n:8.3f} us/pose")
 
 
+def _median_time(fn, repeat):
+    ts = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def calibration(n_poses=100, repeat=3):
+    noise = (20e-6, np.deg2rad(0.005))
+    print(f"\ncalibrate(params='physical'), {n_poses} poses, median of {repeat}")
+    rows = []
+    for name, link, residuals in (("hybrid5dof", "tool", ("pose",)),
+                                  ("docking_pus", "platform", ("pose", "ik"))):
+        robot = kp.load_robot(name)
+        sim = kp.simulate(robot, n_poses, {1: link}, params="physical", noise=noise,
+                          draw="uniform", seed=0)
+        for res in residuals:
+            out = {}
+
+            def run():
+                out["r"] = kp.calibrate(robot, sim.measurements, params="physical", residual=res)
+            t = _median_time(run, repeat)
+            r = out["r"]
+            print(f"  {name:12s} {res:5s} residuals: {t:7.3f} s  ({r.totals['residual_evaluations']} "
+                  f"evaluations, train RMS {1e3 * r.metrics['calibrated'].train['position_m']['norm']['rms']:.4f} mm)")
+        if name == "docking_pus":
+            per = {}
+            for res in ("pose", "ik"):
+                prob = kp.build_problem(robot, sim.measurements, "physical", residual=res)
+                x = np.zeros(prob.n)
+                prob.residuals(x)  # warm (ik: its weights)
+                per[res] = _median_time(lambda: prob.residuals(x), 5 * repeat) / n_poses
+            rows.append(per)
+    per = rows[0]
+    print(f"  docking_pus residual + Jacobian per pose: closure {1e6 * per['pose']:.1f} us, "
+          f"IK {1e6 * per['ik']:.1f} us: IK {per['pose'] / per['ik']:.1f}x faster (target >= 10x)")
+
+
 if __name__ == "__main__":
     main(int(sys.argv[1]) if len(sys.argv) > 1 else 10000)
+    calibration()

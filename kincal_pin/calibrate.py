@@ -12,7 +12,7 @@ import pinocchio as pin
 
 from .diagnostics import PLAUSIBLE
 from .diagnostics import check as check_diagnostics
-from .errors import KincalError, ModelError, NotEnoughData
+from .errors import InvalidArgument, KincalError, ModelError, NotEnoughData
 from .fit import Fit, estimate_sigmas, fit
 from .measurements.dataset import Measurements
 from .metrics import error_metrics, per_pose_errors
@@ -37,6 +37,8 @@ def _usable_candidates(robot: Robot, meas: Measurements, notes: list) -> list[st
 
     out = []
     for kind in AUTO_CANDIDATES:
+        if kind == "physical" and not (robot.loops and robot.loops.parameters):
+            continue  # nothing declared: not a candidate, nothing to say
         try:
             make_blocks(robot, meas, kind)
         except ModelError as exc:
@@ -66,7 +68,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
               plausible: tuple[float, float] = PLAUSIBLE,
               prior: tuple[float, float] | None = None,
               known_base: pin.SE3 | None = None, known_markers: dict | None = None,
-              cv_order: str = "auto") -> CalibrationResult:
+              cv_order: str = "auto", residual: str = "auto") -> CalibrationResult:
     """Identify the robot's geometric errors from measurements.
 
     Args:
@@ -93,8 +95,17 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         known_base, known_markers: frames known from elsewhere (robot base in the sensor
             frame; {k: marker placement on its link}): fixed, never estimated, and the
             identifiability analysis keeps the geometric parameters they would have absorbed.
+        residual: what the final fit minimizes: "pose" (measured minus predicted marker poses,
+            every loop closed per pose), "ik" (a platform on PUS legs: the actuator values the
+            closed-form inverse kinematics predicts from each measured pose minus the
+            readings [m]; no loop solve; params frames, offsets or physical) or "auto" (ik
+            where it applies to an explicitly chosen model, pose otherwise). The frames-only
+            start, the model choice and every reported figure are in pose space either way.
     """
     say = _progress_printer(verbose)
+    if residual == "ik" and params == "auto":
+        raise ModelError("residual='ik' fits one model: choose params frames, offsets or "
+                         "physical (the model choice of params='auto' is in pose space)")
     from .problem import Problem
     evals0, t0 = Problem.evaluations, time.perf_counter()
     if not isinstance(robot, Robot):
@@ -151,6 +162,10 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             raise ModelError(f"unknown params {params!r}; choose auto or one of "
                              + ", ".join(CANDIDATES))
 
+        resid = _resolve_residual(robot, measurements, chosen, params, residual)
+        if resid == "ik":
+            say("actuator-space residuals through the closed-form inverse kinematics")
+
         def final_fit(s, start=None):
             if chosen == "frames":
                 return fit(robot, measurements, "frames", s, base=base, markers=markers, loss=loss,
@@ -158,7 +173,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                            start=start)
             return fit(robot, measurements, chosen, s, base=frames_fit.base_placement(),
                        markers=frames_fit.marker_placements(), loss=loss, start=start,
-                       prior=prior, known=known)
+                       prior=prior, known=known, residual=resid)
 
         if chosen == "frames":  # fitted above, with these weights: nothing to fit twice
             final: Fit = frames_fit
@@ -196,6 +211,24 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         say(f"warning: {dg.message}")
     say("done")
     return result
+
+
+def _resolve_residual(robot, meas, chosen: str, params: str, residual: str) -> str:
+    from .problem import _check_ik, ik_link
+    if residual not in ("auto", "pose", "ik"):
+        raise InvalidArgument(f"residual={residual!r}: auto, pose or ik")
+    if residual == "pose" or chosen == "frames":
+        return "pose"
+    if residual == "ik":
+        _check_ik(robot, meas, chosen)  # says why it does not apply
+        return "ik"
+    if params == "auto" or ik_link(robot) is None:
+        return "pose"
+    try:
+        _check_ik(robot, meas, chosen)
+    except ModelError:
+        return "pose"
+    return "ik"
 
 
 def _check_enough(meas: Measurements, what: str, minimum: int = 3) -> None:

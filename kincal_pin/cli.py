@@ -123,6 +123,7 @@ def cmd_calibrate(args) -> int:
         known_markers = {**(known_markers or {}), int(k): _se3(v + [0.0] * (6 - len(v)))}
     res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
                     known_base=known_base, known_markers=known_markers, cv_order=args.cv_order,
+                    residual=args.residual,
                     folds=args.folds, verbose=not args.quiet,
                     plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)),
                     prior=(args.prior_mm * 1e-3, np.deg2rad(args.prior_deg)))
@@ -139,8 +140,13 @@ def _simulate(robot, args, markers, seed, n, sim_truth=None):
     kw = {}
     if sim_truth is not None:
         kw = dict(errors=sim_truth.truth, base=sim_truth.base, marker_placements=sim_truth.markers)
+    from .simulate import DEFAULT_TOLERANCE
+    tol = None
+    if args.tolerance_mm is not None or args.tolerance_deg is not None:
+        tol = (DEFAULT_TOLERANCE[0] if args.tolerance_mm is None else args.tolerance_mm * 1e-3,
+               DEFAULT_TOLERANCE[1] if args.tolerance_deg is None else np.deg2rad(args.tolerance_deg))
     return simulate(robot, n, markers, params=args.params, orientation=not args.position_only,
-                    tolerance=(args.tolerance_mm * 1e-3, np.deg2rad(args.tolerance_deg)),
+                    tolerance=tol, draw=args.draw,
                     noise=(args.noise_mm * 1e-3, np.deg2rad(args.noise_deg)), seed=seed, **kw)
 
 
@@ -408,9 +414,15 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K (repeatable)")
     c.add_argument("--validate", metavar="VAL.csv", help="held-out measurements for the report")
     c.add_argument("--params", default="auto",
-                   choices=["auto", "frames", "offsets", "full", "dh", "mdh", "shrunk"],
-                   help="error model; auto = cross-validated choice (default); shrunk = full "
+                   choices=["auto", "frames", "offsets", "physical", "full", "dh", "mdh", "shrunk"],
+                   help="error model; auto = cross-validated choice (default); physical = the "
+                   "robot's declared <kincal:parameter>s (closed-loop robots); shrunk = full "
                    "with a Gaussian prior toward the nominal model")
+    c.add_argument("--residual", default="auto", choices=["auto", "pose", "ik"],
+                   help="pose: measured minus predicted poses (loops closed per pose); ik: "
+                   "actuator values from each measured platform pose by the closed-form "
+                   "inverse kinematics minus the readings (PUS platforms); auto = ik where it "
+                   "applies to an explicitly chosen model")
     c.add_argument("--prior-mm", type=POSITIVE, default=1.0, metavar="MM",
                    help="prior std of length errors for shrunk [mm] (default 1)")
     c.add_argument("--prior-deg", type=POSITIVE, default=0.1, metavar="DEG",
@@ -446,11 +458,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--validation-output", metavar="VAL.csv", help="also simulate validation poses")
     s.add_argument("--n-validation", type=POSITIVE_INT, default=100)
     s.add_argument("--truth", metavar="TRUTH.json", help="write the injected truth")
-    s.add_argument("--params", default="full", choices=["offsets", "full", "dh", "mdh"],
-                   help="error model of the injected errors")
+    s.add_argument("--params", default="full", choices=["offsets", "physical", "full", "dh", "mdh"],
+                   help="error model of the injected errors (physical: the robot's declared "
+                   "parameters)")
     s.add_argument("--position-only", action="store_true", help="measure positions only")
-    s.add_argument("--tolerance-mm", type=NONNEGATIVE, default=1.0, help="std of length errors [mm]")
-    s.add_argument("--tolerance-deg", type=NONNEGATIVE, default=0.1, help="std of angle errors [deg]")
+    s.add_argument("--tolerance-mm", type=NONNEGATIVE, default=None,
+                   help="std (or half-range, --draw uniform) of length errors [mm] (default: "
+                   "each parameter's declared tolerance, else 1 mm)")
+    s.add_argument("--tolerance-deg", type=NONNEGATIVE, default=None,
+                   help="the same for angle errors [deg] (default: declared, else 0.1 deg)")
+    s.add_argument("--draw", default="normal", choices=["normal", "uniform"],
+                   help="distribution of the injected errors (default normal)")
     s.add_argument("--noise-mm", type=NONNEGATIVE, default=0.05, help="position noise std [mm]")
     s.add_argument("--noise-deg", type=NONNEGATIVE, default=0.01, help="orientation noise std [deg]")
     s.add_argument("--seed", type=int, default=0)
@@ -504,7 +522,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("-n", type=POSITIVE_INT, default=30, help="poses to plan (default 30)")
     pl.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K")
     pl.add_argument("-o", "--output", required=True, metavar="OUT.csv")
-    pl.add_argument("--params", default="full", choices=["offsets", "full", "dh", "mdh"])
+    pl.add_argument("--params", default="full", choices=["offsets", "physical", "full", "dh", "mdh"])
     pl.add_argument("--criterion", default="D", choices=["D", "A", "I", "E", "O1", "O4"])
     pl.add_argument("--candidates", type=POSITIVE_INT, default=5000,
                     help="candidates sampled within the limits (default 5000)")

@@ -99,9 +99,10 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
     # --- outlier poses, by CSV row
     meas = fit.problem.meas
     errs = fit.problem.errors(fit.x)
-    pose_err = np.max([np.linalg.norm(dp, axis=1) for dp, _ in errs.values()], axis=0)
-    med = float(np.median(pose_err))
-    mad = _robust_sigma(pose_err)
+    pos = [np.linalg.norm(dp, axis=1) for dp, _ in errs.values() if dp is not None]
+    pose_err = np.max(pos, axis=0) if pos else np.zeros(0)
+    med = float(np.median(pose_err)) if pos else 0.0
+    mad = _robust_sigma(pose_err) if pos else 0.0
     scale = max(mad, 1e-12)
     bad = np.flatnonzero(pose_err > med + 5 * scale) if len(pose_err) >= 10 else []
     if len(bad):
@@ -114,8 +115,10 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
     # --- held-out comparison with the frames-only model
     cal, fr = result.metrics["calibrated"].validation, result.metrics["frames"].validation
     if cal is not None and fr is not None and result.params != "frames":
-        cp, fp = cal["position_m"]["norm"]["rms"], fr["position_m"]["norm"]["rms"]
-        worse = [f"position {1e3 * cp:.4f} vs {1e3 * fp:.4f} mm"] if cp > fp else []
+        worse = []
+        if cal["position_m"] and fr["position_m"]:
+            cp, fp = cal["position_m"]["norm"]["rms"], fr["position_m"]["norm"]["rms"]
+            worse = [f"position {1e3 * cp:.4f} vs {1e3 * fp:.4f} mm"] if cp > fp else []
         if cal["orientation_rad"] and fr["orientation_rad"]:
             co, fo = cal["orientation_rad"]["norm"]["rms"], fr["orientation_rad"]["norm"]["rms"]
             if co > fo:

@@ -3,8 +3,9 @@
 Each joint's ``<origin>`` is recomputed from the calibrated Pinocchio model: the placement
 of its child link relative to its parent link, evaluated with the calibrated joint offsets
 folded in (so a consumer feeding raw readings gets the calibrated poses; ``<calibration>``
-tags, which consumers ignore, are not used). Meshes, inertias, comments and unknown
-elements are kept. Markers and the sensor frame are added as fixed links
+tags, which consumers ignore, are not used). A closed-loop robot's ``<kincal:frame>``
+elements get their calibrated placements (coupler lengths, S/U joint positions). Meshes,
+inertias, comments and unknown elements are kept. Markers and the sensor frame are added as fixed links
 (``kincal_marker<k>``, ``kincal_sensor``) so the whole measurement chain is in the file.
 """
 
@@ -54,6 +55,8 @@ def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
             j.insert(0, origin)
         origin.set("xyz", _fmt(M.translation))
         origin.set("rpy", _fmt(pin.rpy.matrixToRpy(M.rotation)))
+    if robot.loops:
+        _write_loop_frames(root, model)
     if add_frames:
         links = {e.get("name") for e in root.findall("link")}
         children = {j.find("child").get("link") for j in root.findall("joint")}
@@ -77,6 +80,23 @@ def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
     root.insert(0, comment)
     text = etree.tostring(root, xml_declaration=True, encoding="utf-8").decode()
     return atomic_write_text(path, text, overwrite=overwrite, protect=result.input_files())
+
+
+def _write_loop_frames(root, model: pin.Model) -> None:
+    """Each ``<kincal:frame>`` of each loop gets the calibrated placement of its loop frame
+    (``kincal_loop_<name>_a`` / ``_b``), relative to its link as the description writes it."""
+    from .loops.closure import loop_frame_name
+    from .loops.definition import NS
+    for el in root.iter(f"{{{NS}}}loop"):
+        frames = [c for c in el if isinstance(c.tag, str) and c.tag == f"{{{NS}}}frame"]
+        for side, fr in zip("ab", frames):
+            name = loop_frame_name(el.get("name"), side)
+            if not model.existFrame(name) or not model.existFrame(fr.get("link"), pin.FrameType.BODY):
+                continue
+            body = model.frames[model.getFrameId(fr.get("link"), pin.FrameType.BODY)]
+            M = body.placement.inverse() * model.frames[model.getFrameId(name)].placement
+            fr.set("xyz", _fmt(M.translation))
+            fr.set("rpy", _fmt(pin.rpy.matrixToRpy(M.rotation)))
 
 
 def _rewrite_mesh_paths(root, robot, out: Path, notes: list) -> None:

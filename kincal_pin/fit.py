@@ -76,15 +76,6 @@ def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int, robust: bool =
     """
     r, _ = problem.residuals(x, jacobian=False)
     m = problem.n_measurement_residuals
-    pos, ori = [], []
-    i = 0
-    n = len(problem.meas)
-    for mk in problem.meas.markers:
-        pos.append(r[i:i + 3 * n] * problem.sigmas.position)
-        i += 3 * n
-        if mk.has_orientation:
-            ori.append(r[i:i + 3 * n] * problem.sigmas.orientation)
-            i += 3 * n
     share = max(1e-9, 1.0 - n_free / m)
 
     def scale(v):
@@ -92,7 +83,21 @@ def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int, robust: bool =
             return float(1.4826 * np.median(np.abs(v)) / np.sqrt(share))
         return float(np.sqrt(np.mean(v ** 2) / share))
 
-    sp = scale(np.concatenate(pos))
+    s = problem.sigmas
+    if problem.residual_kind == "ik":  # whitened actuator rows: one scale for both sigmas
+        f = scale(r[:m])
+        return Sigmas(max(s.position * f, 1e-9), max(s.orientation * f, 1e-9), estimated=True)
+    pos, ori = [], []
+    i = 0
+    n = len(problem.meas)
+    for mk in problem.meas.markers:
+        if mk.has_position:
+            pos.append(r[i:i + 3 * n] * problem.sigmas.position)
+            i += 3 * n
+        if mk.has_orientation:
+            ori.append(r[i:i + 3 * n] * problem.sigmas.orientation)
+            i += 3 * n
+    sp = scale(np.concatenate(pos)) if pos else problem.sigmas.position
     so = scale(np.concatenate(ori)) if ori else problem.sigmas.orientation
     return Sigmas(max(sp, 1e-9), max(so, 1e-9), estimated=True)
 
@@ -100,7 +105,7 @@ def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int, robust: bool =
 def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
         base: pin.SE3 | None = None, markers: dict | None = None, loss: str = "linear",
         rtol: float = 1e-6, start: Fit | None = None, prior=None,
-        known: frozenset | set = frozenset()) -> Fit:
+        known: frozenset | set = frozenset(), residual: str = "pose") -> Fit:
     """Build, analyze and solve one candidate model on ``meas``.
 
     ``start``: a previous fit of the same model and data (e.g. with other weights) whose
@@ -109,7 +114,7 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     """
     kw = {} if prior is None else {"prior": prior}
     prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers,
-                         known=known, **kw)
+                         known=known, residual=residual, **kw)
     x0 = np.zeros(prob.n)
     same = start is not None and start.problem.names == prob.names
     _, J = prob.residuals(x0, jacobian=True, kinematic=True)
@@ -129,7 +134,7 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     else:
         ida = analyze(J, prob.names, [p.group for p in prob.parameters], rtol=rtol)
     if prob.n_residuals <= ida.rank:
-        raise NotEnoughData(len(meas), ida.rank, meas.equations_per_pose, source=meas.source,
+        raise NotEnoughData(len(meas), ida.rank, prob.equations_per_pose, source=meas.source,
                             n_requested=prob.n)
     if same:
         x0 = np.where(ida.free, start.x, 0.0)

@@ -21,13 +21,16 @@ def _figures(v: np.ndarray, axes: str) -> dict:
 def error_metrics(errors: dict) -> dict:
     """Figures from ``Problem.errors`` output ({k: (dp (N,3) [m], do (N,3) [rad] or None)}).
 
-    Returns {"n_poses", "position_m": {"norm", "x", "y", "z"}, "orientation_rad": {"norm",
-    "rx", "ry", "rz"} or None}, each a dict of rms / mean / max / std, markers pooled. The
-    orientation error is the rotation vector log3(R_meas^T R_pred); its norm is the angle.
+    Returns {"n_poses", "position_m": {"norm", "x", "y", "z"} or None (orientation-only
+    data), "orientation_rad": {"norm", "rx", "ry", "rz"} or None}, each a dict of rms / mean
+    / max / std, markers pooled. The orientation error is the rotation vector
+    log3(R_meas^T R_pred); its norm is the angle.
     """
-    dps = np.vstack([dp for dp, _ in errors.values()])
-    out = {"n_poses": int(len(next(iter(errors.values()))[0])),
-           "position_m": _figures(dps, "xyz"), "orientation_rad": None}
+    dps = [dp for dp, _ in errors.values() if dp is not None]
+    first = next(iter(errors.values()))
+    out = {"n_poses": int(len(first[0] if first[0] is not None else first[1])),
+           "position_m": _figures(np.vstack(dps), "xyz") if dps else None,
+           "orientation_rad": None}
     dos = [do for _, do in errors.values() if do is not None]
     if dos:
         out["orientation_rad"] = _figures(np.vstack(dos), ("rx", "ry", "rz"))
@@ -37,7 +40,7 @@ def error_metrics(errors: dict) -> dict:
 def per_pose_errors(errors: dict) -> dict:
     """{"position_m": (N,) error norm per pose, "orientation_rad": (N,) angle per pose};
     with several markers, the largest per pose."""
-    pos = np.max([np.linalg.norm(dp, axis=1) for dp, _ in errors.values()], axis=0)
+    pos = [np.linalg.norm(dp, axis=1) for dp, _ in errors.values() if dp is not None]
     angs = [np.linalg.norm(do, axis=1) for _, do in errors.values() if do is not None]
-    return {"position_m": pos.tolist(),
+    return {"position_m": np.max(pos, axis=0).tolist() if pos else None,
             "orientation_rad": np.max(angs, axis=0).tolist() if angs else None}

@@ -20,14 +20,15 @@ from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
 from .measurements.pose import jlog3_batch, orientation_residual
 from .measurements.position import position_residual
-from .parameters import DHErrors, ErrorModel, FrameBlock, JointOffsets, JointPlacementErrors, Parameter
+from .parameters import (DHErrors, ErrorModel, FrameBlock, JointOffsets, JointPlacementErrors,
+                         LoopGeometryErrors, Parameter)
 from .robot import Robot
 
-CANDIDATES = ("frames", "offsets", "full", "dh", "mdh", "shrunk")
+CANDIDATES = ("frames", "offsets", "physical", "full", "dh", "mdh", "shrunk")
 #: the candidates ``params="auto"`` cross-validates (shrunk, with its fixed default prior,
 #: is asked for by name: on the real UR10 data its 1 mm prior is too tight, LOO 5.78 mm
 #: against 4.03 mm for full; a prior weight chosen by cross-validation is future work)
-AUTO_CANDIDATES = ("frames", "offsets", "full", "dh", "mdh")
+AUTO_CANDIDATES = ("frames", "offsets", "physical", "full", "dh", "mdh")
 #: default prior standard deviations of geometric errors (``shrunk``): length [m], angle [rad]
 PRIOR = (1e-3, np.deg2rad(0.1))
 
@@ -41,8 +42,7 @@ class Sigmas:
     estimated: bool = True  # True: re-estimated from residuals; False: given by the user
 
     def __post_init__(self):
-        if not (self.position > 0 and self.orientation > 0
-                and np.isfinite(self.position) and np.isfinite(self.orientation)):
+        if not all(v > 0 and np.isfinite(v) for v in (self.position, self.orientation)):
             raise InvalidArgument(f"sigmas must be positive and finite, got position="
                                   f"{self.position} m, orientation={self.orientation} rad")
 
@@ -86,8 +86,12 @@ class Problem:
 
     def __init__(self, robot: Robot, meas: Measurements, blocks: list[ErrorModel],
                  base: FrameBlock, markers: dict[int, FrameBlock], sigmas: Sigmas,
-                 kind: str):
+                 kind: str, residual: str = "pose"):
         self.robot, self.meas, self.blocks, self.kind = robot, meas, blocks, kind
+        #: "pose": measured minus predicted marker poses; "ik": actuator values predicted by
+        #: the closed-form inverse kinematics of the measured pose minus the readings
+        self.residual_kind = residual
+        self._ik = None
         self.base, self.markers, self.sigmas = base, markers, sigmas
         self.nominal = robot.model
         self.qs = meas.bind(robot)
@@ -132,8 +136,14 @@ class Problem:
                 f"{self.sigmas.orientation:.3g} rad))")
 
     @property
+    def equations_per_pose(self) -> int:
+        if self.residual_kind == "ik":
+            return len(self.robot.loops.actuated)
+        return self.meas.equations_per_pose
+
+    @property
     def n_measurement_residuals(self) -> int:
-        return len(self.meas) * self.meas.equations_per_pose
+        return len(self.meas) * self.equations_per_pose
 
     @property
     def n_residuals(self) -> int:
@@ -209,14 +219,14 @@ class Problem:
         """Marker-link poses of a closed-loop robot: each pose's loops closed on the perturbed
         model (warm-started from the last evaluation, on the reference assembly branch), and
         the parameter Jacobian by the implicit function theorem (the passive joints move to
-        keep the loops closed: ``ClosedLoop.frame_parameter_jacobian``)."""
+        keep the loops closed: ``ClosedLoop.parameter_jacobians``)."""
         from .errors import LoopNotClosed
         from .loops.closure import ClosedLoop
 
         if not self.blocks and self._static is not None:
             R, p = self._static
             return R, p, ({f: np.zeros((len(self.qs), 6, 0)) for f in R} if jacobian else None)
-        model, _ = self.model_at(x)
+        model, dv = self.model_at(x)
         cl = ClosedLoop(model, self.robot.loops, self.robot.reference_configuration())
         cl.q_reference = cl.solve(cl.q[cl.actuated_q])
         geo, _, _ = self.split(x)
@@ -228,12 +238,13 @@ class Problem:
         raw = {f: None for f in frames}
         data = cl.model.createData()
         warm = self._closed_cache
+        act = self.qs[:, cl.actuated_q] + dv[cl.actuated_v]  # readings + zero offsets
         for i in range(n):
             # each pose from its own last closure, or from the reference: never from another
             # pose (a path between two poses may lead to another assembly mode)
             cl.q = warm[i] if warm is not None else cl.q_reference.copy()
             try:
-                q = cl.solve(self.qs[i, cl.actuated_q])
+                q = cl.solve(act[i])
             except LoopNotClosed as exc:
                 raise LoopNotClosed(exc.loops, exc.residual,
                                     f"{self.meas.source} row {int(self.meas.rows[i])}: "
@@ -242,8 +253,8 @@ class Problem:
             pin.framesForwardKinematics(cl.model, data, q)
             for f in frames:
                 H[f][i] = data.oMf[f].homogeneous
-                if jacobian and self.blocks:
-                    P = cl.frame_parameter_jacobian(f, q)
+            if jacobian and self.blocks:
+                for f, P in cl.parameter_jacobians(frames, q).items():
                     if raw[f] is None:
                         raw[f] = np.empty((n,) + P.shape)
                     raw[f][i] = P
@@ -327,6 +338,8 @@ class Problem:
         """
         Problem.evaluations += 1
         x = np.asarray(x, float)
+        if self.residual_kind == "ik":
+            return self._ik_residuals(x, jacobian)
         R, p, Jg = self.link_poses(x, jacobian=jacobian)
         pred = self._compose(x, R, p)
         nb, ng, n = len(self.blocks), self.n_geometric, len(self.qs)
@@ -336,12 +349,15 @@ class Problem:
         row = 0
         for m, sl in zip(self.meas.markers, self._slices[nb + 1:]):
             k, f = m.index, self.frame_ids[m.index]
-            blocks = [(position_residual(pred.R[k], pred.p[k], m.position)[0], self.sigmas.position,
-                       pred.R[k])]
+            blocks = []
+            if m.has_position:
+                blocks.append((position_residual(pred.R[k], pred.p[k], m.position)[0],
+                               self.sigmas.position, pred.R[k], 0))
             if m.has_orientation:
                 ro = orientation_residual(pred.R[k], m.rotation)[0]
                 blocks.append((ro, self.sigmas.orientation,
-                               np.broadcast_to(np.eye(3), (n, 3, 3)) if kinematic else jlog3_batch(ro)))
+                               np.broadcast_to(np.eye(3), (n, 3, 3)) if kinematic else jlog3_batch(ro),
+                               1))
             if jacobian:
                 mk = self.markers[k]
                 Mk = mk.placement(xm[k])
@@ -356,7 +372,7 @@ class Problem:
                     Jb = (_ad_inv(R[f] @ Mk.rotation, R[f] @ Mk.translation + p[f])
                           @ self.base.right_jacobian(xb))
                 Jk = mk.right_jacobian(xm[k])
-            for half, (res, sigma, L) in enumerate(blocks):
+            for res, sigma, L, half in blocks:
                 # rows: position  R_m [Ad(Mk^-1) J]_lin ; orientation  Jlog3 [Ad(Mk^-1) J]_ang
                 r[row:row + 3 * n] = res.ravel() / sigma
                 if jacobian:
@@ -373,13 +389,91 @@ class Problem:
                 J[row + np.arange(self._prior_idx.size), self._prior_idx] = self._prior_w
         return r, J
 
+    def _ik_residuals(self, x: np.ndarray, jacobian: bool):
+        """Actuator-space residuals: the platform pose each measurement implies
+        (``P = B^-1 T_meas M_k^-1``) through the closed-form inverse kinematics of the
+        perturbed legs, minus the readings (plus their zero offsets) [m]. No loop is closed;
+        the geometry and its derivatives are read once per evaluation.
+
+        Weights (generalized least squares): per pose, the measurement noise (sigma position,
+        sigma orientation) mapped through the IK Jacobian at the starting point,
+        ``C = J_ik Ad(M_k) diag(sp^2, so^2) Ad(M_k)^T J_ik^T``, and the residual whitened by
+        its Cholesky factor: dimensionless, like the pose residuals, and to first order the
+        same estimator. The weights stay fixed during a fit (exact Jacobian)."""
+        from .loops.pus import PUSGeometry
+
+        if "W" not in self._ik:
+            self._ik["W"] = None
+            self._ik["W"] = self._ik_weights()
+        model, dv = self.model_at(x)
+        legs = self._ik["legs"]
+        geo = PUSGeometry.from_model(model, legs, derivatives=jacobian)
+        act_q, act_v = self._ik["actuated_q"], self._ik["actuated_v"]
+        mk = self.meas.markers[0]
+        k = mk.index
+        nb = len(self.blocks)
+        _, xb, xm = self.split(x)
+        B, Mk = self.base.placement(xb), self.markers[k].placement(xm[k])
+        Bi, Mi = B.inverse(), Mk.inverse()
+        R = Bi.rotation @ mk.rotation @ Mi.rotation
+        p = (mk.rotation @ Mi.translation + mk.position) @ Bi.rotation.T + Bi.translation
+        order = [self.robot.loops.actuated.index(n) for n in geo.legs]
+        read = self.qs[:, act_q] + dv[act_v]
+        q, Jpose, Jgeo = geo.inverse_with_derivatives(p, R)
+        W = self._ik["W"]
+        n, nl = len(q), len(order)
+        r = np.empty(self.n_residuals)
+        nm = self.n_measurement_residuals
+        e = q - read[:, order]
+        r[:nm] = (e if W is None else np.einsum("nij,nj->ni", W, e)).ravel()
+        J = None
+        if jacobian:
+            J = np.zeros((self.n_residuals, self.n))
+            Jr = np.zeros((n, nl, self.n))
+            if self.blocks:
+                Jgeo = Jgeo.copy()
+                Jgeo[:, np.arange(nl), legs.layout.offset_columns[order]] -= 1.0
+                for b, xb_ in zip(self.blocks, self.split(x)[0]):
+                    b.prepare(model, xb_)
+                Jr[:, :, :self.n_geometric] = np.concatenate([b.finish(Jgeo) for b in self.blocks], axis=2)
+            # base: P <- exp(-Jr dzeta) P, a right twist -Ad(P^-1) Jr dzeta
+            Jr[:, :, self._slices[nb]] = Jpose @ (-_ad_inv(R, p) @ self.base.right_jacobian(xb))
+            # marker: P <- P exp(-Ad(Mk) Jr deta)
+            Jr[:, :, self._slices[nb + 1]] = Jpose @ (-Mk.action @ self.markers[k].right_jacobian(xm[k]))
+            J[:nm] = (Jr if W is None else W @ Jr).reshape(nm, self.n)
+        if self._prior_idx.size:
+            r[nm:] = x[self._prior_idx] * self._prior_w
+            if jacobian:
+                J[nm + np.arange(self._prior_idx.size), self._prior_idx] = self._prior_w
+        return r, J
+
+    def _ik_weights(self) -> np.ndarray:
+        """(N, 6, 6) whitening matrices of the actuator residuals at the starting point."""
+        x0 = np.zeros(self.n)
+        _, J = self._ik_residuals(x0, True)  # unweighted (W is None while it is computed)
+        from .loops.pus import PUSGeometry
+        model, _ = self.model_at(x0)
+        geo = PUSGeometry.from_model(model, self._ik["legs"])
+        mk = self.meas.markers[0]
+        _, xb, xm = self.split(x0)
+        B, Mk = self.base.placement(xb), self.markers[mk.index].placement(xm[mk.index])
+        Bi, Mi = B.inverse(), Mk.inverse()
+        R = Bi.rotation @ mk.rotation @ Mi.rotation
+        p = (mk.rotation @ Mi.translation + mk.position) @ Bi.rotation.T + Bi.translation
+        _, Jpose, _ = geo.inverse_with_derivatives(p, R)
+        A = Mk.action
+        S = np.diag([self.sigmas.position ** 2] * 3 + [self.sigmas.orientation ** 2] * 3)
+        C = Jpose @ (A @ S @ A.T) @ np.transpose(Jpose, (0, 2, 1))
+        L = np.linalg.cholesky(C)
+        return np.linalg.inv(L)
+
     def errors(self, x: np.ndarray):
-        """Per-pose errors for metrics: {k: (position error vectors (N,3) [m],
+        """Per-pose errors for metrics: {k: (position error vectors (N,3) [m] or None,
         orientation error rotation vectors log3(R_meas^T R_pred) (N,3) [rad] or None)}."""
         pred = self.predict(x)
         out = {}
         for m in self.meas.markers:
-            dp = pred.p[m.index] - m.position
+            dp = pred.p[m.index] - m.position if m.has_position else None
             do = orientation_residual(pred.R[m.index], m.rotation)[0] if m.has_orientation else None
             out[m.index] = (dp, do)
         return out
@@ -409,14 +503,22 @@ def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]
     model = robot.model
     if kind == "frames":
         return []
-    if robot.loops and kind != "full":
-        raise ModelError(f"the {kind!r} model is not available for closed-loop robots yet; "
-                         "use params='full' (every joint placement) or 'frames'")
+    if robot.loops:  # every joint moves the markers through the loops
+        if kind in ("full", "shrunk"):
+            return [LoopGeometryErrors.for_full(model, robot.loops)]
+        if kind == "offsets":
+            return [LoopGeometryErrors.for_offsets(model, robot.loops)]
+        if kind == "physical":
+            return [LoopGeometryErrors.for_physical(model, robot.loops)]
+        if kind in ("dh", "mdh"):
+            raise ModelError(f"the {kind!r} model is for serial chains; a closed-loop robot "
+                             "declares its physical parameters (params='physical') or takes "
+                             "every joint placement and loop frame (params='full')")
+    if kind == "physical":
+        raise ModelError("the 'physical' model is the declared <kincal:parameter> elements of a "
+                         "closed-loop robot; this robot has no loops: use full, dh or mdh")
     if kind == "offsets":
         return [JointOffsets(model, _chain(robot, meas))]
-    if robot.loops:  # every joint moves the markers through the loops
-        return [JointPlacementErrors(model, [j for j in range(1, model.njoints)
-                                             if model.joints[j].nv == 1])]
     if kind in ("full", "shrunk"):
         return [JointPlacementErrors(model, _chain(robot, meas))]
     if kind in ("dh", "mdh"):
@@ -427,10 +529,52 @@ def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]
     raise ModelError(f"unknown error model {kind!r}; choose one of: auto, " + ", ".join(CANDIDATES))
 
 
+def ik_link(robot: Robot) -> str | None:
+    """The link whose pose the closed-form inverse kinematics inverts (the platform of a
+    robot whose loops are PUS legs), or None."""
+    from .errors import KincalError
+    from .loops.pus import PUSGeometry
+    if not robot.loops:
+        return None
+    cache = robot.__dict__.setdefault("_ik_link", {})
+    if "link" not in cache:
+        link = robot.loops.workspace.link if robot.loops.workspace else None
+        if link is None:
+            # the body every point loop closes on
+            names = {robot.model.frames[robot.closed_loop().loop_frames[k][1]].parentFrame
+                     for k in range(len(robot.loops.loops))}
+            link = robot.model.frames[names.pop()].name if len(names) == 1 else None
+        try:
+            if link is None or any(lp.kind != "point" for lp in robot.loops.loops):
+                raise KincalError("not PUS")
+            PUSGeometry.from_closed_loop(robot.closed_loop(), link)
+        except KincalError:
+            link = None
+        cache["link"] = link
+    return cache["link"]
+
+
+def _check_ik(robot: Robot, meas: Measurements, params: str) -> dict:
+    link = ik_link(robot)
+    if link is None:
+        raise ModelError(f"residual='ik' needs a closed-form inverse kinematics: robot "
+                         f"{robot.name!r} is not a platform on PUS legs (use residual='pose')")
+    if len(meas.markers) != 1 or not meas.markers[0].has_orientation or meas.markers[0].frame != link:
+        raise ModelError(f"residual='ik' inverts the measured pose of {link!r}: give one marker "
+                         f"with position and orientation on {link!r}")
+    if params not in ("frames", "offsets", "physical"):
+        raise ModelError(f"residual='ik' keeps the legs' PUS geometry (rail, U joint, link, S "
+                         f"joint): params frames, offsets or physical, not {params!r}")
+    from .loops.pus import PUSLegs
+    cl = robot.closed_loop()
+    return {"link": link, "legs": PUSLegs.of(cl, link), "actuated_q": cl.actuated_q,
+            "actuated_v": cl.actuated_v}
+
+
 def build_problem(robot: Robot, meas: Measurements, params: str = "full",
                   sigmas: Sigmas | None = None, base: pin.SE3 | None = None,
                   markers: dict | None = None, prior: tuple[float, float] = PRIOR,
-                  known: frozenset | set = frozenset()) -> Problem:
+                  known: frozenset | set = frozenset(), residual: str = "pose") -> Problem:
     """An inspectable problem for the error model ``params``.
 
     ``shrunk`` is the full model with a Gaussian prior on every geometric parameter,
@@ -443,8 +587,16 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
             ``base`` / ``markers``, never estimated.
         base: reference sensor-to-base placement (default: closed-form estimate).
         markers: reference marker placements on their links {k: SE3} (default: closed form).
+        residual: "pose" (measured minus predicted marker poses, loops closed per pose) or
+            "ik" (closed-loop robots with a closed-form inverse kinematics, PUS legs:
+            actuator values predicted from each measured platform pose minus the readings
+            [m], weighted by ``sigmas.actuator``; no loop solve).
     """
     from .solvers.frames_init import initial_frames
+
+    if residual not in ("pose", "ik"):
+        raise InvalidArgument(f"residual={residual!r}: pose or ik")
+    ik = _check_ik(robot, meas, params) if residual == "ik" else None
 
     sigmas = sigmas or Sigmas()
     blocks = make_blocks(robot, meas, params)
@@ -453,10 +605,12 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
         base = b0 if base is None else base
         markers = {**m0, **(markers or {})}
     fb = FrameBlock("base", base, True, known="base" in known)
-    mb = {m.index: FrameBlock(f"marker{m.index}", markers[m.index], m.has_orientation,
-                              known=f"marker{m.index}" in known)
+    mb = {m.index: FrameBlock(f"marker{m.index}", markers[m.index], m.kind == "pose",
+                              known=f"marker{m.index}" in known,
+                              rotation_only=m.kind == "orientation")
           for m in meas.markers}
-    prob = Problem(robot, meas, blocks, fb, mb, sigmas, params)
+    prob = Problem(robot, meas, blocks, fb, mb, sigmas, params, residual)
+    prob._ik = ik
     if params == "shrunk":
         sd = np.full(prob.n, np.inf)
         for i, p in enumerate(prob.parameters[:prob.n_geometric]):

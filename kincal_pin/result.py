@@ -31,7 +31,8 @@ def measurements_dict(meas) -> dict:
     """Measurements as JSON-ready lists (joint readings [rad], positions [m], rpy [rad])."""
     from .measurements.dataset import matrices_to_rpy
     return {"source": meas.source, "joint_names": meas.joint_names, "q_rad": meas.q.tolist(),
-            "markers": [{"index": m.index, "frame": m.frame, "position_m": m.position.tolist(),
+            "markers": [{"index": m.index, "frame": m.frame,
+                         "position_m": None if m.position is None else m.position.tolist(),
                          "rpy_rad": None if m.rotation is None else matrices_to_rpy(m.rotation).tolist()}
                         for m in meas.markers]}
 
@@ -39,7 +40,8 @@ def measurements_dict(meas) -> dict:
 def measurements_from_dict(d: dict):
     from .measurements.dataset import from_arrays
     m = from_arrays(d["joint_names"], np.array(d["q_rad"]),
-                    {mk["index"]: {"frame": mk["frame"], "position": np.array(mk["position_m"]),
+                    {mk["index"]: {"frame": mk["frame"],
+                                   "position": None if mk["position_m"] is None else np.array(mk["position_m"]),
                                    "rpy": None if mk["rpy_rad"] is None else np.array(mk["rpy_rad"])}
                      for mk in d["markers"]})
     m.source = d.get("source", "result file")
@@ -135,6 +137,7 @@ class CalibrationResult:
                       "urdf_path": str(self.robot.urdf_path) if self.robot.urdf_path else None,
                       "joints": self.robot.joint_names, "load": self.robot.load_args},
             "params": self.params,
+            "residual": self.fit.problem.residual_kind,
             "n_train_poses": self.n_train,
             "n_validation_poses": self.n_validation,
             "markers": [{"index": m.index, "link": m.frame, "orientation": m.has_orientation}
@@ -199,28 +202,34 @@ class CalibrationResult:
         ida = self.fit.identifiability
         L = [f"kincal_pin calibration of {self.robot.name} ({self.robot.source})",
              f"  {self.n_train} training poses, {self.n_validation} validation poses; markers: "
-             + ", ".join(f"{m.index} on {m.frame} ({'pose' if m.has_orientation else 'position'})"
-                         for m in self.fit.problem.meas.markers),
-             f"  weights: sigma position {self.sigmas.position * 1e3:.4g} mm"
-             + (f", orientation {np.rad2deg(self.sigmas.orientation):.4g} deg"
-                if any(m.has_orientation for m in self.fit.problem.meas.markers) else "")
+             + ", ".join(f"{m.index} on {m.frame} ({m.kind})" for m in self.fit.problem.meas.markers),
+             "  weights: sigma " + ", ".join(
+                 ([f"position {self.sigmas.position * 1e3:.4g} mm"]
+                  if any(m.has_position for m in self.fit.problem.meas.markers) else [])
+                 + ([f"orientation {np.rad2deg(self.sigmas.orientation):.4g} deg"]
+                    if any(m.has_orientation for m in self.fit.problem.meas.markers) else []))
              + f" ({'estimated from residuals' if self.sigmas.estimated else 'given'})", ""]
         if self.diagnostics:
             L += [f"DIAGNOSTICS: {len(self.diagnostics)} finding(s) to check before using this "
                   "result:"] + [f"  ! [{dg.code}] {dg.message}" for dg in self.diagnostics] + [""]
         if self.selection is not None:
             L += [self.selection.table(), ""]
-        L += [f"model: {self.params}", "identifiability: " + ida.summary().replace("\n", "\n  "),
-              ""]
+        L += [f"model: {self.params}"]
+        if self.fit.problem.residual_kind == "ik":
+            L.append("residuals: actuator-space (closed-form inverse kinematics of each measured "
+                     "pose minus the readings [m], whitened by the pose noise); metrics below "
+                     "in pose space, loops closed")
+        L += ["identifiability: " + ida.summary().replace("\n", "\n  "), ""]
         L.append("metrics (position [mm]: RMS / mean / max; orientation [deg]: RMS / max):")
         for split in ("train", "validation"):
             for name, m in self.metrics.items():
                 fig = getattr(m, split)
                 if fig is None:
                     continue
-                p = fig["position_m"]["norm"]
-                line = (f"  {split:10s} {name:10s} {1e3 * p['rms']:9.4f} {1e3 * p['mean']:9.4f} "
-                        f"{1e3 * p['max']:9.4f}")
+                p = fig["position_m"]
+                line = (f"  {split:10s} {name:10s} " + (
+                    f"{1e3 * p['norm']['rms']:9.4f} {1e3 * p['norm']['mean']:9.4f} "
+                    f"{1e3 * p['norm']['max']:9.4f}" if p else f"{'-':>9s} {'-':>9s} {'-':>9s}"))
                 o = fig["orientation_rad"]
                 if o:
                     line += f"   {np.rad2deg(o['norm']['rms']):8.4f} {np.rad2deg(o['norm']['max']):8.4f}"

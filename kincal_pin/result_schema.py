@@ -99,9 +99,12 @@ def _measurements(m, key) -> int:
         k = f"{key}.markers[{i}]"
         _type(_get(mk, "index", k), int, f"{k}.index", "an integer")
         _type(_get(mk, "frame", k), str, f"{k}.frame", "a link name")
-        _matrix(_get(mk, "position_m", k), f"{k}.position_m", n, 3)
+        if _get(mk, "position_m", k) is not None:
+            _matrix(mk["position_m"], f"{k}.position_m", n, 3)
         if _get(mk, "rpy_rad", k) is not None:
             _matrix(mk["rpy_rad"], f"{k}.rpy_rad", n, 3)
+        if mk["position_m"] is None and mk["rpy_rad"] is None:
+            raise _Bad(f"key {k!r}: neither position_m nor rpy_rad")
     return n
 
 
@@ -114,7 +117,7 @@ def _metrics(v, key, n):
     if v is None:
         return
     p = _get(v, "position_m", key)
-    for a in ("norm", "x", "y", "z"):
+    for a in ("norm", "x", "y", "z") if p is not None else ():
         _stats(_get(p, a, f"{key}.position_m"), f"{key}.position_m.{a}")
     o = _get(v, "orientation_rad", key)
     if o is not None:
@@ -142,6 +145,8 @@ def validate(d) -> None:
     from .problem import CANDIDATES
     if _get(d, "params", "") not in CANDIDATES:
         raise _Bad(f"key 'params': {d['params']!r} is not one of {', '.join(CANDIDATES)}")
+    if d.get("residual", "pose") not in ("pose", "ik"):
+        raise _Bad(f"key 'residual': {d['residual']!r} is not pose or ik")
     for k in ("n_train_poses", "n_validation_poses"):
         _type(_get(d, k, ""), int, k, "an integer")
     for i, m in enumerate(_type(_get(d, "markers", ""), list, "markers", "a list")):
@@ -215,7 +220,7 @@ def validate(d) -> None:
             if split == "train" or pp is not None:
                 pp = _get(m, f"{split}_per_pose", key)
                 _vector(_get(pp, "position_m", f"{key}.{split}_per_pose"),
-                        f"{key}.{split}_per_pose.position_m", n)
+                        f"{key}.{split}_per_pose.position_m", n, optional=True)
                 _vector(_get(pp, "orientation_rad", f"{key}.{split}_per_pose"),
                         f"{key}.{split}_per_pose.orientation_rad", n, optional=True)
     sel = d.get("selection")

@@ -60,6 +60,13 @@ class Robot:
     #: every file the load read (description, xacro includes, loop sidecar): never an output
     input_files: list[Path] = field(default_factory=list)
 
+    def __post_init__(self):
+        if self.loops:
+            # the loop frames (kincal_loop_<name>_a/_b) belong to the model: loop geometry
+            # errors perturb their placements like joint placements
+            from .loops.closure import add_loop_frames
+            add_loop_frames(self.model, self.loops)
+
     def reference_configuration(self) -> np.ndarray:
         """Neutral configuration with the loops' reference joint values (nominal assembly)."""
         q = pin.neutral(self.model)
@@ -384,6 +391,7 @@ def load_robot(source: str | os.PathLike, package_dirs: Sequence[str | os.PathLi
         root = etree.fromstring(robot.urdf_xml.encode())
         robot.loops = loops_from_yaml(sidecar, {e.get("name") for e in root.findall("link")},
                                       {e.get("name"): e.get("type") for e in root.findall("joint")})
+        robot.__post_init__()  # its loop frames
         robot.notes.append(f"loops read from {sidecar}")
         robot.input_files.append(sidecar.resolve())
     elif loops is not None and not Path(loops).is_file():

@@ -60,10 +60,11 @@ class Selection:
                 lines.append(f"  {s.kind:8s} not fitted: {s.note}")
                 continue
             ori = "-" if s.orientation_rms_rad is None else f"{np.rad2deg(s.orientation_rms_rad):.4f}"
+            pos = "-" if s.position_rms_m is None else f"{1e3 * s.position_rms_m:.4f}"
             mark = "  <- chosen" if s.kind == self.chosen else ""
             lines.append(f"  {s.kind:8s} {s.n_parameters:6d} {s.n_identifiable:6d} "
                          f"{s.n_effective:6.1f} {s.score:9.4g} {s.score_se:8.3g} "
-                         f"{1e3 * s.position_rms_m:12.4f} {ori:>13s}{mark}")
+                         f"{pos:>12s} {ori:>13s}{mark}")
         if len(self.tie) > 1:
             lines.append(f"  tie: {', '.join(self.tie)} score within 1 % of the best; kept "
                          f"{self.chosen}")
@@ -176,8 +177,9 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                                      markers={i: b.reference for i, b in prob.markers.items()})
                 pose_score = np.zeros(len(test))
                 for dp, da in held.errors(res.x).values():
-                    sq_p.append(np.sum(dp ** 2, axis=1))
-                    pose_score += _score(dp / sigmas.position, loss)
+                    if dp is not None:
+                        sq_p.append(np.sum(dp ** 2, axis=1))
+                        pose_score += _score(dp / sigmas.position, loss)
                     if da is not None:
                         sq_o.append(np.sum(da ** 2, axis=1))
                         pose_score += _score(da / sigmas.orientation, loss)
@@ -192,7 +194,8 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
         pp = np.concatenate(per_pose)
         sc.score = float(pp.mean())
         sc.score_se = float(pp.std(ddof=1) / np.sqrt(len(pp))) if len(pp) > 1 else 0.0
-        sc.position_rms_m = float(np.sqrt(np.mean(np.concatenate(sq_p))))
+        if sq_p:
+            sc.position_rms_m = float(np.sqrt(np.mean(np.concatenate(sq_p))))
         if sq_o:
             sc.orientation_rms_rad = float(np.sqrt(np.mean(np.concatenate(sq_o))))
         sel.scores.append(sc)

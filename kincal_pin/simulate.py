@@ -12,9 +12,14 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from .errors import InvalidArgument
 from .measurements.dataset import MarkerData, Measurements
 from .problem import build_problem
 from .robot import Robot
+
+
+#: standard deviation of simulated geometric errors without a declared tolerance: m, rad
+DEFAULT_TOLERANCE = (1e-3, np.deg2rad(0.1))
 
 
 @dataclass
@@ -53,14 +58,20 @@ def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
     """(n, n_actuated) actuated values within their limits (shrunk by ``margin``) at which the
     loops close on the reference branch and stay clear of singularities (smallest singular
     value of the passive constraint Jacobian above ``min_singularity`` times its reference
-    value, all along the straight actuated path from the reference). Refused samples are
-    counted in ``sample_closed_configurations.refused``."""
+    value, all along the straight actuated path from the reference).
+
+    A robot whose description declares a workspace (``<kincal:workspace>``) and whose legs
+    have a closed-form inverse kinematics (PUS) is sampled in its workspace instead: link
+    poses uniform in the cylinder (orientations within its angle), actuated values by the
+    IK, then the same checks, and the closed pose must be the sampled one (else it is another
+    assembly). Refused samples are counted in ``sample_closed_configurations.refused``."""
     from .errors import KincalError, LoopNotClosed
     cl = robot.closed_loop()
     m = cl.model
     lo, hi = m.lowerPositionLimit[cl.actuated_q], m.upperPositionLimit[cl.actuated_q]
     lo, hi = np.where(np.isfinite(lo), lo, -np.pi), np.where(np.isfinite(hi), hi, np.pi)
     span = hi - lo
+    alo, ahi = lo + margin * span, hi - margin * span
     s_ref = cl.closeness_to_singularity(cl.q_reference)
     out, refused = [], {"unreachable": 0, "near-singular": 0, "passive limits": 0}
     # passive joints kept inside their limits shrunk like the actuated ones: a perturbed
@@ -70,16 +81,29 @@ def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
     pspan = np.where(pspan > 1e6, 0.0, pspan)
     plo, phi = m.lowerPositionLimit + margin * pspan, m.upperPositionLimit - margin * pspan
     plo[cl.actuated_q], phi[cl.actuated_q] = -np.inf, np.inf
+    for j in range(1, m.njoints):  # a free body's quaternion has no limits to keep
+        if m.joints[j].nq != 1:
+            sl = slice(m.joints[j].idx_q, m.joints[j].idx_q + m.joints[j].nq)
+            plo[sl], phi[sl] = -np.inf, np.inf
     # first-order screen: the passive joints predicted from the reference by the implicit
     # function theorem (exact for ideal parallelograms), before any loop is closed
     S = cl.passive_sensitivity(cl.q_reference)
     a_ref = cl.q_reference[cl.actuated_q]
     pv = cl.passive_v  # velocity indices; equal to configuration indices when nq == nv
     same = all(m.joints[j].nq == m.joints[j].nv for j in range(1, m.njoints))
+    draw = _workspace_sampler(robot, cl, rng, refused)
     for _ in range(max_tries * n):
         if len(out) == n:
             break
-        a = rng.uniform(lo + margin * span, hi - margin * span)
+        if draw is None:
+            a, target = rng.uniform(alo, ahi), None
+        else:
+            a, target = draw()
+            if a is None:
+                continue
+            if np.any(a < alo) or np.any(a > ahi):
+                refused["actuated limits"] = refused.get("actuated limits", 0) + 1
+                continue
         if same:
             pred = cl.q_reference[pv] + S @ (a - a_ref)
             if np.any(pred < plo[pv] - 0.2) or np.any(pred > phi[pv] + 0.2):
@@ -94,6 +118,13 @@ def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
         if np.any((q < plo - 1e-9) | (q > phi + 1e-9)):
             refused["passive limits"] += 1
             continue
+        if target is not None:
+            fid, M = target
+            data = m.createData()
+            pin.framesForwardKinematics(m, data, q)
+            if np.abs(pin.log6(data.oMf[fid].inverse() * M).vector).max() > 1e-6:
+                refused["other assembly"] = refused.get("other assembly", 0) + 1
+                continue
         # the straight actuated path from the reference must stay clear of singularities too:
         # a perturbed robot cannot pass where the nominal one is singular
         cl.q = cl.q_reference.copy()
@@ -111,21 +142,65 @@ def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
     return np.array(out)
 
 
+def _workspace_sampler(robot: Robot, cl, rng, refused):
+    """A function drawing (actuated values, (frame id, target pose)) from the robot's declared
+    workspace through the closed-form IK, or None (no workspace, or no closed-form IK)."""
+    ws = robot.loops.workspace
+    if ws is None:
+        return None
+    from .errors import KincalError, LoopNotClosed
+    from .loops.pus import PUSGeometry
+    try:
+        ik = PUSGeometry.from_closed_loop(cl, ws.link)
+    except KincalError:
+        return None
+    m = cl.model
+    fid = m.getFrameId(ws.link, pin.FrameType.BODY)
+    data = m.createData()
+    pin.framesForwardKinematics(m, data, cl.q_reference)
+    R0 = data.oMf[fid].rotation.copy()
+    ax = "xyz".index(ws.axis)
+    others = [i for i in range(3) if i != ax]
+
+    def draw():
+        p = np.array(ws.center, float)
+        rad, ang = ws.radius * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
+        p[ax] += rng.uniform(-ws.length / 2, ws.length / 2)
+        p[others[0]] += rad * np.cos(ang)
+        p[others[1]] += rad * np.sin(ang)
+        w = rng.normal(size=3)
+        w *= ws.max_angle * rng.uniform() ** (1 / 3) / np.linalg.norm(w)
+        R = pin.exp3(w) @ R0
+        try:
+            a = ik.inverse(p, R[None])[0]
+        except LoopNotClosed:
+            refused["unreachable"] += 1
+            return None, None
+        return a, (fid, pin.SE3(R, p))
+    return draw
+
+
 def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = None,
              params: str = "full", errors: dict | None = None,
-             tolerance: tuple[float, float] = (1e-3, np.deg2rad(0.1)),
+             tolerance: tuple[float, float] | None = None,
              noise: tuple[float, float] = (50e-6, np.deg2rad(0.01)), orientation: bool = True,
+             position: bool = True,
              base: pin.SE3 | None = None, marker_placements: dict | None = None,
-             q: np.ndarray | None = None, seed: int = 0) -> Simulation:
+             q: np.ndarray | None = None, seed: int = 0, draw: str = "normal") -> Simulation:
     """Simulate measurements.
 
     Args:
         markers: {k: link}; default: the robot's last link.
         params: error model of the injected truth.
         errors: {parameter name: value} to inject; unnamed parameters are zero. Default:
-            random, normal with standard deviation ``tolerance`` (length [m], angle [rad]).
+            random: ``draw="normal"`` with standard deviation ``tolerance`` (length [m], angle
+            [rad]) or ``draw="uniform"`` within +-tolerance. Without ``tolerance``: each
+            parameter's declared tolerance (``<kincal:parameter tolerance>``, the physical
+            model) or 1 mm / 0.1 deg.
         noise: measurement noise sigmas (position [m], orientation [rad]).
         orientation: measure marker orientation too (pose) or position only.
+        position: measure marker positions; False with ``orientation``: an orientation-only
+            sensor (attitude sensor).
         base, marker_placements: true frames; default random (base ~1.5 m away, markers
             ~0.1 m from their link).
         q: (n, J) joint readings; default uniform within joint limits.
@@ -150,9 +225,17 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
                                         rng.uniform(-0.1, 0.1, 3)) for k in markers}
     prob = build_problem(robot, dummy, params, base=base, markers=marker_placements)
     x = np.zeros(prob.n)
+    if draw not in ("normal", "uniform"):
+        raise InvalidArgument(f"draw={draw!r}: normal or uniform")
     if errors is None:
+        declared = np.concatenate([getattr(b, "tolerances", np.full(len(b), np.nan))
+                                   for b in prob.blocks]) if prob.blocks else np.zeros(0)
+        default = DEFAULT_TOLERANCE if tolerance is None else tolerance
         for i, p in enumerate(prob.parameters[:prob.n_geometric]):
-            x[i] = rng.normal(0, tolerance[0] if p.unit == "m" else tolerance[1])
+            t = default[0] if p.unit == "m" else default[1]
+            if tolerance is None and np.isfinite(declared[i]):
+                t = declared[i]
+            x[i] = rng.normal(0, t) if draw == "normal" else rng.uniform(-t, t)
     else:
         unknown = set(errors) - set(prob.names[:prob.n_geometric])
         if unknown:
@@ -161,8 +244,11 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
             x[i] = errors.get(n, 0.0)
     pred = prob.predict(x)
     ms = []
+    if not (position or orientation):
+        raise InvalidArgument("simulate: measure positions, orientations or both")
     for k, f in sorted(markers.items()):
         p = pred.p[k] + rng.normal(0, noise[0], size=pred.p[k].shape)
+        p = p if position else None
         R = None
         if orientation:
             R = np.array([Ri @ pin.exp3(rng.normal(0, noise[1], 3)) for Ri in pred.R[k]])

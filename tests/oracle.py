@@ -9,12 +9,17 @@ from lxml import etree
 from scipy.spatial.transform import Rotation
 
 
-def perturbed_urdf(text: str, rng, mm: float = 1.0, deg: float = 0.1) -> str:
+def perturbed_urdf(text: str, rng, mm: float = 1.0, deg: float = 0.1,
+                   loop_frames: bool = False) -> str:
     """``text`` with every joint origin moved by N(0, mm [mm]) and turned by N(0, deg [deg])
-    per component (roll-pitch-yaw added); everything else, loops included, kept."""
+    per component (roll-pitch-yaw added); with ``loop_frames`` every ``<kincal:frame>`` of
+    the loops too (coupler lengths, S joint positions); everything else kept."""
     root = etree.fromstring(text.encode())
-    for j in root.findall("joint"):
-        o = j.find("origin")
+    origins = list(root.findall("joint"))
+    if loop_frames:
+        origins += list(root.iter("{https://kincal-pin.org/loops}frame"))
+    for j in origins:
+        o = j.find("origin") if j.tag == "joint" else j
         if o is None:
             o = etree.SubElement(j, "origin")
         xyz = np.array([float(v) for v in o.get("xyz", "0 0 0").split()])

@@ -21,7 +21,8 @@ def _fd(prob, x, eps=1e-7):
 
 @pytest.mark.parametrize("robot_name,link", CASES)
 @pytest.mark.parametrize("orientation", [True, False], ids=["pose", "position"])
-@pytest.mark.parametrize("kind", CANDIDATES)
+# physical: the declared parameters of closed-loop robots (test_closed_loop_calibration)
+@pytest.mark.parametrize("kind", [c for c in CANDIDATES if c != "physical"])
 def test_residual_jacobian_matches_finite_differences(request, robot_name, link, orientation, kind):
     robot = request.getfixturevalue({"ur10": "ur10", "panda": "panda", "cmm3dof": "cmm"}[robot_name])
     sim = simulate(robot, 6, {1: link}, orientation=orientation, seed=1)

@@ -107,33 +107,36 @@ def test_derivatives_against_finite_differences():
     J = cl.frame_jacobian(fid, q)
     Jfd = pin.log6(M0.inverse() * fk(cl, phi + eps)).vector / eps
     assert np.abs(J[:, 0] - Jfd).max() < 1e-6
-    # geometric parameters: joint placement twists, loops re-closed
+    # geometric parameters: joint placement twists, loop frame twists, reading offsets; the
+    # loops re-closed on a perturbed copy of the model
     Jp = cl.frame_parameter_jacobian(fid, q)
+    lay = cl.layout
+    assert Jp.shape == (6, lay.n)
     rng = np.random.default_rng(0)
-    for col in rng.choice(Jp.shape[1], 8, replace=False):
-        j, k = int(col // 6 + 1), int(col % 6)
+    cols = list(rng.choice(lay.n_joint_columns, 6, replace=False))
+    cols += list(range(lay.loop_frame_columns(0, "a").start, lay.loop_frame_columns(0, "b").stop))
+    cols += list(lay.offset_columns)
+    for col in cols:
         pert = []
         for s in (+1, -1):
             m2 = cl.model.copy()
             xi = np.zeros(6)
-            xi[k] = s * eps
-            m2.jointPlacements[j] = m2.jointPlacements[j] * pin.exp6(xi)
-            cl2 = type(cl)(m2, cl.spec, q)
-            cl2.loop_frames, cl2.constraints = cl.loop_frames, _rebuild(cl, m2)
-            pert.append(fk(cl2, phi))
+            a = phi
+            if col < lay.n_joint_columns:
+                j, k = int(col // 6 + 1), int(col % 6)
+                xi[k] = s * eps
+                m2.jointPlacements[j] = m2.jointPlacements[j] * pin.exp6(xi)
+            elif col in lay.offset_columns:
+                a = phi + s * eps
+            else:
+                side = "a" if col < lay.loop_frame_columns(0, "b").start else "b"
+                xi[(col - lay.loop_frame_columns(0, side).start)] = s * eps
+                f = m2.frames[cl.loop_frames[0][0 if side == "a" else 1]]
+                f.placement = f.placement * pin.exp6(xi)
+                m2.frames[cl.loop_frames[0][0 if side == "a" else 1]] = f
+            pert.append(fk(type(cl)(m2, cl.spec, q), a))
         fd = pin.log6(pert[1].inverse() * pert[0]).vector / (2 * eps)
-        assert np.abs(Jp[:, col] - fd).max() < 1e-5, (j, k)
-
-
-def _rebuild(cl, model):
-    """Constraint models of ``cl``'s loops on a perturbed copy of its model."""
-    out = []
-    for (lp, _, _), (fa, fb) in zip(cl.constraints, cl.loop_frames):
-        a, b = model.frames[fa], model.frames[fb]
-        C = pin.FrameAnchorConstraintModel if lp.kind == "rigid" else pin.PointAnchorConstraintModel
-        cm = C(model, a.parentJoint, a.placement, b.parentJoint, b.placement)
-        out.append((lp, cm, cm.createData()))
-    return out
+        assert np.abs(Jp[:, col] - fd).max() < 1e-5, col
 
 
 def test_unreachable_raises_loop_not_closed():

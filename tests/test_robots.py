@@ -201,13 +201,20 @@ def test_hybrid_link_length_error_changes_transmitted_angle():
     assert abs(q[_qidx(cl, "wrist_b_crank")] - 0.4) < 1e-12  # drive b stays ideal
 
 
-def test_loop_robot_models_not_yet_available_say_so(hybrid):
+def test_serial_only_models_refused_on_loop_robots_and_physical_on_trees(hybrid):
     robot, cl = hybrid
     act = list(robot.loops.actuated)
     meas = kp.from_arrays(act, np.zeros((5, len(act))), {1: {"frame": "tool", "position": np.zeros((5, 3))}})
-    for kind in ("dh", "mdh", "offsets"):
-        with pytest.raises(kp.ModelError, match=f"the '{kind}' model is not available for closed-loop"):
+    for kind in ("dh", "mdh"):
+        with pytest.raises(kp.ModelError, match=f"the '{kind}' model is for serial chains"):
             kp.build_problem(robot, meas, kind)
+    # offsets of a loop robot: its actuated joints' zeros
+    prob = kp.build_problem(robot, meas, "offsets")
+    assert prob.names[:prob.n_geometric] == [f"{a}.offset" for a in act]
+    ur = kp.load_robot("ur10")
+    m2 = kp.from_arrays(ur.joint_names, np.zeros((5, 6)), {1: {"frame": "tool0", "position": np.zeros((5, 3))}})
+    with pytest.raises(kp.ModelError, match="declared <kincal:parameter> elements"):
+        kp.build_problem(ur, m2, "physical")
 
 
 def test_assembly_branch_kept_over_1000_random_configurations(hybrid):

@@ -23,6 +23,59 @@ def _skew(t):
     return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
 
 
+class GeometryLayout:
+    """Columns of the elementary geometric errors of a closed-loop robot: 6 per joint
+    placement (``M_j <- M_j exp6(xi)``, joint ids 1..njoints-1), 6 per loop frame
+    (``kincal_loop_*`` placements, loop order, side a then b), 1 per actuated joint's reading
+    offset (``spec.actuated`` order)."""
+
+    def __init__(self, njoints: int, n_loops: int, n_actuated: int):
+        self.n_joint_columns = 6 * (njoints - 1)
+        self.n_loops, self.n_actuated = n_loops, n_actuated
+        self.n = self.n_joint_columns + 12 * n_loops + n_actuated
+
+    def joint_columns(self, j: int) -> slice:
+        return slice(6 * (j - 1), 6 * j)
+
+    def loop_frame_columns(self, k: int, side: str) -> slice:
+        start = self.n_joint_columns + 12 * k + (6 if side == "b" else 0)
+        return slice(start, start + 6)
+
+    @property
+    def offset_columns(self) -> np.ndarray:
+        return self.n_joint_columns + 12 * self.n_loops + np.arange(self.n_actuated)
+
+
+def loop_frame_name(loop: str, side: str) -> str:
+    return f"kincal_loop_{loop}_{side}"
+
+
+def add_loop_frames(m: pin.Model, spec: LoopSpec) -> list[tuple[int, int]]:
+    """Ids of the two frames of every loop (``kincal_loop_<name>_a`` / ``_b``), added to ``m``
+    where it does not have them yet (a model that has them, perhaps with perturbed placements,
+    keeps its own)."""
+    out = []
+    for lp in spec.loops:
+        ids = []
+        for side, fr in (("a", lp.a), ("b", lp.b)):
+            name = loop_frame_name(lp.name, side)
+            if m.existFrame(name):
+                ids.append(m.getFrameId(name))
+                continue
+            if fr.link is None:  # given on a joint (MJCF constraints)
+                parent_joint, placement = fr.joint, fr.placement
+                parent_frame = next((f for f in range(m.nframes) if m.frames[f].parentJoint == fr.joint
+                                     and m.frames[f].type == pin.FrameType.JOINT), 0)
+            else:
+                parent_frame = m.getFrameId(fr.link, pin.FrameType.BODY)
+                body = m.frames[parent_frame]
+                parent_joint, placement = body.parentJoint, body.placement * fr.placement
+            ids.append(m.addFrame(pin.Frame(name, parent_joint, parent_frame, placement,
+                                            pin.FrameType.OP_FRAME)))
+        out.append(tuple(ids))
+    return out
+
+
 class ClosedLoop:
     """Closed-loop kinematics of a model with loops.
 
@@ -41,22 +94,9 @@ class ClosedLoop:
         self.jump_tol = jump_tol
         self.model = model.copy()
         m = self.model
-        self.loop_frames = []
+        self.loop_frames = add_loop_frames(m, spec)
         self.constraints = []
-        for lp in spec.loops:
-            ids = []
-            for side, fr in (("a", lp.a), ("b", lp.b)):
-                if fr.link is None:  # given on a joint (MJCF constraints)
-                    parent_joint, parent_frame, placement = fr.joint, 0, fr.placement
-                    parent_frame = next((f for f in range(m.nframes) if m.frames[f].parentJoint == fr.joint
-                                         and m.frames[f].type == pin.FrameType.JOINT), 0)
-                else:
-                    body = m.frames[m.getFrameId(fr.link, pin.FrameType.BODY)]
-                    parent_joint, placement = body.parentJoint, body.placement * fr.placement
-                    parent_frame = m.getFrameId(fr.link, pin.FrameType.BODY)
-                ids.append(m.addFrame(pin.Frame(f"kincal_loop_{lp.name}_{side}", parent_joint,
-                                                parent_frame, placement, pin.FrameType.OP_FRAME)))
-            self.loop_frames.append(tuple(ids))
+        for lp, ids in zip(spec.loops, self.loop_frames):
             fa, fb = m.frames[ids[0]], m.frames[ids[1]]
             C = pin.FrameAnchorConstraintModel if lp.kind == "rigid" else pin.PointAnchorConstraintModel
             cm = C(m, fa.parentJoint, fa.placement, fb.parentJoint, fb.placement)
@@ -71,6 +111,9 @@ class ClosedLoop:
         self.actuated_v = np.array([m.joints[j].idx_v for j in self.actuated_joints], dtype=int)
         self.actuated_q = np.array([m.joints[j].idx_q for j in self.actuated_joints], dtype=int)
         self.passive_v = np.setdiff1d(np.arange(m.nv), self.actuated_v)
+        #: the columns of the parameter Jacobians (elementary geometric errors)
+        self.layout = GeometryLayout(m.njoints, len(spec.loops), len(self.actuated_v))
+        self.n_joint_columns, self.n_geometry = self.layout.n_joint_columns, self.layout.n
         from ..robot import is_prismatic
         self._revolute_q = np.array([m.joints[j].idx_q for j in range(1, m.njoints)
                                      if m.joints[j].nq == 1 and not is_prismatic(m, j)], dtype=int)
@@ -287,35 +330,58 @@ class ClosedLoop:
         Jf = pin.getFrameJacobian(m, d, frame_id, pin.LOCAL)
         return Jf[:, self.actuated_v] + Jf[:, self.passive_v] @ S
 
-    def constraint_parameter_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """d c / d xi for joint-placement perturbations ``M_j <- M_j exp6(xi_j)`` of every
-        joint (rows, 6 (njoints - 1)), from the frame kinematic regressors of the loop frames."""
+    def constraint_parameter_jacobian(self, q: np.ndarray, J: np.ndarray | None = None) -> np.ndarray:
+        """d c / d theta for the elementary geometric errors ``theta`` (rows, n_geometry):
+        joint placements from the frame kinematic regressors of the loop frames, loop frames
+        directly (their local twist), reading offsets through the actuated columns of the
+        closure Jacobian ``J`` (computed when not given)."""
         m, d = self.model, self.data
-        pin.forwardKinematics(m, d, q)
-        rows = []
-        for (lp, cm, cd), (fa, fb) in zip(self.constraints, self.loop_frames):
-            Ra = pin.computeFrameKinematicRegressor(m, d, fa, pin.LOCAL)
-            Rb = pin.computeFrameKinematicRegressor(m, d, fb, pin.LOCAL)
+        if J is None:
+            _, J = self.residual(q)
+        else:
+            pin.forwardKinematics(m, d, q)
+        nj, out, i = self.n_joint_columns, np.zeros((self.n_rows, self.n_geometry)), 0
+        for k, ((lp, cm, cd), (fa, fb)) in enumerate(zip(self.constraints, self.loop_frames)):
+            Ra = np.zeros((6, self.n_geometry))
+            Rb = np.zeros((6, self.n_geometry))
+            Ra[:, :nj] = pin.computeFrameKinematicRegressor(m, d, fa, pin.LOCAL)
+            Rb[:, :nj] = pin.computeFrameKinematicRegressor(m, d, fb, pin.LOCAL)
+            Ra[:, self.layout.loop_frame_columns(k, "a")] = np.eye(6)
+            Rb[:, self.layout.loop_frame_columns(k, "b")] = np.eye(6)
             aMb = d.oMf[fa].inverse() * d.oMf[fb]
             if lp.kind == "rigid":
-                rows.append(pin.Jlog6(aMb) @ (Rb - aMb.inverse().action @ Ra))
-                continue
-            t = aMb.translation
-            dt = aMb.rotation @ Rb[:3] - Ra[:3] + _skew(t) @ Ra[3:]
-            rows.append(dt[:2] if lp.kind == "planar" else dt)
-        return np.vstack(rows)
+                out[i:i + 6] = pin.Jlog6(aMb) @ (Rb - aMb.inverse().action @ Ra)
+            else:
+                t = aMb.translation
+                dt = aMb.rotation @ Rb[:3] - Ra[:3] + _skew(t) @ Ra[3:]
+                out[i:i + lp.size] = dt[:lp.size]
+            i += lp.size
+        out[:, self.layout.offset_columns] = J[:, self.actuated_v]
+        return out
 
-    def frame_parameter_jacobian(self, frame_id: int, q: np.ndarray) -> np.ndarray:
-        """Local-twist Jacobian of a frame w.r.t. all joint-placement perturbations, the
-        passive joints moving to keep the loops closed (6, 6 (njoints - 1))."""
-        Cth = self.constraint_parameter_jacobian(q)
-        _, J = self.residual(q)
+    def parameter_jacobians(self, frame_ids, q: np.ndarray) -> dict:
+        """{frame id: (6, n_geometry)} local-twist Jacobians of frames w.r.t. the elementary
+        geometric errors, the passive joints moving to keep the loops closed (implicit
+        function theorem: ``dq_p = -C_p^+ C_theta``)."""
+        _, J = self.residual(q)  # also the joint Jacobians of q
+        Cth = self.constraint_parameter_jacobian(q, J)
         dqp = -np.linalg.lstsq(J[:, self.passive_v], Cth, rcond=None)[0]
         m, d = self.model, self.data
         pin.computeJointJacobians(m, d, q)
-        reg = pin.computeFrameKinematicRegressor(m, d, frame_id, pin.LOCAL)
-        Jf = pin.getFrameJacobian(m, d, frame_id, pin.LOCAL)
-        return reg + Jf[:, self.passive_v] @ dqp
+        out = {}
+        for f in frame_ids:
+            reg = pin.computeFrameKinematicRegressor(m, d, f, pin.LOCAL)
+            Jf = pin.getFrameJacobian(m, d, f, pin.LOCAL)
+            P = Jf[:, self.passive_v] @ dqp
+            P[:, :self.n_joint_columns] += reg
+            P[:, self.layout.offset_columns] += Jf[:, self.actuated_v]
+            out[f] = P
+        return out
+
+    def frame_parameter_jacobian(self, frame_id: int, q: np.ndarray) -> np.ndarray:
+        """Local-twist Jacobian of one frame w.r.t. the elementary geometric errors
+        (6, n_geometry), loops kept closed: see ``parameter_jacobians``."""
+        return self.parameter_jacobians([frame_id], q)[frame_id]
 
     # ------------------------------------------------------------------ checks
     def check_mobility(self, q: np.ndarray) -> None:

@@ -11,6 +11,12 @@ Inside the robot description (xacro keeps these elements; URDF parsers ignore th
       <kincal:loop name="leg1" type="point"> ... </kincal:loop>   <!-- S joint of RUS / PUS -->
       <kincal:loop name="weld" type="rigid"> ... </kincal:loop>   <!-- 6D closure -->
       <kincal:reference joint="motor_a" value="1.0"/>  <!-- nominal assembly (warm start) -->
+      <kincal:parameter name="para1.l_t" loop="para1" side="a" component="tx"
+                        tolerance="0.155" unit="mm"/>     <!-- a named physical parameter -->
+      <kincal:parameter name="arm.r" tolerance="0.062" unit="mm">  <!-- several terms -->
+        <kincal:term joint="crank_a" component="tz" scale="-0.5"/>
+        <kincal:term joint="crank_b" component="tz" scale="0.5"/>
+      </kincal:parameter>
     </robot>
 
 Kinds: ``planar`` (two in-plane equations: the cut revolute's axis is the z axis of the first
@@ -18,6 +24,16 @@ frame), ``point`` (three: the origins coincide), ``rigid`` (six: the frames coin
 frame is a link with an optional ``xyz`` [m] / ``rpy`` [rad] offset. The joints named in
 ``<kincal:actuated>`` are driven; every other movable joint is passive, solved by loop
 closure. A multi-stage parallelogram drive is several planar loops in series.
+
+``<kincal:parameter>`` names a physical parameter (a coupler length, a rail direction) as a
+direction in the space of elementary errors: a term moves a joint placement
+(``joint="j1 j2"``: every listed joint the same way, e.g. coaxial joints), a loop frame
+(``loop="name" side="a|b"``) or an actuated joint's zero (``component="offset"``) by
+``scale`` times the parameter. ``component`` is tx, ty, tz [m] or rx, ry, rz [rad] of a twist
+in the joint's own frame (``in="child"``, the default: ``M <- M exp6(xi)``) or in its parent's
+frame (``in="parent"``: ``M <- exp6(xi) M``). ``tolerance`` (in ``unit``: m, mm, um, rad, deg)
+is the manufacturing tolerance: the range simulations draw truths from and the prior of
+shrunk identification. The declared parameters form the ``physical`` error model.
 """
 
 from __future__ import annotations
@@ -32,6 +48,35 @@ from ..errors import LoopDefinitionError
 
 NS = "https://kincal-pin.org/loops"
 KINDS = {"planar": 2, "point": 3, "rigid": 6}
+COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz", "offset")
+#: units a tolerance may be written in, and their SI factor
+UNITS = {"m": ("m", 1.0), "mm": ("m", 1e-3), "um": ("m", 1e-6),
+         "rad": ("rad", 1.0), "deg": ("rad", np.pi / 180)}
+
+
+@dataclass(frozen=True)
+class Term:
+    """One elementary error a declared parameter moves: ``joint`` (a joint name) or ``loop`` +
+    ``side``, the ``component``, the frame it is expressed in ("child" or "parent") and the
+    ``scale``."""
+
+    component: str
+    scale: float = 1.0
+    joint: str | None = None
+    loop: str | None = None
+    side: str | None = None
+    frame: str = "child"
+
+
+@dataclass
+class DeclaredParameter:
+    """A named physical parameter: ``unit`` ("m" or "rad"), ``tolerance`` [unit] or None."""
+
+    name: str
+    unit: str
+    terms: list
+    tolerance: float | None = None
+    line: int | None = None
 
 
 @dataclass(frozen=True)
@@ -57,6 +102,21 @@ class LoopDef:
         return KINDS[self.kind]
 
 
+@dataclass(frozen=True)
+class Workspace:
+    """A link's task workspace: a cylinder about ``axis`` (x, y or z of the base frame) through
+    ``center`` [m], of ``radius`` and ``length`` [m], orientations within ``max_angle`` [rad]
+    of the reference (a rotation vector's norm)."""
+
+    link: str
+    axis: str
+    center: tuple
+    radius: float
+    length: float
+    max_angle: float
+    line: int | None = None
+
+
 @dataclass
 class LoopSpec:
     """The loops of a robot and its actuated joints."""
@@ -66,6 +126,10 @@ class LoopSpec:
     source: str = ""
     #: joint values of the reference (nominal) assembly, the warm start of loop closure
     reference: dict = field(default_factory=dict)
+    #: the description's named physical parameters (``<kincal:parameter>``)
+    parameters: list = field(default_factory=list)
+    #: the task workspace of a link (``<kincal:workspace>``), where simulations sample poses
+    workspace: "Workspace | None" = None
 
     def __bool__(self) -> bool:
         return bool(self.loops)
@@ -156,15 +220,137 @@ def parse_loops(root: etree._Element, source: str, links: set[str],
                 raise LoopDefinitionError(source, f"<kincal:reference>: joint {joint!r} is not a "
                                           "joint of the robot", line=line)
             spec.reference[joint] = float(_floats(value, 1, "value", source, line)[0])
+        elif tag == "parameter":
+            spec.parameters.append(_parameter(el, source, joints))
+        elif tag == "workspace":
+            spec.workspace = _workspace(el, source, links)
+        elif tag == "term":
+            if el.getparent() is None or el.getparent().tag != _q("parameter"):
+                raise LoopDefinitionError(source, "<kincal:term> outside a <kincal:parameter>", line=line)
         elif tag != "frame":
             raise LoopDefinitionError(source, f"unknown element <kincal:{tag}> (known: actuated, "
-                                      "loop, frame, reference)", line=line)
+                                      "loop, frame, reference, parameter, term, workspace)", line=line)
         elif el.getparent() is None or el.getparent().tag != _q("loop"):
             raise LoopDefinitionError(source, "<kincal:frame> outside a <kincal:loop>", line=line)
     if spec.loops and not spec.actuated:
         raise LoopDefinitionError(source, "the robot has loops but no <kincal:actuated joints=\"...\"/>: "
                                   "say which joints are driven", line=root.sourceline)
+    _check_parameters(spec, source, joints)
     return spec
+
+
+def _parameter(el, source: str, joints: dict) -> DeclaredParameter:
+    """One ``<kincal:parameter>``: its terms (attributes, or ``<kincal:term>`` children)."""
+    line, name = el.sourceline, el.get("name")
+    where = f"<kincal:parameter name={name!r}>"
+    if not name:
+        raise LoopDefinitionError(source, "<kincal:parameter> without a name", line=line)
+    children = [c for c in el if isinstance(c.tag, str)]
+    bad = [c for c in children if c.tag != _q("term")]
+    if bad:
+        raise LoopDefinitionError(source, f"{where}: unexpected <{etree.QName(bad[0]).localname}>",
+                                  line=bad[0].sourceline)
+    sources = children if children else [el]
+    if children and el.get("component") is not None:
+        raise LoopDefinitionError(source, f"{where}: give the terms either as attributes or as "
+                                  "<kincal:term> children, not both", line=line)
+    terms = []
+    for t in sources:
+        comp = t.get("component")
+        if comp not in COMPONENTS:
+            raise LoopDefinitionError(source, f"{where}: component {comp!r} is not one of "
+                                      f"{', '.join(COMPONENTS)}", line=t.sourceline)
+        frame = t.get("in", "child")
+        if frame not in ("child", "parent"):
+            raise LoopDefinitionError(source, f"{where}: in={frame!r} is not child or parent",
+                                      line=t.sourceline)
+        scale = float(_floats(t.get("scale", "1"), 1, "scale", source, t.sourceline)[0])
+        jnames, loop = (t.get("joint") or "").split(), t.get("loop")
+        if bool(jnames) == bool(loop):
+            raise LoopDefinitionError(source, f"{where}: each term moves joint=\"...\" or "
+                                      "loop=\"...\" side=\"a|b\" (one of them)", line=t.sourceline)
+        if loop:
+            side = t.get("side")
+            if side not in ("a", "b"):
+                raise LoopDefinitionError(source, f"{where}: side={side!r} is not a or b",
+                                          line=t.sourceline)
+            if comp == "offset":
+                raise LoopDefinitionError(source, f"{where}: a loop frame has no offset; use "
+                                          "tx..rz", line=t.sourceline)
+            terms.append(Term(comp, scale, loop=loop, side=side, frame=frame))
+        for j in jnames:
+            if j not in joints:
+                raise LoopDefinitionError(source, f"{where}: joint {j!r} is not a joint of the "
+                                          f"robot", line=t.sourceline)
+            if joints[j] in ("fixed", "floating", "planar"):
+                raise LoopDefinitionError(source, f"{where}: joint {j!r} is {joints[j]}; terms "
+                                          "move one-dof joints (a fixed joint's placement is "
+                                          "that of the next one-dof joint)", line=t.sourceline)
+            terms.append(Term(comp, scale, joint=j, frame=frame))
+    kinds = {"length" if t.component[0] == "t" or (t.component == "offset"
+                                                   and joints[t.joint] == "prismatic")
+             else "angle" for t in terms}
+    if len(kinds) != 1:
+        raise LoopDefinitionError(source, f"{where}: its terms mix lengths and angles", line=line)
+    unit = "m" if kinds == {"length"} else "rad"
+    tol = None
+    if el.get("tolerance") is not None:
+        given = el.get("unit", unit)
+        if given not in UNITS or UNITS[given][0] != unit:
+            ok = [u for u, (si, _) in UNITS.items() if si == unit]
+            raise LoopDefinitionError(source, f"{where}: unit {given!r} is not a unit of "
+                                      f"{'length' if unit == 'm' else 'angle'} ({', '.join(ok)})",
+                                      line=line)
+        tol = float(_floats(el.get("tolerance"), 1, "tolerance", source, line)[0]) * UNITS[given][1]
+        if not tol > 0:
+            raise LoopDefinitionError(source, f"{where}: tolerance must be positive", line=line)
+    return DeclaredParameter(name, unit, terms, tol, line)
+
+
+def _workspace(el, source: str, links: set) -> Workspace:
+    """``<kincal:workspace link shape="cylinder" axis radius length center max_angle
+    angle_unit/>`` (lengths in m; max_angle in angle_unit, deg or rad, default deg)."""
+    line = el.sourceline
+    link = el.get("link")
+    if link not in links:
+        raise LoopDefinitionError(source, f"<kincal:workspace>: link {link!r} is not a link of "
+                                  "the robot", line=line)
+    if el.get("shape", "cylinder") != "cylinder":
+        raise LoopDefinitionError(source, f"<kincal:workspace>: shape {el.get('shape')!r}: only "
+                                  "cylinder is known", line=line)
+    axis = el.get("axis", "z")
+    if axis not in ("x", "y", "z"):
+        raise LoopDefinitionError(source, f"<kincal:workspace>: axis {axis!r} is not x, y or z",
+                                  line=line)
+    unit = el.get("angle_unit", "deg")
+    if unit not in ("deg", "rad"):
+        raise LoopDefinitionError(source, f"<kincal:workspace>: angle_unit {unit!r} is not deg "
+                                  "or rad", line=line)
+    vals = {k: float(_floats(el.get(k), 1, k, source, line)[0]) for k in ("radius", "length")}
+    angle = float(_floats(el.get("max_angle", "0"), 1, "max_angle", source, line)[0])
+    if not (vals["radius"] > 0 and vals["length"] > 0 and angle >= 0):
+        raise LoopDefinitionError(source, "<kincal:workspace>: radius and length must be "
+                                  "positive, max_angle not negative", line=line)
+    center = tuple(_floats(el.get("center", "0 0 0"), 3, "center", source, line))
+    return Workspace(link, axis, center, vals["radius"], vals["length"],
+                     angle * (np.pi / 180 if unit == "deg" else 1.0), line)
+
+
+def _check_parameters(spec: LoopSpec, source: str, joints: dict) -> None:
+    names, loops = set(), {lp.name for lp in spec.loops}
+    for p in spec.parameters:
+        if p.name in names:
+            raise LoopDefinitionError(source, f"<kincal:parameter name={p.name!r}> declared twice",
+                                      line=p.line)
+        names.add(p.name)
+        for t in p.terms:
+            if t.loop is not None and t.loop not in loops:
+                raise LoopDefinitionError(source, f"<kincal:parameter name={p.name!r}>: loop "
+                                          f"{t.loop!r} is not a loop of the robot", line=p.line)
+            if t.component == "offset" and t.joint not in spec.actuated:
+                raise LoopDefinitionError(source, f"<kincal:parameter name={p.name!r}>: joint "
+                                          f"{t.joint!r} is not actuated; only a reading has a "
+                                          "zero offset", line=p.line)
 
 
 YAML_TYPES = {"6d": "rigid", "3d": "point"}

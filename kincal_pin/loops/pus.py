@@ -7,7 +7,9 @@ pose (p, R) is
     q_i = |GM . k| - sqrt(L^2 - |GM x k|^2),   GM = p + R m'_i - g_i.
 
 ``PUSGeometry.from_closed_loop`` reads g, k, m', L from a robot's point loops, so the closed
-form and the numeric loop model share one description. Vectorized over poses.
+form and the numeric loop model share one description; ``from_model`` reads them from a
+perturbed copy of the model (with their derivatives, for actuator-space calibration).
+Vectorized over poses.
 """
 
 from __future__ import annotations
@@ -20,6 +22,54 @@ import pinocchio as pin
 from ..errors import KincalError, LoopNotClosed
 
 
+def _skew(t):
+    return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+
+
+@dataclass
+class PUSLegs:
+    """The structure of a platform on PUS legs, found once: per point loop, (loop index,
+    rail joint, U joint, loop frame a, loop frame b, rail and U joint frames, rail axis)."""
+
+    legs: list
+    names: list
+    platform: int
+    layout: object
+
+    @classmethod
+    def of(cls, cl, platform: str = "platform") -> "PUSLegs":
+        model = cl.model
+        pf = model.getFrameId(platform, pin.FrameType.BODY)
+        legs, names = [], []
+        for kk, ((lp, _, _), (fa, fb)) in enumerate(zip(cl.constraints, cl.loop_frames)):
+            if lp.kind != "point":
+                continue
+            j = model.frames[fa].parentJoint
+            chain = []
+            while j > 0:
+                chain.append(j)
+                j = model.parents[j]
+            prism = [j for j in chain if j in cl.actuated_joints]
+            if len(prism) != 1 or chain.index(prism[0]) == 0:
+                raise KincalError(f"loop {lp.name!r}: expected one actuated rail in its chain")
+            jp = prism[0]
+            ju = chain[chain.index(prism[0]) - 1]  # the first joint after the rail: the U joint
+            if model.frames[fb].parentJoint != model.frames[pf].parentJoint:
+                raise KincalError(f"loop {lp.name!r}: its S joint is not on {platform!r}")
+            data = model.createData()
+            pin.computeJointJacobians(model, data, pin.neutral(model))
+            col = pin.getJointJacobian(model, data, jp, pin.LOCAL)[:3, model.joints[jp].idx_v]
+            if np.linalg.norm(col) < 1e-12:
+                raise KincalError(f"loop {lp.name!r}: joint {model.names[jp]!r} is not a rail")
+            legs.append((kk, jp, ju, fa, fb, model.getFrameId(model.names[jp], pin.FrameType.JOINT),
+                         model.getFrameId(model.names[ju], pin.FrameType.JOINT),
+                         col / np.linalg.norm(col)))
+            names.append(model.names[jp])
+        if not legs:
+            raise KincalError(f"{cl.spec.source}: no point loops (PUS legs) to invert")
+        return cls(legs, names, pf, cl.layout)
+
+
 @dataclass
 class PUSGeometry:
     """Per leg (6 rows): g (U centres, base frame) [m], k (rail unit vectors), m (S joints,
@@ -30,37 +80,73 @@ class PUSGeometry:
     m: np.ndarray
     L: np.ndarray
     legs: list
+    #: derivatives of g, k, m (6, 3, n_theta) and L (6, n_theta) w.r.t. the elementary
+    #: geometric errors of the closed loop's layout (``from_closed_loop(..., derivatives=True)``)
+    dg: np.ndarray | None = None
+    dk: np.ndarray | None = None
+    dm: np.ndarray | None = None
+    dL: np.ndarray | None = None
 
     @classmethod
-    def from_closed_loop(cls, cl, platform: str = "platform") -> "PUSGeometry":
-        model = cl.model
+    def from_closed_loop(cls, cl, platform: str = "platform",
+                         derivatives: bool = False) -> "PUSGeometry":
+        """g, k, m, L of every point loop of ``cl`` (one actuated rail each) at the model's
+        initial configuration, and with ``derivatives`` their first-order change per
+        elementary geometric error (joint placements, loop frames: ``cl.layout``), from the
+        frame kinematic regressors of the U joint, the rail and the two loop frames."""
+        return cls.from_model(cl.model, PUSLegs.of(cl, platform), derivatives)
+
+    @classmethod
+    def from_model(cls, model: pin.Model, legs: "PUSLegs", derivatives: bool = False) -> "PUSGeometry":
+        """The same from any model with the legs' structure (e.g. a perturbed copy)."""
         data = model.createData()
-        q0 = pin.neutral(model)
-        pin.computeJointJacobians(model, data, q0)
+        pin.forwardKinematics(model, data, pin.neutral(model))
         pin.updateFramePlacements(model, data)
-        pf = model.getFrameId(platform, pin.FrameType.BODY)
-        oMp = data.oMf[pf]
-        g, k, m, L, legs = [], [], [], [], []
-        for (lp, _, _), (fa, fb) in zip(cl.constraints, cl.loop_frames):
-            if lp.kind != "point":
-                continue
-            j = model.frames[fa].parentJoint
-            chain = []
-            while j > 0:
-                chain.append(j)
-                j = model.parents[j]
-            prism = [j for j in chain if j in cl.actuated_joints]
-            if len(prism) != 1:
-                raise KincalError(f"loop {lp.name!r}: expected one actuated rail in its chain")
-            jp = prism[0]
-            col = pin.getJointJacobian(model, data, jp, pin.WORLD)[:, model.joints[jp].idx_v]
-            u_center = data.oMi[chain[chain.index(jp) - 1]].translation  # first joint after the rail
-            k.append(col[:3] / np.linalg.norm(col[:3]))
+        oMp = data.oMf[legs.platform]
+        lay = legs.layout
+        nj = lay.n_joint_columns
+
+        def regressor(fid, own=None):
+            """(6, n_theta) local twist of frame fid per elementary error (own: its columns
+            as a loop frame)."""
+            out = np.zeros((6, lay.n))
+            out[:, :nj] = pin.computeFrameKinematicRegressor(model, data, fid, pin.LOCAL)
+            if own is not None:
+                out[:, own] = np.eye(6)
+            return out
+
+        g, k, m, L, dg, dk, dm, dL = [], [], [], [], [], [], [], []
+        if derivatives:
+            Rp = oMp.rotation
+            Xp = regressor(legs.platform)
+        for leg in legs.legs:
+            kk, jp, ju, fa, fb, fs, fu, axis = leg
+            Rs = data.oMi[jp].rotation
+            kv = Rs @ axis
+            u_center = data.oMi[ju].translation
+            k.append(kv)
             g.append(u_center.copy())
-            L.append(np.linalg.norm(data.oMf[fa].translation - u_center))
+            pa = data.oMf[fa].translation
+            L.append(np.linalg.norm(pa - u_center))
             m.append((oMp.inverse() * data.oMf[fb]).translation.copy())
-            legs.append(model.names[jp])
-        return cls(np.array(g), np.array(k), np.array(m), np.array(L), legs)
+            if derivatives:
+                Xu, Xs = regressor(fu), regressor(fs)
+                Xa = regressor(fa, lay.loop_frame_columns(kk, "a"))
+                Xb = regressor(fb, lay.loop_frame_columns(kk, "b"))
+                dgu = data.oMi[ju].rotation @ Xu[:3]
+                dg.append(dgu)
+                # the rail turns with its joint frame: dk = omega x k (world)
+                dk.append(-_skew(kv) @ (Rs @ Xs[3:]))
+                e = (pa - u_center) / L[-1]
+                dL.append(e @ (data.oMf[fa].rotation @ Xa[:3] - dgu))
+                pb = data.oMf[fb].translation
+                d_pb = data.oMf[fb].rotation @ Xb[:3]
+                d_pp, w_p = Rp @ Xp[:3], Rp @ Xp[3:]
+                dm.append(Rp.T @ (d_pb - d_pp + _skew(pb - oMp.translation) @ w_p))
+        out = cls(np.array(g), np.array(k), np.array(m), np.array(L), list(legs.names))
+        if derivatives:
+            out.dg, out.dk, out.dm, out.dL = np.array(dg), np.array(dk), np.array(dm), np.array(dL)
+        return out
 
     def inverse(self, p: np.ndarray, R: np.ndarray) -> np.ndarray:
         """Rail displacements (N, 6) [m] for platform positions p (N, 3) [m] and rotations
@@ -76,3 +162,37 @@ class PUSGeometry:
             raise LoopNotClosed([f"leg of {self.legs[bad[1]]}"], float(np.sqrt(-disc[tuple(bad)])),
                                 f"pose {bad[0]}: the link cannot reach its rail")
         return np.abs(along) - np.sqrt(disc)
+
+    def inverse_with_derivatives(self, p: np.ndarray, R: np.ndarray):
+        """Rail displacements q (N, 6) [m], their derivatives w.r.t. a platform twist in the
+        platform frame (N, 6, 6) [m per m or rad] and, when the geometry carries them, w.r.t.
+        the elementary geometric errors (N, 6, n_theta).
+
+        dq/dGM = s k + (k x c)/D, dq/dk = s GM + (c x GM)/D, dq/dL = -L/D, with
+        c = GM x k, D = sqrt(L^2 - |c|^2), s = sign(GM . k)."""
+        q = self.inverse(p, R)
+        p = np.atleast_2d(p)
+        R = np.asarray(R).reshape(-1, 3, 3)
+        Rm = np.einsum("nij,lj->nli", R, self.m)               # (N, 6, 3)
+        GM = p[:, None, :] + Rm - self.g[None]
+        kk = np.broadcast_to(self.k[None], GM.shape)
+        along = np.einsum("nli,nli->nl", GM, kk)
+        c = np.cross(GM, kk)
+        D = np.sqrt(self.L[None] ** 2 - np.sum(c ** 2, axis=2))
+        sgn = np.sign(along)[..., None]
+        dGM = sgn * kk + np.cross(kk, c) / D[..., None]          # (N, 6, 3)
+        # platform twist (v, w) in its frame: dGM = R v - R [m]x w
+        Jv = np.einsum("nli,nij->nlj", dGM, R)                   # dGM^T R
+        mx = np.zeros((len(self.m), 3, 3))
+        mx[:, 0, 1], mx[:, 0, 2], mx[:, 1, 2] = -self.m[:, 2], self.m[:, 1], -self.m[:, 0]
+        mx[:, 1, 0], mx[:, 2, 0], mx[:, 2, 1] = self.m[:, 2], -self.m[:, 1], self.m[:, 0]
+        Jw = -np.einsum("nlj,ljk->nlk", Jv, mx)
+        Jpose = np.concatenate([Jv, Jw], axis=2)
+        Jgeo = None
+        if self.dg is not None:
+            dk = sgn * GM + np.cross(c, GM) / D[..., None]
+            Jgeo = (np.einsum("nli,lit->nlt", -dGM, self.dg)          # g
+                    + np.einsum("nli,lit->nlt", Jv, self.dm)          # m (platform frame)
+                    + np.einsum("nli,lit->nlt", dk, self.dk)          # k
+                    - (self.L[None] / D)[..., None] * self.dL[None])  # L
+        return q, Jpose, Jgeo

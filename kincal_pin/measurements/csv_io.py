@@ -3,6 +3,7 @@
 - one column per joint, named exactly as in the URDF [rad] (prismatic joints [m]);
 - per marker k: ``x{k}, y{k}, z{k}`` [m] in the sensor frame and optionally
   ``phix{k}, phiy{k}, phiz{k}`` [rad], roll-pitch-yaw (R = Rz(phiz) Ry(phiy) Rx(phix));
+  the phi columns alone are an orientation-only sensor (an attitude sensor on a wrist);
 - any other column is ignored, with a note naming it.
 
 Row numbers in messages count the header as row 1.
@@ -176,10 +177,11 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
         if k not in markers:
             raise MeasurementError(f"marker {k} has columns but no link: say which link carries "
                                    f"it (--marker {k}=LINK, or markers={{{k}: 'link'}})", source=src)
-        for a in "xyz":
-            if a not in cols:
-                raise MeasurementError(f"marker {k}: column {a}{k} missing", source=src)
+        xyz = [a for a in "xyz" if a in cols]
         phis = [p for p in ("phix", "phiy", "phiz") if p in cols]
+        if len(xyz) != 3 and (xyz or not phis):  # orientation-only: phi columns, no x, y, z
+            missing = next(a for a in "xyz" if a not in cols)
+            raise MeasurementError(f"marker {k}: column {missing}{k} missing", source=src)
         if phis and len(phis) != 3:
             raise MeasurementError(f"marker {k}: orientation needs phix{k}, phiy{k}, phiz{k}; "
                                    f"found only {', '.join(p + str(k) for p in phis)}", source=src)
@@ -217,7 +219,7 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
     mdata, notes = [], []
     for k in sorted(markers):
         cols = marker_cols[k]
-        pos = values[:, [col[cols["x"]], col[cols["y"]], col[cols["z"]]]]
+        pos = values[:, [col[cols["x"]], col[cols["y"]], col[cols["z"]]]] if "x" in cols else None
         rot = None
         if "phix" in cols:
             rpy = values[:, [col[cols["phix"]], col[cols["phiy"]], col[cols["phiz"]]]]
@@ -254,8 +256,9 @@ def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = Fal
 
     header, cols = [], []
     for m in meas.markers:
-        header += [f"x{m.index}", f"y{m.index}", f"z{m.index}"]
-        cols.append(m.position)
+        if m.position is not None:
+            header += [f"x{m.index}", f"y{m.index}", f"z{m.index}"]
+            cols.append(m.position)
         if m.rotation is not None:
             header += [f"phix{m.index}", f"phiy{m.index}", f"phiz{m.index}"]
             cols.append(matrices_to_rpy(m.rotation))

@@ -28,18 +28,29 @@ class MarkerData:
     Attributes:
         index: the k of the CSV columns ``x{k}, y{k}, z{k}, phix{k}, ...``.
         frame: the link or frame of the robot that carries the marker.
-        position: (N, 3) measured positions in the sensor frame [m].
+        position: (N, 3) measured positions in the sensor frame [m], or None (an
+            orientation-only sensor: an attitude sensor, an inclinometer pair).
         rotation: (N, 3, 3) measured orientations, or None (position-only sensor).
     """
 
     index: int
     frame: str
-    position: np.ndarray
+    position: np.ndarray | None
     rotation: np.ndarray | None = None
 
     @property
     def has_orientation(self) -> bool:
         return self.rotation is not None
+
+    @property
+    def has_position(self) -> bool:
+        return self.position is not None
+
+    @property
+    def kind(self) -> str:
+        """"pose", "position" or "orientation"."""
+        return "pose" if self.has_position and self.has_orientation else \
+            "position" if self.has_position else "orientation"
 
 
 @dataclass
@@ -80,18 +91,22 @@ class Measurements:
         for name, col in zip(self.joint_names, self.q.T):
             self._finite(col, name)
         for m in self.markers:
-            m.position = np.asarray(m.position, dtype=float).reshape(-1, 3)
-            if len(m.position) != n:
-                raise MeasurementError(f"marker {m.index}: {len(m.position)} positions for "
-                                       f"{n} joint rows", source=self.source)
-            for a, col in zip("xyz", m.position.T):
-                self._finite(col, f"{a}{m.index}")
+            if m.position is None and m.rotation is None:
+                raise MeasurementError(f"marker {m.index}: neither positions nor orientations",
+                                       source=self.source)
+            if m.position is not None:
+                m.position = np.asarray(m.position, dtype=float).reshape(-1, 3)
+                if len(m.position) != n:
+                    raise MeasurementError(f"marker {m.index}: {len(m.position)} positions for "
+                                           f"{n} joint rows", source=self.source)
+                for a, col in zip("xyz", m.position.T):
+                    self._finite(col, f"{a}{m.index}")
             if m.rotation is not None:
                 m.rotation = np.asarray(m.rotation, dtype=float).reshape(-1, 3, 3)
                 if len(m.rotation) != n:
                     raise MeasurementError(f"marker {m.index}: {len(m.rotation)} orientations "
                                            f"for {n} joint rows", source=self.source)
-            if np.nanmax(np.abs(m.position)) > 50.0:
+            if m.position is not None and np.nanmax(np.abs(m.position)) > 50.0:
                 self._warn(f"marker {m.index} positions reach {np.abs(m.position).max():.1f}; "
                            "they look like millimetres, positions are expected in metres")
 
@@ -110,13 +125,13 @@ class Measurements:
 
     @property
     def equations_per_pose(self) -> int:
-        return sum(6 if m.has_orientation else 3 for m in self.markers)
+        return sum(3 * m.has_position + 3 * m.has_orientation for m in self.markers)
 
     def subset(self, idx) -> "Measurements":
         idx = np.asarray(idx)
         return Measurements(
             self.joint_names, self.q[idx],
-            [MarkerData(m.index, m.frame, m.position[idx],
+            [MarkerData(m.index, m.frame, None if m.position is None else m.position[idx],
                         None if m.rotation is None else m.rotation[idx]) for m in self.markers],
             source=self.source, rows=self.rows[idx], notes=list(self.notes), ordered=self.ordered)
 
@@ -233,13 +248,14 @@ def from_arrays(joint_names, q, markers: dict) -> Measurements:
     Args:
         joint_names: joint names as in the URDF, one per column of ``q``.
         q: (N, J) joint readings [rad].
-        markers: ``{k: {"frame": link, "position": (N, 3) [m], "rpy": (N, 3) [rad]
-            (optional) or "rotation": (N, 3, 3)}}``.
+        markers: ``{k: {"frame": link, "position": (N, 3) [m] (optional: an
+            orientation-only sensor), "rpy": (N, 3) [rad] (optional) or "rotation": (N, 3, 3)}}``.
     """
     ms = []
     for k, spec in sorted(markers.items()):
         rot = spec.get("rotation")
         if rot is None and spec.get("rpy") is not None:
             rot = rpy_to_matrices(spec["rpy"])
-        ms.append(MarkerData(int(k), spec["frame"], np.asarray(spec["position"]), rot))
+        pos = spec.get("position")
+        ms.append(MarkerData(int(k), spec["frame"], None if pos is None else np.asarray(pos), rot))
     return Measurements(list(joint_names), q, ms)

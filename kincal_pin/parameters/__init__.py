@@ -1,7 +1,9 @@
 """Error models: named scalar parameters that perturb the Pinocchio model.
 
 One file per model: ``joint_placement`` (full, 6 per joint), ``joint_offsets``, ``dh``
-(DH and Hayati MDH), ``frames`` (sensor-to-base and marker transforms).
+(DH and Hayati MDH), ``frames`` (sensor-to-base and marker transforms), ``loop_geometry``
+(closed-loop robots: joint placements, loop frames, actuator zeros, declared physical
+parameters).
 """
 
 from .base import ErrorModel, Parameter
@@ -9,6 +11,7 @@ from .dh import DHErrors, convert_to_dh
 from .frames import FrameBlock
 from .joint_offsets import JointOffsets
 from .joint_placement import JointPlacementErrors
+from .loop_geometry import LoopGeometryErrors
 
 __all__ = ["ErrorModel", "Parameter", "DHErrors", "convert_to_dh", "FrameBlock", "JointOffsets",
-           "JointPlacementErrors"]
+           "JointPlacementErrors", "LoopGeometryErrors"]

@@ -23,6 +23,8 @@ class FrameBlock:
         name: ``"base"`` or ``"marker<k>"``.
         reference: the placement at zero parameters.
         full: six parameters (pose) or three (position only).
+        rotation_only: three rotation parameters (a marker seen by an orientation-only
+            sensor: its translation on the link has no effect).
         known: the placement is known (given by the user): its parameters stay at zero and
             the identifiability analysis does not count them.
     """
@@ -31,17 +33,24 @@ class FrameBlock:
     reference: pin.SE3
     full: bool = True
     known: bool = False
+    rotation_only: bool = False
+
+    @property
+    def _cols(self) -> slice:
+        return slice(0, 6) if self.full else slice(3, 6) if self.rotation_only else slice(0, 3)
 
     @property
     def parameters(self) -> list[Parameter]:
-        axes = AXES if self.full else AXES[:3]
-        return [Parameter(f"{self.name}.{a}", u, "frames") for a, u in zip(axes, AXIS_UNITS)]
+        c = self._cols
+        return [Parameter(f"{self.name}.{a}", u, "frames") for a, u in zip(AXES[c], AXIS_UNITS[c])]
 
     def __len__(self) -> int:
-        return 6 if self.full else 3
+        return self._cols.stop - self._cols.start
 
     def twist(self, x: np.ndarray) -> np.ndarray:
-        return np.asarray(x, float) if self.full else np.concatenate([x, np.zeros(3)])
+        out = np.zeros(6)
+        out[self._cols] = x
+        return out
 
     def placement(self, x: np.ndarray) -> pin.SE3:
         return self.reference * pin.exp6(self.twist(x))
@@ -49,4 +58,4 @@ class FrameBlock:
     def right_jacobian(self, x: np.ndarray) -> np.ndarray:
         """(6, len) local twist of the placement per unit parameter."""
         J = pin.Jexp6(self.twist(x))
-        return J if self.full else J[:, :3]
+        return J[:, self._cols]

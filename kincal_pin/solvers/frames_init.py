@@ -141,9 +141,18 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
         link[f] = (R, t)
     B = None
     markers = {}
-    for m in sorted(meas.markers, key=lambda m: not m.has_orientation):
+    order = {"pose": 0, "position": 1, "orientation": 2}
+    for m in sorted(meas.markers, key=lambda m: order[m.kind]):
         R, t = link[robot.frame_id(m.frame)]
-        if m.has_orientation:
+        if m.kind == "orientation":  # rotations only: R_meas = B_R R_link M_R
+            if B is None:
+                X, Z = hand_eye(R, t, m.rotation, np.zeros((len(R), 3)))
+                B = pin.SE3(Z.rotation.T, np.zeros(3))
+                markers[m.index] = pin.SE3(X.rotation, np.zeros(3))
+            else:
+                Rm = project_so3(sum(Ri.T @ B.rotation.T @ Rc for Ri, Rc in zip(R, m.rotation)))
+                markers[m.index] = pin.SE3(Rm, np.zeros(3))
+        elif m.has_orientation:
             if B is None:
                 X, Z = hand_eye(R, t, m.rotation, m.position)
                 B = Z.inverse()

@@ -59,6 +59,20 @@
       <kincal:frame link="leg_${i}" xyz="${L} 0 0"/>
       <kincal:frame link="platform" xyz="0 ${r*c} ${r*s}"/>
     </kincal:loop>
+    <!-- seed 004's parameters of chain i (Table I tolerances): m'_i, the S joint in the
+         platform frame; g_i, the U centre at the initial pose in the base frame; k_i, the rail
+         direction (two rotations about the U centre, normal to the rail); q0_i, the rail's
+         zero; L_i, the link length -->
+    <kincal:parameter name="leg_${i}.m_x" loop="leg_${i}" side="b" component="tx" tolerance="3" unit="mm"/>
+    <kincal:parameter name="leg_${i}.m_y" loop="leg_${i}" side="b" component="ty" tolerance="3" unit="mm"/>
+    <kincal:parameter name="leg_${i}.m_z" loop="leg_${i}" side="b" component="tz" tolerance="3" unit="mm"/>
+    <kincal:parameter name="leg_${i}.g_x" joint="slider_${i}" component="tx" in="parent" tolerance="6" unit="mm"/>
+    <kincal:parameter name="leg_${i}.g_y" joint="slider_${i}" component="ty" in="parent" tolerance="6" unit="mm"/>
+    <kincal:parameter name="leg_${i}.g_z" joint="slider_${i}" component="tz" in="parent" tolerance="6" unit="mm"/>
+    <kincal:parameter name="leg_${i}.k_a" joint="slider_${i}" component="ry" tolerance="0.005" unit="rad"/>
+    <kincal:parameter name="leg_${i}.k_b" joint="slider_${i}" component="rz" tolerance="0.005" unit="rad"/>
+    <kincal:parameter name="leg_${i}.q0" joint="slider_${i}" component="offset" tolerance="1" unit="mm"/>
+    <kincal:parameter name="leg_${i}.L" loop="leg_${i}" side="a" component="tx" tolerance="3" unit="mm"/>
   </xacro:macro>
 
   <!-- M1..M3 at 90, 210, 330 deg on horizontal rails; M4..M6 30 deg further on vertical ones -->
@@ -69,4 +83,9 @@
   <xacro:pus_leg i="5" th="${240*deg}" vertical="True"/>
   <xacro:pus_leg i="6" th="${360*deg}" vertical="True"/>
   <kincal:actuated joints="slider_1 slider_2 slider_3 slider_4 slider_5 slider_6"/>
+  <!-- seed 004 section 4: the workspace, a cylinder of diameter 500 mm and height 400 mm
+       (about the docking axis x, centred on O: our assumption); orientations within 15 deg
+       (Table IV's command poses turn up to 14 deg about each axis) -->
+  <kincal:workspace link="platform" shape="cylinder" axis="x" radius="0.25" length="0.4"
+                    max_angle="15" angle_unit="deg"/>
 </robot>

@@ -79,6 +79,16 @@
       <kincal:frame link="wrist_${X}_leg" xyz="0 ${-u} 0"/>
       <kincal:frame link="wrist_platform" xyz="${s} ${side*r/2} 0"/>
     </kincal:loop>
+    <!-- seed 002 Table 2, wrist chain X: the stages' cranks l_s and couplers l_t, the crank s,
+         the leg u -->
+    <xacro:macro name="stage_params" params="k">
+      <kincal:parameter name="wrist_${X}_stage${k}.l_s" joint="wrist_${X}_c${k}" component="ty" tolerance="0.074" unit="mm"/>
+      <kincal:parameter name="wrist_${X}_stage${k}.l_t" loop="wrist_${X}_stage${k}" side="a" component="tx" tolerance="0.155" unit="mm"/>
+    </xacro:macro>
+    <xacro:stage_params k="1"/> <xacro:stage_params k="2"/> <xacro:stage_params k="3"/>
+    <kincal:parameter name="wrist_${X}.s" joint="wrist_${X}_u1" component="tx" tolerance="0.052" unit="mm"/>
+    <kincal:parameter name="wrist_${X}.u" loop="wrist_${X}_leg" side="a" component="ty" scale="-1" tolerance="0.062" unit="mm"/>
+    <kincal:parameter name="wrist_${X}.q0" joint="wrist_${X}_motor" component="offset" tolerance="0.2" unit="deg"/>
   </xacro:macro>
   <xacro:wrist_chain X="a" side="-1" dl1="$(arg dl_a1)" dl2="$(arg dl_a2)" dl3="$(arg dl_a3)"/>
   <xacro:wrist_chain X="b" side="1" dl1="$(arg dl_b1)" dl2="$(arg dl_b2)" dl3="$(arg dl_b3)"/>
@@ -94,4 +104,40 @@
   <joint name="tool_joint" type="fixed"><parent link="wrist_platform"/><child link="tool"/></joint>
 
   <kincal:actuated joints="theta1 theta2 motor3 wrist_a_motor wrist_b_motor"/>
+
+  <!-- seed 002 Table 2, main arm (DH row i moves the joints coaxial with joint i+1 alike:
+       a_i along x, alpha_i about x of the joint's own frame, d_i along the previous axis;
+       theta_i the reading's zero; theta3, set by the parallelogram, the zero of its motor;
+       beta3, MDH's rotation about the forearm's y, turns the wrist) and the theta3 drive -->
+  <xacro:property name="j2" value="theta2 motor3 wrist_a_motor wrist_b_motor"/>
+  <xacro:property name="j3" value="theta3 wrist_a_idler1 wrist_b_idler1"/>
+  <xacro:property name="j4" value="wrist_beta wrist_a_crank wrist_b_crank"/>
+  <kincal:parameter name="main.a1" joint="${j2}" component="tx" tolerance="0.115" unit="mm"/>
+  <kincal:parameter name="main.alpha1" joint="${j2}" component="rx" tolerance="0.2" unit="deg"/>
+  <kincal:parameter name="main.d1" joint="${j2}" component="tz" in="parent" tolerance="0.037" unit="mm"/>
+  <kincal:parameter name="main.theta1" joint="theta1" component="offset" tolerance="0.2" unit="deg"/>
+  <kincal:parameter name="main.a2" joint="${j3}" component="tx" tolerance="0.155" unit="mm"/>
+  <kincal:parameter name="main.alpha2" joint="${j3}" component="rx" tolerance="0.2" unit="deg"/>
+  <kincal:parameter name="main.d2" joint="${j3}" component="tz" in="parent" tolerance="0.062" unit="mm"/>
+  <kincal:parameter name="main.theta2" joint="theta2" component="offset" tolerance="0.2" unit="deg"/>
+  <kincal:parameter name="main.a3" joint="${j4}" component="tx" in="parent" tolerance="0.155" unit="mm"/>
+  <kincal:parameter name="main.alpha3" joint="${j4}" component="rx" in="parent" tolerance="0.2" unit="deg"/>
+  <kincal:parameter name="main.d3" joint="${j4}" component="tz" in="parent" tolerance="0.074" unit="mm"/>
+  <kincal:parameter name="main.theta3" joint="motor3" component="offset" tolerance="0.2" unit="deg"/>
+  <kincal:parameter name="main.beta3" joint="${j4}" component="ry" in="parent" tolerance="0.2" unit="deg"/>
+  <kincal:parameter name="arm.l_s" joint="motor3_coupler" component="ty" tolerance="0.074" unit="mm"/>
+  <kincal:parameter name="arm.l_t" loop="arm_parallelogram" side="a" component="tx" tolerance="0.155" unit="mm"/>
+  <!-- the wrist: R1R2 (cranks' spacing), S1S2 (the platform's), F1U1 (platform distance) -->
+  <kincal:parameter name="wrist.r" tolerance="0.062" unit="mm">
+    <kincal:term joint="wrist_a_crank" component="tz" scale="-0.5"/>
+    <kincal:term joint="wrist_b_crank" component="tz" scale="0.5"/>
+  </kincal:parameter>
+  <kincal:parameter name="wrist.r_platform" tolerance="0.062" unit="mm">
+    <kincal:term loop="wrist_a_leg" side="b" component="ty" scale="-0.5"/>
+    <kincal:term loop="wrist_b_leg" side="b" component="ty" scale="0.5"/>
+  </kincal:parameter>
+  <kincal:parameter name="wrist.u" tolerance="0.062" unit="mm">
+    <kincal:term loop="wrist_a_leg" side="b" component="tz"/>
+    <kincal:term loop="wrist_b_leg" side="b" component="tz"/>
+  </kincal:parameter>
 </robot>
