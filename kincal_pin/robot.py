@@ -115,7 +115,10 @@ class Robot:
 
     def check_chain(self, frame: str) -> None:
         """Refuse a marker link moved by a joint of several degrees of freedom (floating,
-        planar): readings are one value per joint."""
+        planar): readings are one value per joint. A closed-loop robot's multi-dof joints
+        are passive (a free platform located by its legs): loop closure sets them."""
+        if self.loops:
+            return
         j = self.model.frames[self.frame_id(frame)].parentJoint
         multi = []
         while j > 0:

@@ -20,6 +20,17 @@ import numpy as np
 from scipy.optimize import least_squares
 
 LOSSES = ("linear", "huber", "soft_l1")
+#: a fit has settled when the cost (half the weighted chi-square) fell by less than
+#: ``SETTLED_COST`` over the last ``SETTLED_STEPS`` Jacobian evaluations: far below the
+#: statistical resolution (a change of 0.5 is one standard deviation of a parameter
+#: combination), so further steps along a flat curved valley of nearly redundant parameters
+#: (closed chains with every joint and loop frame) move nothing the data can see
+SETTLED_COST = 1e-2
+SETTLED_STEPS = 10
+
+
+class _Settled(Exception):
+    pass
 #: residual count from which plain least squares uses ``normal_lm``
 TALL_ROWS = 200_000
 #: ... and residuals per free parameter
@@ -58,6 +69,7 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     idx = np.flatnonzero(free)
     history: list[float] = []
     cache = {}
+    settled = {}
 
     def full(z):
         x = x0.copy()
@@ -77,6 +89,10 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     def jac(z):
         r, J = evaluate(z)
         history.append(0.5 * float(r @ r))
+        if (len(history) > SETTLED_STEPS
+                and history[-SETTLED_STEPS - 1] - history[-1] < SETTLED_COST):
+            settled["z"] = np.array(z, float)
+            raise _Settled
         return J[:, idx]
 
     if idx.size == 0:
@@ -90,12 +106,18 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     if method == "trf":
         kw.update(loss=loss, f_scale=f_scale)
     kw["max_nfev"] = max_nfev or (100 * (idx.size + 1) if method == "lm" else 200)
-    sol = least_squares(fun, x0[idx], **kw)
-    x = full(sol.x)
-    r, J = evaluate(np.asarray(sol.x, float))  # usually the last point evaluated: no new work
+    try:
+        sol = least_squares(fun, x0[idx], **kw)
+        z, ok, nfev, msg = np.asarray(sol.x, float), bool(sol.success), int(sol.nfev), str(sol.message)
+    except _Settled:
+        z, ok, nfev = settled["z"], True, len(history)
+        msg = (f"the cost settled: it fell by less than {SETTLED_COST:g} (half chi-square) over "
+               f"the last {SETTLED_STEPS} iterations")
+    x = full(z)
+    r, J = evaluate(z)  # usually the last point evaluated: no new work
     cost = 0.5 * float(r @ r)
     history.append(cost)
-    return SolveResult(x, cost, bool(sol.success), int(sol.nfev), str(sol.message), history, r, J)
+    return SolveResult(x, cost, ok, nfev, msg, history, r, J)
 
 
 def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
