@@ -122,6 +122,11 @@ def test_hybrid5dof_wrist_from_an_attitude_sensor(tmp_path):
     assert res.metrics["calibrated"].validation["position_m"] is None
     from kincal_pin.result_schema import validate
     validate(json.loads(json.dumps(res.to_dict())))
+    # the report of an orientation-only result: orientation figures, no position plots
+    res.to_json(tmp_path / "r.json")
+    assert main(["report", str(tmp_path / "r.json"), "-o", str(tmp_path / "r.html")]) == 0
+    html = (tmp_path / "r.html").read_text()
+    assert "orientation" in html and "spatial_map" not in html
 
 
 def test_docking_pus_all_60_parameters_both_residual_kinds():

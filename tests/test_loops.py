@@ -202,6 +202,53 @@ def test_malformed_definitions_name_element_and_line(tmp_path, edit, pattern):
     assert e.value.line is not None
 
 
+PARAM = '<kincal:parameter name="L.l_t" loop="L" side="a" component="tx" tolerance="0.1" unit="mm"/>'
+
+
+@pytest.mark.parametrize("param,pattern", [
+    ('<kincal:parameter name="p" joint="motr" component="tx"/>', r"joint 'motr' is not a joint"),
+    ('<kincal:parameter name="p" loop="LL" side="a" component="tx"/>', r"loop 'LL' is not a loop"),
+    ('<kincal:parameter name="p" loop="L" side="c" component="tx"/>', r"side='c' is not a or b"),
+    ('<kincal:parameter name="p" joint="motor" component="tw"/>', r"component 'tw' is not one of"),
+    ('<kincal:parameter name="p" joint="motor" component="tx" tolerance="1" unit="deg"/>',
+     r"unit 'deg' is not a unit of length"),
+    ('<kincal:parameter name="p" joint="motor" component="tx" tolerance="-1" unit="mm"/>',
+     r"tolerance must be positive"),
+    ('<kincal:parameter name="p" joint="oj" component="offset"/>', r"'oj' is not actuated"),
+    (PARAM + PARAM, r"<kincal:parameter name='L.l_t'> declared twice"),
+    ('<kincal:parameter name="p"><kincal:term joint="motor" component="tx"/>'
+     '<kincal:term joint="motor" component="rx"/></kincal:parameter>', r"mix lengths and angles"),
+])
+def test_malformed_parameter_declarations_name_element_and_line(tmp_path, param, pattern):
+    with pytest.raises(LoopDefinitionError, match=pattern) as e:
+        _load(tmp_path, GOOD + "\n" + param)
+    assert e.value.line is not None
+
+
+def test_declared_parameters_move_what_they_say(tmp_path):
+    """Hand-built expectations: a coupler-length parameter of +1 mm moves its loop frame
+    1 mm along the frame's x; a parent-frame term moves the joint origin along the parent's
+    axes; an offset term shifts the reading."""
+    from kincal_pin.parameters import LoopGeometryErrors
+    robot = _load(tmp_path, GOOD + PARAM + (
+        '<kincal:parameter name="m.z" joint="oj" component="tz" in="parent" tolerance="1" unit="mm"/>'
+        '<kincal:parameter name="m.q0" joint="motor" component="offset" tolerance="0.5" unit="deg"/>'))
+    blk = LoopGeometryErrors.for_physical(robot.model, robot.loops)
+    assert [p.name for p in blk.parameters] == ["L.l_t", "m.z", "m.q0"]
+    assert np.allclose(blk.tolerances, [1e-4, 1e-3, np.deg2rad(0.5)])
+    m = robot.model.copy()
+    blk.apply(m, np.array([1e-3, 2e-3, 0.0]))
+    fa = m.getFrameId("kincal_loop_L_a")
+    d = m.frames[fa].placement.translation - robot.model.frames[fa].placement.translation
+    assert np.allclose(d, robot.model.frames[fa].placement.rotation @ [1e-3, 0, 0], atol=1e-15)
+    j = m.getJointId("oj")
+    M0, M1 = robot.model.jointPlacements[j], m.jointPlacements[j]
+    assert np.allclose(M1.translation - M0.translation, [0, 0, 2e-3], atol=1e-15)
+    assert np.allclose(M1.rotation, M0.rotation)
+    dv = blk.offsets(np.array([0.0, 0.0, 0.01]), m.nv)
+    assert dv[m.joints[m.getJointId("motor")].idx_v] == pytest.approx(0.01)
+
+
 def test_overconstraining_loop_is_refused(tmp_path):
     """A 6-D weld on a planar four-bar closes at the reference (the frames are aligned there)
     but gives 6 equations for 2 passive joints: refused, naming the loop and its line."""

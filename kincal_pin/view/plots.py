@@ -30,7 +30,7 @@ def _per_pose(d: dict, split: str, kind: str):
 
 
 def _quantities(d: dict, split: str):
-    q = [("position_m", "position error [mm]")]
+    q = [("position_m", "position error [mm]")] if _per_pose(d, split, "position_m") else []
     if _per_pose(d, split, "orientation_rad"):
         q.append(("orientation_rad", "orientation error [deg]"))
     return q
@@ -129,7 +129,8 @@ def all_figures(d: dict) -> dict:
         figs[f"per_pose_{s}"] = per_pose(d, s)
         figs[f"boxes_{s}"] = boxes(d, s)
         figs[f"histograms_{s}"] = histograms(d, s)
-        figs[f"spatial_map_{s}"] = spatial_map(d, s)
+        if d["data"][s]["markers"][0]["position_m"] is not None:  # not an attitude sensor
+            figs[f"spatial_map_{s}"] = spatial_map(d, s)
     figs["convergence"] = convergence(d)
     return figs
 

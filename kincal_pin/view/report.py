@@ -40,7 +40,8 @@ def metric_rows(d: dict):
             fig = d["metrics"][m].get(split)
             if not fig:
                 continue
-            yield split, m, "position_m", fig["position_m"]["norm"]
+            if fig.get("position_m"):
+                yield split, m, "position_m", fig["position_m"]["norm"]
             if fig.get("orientation_rad"):
                 yield split, m, "orientation_rad", fig["orientation_rad"]["norm"]
 

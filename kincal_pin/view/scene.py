@@ -211,7 +211,9 @@ class SceneBuilder:
 
         meas = self.data.splits[self.split]["calibrated"].problem.meas
         pc, pn = cal.problem.predict(cal.x), nom.problem.predict(nom.x)
-        measured = np.vstack([m.position for m in meas.markers]) @ D.rotation.T + D.translation
+        # an orientation-only marker has no measured point: drawn at its calibrated prediction
+        measured = np.vstack([m.position if m.has_position else pc.p[m.index]
+                              for m in meas.markers]) @ D.rotation.T + D.translation
         pred_c = np.vstack([pc.p[m.index] for m in meas.markers]) @ D.rotation.T + D.translation
         pred_n = np.vstack([pn.p[m.index] for m in meas.markers]) @ D.rotation.T + D.translation
         ps = 0.03 * self.size
