@@ -345,7 +345,8 @@ def cmd_plan(args) -> int:
     inputs = list(robot.input_files)
     if args.candidates_csv:
         from .measurements.csv_io import read_joint_csv
-        cand = read_joint_csv(args.candidates_csv, robot.joint_names)
+        cand = read_joint_csv(args.candidates_csv, list(robot.loops.actuated) if robot.loops
+                              else robot.joint_names)
         inputs.append(args.candidates_csv)
     json_out = str(Path(args.output).with_suffix(".json"))
     check_outputs({"-o": args.output, "companion JSON": json_out, "--curve": args.curve},

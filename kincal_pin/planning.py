@@ -40,9 +40,13 @@ from .identifiability import analyze
 from .measurements.dataset import MarkerData, Measurements
 from .problem import Sigmas, build_problem
 from .robot import Robot
-from .simulate import sample_configurations
+from .simulate import sample_closed_configurations, sample_configurations
 
 CRITERIA = ("D", "A", "I", "E", "O1", "O4")
+#: closed-loop candidates whose loops come closer to a singularity than this (smallest
+#: singular value of the passive constraint Jacobian relative to the reference assembly's,
+#: anywhere on the path from the reference) are refused
+SINGULAR = 0.1
 
 
 @dataclass
@@ -76,6 +80,11 @@ class Plan:
     rejected: dict = field(default_factory=dict)
     #: unit of each parameter of ``predicted_std`` ("m" or "rad")
     units: dict = field(default_factory=dict)
+    #: closed-loop robots: how close the planned poses come to a singularity of the loops
+    #: (a flat parallelogram stage, a stretched leg): {"closest": smallest singular value of
+    #: the passive constraint Jacobian over the planned poses, relative to the reference
+    #: assembly's (1 = as well-conditioned as the reference, 0 = singular), "pose": its row}
+    singularity: dict | None = None
 
     def to_dict(self) -> dict:
         return {"joint_names": self.joint_names, "q_rad": self.q.tolist(),
@@ -85,6 +94,7 @@ class Plan:
                 "closest_pair_rad": self.closest,
                 "predicted_std": self.predicted_std, "units": self.units,
                 "predicted_rms": self.predicted_rms,
+                "singularity": self.singularity,
                 "curve": self.curve}
 
     def write(self, csv_path, overwrite: bool = False, protect=()) -> tuple:
@@ -142,6 +152,10 @@ class Plan:
              f"{self.predicted_rms['position_m'] * 1e3:.4f} mm"
              + ("" if self.predicted_rms.get("orientation_rad") is None else
                 f", orientation {np.rad2deg(self.predicted_rms['orientation_rad']):.4f} deg")]
+        if self.singularity:
+            L.append(f"closest to a loop singularity: planned pose {self.singularity['pose'] + 1}, "
+                     f"conditioning {self.singularity['closest']:.3f} of the reference assembly's "
+                     f"(candidates below {self.singularity['threshold']:.2f} were refused)")
         for unit, scale, name in (("m", 1e3, "mm"), ("rad", np.rad2deg(1), "deg")):
             items = [(k, v) for k, v in self.predicted_std.items() if self.units.get(k) == unit]
             worst = sorted(items, key=lambda kv: -kv[1])[:3]
@@ -151,10 +165,11 @@ class Plan:
         return "\n".join(L)
 
 
-def _pose_jacobians(robot, q, markers, params, orientation, sigmas, base, marker_placements):
+def _pose_jacobians(robot, q, markers, params, orientation, sigmas, base, marker_placements,
+                    names=None):
     """(N, k, p) weighted Jacobian rows per configuration, and the problem."""
     n = len(q)
-    meas = Measurements(robot.joint_names, q,
+    meas = Measurements(names or robot.joint_names, q,
                         [MarkerData(k, f, np.zeros((n, 3)),
                                     np.tile(np.eye(3), (n, 1, 1)) if orientation else None)
                          for k, f in sorted(markers.items())], source="planning")
@@ -311,24 +326,45 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     """
     if criterion not in CRITERIA:
         raise InvalidArgument(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)}")
-    robot.require_tree("plan()")
     t0 = time.perf_counter()
+    names = list(robot.loops.actuated) if robot.loops else list(robot.joint_names)
 
     def say(msg):
         if verbose:
             print(f"[plan {time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
     rng = np.random.default_rng(seed)
-    if candidate_q is None:
+    rejected = {}
+    if candidate_q is None and robot.loops:
+        # closing on the reference branch, clear of singularities all along the path
+        say(f"sampling {candidates} closed-loop candidates")
+        cand = sample_closed_configurations(robot, candidates, rng, min_singularity=SINGULAR)
+        rejected.update({f"sampling: {k}": v for k, v in
+                         sample_closed_configurations.refused.items() if v})
+    elif candidate_q is None:
         cand = sample_configurations(robot, candidates, rng)
     else:
         cand = np.atleast_2d(np.asarray(candidate_q, float))
-        if cand.shape[1] != len(robot.joint_names) or not np.all(np.isfinite(cand)):
-            raise InvalidArgument(f"candidate configurations must be (N, {len(robot.joint_names)}) "
-                                  f"finite values, one column per joint {robot.joint_names}")
-    rejected = {}
+        if cand.shape[1] != len(names) or not np.all(np.isfinite(cand)):
+            raise InvalidArgument(f"candidate configurations must be (N, {len(names)}) "
+                                  f"finite values, one column per {'actuated ' if robot.loops else ''}"
+                                  f"joint {names}")
     orig = np.arange(len(cand))  # rows of the candidates as given or sampled
-    if evaluate is None and collisions:
+    closed = None
+    if robot.loops:  # the closed configurations: for the volume test and the singularity figure
+        from .errors import LoopNotClosed
+        cl = robot.closed_loop()
+        closed, ok = np.empty((len(cand), cl.model.nq)), np.ones(len(cand), bool)
+        for i, a in enumerate(cand):
+            try:
+                cl.q = cl.q_reference.copy()
+                closed[i] = cl.solve(a)
+            except LoopNotClosed:
+                ok[i] = False
+        if not ok.all():
+            rejected["loops do not close"] = int((~ok).sum())
+            cand, orig, closed = cand[ok], orig[ok], closed[ok]
+    if evaluate is None and collisions and not robot.loops:
         check = collision_checker(robot, srdf)
         if check is not None:
             say(f"self-collision check of {len(cand)} candidates ({check.n_pairs} pairs)")
@@ -343,11 +379,13 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
             Mk = (marker_placements or {}).get(k, pin.SE3.Identity())
             pts = np.empty((len(cand), 3))
             for i, a in enumerate(cand):
-                pin.framesForwardKinematics(robot.model, data, robot.configuration(a))
+                pin.framesForwardKinematics(robot.model, data, robot.configuration(a)
+                                            if closed is None else closed[i])
                 pts[i] = (data.oMf[fid] * Mk).translation
             keep &= inside_volume(pts, box, cone)
         rejected["outside the sensor's volume"] = int((~keep).sum())
         cand, orig = cand[keep], orig[keep]
+        closed = None if closed is None else closed[keep]
     if rejected:
         say("rejected: " + ", ".join(f"{v} {k}" for k, v in rejected.items()))
     if evaluate is None and not 0 < n <= len(cand):
@@ -359,7 +397,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     marker_placements = marker_placements or {k: pin.SE3.Identity() for k in markers}
     say(f"identification Jacobian of {len(cand)} candidates")
     Jc, prob = _pose_jacobians(robot, cand, markers, params, orientation, sig, base,
-                               marker_placements)
+                               marker_placements, names)
     ida = analyze(Jc.reshape(-1, prob.n), prob.names, [p.group for p in prob.parameters])
     free = np.flatnonzero(ida.free)
     Jc = np.ascontiguousarray(Jc[:, :, free])
@@ -435,7 +473,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     chosen_arr = np.array(chosen)
     # --- prediction
     cov = np.linalg.inv(M - eps * np.eye(p) + 1e-300 * np.eye(p))
-    names = [prob.names[j] for j in free]
+    pnames = [prob.names[j] for j in free]
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     unit = np.array([prob.parameters[j].unit for j in free])
     work_idx = np.setdiff1d(work_idx, chosen_arr)
@@ -460,10 +498,16 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
         curve.append(row)
     d = np.linalg.norm(cand[chosen_arr][:, None] - cand[chosen_arr][None], axis=2)
     closest = float(np.min(d[np.triu_indices(n, 1)])) if n > 1 else 0.0
+    singular = None
+    if closed is not None:
+        s_ref = cl.closeness_to_singularity(cl.q_reference)
+        s = [cl.closeness_to_singularity(closed[i]) / s_ref for i in chosen_arr]
+        singular = {"closest": float(min(s)), "pose": int(np.argmin(s)), "threshold": SINGULAR}
     say("done")
-    return Plan(list(robot.joint_names), cand[chosen_arr], orig[chosen_arr], criterion, float(value),
-                {nm: float(s) for nm, s in zip(names, std)}, pred, curve, tuple(noise),
-                len(cand), closest, rejected, {nm: str(u) for nm, u in zip(names, unit)})
+    return Plan(names, cand[chosen_arr], orig[chosen_arr], criterion, float(value),
+                {nm: float(s) for nm, s in zip(pnames, std)}, pred, curve, tuple(noise),
+                len(cand), closest, rejected, {nm: str(u) for nm, u in zip(pnames, unit)},
+                singular)
 
 
 def _predict(Jw: np.ndarray, cov: np.ndarray, noise: tuple, orientation: bool) -> dict:

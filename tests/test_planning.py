@@ -114,3 +114,36 @@ def test_self_collisions_and_sensor_volume_are_respected(ur10, tmp_path):
     assert p.rejected["outside the sensor's volume"] > 0
     assert p.plot_curve(tmp_path / "curve.png").endswith("curve.png")
     assert (tmp_path / "curve.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_planning_a_closed_loop_robot_avoids_its_singularities(tmp_path):
+    """hybrid5dof (seed 002): candidates closing on the reference branch, clear of the
+    parallelogram stages' flat (transmission-singular) configurations all along their path;
+    the plan says how close its closest pose comes, its CSV carries the five motors, and the
+    predicted held-out error matches a simulated calibration on the planned poses."""
+    from kincal_pin.cli import main
+    robot = kp.load_robot("hybrid5dof")
+    noise = (20e-6, np.deg2rad(0.005))
+    p = plan(robot, 30, {1: "tool"}, params="physical", candidates=300, noise=noise, seed=2)
+    assert p.joint_names == list(robot.loops.actuated)
+    assert p.singularity["closest"] >= p.singularity["threshold"] > 0
+    assert "closest to a loop singularity" in p.summary()
+    cl = robot.closed_loop()
+    s_ref = cl.closeness_to_singularity(cl.q_reference)
+    worst = min(cl.closeness_to_singularity(cl.solve(a)) for a in p.q) / s_ref
+    assert worst == pytest.approx(p.singularity["closest"], rel=1e-6)
+    sim = kp.simulate(robot, 30, {1: "tool"}, params="physical", noise=noise, q=p.q,
+                      draw="uniform", seed=3)
+    val = kp.simulate(robot, 100, {1: "tool"}, params="physical", noise=noise, errors=sim.truth,
+                      base=sim.base, marker_placements=sim.markers, seed=4)
+    res = kp.calibrate(robot, sim.measurements, params="physical", validation=val.measurements,
+                       sigmas=noise)
+    measured = res.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
+    print(f"hybrid5dof plan: predicted {1e3 * p.predicted_rms['position_m']:.4f} mm, measured "
+          f"{1e3 * measured:.4f} mm")
+    assert 0.8 <= measured / p.predicted_rms["position_m"] <= 1.2
+    out = tmp_path / "poses.csv"
+    assert main(["plan", "hybrid5dof", "-n", "12", "--marker", "1=tool", "--params", "physical",
+                 "--candidates", "80", "-o", str(out)]) == 0
+    header = out.read_text().splitlines()[0].split(",")
+    assert header == list(robot.loops.actuated)
