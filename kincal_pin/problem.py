@@ -409,14 +409,10 @@ class Problem:
         legs = self._ik["legs"]
         geo = PUSGeometry.from_model(model, legs, derivatives=jacobian)
         act_q, act_v = self._ik["actuated_q"], self._ik["actuated_v"]
-        mk = self.meas.markers[0]
-        k = mk.index
+        k = self.meas.markers[0].index
         nb = len(self.blocks)
         _, xb, xm = self.split(x)
-        B, Mk = self.base.placement(xb), self.markers[k].placement(xm[k])
-        Bi, Mi = B.inverse(), Mk.inverse()
-        R = Bi.rotation @ mk.rotation @ Mi.rotation
-        p = (mk.rotation @ Mi.translation + mk.position) @ Bi.rotation.T + Bi.translation
+        R, p, Mk = self._ik_platform_poses(x)
         order = [self.robot.loops.actuated.index(n) for n in geo.legs]
         read = self.qs[:, act_q] + dv[act_v]
         q, Jpose, Jgeo = geo.inverse_with_derivatives(p, R)
@@ -447,6 +443,17 @@ class Problem:
                 J[nm + np.arange(self._prior_idx.size), self._prior_idx] = self._prior_w
         return r, J
 
+    def _ik_platform_poses(self, x: np.ndarray):
+        """The platform poses the measurements imply, ``P = B^-1 T_meas M_k^-1``: R (N, 3, 3),
+        p (N, 3) in the base frame, and the marker placement M_k."""
+        mk = self.meas.markers[0]
+        _, xb, xm = self.split(x)
+        B, Mk = self.base.placement(xb), self.markers[mk.index].placement(xm[mk.index])
+        Bi, Mi = B.inverse(), Mk.inverse()
+        R = Bi.rotation @ mk.rotation @ Mi.rotation
+        p = (mk.rotation @ Mi.translation + mk.position) @ Bi.rotation.T + Bi.translation
+        return R, p, Mk
+
     def _ik_weights(self) -> np.ndarray:
         """(N, 6, 6) whitening matrices of the actuator residuals at the starting point."""
         x0 = np.zeros(self.n)
@@ -454,12 +461,7 @@ class Problem:
         from .loops.pus import PUSGeometry
         model, _ = self.model_at(x0)
         geo = PUSGeometry.from_model(model, self._ik["legs"])
-        mk = self.meas.markers[0]
-        _, xb, xm = self.split(x0)
-        B, Mk = self.base.placement(xb), self.markers[mk.index].placement(xm[mk.index])
-        Bi, Mi = B.inverse(), Mk.inverse()
-        R = Bi.rotation @ mk.rotation @ Mi.rotation
-        p = (mk.rotation @ Mi.translation + mk.position) @ Bi.rotation.T + Bi.translation
+        R, p, Mk = self._ik_platform_poses(x0)
         _, Jpose, _ = geo.inverse_with_derivatives(p, R)
         A = Mk.action
         S = np.diag([self.sigmas.position ** 2] * 3 + [self.sigmas.orientation ** 2] * 3)
