@@ -68,7 +68,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
               plausible: tuple[float, float] = PLAUSIBLE,
               prior: tuple[float, float] | None = None,
               known_base: pin.SE3 | None = None, known_markers: dict | None = None,
-              cv_order: str = "auto", residual: str = "auto") -> CalibrationResult:
+              cv_order: str = "auto", residual: str = "auto", solver: str = "lm",
+              solver_options: dict | None = None) -> CalibrationResult:
     """Identify the robot's geometric errors from measurements.
 
     Args:
@@ -101,8 +102,16 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             readings [m]; no loop solve; params frames, offsets or physical) or "auto" (ik
             where it applies to an explicitly chosen model, pose otherwise). The frames-only
             start, the model choice and every reported figure are in pose space either way.
+        solver: "lm" (Levenberg-Marquardt from the nominal model) or a global optimizer for
+            the final fit: "ga", "pso", "qpso", "sapso", "de" (``solvers/global_opt.py``),
+            searching within the parameters' tolerances; ``solver_options``: population
+            (40), generations (100), seed (0), spread (3: tolerances searched), refine (True:
+            polish the best point by LM). Model choice and the weight re-estimation use LM.
     """
     say = _progress_printer(verbose)
+    from .solvers.global_opt import SOLVERS
+    if solver not in SOLVERS:
+        raise InvalidArgument(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
     if residual == "ik" and params == "auto":
         raise ModelError("residual='ik' fits one model: choose params frames, offsets or "
                          "physical (the model choice of params='auto' is in pose space)")
@@ -171,17 +180,25 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                 return fit(robot, measurements, "frames", s, base=base, markers=markers, loss=loss,
                            known=known,
                            start=start)
+            first = start is None and solver != "lm"  # the global search once, then LM
             return fit(robot, measurements, chosen, s, base=frames_fit.base_placement(),
                        markers=frames_fit.marker_placements(), loss=loss, start=start,
-                       prior=prior, known=known, residual=resid)
+                       prior=prior, known=known, residual=resid,
+                       solver=solver if first else "lm",
+                       solver_options={"progress": say, **(solver_options or {})} if first else None)
 
         if chosen == "frames":  # fitted above, with these weights: nothing to fit twice
             final: Fit = frames_fit
         else:
             say(f"fitting the {chosen} model on all {len(measurements)} poses")
             final = final_fit(sig)
+        first_message = final.solution.message
         # re-estimate the weights from the calibrated residuals until they settle
-        for _ in range(0 if user_sigmas or chosen == "frames" else 6):
+        unrefined = solver != "lm" and not (solver_options or {}).get("refine", True)
+        if unrefined:  # the global optimizer's own answer: no LM re-fit with new weights
+            notes.append(f"solver {solver} without LM refinement: the weights stay those of "
+                         "the frames-only fit")
+        for _ in range(0 if user_sigmas or chosen == "frames" or unrefined else 6):
             new = estimate_sigmas(final.problem, final.x, final.identifiability.rank,
                                   robust=loss != "linear")
             change = max(abs(np.log(new.position / sig.position)),
@@ -190,6 +207,9 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             final = final_fit(sig, start=final)
             if change < 0.05:
                 break
+        if solver != "lm" and chosen != "frames" and solver not in final.solution.message:
+            final.solution.message = (f"{first_message}; re-fitted by LM with the re-estimated "
+                                      f"weights: {final.solution.message}")
 
     metrics = {
         "nominal": _metrics(nominal_prob, np.zeros(nominal_prob.n), validation,

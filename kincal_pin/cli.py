@@ -123,7 +123,9 @@ def cmd_calibrate(args) -> int:
         known_markers = {**(known_markers or {}), int(k): _se3(v + [0.0] * (6 - len(v)))}
     res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
                     known_base=known_base, known_markers=known_markers, cv_order=args.cv_order,
-                    residual=args.residual,
+                    residual=args.residual, solver=args.solver,
+                    solver_options={"population": args.population, "generations": args.generations,
+                                    "seed": args.seed, "refine": not args.no_refine},
                     folds=args.folds, verbose=not args.quiet,
                     plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)),
                     prior=(args.prior_mm * 1e-3, np.deg2rad(args.prior_deg)))
@@ -419,6 +421,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="error model; auto = cross-validated choice (default); physical = the "
                    "robot's declared <kincal:parameter>s (closed-loop robots); shrunk = full "
                    "with a Gaussian prior toward the nominal model")
+    c.add_argument("--solver", default="lm", choices=["lm", "ga", "pso", "qpso", "sapso", "de"],
+                   help="lm (default), or a global optimizer for the final fit, searching within "
+                   "the parameters' tolerances, then polished by LM (--no-refine: not)")
+    c.add_argument("--population", type=POSITIVE_INT, default=40, help="global optimizers' population")
+    c.add_argument("--generations", type=POSITIVE_INT, default=100, help="global optimizers' generations")
+    c.add_argument("--seed", type=int, default=0, help="global optimizers' random seed")
+    c.add_argument("--no-refine", action="store_true",
+                   help="keep the global optimizer's best point (no LM polish)")
     c.add_argument("--residual", default="auto", choices=["auto", "pose", "ik"],
                    help="pose: measured minus predicted poses (loops closed per pose); ik: "
                    "actuator values from each measured platform pose by the closed-form "

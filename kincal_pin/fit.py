@@ -102,15 +102,55 @@ def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int, robust: bool =
     return Sigmas(max(sp, 1e-9), max(so, 1e-9), estimated=True)
 
 
+#: search ranges of the frames for the global optimizers, about their closed-form estimates
+FRAME_BOUNDS = (5e-3, np.deg2rad(0.5))
+
+
+def search_bounds(prob: Problem, spread: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of a global search: each geometric parameter within ``spread`` times its
+    tolerance (declared by the robot, else 1 mm / 0.1 deg), the frames within
+    ``FRAME_BOUNDS`` (m, rad) of their closed-form estimates."""
+    from .simulate import DEFAULT_TOLERANCE
+    half = np.empty(prob.n)
+    declared = np.concatenate([getattr(b, "tolerances", np.full(len(b), np.nan))
+                               for b in prob.blocks]) if prob.blocks else np.zeros(0)
+    for i, p in enumerate(prob.parameters):
+        if i < prob.n_geometric:
+            t = declared[i] if np.isfinite(declared[i]) else DEFAULT_TOLERANCE[p.unit != "m"]
+            half[i] = spread * t
+        else:
+            half[i] = FRAME_BOUNDS[p.unit != "m"]
+    return -half, half
+
+
+def _solve_global(prob, x0, free, solver, loss, opts):
+    from .solvers.global_opt import solve_global
+    refine = opts.pop("refine", True)
+    lo, hi = search_bounds(prob, opts.pop("spread", 3.0))
+    g = solve_global(prob, x0, free, solver, lo, hi, **opts)
+    if not refine:
+        r, J = prob.residuals(g.x, jacobian=True)
+        g.residuals, g.jacobian = r, J
+        return g
+    sol = solve(prob, g.x, free, loss=loss)
+    sol.history = g.history + sol.history
+    sol.message = f"{g.message}, best cost {g.cost:.6g}; refined by LM: {sol.message}"
+    sol.nfev += g.nfev
+    return sol
+
+
 def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
         base: pin.SE3 | None = None, markers: dict | None = None, loss: str = "linear",
         rtol: float = 1e-6, start: Fit | None = None, prior=None,
-        known: frozenset | set = frozenset(), residual: str = "pose") -> Fit:
+        known: frozenset | set = frozenset(), residual: str = "pose", solver: str = "lm",
+        solver_options: dict | None = None) -> Fit:
     """Build, analyze and solve one candidate model on ``meas``.
 
     ``start``: a previous fit of the same model and data (e.g. with other weights) whose
     solution is the starting point. ``prior``: (length [m], angle [rad]) standard deviations
-    of the ``shrunk`` model's prior (default ``problem.PRIOR``).
+    of the ``shrunk`` model's prior (default ``problem.PRIOR``). ``solver``: "lm" or a global
+    optimizer (``solvers.global_opt``: ga, pso, qpso, sapso, de) with ``solver_options``
+    (population, generations, seed, spread, refine, progress).
     """
     kw = {} if prior is None else {"prior": prior}
     prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers,
@@ -138,7 +178,10 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
                             n_requested=prob.n)
     if same:
         x0 = np.where(ida.free, start.x, 0.0)
-    sol = solve(prob, x0, ida.free, loss=loss)
+    if solver == "lm":
+        sol = solve(prob, x0, ida.free, loss=loss)
+    else:
+        sol = _solve_global(prob, x0, ida.free, solver, loss, dict(solver_options or {}))
     J = sol.jacobian
     if J is None:
         _, J = prob.residuals(sol.x, jacobian=True)

@@ -1,0 +1,203 @@
+"""Global (population) optimizers for the same problem as Levenberg–Marquardt.
+
+What they minimize is the problem's cost, half the sum of squared weighted residuals, over
+its identifiable parameters, inside bounds: the geometric parameters within ``spread`` times
+their tolerances (declared by the robot, or one default per unit), the frames within
+``frame_bounds`` of their closed-form estimates. Every run is seeded and reproducible; a
+population is evaluated in one call of ``population_costs``.
+
+- ``"ga"``: pymoo's genetic algorithm (simulated binary crossover, polynomial mutation,
+  tournament selection) — seed 002 and seed 003 §4.3.
+- ``"pso"``: pymoo's particle swarm with seed 003 §4.2's settings: c1 = c2 = 2 and the inertia
+  decreasing linearly from 1 to 0.5 over the run (eq. 9), not pymoo's adaptive one.
+- ``"de"``: SciPy's differential evolution (best1bin), a baseline.
+- ``"qpso"`` and ``"sapso"``: seed 003 §4.4 and §4.5, which no library has, written here on
+  one swarm core (eqs. 7–9): QPSO adds, each iteration, the offspring of the quadratic
+  crossover of three particles (eq. 11), which replaces the worst particle; SA-PSO accepts a
+  worse personal or global best with the Metropolis probability exp(-Δf/T) (eq. 12),
+  T(k) = T0 α^(k^(1/N)) (eq. 13), w = w0 (1 - (T0 - T)/(β T0)) (eq. 14).
+
+``refine=True`` (the default of ``fit``) polishes the best point by Levenberg–Marquardt.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .lm import SolveResult
+
+GLOBAL_SOLVERS = ("ga", "pso", "qpso", "sapso", "de")
+SOLVERS = ("lm",) + GLOBAL_SOLVERS
+
+
+def population_costs(problem, x0: np.ndarray, idx: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """Costs (half the squared weighted residual norm) of the rows of ``Z`` (P, len(idx)),
+    each the free parameters ``idx`` of a full vector otherwise equal to ``x0``. A failed
+    evaluation (a pose whose loops do not close) costs infinity."""
+    from ..errors import KincalError
+    out = np.empty(len(Z))
+    x = x0.copy()
+    for i, z in enumerate(Z):
+        x[idx] = z
+        try:
+            r, _ = problem.residuals(x, jacobian=False)
+            out[i] = 0.5 * float(r @ r) if np.all(np.isfinite(r)) else np.inf
+        except (KincalError, np.linalg.LinAlgError, FloatingPointError):
+            out[i] = np.inf
+    return out
+
+
+def solve_global(problem, x0: np.ndarray, free: np.ndarray, method: str, lower: np.ndarray,
+                 upper: np.ndarray, population: int = 40, generations: int = 100, seed: int = 0,
+                 progress=None) -> SolveResult:
+    """Minimize the problem's cost over the ``free`` parameters within [lower, upper]
+    (full-length vectors; only the free entries are used) by ``method``."""
+    if method not in GLOBAL_SOLVERS:
+        from ..errors import InvalidArgument
+        raise InvalidArgument(f"unknown solver {method!r}; choose one of {', '.join(SOLVERS)}")
+    x0 = np.asarray(x0, float)
+    idx = np.flatnonzero(free)
+    lo, hi = np.asarray(lower, float)[idx], np.asarray(upper, float)[idx]
+    history: list[float] = []
+    n_eval = [0]
+    t0 = time.perf_counter()
+
+    def costs(Z):
+        Z = np.atleast_2d(Z)
+        n_eval[0] += len(Z)
+        return population_costs(problem, x0, idx, Z)
+
+    def report(gen, best):
+        history.append(float(best))
+        if progress is not None and (gen % 10 == 0 or gen == generations):
+            progress(f"{method}: generation {gen}/{generations}, best cost {best:.6g} "
+                     f"({n_eval[0]} evaluations, {time.perf_counter() - t0:.1f} s)")
+
+    rng = np.random.default_rng(seed)
+    if method in ("ga", "pso"):
+        z = _pymoo(method, costs, lo, hi, population, generations, seed, report)
+    elif method == "de":
+        z = _de(costs, lo, hi, population, generations, seed, report)
+    else:
+        z = swarm(costs, lo, hi, population, generations, rng, report,
+                  crossover=method == "qpso", annealing=method == "sapso")
+    x = x0.copy()
+    x[idx] = z
+    best = costs(z[None])[0]
+    history.append(float(best))
+    return SolveResult(x, float(best), bool(np.isfinite(best)), n_eval[0],
+                       f"{method}: {generations} generations of {population}", history)
+
+
+def _pymoo(method, costs, lo, hi, population, generations, seed, report):
+    from pymoo.core.callback import Callback
+    from pymoo.core.problem import Problem as MooProblem
+    from pymoo.optimize import minimize
+
+    class P(MooProblem):
+        def __init__(self):
+            super().__init__(n_var=len(lo), n_obj=1, xl=lo, xu=hi)
+
+        def _evaluate(self, Z, out, *args, **kwargs):
+            c = costs(Z)
+            out["F"] = np.where(np.isfinite(c), c, 1e300)
+
+    class Track(Callback):
+        def notify(self, algorithm):
+            gen = algorithm.n_gen
+            if method == "pso":  # seed 003 eq. 9: w from 1 to 0.5, linear in the generation
+                algorithm.w = 0.5 + 0.5 * (generations - gen) / generations
+            report(gen, float(algorithm.opt.get("F").min()))
+
+    if method == "ga":
+        from pymoo.algorithms.soo.nonconvex.ga import GA
+        algo = GA(pop_size=population, eliminate_duplicates=True)
+    else:
+        from pymoo.algorithms.soo.nonconvex.pso import PSO
+        algo = PSO(pop_size=population, w=1.0, c1=2.0, c2=2.0, adaptive=False)
+    res = minimize(P(), algo, ("n_gen", generations), seed=seed, callback=Track(), verbose=False)
+    return np.asarray(res.X, float).reshape(-1)
+
+
+def _de(costs, lo, hi, population, generations, seed, report):
+    from scipy.optimize import differential_evolution
+    gen = [0]
+
+    def f(Z):  # vectorized: Z is (n, P)
+        return costs(np.asarray(Z).T)
+
+    def cb(intermediate_result):
+        gen[0] += 1
+        report(gen[0], float(intermediate_result.fun))
+
+    res = differential_evolution(f, list(zip(lo, hi)), popsize=max(1, population // len(lo)),
+                                 maxiter=generations, seed=seed, vectorized=True,
+                                 updating="deferred", polish=False, tol=0.0, callback=cb)
+    return np.asarray(res.x, float)
+
+
+def swarm(costs, lo, hi, population, generations, rng, report=None, c1=2.0, c2=2.0,
+          w_start=1.0, w_end=0.5, crossover=False, annealing=False, T0=None, alpha=0.95,
+          beta=2.0, N=1.0):
+    """Particle swarm of seed 003 (eqs. 7–9), with its QPSO (``crossover``, eq. 11) and
+    SA-PSO (``annealing``, eqs. 12–14) variants. Returns the best position.
+
+    SA-PSO: T0 (default: the spread of the first costs), alpha and N of eq. 13 (the seed does
+    not give N; N = 1 is geometric cooling), beta of eq. 14 (2: w from w0 down to w0 / 2)."""
+    n = len(lo)
+    span = hi - lo
+    X = rng.uniform(lo, hi, (population, n))
+    X[0] = np.clip(0.0, lo, hi)  # seed 003: the nominal values are one starting particle
+    V = rng.uniform(-span, span, (population, n)) * 0.1
+    f = costs(X)
+    P, fP = X.copy(), f.copy()
+    g = int(np.argmin(fP))
+    G, fG = P[g].copy(), fP[g]
+    best, fbest = G.copy(), fG
+    if annealing and T0 is None:
+        finite = f[np.isfinite(f)]
+        T0 = float(np.std(finite)) if finite.size > 1 and np.std(finite) > 0 else 1.0
+    for k in range(1, generations + 1):
+        if annealing:
+            T = T0 * alpha ** (k ** (1.0 / N))                       # eq. 13
+            w = w_start * (1 - (T0 - T) / (beta * T0))               # eq. 14
+        else:
+            T = None
+            w = (w_start - w_end) * (generations - k) / generations + w_end  # eq. 9
+        r1, r2 = rng.uniform(size=(2, population, n))
+        V = w * V + c1 * r1 * (P - X) + c2 * r2 * (G - X)            # eq. 8
+        V = np.clip(V, -span, span)
+        X = np.clip(X + V, lo, hi)                                   # eq. 7
+        f = costs(X)
+        better = f < fP
+        if annealing:  # Metropolis: a worse point may become the personal best (eq. 12)
+            d = np.where(np.isfinite(f) & np.isfinite(fP), f - fP, np.inf)
+            accept = ~better & (rng.uniform(size=population) < np.exp(-np.clip(d, 0, None) / T))
+            better |= accept & np.isfinite(f)
+        P[better], fP[better] = X[better], f[better]
+        g = int(np.argmin(fP))
+        if fP[g] < fG or (annealing and np.isfinite(fP[g])
+                          and rng.uniform() < np.exp(-max(fP[g] - fG, 0.0) / T)):
+            G, fG = P[g].copy(), fP[g]
+        if crossover:  # eq. 11: the minimum of the parabola through three particles
+            a, b, c = rng.choice(population, 3, replace=False)
+            xa, xb, xc, fa, fb, fc = P[a], P[b], P[c], fP[a], fP[b], fP[c]
+            if np.all(np.isfinite([fa, fb, fc])):
+                num = (xb ** 2 - xc ** 2) * fa + (xc ** 2 - xa ** 2) * fb + (xa ** 2 - xb ** 2) * fc
+                den = (xb - xc) * fa + (xc - xa) * fb + (xa - xb) * fc
+                ok = np.abs(den) > 1e-300
+                child = np.where(ok, 0.5 * num / np.where(ok, den, 1.0), G)
+                child = np.clip(child, lo, hi)
+                fc_ = costs(child[None])[0]
+                worst = int(np.argmax(fP))
+                if fc_ < fP[worst]:
+                    X[worst], P[worst], fP[worst] = child, child, fc_
+                    if fc_ < fG:
+                        G, fG = child.copy(), fc_
+        if fG < fbest:
+            best, fbest = G.copy(), fG
+        if report is not None:
+            report(k, fbest)
+    return best

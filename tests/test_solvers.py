@@ -1,0 +1,81 @@
+"""Global optimizers (solvers/global_opt.py): the paper-specific swarm variants on standard
+functions, and every solver on a calibration, with and without the LM polish."""
+
+import numpy as np
+import pytest
+
+import kincal_pin as kp
+from kincal_pin.cli import main
+from kincal_pin.solvers.global_opt import GLOBAL_SOLVERS, swarm
+
+
+def sphere(Z):
+    return np.sum((Z - 0.3) ** 2, axis=1)
+
+
+def rosenbrock(Z):
+    return np.sum(100 * (Z[:, 1:] - Z[:, :-1] ** 2) ** 2 + (1 - Z[:, :-1]) ** 2, axis=1)
+
+
+def rastrigin(Z):
+    return 10 * Z.shape[1] + np.sum(Z ** 2 - 10 * np.cos(2 * np.pi * Z), axis=1)
+
+
+@pytest.mark.parametrize("variant", ["pso", "qpso", "sapso"])
+def test_swarm_variants_find_the_minima_of_standard_functions(variant):
+    kw = dict(crossover=variant == "qpso", annealing=variant == "sapso")
+    best = swarm(sphere, np.full(5, -2.0), np.full(5, 2.0), 40, 300, np.random.default_rng(0), **kw)
+    assert np.abs(best - 0.3).max() < 1e-4
+    best = swarm(rastrigin, np.full(3, -5.12), np.full(3, 5.12), 40, 300, np.random.default_rng(0), **kw)
+    assert rastrigin(best[None])[0] < 1e-6  # the global minimum among its many local ones
+    if variant != "sapso":  # measured: SA-PSO ends at 0.17 on Rosenbrock's valley in 300 steps
+        best = swarm(rosenbrock, np.full(2, -2.0), np.full(2, 2.0), 40, 300, np.random.default_rng(0), **kw)
+        assert np.abs(best - 1.0).max() < 1e-3
+    # seeded: the same run twice, another with another seed
+    a = swarm(sphere, np.full(3, -2.0), np.full(3, 2.0), 10, 5, np.random.default_rng(7), **kw)
+    b = swarm(sphere, np.full(3, -2.0), np.full(3, 2.0), 10, 5, np.random.default_rng(7), **kw)
+    c = swarm(sphere, np.full(3, -2.0), np.full(3, 2.0), 10, 5, np.random.default_rng(8), **kw)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+@pytest.fixture(scope="module")
+def cmm():
+    robot = kp.load_robot("cmm3dof")
+    sim = kp.simulate(robot, 12, {1: "tip"}, params="dh", orientation=False,
+                      noise=(2e-5, 1e-4), seed=0)
+    lm = kp.calibrate(robot, sim.measurements, params="dh", sigmas=(2e-5, 1e-4))
+    return robot, sim, lm
+
+
+@pytest.mark.parametrize("solver", GLOBAL_SOLVERS)
+def test_every_global_solver_calibrates_and_lm_polishes_it(cmm, solver):
+    robot, sim, lm = cmm
+    opts = {"population": 20, "generations": 25, "seed": 1}
+    raw = kp.calibrate(robot, sim.measurements, params="dh", sigmas=(2e-5, 1e-4), solver=solver,
+                       solver_options={**opts, "refine": False})
+    nominal = raw.metrics["nominal"].train["position_m"]["norm"]["rms"]
+    got = raw.metrics["calibrated"].train["position_m"]["norm"]["rms"]
+    best = lm.metrics["calibrated"].train["position_m"]["norm"]["rms"]
+    print(f"{solver}: {1e3 * got:.4f} mm alone, LM {1e3 * best:.4f} mm, nominal {1e3 * nominal:.4f} mm")
+    assert got < nominal and got >= best * (1 - 1e-9)
+    # reproducible with its seed
+    again = kp.calibrate(robot, sim.measurements, params="dh", sigmas=(2e-5, 1e-4), solver=solver,
+                         solver_options={**opts, "refine": False})
+    assert np.array_equal(raw.fit.x, again.fit.x)
+    polished = kp.calibrate(robot, sim.measurements, params="dh", sigmas=(2e-5, 1e-4),
+                            solver=solver, solver_options=opts)
+    assert polished.fit.solution.cost == pytest.approx(lm.fit.solution.cost, rel=1e-8)
+    assert "refined by LM" in polished.report()
+
+
+def test_solver_from_the_command_line_and_bad_names(tmp_path, capsys):
+    data = tmp_path / "d.csv"
+    assert main(["simulate", "cmm3dof", "-n", "12", "--marker", "1=tip", "-o", str(data),
+                 "--params", "dh", "--position-only"]) == 0
+    assert main(["calibrate", "cmm3dof", str(data), "--marker", "1=tip", "--params", "dh",
+                 "--solver", "qpso", "--population", "10", "--generations", "5", "--quiet"]) == 0
+    assert "qpso: 5 generations of 10" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["calibrate", "cmm3dof", str(data), "--marker", "1=tip", "--solver", "annealing"])
+    with pytest.raises(kp.KincalError, match="unknown solver 'bfgs'"):
+        kp.calibrate("cmm3dof", kp.read_csv(data, {1: "tip"}, ["joint1", "joint2", "joint3"]), solver="bfgs")
