@@ -334,6 +334,26 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_sensitivity(args) -> int:
+    """One-at-a-time Monte Carlo sensitivity of a marker to each parameter (seed 002 eq. 37)."""
+    import json
+
+    from .io.files import atomic_write_text, check_outputs
+    from .sensitivity import sensitivity
+    robot = _load(args)
+    check_outputs({"--png": args.png, "--json": args.json}, list(robot.input_files),
+                  args.overwrite)
+    say = None if args.quiet else (lambda m: print(f"[sensitivity] {m}", file=sys.stderr))
+    s = sensitivity(robot, args.marker, params=args.params, samples=args.samples,
+                    keep=args.keep, seed=args.seed, progress=say)
+    print(s.table())
+    if args.json:
+        print(f"wrote {atomic_write_text(args.json, json.dumps(s.to_dict(), indent=1), overwrite=args.overwrite)}")
+    if args.png:
+        print(f"wrote {s.plot(args.png, overwrite=args.overwrite)}")
+    return 0
+
+
 def cmd_plan(args) -> int:
     """Choose the poses to measure, and predict the accuracy they will give."""
     from .io.files import check_outputs
@@ -522,6 +542,27 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--markdown", metavar="report.md", help="also write Markdown (plots beside it)")
     rp.add_argument("--overwrite", action="store_true")
     rp.set_defaults(func=cmd_report)
+
+    se = sub.add_parser("sensitivity", help="which parameters move the end effector most",
+                        description="One-at-a-time Monte Carlo sensitivity (seed 002 eq. 37): "
+                        "for each parameter, errors uniform within its tolerance (declared by "
+                        "the robot, else 1 mm / 0.1 deg) at random configurations; prints the "
+                        "largest marker position [mm] and orientation [deg] error each causes, "
+                        "ranked, and the reduced parameter set.")
+    _add_robot_args(se)
+    se.add_argument("--marker", required=True, metavar="LINK", help="the link whose pose is the output")
+    se.add_argument("--params", default="physical", choices=["offsets", "physical", "full", "dh", "mdh"],
+                    help="the parameters studied (default: the robot's declared ones)")
+    se.add_argument("-M", "--samples", type=POSITIVE_INT, default=1000,
+                    help="draws per parameter (default 1000, as seed 002)")
+    se.add_argument("--keep", type=POSITIVE, default=0.1,
+                    help="reduced set: effect at least this share of the largest (default 0.1)")
+    se.add_argument("--seed", type=int, default=0)
+    se.add_argument("--png", metavar="OUT.png", help="bar chart of the ranking")
+    se.add_argument("--json", metavar="OUT.json")
+    se.add_argument("--overwrite", action="store_true")
+    se.add_argument("--quiet", action="store_true")
+    se.set_defaults(func=cmd_sensitivity)
 
     pl = sub.add_parser("plan", help="choose the poses to measure and predict their accuracy",
                         description="Choose N configurations among candidates sampled within "

@@ -1,0 +1,145 @@
+"""Monte Carlo one-at-a-time sensitivity of the end effector to each geometric parameter
+(seed 002 §3, eq. 37).
+
+For each parameter in turn (the others at nominal), random errors drawn uniformly within its
+tolerance (declared by the robot, else 1 mm / 0.1 deg) move the marker at random
+configurations; the parameter's sensitivity is the largest output error it causes: position
+[m] and orientation [rad] of the marker, over ``samples`` (error, configuration) draws. The
+ranking orders the parameters by position effect (orientation for orientation-only
+markers); the reduced set keeps those whose largest effect reaches ``keep`` of the largest
+one, the parameters a calibration of this robot should identify first.
+
+The forward kinematics is the robot's own (loops closed for closed-loop robots), not a
+linearization. Draws are organised as ``levels`` error values x ``samples // levels``
+configurations per parameter, so that each model perturbation closes its loops once per
+configuration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .measurements.dataset import MarkerData, Measurements
+from .problem import build_problem
+from .robot import Robot
+from .simulate import DEFAULT_TOLERANCE, sample_closed_configurations, sample_configurations
+
+
+@dataclass
+class Sensitivity:
+    """Per parameter (``names``, ``units``, ``tolerances`` [m or rad]): the largest position
+    error [m] and orientation error [rad] of the marker it causes; ``order``: indices, most
+    influential first; ``reduced``: the names of the reduced set."""
+
+    robot: str
+    params: str
+    names: list
+    units: list
+    tolerances: np.ndarray
+    position: np.ndarray
+    orientation: np.ndarray
+    samples: int
+    order: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    reduced: list = field(default_factory=list)
+    keep: float = 0.1
+
+    def table(self) -> str:
+        L = [f"one-at-a-time Monte Carlo sensitivity of {self.robot} ({self.params} model, "
+             f"{self.samples} draws per parameter, errors uniform within their tolerances)",
+             f"  {'rank':>4s} {'parameter':32s} {'tolerance':>14s} {'max position':>14s} "
+             f"{'max orientation':>16s}"]
+        for r, i in enumerate(self.order):
+            tol = (f"{1e3 * self.tolerances[i]:.4g} mm" if self.units[i] == "m"
+                   else f"{np.rad2deg(self.tolerances[i]):.4g} deg")
+            mark = "" if self.names[i] in self.reduced else "   (below the reduced set)"
+            L.append(f"  {r + 1:4d} {self.names[i]:32s} {tol:>14s} {1e3 * self.position[i]:11.4f} mm "
+                     f"{np.rad2deg(self.orientation[i]):12.5f} deg{mark}")
+        L.append(f"reduced set ({len(self.reduced)} of {len(self.names)}: effect at least "
+                 f"{100 * self.keep:g} % of the largest): " + ", ".join(self.reduced))
+        return "\n".join(L)
+
+    def to_dict(self) -> dict:
+        return {"robot": self.robot, "params": self.params, "samples": self.samples,
+                "keep": self.keep, "reduced": self.reduced,
+                "parameters": [{"name": self.names[i], "unit": self.units[i],
+                                "tolerance": float(self.tolerances[i]),
+                                "max_position_error_m": float(self.position[i]),
+                                "max_orientation_error_rad": float(self.orientation[i]),
+                                "rank": int(np.flatnonzero(self.order == i)[0]) + 1}
+                               for i in range(len(self.names))]}
+
+    def plot(self, path, overwrite: bool = False, protect=()) -> str:
+        """A bar chart of the ranking (position effect [mm]), PNG."""
+        import io
+
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from .io.files import atomic_write_bytes
+        fig, ax = plt.subplots(figsize=(10, 0.25 * len(self.names) + 1.5))
+        idx = self.order[::-1]
+        colors = ["tab:blue" if self.names[i] in self.reduced else "tab:gray" for i in idx]
+        ax.barh([self.names[i] for i in idx], 1e3 * self.position[idx], color=colors)
+        ax.set_xlabel("largest marker position error [mm] (errors within tolerance)")
+        ax.set_title(f"{self.robot}: one-at-a-time sensitivity ({self.samples} draws each); "
+                     "blue: reduced set")
+        ax.grid(axis="x", alpha=0.3)
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=100)
+        plt.close(fig)
+        return str(atomic_write_bytes(path, buf.getvalue(), overwrite, protect))
+
+
+def sensitivity(robot: Robot, marker: str, params: str = "physical", samples: int = 1000,
+                levels: int = 10, keep: float = 0.1, seed: int = 0,
+                progress=None) -> Sensitivity:
+    """One-at-a-time Monte Carlo sensitivity (see the module docstring).
+
+    Args:
+        marker: the link whose pose is the output.
+        params: the error model whose parameters are studied (default the robot's declared
+            physical parameters; "full", "dh", ... for serial robots).
+        samples: draws per parameter (seed 002: M = 1000).
+    """
+    rng = np.random.default_rng(seed)
+    n_conf = max(1, samples // levels)
+    if robot.loops:
+        names = list(robot.loops.actuated)
+        q = sample_closed_configurations(robot, n_conf, rng)
+    else:
+        names = robot.joint_names
+        q = sample_configurations(robot, n_conf, rng)
+    meas = Measurements(names, q, [MarkerData(1, marker, np.zeros((n_conf, 3)),
+                                              np.tile(np.eye(3), (n_conf, 1, 1)))],
+                        source="sensitivity")
+    import pinocchio as pin
+    prob = build_problem(robot, meas, params, base=pin.SE3.Identity(),
+                         markers={1: pin.SE3.Identity()})
+    ng = prob.n_geometric
+    declared = np.concatenate([getattr(b, "tolerances", np.full(len(b), np.nan))
+                               for b in prob.blocks])
+    tol = np.array([declared[i] if np.isfinite(declared[i])
+                    else DEFAULT_TOLERANCE[prob.parameters[i].unit != "m"] for i in range(ng)])
+    x0 = np.zeros(prob.n)
+    ref = prob.predict(x0)
+    pos, ori = np.zeros(ng), np.zeros(ng)
+    for i in range(ng):
+        for e in rng.uniform(-tol[i], tol[i], levels):
+            x = x0.copy()
+            x[i] = e
+            pr = prob.predict(x)
+            dp = np.linalg.norm(pr.p[1] - ref.p[1], axis=1).max()
+            dR = np.einsum("nji,njk->nik", ref.R[1], pr.R[1])
+            da = np.linalg.norm(np.array([pin.log3(R) for R in dR]), axis=1).max()
+            pos[i], ori[i] = max(pos[i], dp), max(ori[i], da)
+        if progress is not None and (i + 1) % 10 == 0:
+            progress(f"sensitivity: {i + 1} of {ng} parameters")
+    order = np.argsort(-pos, kind="stable")
+    reduced = [prob.names[i] for i in order if pos[i] >= keep * pos.max()]
+    return Sensitivity(robot.name, params, prob.names[:ng],
+                       [p.unit for p in prob.parameters[:ng]], tol, pos, ori,
+                       levels * n_conf, order, reduced, keep)

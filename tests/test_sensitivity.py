@@ -1,0 +1,53 @@
+"""One-at-a-time Monte Carlo sensitivity (seed 002 eq. 37)."""
+
+import json
+
+import numpy as np
+import pinocchio as pin
+
+import kincal_pin as kp
+from kincal_pin.cli import main
+from kincal_pin.sensitivity import sensitivity
+
+
+def test_sensitivity_of_a_serial_arm_matches_hand_computed_lever_arms():
+    """cmm3dof, DH model: an error e of a joint zero moves the tip by |e| times the distance
+    from that joint's axis; the largest over the draws approaches tolerance x the largest
+    lever arm over the configurations (hand computation with plain Pinocchio)."""
+    robot = kp.load_robot("cmm3dof")
+    s = sensitivity(robot, "tip", params="offsets", samples=400, levels=20, seed=1)
+    assert s.names == [f"{j}.offset" for j in robot.joint_names]
+    assert np.allclose(s.tolerances, np.deg2rad(0.1))
+    model, data = robot.model, robot.model.createData()
+    rng = np.random.default_rng(1)
+    from kincal_pin.simulate import sample_configurations
+    q = sample_configurations(robot, 20, rng)
+    fid = robot.frame_id("tip")
+    # the largest distance of the tip from each joint's axis over these configurations
+    arms = np.zeros(3)
+    for qi in q:
+        pin.framesForwardKinematics(model, data, qi)
+        p = data.oMf[fid].translation
+        for k, j in enumerate(range(1, 4)):
+            M = data.oMi[j]
+            axis = M.rotation[:, 2]
+            d = p - M.translation
+            arms[k] = max(arms[k], np.linalg.norm(d - axis * (axis @ d)))
+    bound = np.deg2rad(0.1) * arms
+    assert np.all(s.position <= bound * (1 + 1e-6))
+    assert np.all(s.position >= 0.8 * bound)  # 20 error levels reach close to the bound
+    assert list(s.order) == list(np.argsort(-arms))
+
+
+def test_sensitivity_of_hybrid5dof_ranks_its_table_2(tmp_path):
+    robot = kp.load_robot("hybrid5dof")
+    png, js = tmp_path / "s.png", tmp_path / "s.json"
+    assert main(["sensitivity", "hybrid5dof", "--marker", "tool", "-M", "60", "--png", str(png),
+                 "--json", str(js), "--quiet"]) == 0
+    d = json.loads(js.read_text())
+    assert len(d["parameters"]) == 36 and png.stat().st_size > 1000
+    ranks = {p["name"]: p for p in d["parameters"]}
+    # a joint zero of the main arm moves the tool far more than the wrist's leg lengths
+    assert ranks["main.theta1"]["rank"] < ranks["wrist_a.s"]["rank"]
+    assert "main.theta1" in d["reduced"] and "wrist.r_platform" not in d["reduced"]
+    assert all(p["max_position_error_m"] > 0 for p in d["parameters"])
