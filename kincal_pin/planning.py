@@ -403,6 +403,10 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     Jc = np.ascontiguousarray(Jc[:, :, free])
     p = free.size
     k_rows = Jc.shape[1]
+    if n * k_rows < p:
+        raise InvalidArgument(f"{n} poses give {n * k_rows} equations for the {p} parameters of "
+                              f"the {params!r} model these candidates can identify: plan at least "
+                              f"{-(-p // k_rows)} poses, or a smaller model")
     say(f"{p} identifiable parameters; greedy {criterion}-optimal selection of {n}")
     eps = 1e-9 * np.trace(np.einsum("nkp,nkq->pq", Jc, Jc)) / p
     chosen: list[int] = []

@@ -61,7 +61,7 @@ def test_min_distance_and_bad_arguments(ur10):
         plan(ur10, 10, {1: "tool0"}, candidates=100, criterion="Z")
     with pytest.raises(kp.KincalError, match=r"cannot plan 50 poses from \d+ candidates"):
         plan(ur10, 50, {1: "tool0"}, candidates=20)
-    with pytest.raises(kp.ModelError, match="closed loops"):
+    with pytest.raises(kp.KincalError, match=r"5 poses give 30 equations for the \d+ parameters"):
         plan(kp.load_robot("hybrid5dof"), 5, {1: "tool"}, candidates=50)
 
 
