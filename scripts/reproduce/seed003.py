@@ -1,0 +1,158 @@
+#!/usr/bin/env python3
+"""Seed 003 reproduced in simulation: a 3-DOF arm used as a CMM, 12 measured points, its DH
+parameters identified with the base known by least squares, PSO, GA, QPSO and SA-PSO
+(Tables 2-6: RMS per axis with nominal and identified parameters, "improvement %").
+
+The true robot is the paper's own estimate of its real arm (Table 7, LS column: a0 -51.62 cm,
+a1 1.5, a2 31.14, a3 14.99 cm; alpha0 0.2521, alpha1 -88.9286, alpha2 -3.9534, alpha3 -9.683
+deg; d1 10.1, d2 1.91, d3 -1.89, de 1.12 cm), written as a URDF with the modified-DH formula
+of robots/cmm3dof and evaluated with plain Pinocchio. Our assumptions (the seed states
+neither): the 12 configurations uniform within the joint limits; joint readings from 10-bit
+absolute encoders, quantized to 0.351 deg (section 3); the graduated plate read to +-0.5 mm
+(uniform). Held out: 100 more configurations, to say how the fits predict points they did
+not see (the paper reports the 12 training points only).
+
+    python scripts/reproduce/seed003.py [--seeds 5] [--generations 100] [--population 40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+import pinocchio as pin
+
+import kincal_pin as kp
+
+DEG = np.pi / 180
+#: Table 7, LS column: (alpha_{i-1} [deg], a_{i-1} [m], d_i [m]) for joints 1-3 and the tip
+TRUTH = [(0.2521, -0.5162, 0.101), (-88.9286, 0.015, 0.0191), (-3.9534, 0.3114, -0.0189),
+         (-9.683, 0.1499, 0.0112)]
+#: the paper's RMS (x, y, z) [m] with identified parameters, and its sum (Tables 2-6)
+PAPER = {"nominal": ([2.14e-3, 10.6e-3, 7.7e-3], 0.0204), "lm": ([1.7e-3, 0.884e-3, 1.6e-3], 0.0041),
+         "pso": ([1.1e-3, 0.673e-3, 1.1e-3], 0.0028), "ga": ([1.2e-3, 0.725e-3, 1.3e-3], 0.0033),
+         "qpso": ([1.1e-3, 0.69e-3, 1.1e-3], 0.0029), "sapso": ([1.1e-3, 0.74e-3, 0.85e-3], 0.0027)}
+NAMES = {"lm": "LS (LM)", "pso": "PSO", "ga": "GA", "qpso": "QPSO", "sapso": "SA-PSO"}
+ENCODER = 0.351 * DEG
+PLATE = 0.5e-3
+
+
+def truth_urdf() -> str:
+    """The true arm as URDF text (the modified-DH rows of Table 7)."""
+    rows, parent = [], "base"
+    for k, (alpha, a, d) in enumerate(TRUTH):
+        al = alpha * DEG
+        child = f"link{k + 1}" if k < 3 else "tip"
+        kind = "revolute" if k < 3 else "fixed"
+        axis = '<axis xyz="0 0 1"/><limit lower="-2.967" upper="2.967" effort="1" velocity="1"/>' if k < 3 else ""
+        rows.append(f'<joint name="{"joint%d" % (k + 1) if k < 3 else "tip_joint"}" type="{kind}">'
+                    f'<parent link="{parent}"/><child link="{child}"/>'
+                    f'<origin xyz="{a!r} {float(-d * np.sin(al))!r} {float(d * np.cos(al))!r}" rpy="{al!r} 0 0"/>{axis}</joint>'
+                    f'<link name="{child}"/>')
+        parent = child
+    return '<robot name="cmm3dof_true"><link name="base"/>' + "".join(rows) + "</robot>"
+
+
+def measure(q: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Tip positions of the true arm (plain Pinocchio) read on the plate, and the encoder
+    readings of the joints."""
+    model = pin.buildModelFromXML(truth_urdf())
+    data = model.createData()
+    fid = model.getFrameId("tip")
+    P = np.empty((len(q), 3))
+    for i, qi in enumerate(q):
+        pin.framesForwardKinematics(model, data, qi)
+        P[i] = data.oMf[fid].translation
+    readings = np.round(q / ENCODER) * ENCODER
+    return P + rng.uniform(-PLATE, PLATE, P.shape), readings
+
+
+def rms_xyz(res, split="train"):
+    fig = getattr(res.metrics["calibrated"], split)["position_m"]
+    return np.array([fig[a]["rms"] for a in "xyz"])
+
+
+def run(seed: int, population: int, generations: int, verbose=False) -> dict:
+    robot = kp.load_robot("cmm3dof")
+    rng = np.random.default_rng(seed)
+    from kincal_pin.simulate import sample_configurations
+    q = sample_configurations(robot, 112, rng)
+    P, readings = measure(q, rng)
+    mk = lambda s: kp.from_arrays(robot.joint_names, readings[s], {1: {"frame": "tip", "position": P[s]}})
+    train, held = mk(slice(0, 12)), mk(slice(12, None))
+    out = {}
+    for solver in ("lm", "pso", "ga", "qpso", "sapso"):
+        t = time.perf_counter()
+        res = kp.calibrate(robot, train, params="dh", validation=held, known_base=pin.SE3.Identity(),
+                           solver=solver, sigmas=(PLATE / np.sqrt(3), 1.0),
+                           solver_options=None if solver == "lm" else
+                           {"population": population, "generations": generations, "seed": seed,
+                            "refine": False, "spread": 30.0})
+        out[solver] = {"train": rms_xyz(res), "held": rms_xyz(res, "validation"),
+                       "cost": res.fit.solution.cost, "time": time.perf_counter() - t,
+                       "rank": res.identifiability.rank, "n": len(res.identifiability.names)}
+        if solver == "lm":
+            fig = res.metrics["nominal"].train["position_m"]
+            out["nominal"] = {"train": np.array([fig[a]["rms"] for a in "xyz"]),
+                              "held": np.array([res.metrics["nominal"].validation["position_m"][a]["rms"]
+                                                for a in "xyz"])}
+            out["dropped"] = [str(d) for d in res.identifiability.dropped]
+    return out
+
+
+def table(runs: list, population: int, generations: int) -> str:
+    med = lambda key, s: np.median([r[key][s] for r in runs], axis=0)
+    nom = med("nominal", "train")
+    L = [f"seed 003 in simulation: 12 training points, base known, DH parameters; median over "
+         f"{len(runs)} seeds; global optimizers {population} x {generations} without LM polish",
+         f"{'':10s} {'RMS x, y, z [mm] (ours)':>26s} {'sum':>7s} {'impr. %':>8s} | "
+         f"{'paper RMS x, y, z [mm]':>24s} {'sum':>6s} {'impr. %':>7s} | {'held-out sum':>12s} {'time':>7s}"]
+    for key in ("nominal", "lm", "pso", "ga", "qpso", "sapso"):
+        ours = med(key, "train")
+        held = med(key, "held")
+        pp, ps = PAPER[key]
+        imp = 100 * (nom.sum() - ours.sum()) / nom.sum()
+        pimp = 100 * (PAPER["nominal"][1] - ps) / PAPER["nominal"][1]
+        t = "" if key == "nominal" else f"{np.median([r[key]['time'] for r in runs]):6.2f}s"
+        L.append(f"{NAMES.get(key, key):10s} {' '.join(f'{1e3 * v:7.3f}' for v in ours):>26s} "
+                 f"{1e3 * ours.sum():7.3f} {imp:8.2f} | {' '.join(f'{1e3 * v:7.3f}' for v in pp):>24s} "
+                 f"{1e3 * ps:6.1f} {pimp:7.2f} | {1e3 * held.sum():12.3f} {t:>7s}")
+    lm = med("lm", "train").sum()
+    worse = {k: med(k, "train").sum() / lm for k in ("pso", "ga", "qpso", "sapso")}
+    L += ["", "verdicts:",
+          "- paper: the four swarm/evolutionary algorithms beat least squares (sum RMS 2.7-3.3 mm "
+          + (f"against 4.1 mm). Not reproduced: on the same cost LS (Levenberg-Marquardt from "
+             f"nominal) reaches the minimum, {1e3 * lm:.3f} mm; the others stop "
+             + ", ".join(f"{NAMES[k]} {v:.2f}x" for k, v in worse.items())
+             + " above it. A global optimizer cannot beat the least-squares optimum of its own "
+             "cost; the paper's LS figure is a local or unconverged solution."
+             if min(worse.values()) >= 1 - 1e-9 else
+             "against 4.1 mm). Reproduced here: " + ", ".join(
+                 f"{NAMES[k]} {v:.2f}x" for k, v in worse.items()) + " of LS's sum RMS."),
+          f"- paper: 12 parameters identified from 12 points. {runs[0]['lm']['rank']} of "
+          f"{runs[0]['lm']['n']} are identifiable with the base known; not identifiable: "
+          + "; ".join(runs[0]["dropped"][:4]) + ". (The paper's alpha3 = -9.683 deg cannot move"
+          " a point at the tip frame's origin.)",
+          f"- held out: LS predicts 100 unseen points to {1e3 * med('lm', 'held').sum():.3f} mm "
+          f"(sum of axis RMS) from nominal {1e3 * med('nominal', 'held').sum():.3f} mm."]
+    return "\n".join(L)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--population", type=int, default=40)
+    ap.add_argument("--generations", type=int, default=100)
+    a = ap.parse_args(argv)
+    runs = []
+    for s in range(a.seeds):
+        runs.append(run(s, a.population, a.generations))
+        print(f"[seed003] seed {s} done", file=sys.stderr)
+    print(table(runs, a.population, a.generations))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

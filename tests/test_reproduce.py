@@ -1,0 +1,43 @@
+"""The seed reproductions of scripts/reproduce/ (run here small, for their structure and the
+verdicts they measure)."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / "reproduce" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _mdh(alpha, a, theta, d):
+    """Craig's modified DH transform Rx(alpha) Tx(a) Rz(theta) Tz(d), by hand."""
+    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
+    return np.array([[ct, -st, 0, a], [st * ca, ct * ca, -sa, -sa * d],
+                     [st * sa, ct * sa, ca, ca * d], [0, 0, 0, 1]])
+
+
+def test_seed003_truth_is_table_7_and_least_squares_wins_on_its_own_cost():
+    s3 = _script("seed003")
+    model = pin.buildModelFromXML(s3.truth_urdf())
+    data = model.createData()
+    q = np.array([0.3, -1.1, 0.7])
+    pin.framesForwardKinematics(model, data, q)
+    T = np.eye(4)
+    for k, (alpha, a, d) in enumerate(s3.TRUTH):
+        T = T @ _mdh(alpha * s3.DEG, a, q[k] if k < 3 else 0.0, d)
+    assert np.allclose(data.oMf[model.getFrameId("tip")].homogeneous, T, atol=1e-12)
+    out = s3.run(0, population=12, generations=8)
+    for k in ("pso", "ga", "qpso", "sapso"):
+        assert out["lm"]["cost"] <= out[k]["cost"] * (1 + 1e-9)
+        assert out[k]["train"].sum() < out["nominal"]["train"].sum()
+    text = s3.table([out], 12, 8)
+    assert "Not reproduced" in text and "paper RMS" in text
+    assert out["lm"]["rank"] < 12  # fewer than the paper's 12 are identifiable from positions
