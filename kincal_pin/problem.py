@@ -92,6 +92,9 @@ class Problem:
         #: the closed-form inverse kinematics of the measured pose minus the readings
         self.residual_kind = residual
         self._ik = None
+        #: "ik" residuals whitened by the pose noise (generalized least squares; default) or
+        #: plain actuator differences [m] (each row one leg only: chain-by-chain solutions)
+        self.ik_whiten = True
         self.base, self.markers, self.sigmas = base, markers, sigmas
         self.nominal = robot.model
         self.qs = meas.bind(robot)
@@ -404,7 +407,8 @@ class Problem:
 
         if "W" not in self._ik:
             self._ik["W"] = None
-            self._ik["W"] = self._ik_weights()
+            if self.ik_whiten:
+                self._ik["W"] = self._ik_weights()
         model, dv = self.model_at(x)
         legs = self._ik["legs"]
         geo = PUSGeometry.from_model(model, legs, derivatives=jacobian)

@@ -41,3 +41,17 @@ def test_seed003_truth_is_table_7_and_least_squares_wins_on_its_own_cost():
     text = s3.table([out], 12, 8)
     assert "Not reproduced" in text and "paper RMS" in text
     assert out["lm"]["rank"] < 12  # fewer than the paper's 12 are identifiable from positions
+
+
+def test_seed004_separation_and_one_shot_both_calibrate():
+    s4 = _script("seed004")
+    r = s4.run(0)
+    for k in ("separated", "one-shot"):
+        improvement = 1 - r[k][:3] / r["before"][:3]
+        assert np.all(improvement > 0.9), (k, improvement)
+        assert np.all(r[k] < 3 * r["floor"])
+    # Table IV: the commanded poses reached by the true robot under the calibrated IK
+    assert np.abs(r["table_iv"]["separated"][:, :3]).max() < 0.25e-3
+    assert np.abs(r["table_iv"]["before"][:, :3]).max() > 1e-3
+    pos, par = s4.verdict_ratio([r])
+    assert pos > 0 and par > 0

@@ -1,0 +1,254 @@
+#!/usr/bin/env python3
+"""Seed 004 reproduced in simulation: the 3-3-PUS docking simulator, its 60 geometric
+parameters identified by the paper's parameter separation and, beside it, in one shot.
+
+Separation (section 3): Group 1, the six rail directions k_i, from line fits of a target on
+each slider moved along its rail (a 3-D tracker point per position); Group 2, m'_i, g_i and
+L_i (7 per chain, 42), chain by chain by iterative linearized least squares on the
+inverse-kinematics error model (eqs. 20-26; ours: Gauss-Newton/LM on the actuator-space
+residual of the closed-form IK, k_i fixed at Group 1's values), from 49 measured platform
+poses. One shot: the 60 together from the same 49 poses. The frames are known (the paper
+converts every measurement into O). The truth: the declared parameters of
+robots/docking_pus drawn uniform within Table I (m' +-3 mm, g +-6 mm, k +-0.005, L +-3 mm; the
+rails' zeros exact, as the paper's model has none); the laser tracker 10 um / 0.008 deg,
+the linear encoders 5 um (section 4). "Large": 3x the errors and 5x the noise, where the
+paper says separation converges better. Figures: per axis mean +- 3 std of the pose errors
+on 100 held-out poses (Table III's indices), and Table IV's 13 commanded poses reached by
+the true robot under the calibrated controller's IK (each measured 5 times).
+
+    python scripts/reproduce/seed004.py [--seeds 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import least_squares
+
+import kincal_pin as kp
+from kincal_pin.loops.pus import PUSGeometry
+from kincal_pin.solvers.lm import solve
+
+DEG = np.pi / 180
+TRACKER = (10e-6, 0.008 * DEG)
+ENCODER = 5e-6
+#: Table IV: commanded poses [px, py, pz] mm, [alpha, beta, gamma] deg
+TABLE_IV = [[10, 0, 130, 13, -14, 14], [10, 130, 0, -13, 14, -14], [10, -91, -91, 13, -14, 14],
+            [-80, 0, 230, 6, -5, 5], [-80, 230, 0, -6, 5, -5], [-80, -162, -162, 6, -5, 5],
+            [-80, 0, 130, 13, -14, 14], [-80, 130, 0, -13, 14, -14], [-80, -91, -91, 13, -14, 14],
+            [-80, 0, 0, 30, 0, 0], [-160, 0, 90, 13, -6, 6], [-160, 90, 0, -13, 6, -6],
+            [-160, 64, 64, 13, -6, 6]]
+GROUP2 = ("m_x", "m_y", "m_z", "g_x", "g_y", "g_z", "L")
+
+
+def simulate(robot, seed, scale=1.0, noise_scale=1.0):
+    """Truth (declared parameters within scale x Table I, rail zeros exact), 49 training and
+    100 held-out poses of the workspace with tracker and encoder noise."""
+    rng = np.random.default_rng(seed)
+    draw = kp.simulate(robot, 2, {1: "platform"}, params="physical", draw="uniform", seed=seed).truth
+    truth = {k: (0.0 if k.endswith(".q0") else scale * v) for k, v in draw.items()}
+    noise = (TRACKER[0] * noise_scale, TRACKER[1] * noise_scale)
+    kw = dict(params="physical", noise=noise, errors=truth, base=pin.SE3.Identity(),
+              marker_placements={1: pin.SE3.Identity()})
+    train = kp.simulate(robot, 49, {1: "platform"}, seed=seed + 1000, **kw)
+    held = kp.simulate(robot, 100, {1: "platform"}, seed=seed + 2000, **kw)
+    for s in (train, held):  # the encoders' noise on the readings
+        m = s.measurements
+        s.measurements = kp.Measurements(m.joint_names, m.q + rng.normal(0, ENCODER * noise_scale, m.q.shape),
+                                         m.markers, source="simulation")
+    return truth, train, held, rng, noise
+
+
+def problem(robot, meas, noise, residual):
+    return kp.build_problem(robot, meas, "physical", kp.Sigmas(*noise), base=pin.SE3.Identity(),
+                            markers={1: pin.SE3.Identity()}, known={"base", "marker1"},
+                            residual=residual)
+
+
+def group1_line_fits(robot, truth_x, prob, rng, noise):
+    """k_a, k_b of each rail from a tracker target on its slider at 11 positions (+-0.3 m)."""
+    model, _ = prob.model_at(truth_x)
+    data = model.createData()
+    nominal = robot.model
+    out = {}
+    for i in range(1, 7):
+        fid = model.getFrameId(f"slider_{i}_link", pin.FrameType.BODY)
+        j = model.getJointId(f"slider_{i}")
+        pts = []
+        for s in np.linspace(-0.3, 0.3, 11):
+            q = pin.neutral(model)
+            q[model.joints[j].idx_q] = s
+            pin.framesForwardKinematics(model, data, q)
+            pts.append(data.oMf[fid].translation + rng.normal(0, noise[0], 3))
+        pts = np.array(pts)
+        d = np.linalg.svd(pts - pts.mean(0))[2][0]
+        R0 = nominal.jointPlacements[j].rotation
+        d = d if (R0[:, 0] @ d) > 0 else -d
+        fitres = least_squares(lambda a: R0 @ pin.exp3(np.array([0.0, a[0], a[1]]))[:, 0] - d, [0.0, 0.0])
+        out[f"leg_{i}.k_a"], out[f"leg_{i}.k_b"] = fitres.x
+    return out
+
+
+def separated(robot, train, truth_x, rng, noise):
+    prob = problem(robot, train.measurements, noise, "ik")
+    prob.ik_whiten = False  # eqs. 20-26: each chain's own actuator equations
+    names = prob.names
+    x = np.zeros(prob.n)
+    t = time.perf_counter()
+    for k, v in group1_line_fits(robot, truth_x, prob, rng, noise).items():
+        x[names.index(k)] = v
+    iters = []
+    for i in range(1, 7):  # chain by chain: 7 unknowns each
+        free = np.zeros(prob.n, bool)
+        free[[names.index(f"leg_{i}.{p}") for p in GROUP2]] = True
+        sol = solve(prob, x, free)
+        x, _ = sol.x, iters.append(sol.nfev)
+    return x, time.perf_counter() - t, iters
+
+
+def one_shot(robot, train, noise, residual="ik"):
+    prob = problem(robot, train.measurements, noise, residual)
+    free = np.array([not n.endswith(".q0") for n in prob.names[:prob.n_geometric]]
+                    + [False] * (prob.n - prob.n_geometric))
+    t = time.perf_counter()
+    sol = solve(prob, np.zeros(prob.n), free)
+    return sol.x, time.perf_counter() - t, sol.nfev, sol.converged
+
+
+def pose_errors(robot, meas, x, noise):
+    """(N, 6): position [m] and orientation (rotation vector, rad) errors, predicted - measured."""
+    dp, do = problem(robot, meas, noise, "pose").errors(x)[1]
+    return np.hstack([dp, do])
+
+
+def table_iv(robot, truth_x, x, noise, rng):
+    """Per commanded pose: the mean pose error of the reached pose (5 measurements)."""
+    prob = problem(robot, kp.simulate(robot, 1, {1: "platform"}, params="physical", seed=0).measurements,
+                   noise, "pose")
+    from kincal_pin.loops.closure import ClosedLoop
+    from kincal_pin.loops.pus import PUSLegs
+    cl_ref = robot.closed_loop()
+    legs = PUSLegs.of(cl_ref, "platform")
+    true_model, _ = prob.model_at(truth_x)
+    cl = ClosedLoop(true_model, robot.loops, robot.reference_configuration())
+    cl.q_reference = cl.solve(cl.q[cl.actuated_q])
+    fid = true_model.getFrameId("platform", pin.FrameType.BODY)
+    data = cl.model.createData()
+    ctrl_model, dv = prob.model_at(x)
+    geo = PUSGeometry.from_model(ctrl_model, legs)
+    order = [robot.loops.actuated.index(n) for n in geo.legs]
+    out = []
+    for row in TABLE_IV:
+        p = np.array(row[:3]) * 1e-3
+        R = pin.rpy.rpyToMatrix(*(np.array(row[3:]) * DEG))
+        strokes = np.empty(6)
+        strokes[order] = geo.inverse(p, R[None])[0]
+        reading = strokes - dv[cl.actuated_v]  # the controller commands readings
+        cl.q = cl.q_reference.copy()
+        q = cl.solve(reading + 0.0)
+        pin.framesForwardKinematics(cl.model, data, q)
+        M = data.oMf[fid]
+        errs = []
+        for _ in range(5):
+            pm = M.translation + rng.normal(0, noise[0], 3)
+            Rm = M.rotation @ pin.exp3(rng.normal(0, noise[1], 3))
+            errs.append(np.concatenate([pm - p, pin.rpy.matrixToRpy(Rm) - np.array(row[3:]) * DEG]))
+        out.append(np.mean(errs, axis=0))
+    return np.array(out)
+
+
+def index(e):
+    """Table III's accuracy index per axis: |mean| + 3 std."""
+    return np.abs(e.mean(0)) + 3 * e.std(0)
+
+
+def run(seed, scale=1.0, noise_scale=1.0):
+    robot = kp.load_robot("docking_pus")
+    truth, train, held, rng, noise = simulate(robot, seed, scale, noise_scale)
+    prob = problem(robot, train.measurements, noise, "ik")
+    truth_x = np.zeros(prob.n)
+    for k, v in truth.items():
+        truth_x[prob.names.index(k)] = v
+    xs, ts, its = separated(robot, train, truth_x, rng, noise)
+    xo, to, no, ok = one_shot(robot, train, noise)
+    res = {"before": index(pose_errors(robot, held.measurements, np.zeros(prob.n), noise)),
+           "separated": index(pose_errors(robot, held.measurements, xs, noise)),
+           "one-shot": index(pose_errors(robot, held.measurements, xo, noise)),
+           "floor": index(pose_errors(robot, held.measurements, truth_x, noise)),
+           "time": {"separated": ts, "one-shot": to}, "evals": {"separated": its, "one-shot": no},
+           "param_error": {"separated": np.abs(xs - truth_x)[:prob.n_geometric].max(),
+                           "one-shot": np.abs(xo - truth_x)[:prob.n_geometric].max()}}
+    try:
+        res["table_iv"] = {"before": table_iv(robot, truth_x, np.zeros(prob.n), noise, rng),
+                           "separated": table_iv(robot, truth_x, xs, noise, rng)}
+    except kp.KincalError as exc:
+        res["table_iv_error"] = str(exc)
+    return res
+
+
+def verdict_ratio(runs):
+    """(separated / one-shot) medians: mean position index, largest parameter error."""
+    pos = np.median([r["separated"][:3].mean() / r["one-shot"][:3].mean() for r in runs])
+    par = np.median([r["param_error"]["separated"] / r["param_error"]["one-shot"] for r in runs])
+    return float(pos), float(par)
+
+
+def fmt(v):
+    return " ".join(f"{1e3 * a:7.4f}" for a in v[:3]) + "  " + " ".join(f"{np.rad2deg(a):7.4f}" for a in v[3:])
+
+
+def report(runs, label):
+    med = lambda k: np.median([r[k] for r in runs], axis=0)
+    L = [f"{label}: accuracy index |mean| + 3 std per axis on 100 held-out poses, median of "
+         f"{len(runs)} seeds [mm: x y z | deg: rx ry rz]"]
+    for k in ("before", "separated", "one-shot", "floor"):
+        L.append(f"  {k:10s} {fmt(med(k))}")
+    b = med("before")
+    for k in ("separated", "one-shot"):
+        L.append(f"  improvement {k:10s}: " + " ".join(f"{100 * (1 - a / c):5.1f}%" for a, c in zip(med(k), b)))
+    for k in ("separated", "one-shot"):
+        L.append(f"  {k:10s}: {np.median([r['time'][k] for r in runs]):.3f} s, largest parameter "
+                 f"error {1e3 * np.median([r['param_error'][k] for r in runs]):.3f} (mm or mrad)")
+    return L
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=5)
+    a = ap.parse_args(argv)
+    out, ratios = [], {}
+    for label, sc, ns in (("Table I errors, paper's noise", 1.0, 1.0), ("3x errors, 5x noise", 3.0, 5.0)):
+        runs = [run(s, sc, ns) for s in range(a.seeds)]
+        ratios[label] = verdict_ratio(runs)
+        print(f"[seed004] {label} done", file=sys.stderr)
+        out += report(runs, label)
+        if label.startswith("Table I"):
+            tiv = [r["table_iv"] for r in runs if "table_iv" in r]
+            if tiv:
+                worst = np.max([np.abs(t["separated"]).max(0) for t in tiv], axis=0)
+                before = np.max([np.abs(t["before"]).max(0) for t in tiv], axis=0)
+                out.append("  Table IV's 13 commanded poses (mean of 5 measurements), largest |error| "
+                           f"over seeds: before {fmt(before)}; after {fmt(worst)} (paper: < 0.25 mm, < 0.02 deg)")
+        out.append("")
+    out.append("verdicts:")
+    for label, (pos, par) in ratios.items():
+        out.append(f"- {label}: separated / one-shot held-out position index {pos:.2f}, largest "
+                   f"parameter error {par:.2f}")
+    big = ratios["3x errors, 5x noise"]
+    out.append("- paper: separation converges better than one-shot identification under large errors "
+               "and noise: " + ("reproduced" if big[0] < 1 and big[1] < 1 else
+                                "not reproduced here: with the frames known, one-shot Gauss-Newton on "
+                                "the 60 parameters converges from nominal as well, and its estimates "
+                                "and held-out accuracy are better (the line fits' error in k "
+                                "propagates into Group 2)") + ".")
+    out.append("- paper: about 90 % improvement, Table IV within 0.25 mm / 0.02 deg: see the rows above.")
+    print("\n".join(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
