@@ -345,7 +345,9 @@ def cmd_sensitivity(args) -> int:
                   args.overwrite)
     say = None if args.quiet else (lambda m: print(f"[sensitivity] {m}", file=sys.stderr))
     s = sensitivity(robot, args.marker, params=args.params, samples=args.samples,
-                    keep=args.keep, seed=args.seed, progress=say)
+                    keep=args.keep, seed=args.seed, progress=say,
+                    scheduler=None if args.scheduler == "local" else args.scheduler,
+                    workers=args.workers)
     print(s.table())
     if args.json:
         print(f"wrote {atomic_write_text(args.json, json.dumps(s.to_dict(), indent=1), overwrite=args.overwrite)}")
@@ -558,6 +560,11 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--keep", type=POSITIVE, default=0.1,
                     help="reduced set: effect at least this share of the largest (default 0.1)")
     se.add_argument("--seed", type=int, default=0)
+    se.add_argument("--scheduler", default="serial", metavar="ADDRESS",
+                    help="serial (this process, default), local (a Dask cluster of processes on "
+                    "this machine, on 127.0.0.1) or an existing Dask scheduler's address "
+                    "(tcp://host:8786); the result is the same")
+    se.add_argument("--workers", type=POSITIVE_INT, help="local cluster's workers (default: cores)")
     se.add_argument("--png", metavar="OUT.png", help="bar chart of the ranking")
     se.add_argument("--json", metavar="OUT.json")
     se.add_argument("--overwrite", action="store_true")

@@ -12,7 +12,7 @@ one, the parameters a calibration of this robot should identify first.
 The forward kinematics is the robot's own (loops closed for closed-loop robots), not a
 linearization. Draws are organised as ``levels`` error values x ``samples // levels``
 configurations per parameter, so that each model perturbation closes its loops once per
-configuration.
+configuration. One task per parameter, in this process or on Dask (``scheduler``).
 """
 
 from __future__ import annotations
@@ -95,8 +95,8 @@ class Sensitivity:
 
 
 def sensitivity(robot: Robot, marker: str, params: str = "physical", samples: int = 1000,
-                levels: int = 10, keep: float = 0.1, seed: int = 0,
-                progress=None) -> Sensitivity:
+                levels: int = 10, keep: float = 0.1, seed: int = 0, progress=None,
+                scheduler: str | None = "serial", workers: int | None = None) -> Sensitivity:
     """One-at-a-time Monte Carlo sensitivity (see the module docstring).
 
     Args:
@@ -104,42 +104,72 @@ def sensitivity(robot: Robot, marker: str, params: str = "physical", samples: in
         params: the error model whose parameters are studied (default the robot's declared
             physical parameters; "full", "dh", ... for serial robots).
         samples: draws per parameter (seed 002: M = 1000).
+        scheduler: "serial" (this process, default), None (a local Dask cluster of
+            processes, ``workers`` of them) or a Dask scheduler's address: one task per
+            parameter, each with its own seed, so the result is the same everywhere.
     """
     rng = np.random.default_rng(seed)
     n_conf = max(1, samples // levels)
     if robot.loops:
-        names = list(robot.loops.actuated)
         q = sample_closed_configurations(robot, n_conf, rng)
     else:
-        names = robot.joint_names
         q = sample_configurations(robot, n_conf, rng)
-    meas = Measurements(names, q, [MarkerData(1, marker, np.zeros((n_conf, 3)),
-                                              np.tile(np.eye(3), (n_conf, 1, 1)))],
-                        source="sensitivity")
-    import pinocchio as pin
-    prob = build_problem(robot, meas, params, base=pin.SE3.Identity(),
-                         markers={1: pin.SE3.Identity()})
+    prob = _problem(robot, marker, params, q)[0]
     ng = prob.n_geometric
     declared = np.concatenate([getattr(b, "tolerances", np.full(len(b), np.nan))
                                for b in prob.blocks])
     tol = np.array([declared[i] if np.isfinite(declared[i])
                     else DEFAULT_TOLERANCE[prob.parameters[i].unit != "m"] for i in range(ng)])
-    x0 = np.zeros(prob.n)
-    ref = prob.predict(x0)
-    pos, ori = np.zeros(ng), np.zeros(ng)
-    for i in range(ng):
-        for e in rng.uniform(-tol[i], tol[i], levels):
-            x = x0.copy()
-            x[i] = e
-            pr = prob.predict(x)
-            dp = np.linalg.norm(pr.p[1] - ref.p[1], axis=1).max()
-            dR = np.einsum("nji,njk->nik", ref.R[1], pr.R[1])
-            da = np.linalg.norm(np.array([pin.log3(R) for R in dR]), axis=1).max()
-            pos[i], ori[i] = max(pos[i], dp), max(ori[i], da)
-        if progress is not None and (i + 1) % 10 == 0:
-            progress(f"sensitivity: {i + 1} of {ng} parameters")
+    from .parallel import _ROBOTS, run_tasks
+    if scheduler == "serial":  # the tasks find this robot instead of loading it again
+        _ROBOTS[repr(sorted((k, repr(v)) for k, v in robot.load_args.items()))] = robot
+    tasks = [(robot.load_args, marker, params, q, i, float(tol[i]), levels, seed) for i in range(ng)]
+    out = run_tasks(_one_parameter, tasks, scheduler=scheduler, workers=workers, progress=progress)
+    pos, ori = np.array([o[0] for o in out]), np.array([o[1] for o in out])
     order = np.argsort(-pos, kind="stable")
     reduced = [prob.names[i] for i in order if pos[i] >= keep * pos.max()]
     return Sensitivity(robot.name, params, prob.names[:ng],
                        [p.unit for p in prob.parameters[:ng]], tol, pos, ori,
                        levels * n_conf, order, reduced, keep)
+
+
+_PROBLEMS: dict = {}
+
+
+def _problem(robot, marker, params, q):
+    import pinocchio as pin
+    key = (id(robot), marker, params, q.tobytes())
+    if key not in _PROBLEMS:
+        names = list(robot.loops.actuated) if robot.loops else robot.joint_names
+        meas = Measurements(names, q, [MarkerData(1, marker, np.zeros((len(q), 3)),
+                                                  np.tile(np.eye(3), (len(q), 1, 1)))],
+                            source="sensitivity")
+        prob = build_problem(robot, meas, params, base=pin.SE3.Identity(),
+                             markers={1: pin.SE3.Identity()})
+        _PROBLEMS.clear()  # one study at a time per process
+        ref = prob.predict(np.zeros(prob.n))
+        _PROBLEMS[key] = (prob, ref, getattr(prob, "_closed_cache", None))
+    return _PROBLEMS[key]
+
+
+def _one_parameter(task):
+    """The largest position [m] and orientation [rad] error parameter i causes: one task."""
+    import pinocchio as pin
+
+    from .parallel import worker_robot
+    load_args, marker, params, q, i, tol, levels, seed = task
+    robot = worker_robot(load_args)
+    prob, ref, closed = _problem(robot, marker, params, q)
+    if closed is not None:  # every task closes its loops from the nominal closure: the same
+        prob._closed_cache = closed.copy()  # answer whichever tasks ran before on this worker
+    rng = np.random.default_rng([seed, i])  # its own stream: the same on any worker
+    pos = ori = 0.0
+    for e in rng.uniform(-tol, tol, levels):
+        x = np.zeros(prob.n)
+        x[i] = e
+        pr = prob.predict(x)
+        dp = np.linalg.norm(pr.p[1] - ref.p[1], axis=1).max()
+        dR = np.einsum("nji,njk->nik", ref.R[1], pr.R[1])
+        da = np.linalg.norm(np.array([pin.log3(R) for R in dR]), axis=1).max()
+        pos, ori = max(pos, float(dp)), max(ori, float(da))
+    return pos, ori

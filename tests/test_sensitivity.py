@@ -51,3 +51,24 @@ def test_sensitivity_of_hybrid5dof_ranks_its_table_2(tmp_path):
     assert ranks["main.theta1"]["rank"] < ranks["wrist_a.s"]["rank"]
     assert "main.theta1" in d["reduced"] and "wrist.r_platform" not in d["reduced"]
     assert all(p["max_position_error_m"] > 0 for p in d["parameters"])
+
+
+def test_sensitivity_on_a_local_dask_cluster_equals_the_serial_run():
+    robot = kp.load_robot("cmm3dof")
+    serial = sensitivity(robot, "tip", params="dh", samples=60, levels=6, seed=3)
+    dask = sensitivity(robot, "tip", params="dh", samples=60, levels=6, seed=3,
+                       scheduler=None, workers=2)
+    assert np.array_equal(serial.position, dask.position)
+    assert np.array_equal(serial.orientation, dask.orientation)
+    assert serial.reduced == dask.reduced
+
+
+def test_closed_loop_sensitivity_on_dask_is_identical_too():
+    """Each task closes its loops from the nominal closure, whatever ran before it on its
+    worker: bit-identical to the serial run."""
+    robot = kp.load_robot("hybrid5dof")
+    kw = dict(samples=8, levels=2, seed=5)
+    serial = sensitivity(robot, "tool", **kw)
+    dask = sensitivity(robot, "tool", scheduler=None, workers=2, **kw)
+    assert np.array_equal(serial.position, dask.position)
+    assert np.array_equal(serial.orientation, dask.orientation)

@@ -1,0 +1,54 @@
+"""Work that outgrows one core: independent tasks on Dask (``dask.distributed``).
+
+``run_tasks(fn, items)`` maps a picklable function over items: on a local cluster of
+processes on this machine by default (one single-threaded worker per core, its scheduler
+and workers bound to 127.0.0.1, no dashboard), on an existing cluster with
+``scheduler="tcp://host:8786"``, or in this process with ``scheduler="serial"``. Tasks carry
+their own seeds, so the results do not depend on where or in which order they run.
+
+Robots are passed to workers by their ``load_robot`` arguments and loaded once per worker
+(``worker_robot``), not pickled.
+"""
+
+from __future__ import annotations
+
+import os
+
+_ROBOTS: dict = {}
+
+
+def worker_robot(load_args: dict):
+    """The robot of ``load_args`` (``Robot.load_args``), loaded once per process."""
+    from .robot import load_robot
+    key = repr(sorted((k, repr(v)) for k, v in load_args.items()))
+    if key not in _ROBOTS:
+        _ROBOTS[key] = load_robot(load_args["source"], package_dirs=load_args.get("package_dirs", ()),
+                                  **load_args.get("xacro_args", {}))
+    return _ROBOTS[key]
+
+
+def run_tasks(fn, items, scheduler: str | None = None, workers: int | None = None,
+              progress=None) -> list:
+    """[fn(item) for item in items], in parallel on Dask (see the module docstring)."""
+    items = list(items)
+    if scheduler == "serial" or len(items) <= 1:
+        return [fn(i) for i in items]
+    from dask.distributed import Client, LocalCluster, as_completed
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                               processes=True, host="127.0.0.1", dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        futures = client.map(fn, items, pure=False)
+        if progress is not None:
+            for k, _ in enumerate(as_completed(futures), 1):
+                if k % max(1, len(items) // 10) == 0 or k == len(items):
+                    progress(f"{k} of {len(items)} tasks done")
+        return client.gather(futures)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
