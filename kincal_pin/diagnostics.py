@@ -56,6 +56,8 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
     for p in result.parameters():
         if not p["identifiable"] or p["group"] == "frames":
             continue
+        if p["unit"] not in ("m", "rad"):
+            continue  # compliances: no geometric plausibility limit
         limit = plausible[0] if p["unit"] == "m" else plausible[1]
         if abs(p["value"]) > limit:
             big.append(p)

@@ -20,15 +20,18 @@ from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
 from .measurements.pose import jlog3_batch, orientation_residual
 from .measurements.position import position_residual
-from .parameters import (DHErrors, ErrorModel, FrameBlock, JointOffsets, JointPlacementErrors,
-                         LoopGeometryErrors, Parameter)
+from .parameters import (DHErrors, ErrorModel, FrameBlock, JointCompliance, JointOffsets,
+                         JointPlacementErrors, LoopGeometryErrors, Parameter)
 from .robot import Robot
 
-CANDIDATES = ("frames", "offsets", "physical", "full", "dh", "mdh", "shrunk")
+CANDIDATES = ("frames", "offsets", "physical", "full", "dh", "mdh", "compliant", "shrunk")
 #: the candidates ``params="auto"`` cross-validates (shrunk, with its fixed default prior,
 #: is asked for by name: on the real UR10 data its 1 mm prior is too tight, LOO 5.78 mm
 #: against 4.03 mm for full; a prior weight chosen by cross-validation is future work)
-AUTO_CANDIDATES = ("frames", "offsets", "physical", "full", "dh", "mdh")
+AUTO_CANDIDATES = ("frames", "offsets", "physical", "full", "dh", "mdh", "compliant")
+#: prior standard deviation of a joint compliance in the ``compliant`` model [rad/(N m)]:
+#: 1e-4, i.e. 0.57 deg under 100 N m
+COMPLIANCE_PRIOR = 1e-4
 #: default prior standard deviations of geometric errors (``shrunk``): length [m], angle [rad]
 PRIOR = (1e-3, np.deg2rad(0.1))
 
@@ -179,9 +182,20 @@ class Problem:
                 dv += off
         return model, dv
 
-    def _configs(self, model, dv, qs):
+    def _configs(self, model, dv, qs, x=None):
+        """Readings + constant offsets, and with ``x`` the per-pose deflections of the
+        blocks that have them (joint compliance, at the problem's own poses)."""
+        if x is not None:
+            geo, _, _ = self.split(np.asarray(x, float))
+            for b, xb in zip(self.blocks, geo):
+                if hasattr(b, "pose_offsets") and len(qs) == len(self.qs):
+                    dv = dv + b.pose_offsets(xb, model.nv)
         if not np.any(dv):
             return qs
+        if np.ndim(dv) == 2:
+            if model.nq == model.nv:
+                return qs + dv
+            return np.array([pin.integrate(model, q, d) for q, d in zip(qs, dv)])
         if model.nq == model.nv:
             return qs + dv
         return np.array([pin.integrate(model, q, dv) for q in qs])
@@ -214,7 +228,7 @@ class Problem:
         robots; the readings' configurations otherwise)."""
         if not self.robot.loops:
             model, dv = self.model_at(x)
-            return self._configs(model, dv, self.qs)
+            return self._configs(model, dv, self.qs, x)
         self._closed_link_poses(np.asarray(x, float), False)
         return self._closed_cache.copy()
 
@@ -276,7 +290,7 @@ class Problem:
         model, dv = self.model_at(x)
         data = model.createData()
         geo, _, _ = self.split(x)
-        qs = self._configs(model, dv, self.qs if qs is None else qs)
+        qs = self._configs(model, dv, self.qs, x) if qs is None else self._configs(model, dv, qs)
         n, frames = len(qs), self._uniq_frames
         H = {f: np.empty((n, 4, 4)) for f in frames}
         blocks = self.blocks if jacobian else []
@@ -504,6 +518,12 @@ def _single_chain(robot: Robot, meas: Measurements) -> tuple[list[int], int]:
     return [j for j in longest if robot.model.joints[j].nv == 1], fid
 
 
+def _payload(robot: Robot, meas: Measurements) -> dict:
+    """{frame id: mass [kg]} of the payload at the marker links (``meas.payload_kg``)."""
+    mass = getattr(meas, "payload_kg", 0.0) or 0.0
+    return {robot.frame_id(m.frame): mass for m in meas.markers[:1]} if mass > 0 else {}
+
+
 def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]:
     """The geometric error blocks of a candidate model ``kind`` (see CANDIDATES)."""
     model = robot.model
@@ -516,6 +536,9 @@ def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]
             return [LoopGeometryErrors.for_offsets(model, robot.loops)]
         if kind == "physical":
             return [LoopGeometryErrors.for_physical(model, robot.loops)]
+        if kind == "compliant":
+            raise ModelError("the compliant model is for serial chains so far (its gravity "
+                             "torques would need the loops' constraint forces)")
         if kind in ("dh", "mdh"):
             raise ModelError(f"the {kind!r} model is for serial chains; a closed-loop robot "
                              "declares its physical parameters (params='physical') or takes "
@@ -523,6 +546,11 @@ def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]
     if kind == "physical":
         raise ModelError("the 'physical' model is the declared <kincal:parameter> elements of a "
                          "closed-loop robot; this robot has no loops: use full, dh or mdh")
+    if kind == "compliant":
+        chain = _chain(robot, meas)
+        return [JointPlacementErrors(model, chain),
+                JointCompliance(model, chain, meas.bind(robot),
+                                payload=_payload(robot, meas))]
     if kind == "offsets":
         return [JointOffsets(model, _chain(robot, meas))]
     if kind in ("full", "shrunk"):
@@ -617,6 +645,14 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
           for m in meas.markers}
     prob = Problem(robot, meas, blocks, fb, mb, sigmas, params, residual)
     prob._ik = ik
+    if params == "compliant":
+        # compliances are small and positive in a physical joint: a Gaussian prior of
+        # COMPLIANCE_PRIOR keeps undetermined ones near zero instead of fitting noise
+        sd = np.full(prob.n, np.inf)
+        for i, p in enumerate(prob.parameters[:prob.n_geometric]):
+            if p.group == "compliance":
+                sd[i] = COMPLIANCE_PRIOR
+        prob.set_prior(sd)
     if params == "shrunk":
         sd = np.full(prob.n, np.inf)
         for i, p in enumerate(prob.parameters[:prob.n_geometric]):

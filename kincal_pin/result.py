@@ -11,6 +11,7 @@ import pinocchio as pin
 
 from .fit import Fit
 from .io.files import atomic_write_text
+from .parameters.base import display
 from .problem import Sigmas
 from .robot import Robot
 from .selection import Selection
@@ -237,7 +238,7 @@ class CalibrationResult:
         L += ["", "parameters (value ± standard error):"]
         for p in self.parameters():
             if p["identifiable"] and p["group"] != "frames":
-                scale, unit = (1e3, "mm") if p["unit"] == "m" else (np.rad2deg(1), "deg")
+                scale, unit = display(p["unit"])
                 L.append(f"  {p['name']:32s} {p['value'] * scale:+10.4f} ± {p['std'] * scale:.4f} {unit}")
         B = self.base
         L += ["", "base in sensor frame: xyz [m] " + np.array2string(B.translation, precision=5)

@@ -49,7 +49,7 @@ class Selection:
     #: the candidate with the lowest score
     best: str = ""
     RULE = ("lowest held-out score; candidates within 1 % of the best are a tie, broken by "
-            "the fewest identifiable parameters, then by the order frames, offsets, physical, full, dh, mdh")
+            "the fewest identifiable parameters, then by the order frames, offsets, physical, full, dh, mdh, compliant")
 
     def table(self) -> str:
         lines = [f"model choice by {self.scheme} (held-out figures; lower is better):",

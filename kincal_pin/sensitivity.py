@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .measurements.dataset import MarkerData, Measurements
+from .parameters.base import unit_scale
 from .problem import build_problem
 from .robot import Robot
 from .simulate import DEFAULT_TOLERANCE, sample_closed_configurations, sample_configurations
@@ -119,7 +120,7 @@ def sensitivity(robot: Robot, marker: str, params: str = "physical", samples: in
     declared = np.concatenate([getattr(b, "tolerances", np.full(len(b), np.nan))
                                for b in prob.blocks])
     tol = np.array([declared[i] if np.isfinite(declared[i])
-                    else DEFAULT_TOLERANCE[prob.parameters[i].unit != "m"] for i in range(ng)])
+                    else unit_scale(prob.parameters[i].unit, *DEFAULT_TOLERANCE) for i in range(ng)])
     from .parallel import _ROBOTS, run_tasks
     if scheduler == "serial":  # the tasks find this robot instead of loading it again
         _ROBOTS[repr(sorted((k, repr(v)) for k, v in robot.load_args.items()))] = robot

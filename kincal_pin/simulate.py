@@ -13,6 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import InvalidArgument
+from .parameters.base import unit_scale
 from .measurements.dataset import MarkerData, Measurements
 from .problem import build_problem
 from .robot import Robot
@@ -232,10 +233,12 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
                                    for b in prob.blocks]) if prob.blocks else np.zeros(0)
         default = DEFAULT_TOLERANCE if tolerance is None else tolerance
         for i, p in enumerate(prob.parameters[:prob.n_geometric]):
-            t = default[0] if p.unit == "m" else default[1]
+            t = unit_scale(p.unit, *default)
             if tolerance is None and np.isfinite(declared[i]):
                 t = declared[i]
             x[i] = rng.normal(0, t) if draw == "normal" else rng.uniform(-t, t)
+            if p.group == "compliance":  # a joint yields, it does not stiffen: c >= 0
+                x[i] = abs(x[i])
     else:
         unknown = set(errors) - set(prob.names[:prob.n_geometric])
         if unknown:

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from kincal_pin.errors import ModelError
 from kincal_pin.problem import CANDIDATES, build_problem
 from kincal_pin.simulate import simulate
 
@@ -26,6 +27,10 @@ def _fd(prob, x, eps=1e-7):
 def test_residual_jacobian_matches_finite_differences(request, robot_name, link, orientation, kind):
     robot = request.getfixturevalue({"ur10": "ur10", "panda": "panda", "cmm3dof": "cmm"}[robot_name])
     sim = simulate(robot, 6, {1: link}, orientation=orientation, seed=1)
+    if kind == "compliant" and robot_name == "cmm3dof":  # its URDF has no inertias
+        with pytest.raises(ModelError, match="needs link inertias"):
+            build_problem(robot, sim.measurements, kind)
+        return
     prob = build_problem(robot, sim.measurements, kind)
     x = np.random.default_rng(7).normal(0, 2e-2, prob.n)  # away from zero: exp6 Jacobians matter
     _, J = prob.residuals(x)

@@ -17,7 +17,7 @@ def test_real_ur10_camera_cli(tmp_path, capsys):
     sel = d["selection"]
     assert sel["scheme"] == "leave-one-out"
     cands = {c["kind"]: c for c in sel["candidates"]}
-    assert set(cands) == {"frames", "offsets", "full", "dh", "mdh"}
+    assert set(cands) == {"frames", "offsets", "full", "dh", "mdh", "compliant"}
     chosen = cands[sel["chosen"]]
     # the chosen model has the lowest held-out score of all fitted candidates
     assert chosen["score"] == min(c["score"] for c in cands.values() if c["score"] is not None)
@@ -31,7 +31,7 @@ def test_real_ur10_camera_cli(tmp_path, capsys):
     # full and mdh tie on this data (the same span): the rule keeps the first listed, full,
     # the same model as FIGAROH's published figure: 2.95 mm, 0.333 deg
     assert sel["chosen"] == "full"
-    assert sel["tie"] == ["full", "mdh"] and "fewest identifiable parameters" in sel["rule"]
+    assert sel["tie"] == ["full", "mdh", "compliant"] and "fewest identifiable parameters" in sel["rule"]
     assert abs(1e3 * train["position_m"]["norm"]["rms"] - 2.95) < 0.05
     assert abs(np.rad2deg(train["orientation_rad"]["norm"]["rms"]) - 0.333) < 0.005
 
@@ -56,3 +56,10 @@ def test_talos_time_series_is_cross_validated_by_acquisition_order(tmp_path):
     frames = res.metrics["frames"].validation["position_m"]["norm"]["rms"]
     print("TALOS last third: chosen", res.params, 1e3 * held_rms, "mm; frames-only", 1e3 * frames)
     assert held_rms < 0.2 * frames
+    # the compliant humanoid: joint compliance (with its prior) predicts the last third a
+    # little better than geometry alone (measured 0.866 against 0.914 mm), though the
+    # acquisition-order folds do not choose it (1.050 against 1.007 mm)
+    comp = kp.calibrate(robot, train, params="compliant", validation=held)
+    c_rms = comp.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
+    print("TALOS last third: compliant", 1e3 * c_rms, "mm")
+    assert c_rms < held_rms

@@ -17,6 +17,19 @@ import pinocchio as pin
 
 AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
 AXIS_UNITS = ("m", "m", "m", "rad", "rad", "rad")
+#: the scale of a compliance [rad/(N m) or m/N] where a length or an angle scale is asked for
+COMPLIANCE_SCALE = 2e-5
+
+
+def unit_scale(unit: str, length: float, angle: float) -> float:
+    """``length`` for a parameter in m, ``angle`` in rad, ``COMPLIANCE_SCALE`` otherwise."""
+    return length if unit == "m" else angle if unit == "rad" else COMPLIANCE_SCALE
+
+
+def display(unit: str) -> tuple[float, str]:
+    """(scale, label) to print a value in ``unit``: mm, deg, urad/(N m), um/N."""
+    return {"m": (1e3, "mm"), "rad": (np.rad2deg(1), "deg"), "rad/(N m)": (1e6, "urad/(N m)"),
+            "m/N": (1e6, "um/N")}.get(unit, (1.0, unit))
 
 
 @dataclass(frozen=True)

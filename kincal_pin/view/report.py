@@ -46,6 +46,17 @@ def metric_rows(d: dict):
                 yield split, m, "orientation_rad", fig["orientation_rad"]["norm"]
 
 
+def _unit_fmt(unit: str):
+    """(formatter, label) of a parameter's values in the report."""
+    if unit == "m":
+        return _mm, "mm"
+    if unit == "rad":
+        return _deg, "deg"
+    from ..parameters.base import display
+    scale, label = display(unit)
+    return (lambda v: f"{v * scale:.4f}"), label
+
+
 def _section(title, body):
     return f"<h2>{html.escape(title)}</h2>\n{body}\n"
 
@@ -121,8 +132,7 @@ def render_html(d: dict, figures: dict | None = None) -> str:
     for p in d["parameters"]:
         if not p["identifiable"] or p["group"] == "frames":
             continue
-        fmt = _mm if p["unit"] == "m" else _deg
-        unit = "mm" if p["unit"] == "m" else "deg"
+        fmt, unit = _unit_fmt(p["unit"])
         rows.append(f"<tr><td><code>{html.escape(p['name'])}</code></td>"
                     + _cell(p["value"], fmt, f"parameters.{p['name']}.value")
                     + _cell(p["std"], fmt, f"parameters.{p['name']}.std") + f"<td>{unit}</td></tr>")
@@ -197,7 +207,7 @@ def render_markdown(d: dict, plot_paths: dict, base: Path) -> str:
     L += ["", "## Identified parameters", "", "| parameter | value | standard error | unit |", "|---|---|---|---|"]
     for p in d["parameters"]:
         if p["identifiable"] and p["group"] != "frames":
-            fmt, unit = (_mm, "mm") if p["unit"] == "m" else (_deg, "deg")
+            fmt, unit = _unit_fmt(p["unit"])
             L.append(f"| `{p['name']}` | {fmt(p['value'])} | {fmt(p['std'])} | {unit} |")
     L += ["", "## Plots", ""]
     for name, paths in plot_paths.items():
