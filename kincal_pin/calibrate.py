@@ -69,7 +69,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
               prior: tuple[float, float] | None = None,
               known_base: pin.SE3 | None = None, known_markers: dict | None = None,
               cv_order: str = "auto", residual: str = "auto", solver: str = "lm",
-              solver_options: dict | None = None) -> CalibrationResult:
+              solver_options: dict | None = None, rule: str = "1%") -> CalibrationResult:
     """Identify the robot's geometric errors from measurements.
 
     Args:
@@ -102,6 +102,10 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             readings [m]; no loop solve; params frames, offsets or physical) or "auto" (ik
             where it applies to an explicitly chosen model, pose otherwise). The frames-only
             start, the model choice and every reported figure are in pose space either way.
+        rule: model choice of params="auto": "1%" (lowest held-out score; within 1 % a tie,
+            the fewest identifiable parameters win) or "1se" (the one-standard-error rule: the
+            simplest model whose score is within one standard error of the best's). The
+            report states the other rule's choice too.
         solver: "lm" (Levenberg-Marquardt from the nominal model) or a global optimizer for
             the final fit: "ga", "pso", "qpso", "sapso", "de" (``solvers/global_opt.py``),
             searching within the parameters' tolerances; ``solver_options``: population
@@ -162,7 +166,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                              "poses: not cross-validated again, its held-out figures apply")
             selection = cross_validate(robot, measurements, cands, sig, k=folds, loss=loss,
                                        progress=say, prior=prior, same_span=twins, order=cv_order,
-                                       known_base=known_base, known_markers=known_markers)
+                                       known_base=known_base, known_markers=known_markers,
+                                       rule=rule)
             chosen = selection.chosen
             say(f"chosen model: {chosen}")
         elif params in CANDIDATES:

@@ -123,7 +123,7 @@ def cmd_calibrate(args) -> int:
         known_markers = {**(known_markers or {}), int(k): _se3(v + [0.0] * (6 - len(v)))}
     res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
                     known_base=known_base, known_markers=known_markers, cv_order=args.cv_order,
-                    residual=args.residual, solver=args.solver,
+                    residual=args.residual, solver=args.solver, rule=args.rule,
                     solver_options={"population": args.population, "generations": args.generations,
                                     "seed": args.seed, "refine": not args.no_refine},
                     folds=args.folds, verbose=not args.quiet,
@@ -462,6 +462,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="prior std of angle errors for shrunk [deg] (default 0.1)")
     c.add_argument("--loss", default="linear", choices=["linear", "huber", "soft_l1"],
                    help="robust loss (threshold 3 sigma)")
+    c.add_argument("--rule", default="1%", choices=["1%", "1se"],
+                   help="model choice: 1%% (lowest held-out score, ties within 1 %% to the "
+                   "fewest parameters; default) or 1se (the simplest model within one standard "
+                   "error of the best)")
     c.add_argument("--cv-order", default="auto", choices=["auto", "random", "acquisition"],
                    help="model-choice folds: random, or contiguous blocks in row order "
                    "(acquisition); auto = acquisition when the CSV has a time column")

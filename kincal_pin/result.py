@@ -176,7 +176,10 @@ class CalibrationResult:
         if self.selection is not None:
             d["selection"] = {"scheme": self.selection.scheme, "chosen": self.selection.chosen,
                               "candidates": [vars(s) for s in self.selection.scores],
-                              "tie": self.selection.tie, "rule": self.selection.RULE}
+                              "tie": self.selection.tie,
+                              "rule": (self.selection.RULE_1SE if self.selection.rule == "1se"
+                                       else self.selection.RULE),
+                              "one_se_choice": self.selection.one_se}
         return d
 
     def input_files(self) -> list:

@@ -48,6 +48,14 @@ class Selection:
     tie: list = field(default_factory=list)
     #: the candidate with the lowest score
     best: str = ""
+    #: the one-standard-error rule's choice: the simplest candidate (fewest effective
+    #: parameters) whose score is within one standard error of the best's
+    one_se: str = ""
+    #: the rule that chose: "1%" (the tie rule) or "1se"
+    rule: str = "1%"
+    RULE_1SE = ("the one-standard-error rule: of the candidates whose score is within one "
+                "standard error of the best's, the one with the fewest effective parameters "
+                "(then the order frames, offsets, physical, full, dh, mdh, compliant)")
     RULE = ("lowest held-out score; candidates within 1 % of the best are a tie, broken by "
             "the fewest identifiable parameters, then by the order frames, offsets, physical, full, dh, mdh, compliant")
 
@@ -65,11 +73,17 @@ class Selection:
             lines.append(f"  {s.kind:8s} {s.n_parameters:6d} {s.n_identifiable:6d} "
                          f"{s.n_effective:6.1f} {s.score:9.4g} {s.score_se:8.3g} "
                          f"{pos:>12s} {ori:>13s}{mark}")
-        if len(self.tie) > 1:
+        if len(self.tie) > 1 and self.rule == "1%":
             lines.append(f"  tie: {', '.join(self.tie)} score within 1 % of the best; kept "
                          f"{self.chosen}")
-        lines.append(f"  rule: {self.RULE}; ± SE: standard error of the score over the "
-                     "held-out poses")
+        if self.rule == "1se":
+            lines.append(f"  rule: {self.RULE_1SE}; ± SE: standard error of the score over the "
+                         "held-out poses")
+        else:
+            lines.append(f"  rule: {self.RULE}; ± SE: standard error of the score over the "
+                         "held-out poses")
+            lines.append(f"  the one-standard-error rule (rule='1se') would choose {self.one_se}: "
+                         f"the simplest model within one SE of {self.best}'s score")
         return "\n".join(lines)
 
 
@@ -136,7 +150,8 @@ def same_span_as(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
 def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                    k: int | None = None, loss: str = "linear", progress=None,
                    prior=None, same_span: dict | None = None, known_base=None,
-                   known_markers: dict | None = None, order: str = "auto") -> Selection:
+                   known_markers: dict | None = None, order: str = "auto",
+                   rule: str = "1%") -> Selection:
     from .fit import fit
 
     if order == "auto":
@@ -209,4 +224,12 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
     sel.chosen = min(within, key=lambda s: (s.n_identifiable, order.get(s.kind, 99))).kind
     sel.best = best.kind
     sel.tie = [s.kind for s in within] if len(within) > 1 else []
+    near = [s for s in fitted if s.score <= best.score + best.score_se]
+    sel.one_se = min(near, key=lambda s: (round(s.n_effective, 6), order.get(s.kind, 99))).kind
+    sel.rule = rule
+    if rule == "1se":
+        sel.chosen = sel.one_se
+    elif rule != "1%":
+        from .errors import InvalidArgument
+        raise InvalidArgument(f"selection rule {rule!r}: 1% or 1se")
     return sel

@@ -134,3 +134,20 @@ def test_acquisition_order_folds_are_contiguous_blocks():
     assert "acquisition order" in scheme and len(sets) == 5
     assert np.array_equal(np.concatenate(sets), np.arange(23))
     assert all(np.array_equal(s, np.arange(s[0], s[-1] + 1)) for s in sets)
+
+
+def test_one_standard_error_rule_chooses_the_simplest_model_near_the_best():
+    """The report states both rules' choices; rule='1se' takes the candidate with the fewest
+    effective parameters whose score is within one standard error of the best's."""
+    import kincal_pin as kp
+    robot = kp.load_robot("ur10")
+    sim = kp.simulate(robot, 20, {1: "tool0"}, params="offsets", noise=(5e-5, 1e-4), seed=4)
+    a = kp.calibrate(robot, sim.measurements)
+    b = kp.calibrate(robot, sim.measurements, rule="1se")
+    sel = b.selection
+    best = next(s for s in sel.scores if s.kind == sel.best)
+    near = [s for s in sel.scores if s.score is not None and s.score <= best.score + best.score_se]
+    assert b.params == sel.one_se == min(near, key=lambda s: s.n_effective).kind
+    assert a.selection.one_se == sel.one_se
+    assert "one-standard-error rule (rule='1se') would choose" in a.report()
+    assert "the one-standard-error rule: of the candidates" in b.report()
