@@ -13,6 +13,7 @@ absolute encoders, quantized to 0.351 deg (section 3); the graduated plate read 
 not see (the paper reports the 12 training points only).
 
     python scripts/reproduce/seed003.py [--seeds 5] [--generations 100] [--population 40]
+                                        [--scheduler serial|local|tcp://host:8786]
 """
 
 from __future__ import annotations
@@ -145,11 +146,15 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--population", type=int, default=40)
     ap.add_argument("--generations", type=int, default=100)
+    ap.add_argument("--scheduler", default="serial",
+                    help="serial, local (a Dask cluster on this machine) or a scheduler address")
     a = ap.parse_args(argv)
-    runs = []
-    for s in range(a.seeds):
-        runs.append(run(s, a.population, a.generations))
-        print(f"[seed003] seed {s} done", file=sys.stderr)
+    from functools import partial
+
+    from kincal_pin.parallel import run_tasks
+    runs = run_tasks(partial(run, population=a.population, generations=a.generations),
+                     range(a.seeds), scheduler=None if a.scheduler == "local" else a.scheduler,
+                     progress=lambda m: print(f"[seed003] {m}", file=sys.stderr))
     print(table(runs, a.population, a.generations))
     return 0
 

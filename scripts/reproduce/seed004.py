@@ -16,7 +16,7 @@ paper says separation converges better. Figures: per axis mean +- 3 std of the p
 on 100 held-out poses (Table III's indices), and Table IV's 13 commanded poses reached by
 the true robot under the calibrated controller's IK (each measured 5 times).
 
-    python scripts/reproduce/seed004.py [--seeds 5]
+    python scripts/reproduce/seed004.py [--seeds 5] [--scheduler serial|local|tcp://host:8786]
 """
 
 from __future__ import annotations
@@ -219,10 +219,16 @@ def report(runs, label):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--scheduler", default="serial",
+                    help="serial, local (a Dask cluster on this machine) or a scheduler address")
     a = ap.parse_args(argv)
+    from functools import partial
+
+    from kincal_pin.parallel import run_tasks
     out, ratios = [], {}
     for label, sc, ns in (("Table I errors, paper's noise", 1.0, 1.0), ("3x errors, 5x noise", 3.0, 5.0)):
-        runs = [run(s, sc, ns) for s in range(a.seeds)]
+        runs = run_tasks(partial(run, scale=sc, noise_scale=ns), range(a.seeds),
+                         scheduler=None if a.scheduler == "local" else a.scheduler)
         ratios[label] = verdict_ratio(runs)
         print(f"[seed004] {label} done", file=sys.stderr)
         out += report(runs, label)
