@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+import kincal_pin as kp
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -55,3 +57,15 @@ def test_seed004_separation_and_one_shot_both_calibrate():
     assert np.abs(r["table_iv"]["before"][:, :3]).max() > 1e-3
     pos, par = s4.verdict_ratio([r])
     assert pos > 0 and par > 0
+
+
+def test_seed002_main_arm_models_and_their_verdicts():
+    s2 = _script("seed002")
+    robot, train, val = s2.data(0)
+    lm15, _, rank15 = s2.fit(robot, train, val, s2.MDH + s2.FOURBAR, "lm")
+    lm13, _, rank13 = s2.fit(robot, train, val, s2.MDH, "lm")
+    ga15, _, _ = s2.fit(robot, train, val, s2.MDH + s2.FOURBAR, "ga", population=8, generations=3)
+    vp = kp.build_problem(robot, val.measurements, "physical")
+    before = np.mean(np.linalg.norm(vp.errors(np.zeros(vp.n))[1][0], axis=1))
+    assert lm15 < 0.2 * before and lm13 > lm15 and rank13 < rank15
+    assert ga15 >= lm15  # a small GA budget: far from the least-squares optimum
