@@ -69,7 +69,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
               prior: tuple[float, float] | None = None,
               known_base: pin.SE3 | None = None, known_markers: dict | None = None,
               cv_order: str = "auto", residual: str = "auto", solver: str = "lm",
-              solver_options: dict | None = None, rule: str = "1%") -> CalibrationResult:
+              solver_options: dict | None = None, rule: str = "1%",
+              blas_threads: int | None = 1) -> CalibrationResult:
     """Identify the robot's geometric errors from measurements.
 
     Args:
@@ -102,6 +103,10 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             readings [m]; no loop solve; params frames, offsets or physical) or "auto" (ik
             where it applies to an explicitly chosen model, pose otherwise). The frames-only
             start, the model choice and every reported figure are in pose space either way.
+        blas_threads: threads of the BLAS pool (OpenBLAS, MKL) during the job, through
+            threadpoolctl; default 1: the products are small (tens of columns), and a machine
+            under load slows a threaded pool 2-3x (benchmarks/bench_threads.py). None leaves
+            the pool as it is.
         rule: model choice of params="auto": "1%" (lowest held-out score; within 1 % a tie,
             the fewest identifiable parameters win) or "1se" (the one-standard-error rule: the
             simplest model whose score is within one standard error of the best's). The
@@ -112,6 +117,11 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             (40), generations (100), seed (0), spread (3: tolerances searched), refine (True:
             polish the best point by LM). Model choice and the weight re-estimation use LM.
     """
+    if blas_threads is not None:  # the whole job with a limited BLAS pool
+        kw = {k: v for k, v in locals().items() if k != "blas_threads"}
+        from threadpoolctl import threadpool_limits
+        with threadpool_limits(limits=blas_threads):
+            return calibrate(**kw, blas_threads=None)
     say = _progress_printer(verbose)
     from .solvers.global_opt import SOLVERS
     if solver not in SOLVERS:

@@ -4,9 +4,11 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pinocchio as pin
 import pytest
 
+import kincal_pin as kp
 from kincal_pin.cli import main
 
 
@@ -81,3 +83,28 @@ def test_known_base_from_the_command_line(tmp_path):
     import numpy as np
     assert np.allclose(d["base_in_sensor"]["matrix"], t["base_in_sensor"]["matrix"], atol=1e-12)
     assert not any(p["identifiable"] for p in d["parameters"] if p["name"].startswith("base."))
+
+
+def test_calibrate_limits_the_blas_pool_during_the_job_and_restores_it(monkeypatch):
+    """blas_threads=1 (the default): the BLAS pool has one thread while the fits run, its own
+    size again afterwards; the result is the one of an unlimited pool."""
+    from threadpoolctl import threadpool_info
+
+    cal = sys.modules["kincal_pin.calibrate"]  # the module (the package exports the function)
+    robot = kp.load_robot("ur10")
+    sim = kp.simulate(robot, 12, {1: "tool0"}, seed=3)
+    before = [i["num_threads"] for i in threadpool_info()]
+    seen = []
+    real_fit = cal.fit
+
+    def spy(*a, **k):
+        seen.append(max(i["num_threads"] for i in threadpool_info()))
+        return real_fit(*a, **k)
+    monkeypatch.setattr(cal, "fit", spy)
+    a = kp.calibrate(robot, sim.measurements, params="full")
+    assert seen and set(seen) == {1}
+    assert [i["num_threads"] for i in threadpool_info()] == before
+    seen.clear()
+    b = kp.calibrate(robot, sim.measurements, params="full", blas_threads=None)
+    assert seen and max(seen) == max(before)
+    assert np.allclose(a.fit.x, b.fit.x, rtol=1e-7, atol=1e-12)
