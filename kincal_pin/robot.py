@@ -105,14 +105,6 @@ class Robot:
             raise UnknownJoint(name, self.joint_names)
         return self.model.getJointId(name)
 
-    def require_tree(self, what: str) -> None:
-        """Refuse a closed-loop robot where only tree kinematics exist so far."""
-        if self.loops:
-            raise ModelError(f"robot {self.name!r} has closed loops ({len(self.loops.loops)}); "
-                             f"{what} works on tree (serial) robots so far: the loop layer "
-                             "(robot.closed_loop()) gives their kinematics, their calibration "
-                             "is not available yet")
-
     def check_chain(self, frame: str) -> None:
         """Refuse a marker link moved by a joint of several degrees of freedom (floating,
         planar): readings are one value per joint. A closed-loop robot's multi-dof joints
