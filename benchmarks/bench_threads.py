@@ -14,7 +14,6 @@ import statistics
 import sys
 import time
 
-import numpy as np
 from threadpoolctl import threadpool_info
 
 import kincal_pin as kp

@@ -142,7 +142,7 @@ def _simulate(robot, args, markers, seed, n, sim_truth=None):
     kw = {}
     if sim_truth is not None:
         kw = dict(errors=sim_truth.truth, base=sim_truth.base, marker_placements=sim_truth.markers)
-    from .simulate import DEFAULT_TOLERANCE
+    from .parameters.base import DEFAULT_TOLERANCE
     tol = None
     if args.tolerance_mm is not None or args.tolerance_deg is not None:
         tol = (DEFAULT_TOLERANCE[0] if args.tolerance_mm is None else args.tolerance_mm * 1e-3,

@@ -110,17 +110,10 @@ def search_bounds(prob: Problem, spread: float = 3.0) -> tuple[np.ndarray, np.nd
     """Bounds of a global search: each geometric parameter within ``spread`` times its
     tolerance (declared by the robot, else 1 mm / 0.1 deg), the frames within
     ``FRAME_BOUNDS`` (m, rad) of their closed-form estimates."""
-    from .parameters.base import unit_scale
-    from .simulate import DEFAULT_TOLERANCE
     half = np.empty(prob.n)
-    declared = np.concatenate([getattr(b, "tolerances", np.full(len(b), np.nan))
-                               for b in prob.blocks]) if prob.blocks else np.zeros(0)
-    for i, p in enumerate(prob.parameters):
-        if i < prob.n_geometric:
-            t = declared[i] if np.isfinite(declared[i]) else unit_scale(p.unit, *DEFAULT_TOLERANCE)
-            half[i] = spread * t
-        else:
-            half[i] = FRAME_BOUNDS[p.unit != "m"]
+    half[:prob.n_geometric] = spread * prob.tolerances()
+    for i, p in enumerate(prob.parameters[prob.n_geometric:], prob.n_geometric):
+        half[i] = FRAME_BOUNDS[p.unit != "m"]
     return -half, half
 
 

@@ -351,9 +351,11 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
                                   f"joint {names}")
     orig = np.arange(len(cand))  # rows of the candidates as given or sampled
     closed = None
-    if robot.loops:  # the closed configurations: for the volume test and the singularity figure
+    cl = robot.closed_loop() if robot.loops else None
+    if cl is not None and (candidate_q is not None or box is not None or cone is not None):
+        # given candidates must close; the volume test needs the closed poses (sampled
+        # candidates were closed by the sampler already)
         from .errors import LoopNotClosed
-        cl = robot.closed_loop()
         closed, ok = np.empty((len(cand), cl.model.nq)), np.ones(len(cand), bool)
         for i, a in enumerate(cand):
             try:
@@ -503,9 +505,15 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     d = np.linalg.norm(cand[chosen_arr][:, None] - cand[chosen_arr][None], axis=2)
     closest = float(np.min(d[np.triu_indices(n, 1)])) if n > 1 else 0.0
     singular = None
-    if closed is not None:
+    if cl is not None:
         s_ref = cl.closeness_to_singularity(cl.q_reference)
-        s = [cl.closeness_to_singularity(closed[i]) / s_ref for i in chosen_arr]
+
+        def closed_at(i):
+            if closed is not None:
+                return closed[i]
+            cl.q = cl.q_reference.copy()
+            return cl.solve(cand[i])
+        s = [cl.closeness_to_singularity(closed_at(i)) / s_ref for i in chosen_arr]
         singular = {"closest": float(min(s)), "pose": int(np.argmin(s)), "threshold": SINGULAR}
     say("done")
     return Plan(names, cand[chosen_arr], orig[chosen_arr], criterion, float(value),

@@ -163,6 +163,19 @@ class Problem:
         self._prior_idx = np.flatnonzero(np.isfinite(sigma))
         self._prior_w = 1.0 / sigma[self._prior_idx]
 
+    def tolerances(self, default: tuple | None = None, declared: bool = True) -> np.ndarray:
+        """(n_geometric,) tolerance of each geometric parameter [its unit]: the one the robot
+        declares (``declared``), else ``default`` (length [m], angle [rad]; default
+        ``DEFAULT_TOLERANCE``) by unit, compliances ``COMPLIANCE_SCALE``."""
+        from .parameters.base import DEFAULT_TOLERANCE, unit_scale
+        default = DEFAULT_TOLERANCE if default is None else default
+        out = np.array([unit_scale(p.unit, *default) for p in self.parameters[:self.n_geometric]])
+        if declared and self.blocks:
+            given = np.concatenate([getattr(b, "tolerances", np.full(len(b), np.nan))
+                                    for b in self.blocks])
+            out = np.where(np.isfinite(given), given, out)
+        return out
+
     def split(self, x):
         nb = len(self.blocks)
         geo = [x[s] for s in self._slices[:nb]]
@@ -188,8 +201,9 @@ class Problem:
         if x is not None:
             geo, _, _ = self.split(np.asarray(x, float))
             for b, xb in zip(self.blocks, geo):
-                if hasattr(b, "pose_offsets") and len(qs) == len(self.qs):
-                    dv = dv + b.pose_offsets(xb, model.nv)
+                per_pose = b.pose_offsets(xb, model.nv)
+                if per_pose is not None:
+                    dv = dv + per_pose
         if not np.any(dv):
             return qs
         if np.ndim(dv) == 2:
@@ -420,9 +434,7 @@ class Problem:
         from .loops.pus import PUSGeometry
 
         if "W" not in self._ik:
-            self._ik["W"] = None
-            if self.ik_whiten:
-                self._ik["W"] = self._ik_weights()
+            self._ik["W"] = self._ik_weights() if self.ik_whiten else None
         model, dv = self.model_at(x)
         legs = self._ik["legs"]
         geo = PUSGeometry.from_model(model, legs, derivatives=jacobian)
@@ -474,9 +486,8 @@ class Problem:
 
     def _ik_weights(self) -> np.ndarray:
         """(N, 6, 6) whitening matrices of the actuator residuals at the starting point."""
-        x0 = np.zeros(self.n)
-        _, J = self._ik_residuals(x0, True)  # unweighted (W is None while it is computed)
         from .loops.pus import PUSGeometry
+        x0 = np.zeros(self.n)
         model, _ = self.model_at(x0)
         geo = PUSGeometry.from_model(model, self._ik["legs"])
         R, p, Mk = self._ik_platform_poses(x0)
@@ -570,22 +581,20 @@ def ik_link(robot: Robot) -> str | None:
     from .loops.pus import PUSGeometry
     if not robot.loops:
         return None
-    cache = robot.__dict__.setdefault("_ik_link", {})
-    if "link" not in cache:
+    if "ik_link" not in robot.cache:
         link = robot.loops.workspace.link if robot.loops.workspace else None
-        if link is None:
-            # the body every point loop closes on
-            names = {robot.model.frames[robot.closed_loop().loop_frames[k][1]].parentFrame
-                     for k in range(len(robot.loops.loops))}
-            link = robot.model.frames[names.pop()].name if len(names) == 1 else None
+        cl = robot.closed_loop()
+        if link is None:  # the body every loop's second frame is on
+            names = {cl.model.frames[fb].parentFrame for _, fb in cl.loop_frames}
+            link = cl.model.frames[names.pop()].name if len(names) == 1 else None
         try:
             if link is None or any(lp.kind != "point" for lp in robot.loops.loops):
                 raise KincalError("not PUS")
-            PUSGeometry.from_closed_loop(robot.closed_loop(), link)
+            PUSGeometry.from_closed_loop(cl, link)
         except KincalError:
             link = None
-        cache["link"] = link
-    return cache["link"]
+        robot.cache["ik_link"] = link
+    return robot.cache["ik_link"]
 
 
 def _check_ik(robot: Robot, meas: Measurements, params: str) -> dict:

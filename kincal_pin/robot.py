@@ -59,6 +59,8 @@ class Robot:
     resources: ResourceRoots = field(default_factory=ResourceRoots)
     #: every file the load read (description, xacro includes, loop sidecar): never an output
     input_files: list[Path] = field(default_factory=list)
+    #: derived data that depends on this robot only (e.g. its inverse-kinematics link)
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
         if self.loops:

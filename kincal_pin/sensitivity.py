@@ -22,10 +22,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .measurements.dataset import MarkerData, Measurements
-from .parameters.base import unit_scale
 from .problem import build_problem
 from .robot import Robot
-from .simulate import DEFAULT_TOLERANCE, sample_closed_configurations, sample_configurations
+from .simulate import sample_closed_configurations, sample_configurations
 
 
 @dataclass
@@ -117,10 +116,7 @@ def sensitivity(robot: Robot, marker: str, params: str = "physical", samples: in
         q = sample_configurations(robot, n_conf, rng)
     prob = _problem(robot, marker, params, q)[0]
     ng = prob.n_geometric
-    declared = np.concatenate([getattr(b, "tolerances", np.full(len(b), np.nan))
-                               for b in prob.blocks])
-    tol = np.array([declared[i] if np.isfinite(declared[i])
-                    else unit_scale(prob.parameters[i].unit, *DEFAULT_TOLERANCE) for i in range(ng)])
+    tol = prob.tolerances()
     from .parallel import _ROBOTS, run_tasks
     if scheduler == "serial":  # the tasks find this robot instead of loading it again
         _ROBOTS[repr(sorted((k, repr(v)) for k, v in robot.load_args.items()))] = robot

@@ -13,14 +13,9 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import InvalidArgument
-from .parameters.base import unit_scale
 from .measurements.dataset import MarkerData, Measurements
 from .problem import build_problem
 from .robot import Robot
-
-
-#: standard deviation of simulated geometric errors without a declared tolerance: m, rad
-DEFAULT_TOLERANCE = (1e-3, np.deg2rad(0.1))
 
 
 @dataclass
@@ -229,13 +224,9 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
     if draw not in ("normal", "uniform"):
         raise InvalidArgument(f"draw={draw!r}: normal or uniform")
     if errors is None:
-        declared = np.concatenate([getattr(b, "tolerances", np.full(len(b), np.nan))
-                                   for b in prob.blocks]) if prob.blocks else np.zeros(0)
-        default = DEFAULT_TOLERANCE if tolerance is None else tolerance
+        tol = prob.tolerances(tolerance, declared=tolerance is None)
         for i, p in enumerate(prob.parameters[:prob.n_geometric]):
-            t = unit_scale(p.unit, *default)
-            if tolerance is None and np.isfinite(declared[i]):
-                t = declared[i]
+            t = tol[i]
             x[i] = rng.normal(0, t) if draw == "normal" else rng.uniform(-t, t)
             if p.group == "compliance":  # a joint yields, it does not stiffen: c >= 0
                 x[i] = abs(x[i])

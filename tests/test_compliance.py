@@ -4,7 +4,6 @@ import numpy as np
 import pinocchio as pin
 
 import kincal_pin as kp
-from kincal_pin.parameters import JointCompliance
 
 NOISE = (20e-6, np.deg2rad(0.005))
 

@@ -40,7 +40,6 @@ def test_sensitivity_of_a_serial_arm_matches_hand_computed_lever_arms():
 
 
 def test_sensitivity_of_hybrid5dof_ranks_its_table_2(tmp_path):
-    robot = kp.load_robot("hybrid5dof")
     png, js = tmp_path / "s.png", tmp_path / "s.json"
     assert main(["sensitivity", "hybrid5dof", "--marker", "tool", "-M", "60", "--png", str(png),
                  "--json", str(js), "--quiet"]) == 0

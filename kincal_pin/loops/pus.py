@@ -41,6 +41,8 @@ class PUSLegs:
         model = cl.model
         pf = model.getFrameId(platform, pin.FrameType.BODY)
         legs, names = [], []
+        data = model.createData()
+        pin.computeJointJacobians(model, data, pin.neutral(model))
         for kk, ((lp, _, _), (fa, fb)) in enumerate(zip(cl.constraints, cl.loop_frames)):
             if lp.kind != "point":
                 continue
@@ -56,8 +58,6 @@ class PUSLegs:
             ju = chain[chain.index(prism[0]) - 1]  # the first joint after the rail: the U joint
             if model.frames[fb].parentJoint != model.frames[pf].parentJoint:
                 raise KincalError(f"loop {lp.name!r}: its S joint is not on {platform!r}")
-            data = model.createData()
-            pin.computeJointJacobians(model, data, pin.neutral(model))
             col = pin.getJointJacobian(model, data, jp, pin.LOCAL)[:3, model.joints[jp].idx_v]
             if np.linalg.norm(col) < 1e-12:
                 raise KincalError(f"loop {lp.name!r}: joint {model.names[jp]!r} is not a rail")

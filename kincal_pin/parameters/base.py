@@ -19,6 +19,8 @@ AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
 AXIS_UNITS = ("m", "m", "m", "rad", "rad", "rad")
 #: the scale of a compliance [rad/(N m) or m/N] where a length or an angle scale is asked for
 COMPLIANCE_SCALE = 2e-5
+#: the tolerance of a geometric error its model does not declare: length [m], angle [rad]
+DEFAULT_TOLERANCE = (1e-3, np.deg2rad(0.1))
 
 
 def unit_scale(unit: str, length: float, angle: float) -> float:
@@ -63,6 +65,11 @@ class ErrorModel(ABC):
 
     def offsets(self, x: np.ndarray, nv: int) -> np.ndarray | None:
         """Tangent-space joint offsets added to every reading [rad or m], or None."""
+        return None
+
+    def pose_offsets(self, x: np.ndarray, nv: int) -> np.ndarray | None:
+        """(N, nv) offsets that differ per pose of the problem's own measurements (joint
+        deflections under load), or None."""
         return None
 
     #: the per-pose Pinocchio quantities ``record`` reads: "fk" (joint placements only) or

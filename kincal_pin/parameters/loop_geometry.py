@@ -162,10 +162,6 @@ class LoopGeometryErrors(ErrorModel):
         sub = raw[..., self._rows]
         return (sub.reshape(-1, len(self._rows)) @ self._G).reshape(raw.shape[:-1] + (len(self),))
 
-    def declared_placements(self, model: pin.Model) -> dict:
-        """{loop frame name: placement in its parent joint} of ``model`` (for export)."""
-        return {name: model.frames[model.getFrameId(name)].placement for name, _, _ in self._frames}
-
 
 def _selection(n: int, cols: list[int]) -> np.ndarray:
     S = np.zeros((n, len(cols)))

@@ -7,15 +7,12 @@ models to compare: *nominal* (nominal geometry, frames-only fit: the fair "befor
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-from ..errors import KincalError
 from ..problem import Problem, Sigmas, build_problem
 from ..result import measurements_from_dict, se3_from_dict
 from ..robot import Robot, load_robot

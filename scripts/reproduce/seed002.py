@@ -112,7 +112,7 @@ def main(argv=None) -> int:
     m, s = np.mean(runs), np.std(runs)
     L.append(f"  GA15 over {a.seeds} seeds: {1e3 * m:.4f} +- {1e3 * s:.4f} mm (paper 0.5722 +- "
              f"0.0071 mm), {t_runs:.1f} s")
-    lm15, ga15, ga13 = rows["LM15"][0], rows["GA15"][0], rows["GA13"][0]
+    lm15, ga15 = rows["LM15"][0], rows["GA15"][0]
     L += ["verdicts:",
           "- paper: GA15 beats LM15 (0.658 against 0.809 mm) because LM is trapped in local "
           "optima: " + ("not reproduced: LM from nominal reaches "

@@ -125,14 +125,11 @@ def pose_errors(robot, meas, x, noise):
     return np.hstack([dp, do])
 
 
-def table_iv(robot, truth_x, x, noise, rng):
-    """Per commanded pose: the mean pose error of the reached pose (5 measurements)."""
-    prob = problem(robot, kp.simulate(robot, 1, {1: "platform"}, params="physical", seed=0).measurements,
-                   noise, "pose")
+def table_iv(robot, prob, truth_x, x, noise, rng):
+    """Per commanded pose: the mean pose error of the reached pose (5 measurements); ``prob``
+    an "ik" problem of the robot (its models at ``truth_x`` and ``x``, its legs)."""
     from kincal_pin.loops.closure import ClosedLoop
-    from kincal_pin.loops.pus import PUSLegs
-    cl_ref = robot.closed_loop()
-    legs = PUSLegs.of(cl_ref, "platform")
+    legs = prob._ik["legs"]
     true_model, _ = prob.model_at(truth_x)
     cl = ClosedLoop(true_model, robot.loops, robot.reference_configuration())
     cl.q_reference = cl.solve(cl.q[cl.actuated_q])
@@ -183,8 +180,8 @@ def run(seed, scale=1.0, noise_scale=1.0):
            "param_error": {"separated": np.abs(xs - truth_x)[:prob.n_geometric].max(),
                            "one-shot": np.abs(xo - truth_x)[:prob.n_geometric].max()}}
     try:
-        res["table_iv"] = {"before": table_iv(robot, truth_x, np.zeros(prob.n), noise, rng),
-                           "separated": table_iv(robot, truth_x, xs, noise, rng)}
+        res["table_iv"] = {"before": table_iv(robot, prob, truth_x, np.zeros(prob.n), noise, rng),
+                           "separated": table_iv(robot, prob, truth_x, xs, noise, rng)}
     except kp.KincalError as exc:
         res["table_iv_error"] = str(exc)
     return res
