@@ -557,8 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "ranked, and the reduced parameter set.")
     _add_robot_args(se)
     se.add_argument("--marker", required=True, metavar="LINK", help="the link whose pose is the output")
-    se.add_argument("--params", default="physical", choices=["offsets", "physical", "full", "dh", "mdh"],
-                    help="the parameters studied (default: the robot's declared ones)")
+    se.add_argument("--params", default=None, choices=["offsets", "physical", "full", "dh", "mdh"],
+                    help="the parameters studied (default: the robot's declared ones, else full)")
     se.add_argument("-M", "--samples", type=POSITIVE_INT, default=1000,
                     help="draws per parameter (default 1000, as seed 002)")
     se.add_argument("--keep", type=POSITIVE, default=0.1,

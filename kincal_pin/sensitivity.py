@@ -94,20 +94,23 @@ class Sensitivity:
         return str(atomic_write_bytes(path, buf.getvalue(), overwrite, protect))
 
 
-def sensitivity(robot: Robot, marker: str, params: str = "physical", samples: int = 1000,
+def sensitivity(robot: Robot, marker: str, params: str | None = None, samples: int = 1000,
                 levels: int = 10, keep: float = 0.1, seed: int = 0, progress=None,
                 scheduler: str | None = "serial", workers: int | None = None) -> Sensitivity:
     """One-at-a-time Monte Carlo sensitivity (see the module docstring).
 
     Args:
         marker: the link whose pose is the output.
-        params: the error model whose parameters are studied (default the robot's declared
-            physical parameters; "full", "dh", ... for serial robots).
+        params: the error model whose parameters are studied (default: the robot's declared
+            physical parameters where it declares them, else "full").
         samples: draws per parameter (seed 002: M = 1000).
         scheduler: "serial" (this process, default), None (a local Dask cluster of
             processes, ``workers`` of them) or a Dask scheduler's address: one task per
             parameter, each with its own seed, so the result is the same everywhere.
     """
+    robot.frame_id(marker)  # an unknown link is named before any work
+    if params is None:
+        params = "physical" if robot.loops and robot.loops.parameters else "full"
     rng = np.random.default_rng(seed)
     n_conf = max(1, samples // levels)
     if robot.loops:

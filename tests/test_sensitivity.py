@@ -71,3 +71,12 @@ def test_closed_loop_sensitivity_on_dask_is_identical_too():
     dask = sensitivity(robot, "tool", scheduler=None, workers=2, **kw)
     assert np.array_equal(serial.position, dask.position)
     assert np.array_equal(serial.orientation, dask.orientation)
+
+
+def test_sensitivity_defaults_and_bad_links(capsys):
+    """A serial robot declares nothing: full by default; an unknown link is named at once."""
+    assert main(["sensitivity", "cmm3dof", "--marker", "tip", "-M", "20", "--quiet"]) == 0
+    assert "(full model" in capsys.readouterr().out
+    assert main(["sensitivity", "cmm3dof", "--marker", "nosuch"]) == 2
+    err = capsys.readouterr().err
+    assert "nosuch" in err and err.count("kincal: error:") == 1
