@@ -1,8 +1,8 @@
 """Work that outgrows one core: independent tasks on Dask (``dask.distributed``).
 
 ``run_tasks(fn, items)`` maps a picklable function over items: on a local cluster of
-processes on this machine by default (one single-threaded worker per core, its scheduler
-and workers bound to 127.0.0.1, no dashboard), on an existing cluster with
+processes on this machine by default (one single-threaded worker per core; scheduler,
+workers and dashboard bound to 127.0.0.1, the dashboard on a free port), on an existing cluster with
 ``scheduler="tcp://host:8786"``, or in this process with ``scheduler="serial"``. Tasks carry
 their own seeds, so the results do not depend on where or in which order they run.
 
@@ -37,7 +37,8 @@ def run_tasks(fn, items, scheduler: str | None = None, workers: int | None = Non
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                               processes=True, host="127.0.0.1", dashboard_address=None)
+                               processes=True, host="127.0.0.1",
+                               dashboard_address="127.0.0.1:0")  # None still takes :8787
         client = Client(cluster)
     else:
         client = Client(scheduler)

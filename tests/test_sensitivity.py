@@ -80,3 +80,16 @@ def test_sensitivity_defaults_and_bad_links(capsys):
     assert main(["sensitivity", "cmm3dof", "--marker", "nosuch"]) == 2
     err = capsys.readouterr().err
     assert "nosuch" in err and err.count("kincal: error:") == 1
+
+
+def test_the_local_dask_cluster_listens_on_loopback_only():
+    """The workers of run_tasks' local cluster listen on 127.0.0.1 only (their nannies,
+    their servers)."""
+    from kincal_pin.parallel import run_tasks
+
+    def listening(_):
+        import psutil
+        return sorted({s.laddr.ip for s in psutil.Process().net_connections(kind="inet")
+                       if s.status == "LISTEN"})
+    seen = run_tasks(listening, [0, 1], scheduler=None, workers=2)
+    assert all(ips == ["127.0.0.1"] for ips in seen), seen
