@@ -41,7 +41,7 @@ def test_seed003_truth_is_table_7_and_least_squares_wins_on_its_own_cost():
         assert out["lm"]["cost"] <= out[k]["cost"] * (1 + 1e-9)
         assert out[k]["train"].sum() < out["nominal"]["train"].sum()
     text = s3.table([out], 12, 8)
-    assert "Not reproduced" in text and "paper RMS" in text
+    assert "does not hold in simulation" in text and "paper x / y / z" in text
     assert out["lm"]["rank"] < 12  # fewer than the paper's 12 are identifiable from positions
 
 
@@ -69,3 +69,42 @@ def test_seed002_main_arm_models_and_their_verdicts():
     before = np.mean(np.linalg.norm(vp.errors(np.zeros(vp.n))[1][0], axis=1))
     assert lm15 < 0.2 * before and lm13 > lm15 and rank13 < rank15
     assert ga15 >= lm15  # a small GA budget: far from the least-squares optimum
+
+
+def test_seed002_quick_study_writes_its_report_and_every_verdict_points_the_measured_way(tmp_path):
+    """``seed002.py --quick``: main arm, stress test and wrist (joint space, eq. 39), small."""
+    s2 = _script("seed002")
+    r = s2.run(quick=True, log=lambda s: None)
+    m, w = r["main"], r["wrist"]
+    assert m["LM15"]["error"] < 0.2 * r["before"]          # calibration: an order of magnitude
+    assert m["LM13"]["error"] > 1.1 * m["LM15"]["error"]   # the four-bar's two parameters matter
+    assert m["LM13"]["identifiable"] < m["LM15"]["identifiable"]
+    assert r["stress before"] > r["before"]                # the singularity amplifies the errors
+    assert m["LM15"]["stress"][0] < 0.7 * r["stress before"]
+    assert w["physics LM"]["error"] < 0.5 * w["before"]
+    assert w["physics LM"]["error"] < 1.3 * w["floor"]     # down to the attitude sensor's noise
+    for k in ("2nd-poly LM", "1st-poly LM", "zero-cal LM"):
+        assert w["physics LM"]["error"] < w[k]["error"], k
+    holds = {c: h for c, h, _ in s2.verdicts(r)}
+    assert holds[next(c for c in holds if c.startswith("the four-bar"))] is True
+    assert holds[next(c for c in holds if c.startswith("the physics-based"))] is True
+    assert holds[next(c for c in holds if c.startswith("GA15 beats LM15"))] is False
+    text, figs = s2.report(r)
+    common = _script("common")
+    path = common.write_report(tmp_path, "seed002", text, figs)
+    assert path.read_text().count("| physics LM |") == 1
+    assert (tmp_path / "seed002_main.png").stat().st_size > 1000
+    assert (tmp_path / "seed002_wrist.png").stat().st_size > 1000
+    assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_seed003_and_seed004_quick_runs_write_their_reports(tmp_path, capsys):
+    for name in ("seed003", "seed004"):
+        assert _script(name).main(["--quick", "--out", str(tmp_path)]) == 0
+        text = (tmp_path / f"{name}.md").read_text()
+        assert "## Verdicts" in text and (tmp_path / f"{name}.png").stat().st_size > 1000
+        for line in text.splitlines():
+            if line.startswith("- **"):  # every claim carries one of the three outcomes
+                assert any(o in line for o in ("*holds in simulation*", "*does not hold in simulation*",
+                                               "*cannot be tested without the real robot*")), line
+    assert "separation converges better" in (tmp_path / "seed004.md").read_text()

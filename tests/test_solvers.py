@@ -28,9 +28,8 @@ def test_swarm_variants_find_the_minima_of_standard_functions(variant):
     assert np.abs(best - 0.3).max() < 1e-4
     best = swarm(rastrigin, np.full(3, -5.12), np.full(3, 5.12), 40, 300, np.random.default_rng(0), **kw)
     assert rastrigin(best[None])[0] < 1e-6  # the global minimum among its many local ones
-    if variant != "sapso":  # measured: SA-PSO ends at 0.17 on Rosenbrock's valley in 300 steps
-        best = swarm(rosenbrock, np.full(2, -2.0), np.full(2, 2.0), 40, 300, np.random.default_rng(0), **kw)
-        assert np.abs(best - 1.0).max() < 1e-3
+    best = swarm(rosenbrock, np.full(2, -2.0), np.full(2, 2.0), 40, 300, np.random.default_rng(0), **kw)
+    assert np.abs(best - 1.0).max() < 1e-3
     # seeded: the same run twice, another with another seed
     a = swarm(sphere, np.full(3, -2.0), np.full(3, 2.0), 10, 5, np.random.default_rng(7), **kw)
     b = swarm(sphere, np.full(3, -2.0), np.full(3, 2.0), 10, 5, np.random.default_rng(7), **kw)
@@ -79,3 +78,20 @@ def test_solver_from_the_command_line_and_bad_names(tmp_path, capsys):
         main(["calibrate", "cmm3dof", str(data), "--marker", "1=tip", "--solver", "annealing"])
     with pytest.raises(kp.KincalError, match="unknown solver 'bfgs'"):
         kp.calibrate("cmm3dof", kp.read_csv(data, {1: "tip"}, ["joint1", "joint2", "joint3"]), solver="bfgs")
+
+
+@pytest.mark.parametrize("solver", GLOBAL_SOLVERS)
+def test_every_global_solver_alone_reaches_the_lm_optimum_within_one_percent(solver):
+    """Seed 003's protocol in simulation: cmm3dof, 12 points, DH parameters, the base known;
+    each optimizer alone (no LM polish), 60 particles x 500 generations."""
+    robot = kp.load_robot("cmm3dof")
+    sim = kp.simulate(robot, 12, {1: "tip"}, params="dh", orientation=False,
+                      noise=(2e-5, 1e-4), seed=0)
+    kw = dict(params="dh", sigmas=(2e-5, 1e-4), known_base=sim.base)
+    lm = kp.calibrate(robot, sim.measurements, **kw)
+    res = kp.calibrate(robot, sim.measurements, solver=solver, **kw,
+                       solver_options={"population": 60, "generations": 500, "seed": 2,
+                                       "refine": False})
+    ratio = res.fit.solution.cost / lm.fit.solution.cost
+    print(f"{solver}: cost {ratio:.6f} x LM's, {res.fit.solution.nfev} evaluations")
+    assert 1 - 1e-9 <= ratio <= 1.01

@@ -140,12 +140,18 @@ def _de(costs, lo, hi, population, generations, seed, report):
 
 def swarm(costs, lo, hi, population, generations, rng, report=None, c1=2.0, c2=2.0,
           w_start=1.0, w_end=0.5, crossover=False, annealing=False, T0=None, alpha=0.95,
-          beta=2.0, N=1.0):
+          beta=2.0, N=1.0, T_min=1e-3):
     """Particle swarm of seed 003 (eqs. 7–9), with its QPSO (``crossover``, eq. 11) and
     SA-PSO (``annealing``, eqs. 12–14) variants. Returns the best position.
 
-    SA-PSO: T0 (default: the spread of the first costs), alpha and N of eq. 13 (the seed does
-    not give N; N = 1 is geometric cooling), beta of eq. 14 (2: w from w0 down to w0 / 2)."""
+    SA-PSO: T0 (default: a tenth of the best first cost: a point 10 % worse than the best is
+    accepted with probability 1/e at the start), alpha and N of eq. 13 (the seed does
+    not give N; N = 1 is geometric cooling), beta of eq. 14 (2: w from w0 down to w0 / 2).
+    Below the temperature's lower limit (seed 003 section 4.5 names one without its value;
+    ours ``T_min`` times T0) no worse point is accepted: the swarm is the basic PSO. Without
+    it, and with T0 the spread of the first costs (far from the optimum), the Metropolis
+    rule kept accepting worse points for hundreds of generations: on cmm3dof the swarm never
+    left the nominal model's cost (3400x the least-squares cost after 500 generations)."""
     n = len(lo)
     span = hi - lo
     X = rng.uniform(lo, hi, (population, n))
@@ -157,8 +163,7 @@ def swarm(costs, lo, hi, population, generations, rng, report=None, c1=2.0, c2=2
     G, fG = P[g].copy(), fP[g]
     best, fbest = G.copy(), fG
     if annealing and T0 is None:
-        finite = f[np.isfinite(f)]
-        T0 = float(np.std(finite)) if finite.size > 1 and np.std(finite) > 0 else 1.0
+        T0 = 0.1 * float(fG) if np.isfinite(fG) and fG > 0 else 1.0
     for k in range(1, generations + 1):
         if annealing:
             T = T0 * alpha ** (k ** (1.0 / N))                       # eq. 13
@@ -172,13 +177,15 @@ def swarm(costs, lo, hi, population, generations, rng, report=None, c1=2.0, c2=2
         X = np.clip(X + V, lo, hi)                                   # eq. 7
         f = costs(X)
         better = f < fP
-        if annealing:  # Metropolis: a worse point may become the personal best (eq. 12)
+        if annealing and T < T_min * T0:
+            T = None  # the lower limit: from here on the basic PSO
+        if T is not None:  # Metropolis: a worse point may become the personal best (eq. 12)
             d = np.where(np.isfinite(f) & np.isfinite(fP), f - fP, np.inf)
             accept = ~better & (rng.uniform(size=population) < np.exp(-np.clip(d, 0, None) / T))
             better |= accept & np.isfinite(f)
         P[better], fP[better] = X[better], f[better]
         g = int(np.argmin(fP))
-        if fP[g] < fG or (annealing and np.isfinite(fP[g])
+        if fP[g] < fG or (T is not None and np.isfinite(fP[g])
                           and rng.uniform() < np.exp(-max(fP[g] - fG, 0.0) / T)):
             G, fG = P[g].copy(), fP[g]
         if crossover:  # eq. 11: the minimum of the parabola through three particles

@@ -12,7 +12,7 @@ absolute encoders, quantized to 0.351 deg (section 3); the graduated plate read 
 (uniform). Held out: 100 more configurations, to say how the fits predict points they did
 not see (the paper reports the 12 training points only).
 
-    python scripts/reproduce/seed003.py [--seeds 5] [--generations 100] [--population 40]
+    python scripts/reproduce/seed003.py [--quick] [--out docs/reproductions] [--seeds 5] [--generations 100] [--population 40]
                                         [--scheduler serial|local|tcp://host:8786]
 """
 
@@ -22,10 +22,16 @@ import argparse
 import sys
 import time
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 
 import kincal_pin as kp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import DOCS, FAILS, HOLDS, UNTESTABLE, bars, verdict, write_report  # noqa: E402
+from common import table as table_md  # noqa: E402
 
 DEG = np.pi / 180
 #: Table 7, LS column: (alpha_{i-1} [deg], a_{i-1} [m], d_i [m]) for joints 1-3 and the tip
@@ -93,6 +99,7 @@ def run(seed: int, population: int, generations: int, verbose=False) -> dict:
                             "refine": False, "spread": 30.0})
         out[solver] = {"train": rms_xyz(res), "held": rms_xyz(res, "validation"),
                        "cost": res.fit.solution.cost, "time": time.perf_counter() - t,
+                       "evaluations": res.fit.solution.nfev,
                        "rank": res.identifiability.rank, "n": len(res.identifiability.names)}
         if solver == "lm":
             fig = res.metrics["nominal"].train["position_m"]
@@ -104,58 +111,90 @@ def run(seed: int, population: int, generations: int, verbose=False) -> dict:
 
 
 def table(runs: list, population: int, generations: int) -> str:
+    """The Markdown report: Tables 2-6 beside ours, and the verdicts."""
     med = lambda key, s: np.median([r[key][s] for r in runs], axis=0)
     nom = med("nominal", "train")
-    L = [f"seed 003 in simulation: 12 training points, base known, DH parameters; median over "
-         f"{len(runs)} seeds; global optimizers {population} x {generations} without LM polish",
-         f"{'':10s} {'RMS x, y, z [mm] (ours)':>26s} {'sum':>7s} {'impr. %':>8s} | "
-         f"{'paper RMS x, y, z [mm]':>24s} {'sum':>6s} {'impr. %':>7s} | {'held-out sum':>12s} {'time':>7s}"]
+    rows = []
     for key in ("nominal", "lm", "pso", "ga", "qpso", "sapso"):
-        ours = med(key, "train")
-        held = med(key, "held")
+        ours, held = med(key, "train"), med(key, "held")
         pp, ps = PAPER[key]
         imp = 100 * (nom.sum() - ours.sum()) / nom.sum()
         pimp = 100 * (PAPER["nominal"][1] - ps) / PAPER["nominal"][1]
-        t = "" if key == "nominal" else f"{np.median([r[key]['time'] for r in runs]):6.2f}s"
-        L.append(f"{NAMES.get(key, key):10s} {' '.join(f'{1e3 * v:7.3f}' for v in ours):>26s} "
-                 f"{1e3 * ours.sum():7.3f} {imp:8.2f} | {' '.join(f'{1e3 * v:7.3f}' for v in pp):>24s} "
-                 f"{1e3 * ps:6.1f} {pimp:7.2f} | {1e3 * held.sum():12.3f} {t:>7s}")
+        t = ev = ""
+        if key != "nominal":
+            t = f"{np.median([r[key]['time'] for r in runs]):.2f}"
+            ev = f"{int(np.median([r[key]['evaluations'] for r in runs]))}"
+        rows.append([NAMES.get(key, key), " / ".join(f"{1e3 * v:.3f}" for v in ours),
+                     f"{1e3 * ours.sum():.3f}", f"{imp:.1f}",
+                     " / ".join(f"{1e3 * v:.3f}" for v in pp), f"{1e3 * ps:.1f}", f"{pimp:.1f}",
+                     f"{1e3 * held.sum():.3f}", ev, t])
     lm = med("lm", "train").sum()
     worse = {k: med(k, "train").sum() / lm for k in ("pso", "ga", "qpso", "sapso")}
-    L += ["", "verdicts:",
-          "- paper: the four swarm/evolutionary algorithms beat least squares (sum RMS 2.7-3.3 mm "
-          + (f"against 4.1 mm). Not reproduced: on the same cost LS (Levenberg-Marquardt from "
-             f"nominal) reaches the minimum, {1e3 * lm:.3f} mm; the others stop "
-             + ", ".join(f"{NAMES[k]} {v:.2f}x" for k, v in worse.items())
-             + " above it. A global optimizer cannot beat the least-squares optimum of its own "
-             "cost; the paper's LS figure is a local or unconverged solution."
-             if min(worse.values()) >= 1 - 1e-9 else
-             "against 4.1 mm). Reproduced here: " + ", ".join(
-                 f"{NAMES[k]} {v:.2f}x" for k, v in worse.items()) + " of LS's sum RMS."),
-          f"- paper: 12 parameters identified from 12 points. {runs[0]['lm']['rank']} of "
-          f"{runs[0]['lm']['n']} are identifiable with the base known; not identifiable: "
-          + "; ".join(runs[0]["dropped"][:4]) + ". (The paper's alpha3 = -9.683 deg cannot move"
-          " a point at the tip frame's origin.)",
-          f"- held out: LS predicts 100 unseen points to {1e3 * med('lm', 'held').sum():.3f} mm "
-          f"(sum of axis RMS) from nominal {1e3 * med('nominal', 'held').sum():.3f} mm."]
-    return "\n".join(L)
+    costs = {k: np.median([r[k]["cost"] / r["lm"]["cost"] for r in runs]) for k in worse}
+    beat = min(worse.values()) < 1 - 1e-9
+    sapso_best = min(worse, key=worse.get) == "sapso"
+    V = [verdict("the four intelligent algorithms beat least squares (sum RMS 2.7-3.3 mm against "
+                 "4.1 mm)", HOLDS if beat else FAILS,
+                 f"on the same cost, least squares (Levenberg-Marquardt from nominal) reaches the "
+                 f"minimum, sum RMS {1e3 * lm:.3f} mm; the others stop at "
+                 + ", ".join(f"{NAMES[k]} {v:.2f}x" for k, v in worse.items())
+                 + " of it (costs " + ", ".join(f"{costs[k]:.3f}x" for k in costs) + "). A global "
+                 "optimizer cannot beat the least-squares optimum of its own cost; the paper's LS "
+                 "figure must be a local or unconverged solution"),
+         verdict("SA-PSO is the best of the five (2.7 mm)", HOLDS if sapso_best else FAILS,
+                 "sum RMS relative to LS: " + ", ".join(f"{NAMES[k]} {v:.2f}x" for k, v in worse.items())),
+         verdict("12 parameters identified from 12 points", FAILS,
+                 f"{runs[0]['lm']['rank']} of {runs[0]['lm']['n']} are identifiable with the base "
+                 "known; not identifiable: " + "; ".join(runs[0]["dropped"][:4]) + " (the paper's "
+                 "alpha3 = -9.683 deg cannot move a point at the tip frame's origin)"),
+         verdict("calibration improves the arm (nominal 20.4 mm sum RMS to 2.7-4.1)", HOLDS
+                 if lm < 0.5 * nom.sum() else FAILS,
+                 f"sum RMS {1e3 * nom.sum():.3f} mm nominal, {1e3 * lm:.3f} mm by LS; held out "
+                 f"(100 unseen points) {1e3 * med('nominal', 'held').sum():.3f} to "
+                 f"{1e3 * med('lm', 'held').sum():.3f} mm"),
+         verdict("the real arm's figures", UNTESTABLE, "our truth is the paper's own LS estimate "
+                 "(Table 7); the plate and encoder errors are our assumptions")]
+    return "\n\n".join([
+        "# Seed 003 reproduced in simulation: a 3-DOF arm as a CMM, five identification methods",
+        f"Generated by `python scripts/reproduce/seed003.py`. 12 training points, the base known, "
+        f"the DH parameters; median over {len(runs)} seeds; global optimizers {population} "
+        f"particles x {generations} generations without LM polish. Plate +-0.5 mm (uniform), "
+        "encoders quantized to 0.351 deg (our reading of section 3).",
+        "## RMS position error on the 12 training points (Tables 2-6) [mm]",
+        table_md(["method", "ours x / y / z", "ours sum", "ours impr. %", "paper x / y / z",
+                  "paper sum", "paper impr. %", "held-out sum", "evaluations", "time [s]"], rows),
+        "![seed 003](seed003.png)", "## Verdicts", "\n".join(V)]) + "\n"
+
+
+def figure(runs):
+    med = lambda key: np.median([r[key]["train"] for r in runs], axis=0).sum()
+    keys = ["nominal", "lm", "pso", "ga", "qpso", "sapso"]
+    return bars("seed 003: sum of the axis RMS on the 12 points", [NAMES.get(k, k) for k in keys],
+                [1e3 * med(k) for k in keys], [1e3 * PAPER[k][1] for k in keys], "mm")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="a small run (CI): 1 seed, small swarms")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--population", type=int, default=40)
     ap.add_argument("--generations", type=int, default=100)
     ap.add_argument("--scheduler", default="serial",
                     help="serial, local (a Dask cluster on this machine) or a scheduler address")
+    ap.add_argument("--out", type=Path, default=DOCS, help="folder of the report")
     a = ap.parse_args(argv)
+    if a.quick:
+        a.seeds, a.population, a.generations = 1, 12, 20
     from functools import partial
 
     from kincal_pin.parallel import run_tasks
     runs = run_tasks(partial(run, population=a.population, generations=a.generations),
                      range(a.seeds), scheduler=None if a.scheduler == "local" else a.scheduler,
                      progress=lambda m: print(f"[seed003] {m}", file=sys.stderr))
-    print(table(runs, a.population, a.generations))
+    text = table(runs, a.population, a.generations)
+    path = write_report(a.out, "seed003", text, {"seed003.png": figure(runs)})
+    print(text)
+    print(f"written: {path}", file=sys.stderr)
     return 0
 
 

@@ -16,7 +16,7 @@ paper says separation converges better. Figures: per axis mean +- 3 std of the p
 on 100 held-out poses (Table III's indices), and Table IV's 13 commanded poses reached by
 the true robot under the calibrated controller's IK (each measured 5 times).
 
-    python scripts/reproduce/seed004.py [--seeds 5] [--scheduler serial|local|tcp://host:8786]
+    python scripts/reproduce/seed004.py [--quick] [--out docs/reproductions] [--seeds 5] [--scheduler serial|local|tcp://host:8786]
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -32,6 +33,9 @@ from scipy.optimize import least_squares
 import kincal_pin as kp
 from kincal_pin.loops.pus import PUSGeometry
 from kincal_pin.solvers.lm import solve
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import DOCS, FAILS, HOLDS, UNTESTABLE, bars, table, verdict, write_report  # noqa: E402
 
 DEG = np.pi / 180
 TRACKER = (10e-6, 0.008 * DEG)
@@ -176,7 +180,7 @@ def run(seed, scale=1.0, noise_scale=1.0):
            "separated": index(pose_errors(robot, held.measurements, xs, noise)),
            "one-shot": index(pose_errors(robot, held.measurements, xo, noise)),
            "floor": index(pose_errors(robot, held.measurements, truth_x, noise)),
-           "time": {"separated": ts, "one-shot": to}, "evals": {"separated": its, "one-shot": no},
+           "time": {"separated": ts, "one-shot": to}, "evals": {"separated": int(max(its)), "one-shot": no},
            "param_error": {"separated": np.abs(xs - truth_x)[:prob.n_geometric].max(),
                            "one-shot": np.abs(xo - truth_x)[:prob.n_geometric].max()}}
     try:
@@ -195,61 +199,99 @@ def verdict_ratio(runs):
 
 
 def fmt(v):
-    return " ".join(f"{1e3 * a:7.4f}" for a in v[:3]) + "  " + " ".join(f"{np.rad2deg(a):7.4f}" for a in v[3:])
+    return " ".join(f"{1e3 * a:.4f}" for a in v[:3]) + " mm | " + " ".join(f"{np.rad2deg(a):.4f}" for a in v[3:]) + " deg"
 
 
-def report(runs, label):
+def section(runs, label) -> str:
+    """Table III's indices for one setting, ours (no paper values: Table III is an image)."""
     med = lambda k: np.median([r[k] for r in runs], axis=0)
-    L = [f"{label}: accuracy index |mean| + 3 std per axis on 100 held-out poses, median of "
-         f"{len(runs)} seeds [mm: x y z | deg: rx ry rz]"]
-    for k in ("before", "separated", "one-shot", "floor"):
-        L.append(f"  {k:10s} {fmt(med(k))}")
     b = med("before")
-    for k in ("separated", "one-shot"):
-        L.append(f"  improvement {k:10s}: " + " ".join(f"{100 * (1 - a / c):5.1f}%" for a, c in zip(med(k), b)))
-    for k in ("separated", "one-shot"):
-        L.append(f"  {k:10s}: {np.median([r['time'][k] for r in runs]):.3f} s, largest parameter "
-                 f"error {1e3 * np.median([r['param_error'][k] for r in runs]):.3f} (mm or mrad)")
-    return L
+    rows = []
+    for k in ("before", "separated", "one-shot", "floor"):
+        v = med(k)
+        imp = "" if k in ("before", "floor") else " / ".join(f"{100 * (1 - a / c):.1f}" for a, c in zip(v, b))
+        t = ev = perr = ""
+        if k in ("separated", "one-shot"):
+            t = f"{np.median([r['time'][k] for r in runs]):.3f}"
+            ev = f"{int(np.median([r['evals'][k] for r in runs]))}"
+            perr = f"{1e3 * np.median([r['param_error'][k] for r in runs]):.3f}"
+        rows.append([k, " / ".join(f"{1e3 * a:.4f}" for a in v[:3]),
+                     " / ".join(f"{np.rad2deg(a):.4f}" for a in v[3:]), imp, perr, ev, t])
+    return (f"### {label}\n\nAccuracy index |mean| + 3 std per axis on 100 held-out poses, "
+            f"median of {len(runs)} seeds.\n\n"
+            + table(["", "x / y / z [mm]", "rx / ry / rz [deg]", "improvement % (per axis)",
+                     "largest parameter error [mm or mrad]",
+                     "evaluations (separated: per chain, largest)",
+                     "time [s]"], rows))
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="a small run (CI): one seed per setting")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--scheduler", default="serial",
                     help="serial, local (a Dask cluster on this machine) or a scheduler address")
+    ap.add_argument("--out", type=Path, default=DOCS, help="folder of the report")
     a = ap.parse_args(argv)
+    if a.quick:
+        a.seeds = 1
     from functools import partial
 
     from kincal_pin.parallel import run_tasks
-    out, ratios = [], {}
+    parts, ratios, allruns = [], {}, {}
     for label, sc, ns in (("Table I errors, paper's noise", 1.0, 1.0), ("3x errors, 5x noise", 3.0, 5.0)):
         runs = run_tasks(partial(run, scale=sc, noise_scale=ns), range(a.seeds),
                          scheduler=None if a.scheduler == "local" else a.scheduler)
-        ratios[label] = verdict_ratio(runs)
+        ratios[label], allruns[label] = verdict_ratio(runs), runs
         print(f"[seed004] {label} done", file=sys.stderr)
-        out += report(runs, label)
-        if label.startswith("Table I"):
-            tiv = [r["table_iv"] for r in runs if "table_iv" in r]
-            if tiv:
-                worst = np.max([np.abs(t["separated"]).max(0) for t in tiv], axis=0)
-                before = np.max([np.abs(t["before"]).max(0) for t in tiv], axis=0)
-                out.append("  Table IV's 13 commanded poses (mean of 5 measurements), largest |error| "
-                           f"over seeds: before {fmt(before)}; after {fmt(worst)} (paper: < 0.25 mm, < 0.02 deg)")
-        out.append("")
-    out.append("verdicts:")
-    for label, (pos, par) in ratios.items():
-        out.append(f"- {label}: separated / one-shot held-out position index {pos:.2f}, largest "
-                   f"parameter error {par:.2f}")
-    big = ratios["3x errors, 5x noise"]
-    out.append("- paper: separation converges better than one-shot identification under large errors "
-               "and noise: " + ("reproduced" if big[0] < 1 and big[1] < 1 else
-                                "not reproduced here: with the frames known, one-shot Gauss-Newton on "
-                                "the 60 parameters converges from nominal as well, and its estimates "
-                                "and held-out accuracy are better (the line fits' error in k "
-                                "propagates into Group 2)") + ".")
-    out.append("- paper: about 90 % improvement, Table IV within 0.25 mm / 0.02 deg: see the rows above.")
-    print("\n".join(out))
+        parts.append(section(runs, label))
+    runs = allruns["Table I errors, paper's noise"]
+    tiv = [r["table_iv"] for r in runs if "table_iv" in r]
+    worst = np.max([np.abs(t["separated"]).max(0) for t in tiv], axis=0) if tiv else None
+    before = np.max([np.abs(t["before"]).max(0) for t in tiv], axis=0) if tiv else None
+    med = lambda k: np.median([r[k] for r in runs], axis=0)
+    imp = 1 - med("separated")[:3].mean() / med("before")[:3].mean()
+    pos, par = ratios["3x errors, 5x noise"]
+    V = [verdict("separation converges better than the identification of all 60 parameters at "
+                 "once, under large errors and noise", HOLDS if pos < 1 and par < 1 else FAILS,
+                 "separated / one-shot: held-out position index "
+                 + ", ".join(f"{ratios[k][0]:.2f}" for k in ratios) + " (Table I errors; 3x errors "
+                 "and 5x noise), largest parameter error " + ", ".join(f"{ratios[k][1]:.2f}" for k in ratios)
+                 + ". With the frames known, one-shot Gauss-Newton on the 60 parameters converges "
+                 "from nominal as well; the line fits' error in k propagates into Group 2"),
+         verdict("calibration improves positioning accuracy by up to 90 %", HOLDS if imp > 0.85 else FAILS,
+                 f"separated: {100 * imp:.1f} % on the mean position index, "
+                 f"{100 * (1 - med('separated')[3:].mean() / med('before')[3:].mean()):.1f} % in orientation"),
+         verdict("Table IV: the 13 docking poses within 0.25 mm and 0.02 deg", UNTESTABLE if worst is None
+                 else HOLDS if worst[:3].max() < 0.25e-3 and worst[3:].max() < np.deg2rad(0.02) else FAILS,
+                 "no Table IV run" if worst is None else
+                 f"largest |error| over seeds, before {fmt(before)}; after {fmt(worst)}"),
+         verdict("the iteration converges within five steps, in under 1 s", HOLDS
+                 if max(r["evals"]["separated"] for r in runs) <= 6 else FAILS,
+                 f"separated: at most {max(r['evals']['separated'] for r in runs)} evaluations "
+                 f"(Gauss-Newton/LM steps + 1) per chain over the seeds, median "
+                 f"{np.median([r['time']['separated'] for r in runs]):.3f} s in all")]
+    text = "\n\n".join([
+        "# Seed 004 reproduced in simulation: the 3-3-PUS docking simulator, parameter separation",
+        "Generated by `python scripts/reproduce/seed004.py`" + (" --quick" if a.quick else "")
+        + ". The truth: robots/docking_pus's 60 declared parameters uniform within Table I; laser "
+        "tracker 10 um / 0.008 deg, linear encoders 5 um (section 4); 49 training poses in the "
+        "workspace; the frames known. Separation: Group 1 (the rail directions k) by line fits, "
+        "Group 2 (m', g, L per chain) by per-chain iterative linearized least squares on the IK "
+        "residual. One shot: the 60 at once from the same poses. Table III of the paper is an "
+        "image without its numbers in our copy; its text gives 'up to 90 %' and errors within "
+        "+-0.3 mm / +-0.035 deg after calibration.",
+        "## Table III: accuracy indices", *parts,
+        "## Table IV: the 13 commanded docking poses, reached by the true robot under the calibrated IK",
+        ("largest |error| over seeds: before " + fmt(before) + "; after " + fmt(worst)
+         + " (paper: < 0.25 mm, < 0.02 deg)") if worst is not None else "not run",
+        "![seed 004](seed004.png)", "## Verdicts", "\n".join(V)]) + "\n"
+    keys = ["before", "separated", "one-shot", "floor"]
+    fig = bars("seed 004: mean position index, Table I errors", keys,
+               [1e3 * med(k)[:3].mean() for k in keys], [None] * 4, "mm")
+    path = write_report(a.out, "seed004", text, {"seed004.png": fig})
+    print(text)
+    print(f"written: {path}", file=sys.stderr)
     return 0
 
 
