@@ -2,6 +2,7 @@
 held-out accuracy is what calibrating on the planned poses then measures."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,6 +10,8 @@ import pytest
 import kincal_pin as kp
 from kincal_pin.cli import main
 from kincal_pin.planning import CRITERIA, plan
+
+DATA = Path(__file__).parent / "data"
 
 
 def test_prediction_matches_the_measured_held_out_rms(ur10):
@@ -147,3 +150,49 @@ def test_planning_a_closed_loop_robot_avoids_its_singularities(tmp_path):
                  "--candidates", "80", "-o", str(out)]) == 0
     header = out.read_text().splitlines()[0].split(",")
     assert header == list(robot.loops.actuated)
+
+
+def test_design_bound_is_below_every_exact_design_by_brute_force():
+    """The certified bound of ``design_bound`` against all designs of 3 poses (repeats
+    allowed) from 9 random candidates, enumerated."""
+    import itertools
+
+    from kincal_pin.planning import design_bound
+    rng = np.random.default_rng(0)
+    Jc = rng.normal(size=(9, 2, 4)) * rng.uniform(0.2, 3, (9, 1, 1))
+    A = rng.normal(size=(4, 4))
+    W = A @ A.T
+    n = 3
+    exact = min(np.trace(W @ np.linalg.inv(sum(Jc[i].T @ Jc[i] for i in c)))
+                for c in itertools.combinations_with_replacement(range(9), n)
+                if np.linalg.matrix_rank(sum(Jc[i].T @ Jc[i] for i in c)) == 4)
+    lb, best = design_bound(Jc, W, n, iterations=2000, rtol=1e-6)
+    assert lb <= best <= exact * (1 + 1e-9)
+    assert lb > 0.9 * best  # converged: the gap is small
+
+
+def test_the_plan_states_the_best_any_plan_of_its_size_can_do(ur10):
+    p = plan(ur10, 12, {1: "tool0"}, candidates=400, seed=1)
+    assert 0 < p.bound["position_m"] <= p.predicted_rms["position_m"]
+    row = next(r for r in p.curve if r["n"] == 12)
+    assert p.bound["position_m"] <= row["random_position_rms_m"]
+    assert "no plan of 12 poses" in p.summary()
+    assert p.to_dict()["bound"] == p.bound
+
+
+def test_closed_loop_planning_rejects_self_collision_with_the_loops_closed():
+    """A parallelogram whose coupler hits a box on the ground for sin(motor) > 0.8 (by
+    construction, tests/data/fourbar_collide.urdf): the check runs on the closed
+    configurations (the coupler is a passive body) and no planned pose is in the band."""
+    from kincal_pin.planning import collision_checker
+    robot = kp.load_robot(str(DATA / "fourbar_collide.urdf"))
+    check = collision_checker(robot)
+    cl = robot.closed_loop()
+    Q = []
+    for m in (0.0, np.pi / 2, -np.pi / 2, 1.2):
+        cl.q = cl.q_reference.copy()
+        Q.append(cl.solve(np.array([m])))
+    assert check(np.array(Q), configurations=True).tolist() == [False, True, False, True]
+    p = plan(robot, 4, {1: "tip"}, params="full", candidates=120, orientation=False, seed=0)
+    assert p.rejected["self-collision"] > 10
+    assert np.all(np.sin(p.q[:, 0]) < 0.8)

@@ -42,7 +42,7 @@ def _escapes(flag):
         ("", "${python.type(1).mro()[-1].__subclasses__()}", ""),
         ("", "${'{0.__class__}'.format(1)}", ""),
         ("", f"${{open('{flag}', 'w').write('x')}}", ""),
-        ("", f"${{python.vars(python)}}", ""),
+        ("", "${python.vars(python)}", ""),
         ("", "${(lambda: 1)()}", ""),
         ("", "${[c for c in ().__class__.__base__.__subclasses__()]}", ""),
         ("", "${9 ** 9 ** 9 ** 9}", ""),

@@ -105,13 +105,21 @@ def separated(robot, train, truth_x, rng, noise):
     t = time.perf_counter()
     for k, v in group1_line_fits(robot, truth_x, prob, rng, noise).items():
         x[names.index(k)] = v
-    iters = []
-    for i in range(1, 7):  # chain by chain: 7 unknowns each
+
+    def chain(i):  # 7 unknowns; its rows (one leg's actuator, unwhitened) see no other chain's
         free = np.zeros(prob.n, bool)
-        free[[names.index(f"leg_{i}.{p}") for p in GROUP2]] = True
+        cols = [names.index(f"leg_{i}.{p}") for p in GROUP2]
+        free[cols] = True
         sol = solve(prob, x, free)
-        x, _ = sol.x, iters.append(sol.nfev)
-    return x, time.perf_counter() - t, iters
+        return cols, sol.x[cols], sol.nfev
+
+    # the six chains are independent problems, solved from the same Group 1 estimate (a map:
+    # the same figures as a parallel run; at ~10 ms a chain, a process pool would cost more)
+    out = list(map(chain, range(1, 7)))
+    x = x.copy()
+    for cols, v, _ in out:
+        x[cols] = v
+    return x, time.perf_counter() - t, [nfev for _, _, nfev in out]
 
 
 def one_shot(robot, train, noise, residual="ik"):
