@@ -626,6 +626,8 @@ def main(argv=None) -> int:
     import os
 
     args = build_parser().parse_args(argv)
+    from .allocator import keep_freed_memory
+    keep_freed_memory()
     try:
         from .measurements import KincalWarning
         from .robot import RobotWarning

@@ -146,6 +146,8 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     optimizer (``solvers.global_opt``: ga, pso, qpso, sapso, de) with ``solver_options``
     (population, generations, seed, spread, refine, progress).
     """
+    from .allocator import keep_freed_memory
+    keep_freed_memory()
     kw = {} if prior is None else {"prior": prior}
     prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers,
                          known=known, residual=residual, **kw)

@@ -72,6 +72,38 @@ def _ad_inv(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return A
 
 
+def _regressor_root(model: pin.Model, frame_id: int) -> int | None:
+    """The first joint on the frame's chain when its parent is the universe (its placement
+    error block in the frame's kinematic regressor then holds the frame's pose), or None."""
+    sup = model.supports[model.frames[frame_id].parentJoint]
+    if len(sup) < 2 or model.parents[sup[1]] != 0:
+        return None
+    return int(sup[1])
+
+
+def _pose_from_regressor(block: np.ndarray, M0: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
+    """World poses (R (N,3,3), p (N,3)) of a frame from the (N, 6, 6) LOCAL regressor block of
+    the root joint's placement: the block is Ad(Y), Y = oMf^-1 M0 (M0 the root joint's
+    placement, whose parent is the universe), so oMf = M0 Y^-1. Ad(Y) = [[R, [t]x R], [0, R]]."""
+    Ry = block[:, :3, :3]
+    S = block[:, :3, 3:] @ np.transpose(Ry, (0, 2, 1))  # [t]x
+    t = np.stack([S[:, 2, 1], S[:, 0, 2], S[:, 1, 0]], axis=1)
+    RyT = np.transpose(Ry, (0, 2, 1))
+    R0, p0 = M0.rotation, M0.translation
+    R = R0 @ RyT
+    p = -np.einsum("nij,nj->ni", R, t) + p0
+    return R, p
+
+
+def _skew3(w: np.ndarray) -> np.ndarray:
+    """[w]x of one vector (3,) -> (3, 3), or of many (N, 3) -> (N, 3, 3)."""
+    w = np.asarray(w, float)
+    S = np.zeros(w.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    return S
+
+
 def _rmul(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     """A[i] @ C for every i, as one BLAS product: (N, r, k) x (k, c) -> (N, r, c)."""
     n, r, k = A.shape
@@ -313,6 +345,9 @@ class Problem:
             b.prepare(model, xb)
         jj = any(b.needs == "joint_jacobians" for b in blocks)
         ufp = not (len(blocks) == 1 and blocks[0].updates_frame)
+        # the full regressor of a frame holds its pose: no per-pose copy of oMf needed
+        from_reg = {f: _regressor_root(model, f) for f in frames} if (
+            len(blocks) == 1 and getattr(blocks[0], "records_full_regressor", False)) else {}
         fk = pin.computeJointJacobians if jj else pin.forwardKinematics
         for f in frames:
             for k, b in enumerate(blocks):
@@ -320,7 +355,8 @@ class Problem:
                 fk(model, data, qs[0])
                 pin.updateFramePlacement(model, data, f)
                 raw[f, k] = np.empty((n,) + b.record(model, data, f).shape)
-        stores = [(f, [(b.record, raw[f, k]) for k, b in enumerate(blocks)], H[f]) for f in frames]
+        stores = [(f, [(b.record, raw[f, k]) for k, b in enumerate(blocks)],
+                   None if from_reg.get(f) is not None else H[f]) for f in frames]
         oMf, update = data.oMf, pin.updateFramePlacement  # attribute look-ups cost ~0.3 us each
         for i, q in enumerate(qs):
             fk(model, data, q)
@@ -329,9 +365,14 @@ class Problem:
                     update(model, data, f)
                 for rec, out in recs:
                     out[i] = rec(model, data, f)
-                Hf[i] = oMf[f].homogeneous
+                if Hf is not None:
+                    Hf[i] = oMf[f].homogeneous
         R = {f: H[f][:, :3, :3] for f in frames}
         p = {f: H[f][:, :3, 3] for f in frames}
+        for f, j0 in from_reg.items():
+            if j0 is not None:
+                R[f], p[f] = _pose_from_regressor(raw[f, 0][:, :, 6 * (j0 - 1):6 * j0],
+                                                  model.jointPlacements[j0])
         J = None
         if jacobian:
             J = {}
@@ -377,42 +418,53 @@ class Problem:
         _, xb, xm = self.split(x)
         r = np.empty(self.n_residuals)
         J = np.zeros((self.n_residuals, self.n)) if jacobian else None
+        if jacobian:
+            B = self.base.placement(xb)
+            V = self.base.right_jacobian(xb)          # base twist per parameter (6, 6)
+            W = B.rotation @ V[3:]                    # its rotation part in the sensor frame
+            BV = B.rotation @ V[:3]
         row = 0
         for m, sl in zip(self.meas.markers, self._slices[nb + 1:]):
             k, f = m.index, self.frame_ids[m.index]
-            blocks = []
-            if m.has_position:
-                blocks.append((position_residual(pred.R[k], pred.p[k], m.position)[0],
-                               self.sigmas.position, pred.R[k], 0))
-            if m.has_orientation:
-                ro = orientation_residual(pred.R[k], m.rotation)[0]
-                blocks.append((ro, self.sigmas.orientation,
-                               np.broadcast_to(np.eye(3), (n, 3, 3)) if kinematic else jlog3_batch(ro),
-                               1))
             if jacobian:
                 mk = self.markers[k]
                 Mk = mk.placement(xm[k])
-                Ad_mk = Mk.inverse().action
-                # base: B exp(zeta) * (oMf Mk)  ->  Ad((oMf Mk)^-1) Jexp6(zeta)
-                #                                = Ad(Mk^-1) Ad(oMf^-1) Jexp6(zeta)
-                if self._static is not None:
-                    if f not in self._ad_static:
-                        self._ad_static[f] = _ad_inv(R[f], p[f])
-                    Jb = Ad_mk @ _rmul(self._ad_static[f], self.base.right_jacobian(xb))
-                else:
-                    Jb = (_ad_inv(R[f] @ Mk.rotation, R[f] @ Mk.translation + p[f])
-                          @ self.base.right_jacobian(xb))
                 Jk = mk.right_jacobian(xm[k])
-            for res, sigma, L, half in blocks:
-                # rows: position  R_m [Ad(Mk^-1) J]_lin ; orientation  Jlog3 [Ad(Mk^-1) J]_ang
-                r[row:row + 3 * n] = res.ravel() / sigma
+            # Rows per pose (derivation in docs/DESIGN.md, "residual Jacobians"): with the link
+            # frame's local twist Jg, the marker Mk = (Rk, tk), the sensor B and the predicted
+            # marker pose (R, p) in the sensor frame,
+            #   position:    geometry  R_B R_f [I, -[tk]x] Jg;  base  R_B V_lin - [p - t_B]x W;
+            #                marker    R Jk_lin
+            #   orientation: geometry  L Rk^T Jg_ang;  base  L R^T W;  marker  L Jk_ang
+            # (L = Jlog3 of the residual, or the identity for the kinematic Jacobian).
+            if m.has_position:
+                r[row:row + 3 * n] = (position_residual(pred.R[k], pred.p[k], m.position)[0].ravel()
+                                      / self.sigmas.position)
                 if jacobian:
-                    rows = slice(3 * half, 3 * half + 3)
+                    sp = self.sigmas.position
                     Jr = J[row:row + 3 * n].reshape(n, 3, self.n)
                     if ng:
-                        Jr[:, :, :ng] = (L @ (Ad_mk[rows] / sigma)) @ Jg[f]
-                    Jr[:, :, self._slices[nb]] = L @ (Jb[:, rows] / sigma)
-                    Jr[:, :, sl] = L @ (Jk[rows] / sigma)
+                        C = np.hstack([np.eye(3), -_skew3(Mk.translation)]) / sp
+                        Jr[:, :, :ng] = (B.rotation @ R[f]) @ (C @ Jg[f])
+                    q = pred.p[k] - B.translation
+                    Jr[:, :, self._slices[nb]] = BV / sp - _rmul(_skew3(q), W / sp)
+                    Jr[:, :, sl] = _rmul(pred.R[k], Jk[:3] / sp)
+                row += 3 * n
+            if m.has_orientation:
+                so = self.sigmas.orientation
+                ro = orientation_residual(pred.R[k], m.rotation)[0]
+                r[row:row + 3 * n] = ro.ravel() / so
+                if jacobian:
+                    Jr = J[row:row + 3 * n].reshape(n, 3, self.n)
+                    L = None if kinematic else jlog3_batch(ro)
+                    Rt = np.transpose(pred.R[k], (0, 2, 1))
+                    if ng:
+                        LRk = (Mk.rotation.T / so) if L is None else L @ (Mk.rotation.T / so)
+                        Jr[:, :, :ng] = LRk @ Jg[f][:, 3:]
+                    LR = Rt if L is None else L @ Rt
+                    Jr[:, :, self._slices[nb]] = _rmul(LR, W / so)
+                    Jr[:, :, sl] = (np.broadcast_to(Jk[3:] / so, (n, 3, Jk.shape[1])) if L is None
+                                    else _rmul(L, Jk[3:] / so))
                 row += 3 * n
         if self._prior_idx.size:
             r[row:] = x[self._prior_idx] * self._prior_w

@@ -59,3 +59,29 @@ def test_batched_log3_jlog3_match_pinocchio():
     w = log3_batch(R)
     assert np.allclose(w, [pin.log3(r) for r in R], atol=1e-9)
     assert np.allclose(jlog3_batch(w), [pin.Jlog3(r) for r in R], atol=1e-7)
+
+
+@pytest.mark.parametrize("robot_name,link", [("ur10", "tool0"), ("panda", "panda_hand")])
+def test_link_poses_read_from_the_regressor_equal_pinocchios_placements(request, robot_name, link):
+    """With the full model the Jacobian path reads each frame's pose out of its kinematic
+    regressor (the root joint's block is Ad(oMf^-1 M0)) instead of copying oMf per pose: the
+    residuals must be those of the plain path, which copies Pinocchio's oMf."""
+    robot = request.getfixturevalue(robot_name)
+    sim = simulate(robot, 30, {1: link}, seed=3)
+    prob = build_problem(robot, sim.measurements, "full")
+    x = np.random.default_rng(0).normal(0, 1e-3, prob.n)
+    r_jac, _ = prob.residuals(x, jacobian=True)
+    r_plain, _ = prob.residuals(x, jacobian=False)
+    assert np.abs(r_jac - r_plain).max() < 1e-9
+
+
+def test_keeping_freed_memory_is_once_per_process_and_can_be_refused():
+    import subprocess
+    import sys
+    code = ("from kincal_pin.allocator import keep_freed_memory as k, _done; "
+            "a = k(); b = k(); print(a, b, len(_done))")
+    on = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    off = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**__import__("os").environ, "KINCAL_KEEP_MEMORY": "0"})
+    assert on.stdout.split() == ["True", "True", "1"]  # glibc (this project's Linux targets)
+    assert off.stdout.split() == ["False", "False", "1"]

@@ -32,6 +32,8 @@ class JointPlacementErrors(ErrorModel):
 
     #: the regressor call updates data.oMf[frame] itself
     updates_frame = True
+    #: record() is the frame's whole kinematic regressor (every joint's block)
+    records_full_regressor = True
 
     def prepare(self, model, x):
         # block-diagonal right Jacobians of exp6, applied to all poses in one matrix product
