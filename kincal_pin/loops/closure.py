@@ -204,8 +204,9 @@ class ClosedLoop:
 
         def where():
             return f"at actuated {np.round(q_act, 6).tolist()}"
-        if np.abs(self.residual(q, jacobian=False)[0]).max() > self.tol:
-            q = self.close(q, self.passive_v, where)
+        r0, J0 = self.residual(q)  # the start's closure, and its Jacobian for the first step
+        if np.abs(r0).max() > self.tol:
+            q, J0 = self.close(q, self.passive_v, where), None
         a0 = q[self.actuated_q].copy()
         delta = q_act - a0
         span = float(np.abs(delta).max())
@@ -217,7 +218,8 @@ class ClosedLoop:
             da = delta * h
             dv = np.zeros(m.nv)
             dv[self.actuated_v] = da
-            dv[self.passive_v] = self.passive_sensitivity(q) @ da
+            dv[self.passive_v] = self.passive_sensitivity(q, J0) @ da
+            J0 = None
             q_pred = pin.integrate(m, q, dv)
             try:
                 q_new = self.close(q_pred, self.passive_v, where)
@@ -316,10 +318,18 @@ class ClosedLoop:
         _, J = self.residual(q)
         return float(np.linalg.svd(J[:, self.passive_v], compute_uv=False).min())
 
-    def passive_sensitivity(self, q: np.ndarray) -> np.ndarray:
-        """d q_passive / d q_actuated (n_passive, n_actuated), implicit function theorem."""
-        _, J = self.residual(q)
-        return -np.linalg.lstsq(J[:, self.passive_v], J[:, self.actuated_v], rcond=None)[0]
+    def passive_sensitivity(self, q: np.ndarray, J: np.ndarray | None = None) -> np.ndarray:
+        """d q_passive / d q_actuated (n_passive, n_actuated), implicit function theorem
+        (``J``: the closure Jacobian at q when the caller has it)."""
+        if J is None:
+            _, J = self.residual(q)
+        Jp, Ja = J[:, self.passive_v], J[:, self.actuated_v]
+        if Jp.shape[0] == Jp.shape[1]:  # as many closure equations as passive joints: LU
+            try:
+                return -np.linalg.solve(Jp, Ja)
+            except np.linalg.LinAlgError:
+                pass
+        return -np.linalg.lstsq(Jp, Ja, rcond=None)[0]
 
     def frame_jacobian(self, frame_id: int, q: np.ndarray) -> np.ndarray:
         """Local-twist Jacobian of a frame w.r.t. the actuated joints, loops closed (6, n_a)."""
