@@ -148,7 +148,7 @@ class Problem:
         self._static = None  # link poses of a model without geometric blocks (constant)
         self._closed_cache = None  # closed configurations of the last evaluation (loops)
         self._prior_idx, self._prior_w = np.zeros(0, int), np.zeros(0)
-        self._ad_static: dict = {}  # their Ad(oMf^-1), (N, 6, 6)
+        self._data = None  # (structure, pin.Data) reused by every evaluation (_work_data)
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -332,9 +332,18 @@ class Problem:
                      if self.blocks else np.zeros((n, 6, 0))) for f in frames}
         return R, p, J
 
+    def _work_data(self, model: pin.Model) -> pin.Data:
+        """A Data for the perturbed copies of the nominal model, made once per problem: a
+        Data depends only on the model's structure (joints, frames), not on its placements,
+        and making one costs 15 us on UR10, 450 us on TALOS."""
+        key = (model.njoints, model.nframes)
+        if self._data is None or self._data[0] != key:
+            self._data = (key, model.createData())
+        return self._data[1]
+
     def _link_poses(self, x, qs, jacobian):
         model, dv = self.model_at(x)
-        data = model.createData()
+        data = self._work_data(model)
         geo, _, _ = self.split(x)
         qs = self._configs(model, dv, self.qs, x) if qs is None else self._configs(model, dv, qs)
         n, frames = len(qs), self._uniq_frames

@@ -7,7 +7,8 @@ with pip on first use: ``figaroh==1.0.2``, ``pin==4.1.0``), through ``figaroh_wo
 BaseCalibration as in its UR10 example (full_params, SE3 log-map residuals, its default
 solve with outlier rejection), both frames unknown. kincal_pin: ``calibrate(params="full")``.
 Both get the same URDF (kinematics only: visual and collision elements removed) and the same
-CSV files; both are timed around the calibration call alone, in-process, and scored the same
+CSV files; both are timed in-process around reading the CSVs and calibrating (FIGAROH:
+constructor, initialize, solve; kincal_pin: read_csv and calibrate), and scored the same
 way: RMS of the position error norm [mm] on poses the fit never saw.
 
 Data sets: the real UR10 camera data (23 poses, leave-one-out: 23 fits each), the real TALOS
@@ -75,8 +76,11 @@ def figaroh(job: dict, work: Path) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def kincal(robot, train, val) -> dict:
+def kincal(robot, train_csv, val_csv, marker, joints) -> dict:
+    """Read the CSVs and calibrate (timed together: FIGAROH's time includes its reading)."""
     t = time.perf_counter()
+    train = kp.read_csv(train_csv, marker, joints)
+    val = None if val_csv is None else kp.read_csv(val_csv, marker, joints)
     res = kp.calibrate(robot, train, params="full", validation=val)
     dt = time.perf_counter() - t
     m = res.metrics["calibrated"]
@@ -106,9 +110,7 @@ class Case:
         job = {**self.job, "train": str(train_csv), "n_train": n_train,
                "validation": None if val_csv is None else str(val_csv)}
         joints = list(self.robot.joint_names)
-        tr = kp.read_csv(train_csv, self.marker, joints)
-        va = None if val_csv is None else kp.read_csv(val_csv, self.marker, joints)
-        return kincal(self.robot, tr, va), figaroh(job, self.work)
+        return kincal(self.robot, train_csv, val_csv, self.marker, joints), figaroh(job, self.work)
 
 
 def row(label, ours, theirs, note=""):
