@@ -164,10 +164,13 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers, loss=loss,
                          known=known)
         if not user_sigmas:
-            sig = estimate_sigmas(frames_fit.problem, frames_fit.x, frames_fit.identifiability.rank,
+            new = estimate_sigmas(frames_fit.problem, frames_fit.x, frames_fit.identifiability.rank,
                                   robust=loss != "linear")
-            frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers,
-                             loss=loss, start=frames_fit, known=known)
+            moved = _weight_ratio_change(frames_fit.problem, sig, new) >= 0.05
+            sig = new
+            if moved:  # else the same solution (see the re-estimation loop below)
+                frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers,
+                                 loss=loss, start=frames_fit, known=known)
         selection: Selection | None = None
         if params == "auto":
             cands = _usable_candidates(robot, measurements, notes)
@@ -220,7 +223,13 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                                   robust=loss != "linear")
             change = max(abs(np.log(new.position / sig.position)),
                          abs(np.log(new.orientation / sig.orientation)))
+            ratio_change = _weight_ratio_change(final.problem, sig, new)
             sig = new
+            if ratio_change < 0.05:
+                # without a prior only the ratio of the weights moves the estimate (a common
+                # factor scales every residual alike; the covariance is scaled by the reduced
+                # chi-square): the same solution, no re-fit
+                break
             final = final_fit(sig, start=final)
             if change < 0.05:
                 break
@@ -248,6 +257,20 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         say(f"warning: {dg.message}")
     say("done")
     return result
+
+
+def _weight_ratio_change(prob, old: Sigmas, new: Sigmas) -> float:
+    """How much new weights would move the estimate of ``prob``: the change of the
+    position-to-orientation weight ratio (log) when the problem has rows of both kinds and no
+    prior; 0 when only a common scale changes (one kind of rows, or the whitened IK rows);
+    inf with a prior (its weight against the data depends on the scale itself)."""
+    if prob._prior_idx.size:
+        return np.inf
+    both = (any(m.has_position for m in prob.meas.markers)
+            and any(m.has_orientation for m in prob.meas.markers))
+    if prob.residual_kind == "ik" or not both:
+        return 0.0
+    return abs(np.log(new.position / new.orientation) - np.log(old.position / old.orientation))
 
 
 def _resolve_residual(robot, meas, chosen: str, params: str, residual: str) -> str:
