@@ -24,7 +24,9 @@ LOSSES = ("linear", "huber", "soft_l1")
 #: ``SETTLED_COST`` over the last ``SETTLED_STEPS`` Jacobian evaluations: far below the
 #: statistical resolution (a change of 0.5 is one standard deviation of a parameter
 #: combination), so further steps along a flat curved valley of nearly redundant parameters
-#: (closed chains with every joint and loop frame) move nothing the data can see
+#: (closed chains with every joint and loop frame) move nothing the data can see. In units
+#: of the residuals' own scale (the reduced chi-square 2 cost / dof, 1 with the right
+#: weights), so that weights off by a common factor do not stop the fit earlier or later
 SETTLED_COST = 1e-2
 SETTLED_STEPS = 10
 
@@ -90,7 +92,8 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
         r, J = evaluate(z)
         history.append(0.5 * float(r @ r))
         if (len(history) > SETTLED_STEPS
-                and history[-SETTLED_STEPS - 1] - history[-1] < SETTLED_COST):
+                and history[-SETTLED_STEPS - 1] - history[-1]
+                < SETTLED_COST * max(2 * history[-1] / dof, 1e-12)):
             settled["z"] = np.array(z, float)
             raise _Settled
         return J[:, idx]
@@ -99,6 +102,7 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
         r, _ = problem.residuals(x0, jacobian=False)
         return SolveResult(x0, 0.5 * float(r @ r), True, 1, "no free parameter", [])
     n_res = problem.n_residuals
+    dof = max(n_res - idx.size, 1)
     if loss == "linear" and n_res >= TALL_ROWS and n_res >= TALL_RATIO * idx.size:
         return normal_lm(problem, x0, idx, max_iter=max_nfev or 100)
     method = "lm" if (loss == "linear" and n_res >= idx.size) else "trf"
@@ -111,8 +115,8 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
         z, ok, nfev, msg = np.asarray(sol.x, float), bool(sol.success), int(sol.nfev), str(sol.message)
     except _Settled:
         z, ok, nfev = settled["z"], True, len(history)
-        msg = (f"the cost settled: it fell by less than {SETTLED_COST:g} (half chi-square) over "
-               f"the last {SETTLED_STEPS} iterations")
+        msg = (f"the cost settled: it fell by less than {SETTLED_COST:g} x the reduced "
+               f"chi-square over the last {SETTLED_STEPS} iterations")
     x = full(z)
     r, J = evaluate(z)  # usually the last point evaluated: no new work
     cost = 0.5 * float(r @ r)
