@@ -367,7 +367,15 @@ class Problem:
         stores = [(f, [(b.record, raw[f, k]) for k, b in enumerate(blocks)],
                    None if from_reg.get(f) is not None else H[f]) for f in frames]
         oMf, update = data.oMf, pin.updateFramePlacement  # attribute look-ups cost ~0.3 us each
-        for i, q in enumerate(qs):
+        if len(stores) == 1 and len(stores[0][1]) == 1 and stores[0][2] is None and not ufp:
+            # the common case (one marker link, the full model): two Pinocchio calls per pose
+            f, ((rec, out),), _ = stores[0]
+            reg = pin.computeFrameKinematicRegressor if blocks[0].records_full_regressor else None
+            for i, q in enumerate(qs):
+                fk(model, data, q)
+                out[i] = reg(model, data, f, pin.LOCAL) if reg else rec(model, data, f)
+            stores = []
+        for i, q in enumerate(qs if stores else ()):
             fk(model, data, q)
             for f, recs, Hf in stores:
                 if ufp:
@@ -426,8 +434,13 @@ class Problem:
         nb, ng, n = len(self.blocks), self.n_geometric, len(self.qs)
         _, xb, xm = self.split(x)
         r = np.empty(self.n_residuals)
-        J = np.zeros((self.n_residuals, self.n)) if jacobian else None
+        # every measurement row's block is written below; only the other markers' columns
+        # and the prior's rows are zeros (np.zeros would touch the whole matrix twice)
+        J = np.empty((self.n_residuals, self.n)) if jacobian else None
         if jacobian:
+            if len(self.meas.markers) > 1:
+                J[:, self._slices[nb + 1].start:] = 0.0
+            J[self.n_measurement_residuals:] = 0.0
             B = self.base.placement(xb)
             V = self.base.right_jacobian(xb)          # base twist per parameter (6, 6)
             W = B.rotation @ V[3:]                    # its rotation part in the sensor frame
