@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import sys
 import time
 import warnings
@@ -119,8 +120,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
     """
     if blas_threads is not None:  # the whole job with a limited BLAS pool
         kw = {k: v for k, v in locals().items() if k != "blas_threads"}
-        from threadpoolctl import threadpool_limits
-        with threadpool_limits(limits=blas_threads):
+        with _blas_pools().limit(limits=blas_threads):
             return calibrate(**kw, blas_threads=None)
     say = _progress_printer(verbose)
     from .allocator import keep_freed_memory
@@ -257,6 +257,14 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         say(f"warning: {dg.message}")
     say("done")
     return result
+
+
+@functools.lru_cache(maxsize=1)
+def _blas_pools():
+    """threadpoolctl's view of the BLAS/OpenMP pools, found once per process (finding the
+    libraries costs ~1 ms, 5 % of a small calibration)."""
+    from threadpoolctl import ThreadpoolController
+    return ThreadpoolController()
 
 
 def _weight_ratio_change(prob, old: Sigmas, new: Sigmas) -> float:
