@@ -120,10 +120,14 @@ class JointSpaceProblem:
         return self.n_residuals
 
     def tolerances(self) -> np.ndarray:
-        """Declared tolerances of the block's parameters; polynomial coefficients 0.2 deg
-        per unit of their power (the zero-offset tolerance of seed 002 Table 2)."""
+        """Declared tolerances of the block's parameters (else ``DEFAULT_TOLERANCE`` by
+        unit: 1 mm, 0.1 deg); polynomial coefficients 0.2 deg per unit of their power (the
+        zero-offset tolerance of seed 002 Table 2)."""
+        from ..parameters.base import DEFAULT_TOLERANCE, unit_scale
+        params = self.parameters[:self._n_blocks]
         tol = np.concatenate([b.tolerances for b in self.blocks]) if self.blocks else np.zeros(0)
-        tol = np.where(np.isfinite(tol), tol, np.deg2rad(0.2))
+        default = np.array([unit_scale(p.unit, *DEFAULT_TOLERANCE) for p in params])
+        tol = np.where(np.isfinite(tol), tol, default)
         return np.concatenate([tol, np.full(self.n - self._n_blocks, np.deg2rad(0.2))])
 
     def _poly(self, x, readings=None):
