@@ -18,7 +18,7 @@ import pinocchio as pin
 
 from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
-from .measurements.pose import jlog3_batch, orientation_residual
+from .measurements.pose import orientation_residual, orientation_residual_and_jlog3
 from .measurements.position import position_residual
 from .parameters import (DHErrors, ErrorModel, FrameBlock, JointCompliance, JointOffsets,
                          JointPlacementErrors, LoopGeometryErrors, Parameter)
@@ -356,7 +356,8 @@ class Problem:
         ufp = not (len(blocks) == 1 and blocks[0].updates_frame)
         # the full regressor of a frame holds its pose: no per-pose copy of oMf needed
         from_reg = {f: _regressor_root(model, f) for f in frames} if (
-            len(blocks) == 1 and getattr(blocks[0], "records_full_regressor", False)) else {}
+            n >= 64 and len(blocks) == 1
+            and getattr(blocks[0], "records_full_regressor", False)) else {}
         fk = pin.computeJointJacobians if jj else pin.forwardKinematics
         for f in frames:
             for k, b in enumerate(blocks):
@@ -474,11 +475,13 @@ class Problem:
                 row += 3 * n
             if m.has_orientation:
                 so = self.sigmas.orientation
-                ro = orientation_residual(pred.R[k], m.rotation)[0]
+                if jacobian and not kinematic:
+                    ro, L = orientation_residual_and_jlog3(pred.R[k], m.rotation)
+                else:
+                    ro, L = orientation_residual(pred.R[k], m.rotation)[0], None
                 r[row:row + 3 * n] = ro.ravel() / so
                 if jacobian:
                     Jr = J[row:row + 3 * n].reshape(n, 3, self.n)
-                    L = None if kinematic else jlog3_batch(ro)
                     Rt = np.transpose(pred.R[k], (0, 2, 1))
                     if ng:
                         LRk = (Mk.rotation.T / so) if L is None else L @ (Mk.rotation.T / so)

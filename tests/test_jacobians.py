@@ -67,7 +67,7 @@ def test_link_poses_read_from_the_regressor_equal_pinocchios_placements(request,
     regressor (the root joint's block is Ad(oMf^-1 M0)) instead of copying oMf per pose: the
     residuals must be those of the plain path, which copies Pinocchio's oMf."""
     robot = request.getfixturevalue(robot_name)
-    sim = simulate(robot, 30, {1: link}, seed=3)
+    sim = simulate(robot, 80, {1: link}, seed=3)  # the regressor path is taken from 64 poses
     prob = build_problem(robot, sim.measurements, "full")
     x = np.random.default_rng(0).normal(0, 1e-3, prob.n)
     r_jac, _ = prob.residuals(x, jacobian=True)
@@ -85,3 +85,16 @@ def test_keeping_freed_memory_is_once_per_process_and_can_be_refused():
                          env={**__import__("os").environ, "KINCAL_KEEP_MEMORY": "0"})
     assert on.stdout.split() == ["True", "True", "1"]  # glibc (this project's Linux targets)
     assert off.stdout.split() == ["False", "False", "1"]
+
+
+def test_small_sets_take_pinocchios_log3_per_pose_with_the_batched_figures():
+    import pinocchio as pin
+
+    from kincal_pin.measurements.pose import SMALL, orientation_residual_and_jlog3
+    rng = np.random.default_rng(4)
+    n = SMALL + 10
+    Rm = np.array([pin.exp3(rng.normal(size=3)) for _ in range(n)])
+    Rs = np.array([pin.exp3(rng.normal(size=3)) for _ in range(n)])
+    r_all, J_all = orientation_residual_and_jlog3(Rm, Rs)       # batched numpy
+    r_few, J_few = orientation_residual_and_jlog3(Rm[:10], Rs[:10])  # Pinocchio per pose
+    assert np.allclose(r_all[:10], r_few, atol=1e-12) and np.allclose(J_all[:10], J_few, atol=1e-10)

@@ -47,6 +47,25 @@ def jlog3_batch(w: np.ndarray) -> np.ndarray:
     return J
 
 
+#: below this many poses Pinocchio's own log3 / Jlog3, pose by pose, beat the batched numpy
+#: (whose ~15 array operations cost ~45 us whatever the size)
+SMALL = 48
+
+
+def orientation_residual_and_jlog3(R_m: np.ndarray, R_meas: np.ndarray):
+    """Residual log3(R_meas^T R_m) (N, 3) [rad] and its Jlog3 (N, 3, 3)."""
+    E = np.transpose(R_meas, (0, 2, 1)) @ R_m
+    if len(E) >= SMALL:
+        r = log3_batch(E)
+        return r, jlog3_batch(r)
+    r = np.empty((len(E), 3))
+    J = np.empty((len(E), 3, 3))
+    for i, Ei in enumerate(E):
+        r[i] = pin.log3(Ei)
+        J[i] = pin.Jlog3(Ei)
+    return r, J
+
+
 def orientation_residual(R_m: np.ndarray, R_meas: np.ndarray, Jm: np.ndarray | None = None):
     """Residual (N, 3) [rad] and, if ``Jm`` (N, 6, n) is given, its Jacobian (N, 3, n)."""
     E = np.transpose(R_meas, (0, 2, 1)) @ R_m
