@@ -119,6 +119,12 @@ def test_joint_space_refuses_bad_input_by_name(nominal):
         JointSpaceProblem(nominal, q, meas, ["wrist_a_motor"], 1e-4)
     with pytest.raises(InvalidArgument, match=r"\(N, 5\)"):
         JointSpaceProblem(nominal, q[:, :4], meas, MOTORS, 1e-4)
+    with pytest.raises(InvalidArgument, match="'wrist_gamma': non-finite value at pose 1"):
+        JointSpaceProblem(nominal, q, {"wrist_beta": np.zeros(3), "wrist_gamma": [0, np.nan, 0]},
+                          MOTORS, 1e-4)
+    with pytest.raises(InvalidArgument, match="'theta2' at pose 2"):
+        JointSpaceProblem(nominal, np.where(np.arange(15).reshape(3, 5) == 11, np.inf, 0.0),
+                          meas, MOTORS, 1e-4)
     with pytest.raises(InvalidArgument, match="no loops"):
         JointSpaceProblem(kp.load_robot("cmm3dof"), q[:, :3], meas, MOTORS, 1e-4)
     assert pin is not None

@@ -81,6 +81,13 @@ class JointSpaceProblem:
         self.measured = np.column_stack([np.asarray(measured[k], float) for k in measured])
         if self.measured.shape[0] != n:
             raise InvalidArgument(f"measured joints: {self.measured.shape[0]} values for {n} poses")
+        for name, column in zip(self.measured_names, self.measured.T):
+            if not np.all(np.isfinite(column)):
+                raise InvalidArgument(f"measured joint {name!r}: non-finite value at pose "
+                                      f"{int(np.flatnonzero(~np.isfinite(column))[0])}")
+        if not np.all(np.isfinite(self.readings)):
+            i, j = np.argwhere(~np.isfinite(self.readings))[0]
+            raise InvalidArgument(f"readings: non-finite value of {self.actuated[j]!r} at pose {i}")
         self.sigma = float(sigma)
         kept = [a for a in self.actuated if a not in self.predicted]
         self._kept = kept
