@@ -18,7 +18,7 @@ import pinocchio as pin
 
 from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
-from .measurements.pose import orientation_residual, orientation_residual_and_jlog3
+from .measurements.pose import orientation_residual, orientation_residual_and_jlog3, skew
 from .measurements.position import position_residual
 from .parameters import (DHErrors, ErrorModel, FrameBlock, JointCompliance, JointOffsets,
                          JointPlacementErrors, LoopGeometryErrors, Parameter)
@@ -93,15 +93,6 @@ def _pose_from_regressor(block: np.ndarray, M0: pin.SE3) -> tuple[np.ndarray, np
     R = R0 @ RyT
     p = -np.einsum("nij,nj->ni", R, t) + p0
     return R, p
-
-
-def _skew3(w: np.ndarray) -> np.ndarray:
-    """[w]x of one vector (3,) -> (3, 3), or of many (N, 3) -> (N, 3, 3)."""
-    w = np.asarray(w, float)
-    S = np.zeros(w.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
-    S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
-    return S
 
 
 def _rmul(A: np.ndarray, C: np.ndarray) -> np.ndarray:
@@ -467,10 +458,10 @@ class Problem:
                     sp = self.sigmas.position
                     Jr = J[row:row + 3 * n].reshape(n, 3, self.n)
                     if ng:
-                        C = np.hstack([np.eye(3), -_skew3(Mk.translation)]) / sp
+                        C = np.hstack([np.eye(3), -skew(Mk.translation)]) / sp
                         Jr[:, :, :ng] = (B.rotation @ R[f]) @ (C @ Jg[f])
                     q = pred.p[k] - B.translation
-                    Jr[:, :, self._slices[nb]] = BV / sp - _rmul(_skew3(q), W / sp)
+                    Jr[:, :, self._slices[nb]] = BV / sp - _rmul(skew(q), W / sp)
                     Jr[:, :, sl] = _rmul(pred.R[k], Jk[:3] / sp)
                 row += 3 * n
             if m.has_orientation:

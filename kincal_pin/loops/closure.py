@@ -19,10 +19,6 @@ from ..errors import LoopDefinitionError, LoopNotClosed
 from .definition import LoopSpec
 
 
-def _skew(t):
-    return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-
-
 class GeometryLayout:
     """Columns of the elementary geometric errors of a closed-loop robot: 6 per joint
     placement (``M_j <- M_j exp6(xi)``, joint ids 1..njoints-1), 6 per loop frame
@@ -363,7 +359,7 @@ class ClosedLoop:
                 out[i:i + 6] = pin.Jlog6(aMb) @ (Rb - aMb.inverse().action @ Ra)
             else:
                 t = aMb.translation
-                dt = aMb.rotation @ Rb[:3] - Ra[:3] + _skew(t) @ Ra[3:]
+                dt = aMb.rotation @ Rb[:3] - Ra[:3] + pin.skew(t) @ Ra[3:]
                 out[i:i + lp.size] = dt[:lp.size]
             i += lp.size
         out[:, self.layout.offset_columns] = J[:, self.actuated_v]

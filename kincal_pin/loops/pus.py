@@ -20,10 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import KincalError, LoopNotClosed
-
-
-def _skew(t):
-    return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+from ..measurements.pose import skew
 
 
 @dataclass
@@ -136,13 +133,13 @@ class PUSGeometry:
                 dgu = data.oMi[ju].rotation @ Xu[:3]
                 dg.append(dgu)
                 # the rail turns with its joint frame: dk = omega x k (world)
-                dk.append(-_skew(kv) @ (Rs @ Xs[3:]))
+                dk.append(-pin.skew(kv) @ (Rs @ Xs[3:]))
                 e = (pa - u_center) / L[-1]
                 dL.append(e @ (data.oMf[fa].rotation @ Xa[:3] - dgu))
                 pb = data.oMf[fb].translation
                 d_pb = data.oMf[fb].rotation @ Xb[:3]
                 d_pp, w_p = Rp @ Xp[:3], Rp @ Xp[3:]
-                dm.append(Rp.T @ (d_pb - d_pp + _skew(pb - oMp.translation) @ w_p))
+                dm.append(Rp.T @ (d_pb - d_pp + pin.skew(pb - oMp.translation) @ w_p))
         out = cls(np.array(g), np.array(k), np.array(m), np.array(L), list(legs.names))
         if derivatives:
             out.dg, out.dk, out.dm, out.dL = np.array(dg), np.array(dk), np.array(dm), np.array(dL)
@@ -151,17 +148,24 @@ class PUSGeometry:
     def inverse(self, p: np.ndarray, R: np.ndarray) -> np.ndarray:
         """Rail displacements (N, 6) [m] for platform positions p (N, 3) [m] and rotations
         R (N, 3, 3) in the base frame. Raises LoopNotClosed where a leg cannot reach."""
+        _, _, _, along, _, D = self._legs(p, R)
+        return np.abs(along) - D
+
+    def _legs(self, p, R):
+        """Per pose and leg: GM = platform S joint minus U centre (N, 6, 3), its component
+        along the rail, c = GM x k and D = sqrt(L^2 - |c|^2). Raises LoopNotClosed where a
+        link cannot reach its rail."""
         p = np.atleast_2d(p)
         R = np.asarray(R).reshape(-1, 3, 3)
         GM = p[:, None, :] + np.einsum("nij,lj->nli", R, self.m) - self.g[None]
         along = np.einsum("nli,li->nl", GM, self.k)
-        across2 = np.sum(np.cross(GM, self.k[None]) ** 2, axis=2)
-        disc = self.L[None] ** 2 - across2
+        c = np.cross(GM, self.k[None])
+        disc = self.L[None] ** 2 - np.sum(c ** 2, axis=2)
         if np.any(disc < 0):
             bad = np.argwhere(disc < 0)[0]
             raise LoopNotClosed([f"leg of {self.legs[bad[1]]}"], float(np.sqrt(-disc[tuple(bad)])),
                                 f"pose {bad[0]}: the link cannot reach its rail")
-        return np.abs(along) - np.sqrt(disc)
+        return p, R, GM, along, c, np.sqrt(disc)
 
     def inverse_with_derivatives(self, p: np.ndarray, R: np.ndarray):
         """Rail displacements q (N, 6) [m], their derivatives w.r.t. a platform twist in the
@@ -170,23 +174,14 @@ class PUSGeometry:
 
         dq/dGM = s k + (k x c)/D, dq/dk = s GM + (c x GM)/D, dq/dL = -L/D, with
         c = GM x k, D = sqrt(L^2 - |c|^2), s = sign(GM . k)."""
-        q = self.inverse(p, R)
-        p = np.atleast_2d(p)
-        R = np.asarray(R).reshape(-1, 3, 3)
-        Rm = np.einsum("nij,lj->nli", R, self.m)               # (N, 6, 3)
-        GM = p[:, None, :] + Rm - self.g[None]
+        p, R, GM, along, c, D = self._legs(p, R)
+        q = np.abs(along) - D
         kk = np.broadcast_to(self.k[None], GM.shape)
-        along = np.einsum("nli,nli->nl", GM, kk)
-        c = np.cross(GM, kk)
-        D = np.sqrt(self.L[None] ** 2 - np.sum(c ** 2, axis=2))
         sgn = np.sign(along)[..., None]
         dGM = sgn * kk + np.cross(kk, c) / D[..., None]          # (N, 6, 3)
         # platform twist (v, w) in its frame: dGM = R v - R [m]x w
         Jv = np.einsum("nli,nij->nlj", dGM, R)                   # dGM^T R
-        mx = np.zeros((len(self.m), 3, 3))
-        mx[:, 0, 1], mx[:, 0, 2], mx[:, 1, 2] = -self.m[:, 2], self.m[:, 1], -self.m[:, 0]
-        mx[:, 1, 0], mx[:, 2, 0], mx[:, 2, 1] = self.m[:, 2], -self.m[:, 1], self.m[:, 0]
-        Jw = -np.einsum("nlj,ljk->nlk", Jv, mx)
+        Jw = -np.einsum("nlj,ljk->nlk", Jv, skew(self.m))
         Jpose = np.concatenate([Jv, Jw], axis=2)
         Jgeo = None
         if self.dg is not None:

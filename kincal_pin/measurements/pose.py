@@ -12,7 +12,9 @@ import numpy as np
 import pinocchio as pin
 
 
-def _skew(w: np.ndarray) -> np.ndarray:
+def skew(w: np.ndarray) -> np.ndarray:
+    """[w]x of one vector (3,) -> (3, 3), or batched (..., 3) -> (..., 3, 3)."""
+    w = np.asarray(w, float)
     S = np.zeros(w.shape[:-1] + (3, 3))
     S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
     S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
@@ -40,7 +42,7 @@ def jlog3_batch(w: np.ndarray) -> np.ndarray:
     ths = np.where(small, 1.0, th)
     a = np.where(small, 1 / 12 + th ** 2 / 720,
                  1 / ths ** 2 - (1 + np.cos(ths)) / (2 * ths * np.sin(np.where(small, 1.0, ths))))
-    S = _skew(w)
+    S = skew(w)
     J = np.eye(3)[None] + 0.5 * S + a[:, None, None] * (S @ S)
     for i in np.flatnonzero(th > np.pi - 1e-3):
         J[i] = pin.Jlog3(pin.exp3(w[i]))
