@@ -19,6 +19,17 @@ from ..errors import LoopDefinitionError, LoopNotClosed
 from .definition import LoopSpec
 
 
+def _solve_passive(Jp: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Jp^-1 rhs: LU when there are as many closure equations as passive joints (the usual
+    mechanism), least squares otherwise or at a singularity."""
+    if Jp.shape[0] == Jp.shape[1]:
+        try:
+            return np.linalg.solve(Jp, rhs)
+        except np.linalg.LinAlgError:
+            pass
+    return np.linalg.lstsq(Jp, rhs, rcond=None)[0]
+
+
 class GeometryLayout:
     """Columns of the elementary geometric errors of a closed-loop robot: 6 per joint
     placement (``M_j <- M_j exp6(xi)``, joint ids 1..njoints-1), 6 per loop frame
@@ -319,13 +330,7 @@ class ClosedLoop:
         (``J``: the closure Jacobian at q when the caller has it)."""
         if J is None:
             _, J = self.residual(q)
-        Jp, Ja = J[:, self.passive_v], J[:, self.actuated_v]
-        if Jp.shape[0] == Jp.shape[1]:  # as many closure equations as passive joints: LU
-            try:
-                return -np.linalg.solve(Jp, Ja)
-            except np.linalg.LinAlgError:
-                pass
-        return -np.linalg.lstsq(Jp, Ja, rcond=None)[0]
+        return -_solve_passive(J[:, self.passive_v], J[:, self.actuated_v])
 
     def frame_jacobian(self, frame_id: int, q: np.ndarray) -> np.ndarray:
         """Local-twist Jacobian of a frame w.r.t. the actuated joints, loops closed (6, n_a)."""
@@ -342,10 +347,8 @@ class ClosedLoop:
         directly (their local twist), reading offsets through the actuated columns of the
         closure Jacobian ``J`` (computed when not given)."""
         m, d = self.model, self.data
-        if J is None:
+        if J is None:  # else the caller's residual(q) has the kinematics of q in self.data
             _, J = self.residual(q)
-        else:
-            pin.forwardKinematics(m, d, q)
         nj, out, i = self.n_joint_columns, np.zeros((self.n_rows, self.n_geometry)), 0
         for k, ((lp, cm, cd), (fa, fb)) in enumerate(zip(self.constraints, self.loop_frames)):
             Ra = np.zeros((6, self.n_geometry))
@@ -365,15 +368,20 @@ class ClosedLoop:
         out[:, self.layout.offset_columns] = J[:, self.actuated_v]
         return out
 
+    def passive_parameter_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """d q_passive / d theta (n_passive, n_geometry) at a closed q, the passive joints
+        moving to keep the loops closed (``dq_p = -C_p^-1 C_theta``), and the closure
+        Jacobian at q."""
+        _, J = self.residual(q)
+        Cth = self.constraint_parameter_jacobian(q, J)
+        return -_solve_passive(J[:, self.passive_v], Cth), J
+
     def parameter_jacobians(self, frame_ids, q: np.ndarray) -> dict:
         """{frame id: (6, n_geometry)} local-twist Jacobians of frames w.r.t. the elementary
         geometric errors, the passive joints moving to keep the loops closed (implicit
         function theorem: ``dq_p = -C_p^+ C_theta``)."""
-        _, J = self.residual(q)  # also the joint Jacobians of q
-        Cth = self.constraint_parameter_jacobian(q, J)
-        dqp = -np.linalg.lstsq(J[:, self.passive_v], Cth, rcond=None)[0]
+        dqp, J = self.passive_parameter_jacobian(q)  # leaves the joint Jacobians of q in data
         m, d = self.model, self.data
-        pin.computeJointJacobians(m, d, q)
         out = {}
         for f in frame_ids:
             reg = pin.computeFrameKinematicRegressor(m, d, f, pin.LOCAL)

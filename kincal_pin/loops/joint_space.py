@@ -190,9 +190,7 @@ class JointSpaceProblem:
             except LoopNotClosed as exc:
                 raise LoopNotClosed(exc.loops, exc.residual, f"{self.source} pose {i}: {exc}") from None
             if jacobian:
-                _, Jc = cl.residual(Q[i])
-                Cth = cl.constraint_parameter_jacobian(Q[i], Jc)
-                dqp = -np.linalg.lstsq(Jc[:, cl.passive_v], Cth, rcond=None)[0][rows]
+                dqp = cl.passive_parameter_jacobian(Q[i])[0][rows]
                 D[i, :, :prefix] = dqp[:, :prefix]
                 for k, a in enumerate(self._kept_i):
                     D[i, :, lay0.offset_columns[a]] = dqp[:, lay1.offset_columns[k]]
