@@ -229,7 +229,7 @@ def _actuated_values(robot, text: str | None):
     """``--actuated V1,V2,...`` as numbers, one per actuated joint of the robot."""
     if text is None:
         return None
-    names = list(robot.loops.actuated) if robot.loops else robot.joint_names
+    names = robot.reading_names
     try:
         vals = [float(v) for v in text.split(",")]
     except ValueError:

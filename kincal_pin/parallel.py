@@ -17,10 +17,19 @@ import os
 _ROBOTS: dict = {}
 
 
+def _key(load_args: dict) -> str:
+    return repr(sorted((k, repr(v)) for k, v in load_args.items()))
+
+
+def share_robot(robot) -> None:
+    """Let this process's tasks use ``robot`` instead of loading it again."""
+    _ROBOTS[_key(robot.load_args)] = robot
+
+
 def worker_robot(load_args: dict):
     """The robot of ``load_args`` (``Robot.load_args``), loaded once per process."""
     from .robot import load_robot
-    key = repr(sorted((k, repr(v)) for k, v in load_args.items()))
+    key = _key(load_args)
     if key not in _ROBOTS:
         _ROBOTS[key] = load_robot(load_args["source"], package_dirs=load_args.get("package_dirs", ()),
                                   **load_args.get("xacro_args", {}))

@@ -37,7 +37,7 @@ import pinocchio as pin
 
 from .errors import InvalidArgument
 from .identifiability import analyze
-from .measurements.dataset import MarkerData, Measurements
+from .measurements.dataset import Measurements
 from .problem import Sigmas, build_problem
 from .robot import Robot
 from .simulate import sample_closed_configurations, sample_configurations
@@ -176,10 +176,8 @@ def _pose_jacobians(robot, q, markers, params, orientation, sigmas, base, marker
                     names=None):
     """(N, k, p) weighted Jacobian rows per configuration, and the problem."""
     n = len(q)
-    meas = Measurements(names or robot.joint_names, q,
-                        [MarkerData(k, f, np.zeros((n, 3)),
-                                    np.tile(np.eye(3), (n, 1, 1)) if orientation else None)
-                         for k, f in sorted(markers.items())], source="planning")
+    meas = Measurements.placeholder(names or robot.reading_names, q, markers,
+                                    orientation=orientation, source="planning")
     prob = build_problem(robot, meas, params, sigmas, base=base, markers=marker_placements)
     _, J = prob.residuals(np.zeros(prob.n), jacobian=True, kinematic=True)
     blocks = J[:prob.n_measurement_residuals].reshape(-1, n, 3, prob.n)
@@ -382,7 +380,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     if criterion not in CRITERIA:
         raise InvalidArgument(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)}")
     t0 = time.perf_counter()
-    names = list(robot.loops.actuated) if robot.loops else list(robot.joint_names)
+    names = robot.reading_names
 
     def say(msg):
         if verbose:

@@ -102,6 +102,12 @@ class Robot:
         return [self.model.names[j] for j in range(1, self.model.njoints)
                 if self.model.joints[j].nv == 1]
 
+    @property
+    def reading_names(self) -> list[str]:
+        """The joints a data set of this robot reads: the actuated joints of a closed-loop
+        robot (its passive joints follow from the loops), every movable joint otherwise."""
+        return list(self.loops.actuated) if self.loops else self.joint_names
+
     def joint_id(self, name: str) -> int:
         if not self.model.existJointName(name) or name == "universe":
             raise UnknownJoint(name, self.joint_names)

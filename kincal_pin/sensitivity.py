@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .measurements.dataset import MarkerData, Measurements
+from .measurements.dataset import Measurements
+from .measurements.pose import orientation_residual
 from .problem import build_problem
 from .robot import Robot
 from .simulate import sample_closed_configurations, sample_configurations
@@ -120,9 +121,9 @@ def sensitivity(robot: Robot, marker: str, params: str | None = None, samples: i
     prob = _problem(robot, marker, params, q)[0]
     ng = prob.n_geometric
     tol = prob.tolerances()
-    from .parallel import _ROBOTS, run_tasks
+    from .parallel import run_tasks, share_robot
     if scheduler == "serial":  # the tasks find this robot instead of loading it again
-        _ROBOTS[repr(sorted((k, repr(v)) for k, v in robot.load_args.items()))] = robot
+        share_robot(robot)
     tasks = [(robot.load_args, marker, params, q, i, float(tol[i]), levels, seed) for i in range(ng)]
     out = run_tasks(_one_parameter, tasks, scheduler=scheduler, workers=workers, progress=progress)
     pos, ori = np.array([o[0] for o in out]), np.array([o[1] for o in out])
@@ -140,22 +141,18 @@ def _problem(robot, marker, params, q):
     import pinocchio as pin
     key = (id(robot), marker, params, q.tobytes())
     if key not in _PROBLEMS:
-        names = list(robot.loops.actuated) if robot.loops else robot.joint_names
-        meas = Measurements(names, q, [MarkerData(1, marker, np.zeros((len(q), 3)),
-                                                  np.tile(np.eye(3), (len(q), 1, 1)))],
-                            source="sensitivity")
+        meas = Measurements.placeholder(robot.reading_names, q, {1: marker},
+                                        source="sensitivity")
         prob = build_problem(robot, meas, params, base=pin.SE3.Identity(),
                              markers={1: pin.SE3.Identity()})
         _PROBLEMS.clear()  # one study at a time per process
         ref = prob.predict(np.zeros(prob.n))
-        _PROBLEMS[key] = (prob, ref, getattr(prob, "_closed_cache", None))
+        _PROBLEMS[key] = (prob, ref, prob._closed_cache)
     return _PROBLEMS[key]
 
 
 def _one_parameter(task):
     """The largest position [m] and orientation [rad] error parameter i causes: one task."""
-    import pinocchio as pin
-
     from .parallel import worker_robot
     load_args, marker, params, q, i, tol, levels, seed = task
     robot = worker_robot(load_args)
@@ -169,7 +166,6 @@ def _one_parameter(task):
         x[i] = e
         pr = prob.predict(x)
         dp = np.linalg.norm(pr.p[1] - ref.p[1], axis=1).max()
-        dR = np.einsum("nji,njk->nik", ref.R[1], pr.R[1])
-        da = np.linalg.norm(np.array([pin.log3(R) for R in dR]), axis=1).max()
+        da = np.linalg.norm(orientation_residual(pr.R[1], ref.R[1])[0], axis=1).max()
         pos, ori = max(pos, float(dp)), max(ori, float(da))
     return pos, ori

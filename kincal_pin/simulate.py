@@ -204,16 +204,12 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
     rng = np.random.default_rng(seed)
     if markers is None:
         markers = {1: robot.model.frames[-1].name}
-    names = robot.joint_names
-    if robot.loops:
-        names = list(robot.loops.actuated)
-        if q is None:
-            q = sample_closed_configurations(robot, n_poses, rng)
+    names = robot.reading_names
     if q is None:
-        q = sample_configurations(robot, n_poses, rng)
-    dummy = Measurements(names, q, [MarkerData(k, f, np.zeros((len(q), 3)),
-                                               np.tile(np.eye(3), (len(q), 1, 1)) if orientation else None)
-                                    for k, f in sorted(markers.items())], source="simulation")
+        q = (sample_closed_configurations if robot.loops else sample_configurations)(
+            robot, n_poses, rng)
+    dummy = Measurements.placeholder(names, q, markers, orientation=orientation,
+                                     source="simulation")
     if base is None:
         base = pin.SE3(pin.exp3(rng.normal(size=3)), rng.uniform(-1.5, 1.5, 3))
     if marker_placements is None:

@@ -127,6 +127,18 @@ class Measurements:
     def equations_per_pose(self) -> int:
         return sum(3 * m.has_position + 3 * m.has_orientation for m in self.markers)
 
+    @classmethod
+    def placeholder(cls, joint_names, q, markers: dict, position: bool = True,
+                    orientation: bool = True, source: str = "arrays") -> "Measurements":
+        """Configurations ``q`` with markers {k: link} whose measured values are zeros and
+        identities: the structure a problem needs to predict, plan or simulate, before any
+        value is measured."""
+        n = len(q)
+        return cls(list(joint_names), np.asarray(q, float),
+                   [MarkerData(k, f, np.zeros((n, 3)) if position else None,
+                               np.tile(np.eye(3), (n, 1, 1)) if orientation else None)
+                    for k, f in sorted(markers.items())], source=source)
+
     def subset(self, idx) -> "Measurements":
         idx = np.asarray(idx)
         return Measurements(

@@ -41,7 +41,7 @@ import kincal_pin as kp
 from kincal_pin.fit import search_bounds
 from kincal_pin.identifiability import analyze
 from kincal_pin.loops.joint_space import JointSpaceProblem
-from kincal_pin.measurements.dataset import MarkerData, Measurements
+from kincal_pin.measurements.dataset import Measurements
 from kincal_pin.problem import Problem
 from kincal_pin.simulate import sample_closed_configurations
 from kincal_pin.solvers.global_opt import solve_global
@@ -89,7 +89,7 @@ def stress_configurations(robot, n, seed, **simulate_kw):
     wrist motors midway so that its stages stay clear; poses where the true robot's loops
     do not close are replaced."""
     rng = np.random.default_rng(seed)
-    act = list(robot.loops.actuated)
+    act = robot.reading_names
     i2, i3 = act.index("theta2"), act.index("motor3")
     good = []
     for k, q in enumerate(sample_closed_configurations(robot, 20 * n, rng)):
@@ -167,8 +167,8 @@ def ga_run(seed, population, generations):
 # ---------------------------------------------------------------------------- the wrist
 def closed(robot, q, x_geo) -> tuple[np.ndarray, pin.Model]:
     """Configurations of the robot with physical errors ``x_geo`` closed at readings ``q``."""
-    m = MarkerData(1, "wrist_platform", None, np.tile(np.eye(3), (len(q), 1, 1)))
-    meas = Measurements(list(robot.loops.actuated), np.asarray(q, float), [m], source="simulation")
+    meas = Measurements.placeholder(robot.reading_names, q, {1: "wrist_platform"},
+                                    position=False, source="simulation")
     prob = kp.build_problem(robot, meas, "physical", base=pin.SE3.Identity(),
                             markers={1: pin.SE3.Identity()})
     x = np.zeros(prob.n)
