@@ -359,23 +359,23 @@ class Problem:
         stores = [(f, [(b.record, raw[f, k]) for k, b in enumerate(blocks)],
                    None if from_reg.get(f) is not None else H[f]) for f in frames]
         oMf, update = data.oMf, pin.updateFramePlacement  # attribute look-ups cost ~0.3 us each
-        if len(stores) == 1 and len(stores[0][1]) == 1 and stores[0][2] is None and not ufp:
-            # the common case (one marker link, the full model): two Pinocchio calls per pose
-            f, ((rec, out),), _ = stores[0]
-            reg = pin.computeFrameKinematicRegressor if blocks[0].records_full_regressor else None
+        if len(frames) == 1 and from_reg.get(frames[0]) is not None:
+            # the common case (one marker link, the full model, poses from the regressor):
+            # two Pinocchio calls per pose
+            f, out, reg = frames[0], raw[frames[0], 0], pin.computeFrameKinematicRegressor
             for i, q in enumerate(qs):
                 fk(model, data, q)
-                out[i] = reg(model, data, f, pin.LOCAL) if reg else rec(model, data, f)
-            stores = []
-        for i, q in enumerate(qs if stores else ()):
-            fk(model, data, q)
-            for f, recs, Hf in stores:
-                if ufp:
-                    update(model, data, f)
-                for rec, out in recs:
-                    out[i] = rec(model, data, f)
-                if Hf is not None:
-                    Hf[i] = oMf[f].homogeneous
+                out[i] = reg(model, data, f, pin.LOCAL)
+        else:
+            for i, q in enumerate(qs):
+                fk(model, data, q)
+                for f, recs, Hf in stores:
+                    if ufp:
+                        update(model, data, f)
+                    for rec, out in recs:
+                        out[i] = rec(model, data, f)
+                    if Hf is not None:
+                        Hf[i] = oMf[f].homogeneous
         R = {f: H[f][:, :3, :3] for f in frames}
         p = {f: H[f][:, :3, 3] for f in frames}
         for f, j0 in from_reg.items():
@@ -482,10 +482,7 @@ class Problem:
                     Jr[:, :, sl] = (np.broadcast_to(Jk[3:] / so, (n, 3, Jk.shape[1])) if L is None
                                     else _rmul(L, Jk[3:] / so))
                 row += 3 * n
-        if self._prior_idx.size:
-            r[row:] = x[self._prior_idx] * self._prior_w
-            if jacobian:
-                J[row + np.arange(self._prior_idx.size), self._prior_idx] = self._prior_w
+        self._prior_rows(x, r, J, row)
         return r, J
 
     def _ik_residuals(self, x: np.ndarray, jacobian: bool):
@@ -509,7 +506,7 @@ class Problem:
         act_q, act_v = self._ik["actuated_q"], self._ik["actuated_v"]
         k = self.meas.markers[0].index
         nb = len(self.blocks)
-        _, xb, xm = self.split(x)
+        geo_x, xb, xm = self.split(x)
         R, p, Mk = self._ik_platform_poses(x)
         order = [self.robot.loops.actuated.index(n) for n in geo.legs]
         read = self.qs[:, act_q] + dv[act_v]
@@ -527,7 +524,7 @@ class Problem:
             if self.blocks:
                 Jgeo = Jgeo.copy()
                 Jgeo[:, np.arange(nl), legs.layout.offset_columns[order]] -= 1.0
-                for b, xb_ in zip(self.blocks, self.split(x)[0]):
+                for b, xb_ in zip(self.blocks, geo_x):
                     b.prepare(model, xb_)
                 Jr[:, :, :self.n_geometric] = np.concatenate([b.finish(Jgeo) for b in self.blocks], axis=2)
             # base: P <- exp(-Jr dzeta) P, a right twist -Ad(P^-1) Jr dzeta
@@ -535,11 +532,15 @@ class Problem:
             # marker: P <- P exp(-Ad(Mk) Jr deta)
             Jr[:, :, self._slices[nb + 1]] = Jpose @ (-Mk.action @ self.markers[k].right_jacobian(xm[k]))
             J[:nm] = (Jr if W is None else W @ Jr).reshape(nm, self.n)
-        if self._prior_idx.size:
-            r[nm:] = x[self._prior_idx] * self._prior_w
-            if jacobian:
-                J[nm + np.arange(self._prior_idx.size), self._prior_idx] = self._prior_w
+        self._prior_rows(x, r, J, nm)
         return r, J
+
+    def _prior_rows(self, x, r, J, row: int) -> None:
+        """The prior's rows x_i / sigma_i after the measurement rows (from ``row``)."""
+        if self._prior_idx.size:
+            r[row:] = x[self._prior_idx] * self._prior_w
+            if J is not None:
+                J[row + np.arange(self._prior_idx.size), self._prior_idx] = self._prior_w
 
     def _ik_platform_poses(self, x: np.ndarray):
         """The platform poses the measurements imply, ``P = B^-1 T_meas M_k^-1``: R (N, 3, 3),
@@ -701,7 +702,8 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
         residual: "pose" (measured minus predicted marker poses, loops closed per pose) or
             "ik" (closed-loop robots with a closed-form inverse kinematics, PUS legs:
             actuator values predicted from each measured platform pose minus the readings
-            [m], weighted by ``sigmas.actuator``; no loop solve).
+            [m], whitened by the pose noise mapped through the inverse kinematics; no loop
+            solve).
     """
     from .solvers.frames_init import initial_frames
 
@@ -722,17 +724,15 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
           for m in meas.markers}
     prob = Problem(robot, meas, blocks, fb, mb, sigmas, params, residual)
     prob._ik = ik
-    if params == "compliant":
-        # compliances are small and positive in a physical joint: a Gaussian prior of
-        # COMPLIANCE_PRIOR keeps undetermined ones near zero instead of fitting noise
+    if params in ("compliant", "shrunk"):
+        # shrunk: every geometric parameter toward nominal by ``prior``; compliant: the
+        # compliances (small and positive in a physical joint) by COMPLIANCE_PRIOR, which keeps
+        # undetermined ones near zero instead of fitting noise
         sd = np.full(prob.n, np.inf)
         for i, p in enumerate(prob.parameters[:prob.n_geometric]):
-            if p.group == "compliance":
+            if params == "shrunk":
+                sd[i] = prior[0] if p.unit == "m" else prior[1]
+            elif p.group == "compliance":
                 sd[i] = COMPLIANCE_PRIOR
-        prob.set_prior(sd)
-    if params == "shrunk":
-        sd = np.full(prob.n, np.inf)
-        for i, p in enumerate(prob.parameters[:prob.n_geometric]):
-            sd[i] = prior[0] if p.unit == "m" else prior[1]
         prob.set_prior(sd)
     return prob
