@@ -3,7 +3,9 @@ whole or not at all) and the verdict wording."""
 
 from __future__ import annotations
 
+import argparse
 import os
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -24,6 +26,29 @@ def table(header: list[str], rows: list[list]) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     return "\n".join(out)
+
+
+def parser(doc: str, seeds: int, quick: str, swarm: tuple[int, int] | None = None):
+    """The options every reproduction takes: --quick, --seeds, --scheduler, --out, and with
+    ``swarm`` (population, generations) the global optimizer's budget."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help=f"a small run (CI): {quick}")
+    ap.add_argument("--seeds", type=int, default=seeds)
+    if swarm is not None:
+        ap.add_argument("--population", type=int, default=swarm[0])
+        ap.add_argument("--generations", type=int, default=swarm[1])
+    ap.add_argument("--scheduler", default="serial",
+                    help="serial, local (a Dask cluster on this machine) or a scheduler address")
+    ap.add_argument("--out", type=Path, default=DOCS, help="folder of the report")
+    return ap
+
+
+def publish(out_dir: Path, name: str, text: str, figures: dict) -> Path:
+    """Write the report (``write_report``), print it, and say where it went."""
+    path = write_report(out_dir, name, text, figures)
+    print(text)
+    print(f"written: {path}", file=sys.stderr)
+    return path
 
 
 def write_report(out_dir: Path, name: str, text: str, figures: dict) -> Path:

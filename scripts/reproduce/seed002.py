@@ -28,7 +28,6 @@ truth has errors uniform within Table 2 on all of them. Then, as the paper does:
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from functools import partial
@@ -48,7 +47,7 @@ from kincal_pin.solvers.global_opt import solve_global
 from kincal_pin.solvers.lm import solve
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DOCS, FAILS, HOLDS, UNTESTABLE, bars, table, verdict, write_report  # noqa: E402
+from common import FAILS, HOLDS, UNTESTABLE, bars, parser, publish, table, verdict  # noqa: E402
 
 NOISE = (60e-6, np.deg2rad(0.01))
 ATTITUDE = np.deg2rad(0.05)
@@ -395,20 +394,12 @@ def report(r) -> tuple[str, dict]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="a small run (CI): fewer poses, tiny GA")
-    ap.add_argument("--seeds", type=int, default=20)
-    ap.add_argument("--population", type=int, default=30)
-    ap.add_argument("--generations", type=int, default=40)
-    ap.add_argument("--scheduler", default="serial")
-    ap.add_argument("--out", type=Path, default=DOCS, help="folder of the report")
+    ap = parser(__doc__, 20, "fewer poses, tiny GA", swarm=(30, 40))
     a = ap.parse_args(argv)
     r = run(a.quick, a.seeds, a.population, a.generations, a.scheduler,
             log=lambda s: print(s, file=sys.stderr))
     text, figs = report(r)
-    path = write_report(a.out, "seed002", text, figs)
-    print(text)
-    print(f"written: {path}", file=sys.stderr)
+    publish(a.out, "seed002", text, figs)
     return 0
 
 

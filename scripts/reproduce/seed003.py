@@ -18,7 +18,6 @@ not see (the paper reports the 12 training points only).
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
@@ -30,7 +29,7 @@ import pinocchio as pin
 import kincal_pin as kp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DOCS, FAILS, HOLDS, UNTESTABLE, bars, verdict, write_report  # noqa: E402
+from common import FAILS, HOLDS, UNTESTABLE, bars, parser, publish, verdict  # noqa: E402
 from common import table as table_md  # noqa: E402
 
 DEG = np.pi / 180
@@ -174,14 +173,7 @@ def figure(runs):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="a small run (CI): 1 seed, small swarms")
-    ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--population", type=int, default=40)
-    ap.add_argument("--generations", type=int, default=100)
-    ap.add_argument("--scheduler", default="serial",
-                    help="serial, local (a Dask cluster on this machine) or a scheduler address")
-    ap.add_argument("--out", type=Path, default=DOCS, help="folder of the report")
+    ap = parser(__doc__, 5, "1 seed, small swarms", swarm=(40, 100))
     a = ap.parse_args(argv)
     if a.quick:
         a.seeds, a.population, a.generations = 1, 12, 20
@@ -192,9 +184,7 @@ def main(argv=None) -> int:
                      range(a.seeds), scheduler=None if a.scheduler == "local" else a.scheduler,
                      progress=lambda m: print(f"[seed003] {m}", file=sys.stderr))
     text = table(runs, a.population, a.generations)
-    path = write_report(a.out, "seed003", text, {"seed003.png": figure(runs)})
-    print(text)
-    print(f"written: {path}", file=sys.stderr)
+    publish(a.out, "seed003", text, {"seed003.png": figure(runs)})
     return 0
 
 

@@ -21,7 +21,6 @@ the true robot under the calibrated controller's IK (each measured 5 times).
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -35,7 +34,7 @@ from kincal_pin.loops.pus import PUSGeometry
 from kincal_pin.solvers.lm import solve
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DOCS, FAILS, HOLDS, UNTESTABLE, bars, table, verdict, write_report  # noqa: E402
+from common import FAILS, HOLDS, UNTESTABLE, bars, parser, publish, table, verdict  # noqa: E402
 
 DEG = np.pi / 180
 TRACKER = (10e-6, 0.008 * DEG)
@@ -234,12 +233,7 @@ def section(runs, label) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="a small run (CI): one seed per setting")
-    ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--scheduler", default="serial",
-                    help="serial, local (a Dask cluster on this machine) or a scheduler address")
-    ap.add_argument("--out", type=Path, default=DOCS, help="folder of the report")
+    ap = parser(__doc__, 5, "one seed per setting")
     a = ap.parse_args(argv)
     if a.quick:
         a.seeds = 1
@@ -297,9 +291,7 @@ def main(argv=None) -> int:
     keys = ["before", "separated", "one-shot", "floor"]
     fig = bars("seed 004: mean position index, Table I errors", keys,
                [1e3 * med(k)[:3].mean() for k in keys], [None] * 4, "mm")
-    path = write_report(a.out, "seed004", text, {"seed004.png": fig})
-    print(text)
-    print(f"written: {path}", file=sys.stderr)
+    publish(a.out, "seed004", text, {"seed004.png": fig})
     return 0
 
 
