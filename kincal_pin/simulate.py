@@ -88,6 +88,7 @@ def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
     pv = cl.passive_v  # velocity indices; equal to configuration indices when nq == nv
     same = all(m.joints[j].nq == m.joints[j].nv for j in range(1, m.njoints))
     draw = _workspace_sampler(robot, cl, rng, refused)
+    data = m.createData()  # for the workspace samples' check
     for _ in range(max_tries * n):
         if len(out) == n:
             break
@@ -116,7 +117,6 @@ def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
             continue
         if target is not None:
             fid, M = target
-            data = m.createData()
             pin.framesForwardKinematics(m, data, q)
             if np.abs(pin.log6(data.oMf[fid].inverse() * M).vector).max() > 1e-6:
                 refused["other assembly"] = refused.get("other assembly", 0) + 1
