@@ -379,6 +379,8 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     """
     if criterion not in CRITERIA:
         raise InvalidArgument(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)}")
+    for link in markers.values():  # an unknown link is named before any sampling
+        robot.frame_id(link)
     t0 = time.perf_counter()
     names = robot.reading_names
 
