@@ -40,8 +40,16 @@ def run_tasks(fn, items, scheduler: str | None = None, workers: int | None = Non
               progress=None) -> list:
     """[fn(item) for item in items], in parallel on Dask (see the module docstring)."""
     items = list(items)
+
+    def tell(k):
+        if progress is not None and (k % max(1, len(items) // 10) == 0 or k == len(items)):
+            progress(f"{k} of {len(items)} tasks done")
     if scheduler == "serial" or len(items) <= 1:
-        return [fn(i) for i in items]
+        out = []
+        for k, item in enumerate(items, 1):
+            out.append(fn(item))
+            tell(k)
+        return out
     from dask.distributed import Client, LocalCluster, as_completed
     cluster = None
     if scheduler is None:
@@ -55,8 +63,7 @@ def run_tasks(fn, items, scheduler: str | None = None, workers: int | None = Non
         futures = client.map(fn, items, pure=False)
         if progress is not None:
             for k, _ in enumerate(as_completed(futures), 1):
-                if k % max(1, len(items) // 10) == 0 or k == len(items):
-                    progress(f"{k} of {len(items)} tasks done")
+                tell(k)
         return client.gather(futures)
     finally:
         client.close()

@@ -93,3 +93,11 @@ def test_the_local_dask_cluster_listens_on_loopback_only():
                        if s.status == "LISTEN"})
     seen = run_tasks(listening, [0, 1], scheduler=None, workers=2)
     assert all(ips == ["127.0.0.1"] for ips in seen), seen
+
+
+def test_serial_tasks_report_progress_like_the_cluster():
+    from kincal_pin.parallel import run_tasks
+    said = []
+    out = run_tasks(lambda v: v * v, range(20), scheduler="serial", progress=said.append)
+    assert out == [v * v for v in range(20)]
+    assert said[0] == "2 of 20 tasks done" and said[-1] == "20 of 20 tasks done" and len(said) == 10

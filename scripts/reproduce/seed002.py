@@ -256,7 +256,8 @@ def run(quick=False, seeds=20, population=30, generations=40, scheduler="serial"
     from kincal_pin.parallel import run_tasks
     t = time.perf_counter()
     out["ga_seeds"] = run_tasks(partial(ga_run, population=population, generations=generations),
-                                range(seeds), scheduler=None if scheduler == "local" else scheduler)
+                                range(seeds), scheduler=None if scheduler == "local" else scheduler,
+                                progress=lambda m: log(f"[seed002] GA15 seeds: {m}"))
     out["ga_seeds_seconds"] = time.perf_counter() - t
     log(f"[seed002] GA15 over {seeds} seeds: {out['ga_seeds_seconds']:.0f} s")
 
