@@ -14,7 +14,7 @@ import pinocchio as pin
 from .diagnostics import PLAUSIBLE
 from .diagnostics import check as check_diagnostics
 from .errors import InvalidArgument, KincalError, ModelError, NotEnoughData
-from .fit import Fit, estimate_sigmas, fit
+from .fit import Fit, estimate_sigmas, fit, reweighted, weight_ratio_change
 from .measurements.dataset import Measurements
 from .metrics import error_metrics, per_pose_errors
 from .problem import AUTO_CANDIDATES, CANDIDATES, Sigmas, build_problem
@@ -166,7 +166,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         if not user_sigmas:
             new = estimate_sigmas(frames_fit.problem, frames_fit.x, frames_fit.identifiability.rank,
                                   robust=loss != "linear")
-            moved = _weight_ratio_change(frames_fit.problem, sig, new) >= 0.05
+            moved = weight_ratio_change(frames_fit.problem, sig, new) >= 0.05
             sig = new
             if moved:  # else the same solution (see the re-estimation loop below)
                 frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers,
@@ -218,21 +218,9 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         if unrefined:  # the global optimizer's own answer: no LM re-fit with new weights
             notes.append(f"solver {solver} without LM refinement: the weights stay those of "
                          "the frames-only fit")
-        for _ in range(0 if user_sigmas or chosen == "frames" or unrefined else 6):
-            new = estimate_sigmas(final.problem, final.x, final.identifiability.rank,
-                                  robust=loss != "linear")
-            change = max(abs(np.log(new.position / sig.position)),
-                         abs(np.log(new.orientation / sig.orientation)))
-            ratio_change = _weight_ratio_change(final.problem, sig, new)
-            sig = new
-            if ratio_change < 0.05:
-                # without a prior only the ratio of the weights moves the estimate (a common
-                # factor scales every residual alike; the covariance is scaled by the reduced
-                # chi-square): the same solution, no re-fit
-                break
-            final = final_fit(sig, start=final)
-            if change < 0.05:
-                break
+        if not (user_sigmas or chosen == "frames" or unrefined):
+            final, sig = reweighted(lambda s, start: final_fit(s, start=start), final, sig,
+                                    robust=loss != "linear")
         if solver != "lm" and chosen != "frames" and solver not in final.solution.message:
             final.solution.message = (f"{first_message}; re-fitted by LM with the re-estimated "
                                       f"weights: {final.solution.message}")
@@ -265,20 +253,6 @@ def _blas_pools():
     libraries costs ~1 ms, 5 % of a small calibration)."""
     from threadpoolctl import ThreadpoolController
     return ThreadpoolController()
-
-
-def _weight_ratio_change(prob, old: Sigmas, new: Sigmas) -> float:
-    """How much new weights would move the estimate of ``prob``: the change of the
-    position-to-orientation weight ratio (log) when the problem has rows of both kinds and no
-    prior; 0 when only a common scale changes (one kind of rows, or the whitened IK rows);
-    inf with a prior (its weight against the data depends on the scale itself)."""
-    if prob._prior_idx.size:
-        return np.inf
-    both = (any(m.has_position for m in prob.meas.markers)
-            and any(m.has_orientation for m in prob.meas.markers))
-    if prob.residual_kind == "ik" or not both:
-        return 0.0
-    return abs(np.log(new.position / new.orientation) - np.log(old.position / old.orientation))
 
 
 def _resolve_residual(robot, meas, chosen: str, params: str, residual: str) -> str:

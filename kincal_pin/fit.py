@@ -102,6 +102,46 @@ def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int, robust: bool =
     return Sigmas(max(sp, 1e-9), max(so, 1e-9), estimated=True)
 
 
+def weight_ratio_change(prob, old: Sigmas, new: Sigmas) -> float:
+    """How much new weights would move the estimate of ``prob``: the change of the
+    position-to-orientation weight ratio (log) when the problem has rows of both kinds and no
+    prior; 0 when only a common scale changes (one kind of rows, or the whitened IK rows);
+    inf with a prior (its weight against the data depends on the scale itself)."""
+    if prob._prior_idx.size:
+        return np.inf
+    both = (any(m.has_position for m in prob.meas.markers)
+            and any(m.has_orientation for m in prob.meas.markers))
+    if prob.residual_kind == "ik" or not both:
+        return 0.0
+    return abs(np.log(new.position / new.orientation) - np.log(old.position / old.orientation))
+
+
+def reweighted(refit, first: Fit, sigmas: Sigmas, robust: bool = False,
+               rounds: int = 6) -> tuple[Fit, Sigmas]:
+    """Re-estimate the weights from a fit's residuals and re-fit until they settle.
+
+    ``refit(sigmas, start)`` fits the same model and data with other weights. Without a
+    prior only the ratio of the position and orientation weights moves the estimate (a common
+    factor scales every residual alike; the covariance is scaled by the reduced chi-square):
+    then the same solution is kept, with the new sigmas. With a prior (compliant, shrunk) the
+    scale itself weighs the data against the prior, so the fit is repeated.
+    Returns the last fit and the last sigmas (those the fit was weighted with, or the
+    re-estimated ones when they would not move it)."""
+    fit_, sig = first, sigmas
+    for _ in range(rounds):
+        new = estimate_sigmas(fit_.problem, fit_.x, fit_.identifiability.rank, robust=robust)
+        change = max(abs(np.log(new.position / sig.position)),
+                     abs(np.log(new.orientation / sig.orientation)))
+        ratio_change = weight_ratio_change(fit_.problem, sig, new)
+        sig = new
+        if ratio_change < 0.05:
+            break
+        fit_ = refit(sig, fit_)
+        if change < 0.05:
+            break
+    return fit_, sig
+
+
 #: search ranges of the frames for the global optimizers, about their closed-form estimates
 FRAME_BOUNDS = (5e-3, np.deg2rad(0.5))
 
@@ -175,7 +215,7 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     if same:
         x0 = np.where(ida.free, start.x, 0.0)
     if solver == "lm":
-        sol = solve(prob, x0, ida.free, loss=loss)
+        sol = solve(prob, x0, ida.free, loss=loss, condition=ida.condition_number)
     else:
         sol = _solve_global(prob, x0, ida.free, solver, loss, dict(solver_options or {}))
     J = sol.jacobian

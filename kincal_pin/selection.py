@@ -152,7 +152,7 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                    prior=None, same_span: dict | None = None, known_base=None,
                    known_markers: dict | None = None, order: str = "auto",
                    rule: str = "1%") -> Selection:
-    from .fit import fit
+    from .fit import fit, reweighted
 
     if order == "auto":
         order = "acquisition" if meas.ordered else "random"
@@ -184,9 +184,18 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                 tr, te = meas.subset(train), meas.subset(test)
                 fr = fit(robot, tr, "frames", sigmas, loss=loss, base=known_base,
                          markers=known_markers, known=known)
-                res = fr if kind == "frames" else fit(
-                    robot, tr, kind, sigmas, base=fr.base_placement(),
-                    markers=fr.marker_placements(), loss=loss, prior=prior, known=known)
+                if kind == "frames":
+                    res = fr
+                else:
+                    def refit(s, start=None, tr=tr, fr=fr):
+                        return fit(robot, tr, kind, s, base=fr.base_placement(),
+                                   markers=fr.marker_placements(), loss=loss, prior=prior,
+                                   known=known, start=start)
+                    res = refit(sigmas)
+                    if sigmas.estimated:  # the weights re-estimated as the final fit's are:
+                        # with a prior they weigh the data against it (the frames-only
+                        # residuals' scale would make the compliant model's prior win)
+                        res, _ = reweighted(refit, res, sigmas, robust=loss != "linear")
                 prob = res.problem
                 held = build_problem(robot, te, kind, sigmas, base=prob.base.reference,
                                      markers={i: b.reference for i, b in prob.markers.items()})

@@ -31,7 +31,7 @@ def test_real_ur10_camera_cli(tmp_path, capsys):
     # full and mdh tie on this data (the same span): the rule keeps the first listed, full,
     # the same model as FIGAROH's published figure: 2.95 mm, 0.333 deg
     assert sel["chosen"] == "full"
-    assert sel["tie"] == ["full", "mdh", "compliant"] and "fewest identifiable parameters" in sel["rule"]
+    assert sel["tie"] == ["full", "mdh"] and "fewest identifiable parameters" in sel["rule"]
     assert abs(1e3 * train["position_m"]["norm"]["rms"] - 2.95) < 0.05
     assert abs(np.rad2deg(train["orientation_rad"]["norm"]["rms"]) - 0.333) < 0.005
 
@@ -51,15 +51,24 @@ def test_talos_time_series_is_cross_validated_by_acquisition_order(tmp_path):
     res = kp.calibrate(robot, train, validation=held)
     assert res.selection.scheme.startswith("5-fold cross-validation by acquisition order")
     got = {s.kind: s for s in res.selection.scores}
-    assert res.params == "full" and got["dh"].note.startswith("same parameter span as full")
+    assert got["dh"].note.startswith("same parameter span as full")
+    assert got["mdh"].note.startswith("same parameter span as full")
     held_rms = res.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
     frames = res.metrics["frames"].validation["position_m"]["norm"]["rms"]
-    print("TALOS last third: chosen", res.params, 1e3 * held_rms, "mm; frames-only", 1e3 * frames)
     assert held_rms < 0.2 * frames
-    # the compliant humanoid: joint compliance (with its prior) predicts the last third a
-    # little better than geometry alone (measured 0.866 against 0.914 mm), though the
-    # acquisition-order folds do not choose it (1.050 against 1.007 mm)
-    comp = kp.calibrate(robot, train, params="compliant", validation=held)
-    c_rms = comp.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
-    print("TALOS last third: compliant", 1e3 * c_rms, "mm")
-    assert c_rms < held_rms
+    # the compliant humanoid: the folds (weights re-estimated in each, as in the final fit)
+    # choose joint compliance, and no single candidate predicts the last third better
+    # (measured: compliant 0.888, full 0.914, dh 0.914, mdh 0.920, offsets 3.15 mm)
+    assert res.params == "compliant"
+    alone, cost = {}, {}
+    for kind in ("offsets", "full", "dh", "mdh"):
+        r = kp.calibrate(robot, train, params=kind, validation=held)
+        alone[kind] = r.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
+        cost[kind] = r.fit.solution.cost
+    # full, dh and mdh span the same space: their fits reach the same optimum (the arm's
+    # Jacobian has condition 9e4; LM's crawl stopped them 0.6-2 % of the cost apart, and 0.05 mm
+    # apart held out, before the dogleg took over there)
+    assert abs(cost["dh"] / cost["full"] - 1) < 1e-6 and abs(cost["mdh"] / cost["full"] - 1) < 1e-3
+    print("TALOS last third: auto", res.params, 1e3 * held_rms, "mm; alone",
+          {k: round(1e3 * v, 4) for k, v in alone.items()}, "frames-only", 1e3 * frames)
+    assert all(held_rms <= v for v in alone.values())

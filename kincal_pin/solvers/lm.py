@@ -31,6 +31,16 @@ SETTLED_COST = 1e-2
 SETTLED_STEPS = 10
 
 
+#: condition number from which plain least squares uses the dogleg trust region (scipy's
+#: dogbox, unbounded) rather than MINPACK's LM. On TALOS's arm (full model, condition 9e4)
+#: LM's damped steps crawl along a curved valley of nearly redundant parameters, ~1000
+#: iterations to the optimum, and the settle rule stops them wherever the crawl is (held-out
+#: figures then differ by 0.05 mm between models of the same span); the dogleg's Gauss-Newton
+#: steps reach the optimum in ~100. On well-conditioned problems (UR10: 7-220) LM is faster
+#: per iteration (one QR against dogbox's SVD).
+DOGLEG_CONDITION = 1e4
+
+
 class _Settled(Exception):
     pass
 #: residual count from which plain least squares uses ``normal_lm``
@@ -56,12 +66,16 @@ class SolveResult:
 
 
 def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
-          f_scale: float = 3.0, max_nfev: int | None = None) -> SolveResult:
+          f_scale: float = 3.0, max_nfev: int | None = None,
+          condition: float = 1.0) -> SolveResult:
     """Minimize the weighted residuals over the parameters where ``free`` is True.
 
     Args:
         loss: "linear", "huber" or "soft_l1"; ``f_scale`` is the robust threshold in
             weighted-residual units (sigmas).
+        condition: condition number of the free parameters' column-normalized Jacobian
+            (``Identifiability.condition_number``); beyond ``DOGLEG_CONDITION`` plain least
+            squares uses the dogleg trust region instead of MINPACK's LM.
     """
     if loss not in LOSSES:
         from ..errors import InvalidArgument
@@ -106,10 +120,12 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     if loss == "linear" and n_res >= TALL_ROWS and n_res >= TALL_RATIO * idx.size:
         return normal_lm(problem, x0, idx, max_iter=max_nfev or 100)
     method = "lm" if (loss == "linear" and n_res >= idx.size) else "trf"
+    if method == "lm" and condition > DOGLEG_CONDITION:
+        method = "dogbox"
     kw = dict(jac=jac, method=method, x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
     if method == "trf":
         kw.update(loss=loss, f_scale=f_scale)
-    kw["max_nfev"] = max_nfev or (100 * (idx.size + 1) if method == "lm" else 200)
+    kw["max_nfev"] = max_nfev or (100 * (idx.size + 1) if method != "trf" else 200)
     try:
         sol = least_squares(fun, x0[idx], **kw)
         z, ok, nfev, msg = np.asarray(sol.x, float), bool(sol.success), int(sol.nfev), str(sol.message)
