@@ -160,6 +160,12 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             markers = {**m0, **(markers or {})}
         nominal_prob = build_problem(robot, measurements, "frames", sig, base=base, markers=markers,
                                      known=known)
+        if not user_sigmas:
+            # first weights from the closed-form frames' residuals: the frames-only fit then
+            # rarely moves their ratio enough to need a second solve
+            sig = estimate_sigmas(nominal_prob, np.zeros(nominal_prob.n), nominal_prob.n,
+                                  robust=loss != "linear")
+            nominal_prob.sigmas = sig
         say("fitting the frames alone (geometry nominal)")
         frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers, loss=loss,
                          known=known)
@@ -204,6 +210,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             return fit(robot, measurements, chosen, s, base=frames_fit.base_placement(),
                        markers=frames_fit.marker_placements(), loss=loss, start=start,
                        prior=prior, known=known, residual=resid,
+                       first_weights=start is None and solver == "lm",
                        solver=solver if first else "lm",
                        solver_options={"progress": say, **(solver_options or {})} if first else None)
 
@@ -219,7 +226,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             notes.append(f"solver {solver} without LM refinement: the weights stay those of "
                          "the frames-only fit")
         if not (user_sigmas or chosen == "frames" or unrefined):
-            final, sig = reweighted(lambda s, start: final_fit(s, start=start), final, sig,
+            final, sig = reweighted(lambda s, start: final_fit(s, start=start), final,
                                     robust=loss != "linear")
         if solver != "lm" and chosen != "frames" and solver not in final.solution.message:
             final.solution.message = (f"{first_message}; re-fitted by LM with the re-estimated "

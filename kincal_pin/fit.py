@@ -36,6 +36,8 @@ class Fit:
     #: effective number of fitted parameters (trace of the hat matrix): the rank without a
     #: prior, less with one (``shrunk``)
     n_effective: float = 0.0
+    #: the identifiability analysis' threshold
+    rtol: float = 1e-6
 
     @property
     def x(self) -> np.ndarray:
@@ -68,13 +70,15 @@ class Fit:
         return sorted(out, key=lambda t: -abs(t[2]))
 
 
-def estimate_sigmas(problem: Problem, x: np.ndarray, n_free: int, robust: bool = False) -> Sigmas:
+def estimate_sigmas(problem: Problem, x: np.ndarray | None, n_free: int, robust: bool = False,
+                    residuals: np.ndarray | None = None) -> Sigmas:
     """Noise sigmas from the residuals of a fit (position [m], orientation [rad]).
 
     ``robust``: from the median absolute residual (1.4826 MAD), so that outliers do not
-    inflate the scale that a robust loss measures them against.
+    inflate the scale that a robust loss measures them against. ``residuals``: the weighted
+    residual vector to use instead of those at ``x``.
     """
-    r, _ = problem.residuals(x, jacobian=False)
+    r = problem.residuals(x, jacobian=False)[0] if residuals is None else residuals
     m = problem.n_measurement_residuals
     share = max(1e-9, 1.0 - n_free / m)
 
@@ -116,30 +120,40 @@ def weight_ratio_change(prob, old: Sigmas, new: Sigmas) -> float:
     return abs(np.log(new.position / new.orientation) - np.log(old.position / old.orientation))
 
 
-def reweighted(refit, first: Fit, sigmas: Sigmas, robust: bool = False,
-               rounds: int = 6) -> tuple[Fit, Sigmas]:
+def reweighted(refit, first: Fit, robust: bool = False, rounds: int = 6) -> tuple[Fit, Sigmas]:
     """Re-estimate the weights from a fit's residuals and re-fit until they settle.
 
     ``refit(sigmas, start)`` fits the same model and data with other weights. Without a
     prior only the ratio of the position and orientation weights moves the estimate (a common
     factor scales every residual alike; the covariance is scaled by the reduced chi-square):
     then the same solution is kept, with the new sigmas. With a prior (compliant, shrunk) the
-    scale itself weighs the data against the prior, so the fit is repeated.
+    scale itself weighs the data against the prior, so the fit is repeated. The weights have
+    settled when the re-estimated sigmas are within 5 % of those the fit used.
     Returns the last fit and the last sigmas (those the fit was weighted with, or the
     re-estimated ones when they would not move it)."""
-    fit_, sig = first, sigmas
+    fit_ = first
+    sig = first.problem.sigmas
     for _ in range(rounds):
+        used = fit_.problem.sigmas
         new = estimate_sigmas(fit_.problem, fit_.x, fit_.identifiability.rank, robust=robust)
-        change = max(abs(np.log(new.position / sig.position)),
-                     abs(np.log(new.orientation / sig.orientation)))
-        ratio_change = weight_ratio_change(fit_.problem, sig, new)
+        change = max(abs(np.log(new.position / used.position)),
+                     abs(np.log(new.orientation / used.orientation)))
         sig = new
-        if ratio_change < 0.05:
+        if change < 0.05 or weight_ratio_change(fit_.problem, used, new) < 0.05:
             break
         fit_ = refit(sig, fit_)
-        if change < 0.05:
-            break
     return fit_, sig
+
+
+def linearized_sigmas(prob: Problem, free: np.ndarray, robust: bool = False) -> Sigmas:
+    """Sigmas from the residuals of one Gauss-Newton step from the starting point: near the
+    calibrated residuals' (UR10 camera: their position-to-orientation ratio within 5 %), where
+    the frames-only residuals are several times larger and in another ratio; weighting the
+    first solve with them usually saves the re-fit of ``reweighted``."""
+    r, J = prob.residuals(np.zeros(prob.n), jacobian=True)
+    Jf = J[:, free]
+    step = np.linalg.lstsq(Jf, -r, rcond=None)[0]
+    return estimate_sigmas(prob, None, int(free.sum()), robust=robust, residuals=r + Jf @ step)
 
 
 #: search ranges of the frames for the global optimizers, about their closed-form estimates
@@ -157,7 +171,7 @@ def search_bounds(prob: Problem, spread: float = 3.0) -> tuple[np.ndarray, np.nd
     return -half, half
 
 
-def _solve_global(prob, x0, free, solver, loss, opts):
+def _solve_global(prob, x0, free, solver, loss, opts, condition=1.0):
     from .solvers.global_opt import solve_global
     refine = opts.pop("refine", True)
     lo, hi = search_bounds(prob, opts.pop("spread", 3.0))
@@ -166,25 +180,41 @@ def _solve_global(prob, x0, free, solver, loss, opts):
         r, J = prob.residuals(g.x, jacobian=True)
         g.residuals, g.jacobian = r, J
         return g
-    sol = solve(prob, g.x, free, loss=loss)
+    sol = solve(prob, g.x, free, loss=loss, condition=condition)
     sol.history = g.history + sol.history
     sol.message = f"{g.message}, best cost {g.cost:.6g}; refined by LM: {sol.message}"
     sol.nfev += g.nfev
     return sol
 
 
+def _nominal_jacobian(prob: Problem) -> np.ndarray:
+    """The identification Jacobian at the starting point (orientation rows without Jlog3)."""
+    return prob.residuals(np.zeros(prob.n), jacobian=True, kinematic=True)[1]
+
+
+def _same_references(a: Problem, b: Problem) -> bool:
+    """Whether two problems are the same model on the same poses about the same frames."""
+    return (a.meas is b.meas and a.kind == b.kind and a.residual_kind == b.residual_kind
+            and np.array_equal(a.known_mask, b.known_mask)
+            and a.base.reference.isApprox(b.base.reference, 0.0)
+            and a.markers.keys() == b.markers.keys()
+            and all(a.markers[k].reference.isApprox(b.markers[k].reference, 0.0)
+                    for k in a.markers))
+
+
 def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
         base: pin.SE3 | None = None, markers: dict | None = None, loss: str = "linear",
         rtol: float = 1e-6, start: Fit | None = None, prior=None,
         known: frozenset | set = frozenset(), residual: str = "pose", solver: str = "lm",
-        solver_options: dict | None = None) -> Fit:
+        solver_options: dict | None = None, first_weights: bool = False) -> Fit:
     """Build, analyze and solve one candidate model on ``meas``.
 
     ``start``: a previous fit of the same model and data (e.g. with other weights) whose
     solution is the starting point. ``prior``: (length [m], angle [rad]) standard deviations
     of the ``shrunk`` model's prior (default ``problem.PRIOR``). ``solver``: "lm" or a global
     optimizer (``solvers.global_opt``: ga, pso, qpso, sapso, de) with ``solver_options``
-    (population, generations, seed, spread, refine, progress).
+    (population, generations, seed, spread, refine, progress). ``first_weights``: with
+    estimated sigmas and no ``start``, weight the solve by ``linearized_sigmas`` instead.
     """
     from .allocator import keep_freed_memory
     keep_freed_memory()
@@ -193,11 +223,16 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
                          known=known, residual=residual, **kw)
     x0 = np.zeros(prob.n)
     same = start is not None and start.problem.names == prob.names
-    _, J = prob.residuals(x0, jacobian=True, kinematic=True)
     fixed = prob.known_mask
-    if fixed.any():  # known frames: analyze the others only (they keep what frames absorbed)
+    if same and _same_references(start.problem, prob) and start.rtol == rtol:
+        # the same model, poses and frames with other weights: scaling the position and
+        # orientation rows by positive factors changes no linear relation between the
+        # Jacobian's columns, so the base parameter set is the start's (only a margin at
+        # the rtol threshold could move, and the conditioning by the ratio's change)
+        ida = start.identifiability
+    elif fixed.any():  # known frames: analyze the others only (they keep what frames absorbed)
         keep = np.flatnonzero(~fixed)
-        sub = analyze(J[:, keep], [prob.names[i] for i in keep],
+        sub = analyze(_nominal_jacobian(prob)[:, keep], [prob.names[i] for i in keep],
                       [prob.parameters[i].group for i in keep], rtol=rtol)
         free = np.zeros(prob.n, bool)
         free[keep[sub.free]] = True
@@ -208,16 +243,20 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
         ida = Identifiability(list(prob.names), free, sub.rank, sub.condition_number,
                               sub.dropped, K, sub.singular_values)
     else:
-        ida = analyze(J, prob.names, [p.group for p in prob.parameters], rtol=rtol)
+        ida = analyze(_nominal_jacobian(prob), prob.names,
+                      [p.group for p in prob.parameters], rtol=rtol)
     if prob.n_residuals <= ida.rank:
         raise NotEnoughData(len(meas), ida.rank, prob.equations_per_pose, source=meas.source,
                             n_requested=prob.n)
     if same:
         x0 = np.where(ida.free, start.x, 0.0)
+    elif first_weights and sigmas.estimated and prob.residual_kind == "pose":
+        prob.sigmas = linearized_sigmas(prob, ida.free, robust=loss != "linear")
     if solver == "lm":
         sol = solve(prob, x0, ida.free, loss=loss, condition=ida.condition_number)
     else:
-        sol = _solve_global(prob, x0, ida.free, solver, loss, dict(solver_options or {}))
+        sol = _solve_global(prob, x0, ida.free, solver, loss, dict(solver_options or {}),
+                            condition=ida.condition_number)
     J = sol.jacobian
     if J is None:
         _, J = prob.residuals(sol.x, jacobian=True)
@@ -230,4 +269,4 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     cov[np.ix_(idx, idx)] = s2 * H_inv
     Jm = Jf[:prob.n_measurement_residuals]
     n_eff = float(np.trace(H_inv @ (Jm.T @ Jm))) if prob.n_residuals > len(Jm) else float(idx.size)
-    return Fit(prob, ida, sol, cov, dof, n_eff)
+    return Fit(prob, ida, sol, cov, dof, n_eff, rtol)

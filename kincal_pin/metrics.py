@@ -6,16 +6,17 @@ from __future__ import annotations
 import numpy as np
 
 
-def _stats(v: np.ndarray) -> dict:
-    v = np.asarray(v, float)
-    return {"rms": float(np.sqrt(np.mean(v ** 2))), "mean": float(np.mean(v)),
-            "max": float(np.max(np.abs(v))), "std": float(np.std(v))}
-
-
-def _figures(v: np.ndarray, axes: str) -> dict:
-    """Stats of the norm and of each component of (N, 3) error vectors."""
-    return {"norm": _stats(np.linalg.norm(v, axis=1)),
-            **{a: _stats(v[:, i]) for i, a in enumerate(axes)}}
+def _figures(v: np.ndarray, axes) -> dict:
+    """Stats (rms, mean, max of the absolute value, std) of the norm and of each component
+    of (N, 3) error vectors, the four columns at once."""
+    a = np.column_stack([np.linalg.norm(v, axis=1), v])
+    mean = a.mean(axis=0)
+    rms = np.sqrt(np.square(a).mean(axis=0))
+    std = np.sqrt(np.square(a - mean).mean(axis=0))
+    big = np.abs(a).max(axis=0)
+    return {name: {"rms": float(rms[i]), "mean": float(mean[i]), "max": float(big[i]),
+                   "std": float(std[i])}
+            for i, name in enumerate(("norm", *axes))}
 
 
 def error_metrics(errors: dict) -> dict:

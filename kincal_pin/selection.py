@@ -190,12 +190,12 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                     def refit(s, start=None, tr=tr, fr=fr):
                         return fit(robot, tr, kind, s, base=fr.base_placement(),
                                    markers=fr.marker_placements(), loss=loss, prior=prior,
-                                   known=known, start=start)
+                                   known=known, start=start, first_weights=start is None)
                     res = refit(sigmas)
                     if sigmas.estimated:  # the weights re-estimated as the final fit's are:
                         # with a prior they weigh the data against it (the frames-only
                         # residuals' scale would make the compliant model's prior win)
-                        res, _ = reweighted(refit, res, sigmas, robust=loss != "linear")
+                        res, _ = reweighted(refit, res, robust=loss != "linear")
                 prob = res.problem
                 held = build_problem(robot, te, kind, sigmas, base=prob.base.reference,
                                      markers={i: b.reference for i, b in prob.markers.items()})

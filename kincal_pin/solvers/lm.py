@@ -122,7 +122,7 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     method = "lm" if (loss == "linear" and n_res >= idx.size) else "trf"
     if method == "lm" and condition > DOGLEG_CONDITION:
         method = "dogbox"
-    kw = dict(jac=jac, method=method, x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    kw = dict(jac=jac, method=method, x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8)
     if method == "trf":
         kw.update(loss=loss, f_scale=f_scale)
     kw["max_nfev"] = max_nfev or (100 * (idx.size + 1) if method != "trf" else 200)
