@@ -171,7 +171,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                          known=known)
         if not user_sigmas:
             new = estimate_sigmas(frames_fit.problem, frames_fit.x, frames_fit.identifiability.rank,
-                                  robust=loss != "linear")
+                                  robust=loss != "linear", residuals=frames_fit.solution.residuals)
             moved = weight_ratio_change(frames_fit.problem, sig, new) >= 0.05
             sig = new
             if moved:  # else the same solution (see the re-estimation loop below)

@@ -73,7 +73,9 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
             "large: check the robot model (is it this robot?), the marker links, the units and "
             "the data, before using this result"))
     # --- residual level and shape
-    r, _ = fit.problem.residuals(fit.x, jacobian=False)
+    r = fit.solution.residuals  # at the solution, with the fit's weights
+    if r is None:
+        r, _ = fit.problem.residuals(fit.x, jacobian=False)
     r = r[:fit.problem.n_measurement_residuals]  # not the prior's rows
     dof = max(fit.dof, 1)
     if user_sigmas:

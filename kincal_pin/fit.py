@@ -135,7 +135,8 @@ def reweighted(refit, first: Fit, robust: bool = False, rounds: int = 6) -> tupl
     sig = first.problem.sigmas
     for _ in range(rounds):
         used = fit_.problem.sigmas
-        new = estimate_sigmas(fit_.problem, fit_.x, fit_.identifiability.rank, robust=robust)
+        new = estimate_sigmas(fit_.problem, fit_.x, fit_.identifiability.rank, robust=robust,
+                              residuals=fit_.solution.residuals)
         change = max(abs(np.log(new.position / used.position)),
                      abs(np.log(new.orientation / used.orientation)))
         sig = new
@@ -145,12 +146,14 @@ def reweighted(refit, first: Fit, robust: bool = False, rounds: int = 6) -> tupl
     return fit_, sig
 
 
-def linearized_sigmas(prob: Problem, free: np.ndarray, robust: bool = False) -> Sigmas:
-    """Sigmas from the residuals of one Gauss-Newton step from the starting point: near the
-    calibrated residuals' (UR10 camera: their position-to-orientation ratio within 5 %), where
-    the frames-only residuals are several times larger and in another ratio; weighting the
-    first solve with them usually saves the re-fit of ``reweighted``."""
-    r, J = prob.residuals(np.zeros(prob.n), jacobian=True)
+def linearized_sigmas(prob: Problem, free: np.ndarray, r: np.ndarray, J: np.ndarray,
+                      robust: bool = False) -> Sigmas:
+    """Sigmas from the residuals of one Gauss-Newton step from the starting point (residuals
+    ``r``, Jacobian ``J`` there; the kinematic one serves: at the nominal model's errors,
+    Jlog3 is the identity within a percent): near the calibrated residuals' (UR10 camera:
+    their position-to-orientation ratio within 5 %), where the frames-only residuals are
+    several times larger and in another ratio; weighting the first solve with them usually
+    saves the re-fit of ``reweighted``."""
     Jf = J[:, free]
     step = np.linalg.lstsq(Jf, -r, rcond=None)[0]
     return estimate_sigmas(prob, None, int(free.sum()), robust=robust, residuals=r + Jf @ step)
@@ -187,9 +190,12 @@ def _solve_global(prob, x0, free, solver, loss, opts, condition=1.0):
     return sol
 
 
-def _nominal_jacobian(prob: Problem) -> np.ndarray:
-    """The identification Jacobian at the starting point (orientation rows without Jlog3)."""
-    return prob.residuals(np.zeros(prob.n), jacobian=True, kinematic=True)[1]
+def _nominal_jacobian(prob: Problem, cache: dict) -> np.ndarray:
+    """The identification Jacobian at the starting point (orientation rows without Jlog3);
+    the residuals there in ``cache["r"]``."""
+    if "J" not in cache:
+        cache["r"], cache["J"] = prob.residuals(np.zeros(prob.n), jacobian=True, kinematic=True)
+    return cache["J"]
 
 
 def _same_references(a: Problem, b: Problem) -> bool:
@@ -224,6 +230,7 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     x0 = np.zeros(prob.n)
     same = start is not None and start.problem.names == prob.names
     fixed = prob.known_mask
+    at0: dict = {}
     if same and _same_references(start.problem, prob) and start.rtol == rtol:
         # the same model, poses and frames with other weights: scaling the position and
         # orientation rows by positive factors changes no linear relation between the
@@ -232,7 +239,7 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
         ida = start.identifiability
     elif fixed.any():  # known frames: analyze the others only (they keep what frames absorbed)
         keep = np.flatnonzero(~fixed)
-        sub = analyze(_nominal_jacobian(prob)[:, keep], [prob.names[i] for i in keep],
+        sub = analyze(_nominal_jacobian(prob, at0)[:, keep], [prob.names[i] for i in keep],
                       [prob.parameters[i].group for i in keep], rtol=rtol)
         free = np.zeros(prob.n, bool)
         free[keep[sub.free]] = True
@@ -243,7 +250,7 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
         ida = Identifiability(list(prob.names), free, sub.rank, sub.condition_number,
                               sub.dropped, K, sub.singular_values)
     else:
-        ida = analyze(_nominal_jacobian(prob), prob.names,
+        ida = analyze(_nominal_jacobian(prob, at0), prob.names,
                       [p.group for p in prob.parameters], rtol=rtol)
     if prob.n_residuals <= ida.rank:
         raise NotEnoughData(len(meas), ida.rank, prob.equations_per_pose, source=meas.source,
@@ -251,7 +258,8 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     if same:
         x0 = np.where(ida.free, start.x, 0.0)
     elif first_weights and sigmas.estimated and prob.residual_kind == "pose":
-        prob.sigmas = linearized_sigmas(prob, ida.free, robust=loss != "linear")
+        J0 = _nominal_jacobian(prob, at0)
+        prob.sigmas = linearized_sigmas(prob, ida.free, at0["r"], J0, robust=loss != "linear")
     if solver == "lm":
         sol = solve(prob, x0, ida.free, loss=loss, condition=ida.condition_number)
     else:

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 GROUP_PRIORITY = ("frames", "offset", "dh", "mdh", "placement")
 
@@ -77,13 +78,13 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6) -> Ide
     """Base parameter set of Jacobian ``J`` (n_res x n).
 
     Columns are taken in priority order (``GROUP_PRIORITY``, then the model's own order):
-    a parameter is kept when less than ``rtol`` of its normalized column lies in the span of
-    the parameters kept before it (unpivoted QR). Among equivalent parameters the first one
+    a parameter is kept when at least ``rtol`` of its normalized column lies outside the span
+    of the parameters kept before it (Gram-Schmidt over the kept columns). Among equivalent parameters the first one
     is therefore kept, deterministically: e.g. a base-frame parameter rather than the first
     joint's placement, the earlier joint rather than the later.
     """
     n = J.shape[1]
-    if J.shape[0] > 2 * n:
+    if J.shape[0] > 8 * n:
         # J = Q R: R has the same column norms, inner products and least-squares relations,
         # so the analysis of the n x n factor is that of J, at a fraction of the cost;
         # factored by blocks of rows (the R of stacked R factors is the R of J)
@@ -98,31 +99,45 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6) -> Ide
     order = sorted(range(n), key=lambda i: (rank_of.get(groups[i], len(GROUP_PRIORITY)), i))
     order = [i for i in order if not dead[i]]
     chosen: list[int] = []
+    # Gram-Schmidt on the kept columns only, recording the factor: Js[:, chosen] = Q Rk
     Qall = np.zeros((J.shape[0], len(order)))
+    Rk = np.zeros((len(order), len(order)))
     for i in order:
-        Q = Qall[:, :len(chosen)]
-        c = Js[:, i] - Q @ (Q.T @ Js[:, i])
-        c = c - Q @ (Q.T @ c)  # re-orthogonalize (Gram-Schmidt twice is enough)
-        nc = np.linalg.norm(c)
+        t = len(chosen)
+        Q = Qall[:, :t]
+        a = Q.T @ Js[:, i]
+        c = Js[:, i] - Q @ a
+        b = Q.T @ c
+        c -= Q @ b  # re-orthogonalize (Gram-Schmidt twice is enough)
+        nc = float(np.sqrt(c @ c))
         if nc > rtol:
-            Qall[:, len(chosen)] = c / nc
+            Qall[:, t] = c / nc
+            Rk[:t, t] = a + b
+            Rk[t, t] = nc
             chosen.append(i)
-    chosen.sort()
+    t = len(chosen)
+    Q, Rk = Qall[:, :t], Rk[:t, :t]
     free = np.zeros(n, bool)
     free[chosen] = True
     base = np.flatnonzero(free)
     dep = np.flatnonzero(~free)
     K = np.zeros((base.size, dep.size))
     if dep.size and base.size:
-        K = np.linalg.lstsq(J[:, base], J[:, dep], rcond=None)[0]
+        # least squares Js_base k = Js_dep through the factor, in the kept columns' order,
+        # then back to the sorted base order and the columns' own scales
+        Kc = solve_triangular(Rk, Q.T @ Js[:, dep], check_finite=False)
+        K[np.searchsorted(base, chosen)] = Kc
+        K *= norms[dep][None, :] / norms[base][:, None]
     dropped = []
+    rel = np.abs(K) * norms[base][:, None] / np.where(dead[dep], 1.0, norms[dep])[None, :]
     for c, i in enumerate(dep):
         if dead[i]:
             dropped.append(Dropped(names[i], "no effect"))
             continue
-        rel = np.abs(K[:, c]) * norms[base] / norms[i]
-        partners = [(names[base[b]], float(K[b, c])) for b in np.argsort(-rel) if rel[b] > 1e-6]
+        big = np.flatnonzero(rel[:, c] > 1e-6)
+        partners = [(names[base[b]], float(K[b, c])) for b in big[np.argsort(-rel[big, c])]]
         dropped.append(Dropped(names[i], "combined", partners))
-    s = np.linalg.svd(Js[:, base], compute_uv=False) if base.size else np.array([0.0])
+    # Js_base = Q Rk with orthonormal Q: the same singular values as the triangular factor
+    s = np.linalg.svd(Rk, compute_uv=False) if base.size else np.array([0.0])
     cond = float(s[0] / s[-1]) if s[-1] > 0 else np.inf
     return Identifiability(list(names), free, int(base.size), cond, dropped, K, s)

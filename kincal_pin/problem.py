@@ -122,6 +122,7 @@ class Problem:
         #: plain actuator differences [m] (each row one leg only: chain-by-chain solutions)
         self.ik_whiten = True
         self.base, self.markers, self.sigmas = base, markers, sigmas
+        self._errors = None  # (x, errors at x) of the last errors() call
         self.nominal = robot.model
         self.qs = meas.bind(robot)
         self.frame_ids = {m.index: robot.frame_id(m.frame) for m in meas.markers}
@@ -569,13 +570,18 @@ class Problem:
 
     def errors(self, x: np.ndarray):
         """Per-pose errors for metrics: {k: (position error vectors (N,3) [m] or None,
-        orientation error rotation vectors log3(R_meas^T R_pred) (N,3) [rad] or None)}."""
+        orientation error rotation vectors log3(R_meas^T R_pred) (N,3) [rad] or None)}
+        (the last call's kept: the metrics and the diagnostics ask at the same x)."""
+        x = np.asarray(x, float)
+        if self._errors is not None and np.array_equal(self._errors[0], x):
+            return self._errors[1]
         pred = self.predict(x)
         out = {}
         for m in self.meas.markers:
             dp = pred.p[m.index] - m.position if m.has_position else None
             do = orientation_residual(pred.R[m.index], m.rotation)[0] if m.has_orientation else None
             out[m.index] = (dp, do)
+        self._errors = (x.copy(), out)
         return out
 
 

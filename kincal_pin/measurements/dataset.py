@@ -148,11 +148,21 @@ class Measurements:
             source=self.source, rows=self.rows[idx], notes=list(self.notes), ordered=self.ordered)
 
     def bind(self, robot: Robot) -> np.ndarray:
-        """(N, nq) Pinocchio configurations of ``robot`` for these readings.
+        """(N, nq) Pinocchio configurations of ``robot`` for these readings (read-only: one
+        array per robot model, shared by every problem on these measurements).
 
         Joints the robot has but the data lacks are set to zero, with a note, unless a marker
         depends on them (then UnknownJoint-style error listing the missing ones).
         """
+        key = ("bind", id(robot.model))
+        hit = self.cache.get(key)
+        if hit is None or hit[0] is not robot.model:  # the model kept: its id stays its own
+            q = self._bind(robot)
+            q.flags.writeable = False
+            hit = self.cache[key] = (robot.model, q)
+        return hit[1]
+
+    def _bind(self, robot: Robot) -> np.ndarray:
         if robot.loops:
             return self._bind_closed(robot)
         names = robot.joint_names
