@@ -458,9 +458,10 @@ class Problem:
                 if jacobian:
                     sp = self.sigmas.position
                     Jr = J[row:row + 3 * n].reshape(n, 3, self.n)
-                    if ng:
-                        C = np.hstack([np.eye(3), -skew(Mk.translation)]) / sp
-                        Jr[:, :, :ng] = (B.rotation @ R[f]) @ (C @ Jg[f])
+                    if ng:  # (R_B R_f [I, -[tk]x]) per pose, then one batched product
+                        A = B.rotation @ R[f] / sp
+                        AC = np.concatenate([A, A @ -pin.skew(Mk.translation)], axis=2)
+                        np.matmul(AC, Jg[f], out=Jr[:, :, :ng])
                     q = pred.p[k] - B.translation
                     Jr[:, :, self._slices[nb]] = BV / sp - _rmul(skew(q), W / sp)
                     Jr[:, :, sl] = _rmul(pred.R[k], Jk[:3] / sp)
@@ -477,7 +478,7 @@ class Problem:
                     Rt = np.transpose(pred.R[k], (0, 2, 1))
                     if ng:
                         LRk = (Mk.rotation.T / so) if L is None else L @ (Mk.rotation.T / so)
-                        Jr[:, :, :ng] = LRk @ Jg[f][:, 3:]
+                        np.matmul(LRk, Jg[f][:, 3:], out=Jr[:, :, :ng])
                     LR = Rt if L is None else L @ Rt
                     Jr[:, :, self._slices[nb]] = _rmul(LR, W / so)
                     Jr[:, :, sl] = (np.broadcast_to(Jk[3:] / so, (n, 3, Jk.shape[1])) if L is None
