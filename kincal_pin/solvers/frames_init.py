@@ -50,12 +50,9 @@ def hand_eye(RA, tA, RC, tC):
     RZ = v[9:].reshape(3, 3, order="F")
     s = np.sign(np.linalg.det(RX)) / abs(np.linalg.det(RX)) ** (1 / 3)
     RX, RZ = project_so3(RX * s), project_so3(RZ * s)
-    A = np.zeros((3 * n, 6))
-    b = np.zeros(3 * n)
-    for i in range(n):
-        A[3 * i:3 * i + 3, :3] = RA[i]
-        A[3 * i:3 * i + 3, 3:] = -I3
-        b[3 * i:3 * i + 3] = RZ @ tC[i] - tA[i]
+    # translations: RA_i tX - tZ = RZ tC_i - tA_i, all poses stacked
+    A = np.concatenate([RA, np.broadcast_to(-I3, (n, 3, 3))], axis=2).reshape(3 * n, 6)
+    b = (tC @ RZ.T - tA).ravel()
     t = np.linalg.lstsq(A, b, rcond=None)[0]
     return pin.SE3(RX, t[:3]), pin.SE3(RZ, t[3:])
 
