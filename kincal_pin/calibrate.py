@@ -14,7 +14,7 @@ import pinocchio as pin
 from .diagnostics import PLAUSIBLE
 from .diagnostics import check as check_diagnostics
 from .errors import InvalidArgument, KincalError, ModelError, NotEnoughData
-from .fit import Fit, estimate_sigmas, fit, reweighted, weight_ratio_change
+from .fit import Fit, estimate_sigmas, fit, noise_sigmas, reweighted, weight_ratio_change
 from .measurements.dataset import Measurements
 from .metrics import error_metrics, per_pose_errors
 from .problem import AUTO_CANDIDATES, CANDIDATES, Sigmas, build_problem
@@ -47,6 +47,19 @@ def _usable_candidates(robot: Robot, meas: Measurements, notes: list) -> list[st
             continue
         out.append(kind)
     return out
+
+
+def _score_units(robot, meas, cands, sig, frames_fit, known) -> Sigmas:
+    """Noise sigmas for the model choice's scores (``fit.noise_sigmas``: one linearized step
+    of the richest geometric candidate), or the frames-only ones when it cannot be built."""
+    richest = next((k for k in ("full", "physical", "offsets") if k in cands), None)
+    if richest is None:
+        return sig
+    try:
+        return noise_sigmas(robot, meas, sig, frames_fit.base_placement(),
+                            frames_fit.marker_placements(), known, kind=richest)
+    except KincalError:
+        return sig
 
 
 def _metrics(prob, x, validation, robot, kind, sigmas):
@@ -91,7 +104,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         plausible: corrections beyond (length [m], angle [rad]) are flagged in the
             diagnostics (``result.diagnostics``); default (20 mm, 2 deg).
         prior: standard deviations (length [m], angle [rad]) of the ``shrunk`` model's
-            Gaussian prior on the geometric errors; default (1 mm, 0.1 deg).
+            Gaussian prior on the geometric errors; default (1 mm, 0.1 deg). With
+            params="auto" the base of the widths tried (x10, x3, x1, chosen by the folds).
         cv_order: folds of the model choice: "random", "acquisition" (contiguous blocks in
             row order, later poses held out) or "auto" (acquisition when the CSV has a time
             column such as ``t``).
@@ -185,11 +199,16 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             for b, (a, _) in twins.items():
                 notes.append(f"candidate {b!r} spans the same parameter space as {a!r} on these "
                              "poses: not cross-validated again, its held-out figures apply")
+            units = sig if user_sigmas else _score_units(robot, measurements, cands, sig,
+                                                         frames_fit, known)
             selection = cross_validate(robot, measurements, cands, sig, k=folds, loss=loss,
+                                       score_sigmas=units,
                                        progress=say, prior=prior, same_span=twins, order=cv_order,
                                        known_base=known_base, known_markers=known_markers,
                                        rule=rule)
             chosen = selection.chosen
+            if chosen == "shrunk":  # with the prior width the folds chose
+                prior = selection.shrunk_prior
             say(f"chosen model: {chosen}")
         elif params in CANDIDATES:
             chosen = params

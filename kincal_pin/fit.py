@@ -159,6 +159,25 @@ def linearized_sigmas(prob: Problem, free: np.ndarray, r: np.ndarray, J: np.ndar
     return estimate_sigmas(prob, None, int(free.sum()), robust=robust, residuals=r + Jf @ step)
 
 
+def noise_sigmas(robot: Robot, meas: Measurements, sigmas: Sigmas, base: pin.SE3,
+                 markers: dict, known=frozenset(), kind: str = "full") -> Sigmas:
+    """The data's noise level before any model is chosen: the residuals of one linearized
+    step of the ``kind`` model (every geometric parameter) on all poses. It puts position
+    and orientation errors in the same units for the model choice; the frames-only residuals
+    would not (UR10 camera: 6.6 mm / 0.31 deg against 3.0 mm / 0.33 deg calibrated, which
+    weighs orientation 2.4x too much against position)."""
+    prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers,
+                         known=known)
+    cache: dict = {}
+    J = _nominal_jacobian(prob, cache)
+    keep = np.flatnonzero(~prob.known_mask)
+    sub = analyze(J[:, keep], [prob.names[i] for i in keep],
+                  [prob.parameters[i].group for i in keep])
+    free = np.zeros(prob.n, bool)
+    free[keep[sub.free]] = True
+    return linearized_sigmas(prob, free, cache["r"], J)
+
+
 #: search ranges of the frames for the global optimizers, about their closed-form estimates
 FRAME_BOUNDS = (5e-3, np.deg2rad(0.5))
 

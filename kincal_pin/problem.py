@@ -25,10 +25,9 @@ from .parameters import (DHErrors, ErrorModel, FrameBlock, JointCompliance, Join
 from .robot import Robot
 
 CANDIDATES = ("frames", "offsets", "physical", "full", "dh", "mdh", "compliant", "shrunk")
-#: the candidates ``params="auto"`` cross-validates (shrunk, with its fixed default prior,
-#: is asked for by name: on the real UR10 data its 1 mm prior is too tight, LOO 5.78 mm
-#: against 4.03 mm for full; a prior weight chosen by cross-validation is future work)
-AUTO_CANDIDATES = ("frames", "offsets", "physical", "full", "dh", "mdh", "compliant")
+#: the candidates ``params="auto"`` cross-validates (shrunk with its prior's width chosen by
+#: the same folds: ``selection.PRIOR_SCALES``)
+AUTO_CANDIDATES = ("frames", "offsets", "physical", "full", "dh", "mdh", "compliant", "shrunk")
 #: prior standard deviation of a joint compliance in the ``compliant`` model [rad/(N m)]:
 #: 1e-4, i.e. 0.57 deg under 100 N m
 COMPLIANCE_PRIOR = 1e-4

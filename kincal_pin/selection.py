@@ -5,7 +5,8 @@ candidate's geometry) on the training poses only, and scores the held-out poses.
 score is the mean weighted squared error per held-out pose (with a robust loss, squares capped
 at 5 sigmas), with the same sigmas for every candidate, so position and orientation
 count as the data's own noise says. The candidate
-with the lowest score wins; a simpler one wins ties within 1 %.
+with the lowest score wins; a simpler one (fewer effective parameters) wins ties within 1 %.
+The shrunk model's prior width is chosen by the same folds (``PRIOR_SCALES``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,11 @@ import numpy as np
 
 from .errors import KincalError
 from .measurements.dataset import Measurements
-from .problem import CANDIDATES, Sigmas, build_problem
+from .problem import CANDIDATES, PRIOR, Sigmas, build_problem
+
+#: widths tried for the shrunk model's prior, as multiples of its base prior (the robot's
+#: tolerances' default, ``problem.PRIOR``, or the user's), widest first
+PRIOR_SCALES = (10.0, 3.0, 1.0)
 from .robot import Robot
 
 
@@ -53,11 +58,14 @@ class Selection:
     one_se: str = ""
     #: the rule that chose: "1%" (the tie rule) or "1se"
     rule: str = "1%"
+    #: the shrunk candidate's prior (length [m], angle [rad]) chosen by the folds, or None
+    shrunk_prior: tuple | None = None
     RULE_1SE = ("the one-standard-error rule: of the candidates whose score is within one "
                 "standard error of the best's, the one with the fewest effective parameters "
-                "(then the order frames, offsets, physical, full, dh, mdh, compliant)")
+                "(then the order frames, offsets, physical, full, dh, mdh, compliant, shrunk)")
     RULE = ("lowest held-out score; candidates within 1 % of the best are a tie, broken by "
-            "the fewest identifiable parameters, then by the order frames, offsets, physical, full, dh, mdh, compliant")
+            "the fewest effective parameters (identifiable ones, fewer with a prior), then by "
+            "the order frames, offsets, physical, full, dh, mdh, compliant, shrunk")
 
     def table(self) -> str:
         lines = [f"model choice by {self.scheme} (held-out figures; lower is better):",
@@ -126,8 +134,8 @@ def same_span_as(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
 
     J, rank, size = {}, {}, {}
     for kind in candidates:
-        if kind == "frames":
-            continue
+        if kind in ("frames", "shrunk", "compliant"):
+            continue  # (a prior makes the fit differ from an unregularized twin's)
         prob = build_problem(robot, meas, kind, sigmas, base=base, markers=markers)
         _, Jk = prob.residuals(np.zeros(prob.n), jacobian=True, kinematic=True)
         Jk = Jk[:prob.n_measurement_residuals]
@@ -151,19 +159,80 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                    k: int | None = None, loss: str = "linear", progress=None,
                    prior=None, same_span: dict | None = None, known_base=None,
                    known_markers: dict | None = None, order: str = "auto",
-                   rule: str = "1%") -> Selection:
+                   rule: str = "1%", score_sigmas: Sigmas | None = None) -> Selection:
+    """Cross-validate ``candidates`` on ``meas``; ``sigmas``: the weights each fold's fits
+    start from (re-estimated in the fold when ``sigmas.estimated``); ``score_sigmas``: the
+    units of the held-out score, the same for every candidate (default ``sigmas``)."""
     from .fit import fit, reweighted
 
     if order == "auto":
         order = "acquisition" if meas.ordered else "random"
     scheme, test_sets = folds(len(meas), k, order=order)
+    units = score_sigmas or sigmas
     sel = Selection(scheme)
     n = len(meas)
     same_span = same_span or {}
     known = (({"base"} if known_base is not None else set())
              | {f"marker{k}" for k in (known_markers or {})})
-    for kind in candidates:
+    fold_cache: dict = {}
+
+    def fold(i):
+        """Training and held-out poses of fold i, and its frames-only fit (the same for
+        every candidate: made once)."""
+        if i not in fold_cache:
+            test = test_sets[i]
+            tr, te = meas.subset(np.setdiff1d(np.arange(n), test)), meas.subset(test)
+            fr = fit(robot, tr, "frames", sigmas, loss=loss, base=known_base,
+                     markers=known_markers, known=known)
+            fold_cache[i] = (tr, te, fr)
+        return fold_cache[i]
+
+    def score(kind, kind_prior) -> CandidateScore:
         sc = CandidateScore(kind)
+        sq_p, sq_o, per_pose = [], [], []
+        try:
+            for i in range(len(test_sets)):
+                tr, te, fr = fold(i)
+                if kind == "frames":
+                    res = fr
+                else:
+                    def refit(s, start=None, tr=tr, fr=fr):
+                        return fit(robot, tr, kind, s, base=fr.base_placement(),
+                                   markers=fr.marker_placements(), loss=loss, prior=kind_prior,
+                                   known=known, start=start, first_weights=start is None)
+                    res = refit(sigmas)
+                    if sigmas.estimated:  # the weights re-estimated as the final fit's are:
+                        # with a prior they weigh the data against it (the frames-only
+                        # residuals' scale would make the compliant model's prior win)
+                        res, _ = reweighted(refit, res, robust=loss != "linear")
+                prob = res.problem
+                held = build_problem(robot, te, kind, sigmas, base=prob.base.reference,
+                                     markers={i: b.reference for i, b in prob.markers.items()})
+                pose_score = np.zeros(len(te))
+                for dp, da in held.errors(res.x).values():
+                    if dp is not None:
+                        sq_p.append(np.sum(dp ** 2, axis=1))
+                        pose_score += _score(dp / units.position, loss)
+                    if da is not None:
+                        sq_o.append(np.sum(da ** 2, axis=1))
+                        pose_score += _score(da / units.orientation, loss)
+                per_pose.append(pose_score)
+                sc.n_parameters = res.problem.n
+                sc.n_identifiable = res.identifiability.rank
+                sc.n_effective = res.n_effective
+        except KincalError as exc:
+            sc.note = str(exc)
+            return sc
+        pp = np.concatenate(per_pose)
+        sc.score = float(pp.mean())
+        sc.score_se = float(pp.std(ddof=1) / np.sqrt(len(pp))) if len(pp) > 1 else 0.0
+        if sq_p:
+            sc.position_rms_m = float(np.sqrt(np.mean(np.concatenate(sq_p))))
+        if sq_o:
+            sc.orientation_rms_rad = float(np.sqrt(np.mean(np.concatenate(sq_o))))
+        return sc
+
+    for kind in candidates:
         if kind in same_span:
             twin_kind, n_params = same_span[kind]
             twin = next((x for x in sel.scores if x.kind == twin_kind), None)
@@ -175,53 +244,33 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                     progress(f"{scheme}: {kind} skipped (same span as {twin.kind})")
                 sel.scores.append(sc)
                 continue
-        sq_p, sq_o, per_pose = [], [], []
-        try:
+        if kind != "shrunk":
             if progress:
                 progress(f"{scheme}: {kind}")
-            for test in test_sets:
-                train = np.setdiff1d(np.arange(n), test)
-                tr, te = meas.subset(train), meas.subset(test)
-                fr = fit(robot, tr, "frames", sigmas, loss=loss, base=known_base,
-                         markers=known_markers, known=known)
-                if kind == "frames":
-                    res = fr
-                else:
-                    def refit(s, start=None, tr=tr, fr=fr):
-                        return fit(robot, tr, kind, s, base=fr.base_placement(),
-                                   markers=fr.marker_placements(), loss=loss, prior=prior,
-                                   known=known, start=start, first_weights=start is None)
-                    res = refit(sigmas)
-                    if sigmas.estimated:  # the weights re-estimated as the final fit's are:
-                        # with a prior they weigh the data against it (the frames-only
-                        # residuals' scale would make the compliant model's prior win)
-                        res, _ = reweighted(refit, res, robust=loss != "linear")
-                prob = res.problem
-                held = build_problem(robot, te, kind, sigmas, base=prob.base.reference,
-                                     markers={i: b.reference for i, b in prob.markers.items()})
-                pose_score = np.zeros(len(test))
-                for dp, da in held.errors(res.x).values():
-                    if dp is not None:
-                        sq_p.append(np.sum(dp ** 2, axis=1))
-                        pose_score += _score(dp / sigmas.position, loss)
-                    if da is not None:
-                        sq_o.append(np.sum(da ** 2, axis=1))
-                        pose_score += _score(da / sigmas.orientation, loss)
-                per_pose.append(pose_score)
-                sc.n_parameters = res.problem.n
-                sc.n_identifiable = res.identifiability.rank
-                sc.n_effective = res.n_effective
-        except KincalError as exc:
-            sc.note = str(exc)
+            sel.scores.append(score(kind, prior))
+            continue
+        # the prior's width by the same folds: from the widest (nearest the full model)
+        # inward, while the score improves
+        base_prior = np.asarray(prior if prior is not None else PRIOR, float)
+        tried = []
+        for f in PRIOR_SCALES:
+            if progress:
+                progress(f"{scheme}: shrunk, prior x{f:g}")
+            sc = score(kind, tuple(base_prior * f))
+            if sc.score is None or (tried and sc.score >= tried[-1][1].score):
+                if sc.score is not None:
+                    tried.append((f, sc))
+                break
+            tried.append((f, sc))
+        if not tried:
             sel.scores.append(sc)
             continue
-        pp = np.concatenate(per_pose)
-        sc.score = float(pp.mean())
-        sc.score_se = float(pp.std(ddof=1) / np.sqrt(len(pp))) if len(pp) > 1 else 0.0
-        if sq_p:
-            sc.position_rms_m = float(np.sqrt(np.mean(np.concatenate(sq_p))))
-        if sq_o:
-            sc.orientation_rms_rad = float(np.sqrt(np.mean(np.concatenate(sq_o))))
+        f, sc = min(tried, key=lambda t: t[1].score)
+        sel.shrunk_prior = tuple(float(v) for v in base_prior * f)
+        sc.note = (f"prior {1e3 * sel.shrunk_prior[0]:.3g} mm / "
+                   f"{np.rad2deg(sel.shrunk_prior[1]):.3g} deg (x{f:g} of "
+                   f"{1e3 * base_prior[0]:.3g} mm / {np.rad2deg(base_prior[1]):.3g} deg) chosen "
+                   "by these folds; scores " + ", ".join(f"x{g:g} {t.score:.4g}" for g, t in tried))
         sel.scores.append(sc)
     fitted = [s for s in sel.scores if s.score is not None]
     if not fitted:
@@ -230,7 +279,7 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
     best = min(fitted, key=lambda s: s.score)
     within = [s for s in fitted if s.score <= best.score * 1.01]
     order = {k: i for i, k in enumerate(CANDIDATES)}
-    sel.chosen = min(within, key=lambda s: (s.n_identifiable, order.get(s.kind, 99))).kind
+    sel.chosen = min(within, key=lambda s: (round(s.n_effective, 6), order.get(s.kind, 99))).kind
     sel.best = best.kind
     sel.tie = [s.kind for s in within] if len(within) > 1 else []
     near = [s for s in fitted if s.score <= best.score + best.score_se]

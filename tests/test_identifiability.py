@@ -112,4 +112,5 @@ def test_known_frames_are_fixed_and_free_what_they_absorbed(ur10):
     got = res.metrics["calibrated"].validation
     assert got["position_m"]["norm"]["rms"] < 1.1 * floor["position_m"]["norm"]["rms"]
     auto = calibrate(ur10, sim.measurements, known_base=sim.base, known_markers=sim.markers)
-    assert auto.params in ("full", "mdh") and np.allclose(auto.base.homogeneous, sim.base.homogeneous)
+    assert auto.params in ("full", "mdh", "shrunk")
+    assert np.allclose(auto.base.homogeneous, sim.base.homogeneous)

@@ -17,7 +17,7 @@ def test_real_ur10_camera_cli(tmp_path, capsys):
     sel = d["selection"]
     assert sel["scheme"] == "leave-one-out"
     cands = {c["kind"]: c for c in sel["candidates"]}
-    assert set(cands) == {"frames", "offsets", "full", "dh", "mdh", "compliant"}
+    assert set(cands) == {"frames", "offsets", "full", "dh", "mdh", "compliant", "shrunk"}
     chosen = cands[sel["chosen"]]
     # the chosen model has the lowest held-out score of all fitted candidates
     assert chosen["score"] == min(c["score"] for c in cands.values() if c["score"] is not None)
@@ -28,10 +28,18 @@ def test_real_ur10_camera_cli(tmp_path, capsys):
                                   round(np.rad2deg(c["orientation_rms_rad"]), 4)) for k, c in cands.items()},
           "chosen", sel["chosen"], "train", 1e3 * train["position_m"]["norm"]["rms"],
           np.rad2deg(train["orientation_rad"]["norm"]["rms"]))
-    # full and mdh tie on this data (the same span): the rule keeps the first listed, full,
-    # the same model as FIGAROH's published figure: 2.95 mm, 0.333 deg
-    assert sel["chosen"] == "full"
-    assert sel["tie"] == ["full", "mdh"] and "fewest identifiable parameters" in sel["rule"]
+    # full and mdh have the same span (mdh not cross-validated again); the shrunk model, its
+    # prior 3 mm / 0.3 deg chosen by the same folds, predicts the left-out poses better in
+    # both position and orientation (measured 4.051 mm / 0.4222 deg against 4.098 / 0.4243)
+    assert sel["chosen"] == "shrunk" and "x3 of 1 mm / 0.1 deg" in chosen["note"]
+    assert cands["mdh"]["note"].startswith("same parameter span as full")
+    assert chosen["position_rms_m"] < cands["full"]["position_rms_m"]
+    assert chosen["orientation_rms_rad"] < cands["full"]["orientation_rms_rad"]
+    assert "fewest effective parameters" in sel["rule"]
+    # the full model alone reproduces FIGAROH's published figure on these data: 2.95 mm, 0.333 deg
+    assert main(["calibrate", "ur10", str(CSV), "--marker", "1=wrist_3_link", "--params", "full",
+                 "--json", str(tmp_path / "full.json"), "--quiet"]) == 0
+    train = json.loads((tmp_path / "full.json").read_text())["metrics"]["calibrated"]["train"]
     assert abs(1e3 * train["position_m"]["norm"]["rms"] - 2.95) < 0.05
     assert abs(np.rad2deg(train["orientation_rad"]["norm"]["rms"]) - 0.333) < 0.005
 
@@ -58,11 +66,13 @@ def test_talos_time_series_is_cross_validated_by_acquisition_order(tmp_path):
     assert held_rms < 0.2 * frames
     # the compliant humanoid: the folds (weights re-estimated in each, as in the final fit)
     # choose joint compliance, and no single candidate predicts the last third better
-    # (measured: compliant 0.888, full 0.914, dh 0.914, mdh 0.920, offsets 3.15 mm)
+    # (measured: compliant 0.887, full 0.914, dh 0.914, mdh 0.920, shrunk 1.12, offsets 3.15 mm)
     assert res.params == "compliant"
     alone, cost = {}, {}
-    for kind in ("offsets", "full", "dh", "mdh"):
-        r = kp.calibrate(robot, train, params=kind, validation=held)
+    for kind in ("offsets", "full", "dh", "mdh", "shrunk"):
+        # (shrunk with the prior width the folds chose for it: 10 mm / 1 deg)
+        r = kp.calibrate(robot, train, params=kind, validation=held,
+                         prior=res.selection.shrunk_prior)
         alone[kind] = r.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
         cost[kind] = r.fit.solution.cost
     # full, dh and mdh span the same space: their fits reach the same optimum (the arm's

@@ -35,7 +35,8 @@ def test_folds_are_disjoint_and_cross_validation_never_trains_on_held_out_rows(u
     sel = cross_validate(ur10, sim.measurements, ["frames", "offsets"], kp_sigmas(), k=4)
     _, sets = folds(40, 4)
     held = [set(sim.measurements.rows[s].tolist()) for s in sets]
-    assert len(seen) == 4 * 3  # per fold: frames for frames; frames + offsets for offsets
+    # per fold: one frames-only fit (shared by the candidates), one offsets fit
+    assert len(seen) == 4 * 2
     for rows in seen:
         assert sum(1 for h in held if not rows & h) == 1  # disjoint from exactly one held-out set
         assert len(rows) == 30
@@ -67,7 +68,9 @@ def test_exact_geometry_small_noisy_data_chooses_frames(ur10):
 def test_real_errors_choose_a_geometric_model(ur10):
     sim = simulate(ur10, 60, {1: "tool0"}, seed=3)
     res = calibrate(ur10, sim.measurements, params="auto")
-    assert res.params in ("full", "mdh")
+    # the errors are drawn as the shrunk model's default prior says (1 mm / 0.1 deg): the
+    # MAP estimate may predict best
+    assert res.params in ("full", "mdh", "shrunk")
     scores = {s.kind: s for s in res.selection.scores}
     assert scores[res.params].position_rms_m < 0.2 * scores["frames"].position_rms_m
 
