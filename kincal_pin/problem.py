@@ -85,8 +85,9 @@ def _pose_from_regressor(block: np.ndarray, M0: pin.SE3) -> tuple[np.ndarray, np
     the root joint's placement: the block is Ad(Y), Y = oMf^-1 M0 (M0 the root joint's
     placement, whose parent is the universe), so oMf = M0 Y^-1. Ad(Y) = [[R, [t]x R], [0, R]]."""
     Ry = block[:, :3, :3]
-    S = block[:, :3, 3:] @ np.transpose(Ry, (0, 2, 1))  # [t]x
-    t = np.stack([S[:, 2, 1], S[:, 0, 2], S[:, 1, 0]], axis=1)
+    # [t]x = block[:3, 3:] Ry^T; only its entries (2,1), (0,2), (1,0) are needed: row-by-row
+    # dot products
+    t = np.einsum("nak,nak->na", block[:, :3, 3:][:, [2, 0, 1]], Ry[:, [1, 2, 0]])
     RyT = np.transpose(Ry, (0, 2, 1))
     R0, p0 = M0.rotation, M0.translation
     R = R0 @ RyT
