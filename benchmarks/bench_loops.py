@@ -12,7 +12,7 @@ evaluation per pose for the closure residual (loops closed per pose, implicit-fu
 Jacobian) against the actuator-space residual (closed-form IK, no loop solve). Target: IK at
 least 10x faster per evaluation.
 
-    python benchmarks/bench_loops.py [N]     # default N = 10000
+    python benchmarks/bench_loops.py [N] [--fk-only]     # default N = 10000
 """
 
 from __future__ import annotations
@@ -115,5 +115,7 @@ def calibration(n_poses=100, repeat=3):
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 10000)
-    calibration()
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    main(int(args[0]) if args else 10000)
+    if "--fk-only" not in sys.argv:
+        calibration()

@@ -3,9 +3,11 @@
 calibrate at 100 / 1000 poses and the Jacobian-to-floor ratio (bench_core), 1000 / 10^4
 poses idle and under two busy processes (bench_threads), closed-loop FK per pose
 (bench_loops), auto on TALOS, and kincal_pin beside FIGAROH 1.0.2 (peers/bench_figaroh,
-``--large`` for 10^4 poses; ``--no-peers`` to leave it out).
+``--large`` for 10^4 poses; ``--no-peers`` to leave it out); then bench_core, the closed-loop
+FK and auto on TALOS again under a synthetic load (two busy processes on the 2 cores;
+``--no-load`` to leave it out).
 
-    python benchmarks/run_all.py [--large] [--no-peers]
+    python benchmarks/run_all.py [--large] [--no-peers] [--no-load]
 """
 
 from __future__ import annotations
@@ -42,7 +44,27 @@ def main(argv=None) -> int:
         subprocess.run([sys.executable, str(HERE / args[0]), *args[1:]], check=True)
     print("\n=== auto on TALOS", flush=True)
     talos_auto()
+    if "--no-load" in argv:
+        return 0
+    import multiprocessing as mp
+    busy = [mp.Process(target=_busy, daemon=True) for _ in range(2)]
+    for p in busy:
+        p.start()
+    try:
+        for args in (["bench_core.py"], ["bench_loops.py", "3000", "--fk-only"]):
+            print(f"\n=== under load (two busy processes): {' '.join(args)}", flush=True)
+            subprocess.run([sys.executable, str(HERE / args[0]), *args[1:]], check=True)
+        print("\n=== under load (two busy processes): auto on TALOS", flush=True)
+        talos_auto()
+    finally:
+        for p in busy:
+            p.terminate()
     return 0
+
+
+def _busy():
+    while True:
+        pass
 
 
 if __name__ == "__main__":
