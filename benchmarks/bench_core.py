@@ -7,7 +7,7 @@ Prints, for 100 and 1000 poses, side by side in one run:
 - time of one identification-Jacobian evaluation (``Problem.residuals``);
 - the floor: N plain calls of Pinocchio's frame kinematic regressor (with the forward
   kinematics it needs), and the ratio of the Jacobian to it.
-Times are the median of repeated runs [ms]. Targets (issue 2): <= 50 ms for 100 poses,
+Times are the median of repeated runs [ms], with one BLAS thread as calibrate() uses. Targets (issue 2): <= 50 ms for 100 poses,
 <= 0.5 s for 1000, Jacobian within 3x of the floor.
 
     python benchmarks/bench_core.py
@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 import pinocchio as pin
+from threadpoolctl import threadpool_limits
 
 import kincal_pin as kp
 from kincal_pin.calibrate import calibrate
@@ -38,6 +39,13 @@ def median_ms(fn, repeat):
 
 
 def main():
+    # one fit and one Jacobian with the BLAS pool calibrate() uses by default (one thread);
+    # calibrate itself sets it
+    with threadpool_limits(limits=1, user_api="blas"):
+        _main()
+
+
+def _main():
     robot = kp.load_robot("ur10")
     model, data = robot.model, robot.model.createData()
     fid = robot.frame_id("tool0")
