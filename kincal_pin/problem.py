@@ -504,7 +504,8 @@ class Problem:
             self._ik["W"] = self._ik_weights() if self.ik_whiten else None
         model, dv = self.model_at(x)
         legs = self._ik["legs"]
-        geo = PUSGeometry.from_model(model, legs, derivatives=jacobian)
+        geo = PUSGeometry.from_model(model, legs, derivatives=jacobian,
+                                     data=self._work_data(model))
         act_q, act_v = self._ik["actuated_q"], self._ik["actuated_v"]
         k = self.meas.markers[0].index
         nb = len(self.blocks)
@@ -524,7 +525,7 @@ class Problem:
             J = np.zeros((self.n_residuals, self.n))
             Jr = np.zeros((n, nl, self.n))
             if self.blocks:
-                Jgeo = Jgeo.copy()
+                # (a fresh array from inverse_with_derivatives: changed in place)
                 Jgeo[:, np.arange(nl), legs.layout.offset_columns[order]] -= 1.0
                 for b, xb_ in zip(self.blocks, geo_x):
                     b.prepare(model, xb_)

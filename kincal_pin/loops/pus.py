@@ -84,6 +84,14 @@ class PUSGeometry:
     dm: np.ndarray | None = None
     dL: np.ndarray | None = None
 
+    @property
+    def _dgmk(self) -> np.ndarray:
+        """dg, dm, dk, dL stacked per leg (6, 10, n_theta), made once."""
+        if "_dgmk_" not in self.__dict__:
+            self.__dict__["_dgmk_"] = np.concatenate(
+                [self.dg, self.dm, self.dk, self.dL[:, None, :]], axis=1)
+        return self.__dict__["_dgmk_"]
+
     @classmethod
     def from_closed_loop(cls, cl, platform: str = "platform",
                          derivatives: bool = False) -> "PUSGeometry":
@@ -94,9 +102,11 @@ class PUSGeometry:
         return cls.from_model(cl.model, PUSLegs.of(cl, platform), derivatives)
 
     @classmethod
-    def from_model(cls, model: pin.Model, legs: "PUSLegs", derivatives: bool = False) -> "PUSGeometry":
-        """The same from any model with the legs' structure (e.g. a perturbed copy)."""
-        data = model.createData()
+    def from_model(cls, model: pin.Model, legs: "PUSLegs", derivatives: bool = False,
+                   data: pin.Data | None = None) -> "PUSGeometry":
+        """The same from any model with the legs' structure (e.g. a perturbed copy);
+        ``data``: a Data of a model of that structure to work in (made when None)."""
+        data = model.createData() if data is None else data
         pin.forwardKinematics(model, data, pin.neutral(model))
         pin.updateFramePlacements(model, data)
         oMp = data.oMf[legs.platform]
@@ -186,8 +196,9 @@ class PUSGeometry:
         Jgeo = None
         if self.dg is not None:
             dk = sgn * GM + np.cross(c, GM) / D[..., None]
-            Jgeo = (np.einsum("nli,lit->nlt", -dGM, self.dg)          # g
-                    + np.einsum("nli,lit->nlt", Jv, self.dm)          # m (platform frame)
-                    + np.einsum("nli,lit->nlt", dk, self.dk)          # k
-                    - (self.L[None] / D)[..., None] * self.dL[None])  # L
+            # g, m (platform frame), k and L per leg in one batched product over the legs
+            # (three einsums and a broadcast took 10x longer)
+            A = np.concatenate([-dGM, Jv, dk, -(self.L[None] / D)[..., None]], axis=2)
+            Jgeo = np.empty((len(A), A.shape[1], self._dgmk.shape[2]))  # (N, 6, n_theta)
+            np.matmul(A.transpose(1, 0, 2), self._dgmk, out=Jgeo.transpose(1, 0, 2))
         return q, Jpose, Jgeo
