@@ -128,6 +128,10 @@ class ClosedLoop:
         self.q = pin.neutral(m) if q_reference is None else np.asarray(q_reference, float).copy()
         #: the reference assembly (closed by the first solve): where a failed walk restarts
         self.q_reference = None
+        #: (q, closure Jacobian at q) of the last closure (to round-off): a walk that starts
+        #: where the last one ended (forward kinematics along a trajectory) takes its first
+        #: predictor from it instead of evaluating the closure again
+        self._last_closed = None
 
     # ------------------------------------------------------------------ residual
     def residual(self, q: np.ndarray, jacobian: bool = True):
@@ -203,6 +207,8 @@ class ClosedLoop:
                 err = exc
                 continue
             self.q = self._wrap(q)
+            if self._last_closed is not None and self._last_closed[0] is q:
+                self._last_closed = (self.q, self._last_closed[1])  # the same pose, wrapped
             return self.q
         raise err
 
@@ -211,9 +217,13 @@ class ClosedLoop:
 
         def where():
             return f"at actuated {np.round(q_act, 6).tolist()}"
-        r0, J0 = self.residual(q)  # the start's closure, and its Jacobian for the first step
-        if np.abs(r0).max() > self.tol:
-            q, J0 = self.close(q, self.passive_v, where), None
+        last = self._last_closed
+        if last is not None and np.array_equal(last[0], q):
+            J0 = last[1]  # closed there by the last walk: its Jacobian for the first step
+        else:
+            r0, J0 = self.residual(q)  # the start's closure, and its Jacobian for the first step
+            if np.abs(r0).max() > self.tol:
+                q, J0 = self.close(q, self.passive_v, where), None
         a0 = q[self.actuated_q].copy()
         delta = q_act - a0
         span = float(np.abs(delta).max())
@@ -278,7 +288,10 @@ class ClosedLoop:
                 dv[free_v] = self._step(Jp, r, 0.0)
                 qn = pin.integrate(m, q, dv)
                 rn, _ = self.residual(qn, jacobian=False)
-                return qn if float(rn @ rn) <= cost else q
+                out = qn if float(rn @ rn) <= cost else q
+                if np.array_equal(free_v, self.passive_v):
+                    self._last_closed = (out, J)  # J at q: out is q to round-off
+                return out
             dv = np.zeros(m.nv)
             dv[free_v] = self._step(Jp, r, lam)
             qn = pin.integrate(m, q, dv)
