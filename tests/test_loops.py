@@ -320,3 +320,28 @@ def test_gepetto_yaml_sidecar(tmp_path):
     (tmp_path / "robot.yaml").write_text("closed_loop: [['pa', 'pz']]\ntype: ['3d']\nname_mot: ['mot']\n")
     with pytest.raises(LoopDefinitionError, match="robot.yaml.*'pz' is not a link"):
         kp.load_robot(tmp_path / "fb.urdf")
+
+
+def test_trajectory_fk_reusing_the_last_closure_equals_a_fresh_walk():
+    """Forward kinematics along a trajectory takes each walk's first predictor from the last
+    closure's Jacobian; the closed configurations equal those of walks that evaluate it."""
+    robot = kp.load_robot("docking_pus")
+    cl = robot.closed_loop()
+    q0 = cl.q.copy()
+    t = np.linspace(0, 1, 40)
+    qa = cl.q[cl.actuated_q][None] + 0.02 * np.column_stack(
+        [np.sin(2 * np.pi * (t + k / 6)) for k in range(len(cl.actuated_q))])
+    calls = []
+    real = cl.residual
+    cl.residual = lambda q, jacobian=True: calls.append(1) or real(q, jacobian)
+    cl.q = q0.copy()
+    warm = np.array([cl.solve(a) for a in qa])
+    n_warm = len(calls)
+    cl.q, cl._last_closed = q0.copy(), None
+    fresh = []
+    for a in qa:
+        cl._last_closed = None  # every walk evaluates its start's closure
+        fresh.append(cl.solve(a))
+    assert np.abs(warm - np.array(fresh)).max() < 1e-9
+    assert n_warm <= len(calls) - n_warm - (len(qa) - 1)  # one closure evaluation fewer per pose
+    assert max(cl.loop_residuals(warm[-1]).values()) < 1e-9

@@ -154,3 +154,20 @@ def test_one_standard_error_rule_chooses_the_simplest_model_near_the_best():
     assert a.selection.one_se == sel.one_se
     assert "one-standard-error rule (rule='1se') would choose" in a.report()
     assert "the one-standard-error rule: of the candidates" in b.report()
+
+
+def test_scores_are_in_noise_units_not_the_frames_residuals(ur10):
+    """fit.noise_sigmas (one linearized step of the full model) recovers the simulated noise
+    of position and orientation, where the frames-only residuals mix in the geometric errors
+    (and in another ratio): the model choice weighs position against orientation by it."""
+    from kincal_pin.fit import estimate_sigmas, noise_sigmas
+    from kincal_pin.problem import Sigmas
+    noise = (50e-6, np.deg2rad(0.01))
+    sim = simulate(ur10, 80, {1: "tool0"}, noise=noise, seed=5)
+    frames = calibrate(ur10, sim.measurements, params="frames")
+    fr = frames.fit
+    raw = estimate_sigmas(fr.problem, fr.x, fr.identifiability.rank)
+    got = noise_sigmas(ur10, sim.measurements, Sigmas(), fr.base_placement(),
+                       fr.marker_placements())
+    assert abs(got.position / noise[0] - 1) < 0.2 and abs(got.orientation / noise[1] - 1) < 0.2
+    assert raw.position > 3 * noise[0]  # the frames-only residuals: geometry, not noise
