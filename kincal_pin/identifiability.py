@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import math
+
 import numpy as np
 from scipy.linalg import solve_triangular
 
@@ -107,12 +109,15 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6) -> Ide
         Q = Qall[:, :t]
         a = Q.T @ Js[:, i]
         c = Js[:, i] - Q @ a
-        b = Q.T @ c
-        c -= Q @ b  # re-orthogonalize (Gram-Schmidt twice is enough)
-        nc = float(np.sqrt(c @ c))
+        nc = math.sqrt(c @ c)
+        if nc < 0.7:  # cancellation: orthogonalize again (twice is enough; Kahan-Parlett)
+            b = Q.T @ c
+            c -= Q @ b
+            a += b
+            nc = math.sqrt(c @ c)
         if nc > rtol:
             Qall[:, t] = c / nc
-            Rk[:t, t] = a + b
+            Rk[:t, t] = a
             Rk[t, t] = nc
             chosen.append(i)
     t = len(chosen)
@@ -130,12 +135,13 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6) -> Ide
         K *= norms[dep][None, :] / norms[base][:, None]
     dropped = []
     rel = np.abs(K) * norms[base][:, None] / np.where(dead[dep], 1.0, norms[dep])[None, :]
+    ranked = np.argsort(-rel, axis=0, kind="stable")  # each column's partners, largest first
+    counts = (rel > 1e-6).sum(axis=0)
     for c, i in enumerate(dep):
         if dead[i]:
             dropped.append(Dropped(names[i], "no effect"))
             continue
-        big = np.flatnonzero(rel[:, c] > 1e-6)
-        partners = [(names[base[b]], float(K[b, c])) for b in big[np.argsort(-rel[big, c])]]
+        partners = [(names[base[b]], float(K[b, c])) for b in ranked[:counts[c], c]]
         dropped.append(Dropped(names[i], "combined", partners))
     # Js_base = Q Rk with orthonormal Q: the same singular values as the triangular factor
     s = np.linalg.svd(Rk, compute_uv=False) if base.size else np.array([0.0])
