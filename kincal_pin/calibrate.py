@@ -62,12 +62,20 @@ def _score_units(robot, meas, cands, sig, frames_fit, known) -> Sigmas:
         return sig
 
 
-def _metrics(prob, x, validation, robot, kind, sigmas):
+def _metrics(prob, x, validation, robot, kind, sigmas, held: dict | None = None):
+    """Figures of ``prob`` at ``x`` on its poses and on ``validation``; ``held`` keeps the
+    validation problems by model and frames (the nominal and frames-only models share one)."""
     train = prob.errors(x)
     out = ModelMetrics(kind=kind, train=error_metrics(train), train_per_pose=per_pose_errors(train))
     if validation is not None:
-        vp = build_problem(robot, validation, prob.kind, sigmas, base=prob.base.reference,
-                           markers={k: b.reference for k, b in prob.markers.items()})
+        key = (prob.kind, prob.base.reference.homogeneous.tobytes(),
+               tuple((k, b.reference.homogeneous.tobytes()) for k, b in prob.markers.items()))
+        held = {} if held is None else held
+        if key not in held:
+            held[key] = build_problem(robot, validation, prob.kind, sigmas,
+                                      base=prob.base.reference,
+                                      markers={k: b.reference for k, b in prob.markers.items()})
+        vp = held[key]
         val = vp.errors(x)
         out.validation = error_metrics(val)
         out.validation_per_pose = per_pose_errors(val)
@@ -251,13 +259,14 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             final.solution.message = (f"{first_message}; re-fitted by LM with the re-estimated "
                                       f"weights: {final.solution.message}")
 
+    held: dict = {}
     metrics = {
         "nominal": _metrics(nominal_prob, np.zeros(nominal_prob.n), validation,
-                            robot, "nominal", sig),
+                            robot, "nominal", sig, held),
         "frames": _metrics(frames_fit.problem, frames_fit.x, validation, robot,
-                           "frames", sig),
+                           "frames", sig, held),
         "calibrated": _metrics(final.problem, final.x, validation, robot, chosen,
-                               sig),
+                               sig, held),
     }
     result = CalibrationResult(robot=robot, params=chosen, fit=final, frames_fit=frames_fit,
                                sigmas=sig, metrics=metrics, selection=selection, notes=notes,
