@@ -54,3 +54,21 @@ def test_simulated_compliance_is_recovered_and_auto_chooses_it():
     from kincal_pin.problem import COMPLIANCE_PRIOR
     pan = next(p for p in res.parameters() if p["name"] == "shoulder_pan_joint.compliance")
     assert abs(pan["value"]) < 1e-12 and pan["std"] > 0.9 * COMPLIANCE_PRIOR
+
+
+def test_compliances_are_recovered_within_two_standard_errors():
+    """Coverage over simulated data sets: at least 90 % of the identifiable compliances lie
+    within two standard errors of the simulated truth (Gaussian: 95 %; measured: 60 over 10
+    sets, 100 % within 2, 85 % within 1 standard error)."""
+    robot = kp.load_robot("ur10")
+    z = []
+    for seed in range(10):
+        sim = kp.simulate(robot, 60, {1: "tool0"}, params="compliant", noise=NOISE,
+                          seed=100 + seed, tolerance=(2e-4, np.deg2rad(0.01)))
+        res = kp.calibrate(robot, sim.measurements, params="compliant")
+        z += [(p["value"] - sim.truth[p["name"]]) / p["std"] for p in res.parameters()
+              if p["group"] == "compliance" and p["identifiable"]]
+    z = np.abs(np.array(z))
+    print(f"\n{len(z)} compliances: {100 * np.mean(z < 2):.1f} % within 2 SE, {100 * np.mean(z < 1):.1f} % within 1")
+    assert len(z) >= 40 and np.mean(z < 2) >= 0.9, np.round(z, 2)
+    assert np.mean(z < 1) > 0.5  # and not covered by inflated errors alone
