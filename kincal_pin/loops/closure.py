@@ -125,6 +125,13 @@ class ClosedLoop:
         self._revolute_q = np.array([m.joints[j].idx_q for j in range(1, m.njoints)
                                      if m.joints[j].nq == 1 and not is_prismatic(m, j)], dtype=int)
         self.n_rows = sum(lp.size for lp in spec.loops)
+        # (kind, first row, last row, constraint model, its data) per loop, read once: the
+        # attribute look-ups cost ~1 us per loop and evaluation
+        rows, i = [], 0
+        for lp, cm, cd in self.constraints:
+            rows.append((lp.kind, i, i + lp.size, cm, cd))
+            i += lp.size
+        self._rows = tuple(rows)
         self.q = pin.neutral(m) if q_reference is None else np.asarray(q_reference, float).copy()
         #: the reference assembly (closed by the first solve): where a failed walk restarts
         self.q_reference = None
@@ -143,25 +150,22 @@ class ClosedLoop:
             pin.forwardKinematics(m, d, q)
         r = np.empty(self.n_rows)
         J = np.empty((self.n_rows, m.nv)) if jacobian else None
-        i = 0
-        for lp, cm, cd in self.constraints:
+        for kind, i, j, cm, cd in self._rows:
             cm.calc(m, d, cd)
-            n = lp.size
-            if lp.kind == "planar":
-                r[i:i + 2] = cd.constraint_position_error[:2]
+            if kind == "point":
+                r[i:j] = cd.constraint_position_error
                 if jacobian:
-                    J[i:i + 2] = cm.jacobian(m, d, cd)[:2]
-            elif lp.kind == "point":
-                r[i:i + 3] = cd.constraint_position_error
+                    J[i:j] = cm.jacobian(m, d, cd)
+            elif kind == "planar":
+                r[i:j] = cd.constraint_position_error[:2]
                 if jacobian:
-                    J[i:i + 3] = cm.jacobian(m, d, cd)
+                    J[i:j] = cm.jacobian(m, d, cd)[:2]
             else:
                 e = cd.constraint_position_error
-                r[i:i + 6] = e
+                r[i:j] = e
                 if jacobian:
                     M = pin.exp6(e)  # aMb
-                    J[i:i + 6] = pin.Jlog6(M) @ M.inverse().action @ cm.jacobian(m, d, cd)
-            i += n
+                    J[i:j] = pin.Jlog6(M) @ M.inverse().action @ cm.jacobian(m, d, cd)
         return r, J
 
     def loop_residuals(self, q) -> dict:
