@@ -239,7 +239,12 @@ class ClosedLoop:
             da = delta * h
             dv = np.zeros(m.nv)
             dv[self.actuated_v] = da
-            dv[self.passive_v] = self.passive_sensitivity(q, J0) @ da
+            if J0 is None:
+                _, J0 = self.residual(q)
+            # first-order prediction: the passive joints' move for this actuated step (one
+            # right-hand side instead of the whole sensitivity matrix)
+            dv[self.passive_v] = -_solve_passive(J0[:, self.passive_v],
+                                                 J0[:, self.actuated_v] @ da)
             J0 = None
             q_pred = pin.integrate(m, q, dv)
             try:
