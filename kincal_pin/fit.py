@@ -164,7 +164,7 @@ def noise_sigmas(robot: Robot, meas: Measurements, sigmas: Sigmas, base: pin.SE3
     """The data's noise level before any model is chosen: the residuals of one linearized
     step of the ``kind`` model (every geometric parameter) on all poses. It puts position
     and orientation errors in the same units for the model choice; the frames-only residuals
-    would not (UR10 camera: 6.6 mm / 0.31 deg against 3.0 mm / 0.33 deg calibrated, which
+    would not (UR10 camera, per component: 6.6 mm / 0.31 deg against 1.94 mm / 0.216 deg, which
     weighs orientation 2.4x too much against position)."""
     prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers,
                          known=known)

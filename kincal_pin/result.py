@@ -179,7 +179,14 @@ class CalibrationResult:
                               "tie": self.selection.tie,
                               "rule": (self.selection.RULE_1SE if self.selection.rule == "1se"
                                        else self.selection.RULE),
-                              "one_se_choice": self.selection.one_se}
+                              "one_se_choice": self.selection.one_se,
+                              # the scores' units (noise sigmas) and shrunk's chosen prior
+                              "score_units": (None if self.selection.units is None else
+                                              {"position_m": self.selection.units[0],
+                                               "orientation_rad": self.selection.units[1]}),
+                              "shrunk_prior": (None if self.selection.shrunk_prior is None else
+                                               {"length_m": self.selection.shrunk_prior[0],
+                                                "angle_rad": self.selection.shrunk_prior[1]})}
         return d
 
     def input_files(self) -> list:

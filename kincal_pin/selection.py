@@ -60,6 +60,8 @@ class Selection:
     rule: str = "1%"
     #: the shrunk candidate's prior (length [m], angle [rad]) chosen by the folds, or None
     shrunk_prior: tuple | None = None
+    #: the scores' units: noise sigmas (position [m], orientation [rad])
+    units: tuple | None = None
     RULE_1SE = ("the one-standard-error rule: of the candidates whose score is within one "
                 "standard error of the best's, the one with the fewest effective parameters "
                 "(then the order frames, offsets, physical, full, dh, mdh, compliant, shrunk)")
@@ -81,9 +83,15 @@ class Selection:
             lines.append(f"  {s.kind:8s} {s.n_parameters:6d} {s.n_identifiable:6d} "
                          f"{s.n_effective:6.1f} {s.score:9.4g} {s.score_se:8.3g} "
                          f"{pos:>12s} {ori:>13s}{mark}")
+        for s in self.scores:
+            if s.score is not None and s.note:
+                lines.append(f"  {s.kind}: {s.note}")
         if len(self.tie) > 1 and self.rule == "1%":
             lines.append(f"  tie: {', '.join(self.tie)} score within 1 % of the best; kept "
                          f"{self.chosen}")
+        if self.units is not None:
+            lines.append(f"  score: mean squared error per held-out pose, in units of the noise "
+                         f"({1e3 * self.units[0]:.4g} mm, {np.rad2deg(self.units[1]):.4g} deg)")
         if self.rule == "1se":
             lines.append(f"  rule: {self.RULE_1SE}; ± SE: standard error of the score over the "
                          "held-out poses")
@@ -169,7 +177,7 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
         order = "acquisition" if meas.ordered else "random"
     scheme, test_sets = folds(len(meas), k, order=order)
     units = score_sigmas or sigmas
-    sel = Selection(scheme)
+    sel = Selection(scheme, units=(units.position, units.orientation))
     n = len(meas)
     same_span = same_span or {}
     known = (({"base"} if known_base is not None else set())
