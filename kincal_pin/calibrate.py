@@ -14,7 +14,7 @@ import pinocchio as pin
 from .diagnostics import PLAUSIBLE
 from .diagnostics import check as check_diagnostics
 from .errors import InvalidArgument, KincalError, ModelError, NotEnoughData
-from .fit import Fit, estimate_sigmas, fit, noise_sigmas, reweighted, weight_ratio_change
+from .fit import Fit, estimate_sigmas, fit, noise_sigmas, reweighted
 from .measurements.dataset import Measurements
 from .metrics import error_metrics, per_pose_errors
 from .problem import AUTO_CANDIDATES, CANDIDATES, Sigmas, build_problem
@@ -191,14 +191,11 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         say("fitting the frames alone (geometry nominal)")
         frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers, loss=loss,
                          known=known)
-        if not user_sigmas:
-            new = estimate_sigmas(frames_fit.problem, frames_fit.x, frames_fit.identifiability.rank,
-                                  robust=loss != "linear", residuals=frames_fit.solution.residuals)
-            moved = weight_ratio_change(frames_fit.problem, sig, new) >= 0.05
-            sig = new
-            if moved:  # else the same solution (see the re-estimation loop below)
-                frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers,
-                                 loss=loss, start=frames_fit, known=known)
+        if not user_sigmas:  # one re-weighting round (the model's fit re-weights again)
+            frames_fit, sig = reweighted(
+                lambda s, start: fit(robot, measurements, "frames", s, base=base,
+                                     markers=markers, loss=loss, start=start, known=known),
+                frames_fit, robust=loss != "linear", rounds=1)
         selection: Selection | None = None
         if params == "auto":
             cands = _usable_candidates(robot, measurements, notes)

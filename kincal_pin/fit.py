@@ -169,13 +169,8 @@ def noise_sigmas(robot: Robot, meas: Measurements, sigmas: Sigmas, base: pin.SE3
     prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers,
                          known=known)
     cache: dict = {}
-    J = _nominal_jacobian(prob, cache)
-    keep = np.flatnonzero(~prob.known_mask)
-    sub = analyze(J[:, keep], [prob.names[i] for i in keep],
-                  [prob.parameters[i].group for i in keep])
-    free = np.zeros(prob.n, bool)
-    free[keep[sub.free]] = True
-    return linearized_sigmas(prob, free, cache["r"], J)
+    free = _analysis(prob, cache, 1e-6).free
+    return linearized_sigmas(prob, free, cache["r"], cache["J"])
 
 
 #: search ranges of the frames for the global optimizers, about their closed-form estimates
@@ -228,6 +223,26 @@ def _nominal_jacobian(prob: Problem, cache: dict) -> np.ndarray:
     return cache["J"]
 
 
+def _analysis(prob: Problem, cache: dict, rtol: float) -> Identifiability:
+    """Identifiability at the starting point; with known frames, of the other parameters
+    only (they keep what the frames absorbed), the known frames' columns zero in K."""
+    J = _nominal_jacobian(prob, cache)
+    fixed = prob.known_mask
+    if not fixed.any():
+        return analyze(J, prob.names, [p.group for p in prob.parameters], rtol=rtol)
+    keep = np.flatnonzero(~fixed)
+    sub = analyze(J[:, keep], [prob.names[i] for i in keep],
+                  [prob.parameters[i].group for i in keep], rtol=rtol)
+    free = np.zeros(prob.n, bool)
+    free[keep[sub.free]] = True
+    # base-parameter map over every non-free parameter (known frames: zero columns)
+    dep_full = np.flatnonzero(~free)
+    K = np.zeros((sub.rank, dep_full.size))
+    K[:, np.searchsorted(dep_full, keep[~sub.free])] = sub.K
+    return Identifiability(list(prob.names), free, sub.rank, sub.condition_number,
+                           sub.dropped, K, sub.singular_values)
+
+
 def _same_references(a: Problem, b: Problem) -> bool:
     """Whether two problems are the same model on the same poses about the same frames."""
     return (a.meas is b.meas and a.kind == b.kind and a.residual_kind == b.residual_kind
@@ -259,7 +274,6 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
                          known=known, residual=residual, **kw)
     x0 = np.zeros(prob.n)
     same = start is not None and start.problem.names == prob.names
-    fixed = prob.known_mask
     at0: dict = {}
     if same and _same_references(start.problem, prob) and start.rtol == rtol:
         # the same model, poses and frames with other weights: scaling the position and
@@ -267,21 +281,8 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
         # Jacobian's columns, so the base parameter set is the start's (only a margin at
         # the rtol threshold could move, and the conditioning by the ratio's change)
         ida = start.identifiability
-    elif fixed.any():  # known frames: analyze the others only (they keep what frames absorbed)
-        keep = np.flatnonzero(~fixed)
-        sub = analyze(_nominal_jacobian(prob, at0)[:, keep], [prob.names[i] for i in keep],
-                      [prob.parameters[i].group for i in keep], rtol=rtol)
-        free = np.zeros(prob.n, bool)
-        free[keep[sub.free]] = True
-        # base-parameter map over every non-free parameter (known frames: zero columns)
-        dep_full = np.flatnonzero(~free)
-        K = np.zeros((sub.rank, dep_full.size))
-        K[:, np.searchsorted(dep_full, keep[~sub.free])] = sub.K
-        ida = Identifiability(list(prob.names), free, sub.rank, sub.condition_number,
-                              sub.dropped, K, sub.singular_values)
     else:
-        ida = analyze(_nominal_jacobian(prob, at0), prob.names,
-                      [p.group for p in prob.parameters], rtol=rtol)
+        ida = _analysis(prob, at0, rtol)
     if prob.n_residuals <= ida.rank:
         raise NotEnoughData(len(meas), ida.rank, prob.equations_per_pose, source=meas.source,
                             n_requested=prob.n)

@@ -18,11 +18,11 @@ import numpy as np
 from .errors import KincalError
 from .measurements.dataset import Measurements
 from .problem import CANDIDATES, PRIOR, Sigmas, build_problem
-
-#: widths tried for the shrunk model's prior, as multiples of its base prior (the robot's
-#: tolerances' default, ``problem.PRIOR``, or the user's), widest first
-PRIOR_SCALES = (10.0, 3.0, 1.0)
 from .robot import Robot
+
+#: widths tried for the shrunk model's prior, as multiples of its base prior (the default
+#: ``problem.PRIOR`` or the user's), widest first
+PRIOR_SCALES = (10.0, 3.0, 1.0)
 
 
 @dataclass
@@ -215,7 +215,7 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                         res, _ = reweighted(refit, res, robust=loss != "linear")
                 prob = res.problem
                 held = build_problem(robot, te, kind, sigmas, base=prob.base.reference,
-                                     markers={i: b.reference for i, b in prob.markers.items()})
+                                     markers={j: b.reference for j, b in prob.markers.items()})
                 pose_score = np.zeros(len(te))
                 for dp, da in held.errors(res.x).values():
                     if dp is not None:
@@ -265,11 +265,11 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
             if progress:
                 progress(f"{scheme}: shrunk, prior x{f:g}")
             sc = score(kind, tuple(base_prior * f))
-            if sc.score is None or (tried and sc.score >= tried[-1][1].score):
-                if sc.score is not None:
-                    tried.append((f, sc))
+            if sc.score is None:
                 break
             tried.append((f, sc))
+            if len(tried) > 1 and sc.score >= tried[-2][1].score:
+                break
         if not tried:
             sel.scores.append(sc)
             continue

@@ -347,11 +347,9 @@ class ClosedLoop:
         _, J = self.residual(q)
         return float(np.linalg.svd(J[:, self.passive_v], compute_uv=False).min())
 
-    def passive_sensitivity(self, q: np.ndarray, J: np.ndarray | None = None) -> np.ndarray:
-        """d q_passive / d q_actuated (n_passive, n_actuated), implicit function theorem
-        (``J``: the closure Jacobian at q when the caller has it)."""
-        if J is None:
-            _, J = self.residual(q)
+    def passive_sensitivity(self, q: np.ndarray) -> np.ndarray:
+        """d q_passive / d q_actuated (n_passive, n_actuated), implicit function theorem."""
+        _, J = self.residual(q)
         return -_solve_passive(J[:, self.passive_v], J[:, self.actuated_v])
 
     def frame_jacobian(self, frame_id: int, q: np.ndarray) -> np.ndarray:
