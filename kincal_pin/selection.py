@@ -66,7 +66,7 @@ class Selection:
                 "standard error of the best's, the one with the fewest effective parameters "
                 "(then the order frames, offsets, physical, full, dh, mdh, compliant, shrunk)")
     RULE = ("lowest held-out score; candidates within 1 % of the best are a tie, broken by "
-            "the fewest effective parameters (identifiable ones, fewer with a prior), then by "
+            "the fewest effective parameters (identifiable ones, fewer with a prior; to 0.1), then by "
             "the order frames, offsets, physical, full, dh, mdh, compliant, shrunk")
 
     def table(self) -> str:
@@ -287,11 +287,13 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
     best = min(fitted, key=lambda s: s.score)
     within = [s for s in fitted if s.score <= best.score * 1.01]
     order = {k: i for i, k in enumerate(CANDIDATES)}
-    sel.chosen = min(within, key=lambda s: (round(s.n_effective, 6), order.get(s.kind, 99))).kind
+    # effective counts compared as the table prints them (0.1): a prior too wide to matter
+    # (29.99 against 30) does not make a model simpler
+    sel.chosen = min(within, key=lambda s: (round(s.n_effective, 1), order.get(s.kind, 99))).kind
     sel.best = best.kind
     sel.tie = [s.kind for s in within] if len(within) > 1 else []
     near = [s for s in fitted if s.score <= best.score + best.score_se]
-    sel.one_se = min(near, key=lambda s: (round(s.n_effective, 6), order.get(s.kind, 99))).kind
+    sel.one_se = min(near, key=lambda s: (round(s.n_effective, 1), order.get(s.kind, 99))).kind
     sel.rule = rule
     if rule == "1se":
         sel.chosen = sel.one_se
