@@ -150,6 +150,9 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
     from .solvers.global_opt import SOLVERS
     if solver not in SOLVERS:
         raise InvalidArgument(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
+    if prior is not None:
+        from .problem import check_prior
+        prior = check_prior(prior)
     if residual == "ik" and params == "auto":
         raise ModelError("residual='ik' fits one model: choose params frames, offsets or "
                          "physical (the model choice of params='auto' is in pose space)")

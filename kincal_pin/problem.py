@@ -612,6 +612,19 @@ def _payload(robot: Robot, meas: Measurements) -> dict:
     return {robot.frame_id(m.frame): mass for m in meas.markers[:1]} if mass > 0 else {}
 
 
+def check_prior(prior) -> tuple[float, float]:
+    """The shrunk model's prior as (length [m], angle [rad]), two finite positive numbers."""
+    try:
+        length, angle = (float(v) for v in prior)
+    except (TypeError, ValueError):
+        raise InvalidArgument(f"prior={prior!r}: give (length [m], angle [rad]), two "
+                              "positive numbers") from None
+    if not (np.isfinite(length) and np.isfinite(angle) and length > 0 and angle > 0):
+        raise InvalidArgument(f"prior={prior!r}: the standard deviations (length [m], angle "
+                              "[rad]) must be finite and positive")
+    return length, angle
+
+
 def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]:
     """The geometric error blocks of a candidate model ``kind`` (see CANDIDATES)."""
     model = robot.model
@@ -732,6 +745,8 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
           for m in meas.markers}
     prob = Problem(robot, meas, blocks, fb, mb, sigmas, params, residual)
     prob._ik = ik
+    if params == "shrunk":
+        prior = check_prior(prior)
     if params in ("compliant", "shrunk"):
         # shrunk: every geometric parameter toward nominal by ``prior``; compliant: the
         # compliances (small and positive in a physical joint) by COMPLIANCE_PRIOR, which keeps

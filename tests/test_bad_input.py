@@ -314,3 +314,15 @@ def test_closed_loop_data_carry_actuated_joints_only(tmp_path, capsys):
                                        {1: {"frame": "tool", "position": np.zeros((5, 3))}})
     with pytest.raises(kp.MeasurementError, match="missing actuated joint column.*motor3"):
         meas.bind(r)
+
+def test_a_bad_prior_is_named_not_used():
+    """The shrunk model's prior through the API: two finite positive numbers, else one
+    InvalidArgument naming it (a negative or zero width was accepted, a short tuple raised
+    IndexError)."""
+    import kincal_pin as kp
+    from kincal_pin.errors import InvalidArgument
+    robot = kp.load_robot("ur10")
+    sim = kp.simulate(robot, 12, {1: "tool0"}, seed=0)
+    for prior in [(-1e-3, 1e-3), (0.0, 1e-3), (float("nan"), 1e-3), (1e-3,), "1 mm"]:
+        with pytest.raises(InvalidArgument, match="prior="):
+            kp.calibrate(robot, sim.measurements, params="shrunk", prior=prior)
