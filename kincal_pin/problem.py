@@ -20,6 +20,7 @@ from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
 from .measurements.pose import orientation_residual, orientation_residual_and_jlog3, skew
 from .measurements.position import position_residual
+from .memory import keep_freed_memory
 from .parameters import (DHErrors, ErrorModel, FrameBlock, JointCompliance, JointOffsets,
                          JointPlacementErrors, LoopGeometryErrors, Parameter)
 from .robot import Robot
@@ -88,10 +89,9 @@ def _pose_from_regressor(block: np.ndarray, M0: pin.SE3) -> tuple[np.ndarray, np
     # [t]x = block[:3, 3:] Ry^T; only its entries (2,1), (0,2), (1,0) are needed: row-by-row
     # dot products
     t = np.einsum("nak,nak->na", block[:, :3, 3:][:, [2, 0, 1]], Ry[:, [1, 2, 0]])
-    RyT = np.transpose(Ry, (0, 2, 1))
-    R0, p0 = M0.rotation, M0.translation
-    R = R0 @ RyT
-    p = -np.einsum("nij,nj->ni", R, t) + p0
+    # R = R0 Ry^T, as R^T = Ry R0^T: one BLAS product (a transposed view is returned)
+    R = _rmul(Ry, M0.rotation.T).transpose(0, 2, 1)
+    p = M0.translation - np.einsum("nij,nj->ni", R, t)
     return R, p
 
 
@@ -99,6 +99,13 @@ def _rmul(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     """A[i] @ C for every i, as one BLAS product: (N, r, k) x (k, c) -> (N, r, c)."""
     n, r, k = A.shape
     return (A.reshape(n * r, k) @ C).reshape(n, r, C.shape[1])
+
+
+def _lmul(C: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """C @ A[i] for every i, as one BLAS product: (r, k) x (N, k, c) -> (N, r, c) (a
+    transposed view)."""
+    n, k, c = A.shape
+    return (C @ A.transpose(1, 0, 2).reshape(k, n * c)).reshape(len(C), n, c).transpose(1, 0, 2)
 
 
 class Problem:
@@ -113,6 +120,7 @@ class Problem:
     def __init__(self, robot: Robot, meas: Measurements, blocks: list[ErrorModel],
                  base: FrameBlock, markers: dict[int, FrameBlock], sigmas: Sigmas,
                  kind: str, residual: str = "pose"):
+        keep_freed_memory()  # its large arrays reused, not page-faulted in per evaluation
         self.robot, self.meas, self.blocks, self.kind = robot, meas, blocks, kind
         #: "pose": measured minus predicted marker poses; "ik": actuator values predicted by
         #: the closed-form inverse kinematics of the measured pose minus the readings
@@ -141,6 +149,8 @@ class Problem:
         self._closed_cache = None  # closed configurations of the last evaluation (loops)
         self._prior_idx, self._prior_w = np.zeros(0, int), np.zeros(0)
         self._data = None  # (structure, pin.Data) reused by every evaluation (_work_data)
+        self._wmodel = None  # the perturbed model of the last evaluation (_perturbed_work_model)
+        self._plans = {}  # per-pose calls of _link_poses, by (jacobian, many poses)
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -334,33 +344,22 @@ class Problem:
         return self._data[1]
 
     def _link_poses(self, x, qs, jacobian):
-        model, dv = self.model_at(x)
+        model, dv = self._perturbed_work_model(x)
         data = self._work_data(model)
         geo, _, _ = self.split(x)
         qs = self._configs(model, dv, self.qs, x) if qs is None else self._configs(model, dv, qs)
-        n, frames = len(qs), self._uniq_frames
-        H = {f: np.empty((n, 4, 4)) for f in frames}
+        n = len(qs)
         blocks = self.blocks if jacobian else []
-        raw = {}
         for b, xb in zip(blocks, geo):
             b.prepare(model, xb)
-        jj = any(b.needs == "joint_jacobians" for b in blocks)
-        ufp = not (len(blocks) == 1 and blocks[0].updates_frame)
-        # the full regressor of a frame holds its pose: no per-pose copy of oMf needed
-        from_reg = {f: _regressor_root(model, f) for f in frames} if (
-            n >= 64 and len(blocks) == 1
-            and getattr(blocks[0], "records_full_regressor", False)) else {}
-        fk = pin.computeJointJacobians if jj else pin.forwardKinematics
-        for f in frames:
-            for k, b in enumerate(blocks):
-                # shape of one record, from the first pose
-                fk(model, data, qs[0])
-                pin.updateFramePlacement(model, data, f)
-                raw[f, k] = np.empty((n,) + b.record(model, data, f).shape)
-        stores = [(f, [(b.record, raw[f, k]) for k, b in enumerate(blocks)],
-                   None if from_reg.get(f) is not None else H[f]) for f in frames]
+        plan = self._link_plan(model, data, jacobian, n >= 64)
+        frames, fk, ufp, from_reg = plan["frames"], plan["fk"], plan["ufp"], plan["from_reg"]
+        H = {f: np.empty((n, 4, 4)) for f in frames if f not in from_reg}
+        raw = {fk_: np.empty((n,) + shape) for fk_, shape in plan["shapes"].items()}
+        stores = [(f, [(b.record, raw[f, k]) for k, b in enumerate(blocks)], H.get(f))
+                  for f in frames]
         oMf, update = data.oMf, pin.updateFramePlacement  # attribute look-ups cost ~0.3 us each
-        if len(frames) == 1 and from_reg.get(frames[0]) is not None:
+        if len(frames) == 1 and frames[0] in from_reg:
             # the common case (one marker link, the full model, poses from the regressor):
             # two Pinocchio calls per pose
             f, out, reg = frames[0], raw[frames[0], 0], pin.computeFrameKinematicRegressor
@@ -377,12 +376,11 @@ class Problem:
                         out[i] = rec(model, data, f)
                     if Hf is not None:
                         Hf[i] = oMf[f].homogeneous
-        R = {f: H[f][:, :3, :3] for f in frames}
-        p = {f: H[f][:, :3, 3] for f in frames}
+        R = {f: H[f][:, :3, :3] for f in H}
+        p = {f: H[f][:, :3, 3] for f in H}
         for f, j0 in from_reg.items():
-            if j0 is not None:
-                R[f], p[f] = _pose_from_regressor(raw[f, 0][:, :, 6 * (j0 - 1):6 * j0],
-                                                  model.jointPlacements[j0])
+            R[f], p[f] = _pose_from_regressor(raw[f, 0][:, :, 6 * (j0 - 1):6 * j0],
+                                              model.jointPlacements[j0])
         J = None
         if jacobian:
             J = {}
@@ -391,6 +389,51 @@ class Problem:
                 J[f] = (parts[0] if len(parts) == 1 else
                         np.concatenate(parts, axis=2) if parts else np.zeros((n, 6, 0)))
         return R, p, J
+
+    def _perturbed_work_model(self, x):
+        """``model_at(x)`` in a copy of the nominal model kept by the problem and perturbed
+        in place (every block's ``apply`` writes its fields from the nominal values): a copy
+        per evaluation costs 6 us on UR10, ~100 us on TALOS. Internal: the model changes
+        with the next evaluation."""
+        if self._wmodel is None:
+            self._wmodel = self.nominal.copy()
+        model = self._wmodel
+        geo, _, _ = self.split(np.asarray(x, float))
+        dv = np.zeros(model.nv)
+        for b, xb in zip(self.blocks, geo):
+            b.apply(model, xb)
+            off = b.offsets(xb, model.nv)
+            if off is not None:
+                dv += off
+        return model, dv
+
+    def _link_plan(self, model, data, jacobian: bool, many: bool) -> dict:
+        """What one ``_link_poses`` evaluation calls per pose, fixed by the model's structure
+        and the blocks (worked out once per problem): the marker links, the forward
+        kinematics call, whether the frames need an update, the links whose poses come
+        from their full regressor, and the shape of each block's record."""
+        key = (jacobian, many)
+        if key in self._plans:
+            return self._plans[key]
+        blocks = self.blocks if jacobian else []
+        frames = self._uniq_frames
+        jj = any(b.needs == "joint_jacobians" for b in blocks)
+        fk = pin.computeJointJacobians if jj else pin.forwardKinematics
+        # the full regressor of a frame holds its pose: no per-pose copy of oMf needed
+        from_reg = {}
+        if many and len(blocks) == 1 and getattr(blocks[0], "records_full_regressor", False):
+            from_reg = {f: j0 for f in frames
+                        if (j0 := _regressor_root(model, f)) is not None}
+        shapes = {}
+        fk(model, data, self.qs[0])
+        for f in frames:
+            pin.updateFramePlacement(model, data, f)
+            for k, b in enumerate(blocks):
+                shapes[f, k] = b.record(model, data, f).shape
+        plan = {"frames": frames, "fk": fk, "from_reg": from_reg, "shapes": shapes,
+                "ufp": not (len(blocks) == 1 and blocks[0].updates_frame)}
+        self._plans[key] = plan
+        return plan
 
     def predict(self, x: np.ndarray, qs: np.ndarray | None = None) -> Prediction:
         """Predicted marker poses in the sensor frame."""
@@ -404,10 +447,10 @@ class Problem:
         for m in self.meas.markers:
             f = self.frame_ids[m.index]
             Mk = self.markers[m.index].placement(xm[m.index])
-            Rf = R[f] @ Mk.rotation
-            pf = R[f] @ Mk.translation + p[f]
-            out.R[m.index] = B.rotation @ Rf
-            out.p[m.index] = pf @ B.rotation.T + B.translation
+            # R_B R_f R_k and R_B (R_f t_k + p_f) + t_B, as one-BLAS-call products
+            out.R[m.index] = _lmul(B.rotation, _rmul(R[f], Mk.rotation))
+            out.p[m.index] = ((_rmul(R[f], Mk.translation[:, None])[:, :, 0] + p[f]) @ B.rotation.T
+                              + B.translation)
         return out
 
     # ------------------------------------------------------------------ residuals
@@ -459,9 +502,9 @@ class Problem:
                     sp = self.sigmas.position
                     Jr = J[row:row + 3 * n].reshape(n, 3, self.n)
                     if ng:  # (R_B R_f [I, -[tk]x]) per pose, then one batched product
-                        A = B.rotation @ R[f] / sp
-                        AC = np.concatenate([A, A @ -pin.skew(Mk.translation)], axis=2)
-                        np.matmul(AC, Jg[f], out=Jr[:, :, :ng])
+                        # R_B R_f = R R_k^T (R the predicted marker rotation)
+                        D = np.hstack([Mk.rotation.T, Mk.rotation.T @ -pin.skew(Mk.translation)])
+                        np.matmul(_rmul(pred.R[k], D / sp), Jg[f], out=Jr[:, :, :ng])
                     q = pred.p[k] - B.translation
                     Jr[:, :, self._slices[nb]] = BV / sp - _rmul(skew(q), W / sp)
                     Jr[:, :, sl] = _rmul(pred.R[k], Jk[:3] / sp)
@@ -479,8 +522,8 @@ class Problem:
                     if ng:
                         LRk = (Mk.rotation.T / so) if L is None else L @ (Mk.rotation.T / so)
                         np.matmul(LRk, Jg[f][:, 3:], out=Jr[:, :, :ng])
-                    LR = Rt if L is None else L @ Rt
-                    Jr[:, :, self._slices[nb]] = _rmul(LR, W / so)
+                    RtW = _rmul(Rt, W / so)
+                    Jr[:, :, self._slices[nb]] = RtW if L is None else L @ RtW
                     Jr[:, :, sl] = (np.broadcast_to(Jk[3:] / so, (n, 3, Jk.shape[1])) if L is None
                                     else _rmul(L, Jk[3:] / so))
                 row += 3 * n

@@ -50,16 +50,41 @@ def jlog3_batch(w: np.ndarray) -> np.ndarray:
 
 
 #: below this many poses Pinocchio's own log3 / Jlog3, pose by pose, beat the batched numpy
-#: (whose ~15 array operations cost ~45 us whatever the size)
-SMALL = 48
+#: (whose ~20 array operations cost ~40 us whatever the size; measured crossover ~45 poses)
+SMALL = 40
+
+
+def log3_jlog3_batch(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3, 3) rotations -> their rotation vectors w (N, 3) [rad] and Jlog3 (N, 3, 3), in
+    one pass: with A = E - E^T = [v]x (v = 2 sin(th) u), w = k v, k = th / (2 sin th), and
+    Jlog3 = I + [w]x / 2 + a [w]x^2 = (1 - a th^2) I + (k / 2) A + a w w^T,
+    a = 1/th^2 - (1 + cos th) / (2 th sin th) (Pinocchio's formulas; th = atan2(|v| / 2,
+    (tr E - 1) / 2), accurate at small angles). Near a half turn (th > pi - 1e-3, where v
+    vanishes) each pose goes to Pinocchio."""
+    A = E - np.transpose(E, (0, 2, 1))
+    v = A[:, [2, 0, 1], [1, 2, 0]]
+    s = 0.5 * np.sqrt(np.einsum("ni,ni->n", v, v))
+    c = 0.5 * (np.trace(E, axis1=1, axis2=2) - 1.0)
+    th = np.arctan2(s, c)
+    th2 = th * th
+    small = th < 1e-4
+    s_ = np.where(small, 1.0, s)
+    k = np.where(small, 0.5 + th2 / 12, th / (2 * s_))
+    a = np.where(small, 1 / 12 + th2 / 720, (1 - (1 + c) * k) / np.where(small, 1.0, th2))
+    w = k[:, None] * v
+    J = (0.5 * k)[:, None, None] * A + a[:, None, None] * (w[:, :, None] * w[:, None, :])
+    J.reshape(-1, 9)[:, ::4] += (1.0 - a * th2)[:, None]
+    for i in np.flatnonzero(th > np.pi - 1e-3):
+        w[i] = pin.log3(E[i])
+        J[i] = pin.Jlog3(E[i])
+    return w, J
 
 
 def orientation_residual_and_jlog3(R_m: np.ndarray, R_meas: np.ndarray):
     """Residual log3(R_meas^T R_m) (N, 3) [rad] and its Jlog3 (N, 3, 3)."""
     E = np.transpose(R_meas, (0, 2, 1)) @ R_m
     if len(E) >= SMALL:
-        r = log3_batch(E)
-        return r, jlog3_batch(r)
+        return log3_jlog3_batch(E)
     r = np.empty((len(E), 3))
     J = np.empty((len(E), 3, 3))
     for i, Ei in enumerate(E):

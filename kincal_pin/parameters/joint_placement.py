@@ -24,7 +24,8 @@ class JointPlacementErrors(ErrorModel):
         self._nominal = [model.jointPlacements[j].copy() for j in self.joint_ids]
         cols = np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in self.joint_ids])
         self._cols = None if np.array_equal(cols, np.arange(6 * (model.njoints - 1))) else cols
-        self._jr = np.eye(6 * len(self.joint_ids))
+        # per joint the right Jacobian of exp6 at its twist, stacked (n_joints, 6, 6)
+        self._jr = np.tile(np.eye(6), (len(self.joint_ids), 1, 1))
 
     def apply(self, model, x):
         for k, j in enumerate(self.joint_ids):
@@ -36,9 +37,9 @@ class JointPlacementErrors(ErrorModel):
     records_full_regressor = True
 
     def prepare(self, model, x):
-        # block-diagonal right Jacobians of exp6, applied to all poses in one matrix product
+        # the right Jacobians of exp6, applied joint by joint to all poses in one product
         for k in range(len(self.joint_ids)):
-            self._jr[6 * k:6 * k + 6, 6 * k:6 * k + 6] = pin.Jexp6(x[6 * k:6 * k + 6])
+            self._jr[k] = pin.Jexp6(x[6 * k:6 * k + 6])
         self._jr_identity = not np.any(x)
 
     def record(self, model, data, frame_id):
@@ -49,5 +50,10 @@ class JointPlacementErrors(ErrorModel):
         J = raw if self._cols is None else raw[:, :, self._cols]
         if self._jr_identity:
             return J
-        n = J.shape[-1]
-        return (J.reshape(-1, n) @ self._jr).reshape(J.shape)
+        # joint k's columns of every row, (n_joints, rows, 6) @ (n_joints, 6, 6): the
+        # block-diagonal product without its zero blocks
+        nj = len(self.joint_ids)
+        out = np.empty(J.shape)
+        np.matmul(J.reshape(-1, nj, 6).transpose(1, 0, 2), self._jr,
+                  out=out.reshape(-1, nj, 6).transpose(1, 0, 2))
+        return out
