@@ -229,16 +229,18 @@ class Problem:
                 dv += off
         return model, dv
 
-    def _configs(self, model, dv, qs, x=None):
-        """Readings + constant offsets, and with ``x`` the per-pose deflections of the
-        blocks that have them (joint compliance, at the problem's own poses)."""
-        if x is not None:
-            geo, _, _ = self.split(np.asarray(x, float))
+    def _configs(self, model, dv, qs, x=None, geo=None):
+        """Readings + constant offsets, and with ``x`` (or its geometric parts ``geo``) the
+        per-pose deflections of the blocks that have them (joint compliance, at the
+        problem's own poses)."""
+        if x is not None or geo is not None:
+            if geo is None:
+                geo, _, _ = self.split(np.asarray(x, float))
             for b, xb in zip(self.blocks, geo):
                 per_pose = b.pose_offsets(xb, model.nv)
                 if per_pose is not None:
                     dv = dv + per_pose
-        if not np.any(dv):
+        if not dv.any():
             return qs
         if np.ndim(dv) == 2:
             if model.nq == model.nv:
@@ -344,10 +346,10 @@ class Problem:
         return self._data[1]
 
     def _link_poses(self, x, qs, jacobian):
-        model, dv = self._perturbed_work_model(x)
-        data = self._work_data(model)
         geo, _, _ = self.split(x)
-        qs = self._configs(model, dv, self.qs, x) if qs is None else self._configs(model, dv, qs)
+        model, dv = self._perturbed_work_model(geo)
+        data = self._work_data(model)
+        qs = self._configs(model, dv, self.qs, geo=geo) if qs is None else self._configs(model, dv, qs)
         n = len(qs)
         blocks = self.blocks if jacobian else []
         for b, xb in zip(blocks, geo):
@@ -390,15 +392,14 @@ class Problem:
                         np.concatenate(parts, axis=2) if parts else np.zeros((n, 6, 0)))
         return R, p, J
 
-    def _perturbed_work_model(self, x):
-        """``model_at(x)`` in a copy of the nominal model kept by the problem and perturbed
-        in place (every block's ``apply`` writes its fields from the nominal values): a copy
-        per evaluation costs 6 us on UR10, ~100 us on TALOS. Internal: the model changes
-        with the next evaluation."""
+    def _perturbed_work_model(self, geo):
+        """``model_at(x)``, from x's geometric parts ``geo``, in a copy of the nominal model
+        kept by the problem and perturbed in place (every block's ``apply`` writes its fields
+        from the nominal values): a copy per evaluation costs 6 us on UR10, ~100 us on TALOS.
+        Internal: the model changes with the next evaluation."""
         if self._wmodel is None:
             self._wmodel = self.nominal.copy()
         model = self._wmodel
-        geo, _, _ = self.split(np.asarray(x, float))
         dv = np.zeros(model.nv)
         for b, xb in zip(self.blocks, geo):
             b.apply(model, xb)

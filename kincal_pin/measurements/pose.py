@@ -54,6 +54,10 @@ def jlog3_batch(w: np.ndarray) -> np.ndarray:
 SMALL = 40
 
 
+#: the entries (2,1), (0,2), (1,0) of a flattened 3x3 matrix: the vector of a skew one
+_VEE = np.array([7, 2, 3])
+
+
 def log3_jlog3_batch(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 3, 3) rotations -> their rotation vectors w (N, 3) [rad] and Jlog3 (N, 3, 3), in
     one pass: with A = E - E^T = [v]x (v = 2 sin(th) u), w = k v, k = th / (2 sin th), and
@@ -61,19 +65,24 @@ def log3_jlog3_batch(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = 1/th^2 - (1 + cos th) / (2 th sin th) (Pinocchio's formulas; th = atan2(|v| / 2,
     (tr E - 1) / 2), accurate at small angles). Near a half turn (th > pi - 1e-3, where v
     vanishes) each pose goes to Pinocchio."""
+    n = len(E)
+    E9 = E.reshape(n, 9)
     A = E - np.transpose(E, (0, 2, 1))
-    v = A[:, [2, 0, 1], [1, 2, 0]]
+    v = A.reshape(n, 9)[:, _VEE]
     s = 0.5 * np.sqrt(np.einsum("ni,ni->n", v, v))
-    c = 0.5 * (np.trace(E, axis1=1, axis2=2) - 1.0)
+    c = 0.5 * (E9[:, ::4].sum(1) - 1.0)
     th = np.arctan2(s, c)
     th2 = th * th
     small = th < 1e-4
-    s_ = np.where(small, 1.0, s)
-    k = np.where(small, 0.5 + th2 / 12, th / (2 * s_))
-    a = np.where(small, 1 / 12 + th2 / 720, (1 - (1 + c) * k) / np.where(small, 1.0, th2))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = th / (2 * s)
+        a = (1 - (1 + c) * k) / th2
+    if small.any():  # second-order series (0 / 0 above at the identity)
+        k[small] = 0.5 + th2[small] / 12
+        a[small] = 1 / 12 + th2[small] / 720
     w = k[:, None] * v
     J = (0.5 * k)[:, None, None] * A + a[:, None, None] * (w[:, :, None] * w[:, None, :])
-    J.reshape(-1, 9)[:, ::4] += (1.0 - a * th2)[:, None]
+    J.reshape(n, 9)[:, ::4] += (1.0 - a * th2)[:, None]
     for i in np.flatnonzero(th > np.pi - 1e-3):
         w[i] = pin.log3(E[i])
         J[i] = pin.Jlog3(E[i])
