@@ -81,6 +81,11 @@ def _regressor_root(model: pin.Model, frame_id: int) -> int | None:
     return int(sup[1])
 
 
+#: from this many poses the marker link's pose comes from its full regressor (a few batched
+#: products) rather than from a copy of Pinocchio's placement per pose (0.8 us each)
+FROM_REGRESSOR_POSES = 8
+
+
 def _pose_from_regressor(block: np.ndarray, M0: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
     """World poses (R (N,3,3), p (N,3)) of a frame from the (N, 6, 6) LOCAL regressor block of
     the root joint's placement: the block is Ad(Y), Y = oMf^-1 M0 (M0 the root joint's
@@ -125,6 +130,7 @@ class Problem:
         #: "pose": measured minus predicted marker poses; "ik": actuator values predicted by
         #: the closed-form inverse kinematics of the measured pose minus the readings
         self.residual_kind = residual
+        self._n_meas_rows = None
         self._ik = None
         #: "ik" residuals whitened by the pose noise (generalized least squares; default) or
         #: plain actuator differences [m] (each row one leg only: chain-by-chain solutions)
@@ -183,7 +189,9 @@ class Problem:
 
     @property
     def n_measurement_residuals(self) -> int:
-        return len(self.meas) * self.equations_per_pose
+        if self._n_meas_rows is None:  # fixed by the measurements and the residual kind
+            self._n_meas_rows = len(self.meas) * self.equations_per_pose
+        return self._n_meas_rows
 
     @property
     def n_residuals(self) -> int:
@@ -237,9 +245,10 @@ class Problem:
             if geo is None:
                 geo, _, _ = self.split(np.asarray(x, float))
             for b, xb in zip(self.blocks, geo):
-                per_pose = b.pose_offsets(xb, model.nv)
-                if per_pose is not None:
-                    dv = dv + per_pose
+                if b.has_pose_offsets:
+                    per_pose = b.pose_offsets(xb, model.nv)
+                    if per_pose is not None:
+                        dv = dv + per_pose
         if not dv.any():
             return qs
         if np.ndim(dv) == 2:
@@ -354,28 +363,32 @@ class Problem:
         blocks = self.blocks if jacobian else []
         for b, xb in zip(blocks, geo):
             b.prepare(model, xb)
-        plan = self._link_plan(model, data, jacobian, n >= 64)
+        plan = self._link_plan(model, data, jacobian, n >= FROM_REGRESSOR_POSES)
         frames, fk, ufp, from_reg = plan["frames"], plan["fk"], plan["ufp"], plan["from_reg"]
         H = {f: np.empty((n, 4, 4)) for f in frames if f not in from_reg}
         raw = {fk_: np.empty((n,) + shape) for fk_, shape in plan["shapes"].items()}
-        stores = [(f, [(b.record, raw[f, k]) for k, b in enumerate(blocks)], H.get(f))
+        stores = [(f, [(b.record, raw[f, k], getattr(b, "records_full_regressor", False))
+                       for k, b in enumerate(blocks)], H.get(f))
                   for f in frames]
-        oMf, update = data.oMf, pin.updateFramePlacement  # attribute look-ups cost ~0.3 us each
+        # attribute look-ups cost ~0.3 us each: bound once
+        oMf, update, L = data.oMf, pin.updateFramePlacement, pin.LOCAL
+        reg = pin.computeFrameKinematicRegressor
         if len(frames) == 1 and frames[0] in from_reg:
             # the common case (one marker link, the full model, poses from the regressor):
             # two Pinocchio calls per pose
-            f, out, reg = frames[0], raw[frames[0], 0], pin.computeFrameKinematicRegressor
+            f, out = frames[0], raw[frames[0], 0]
             for i, q in enumerate(qs):
                 fk(model, data, q)
-                out[i] = reg(model, data, f, pin.LOCAL)
+                out[i] = reg(model, data, f, L)
         else:
             for i, q in enumerate(qs):
                 fk(model, data, q)
                 for f, recs, Hf in stores:
                     if ufp:
                         update(model, data, f)
-                    for rec, out in recs:
-                        out[i] = rec(model, data, f)
+                    for rec, out, is_reg in recs:
+                        # (the full regressor called directly: a method call costs 0.3 us)
+                        out[i] = reg(model, data, f, L) if is_reg else rec(model, data, f)
                     if Hf is not None:
                         Hf[i] = oMf[f].homogeneous
         R = {f: H[f][:, :3, :3] for f in H}
@@ -403,9 +416,10 @@ class Problem:
         dv = np.zeros(model.nv)
         for b, xb in zip(self.blocks, geo):
             b.apply(model, xb)
-            off = b.offsets(xb, model.nv)
-            if off is not None:
-                dv += off
+            if b.has_offsets:
+                off = b.offsets(xb, model.nv)
+                if off is not None:
+                    dv += off
         return model, dv
 
     def _link_plan(self, model, data, jacobian: bool, many: bool) -> dict:
@@ -441,13 +455,18 @@ class Problem:
         R, p, _ = self.link_poses(x, qs)
         return self._compose(x, R, p)
 
-    def _compose(self, x, R, p) -> Prediction:
+    def _frame_placements(self, x) -> tuple[pin.SE3, dict]:
+        """The sensor-to-base placement and each marker's placement on its link at x."""
         _, xb, xm = self.split(np.asarray(x, float))
-        B = self.base.placement(xb)
+        return (self.base.placement(xb),
+                {m.index: self.markers[m.index].placement(xm[m.index]) for m in self.meas.markers})
+
+    def _compose(self, x, R, p, frames=None) -> Prediction:
+        B, Ms = self._frame_placements(x) if frames is None else frames
         out = Prediction()
         for m in self.meas.markers:
             f = self.frame_ids[m.index]
-            Mk = self.markers[m.index].placement(xm[m.index])
+            Mk = Ms[m.index]
             # R_B R_f R_k and R_B (R_f t_k + p_f) + t_B, as one-BLAS-call products
             out.R[m.index] = _lmul(B.rotation, _rmul(R[f], Mk.rotation))
             out.p[m.index] = ((_rmul(R[f], Mk.translation[:, None])[:, :, 0] + p[f]) @ B.rotation.T
@@ -467,7 +486,8 @@ class Problem:
         if self.residual_kind == "ik":
             return self._ik_residuals(x, jacobian)
         R, p, Jg = self.link_poses(x, jacobian=jacobian)
-        pred = self._compose(x, R, p)
+        B, Ms = frames = self._frame_placements(x)
+        pred = self._compose(x, R, p, frames)
         nb, ng, n = len(self.blocks), self.n_geometric, len(self.qs)
         _, xb, xm = self.split(x)
         r = np.empty(self.n_residuals)
@@ -478,7 +498,6 @@ class Problem:
             if len(self.meas.markers) > 1:
                 J[:, self._slices[nb + 1].start:] = 0.0
             J[self.n_measurement_residuals:] = 0.0
-            B = self.base.placement(xb)
             V = self.base.right_jacobian(xb)          # base twist per parameter (6, 6)
             W = B.rotation @ V[3:]                    # its rotation part in the sensor frame
             BV = B.rotation @ V[:3]
@@ -486,9 +505,8 @@ class Problem:
         for m, sl in zip(self.meas.markers, self._slices[nb + 1:]):
             k, f = m.index, self.frame_ids[m.index]
             if jacobian:
-                mk = self.markers[k]
-                Mk = mk.placement(xm[k])
-                Jk = mk.right_jacobian(xm[k])
+                Mk = Ms[k]
+                Jk = self.markers[k].right_jacobian(xm[k])
             # Rows per pose (derivation in docs/DESIGN.md, "residual Jacobians"): with the link
             # frame's local twist Jg, the marker Mk = (Rk, tk), the sensor B and the predicted
             # marker pose (R, p) in the sensor frame,

@@ -53,6 +53,16 @@ class ErrorModel(ABC):
         self.parameters = parameters
 
     @property
+    def has_offsets(self) -> bool:
+        """Whether the block overrides ``offsets`` (the evaluations skip the call if not)."""
+        return type(self).offsets is not ErrorModel.offsets
+
+    @property
+    def has_pose_offsets(self) -> bool:
+        """Whether the block overrides ``pose_offsets``."""
+        return type(self).pose_offsets is not ErrorModel.pose_offsets
+
+    @property
     def names(self) -> list[str]:
         return [p.name for p in self.parameters]
 

@@ -28,8 +28,9 @@ class JointPlacementErrors(ErrorModel):
         self._jr = np.tile(np.eye(6), (len(self.joint_ids), 1, 1))
 
     def apply(self, model, x):
-        for k, j in enumerate(self.joint_ids):
-            model.jointPlacements[j] = self._nominal[k] * pin.exp6(x[6 * k:6 * k + 6])
+        placements, exp6 = model.jointPlacements, pin.exp6
+        for k, (j, M0) in enumerate(zip(self.joint_ids, self._nominal)):
+            placements[j] = M0 * exp6(x[6 * k:6 * k + 6])
 
     #: the regressor call updates data.oMf[frame] itself
     updates_frame = True
@@ -38,9 +39,11 @@ class JointPlacementErrors(ErrorModel):
 
     def prepare(self, model, x):
         # the right Jacobians of exp6, applied joint by joint to all poses in one product
-        for k in range(len(self.joint_ids)):
-            self._jr[k] = pin.Jexp6(x[6 * k:6 * k + 6])
-        self._jr_identity = not np.any(x)
+        self._jr_identity = not x.any()
+        if not self._jr_identity:
+            jr, jexp6 = self._jr, pin.Jexp6
+            for k in range(len(jr)):
+                jr[k] = jexp6(x[6 * k:6 * k + 6])
 
     def record(self, model, data, frame_id):
         # also updates data.oMf[frame_id]
