@@ -137,6 +137,7 @@ class Problem:
         self.ik_whiten = True
         self.base, self.markers, self.sigmas = base, markers, sigmas
         self._errors = None  # (x, errors at x) of the last errors() call
+        self._last_residuals = None  # (x, sigmas, pose residuals) of the last evaluation
         self.nominal = robot.model
         self.qs = meas.bind(robot)
         self.frame_ids = {m.index: robot.frame_id(m.frame) for m in meas.markers}
@@ -547,6 +548,10 @@ class Problem:
                                     else _rmul(L, Jk[3:] / so))
                 row += 3 * n
         self._prior_rows(x, r, J, row)
+        # kept for errors() at the same x (the metrics ask where the fit ended); a copy, as
+        # solvers may scale the returned vector in place (scipy's robust losses do)
+        self._last_residuals = (x.copy(), (self.sigmas.position, self.sigmas.orientation),
+                                r.copy())
         return r, J
 
     def _ik_residuals(self, x: np.ndarray, jacobian: bool):
@@ -639,13 +644,31 @@ class Problem:
         x = np.asarray(x, float)
         if self._errors is not None and np.array_equal(self._errors[0], x):
             return self._errors[1]
-        pred = self.predict(x)
-        out = {}
-        for m in self.meas.markers:
-            dp = pred.p[m.index] - m.position if m.has_position else None
-            do = orientation_residual(pred.R[m.index], m.rotation)[0] if m.has_orientation else None
-            out[m.index] = (dp, do)
+        last = self._last_residuals
+        if (last is not None and np.array_equal(last[0], x)
+                and last[1] == (self.sigmas.position, self.sigmas.orientation)):
+            out = self._errors_from_residuals(last[2], *last[1])
+        else:
+            pred = self.predict(x)
+            out = {}
+            for m in self.meas.markers:
+                dp = pred.p[m.index] - m.position if m.has_position else None
+                do = (orientation_residual(pred.R[m.index], m.rotation)[0] if m.has_orientation
+                      else None)
+                out[m.index] = (dp, do)
         self._errors = (x.copy(), out)
+        return out
+
+    def _errors_from_residuals(self, r: np.ndarray, sp: float, so: float) -> dict:
+        """``errors()`` read from pose residuals (the same differences, weighted)."""
+        out, row, n = {}, 0, len(self.qs)
+        for m in self.meas.markers:
+            dp = do = None
+            if m.has_position:
+                dp, row = r[row:row + 3 * n].reshape(n, 3) * sp, row + 3 * n
+            if m.has_orientation:
+                do, row = r[row:row + 3 * n].reshape(n, 3) * so, row + 3 * n
+            out[m.index] = (dp, do)
         return out
 
 

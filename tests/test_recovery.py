@@ -90,15 +90,17 @@ def test_robust_loss_resists_outliers(ur10):
     assert r_hub < 1.2 * floor < 1.2 * 1.5 * floor < r_lin
 
 
-def test_tall_problem_solver_reaches_the_minpack_optimum(ur10, monkeypatch):
-    """normal_lm (used from TALL_ROWS residuals on) finds MINPACK's optimum."""
+def test_normal_equations_solver_reaches_the_minpack_optimum(ur10, monkeypatch):
+    """normal_lm (plain least squares, well conditioned, and tall problems) finds MINPACK's
+    optimum from the same start."""
     import kincal_pin.solvers.lm as lm
     from kincal_pin.problem import Sigmas
     sim = simulate(ur10, 150, {1: "tool0"}, seed=9)
     sig = Sigmas(50e-6, np.deg2rad(0.01), estimated=False)
+    monkeypatch.setattr(lm, "PLAIN", "minpack")
     ref = fit(ur10, sim.measurements, "full", sig)
-    monkeypatch.setattr(lm, "TALL_ROWS", 100)
-    monkeypatch.setattr(lm, "TALL_RATIO", 1)
+    assert "termination condition" in ref.solution.message  # MINPACK's words
+    monkeypatch.setattr(lm, "PLAIN", "normal")
     tall = fit(ur10, sim.measurements, "full", sig, base=ref.problem.base.reference,
                markers={k: b.reference for k, b in ref.problem.markers.items()})
     assert tall.solution.message.startswith(("ftol", "xtol"))

@@ -1,15 +1,16 @@
 """Levenberg–Marquardt / trust-region solve of a Problem with analytic Jacobians.
 
-Plain least squares uses MINPACK's Levenberg–Marquardt; a robust loss (Huber, soft-L1)
-uses SciPy's trust-region reflective method, which supports it. The Jacobian always comes
-from ``Problem.residuals`` (Pinocchio), never from finite differences.
-
-Tall problems (more than ``TALL_ROWS`` residuals and 50 per parameter, e.g. 10⁵–10⁶ poses)
-use the same Levenberg–Marquardt iteration on the normal equations (``normal_lm``): MINPACK
-factors the whole m x n Jacobian at every step with unblocked code, which dominates there;
-the p x p system ``JᵀJ + mu diag(JᵀJ)`` costs one matrix product. It is safe at the
-condition numbers of calibration problems (the identifiability analysis has already removed
-the parameters that would make ``JᵀJ`` singular) and reaches MINPACK's optimum (a test).
+Plain least squares uses Levenberg–Marquardt on the normal equations (``normal_lm``:
+Marquardt's scaling, Nielsen's damping update, the p x p system ``JᵀJ + mu diag(JᵀJ)``
+solved by Cholesky), or MINPACK's LM through scipy (``PLAIN = "minpack"``): the same
+iteration, and at this project's sizes scipy's wrapper and MINPACK's unblocked QR of the
+whole m x n Jacobian cost more than the p x p solve (~1 ms of a 9 ms calibration on 22
+poses; most of the time at 10⁵ poses). The normal equations are safe up to
+``DOGLEG_CONDITION`` (the identifiability analysis has already removed the parameters that
+would make ``JᵀJ`` singular) and reach MINPACK's optimum (a test); beyond it the dogleg
+(scipy's dogbox) is used. A robust loss (Huber, soft-L1) uses scipy's trust-region
+reflective method, which supports it. The Jacobian always comes from
+``Problem.residuals`` (Pinocchio), never from finite differences.
 """
 
 from __future__ import annotations
@@ -43,7 +44,12 @@ DOGLEG_CONDITION = 1e4
 
 class _Settled(Exception):
     pass
-#: residual count from which plain least squares uses ``normal_lm``
+#: plain least squares with a condition number up to DOGLEG_CONDITION: "normal"
+#: (``normal_lm``) or "minpack" (MINPACK's LM through scipy). The same iteration; on the
+#: 22-pose UR10 camera fits scipy's wrapper and MINPACK cost ~1 ms of each 8-9 ms
+#: calibration beyond the residual evaluations (6 in both)
+PLAIN = "normal"
+#: residual count from which plain least squares uses ``normal_lm`` whatever PLAIN says
 TALL_ROWS = 200_000
 #: ... and residuals per free parameter
 TALL_RATIO = 50
@@ -117,7 +123,9 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
         return SolveResult(x0, 0.5 * float(r @ r), True, 1, "no free parameter", [])
     n_res = problem.n_residuals
     dof = max(n_res - idx.size, 1)
-    if loss == "linear" and n_res >= TALL_ROWS and n_res >= TALL_RATIO * idx.size:
+    tall = n_res >= TALL_ROWS and n_res >= TALL_RATIO * idx.size
+    if loss == "linear" and (tall or (PLAIN == "normal" and n_res >= idx.size
+                                      and condition <= DOGLEG_CONDITION)):
         return normal_lm(problem, x0, idx, max_iter=max_nfev or 100)
     method = "lm" if (loss == "linear" and n_res >= idx.size) else "trf"
     if method == "lm" and condition > DOGLEG_CONDITION:
@@ -141,12 +149,13 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
 
 
 def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
-              ftol: float = 1e-12, xtol: float = 1e-12) -> SolveResult:
+              ftol: float = 1e-8, xtol: float = 1e-8) -> SolveResult:
     """Levenberg–Marquardt on the normal equations (Marquardt's diagonal scaling, Nielsen's
-    damping update), for problems with many more residuals than parameters.
+    damping update): one residual-and-Jacobian evaluation per trial step, the p x p system
+    ``JᵀJ + mu diag(JᵀJ)`` solved by Cholesky.
 
-    Stops when a step reduces the cost by less than ``ftol`` relative, or changes the free
-    parameters by less than ``xtol`` relative.
+    Stops when a step reduces the cost by less than ``ftol`` relative, changes the free
+    parameters by less than ``xtol`` relative, or the cost has settled (``SETTLED_COST``).
     """
     from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
@@ -155,6 +164,7 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
     nfev = 1
     cost = 0.5 * float(r @ r)
     history = [cost]
+    dof = max(problem.n_residuals - idx.size, 1)
 
     every = idx.size == len(x)
 
@@ -163,7 +173,7 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
         return Jf.T @ Jf, Jf.T @ r
 
     A, g = normal(J, r)
-    mu, nu = 1e-3, 2.0
+    mu, nu = 1e-7, 2.0  # from near Gauss-Newton: the starts are close (frames fit first)
     converged, message = False, "maximum number of iterations reached"
     for _ in range(max_iter):
         d = np.maximum(np.diag(A), 1e-300)
@@ -177,21 +187,29 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
             break
         trial = x.copy()
         trial[idx] += h
-        r_new, _ = problem.residuals(trial, jacobian=False)
+        # the Jacobian with the residuals: most steps are taken, and one evaluation of both
+        # costs less than two (the link poses are shared)
+        r_new, J_new = problem.residuals(trial, jacobian=True)
         nfev += 1
         cost_new = 0.5 * float(r_new @ r_new)
         predicted = 0.5 * float(h @ (mu * d * h - g))
         rho = (cost - cost_new) / predicted if predicted > 0 else -1.0
         if rho > 0:
             drop = cost - cost_new
-            x, cost = trial, cost_new
-            r, J = problem.residuals(x, jacobian=True)
+            x, cost, r, J = trial, cost_new, r_new, J_new
             A, g = normal(J, r)
             history.append(cost)
             mu *= max(1 / 3, 1 - (2 * rho - 1) ** 3)
             nu = 2.0
             if drop <= ftol * cost:
                 converged, message = True, "ftol: the cost reduction is below the tolerance"
+                break
+            if (len(history) > SETTLED_STEPS
+                    and history[-SETTLED_STEPS - 1] - cost
+                    < SETTLED_COST * max(2 * cost / dof, 1e-12)):
+                converged = True
+                message = (f"the cost settled: it fell by less than {SETTLED_COST:g} x the "
+                           f"reduced chi-square over the last {SETTLED_STEPS} iterations")
                 break
         else:
             mu, nu = mu * nu, nu * 2
