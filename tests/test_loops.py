@@ -345,3 +345,31 @@ def test_trajectory_fk_reusing_the_last_closure_equals_a_fresh_walk():
     assert np.abs(warm - np.array(fresh)).max() < 1e-9
     assert n_warm <= len(calls) - n_warm - (len(qa) - 1)  # one closure evaluation fewer per pose
     assert max(cl.loop_residuals(warm[-1]).values()) < 1e-9
+
+
+def test_closure_finishes_by_a_simplified_newton_step_at_round_off():
+    """Along a trajectory the closure's last step keeps its Jacobian (FINISH_RESIDUAL): two
+    closure Jacobians per pose at most, and every pose closed below the solver's tolerance,
+    as tightly as the full Newton iteration closes it."""
+    from kincal_pin.loops import closure
+    robot = kp.load_robot("docking_pus")
+    cl = robot.closed_loop()
+    t = np.linspace(0, 1, 30)
+    qa = cl.q[cl.actuated_q][None] + 0.02 * np.column_stack(
+        [np.sin(2 * np.pi * (t + k / 6)) for k in range(len(cl.actuated_q))])
+    with_j = []
+    real = cl.residual
+    first = cl.solve(qa[0])  # from the reference: the walk's own closure first
+    cl.residual = lambda q, jacobian=True: with_j.append(jacobian) or real(q, jacobian)
+    qs = np.array([first] + [cl.solve(a) for a in qa[1:]])
+    cl.residual = real
+    assert sum(with_j) <= 2 * (len(qa) - 1)
+    assert max(max(cl.loop_residuals(q).values()) for q in qs) < cl.tol
+    # the same poses closed with the finishing step only at the tolerance itself
+    old, closure.FINISH_RESIDUAL = closure.FINISH_RESIDUAL, cl.tol
+    try:
+        ref = robot.closed_loop()
+        qr = np.array([ref.solve(a) for a in qa])
+    finally:
+        closure.FINISH_RESIDUAL = old
+    assert np.abs(qs - qr).max() < 1e-10

@@ -19,6 +19,13 @@ from ..errors import LoopDefinitionError, LoopNotClosed
 from .definition import LoopSpec
 
 
+#: closure residual [m, rad] below which one simplified-Newton step (the Jacobian kept)
+#: finishes the closure: from 1e-8 it lands at ~1e-16, below ``ClosedLoop.tol`` (1e-12);
+#: when it does not, the damped Gauss-Newton iteration goes on. Saves one Jacobian and one
+#: solve per pose along a trajectory (2.95 -> ~1.95 closure Jacobians)
+FINISH_RESIDUAL = 1e-8
+
+
 def _solve_passive(Jp: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Jp^-1 rhs: LU when there are as many closure equations as passive joints (the usual
     mechanism), least squares otherwise or at a singularity."""
@@ -291,16 +298,20 @@ class ClosedLoop:
         lam = 0.0
         for _ in range(self.max_iter):
             Jp = J[:, free_v]
-            if np.abs(r).max() < self.tol:
-                # one simplified-Newton step with this Jacobian: converges to round-off
+            worst = np.abs(r).max()
+            if worst < FINISH_RESIDUAL:
+                # one simplified-Newton step with this Jacobian: from below FINISH_RESIDUAL
+                # it lands at round-off (quadratic convergence), without a new Jacobian
                 dv = np.zeros(m.nv)
                 dv[free_v] = self._step(Jp, r, 0.0)
                 qn = pin.integrate(m, q, dv)
                 rn, _ = self.residual(qn, jacobian=False)
-                out = qn if float(rn @ rn) <= cost else q
-                if np.array_equal(free_v, self.passive_v):
-                    self._last_closed = (out, J)  # J at q: out is q to round-off
-                return out
+                if worst < self.tol or np.abs(rn).max() < self.tol:
+                    out = qn if float(rn @ rn) <= cost else q
+                    if np.array_equal(free_v, self.passive_v):
+                        # J at q, within FINISH_RESIDUAL of out: the next walk's predictor
+                        self._last_closed = (out, J)
+                    return out
             dv = np.zeros(m.nv)
             dv[free_v] = self._step(Jp, r, lam)
             qn = pin.integrate(m, q, dv)
