@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dgesv
 
 from ..errors import LoopDefinitionError, LoopNotClosed
 from .definition import LoopSpec
@@ -28,12 +29,12 @@ FINISH_RESIDUAL = 1e-8
 
 def _solve_passive(Jp: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Jp^-1 rhs: LU when there are as many closure equations as passive joints (the usual
-    mechanism), least squares otherwise or at a singularity."""
+    mechanism; LAPACK's dgesv directly, 3 us against numpy.linalg.solve's 7 us at 18 x 18),
+    least squares otherwise or at a singularity."""
     if Jp.shape[0] == Jp.shape[1]:
-        try:
-            return np.linalg.solve(Jp, rhs)
-        except np.linalg.LinAlgError:
-            pass
+        x, info = dgesv(Jp, rhs)[2:]
+        if info == 0:
+            return x
     return np.linalg.lstsq(Jp, rhs, rcond=None)[0]
 
 
@@ -335,12 +336,7 @@ class ClosedLoop:
     def _step(Jp, r, lam):
         """Gauss-Newton step (square: LU; otherwise least squares), damped when lam > 0."""
         if lam == 0.0:
-            if Jp.shape[0] == Jp.shape[1]:
-                try:
-                    return np.linalg.solve(Jp, -r)
-                except np.linalg.LinAlgError:
-                    pass
-            return np.linalg.lstsq(Jp, -r, rcond=None)[0]
+            return _solve_passive(Jp, -r)
         return np.linalg.solve(Jp.T @ Jp + lam * np.eye(Jp.shape[1]), -Jp.T @ r)
 
     def joint_v(self, names) -> np.ndarray:
