@@ -6,7 +6,8 @@ Prints, for 100 and 1000 poses, side by side in one run:
   sigma re-estimation and refit: the whole job) and of one ``fit()`` (one solve);
 - time of one identification-Jacobian evaluation (``Problem.residuals``);
 - the floor: N plain calls of Pinocchio's frame kinematic regressor (with the forward
-  kinematics it needs), and the ratio of the Jacobian to it.
+  kinematics it needs), and the ratio of the Jacobian to it (the median of the ratios of
+  Jacobian and floor timed in alternation).
 Times are the median of repeated runs [ms], with one BLAS thread as calibrate() uses. Targets (issue 2): <= 50 ms for 100 poses,
 <= 0.5 s for 1000, Jacobian within 3x of the floor.
 
@@ -61,9 +62,11 @@ def _main():
         prob = build_problem(robot, sim.measurements, "full", sig, base=sim.base,
                              markers=sim.markers)
         x = np.random.default_rng(0).normal(0, 1e-4, prob.n)
-        t_jac = median_ms(lambda: prob.residuals(x, jacobian=True), 4 * rep)
         qs = prob.qs
         reg, fk, L = pin.computeFrameKinematicRegressor, pin.forwardKinematics, pin.LOCAL
+
+        def jacobian():
+            prob.residuals(x, jacobian=True)
 
         def floor():
             for q in qs:
@@ -74,10 +77,16 @@ def _main():
             for _ in qs:
                 reg(model, data, fid, L)
 
-        t_floor = median_ms(floor, 4 * rep)
+        # the Jacobian and its floor timed in alternation, pair by pair: this VM's speed
+        # drifts by up to 2x within minutes, and a ratio of two series timed one after the
+        # other carries that drift; each pair's ratio does not
+        pairs = [(median_ms(jacobian, 1), median_ms(floor, 1)) for _ in range(8 * rep)]
+        t_jac = statistics.median(a for a, _ in pairs)
+        t_floor = statistics.median(b for _, b in pairs)
+        ratio = statistics.median(a / b for a, b in pairs)
         t_reg = median_ms(reg_only, 4 * rep)
         print(f"{n:6d} {t_cal:10.1f} {t_fit:9.1f} {t_jac:9.2f} {t_floor:8.2f} {t_reg:10.2f} "
-              f"{t_jac / t_floor:9.2f}")
+              f"{ratio:9.2f}")
 
 
 if __name__ == "__main__":

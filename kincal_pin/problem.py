@@ -100,6 +100,10 @@ def _pose_from_regressor(block: np.ndarray, M0: pin.SE3) -> tuple[np.ndarray, np
     return R, p
 
 
+#: [e_x]x, [e_y]x, [e_z]x stacked (9, 3): row 3a + i of [e_a]x
+_SKEW_BASIS = np.vstack([pin.skew(e) for e in np.eye(3)])
+
+
 def _rmul(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     """A[i] @ C for every i, as one BLAS product: (N, r, k) x (k, c) -> (N, r, c)."""
     n, r, k = A.shape
@@ -130,6 +134,7 @@ class Problem:
         #: "pose": measured minus predicted marker poses; "ik": actuator values predicted by
         #: the closed-form inverse kinematics of the measured pose minus the readings
         self.residual_kind = residual
+        self._has_loops = bool(robot.loops)
         self._n_meas_rows = None
         self._ik = None
         #: "ik" residuals whitened by the pose noise (generalized least squares; default) or
@@ -268,7 +273,7 @@ class Problem:
         Per pose only Pinocchio calls run in Python; everything else is batched.
         """
         x = np.asarray(x, float)
-        if self.robot.loops:
+        if self._has_loops:
             return self._closed_link_poses(x, jacobian)
         if not self.blocks and qs is None:
             # nominal geometry: the link poses do not depend on x; compute them once
@@ -523,10 +528,13 @@ class Problem:
                     Jr = J[row:row + 3 * n].reshape(n, 3, self.n)
                     if ng:  # (R_B R_f [I, -[tk]x]) per pose, then one batched product
                         # R_B R_f = R R_k^T (R the predicted marker rotation)
-                        D = np.hstack([Mk.rotation.T, Mk.rotation.T @ -pin.skew(Mk.translation)])
-                        np.matmul(_rmul(pred.R[k], D / sp), Jg[f], out=Jr[:, :, :ng])
+                        C = np.empty((3, 6))
+                        C[:, :3], C[:, 3:] = Mk.rotation.T, Mk.rotation.T @ -pin.skew(Mk.translation)
+                        np.matmul(_rmul(pred.R[k], C / sp), Jg[f], out=Jr[:, :, :ng])
+                    # [q]x W = sum_a q_a [e_a]x W: one product with the three [e_a]x W stacked
                     q = pred.p[k] - B.translation
-                    Jr[:, :, self._slices[nb]] = BV / sp - _rmul(skew(q), W / sp)
+                    G = (_SKEW_BASIS @ (W / sp)).reshape(3, -1)
+                    Jr[:, :, self._slices[nb]] = BV / sp - (q @ G).reshape(n, 3, -1)
                     Jr[:, :, sl] = _rmul(pred.R[k], Jk[:3] / sp)
                 row += 3 * n
             if m.has_orientation:

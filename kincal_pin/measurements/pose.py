@@ -74,12 +74,15 @@ def log3_jlog3_batch(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     th = np.arctan2(s, c)
     th2 = th * th
     small = th < 1e-4
-    with np.errstate(divide="ignore", invalid="ignore"):
+    if small.any():  # second-order series there (0 / 0 at the identity)
+        s, th2_ = np.where(small, 1.0, s), np.where(small, 1.0, th2)
         k = th / (2 * s)
-        a = (1 - (1 + c) * k) / th2
-    if small.any():  # second-order series (0 / 0 above at the identity)
+        a = (1 - (1 + c) * k) / th2_
         k[small] = 0.5 + th2[small] / 12
         a[small] = 1 / 12 + th2[small] / 720
+    else:
+        k = th / (2 * s)
+        a = (1 - (1 + c) * k) / th2
     w = k[:, None] * v
     J = (0.5 * k)[:, None, None] * A + a[:, None, None] * (w[:, :, None] * w[:, None, :])
     J.reshape(n, 9)[:, ::4] += (1.0 - a * th2)[:, None]
