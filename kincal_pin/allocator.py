@@ -8,8 +8,9 @@ faults; 3.4 ms with the arrays served from a heap that keeps them (benchmarks/be
 
 ``keep_freed_memory()`` raises both thresholds (64 MiB / 128 MiB) once per process: a
 process that calibrates keeps up to 128 MiB of freed heap for reuse instead of returning it.
-It is called by ``calibrate()``, ``fit()`` and the ``kincal`` command; set
-``KINCAL_KEEP_MEMORY=0`` to leave the allocator alone. No effect outside glibc.
+It is called by every ``Problem`` (``build_problem``, ``calibrate()``, ``fit()``) and the
+``kincal`` command; set ``KINCAL_KEEP_MEMORY=0`` to leave the allocator alone. No effect
+outside glibc.
 """
 
 from __future__ import annotations

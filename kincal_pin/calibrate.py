@@ -145,8 +145,6 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         with _blas_pools().limit(limits=blas_threads):
             return calibrate(**kw, blas_threads=None)
     say = _progress_printer(verbose)
-    from .allocator import keep_freed_memory
-    keep_freed_memory()
     from .solvers.global_opt import SOLVERS
     if solver not in SOLVERS:
         raise InvalidArgument(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")

@@ -267,8 +267,6 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     (population, generations, seed, spread, refine, progress). ``first_weights``: with
     estimated sigmas and no ``start``, weight the solve by ``linearized_sigmas`` instead.
     """
-    from .allocator import keep_freed_memory
-    keep_freed_memory()
     kw = {} if prior is None else {"prior": prior}
     prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers,
                          known=known, residual=residual, **kw)

@@ -18,9 +18,9 @@ import pinocchio as pin
 
 from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
-from .measurements.pose import orientation_residual, orientation_residual_and_jlog3, skew
+from .measurements.pose import orientation_residual, orientation_residual_and_jlog3
 from .measurements.position import position_residual
-from .memory import keep_freed_memory
+from .allocator import keep_freed_memory
 from .parameters import (DHErrors, ErrorModel, FrameBlock, JointCompliance, JointOffsets,
                          JointPlacementErrors, LoopGeometryErrors, Parameter)
 from .robot import Robot
