@@ -162,6 +162,7 @@ class Problem:
         self._prior_idx, self._prior_w = np.zeros(0, int), np.zeros(0)
         self._data = None  # (structure, pin.Data) reused by every evaluation (_work_data)
         self._wmodel = None  # the perturbed model of the last evaluation (_perturbed_work_model)
+        self._q_rows = None  # the readings as a list of rows (_link_poses)
         self._plans = {}  # per-pose calls of _link_poses, by (jacobian, many poses)
 
     # ------------------------------------------------------------------ helpers
@@ -379,6 +380,11 @@ class Problem:
         # attribute look-ups cost ~0.3 us each: bound once
         oMf, update, L = data.oMf, pin.updateFramePlacement, pin.LOCAL
         reg = pin.computeFrameKinematicRegressor
+        if qs is self.qs:  # the readings themselves: iterated as a list of rows (a numpy
+            # 2-D array makes a view per row, 0.06 us each)
+            if self._q_rows is None:
+                self._q_rows = list(self.qs)
+            qs = self._q_rows
         if len(frames) == 1 and frames[0] in from_reg:
             # the common case (one marker link, the full model, poses from the regressor):
             # two Pinocchio calls per pose
