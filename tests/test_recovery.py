@@ -90,12 +90,14 @@ def test_robust_loss_resists_outliers(ur10):
     assert r_hub < 1.2 * floor < 1.2 * 1.5 * floor < r_lin
 
 
-def test_normal_equations_solver_reaches_the_minpack_optimum(ur10, monkeypatch):
+@pytest.mark.parametrize("tolerance", [None, (1e-2, np.deg2rad(1.0))])
+def test_normal_equations_solver_reaches_the_minpack_optimum(ur10, monkeypatch, tolerance):
     """normal_lm (plain least squares, well conditioned, and tall problems) finds MINPACK's
-    optimum from the same start."""
+    optimum from the same start: errors of 1 mm / 0.1 deg, and of 10 mm / 1 deg (far from
+    the nominal start, where the first steps must be damped)."""
     import kincal_pin.solvers.lm as lm
     from kincal_pin.problem import Sigmas
-    sim = simulate(ur10, 150, {1: "tool0"}, seed=9)
+    sim = simulate(ur10, 150, {1: "tool0"}, seed=9, tolerance=tolerance)
     sig = Sigmas(50e-6, np.deg2rad(0.01), estimated=False)
     monkeypatch.setattr(lm, "PLAIN", "minpack")
     ref = fit(ur10, sim.measurements, "full", sig)

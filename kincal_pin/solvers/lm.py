@@ -126,7 +126,8 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     tall = n_res >= TALL_ROWS and n_res >= TALL_RATIO * idx.size
     if loss == "linear" and (tall or (PLAIN == "normal" and n_res >= idx.size
                                       and condition <= DOGLEG_CONDITION)):
-        return normal_lm(problem, x0, idx, max_iter=max_nfev or 100)
+        # (MINPACK's default budget; the settle rule ends a crawl long before it)
+        return normal_lm(problem, x0, idx, max_iter=max_nfev or 100 * (idx.size + 1))
     method = "lm" if (loss == "linear" and n_res >= idx.size) else "trf"
     if method == "lm" and condition > DOGLEG_CONDITION:
         method = "dogbox"
