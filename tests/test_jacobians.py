@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+import kincal_pin as kp
 from kincal_pin.errors import ModelError
 from kincal_pin.problem import CANDIDATES, build_problem
 from kincal_pin.simulate import simulate
@@ -59,6 +60,77 @@ def test_batched_log3_jlog3_match_pinocchio():
     w = log3_batch(R)
     assert np.allclose(w, [pin.log3(r) for r in R], atol=1e-9)
     assert np.allclose(jlog3_batch(w), [pin.Jlog3(r) for r in R], atol=1e-7)
+
+
+def test_one_pass_log3_jlog3_matches_pinocchio_at_every_angle():
+    """log3_jlog3_batch (the Jacobian path's: both from one set of intermediates) against
+    Pinocchio's log3 / Jlog3, at the identity, around the small-angle switch (1e-4 rad), and
+    near and at a half turn (handed to Pinocchio)."""
+    import pinocchio as pin
+    from kincal_pin.measurements.pose import log3_jlog3_batch
+
+    rng = np.random.default_rng(1)
+    angles = np.concatenate([[0.0, 1e-12, 1e-9, 1e-6, 0.99e-4, 1e-4, 1.01e-4, 1e-3],
+                             rng.uniform(0, np.pi, 40),
+                             [np.pi - 2e-3, np.pi - 1e-3, np.pi - 1e-6, np.pi]])
+    axes = rng.normal(size=(len(angles), 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    R = np.array([pin.exp3(a * w) for a, w in zip(angles, axes)])
+    w, J = log3_jlog3_batch(R)
+    # (at a half turn the axis' sign is arbitrary: compare the rotations there)
+    assert np.allclose([pin.exp3(v) for v in w], R, atol=1e-9)
+    ok = angles < np.pi - 1e-6
+    assert np.abs(w[ok] - np.array([pin.log3(r) for r in R[ok]])).max() < 1e-10
+    assert np.abs(J[ok] - np.array([pin.Jlog3(r) for r in R[ok]])).max() < 1e-8
+
+
+def test_evaluations_reperturb_the_work_model_from_the_nominal_one():
+    """Every evaluation perturbs one model kept by the problem in place: x1, x2, then x1
+    again must give x1's residuals exactly, for each error model, and the nominal robot
+    model is never changed."""
+    from kincal_pin.problem import Sigmas
+    ur10 = kp.load_robot("ur10")
+    before = [ur10.model.jointPlacements[j].homogeneous.copy() for j in range(ur10.model.njoints)]
+    sim = simulate(ur10, 30, {1: "tool0"}, seed=5)
+    for kind in ("full", "dh", "mdh", "offsets", "compliant"):
+        prob = build_problem(ur10, sim.measurements, kind, Sigmas(1e-4, 1e-3, estimated=False),
+                             base=sim.base, markers=sim.markers)
+        rng = np.random.default_rng(0)
+        x1, x2 = rng.normal(0, 1e-3, (2, prob.n))
+        r1, J1 = prob.residuals(x1)
+        prob.residuals(x2)
+        r1b, J1b = prob.residuals(x1)
+        assert np.array_equal(r1, r1b) and np.array_equal(J1, J1b), kind
+        # and equal to a fresh problem's first evaluation (a fresh copy of the model)
+        fresh = build_problem(ur10, sim.measurements, kind, Sigmas(1e-4, 1e-3, estimated=False),
+                              base=sim.base, markers=sim.markers)
+        assert np.array_equal(fresh.residuals(x1)[0], r1), kind
+    after = [ur10.model.jointPlacements[j].homogeneous for j in range(ur10.model.njoints)]
+    assert all(np.array_equal(a, b) for a, b in zip(before, after))
+
+
+def test_errors_read_from_the_last_residuals_equal_a_fresh_prediction():
+    """errors() at the x of the last evaluation is read from its residuals (weights
+    undone): the same as predicting again, with two markers, position-only and pose."""
+    from kincal_pin.problem import Sigmas
+    ur10 = kp.load_robot("ur10")
+    sim = simulate(ur10, 25, {1: "tool0", 2: "wrist_2_link"}, seed=2)
+    sim2 = simulate(ur10, 25, {1: "tool0"}, orientation=False, seed=3)
+    for meas, base, mk in ((sim.measurements, sim.base, sim.markers),
+                           (sim2.measurements, sim2.base, sim2.markers)):
+        prob = build_problem(ur10, meas, "full", Sigmas(2e-4, 3e-3, estimated=False),
+                             base=base, markers=mk)
+        x = np.random.default_rng(1).normal(0, 1e-3, prob.n)
+        prob.residuals(x, jacobian=False)
+        read = prob.errors(x)
+        assert prob._last_residuals is not None
+        prob._errors = prob._last_residuals = None
+        again = prob.errors(x)  # by predict()
+        for k in read:
+            for a, b in zip(read[k], again[k]):
+                assert (a is None) == (b is None)
+                if a is not None:
+                    assert np.abs(a - b).max() < 1e-15
 
 
 @pytest.mark.parametrize("robot_name,link", [("ur10", "tool0"), ("panda", "panda_hand")])
