@@ -108,3 +108,30 @@ def test_seed003_and_seed004_quick_runs_write_their_reports(tmp_path, capsys):
                 assert any(o in line for o in ("*holds in simulation*", "*does not hold in simulation*",
                                                "*cannot be tested without the real robot*")), line
     assert "separation converges better" in (tmp_path / "seed004.md").read_text()
+
+
+def test_normal_equations_lm_stops_at_the_optimum_without_a_crawl_of_rejections():
+    """Seed 002's zero-offset wrist fit (2 parameters, joint space): after the first step the
+    optimum is reached to round-off, and further trial steps only change the cost at
+    round-off. normal_lm stops there (MINPACK's ftol test on the predicted reduction), in 3
+    evaluations, instead of rejecting steps with ever more damping until xtol (10), and
+    agrees with MINPACK."""
+    from kincal_pin.loops.joint_space import JointSpaceProblem
+    from kincal_pin.solvers import lm
+    s2 = _script("seed002")
+    robot, _, _ = s2.data(0, 40, 40)
+    truth = s2.truth_of(0)
+    tp = JointSpaceProblem(robot, np.zeros((1, 5)), {"wrist_beta": [0.0], "wrist_gamma": [0.0]},
+                           s2.MOTORS, s2.ATTITUDE)
+    qc, mc = s2.wrist_data(robot, np.array([truth[n] for n in tp.names]), 60, 11)
+    prob = JointSpaceProblem(robot, qc, mc, s2.MOTORS, s2.ATTITUDE, poly=0, source="wrist")
+    free = prob.identifiable(lambda n: n.endswith(".c0"))
+    ours = lm.solve(prob, np.zeros(prob.n), free)
+    old, lm.PLAIN = lm.PLAIN, "minpack"
+    try:
+        ref = lm.solve(prob, np.zeros(prob.n), free)
+    finally:
+        lm.PLAIN = old
+    assert ours.converged and ours.nfev <= 4, (ours.nfev, ours.message)
+    assert abs(ours.cost - ref.cost) <= 1e-9 * ref.cost
+    assert np.allclose(ours.x[free], ref.x[free], atol=1e-7)

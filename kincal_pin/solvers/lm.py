@@ -150,13 +150,16 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
 
 
 def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
-              ftol: float = 1e-8, xtol: float = 1e-8) -> SolveResult:
+              ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8) -> SolveResult:
     """Levenberg–Marquardt on the normal equations (Marquardt's diagonal scaling, Nielsen's
     damping update): one residual-and-Jacobian evaluation per trial step, the p x p system
     ``JᵀJ + mu diag(JᵀJ)`` solved by Cholesky.
 
     Stops when a step reduces the cost by less than ``ftol`` relative, changes the free
-    parameters by less than ``xtol`` relative, or the cost has settled (``SETTLED_COST``).
+    parameters by less than ``xtol`` relative, the residuals are orthogonal to every
+    Jacobian column to ``gtol`` (MINPACK's test: at the optimum no step lowers the cost, and
+    without it the damping would grow through rejected steps until xtol), or the cost has
+    settled (``SETTLED_COST``).
     """
     from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
@@ -173,10 +176,18 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
         Jf = J if every else J[:, idx]
         return Jf.T @ Jf, Jf.T @ r
 
+    def orthogonal(A, g, cost):
+        # max_j |J_j . r| / (|J_j| |r|)
+        scale = np.sqrt(np.maximum(np.diag(A), 1e-300) * max(2 * cost, 1e-300))
+        return float(np.max(np.abs(g) / scale)) <= gtol if g.size else True
+
     A, g = normal(J, r)
     mu, nu = 1e-7, 2.0  # from near Gauss-Newton: the starts are close (frames fit first)
     converged, message = False, "maximum number of iterations reached"
     for _ in range(max_iter):
+        if orthogonal(A, g, cost):
+            converged, message = True, "gtol: the residuals are orthogonal to the Jacobian"
+            break
         d = np.maximum(np.diag(A), 1e-300)
         try:
             h = -cho_solve(cho_factor(A + mu * np.diag(d)), g)
@@ -213,6 +224,12 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
                            f"reduced chi-square over the last {SETTLED_STEPS} iterations")
                 break
         else:
+            if predicted <= ftol * cost and abs(cost - cost_new) <= ftol * cost:
+                # MINPACK's ftol test: even the model's own step would lower the cost by
+                # less than ftol (relative), and the trial did not change it more than
+                # that either: round-off, not a step too long; more damping cannot help
+                converged, message = True, "ftol: the predicted reduction is below the tolerance"
+                break
             mu, nu = mu * nu, nu * 2
             if mu > 1e16:
                 converged, message = True, "no step reduces the cost further"
