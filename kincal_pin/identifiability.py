@@ -10,9 +10,8 @@ value, and its effect is carried by those).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import solve_triangular

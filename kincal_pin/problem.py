@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from .allocator import keep_freed_memory
 from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
 from .measurements.pose import orientation_residual, orientation_residual_and_jlog3
 from .measurements.position import position_residual
-from .allocator import keep_freed_memory
 from .parameters import (DHErrors, ErrorModel, FrameBlock, JointCompliance, JointOffsets,
                          JointPlacementErrors, LoopGeometryErrors, Parameter)
 from .robot import Robot
@@ -81,11 +81,6 @@ def _regressor_root(model: pin.Model, frame_id: int) -> int | None:
     return int(sup[1])
 
 
-#: from this many poses the marker link's pose comes from its full regressor (a few batched
-#: products) rather than from a copy of Pinocchio's placement per pose (0.8 us each)
-FROM_REGRESSOR_POSES = 8
-
-
 def _pose_from_regressor(block: np.ndarray, M0: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
     """World poses (R (N,3,3), p (N,3)) of a frame from the (N, 6, 6) LOCAL regressor block of
     the root joint's placement: the block is Ad(Y), Y = oMf^-1 M0 (M0 the root joint's
@@ -134,7 +129,6 @@ class Problem:
         #: "pose": measured minus predicted marker poses; "ik": actuator values predicted by
         #: the closed-form inverse kinematics of the measured pose minus the readings
         self.residual_kind = residual
-        self._has_loops = bool(robot.loops)
         self._n_meas_rows = None
         self._ik = None
         #: "ik" residuals whitened by the pose noise (generalized least squares; default) or
@@ -163,7 +157,7 @@ class Problem:
         self._data = None  # (structure, pin.Data) reused by every evaluation (_work_data)
         self._wmodel = None  # the perturbed model of the last evaluation (_perturbed_work_model)
         self._q_rows = None  # the readings as a list of rows (_link_poses)
-        self._plans = {}  # per-pose calls of _link_poses, by (jacobian, many poses)
+        self._plans = {}  # per-pose calls of _link_poses, with and without the Jacobian
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -233,24 +227,30 @@ class Problem:
         return geo, base, mk
 
     def model_at(self, x: np.ndarray) -> tuple[pin.Model, np.ndarray]:
-        """The perturbed model and the tangent joint offsets at parameters ``x``."""
+        """The perturbed model (a copy of the nominal one) and the tangent joint offsets at
+        parameters ``x``."""
         geo, _, _ = self.split(np.asarray(x, float))
         model = self.nominal.copy()
+        return model, self._perturb(model, geo)
+
+    def _perturb(self, model: pin.Model, geo) -> np.ndarray:
+        """Perturb ``model`` (of the nominal structure) in place by the geometric parts
+        ``geo`` of x; every block's ``apply`` writes its fields from the nominal values, so
+        any such model may be re-perturbed. Returns the tangent joint offsets."""
         dv = np.zeros(model.nv)
         for b, xb in zip(self.blocks, geo):
             b.apply(model, xb)
-            off = b.offsets(xb, model.nv)
-            if off is not None:
-                dv += off
-        return model, dv
+            if b.has_offsets:
+                off = b.offsets(xb, model.nv)
+                if off is not None:
+                    dv += off
+        return dv
 
-    def _configs(self, model, dv, qs, x=None, geo=None):
-        """Readings + constant offsets, and with ``x`` (or its geometric parts ``geo``) the
+    def _configs(self, model, dv, qs, geo=None):
+        """Readings + constant offsets, and with the geometric parts ``geo`` of x the
         per-pose deflections of the blocks that have them (joint compliance, at the
         problem's own poses)."""
-        if x is not None or geo is not None:
-            if geo is None:
-                geo, _, _ = self.split(np.asarray(x, float))
+        if geo is not None:
             for b, xb in zip(self.blocks, geo):
                 if b.has_pose_offsets:
                     per_pose = b.pose_offsets(xb, model.nv)
@@ -274,7 +274,7 @@ class Problem:
         Per pose only Pinocchio calls run in Python; everything else is batched.
         """
         x = np.asarray(x, float)
-        if self._has_loops:
+        if self.robot.loops:
             return self._closed_link_poses(x, jacobian)
         if not self.blocks and qs is None:
             # nominal geometry: the link poses do not depend on x; compute them once
@@ -294,7 +294,7 @@ class Problem:
         robots; the readings' configurations otherwise)."""
         if not self.robot.loops:
             model, dv = self.model_at(x)
-            return self._configs(model, dv, self.qs, x)
+            return self._configs(model, dv, self.qs, self.split(np.asarray(x, float))[0])
         self._closed_link_poses(np.asarray(x, float), False)
         return self._closed_cache.copy()
 
@@ -365,12 +365,12 @@ class Problem:
         geo, _, _ = self.split(x)
         model, dv = self._perturbed_work_model(geo)
         data = self._work_data(model)
-        qs = self._configs(model, dv, self.qs, geo=geo) if qs is None else self._configs(model, dv, qs)
+        qs = self._configs(model, dv, self.qs, geo) if qs is None else self._configs(model, dv, qs)
         n = len(qs)
         blocks = self.blocks if jacobian else []
         for b, xb in zip(blocks, geo):
             b.prepare(model, xb)
-        plan = self._link_plan(model, data, jacobian, n >= FROM_REGRESSOR_POSES)
+        plan = self._link_plan(model, data, jacobian)
         frames, fk, ufp, from_reg = plan["frames"], plan["fk"], plan["ufp"], plan["from_reg"]
         H = {f: np.empty((n, 4, 4)) for f in frames if f not in from_reg}
         raw = {fk_: np.empty((n,) + shape) for fk_, shape in plan["shapes"].items()}
@@ -419,36 +419,26 @@ class Problem:
 
     def _perturbed_work_model(self, geo):
         """``model_at(x)``, from x's geometric parts ``geo``, in a copy of the nominal model
-        kept by the problem and perturbed in place (every block's ``apply`` writes its fields
-        from the nominal values): a copy per evaluation costs 6 us on UR10, ~100 us on TALOS.
-        Internal: the model changes with the next evaluation."""
+        kept by the problem and perturbed in place (``_perturb``): a copy per evaluation costs
+        6 us on UR10, ~100 us on TALOS. Internal: the model changes with the next evaluation."""
         if self._wmodel is None:
             self._wmodel = self.nominal.copy()
-        model = self._wmodel
-        dv = np.zeros(model.nv)
-        for b, xb in zip(self.blocks, geo):
-            b.apply(model, xb)
-            if b.has_offsets:
-                off = b.offsets(xb, model.nv)
-                if off is not None:
-                    dv += off
-        return model, dv
+        return self._wmodel, self._perturb(self._wmodel, geo)
 
-    def _link_plan(self, model, data, jacobian: bool, many: bool) -> dict:
+    def _link_plan(self, model, data, jacobian: bool) -> dict:
         """What one ``_link_poses`` evaluation calls per pose, fixed by the model's structure
         and the blocks (worked out once per problem): the marker links, the forward
         kinematics call, whether the frames need an update, the links whose poses come
         from their full regressor, and the shape of each block's record."""
-        key = (jacobian, many)
-        if key in self._plans:
-            return self._plans[key]
+        if jacobian in self._plans:
+            return self._plans[jacobian]
         blocks = self.blocks if jacobian else []
         frames = self._uniq_frames
         jj = any(b.needs == "joint_jacobians" for b in blocks)
         fk = pin.computeJointJacobians if jj else pin.forwardKinematics
         # the full regressor of a frame holds its pose: no per-pose copy of oMf needed
         from_reg = {}
-        if many and len(blocks) == 1 and getattr(blocks[0], "records_full_regressor", False):
+        if len(blocks) == 1 and getattr(blocks[0], "records_full_regressor", False):
             from_reg = {f: j0 for f in frames
                         if (j0 := _regressor_root(model, f)) is not None}
         shapes = {}
@@ -459,7 +449,7 @@ class Problem:
                 shapes[f, k] = b.record(model, data, f).shape
         plan = {"frames": frames, "fk": fk, "from_reg": from_reg, "shapes": shapes,
                 "ufp": not (len(blocks) == 1 and blocks[0].updates_frame)}
-        self._plans[key] = plan
+        self._plans[jacobian] = plan
         return plan
 
     def predict(self, x: np.ndarray, qs: np.ndarray | None = None) -> Prediction:
@@ -527,7 +517,7 @@ class Problem:
             #   orientation: geometry  L Rk^T Jg_ang;  base  L R^T W;  marker  L Jk_ang
             # (L = Jlog3 of the residual, or the identity for the kinematic Jacobian).
             if m.has_position:
-                r[row:row + 3 * n] = (position_residual(pred.R[k], pred.p[k], m.position)[0].ravel()
+                r[row:row + 3 * n] = (position_residual(pred.p[k], m.position).ravel()
                                       / self.sigmas.position)
                 if jacobian:
                     sp = self.sigmas.position
@@ -548,7 +538,7 @@ class Problem:
                 if jacobian and not kinematic:
                     ro, L = orientation_residual_and_jlog3(pred.R[k], m.rotation)
                 else:
-                    ro, L = orientation_residual(pred.R[k], m.rotation)[0], None
+                    ro, L = orientation_residual(pred.R[k], m.rotation), None
                 r[row:row + 3 * n] = ro.ravel() / so
                 if jacobian:
                     Jr = J[row:row + 3 * n].reshape(n, 3, self.n)
@@ -659,15 +649,15 @@ class Problem:
         if self._errors is not None and np.array_equal(self._errors[0], x):
             return self._errors[1]
         last = self._last_residuals
-        if (last is not None and np.array_equal(last[0], x)
-                and last[1] == (self.sigmas.position, self.sigmas.orientation)):
+        if last is not None and np.array_equal(last[0], x):
+            # (unweighted by the sigmas they were weighted with, whatever the problem's now)
             out = self._errors_from_residuals(last[2], *last[1])
         else:
             pred = self.predict(x)
             out = {}
             for m in self.meas.markers:
                 dp = pred.p[m.index] - m.position if m.has_position else None
-                do = (orientation_residual(pred.R[m.index], m.rotation)[0] if m.has_orientation
+                do = (orientation_residual(pred.R[m.index], m.rotation) if m.has_orientation
                       else None)
                 out[m.index] = (dp, do)
         self._errors = (x.copy(), out)

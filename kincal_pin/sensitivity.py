@@ -166,6 +166,6 @@ def _one_parameter(task):
         x[i] = e
         pr = prob.predict(x)
         dp = np.linalg.norm(pr.p[1] - ref.p[1], axis=1).max()
-        da = np.linalg.norm(orientation_residual(pr.R[1], ref.R[1])[0], axis=1).max()
+        da = np.linalg.norm(orientation_residual(pr.R[1], ref.R[1]), axis=1).max()
         pos, ori = max(pos, float(dp)), max(ori, float(da))
     return pos, ori

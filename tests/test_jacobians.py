@@ -50,7 +50,7 @@ def test_two_markers_on_different_links(ur10):
 
 def test_batched_log3_jlog3_match_pinocchio():
     import pinocchio as pin
-    from kincal_pin.measurements.pose import jlog3_batch, log3_batch
+    from kincal_pin.measurements.pose import log3_batch, log3_jlog3_batch
 
     rng = np.random.default_rng(0)
     axes = rng.normal(size=(40, 3))
@@ -59,7 +59,7 @@ def test_batched_log3_jlog3_match_pinocchio():
     R = np.array([pin.exp3(a * w) for a, w in zip(angles, axes)])
     w = log3_batch(R)
     assert np.allclose(w, [pin.log3(r) for r in R], atol=1e-9)
-    assert np.allclose(jlog3_batch(w), [pin.Jlog3(r) for r in R], atol=1e-7)
+    assert np.allclose(log3_jlog3_batch(R)[1], [pin.Jlog3(r) for r in R], atol=1e-7)
 
 
 def test_one_pass_log3_jlog3_matches_pinocchio_at_every_angle():
@@ -139,7 +139,7 @@ def test_link_poses_read_from_the_regressor_equal_pinocchios_placements(request,
     regressor (the root joint's block is Ad(oMf^-1 M0)) instead of copying oMf per pose: the
     residuals must be those of the plain path, which copies Pinocchio's oMf."""
     robot = request.getfixturevalue(robot_name)
-    sim = simulate(robot, 80, {1: link}, seed=3)  # the regressor path is taken from 64 poses
+    sim = simulate(robot, 80, {1: link}, seed=3)  # (with the Jacobian: poses from the regressor)
     prob = build_problem(robot, sim.measurements, "full")
     x = np.random.default_rng(0).normal(0, 1e-3, prob.n)
     r_jac, _ = prob.residuals(x, jacobian=True)

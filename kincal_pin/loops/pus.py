@@ -14,6 +14,7 @@ Vectorized over poses.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,13 +85,10 @@ class PUSGeometry:
     dm: np.ndarray | None = None
     dL: np.ndarray | None = None
 
-    @property
+    @functools.cached_property
     def _dgmk(self) -> np.ndarray:
         """dg, dm, dk, dL stacked per leg (6, 10, n_theta), made once."""
-        if "_dgmk_" not in self.__dict__:
-            self.__dict__["_dgmk_"] = np.concatenate(
-                [self.dg, self.dm, self.dk, self.dL[:, None, :]], axis=1)
-        return self.__dict__["_dgmk_"]
+        return np.concatenate([self.dg, self.dm, self.dk, self.dL[:, None, :]], axis=1)
 
     @classmethod
     def from_closed_loop(cls, cl, platform: str = "platform",

@@ -35,20 +35,6 @@ def log3_batch(E: np.ndarray) -> np.ndarray:
     return w
 
 
-def jlog3_batch(w: np.ndarray) -> np.ndarray:
-    """(N, 3) rotation vectors -> (N, 3, 3) Jacobians of log3 (inverse right Jacobian)."""
-    th = np.linalg.norm(w, axis=1)
-    small = th < 1e-4
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 1 / 12 + th ** 2 / 720,
-                 1 / ths ** 2 - (1 + np.cos(ths)) / (2 * ths * np.sin(np.where(small, 1.0, ths))))
-    S = skew(w)
-    J = np.eye(3)[None] + 0.5 * S + a[:, None, None] * (S @ S)
-    for i in np.flatnonzero(th > np.pi - 1e-3):
-        J[i] = pin.Jlog3(pin.exp3(w[i]))
-    return J
-
-
 #: below this many poses Pinocchio's own log3 / Jlog3, pose by pose, beat the batched numpy
 #: (whose ~20 array operations cost ~40 us whatever the size; measured crossover ~45 poses)
 SMALL = 40
@@ -105,10 +91,7 @@ def orientation_residual_and_jlog3(R_m: np.ndarray, R_meas: np.ndarray):
     return r, J
 
 
-def orientation_residual(R_m: np.ndarray, R_meas: np.ndarray, Jm: np.ndarray | None = None):
-    """Residual (N, 3) [rad] and, if ``Jm`` (N, 6, n) is given, its Jacobian (N, 3, n)."""
-    E = np.transpose(R_meas, (0, 2, 1)) @ R_m
-    r = log3_batch(E)
-    if Jm is None:
-        return r, None
-    return r, jlog3_batch(r) @ Jm[:, 3:, :]
+def orientation_residual(R_m: np.ndarray, R_meas: np.ndarray) -> np.ndarray:
+    """Residual log3(R_meas^T R_m) (N, 3) [rad] (with its Jlog3:
+    ``orientation_residual_and_jlog3``)."""
+    return log3_batch(np.transpose(R_meas, (0, 2, 1)) @ R_m)

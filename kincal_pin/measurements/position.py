@@ -9,10 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def position_residual(R_m: np.ndarray, p_m: np.ndarray, p_meas: np.ndarray,
-                      Jm: np.ndarray | None = None):
-    """Residual (N, 3) [m] and, if ``Jm`` (N, 6, n) is given, its Jacobian (N, 3, n)."""
-    r = p_m - p_meas
-    if Jm is None:
-        return r, None
-    return r, R_m @ Jm[:, :3, :]
+def position_residual(p_m: np.ndarray, p_meas: np.ndarray) -> np.ndarray:
+    """Residual: predicted minus measured positions (N, 3) [m] (the Jacobian rows are
+    assembled in ``Problem.residuals``)."""
+    return p_m - p_meas
