@@ -80,8 +80,8 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
         loss: "linear", "huber" or "soft_l1"; ``f_scale`` is the robust threshold in
             weighted-residual units (sigmas).
         condition: condition number of the free parameters' column-normalized Jacobian
-            (``Identifiability.condition_number``); beyond ``DOGLEG_CONDITION`` plain least
-            squares uses the dogleg trust region instead of MINPACK's LM.
+            (``Identifiability.condition_number``); up to ``DOGLEG_CONDITION`` plain least
+            squares uses ``normal_lm`` (or MINPACK's LM, ``PLAIN``), beyond it the dogleg.
     """
     if loss not in LOSSES:
         from ..errors import InvalidArgument
