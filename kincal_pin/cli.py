@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import KincalError
+from .problem import CANDIDATES
 
 DESCRIPTION = """Model-based kinematic calibration on Pinocchio and URDF.
 
@@ -103,6 +104,9 @@ def cmd_calibrate(args) -> int:
     check_outputs({"--export-urdf": args.export_urdf, "--json": args.json}, inputs, args.overwrite)
     meas = read_csv(args.data, markers, robot.joint_names)
     val = read_csv(args.validate, markers, robot.joint_names) if args.validate else None
+    for m in (meas, val):
+        if m is not None:
+            m.payload_kg = args.payload_kg
     sig = None
     if args.sigma_position is not None or args.sigma_orientation is not None:
         sig = Sigmas(1e-3 if args.sigma_position is None else args.sigma_position,
@@ -438,11 +442,15 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("data", metavar="DATA.csv")
     c.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K (repeatable)")
     c.add_argument("--validate", metavar="VAL.csv", help="held-out measurements for the report")
-    c.add_argument("--params", default="auto",
-                   choices=["auto", "frames", "offsets", "physical", "full", "dh", "mdh", "shrunk"],
+    c.add_argument("--params", default="auto", choices=["auto", *CANDIDATES],
                    help="error model; auto = cross-validated choice (default); physical = the "
-                   "robot's declared <kincal:parameter>s (closed-loop robots); shrunk = full "
-                   "with a Gaussian prior toward the nominal model")
+                   "robot's declared <kincal:parameter>s (closed-loop robots); compliant = full "
+                   "plus one compliance per joint (deflection = compliance x gravity torque); "
+                   "shrunk = full with a Gaussian prior toward the nominal model")
+    c.add_argument("--payload-kg", type=NONNEGATIVE, default=0.0, metavar="KG",
+                   help="mass carried at the origin of the (first) marker's link while "
+                   "measuring [kg]: the compliance model adds its weight to the gravity "
+                   "torques (default 0)")
     c.add_argument("--solver", default="lm", choices=["lm", "ga", "pso", "qpso", "sapso", "de"],
                    help="lm (default), or a global optimizer for the final fit, searching within "
                    "the parameters' tolerances, then polished by LM (--no-refine: not)")

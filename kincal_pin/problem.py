@@ -696,8 +696,8 @@ def _single_chain(robot: Robot, meas: Measurements) -> tuple[list[int], int]:
 
 
 def _payload(robot: Robot, meas: Measurements) -> dict:
-    """{frame id: mass [kg]} of the payload at the marker links (``meas.payload_kg``)."""
-    mass = getattr(meas, "payload_kg", 0.0) or 0.0
+    """{frame id: mass [kg]} of the payload at the first marker's link (``meas.payload_kg``)."""
+    mass = meas.payload_kg
     return {robot.frame_id(m.frame): mass for m in meas.markers[:1]} if mass > 0 else {}
 
 

@@ -32,6 +32,7 @@ def measurements_dict(meas) -> dict:
     """Measurements as JSON-ready lists (joint readings [rad], positions [m], rpy [rad])."""
     from .measurements.dataset import matrices_to_rpy
     return {"source": meas.source, "joint_names": meas.joint_names, "q_rad": meas.q.tolist(),
+            "payload_kg": meas.payload_kg,
             "markers": [{"index": m.index, "frame": m.frame,
                          "position_m": None if m.position is None else m.position.tolist(),
                          "rpy_rad": None if m.rotation is None else matrices_to_rpy(m.rotation).tolist()}
@@ -46,6 +47,7 @@ def measurements_from_dict(d: dict):
                                    "rpy": None if mk["rpy_rad"] is None else np.array(mk["rpy_rad"])}
                      for mk in d["markers"]})
     m.source = d.get("source", "result file")
+    m.payload_kg = float(d.get("payload_kg", 0.0))  # (files before it was recorded: none)
     return m
 
 
@@ -214,6 +216,9 @@ class CalibrationResult:
         L = [f"kincal_pin calibration of {self.robot.name} ({self.robot.source})",
              f"  {self.n_train} training poses, {self.n_validation} validation poses; markers: "
              + ", ".join(f"{m.index} on {m.frame} ({m.kind})" for m in self.fit.problem.meas.markers),
+             *([f"  payload {self.fit.problem.meas.payload_kg:.4g} kg at the "
+                f"{self.fit.problem.meas.markers[0].frame} origin (in the gravity torques)"]
+               if self.fit.problem.meas.payload_kg else []),
              "  weights: sigma " + ", ".join(
                  ([f"position {self.sigmas.position * 1e3:.4g} mm"]
                   if any(m.has_position for m in self.fit.problem.meas.markers) else [])

@@ -92,6 +92,10 @@ def _measurements(m, key) -> int:
         raise _Bad(f"key {key + '.q_rad'!r}: expected a non-empty list of rows")
     n = len(q)
     _matrix(q, f"{key}.q_rad", n, len(names))
+    payload = m.get("payload_kg", 0.0)
+    if (isinstance(payload, bool) or not isinstance(payload, (int, float))
+            or not math.isfinite(payload) or payload < 0):
+        raise _Bad(f"key {key + '.payload_kg'!r}: expected a mass >= 0 [kg], got {payload!r}")
     markers = _type(_get(m, "markers", key), list, f"{key}.markers", "a list")
     if not markers:
         raise _Bad(f"key {key + '.markers'!r}: no marker")

@@ -196,6 +196,7 @@ CASES = [
     ("robot unknown name", ["calibrate", "ur99", "{d}/data.csv", "--marker", "1=tip"], "ur99: unknown robot"),
     ("robot missing file", _cal_robot("nope.urdf"), "nope.urdf: file not found"),
     ("unknown marker link", CAL[:4] + ["1=tipp"] + CAL[5:], "unknown link or frame 'tipp'"),
+    ("negative payload", CAL + ["--payload-kg", "-2"], "--payload-kg: '-2': must be >= 0"),
     # --- loop sidecar
     *[(f"yaml {n}", ["calibrate", f"{{d}}/{n}/two.urdf", "{d}/data.csv", "--marker", "1=tip"],
        f"{n}/robot.yaml") for n in YAMLS],

@@ -1,9 +1,13 @@
 """Joint compliance (elastostatic model): deflection = compliance x gravity torque."""
 
+import json
+
 import numpy as np
 import pinocchio as pin
+import pytest
 
 import kincal_pin as kp
+from kincal_pin.errors import MeasurementError
 
 NOISE = (20e-6, np.deg2rad(0.005))
 
@@ -31,6 +35,40 @@ def test_deflection_is_compliance_times_pinocchio_gravity_torque():
         assert np.allclose(pred.p[1][i], T.translation, atol=1e-12)
         assert np.allclose(pred.R[1][i], T.rotation, atol=1e-12)
 
+
+
+def test_a_payload_adds_its_weight_to_the_gravity_torques():
+    """With ``payload_kg`` the deflection is c x (the arm's gravity torque + the point mass's
+    at the marker link's origin), the latter by hand: m g times the z row of that origin's
+    world-aligned Jacobian (the derivative of its potential energy); zero, negative or NaN
+    masses are refused at construction, and subsets keep the payload."""
+    robot = kp.load_robot("ur10")
+    sim = kp.simulate(robot, 4, {1: "tool0"}, params="compliant", seed=3, noise=(0, 0))
+    meas = sim.measurements
+    meas.payload_kg = 2.5
+    assert meas.subset([0, 1]).payload_kg == 2.5
+    prob = kp.build_problem(robot, meas, "compliant", base=sim.base, markers=sim.markers)
+    x = np.zeros(prob.n)
+    c = {n: 2e-5 * (k + 1) for k, n in enumerate(robot.joint_names)}
+    for n, v in c.items():
+        x[prob.names.index(f"{n}.compliance")] = v
+    pred = prob.predict(x)
+    model, data = robot.model, robot.model.createData()
+    link = robot.frame_id("tool0")
+    cvec = np.array([c[n] for n in robot.joint_names])
+    for i, q in enumerate(meas.q):
+        tau = pin.rnea(model, data, q, np.zeros(model.nv), np.zeros(model.nv))
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        # the mass sits at the marker link frame's origin (tool0's): that frame's Jacobian
+        Jz = pin.getFrameJacobian(model, data, link, pin.LOCAL_WORLD_ALIGNED)[2]
+        tau = tau + 2.5 * 9.81 * Jz
+        pin.framesForwardKinematics(model, data, q - cvec * tau)
+        T = sim.base * data.oMf[link] * sim.markers[1]
+        assert np.allclose(pred.p[1][i], T.translation, atol=1e-12)
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(MeasurementError, match="payload"):
+            kp.Measurements(meas.joint_names, meas.q, meas.markers, payload_kg=bad)
 
 def test_simulated_compliance_is_recovered_and_auto_chooses_it():
     robot = kp.load_robot("ur10")
@@ -72,3 +110,28 @@ def test_compliances_are_recovered_within_two_standard_errors():
     print(f"\n{len(z)} compliances: {100 * np.mean(z < 2):.1f} % within 2 SE, {100 * np.mean(z < 1):.1f} % within 1")
     assert len(z) >= 40 and np.mean(z < 2) >= 0.9, np.round(z, 2)
     assert np.mean(z < 1) > 0.5  # and not covered by inflated errors alone
+
+
+def test_cli_compliant_with_a_payload_end_to_end(tmp_path, capsys):
+    """``kincal calibrate --params compliant --payload-kg``: the report states the payload,
+    the result file carries it, and the viewer's problem rebuilt from the file predicts with
+    it (without it the sag, hence the prediction, would differ)."""
+    from kincal_pin.cli import main
+    from kincal_pin.view.data import ResultData
+    robot = kp.load_robot("ur10")
+    sim = kp.simulate(robot, 40, {1: "tool0"}, params="compliant", seed=6, noise=NOISE)
+    kp.write_csv(sim.measurements, tmp_path / "d.csv")
+    out = tmp_path / "r.json"
+    assert main(["calibrate", "ur10", str(tmp_path / "d.csv"), "--marker", "1=tool0",
+                 "--params", "compliant", "--payload-kg", "3", "--json", str(out)]) == 0
+    assert "payload 3 kg at the tool0 origin" in capsys.readouterr().out
+    d = json.loads(out.read_text())
+    assert d["params"] == "compliant" and d["data"]["train"]["payload_kg"] == 3.0
+    st = ResultData.from_json(out).splits["train"]["calibrated"]
+    assert st.problem.meas.payload_kg == 3.0
+    meas0 = st.problem.meas.subset(np.arange(len(st.problem.meas)))
+    meas0.payload_kg = 0.0
+    without = kp.build_problem(robot, meas0, "compliant", base=st.problem.base.reference,
+                               markers={k: b.reference for k, b in st.problem.markers.items()})
+    gap = np.abs(st.problem.predict(st.x).p[1] - without.predict(st.x).p[1]).max()
+    assert gap > 1e-5  # [m]: the payload's sag is in the rebuilt prediction

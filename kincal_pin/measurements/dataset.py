@@ -75,6 +75,9 @@ class Measurements:
     #: the rows are in acquisition order (the file has a time column): neighbouring poses are
     #: not independent, so cross-validation holds out contiguous blocks
     ordered: bool = False
+    #: a point mass [kg] carried at the origin of the (first) marker's link while measuring
+    #: (a tool, a target): the compliance model adds its weight to the gravity torques
+    payload_kg: float = 0.0
     #: derived data that depends on these measurements only (nominal link poses), per robot
     cache: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -88,6 +91,9 @@ class Measurements:
             self.rows = np.arange(2, n + 2)
         if not self.markers:
             raise MeasurementError("no marker measurements", source=self.source)
+        if not (np.isfinite(self.payload_kg) and self.payload_kg >= 0):
+            raise MeasurementError(f"payload {self.payload_kg!r} kg: a mass >= 0 is needed",
+                                   source=self.source)
         for name, col in zip(self.joint_names, self.q.T):
             self._finite(col, name)
         for m in self.markers:
@@ -145,7 +151,8 @@ class Measurements:
             self.joint_names, self.q[idx],
             [MarkerData(m.index, m.frame, None if m.position is None else m.position[idx],
                         None if m.rotation is None else m.rotation[idx]) for m in self.markers],
-            source=self.source, rows=self.rows[idx], notes=list(self.notes), ordered=self.ordered)
+            source=self.source, rows=self.rows[idx], notes=list(self.notes), ordered=self.ordered,
+            payload_kg=self.payload_kg)
 
     def bind(self, robot: Robot) -> np.ndarray:
         """(N, nq) Pinocchio configurations of ``robot`` for these readings (read-only: one

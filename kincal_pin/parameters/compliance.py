@@ -5,7 +5,8 @@ generalized gravity), the arm sags the other way, and ``c_j >= 0`` for a physica
 
 The torques come from Pinocchio (``computeGeneralizedGravity``) on the nominal model with the
 URDF's link inertias, at the read configuration, plus an optional payload: a point mass
-[kg] at each marker's link. They are computed once per problem (they do not depend on the
+[kg] at the origin of the (first) marker's link (``Measurements.payload_kg``, the CLI's
+``--payload-kg``). They are computed once per problem (they do not depend on the
 parameters), so the model is exact in the compliances and its Jacobian is the joint
 Jacobian column times the torque, per pose.
 """
