@@ -12,29 +12,34 @@ from kincal_pin.errors import MeasurementError
 NOISE = (20e-6, np.deg2rad(0.005))
 
 
+def _compliant_prediction(robot, sim, scale):
+    """The compliant problem on ``sim`` with compliance scale x (k + 1) for the k-th joint
+    and zero geometric errors: (its predicted poses, the compliances in joint order)."""
+    prob = kp.build_problem(robot, sim.measurements, "compliant", base=sim.base,
+                            markers=sim.markers)
+    x = np.zeros(prob.n)
+    c = np.array([scale * (k + 1) for k in range(len(robot.joint_names))])
+    for n, v in zip(robot.joint_names, c):
+        x[prob.names.index(f"{n}.compliance")] = v
+    return prob.predict(x), c
+
+
 def test_deflection_is_compliance_times_pinocchio_gravity_torque():
     """Hand-built: the deflected configuration is q - c * tau(q), tau from Pinocchio's RNEA
     with zero velocity and acceleration (an independent call), and the predicted tool pose is
     plain forward kinematics there."""
     robot = kp.load_robot("ur10")
     sim = kp.simulate(robot, 5, {1: "tool0"}, params="compliant", seed=2, noise=(0, 0))
-    prob = kp.build_problem(robot, sim.measurements, "compliant", base=sim.base,
-                            markers=sim.markers)
-    x = np.zeros(prob.n)
-    c = {n: 3e-5 * (k + 1) for k, n in enumerate(robot.joint_names)}
-    for n, v in c.items():
-        x[prob.names.index(f"{n}.compliance")] = v
-    pred = prob.predict(x)
+    pred, c = _compliant_prediction(robot, sim, 3e-5)
     model, data = robot.model, robot.model.createData()
     fid = robot.frame_id("tool0")
     for i, q in enumerate(sim.measurements.q):
         tau = pin.rnea(model, data, q, np.zeros(model.nv), np.zeros(model.nv))
-        qd = q - np.array([c[n] for n in robot.joint_names]) * tau  # the arm sags
+        qd = q - c * tau  # the arm sags
         pin.framesForwardKinematics(model, data, qd)
         T = sim.base * data.oMf[fid] * sim.markers[1]
         assert np.allclose(pred.p[1][i], T.translation, atol=1e-12)
         assert np.allclose(pred.R[1][i], T.rotation, atol=1e-12)
-
 
 
 def test_a_payload_adds_its_weight_to_the_gravity_torques():
@@ -47,15 +52,9 @@ def test_a_payload_adds_its_weight_to_the_gravity_torques():
     meas = sim.measurements
     meas.payload_kg = 2.5
     assert meas.subset([0, 1]).payload_kg == 2.5
-    prob = kp.build_problem(robot, meas, "compliant", base=sim.base, markers=sim.markers)
-    x = np.zeros(prob.n)
-    c = {n: 2e-5 * (k + 1) for k, n in enumerate(robot.joint_names)}
-    for n, v in c.items():
-        x[prob.names.index(f"{n}.compliance")] = v
-    pred = prob.predict(x)
+    pred, cvec = _compliant_prediction(robot, sim, 2e-5)
     model, data = robot.model, robot.model.createData()
     link = robot.frame_id("tool0")
-    cvec = np.array([c[n] for n in robot.joint_names])
     for i, q in enumerate(meas.q):
         tau = pin.rnea(model, data, q, np.zeros(model.nv), np.zeros(model.nv))
         pin.computeJointJacobians(model, data, q)
