@@ -158,6 +158,9 @@ class Problem:
         self._wmodel = None  # the perturbed model of the last evaluation (_perturbed_work_model)
         self._q_rows = None  # the readings as a list of rows (_link_poses)
         self._plans = {}  # per-pose calls of _link_poses, with and without the Jacobian
+        #: the one-marker full-model path of residuals() (fast_path.OneMarkerPath), False
+        #: where it does not apply, None until the first Jacobian
+        self._fast = None
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -487,6 +490,13 @@ class Problem:
         x = np.asarray(x, float)
         if self.residual_kind == "ik":
             return self._ik_residuals(x, jacobian)
+        if jacobian:
+            if self._fast is None:
+                from .fast_path import OneMarkerPath
+                self._fast = OneMarkerPath.for_problem(self) or False
+            if self._fast:
+                r, J = self._fast.residuals(x, kinematic)
+                return self._finish_residuals(x, r, J, self.n_measurement_residuals)
         R, p, Jg = self.link_poses(x, jacobian=jacobian)
         B, Ms = frames = self._frame_placements(x)
         pred = self._compose(x, R, p, frames)
@@ -551,9 +561,13 @@ class Problem:
                     Jr[:, :, sl] = (np.broadcast_to(Jk[3:] / so, (n, 3, Jk.shape[1])) if L is None
                                     else _rmul(L, Jk[3:] / so))
                 row += 3 * n
+        return self._finish_residuals(x, r, J, row)
+
+    def _finish_residuals(self, x, r, J, row: int):
+        """The prior's rows after the measurement rows (from ``row``), and the residuals kept
+        for errors() at the same x (the metrics ask where the fit ended): a copy, as solvers
+        may scale the returned vector in place (scipy's robust losses do)."""
         self._prior_rows(x, r, J, row)
-        # kept for errors() at the same x (the metrics ask where the fit ended); a copy, as
-        # solvers may scale the returned vector in place (scipy's robust losses do)
         self._last_residuals = (x.copy(), (self.sigmas.position, self.sigmas.orientation),
                                 r.copy())
         return r, J

@@ -170,3 +170,61 @@ def test_small_sets_take_pinocchios_log3_per_pose_with_the_batched_figures():
     r_all, J_all = orientation_residual_and_jlog3(Rm, Rs)       # batched numpy
     r_few, J_few = orientation_residual_and_jlog3(Rm[:10], Rs[:10])  # Pinocchio per pose
     assert np.allclose(r_all[:10], r_few, atol=1e-12) and np.allclose(J_all[:10], J_few, atol=1e-10)
+
+
+@pytest.mark.parametrize("robot_name,link", CASES)
+@pytest.mark.parametrize("sensor", ["pose", "position", "orientation"])
+@pytest.mark.parametrize("kind", ["full", "shrunk"])
+def test_one_marker_path_equals_the_general_path_and_plain_pinocchio(request, robot_name, link,
+                                                                     sensor, kind):
+    """The one-marker full-model path of residuals() (fast_path.OneMarkerPath) gives the
+    general path's rows, kinematic ones too, and its residuals are the measured poses minus
+    plain Pinocchio's frame placements of the perturbed model composed by hand with the base
+    and marker placements."""
+    import pinocchio as pin
+    from kincal_pin.fast_path import OneMarkerPath
+
+    robot = request.getfixturevalue({"ur10": "ur10", "panda": "panda", "cmm3dof": "cmm"}[robot_name])
+    sim = simulate(robot, 7, {1: link}, orientation=sensor != "position",
+                   position=sensor != "orientation", seed=4)
+    prob = build_problem(robot, sim.measurements, kind)
+    x = np.random.default_rng(8).normal(0, 2e-2, prob.n)
+    r, J = prob.residuals(x)
+    assert isinstance(prob._fast, OneMarkerPath)
+    rk, Jk = prob.residuals(x, kinematic=True)
+    prob._fast = False  # the general path
+    r0, J0 = prob.residuals(x)
+    _, Jk0 = prob.residuals(x, kinematic=True)
+    scale = np.abs(J0).max()
+    assert np.abs(r - r0).max() < 1e-9 and np.array_equal(rk, r)
+    assert np.abs(J - J0).max() / scale < 1e-12 and np.abs(Jk - Jk0).max() / scale < 1e-12
+    # plain Pinocchio on the perturbed model
+    model, _ = prob.model_at(x)
+    data = model.createData()
+    _, xb, xm = prob.split(x)
+    B, Mk = prob.base.placement(xb), prob.markers[1].placement(xm[1])
+    m, fid = sim.measurements.markers[0], robot.frame_id(link)
+    sp, so = prob.sigmas.position, prob.sigmas.orientation
+    rows = []
+    for i, q in enumerate(prob.qs):
+        pin.framesForwardKinematics(model, data, q)
+        T = B * data.oMf[fid] * Mk
+        pos = (T.translation - m.position[i]) / sp if m.has_position else None
+        ori = pin.log3(m.rotation[i].T @ T.rotation) / so if m.has_orientation else None
+        rows.append((pos, ori))
+    want = np.concatenate([np.concatenate([row[j] for row in rows]) for j in (0, 1)
+                           if rows[0][j] is not None])
+    assert np.abs(r[:len(want)] - want).max() < 1e-9
+
+
+def test_the_one_marker_path_is_not_taken_where_it_does_not_apply(ur10):
+    """Two markers, DH or compliant geometry, or no Jacobian asked: the general path."""
+    two = simulate(ur10, 5, {1: "tool0", 2: "forearm_link"}, seed=2).measurements
+    one = simulate(ur10, 5, {1: "tool0"}, seed=2).measurements
+    for meas, kind in ((two, "full"), (one, "dh"), (one, "compliant"), (one, "offsets")):
+        prob = build_problem(ur10, meas, kind)
+        prob.residuals(np.zeros(prob.n))
+        assert prob._fast is False, kind
+    prob = build_problem(ur10, one, "full")
+    prob.residuals(np.zeros(prob.n), jacobian=False)
+    assert prob._fast is None

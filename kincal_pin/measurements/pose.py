@@ -42,21 +42,23 @@ SMALL = 40
 
 #: the entries (2,1), (0,2), (1,0) of a flattened 3x3 matrix: the vector of a skew one
 _VEE = np.array([7, 2, 3])
+#: the entries (1,2), (2,0), (0,1): their mirror images
+_VEE_T = np.array([5, 6, 1])
 
 
 def log3_jlog3_batch(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 3, 3) rotations -> their rotation vectors w (N, 3) [rad] and Jlog3 (N, 3, 3), in
     one pass: with A = E - E^T = [v]x (v = 2 sin(th) u), w = k v, k = th / (2 sin th), and
-    Jlog3 = I + [w]x / 2 + a [w]x^2 = (1 - a th^2) I + (k / 2) A + a w w^T,
+    Jlog3 = I + [w]x / 2 + a [w]x^2 = (1 - a th^2) I + [w]x / 2 + a w w^T,
     a = 1/th^2 - (1 + cos th) / (2 th sin th) (Pinocchio's formulas; th = atan2(|v| / 2,
     (tr E - 1) / 2), accurate at small angles). Near a half turn (th > pi - 1e-3, where v
-    vanishes) each pose goes to Pinocchio."""
+    vanishes) each pose goes to Pinocchio. log3(E^T) = -log3(E) and Jlog3(E^T) = Jlog3(E)^T
+    hold exactly here (v and [w]x change sign, the rest is even)."""
     n = len(E)
     E9 = E.reshape(n, 9)
-    A = E - np.transpose(E, (0, 2, 1))
-    v = A.reshape(n, 9)[:, _VEE]
+    v = E9[:, _VEE] - E9[:, _VEE_T]
     s = 0.5 * np.sqrt(np.einsum("ni,ni->n", v, v))
-    c = 0.5 * (E9[:, ::4].sum(1) - 1.0)
+    c = 0.5 * (E9[:, 0] + E9[:, 4] + E9[:, 8] - 1.0)
     th = np.arctan2(s, c)
     th2 = th * th
     small = th < 1e-4
@@ -70,8 +72,13 @@ def log3_jlog3_batch(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k = th / (2 * s)
         a = (1 - (1 + c) * k) / th2
     w = k[:, None] * v
-    J = (0.5 * k)[:, None, None] * A + a[:, None, None] * (w[:, :, None] * w[:, None, :])
-    J.reshape(n, 9)[:, ::4] += (1.0 - a * th2)[:, None]
+    # a w w^T, then the diagonal (1 - a th^2) and the skew part [w]x / 2 added in place
+    J = (a[:, None] * w)[:, :, None] * w[:, None, :]
+    J9 = J.reshape(n, 9)
+    J9[:, ::4] += (1.0 - a * th2)[:, None]
+    h = 0.5 * w
+    J9[:, _VEE] += h
+    J9[:, _VEE_T] -= h
     for i in np.flatnonzero(th > np.pi - 1e-3):
         w[i] = pin.log3(E[i])
         J[i] = pin.Jlog3(E[i])

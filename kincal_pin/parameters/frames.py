@@ -59,3 +59,8 @@ class FrameBlock:
         """(6, len) local twist of the placement per unit parameter."""
         J = pin.Jexp6(self.twist(x))
         return J[:, self._cols]
+
+    def placement_and_jacobian(self, x: np.ndarray) -> tuple[pin.SE3, np.ndarray]:
+        """``placement(x)`` and ``right_jacobian(x)`` from one twist."""
+        z = self.twist(x)
+        return self.reference * pin.exp6(z), pin.Jexp6(z)[:, self._cols]
