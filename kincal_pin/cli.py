@@ -25,8 +25,9 @@ class _Parser(argparse.ArgumentParser):
     """argparse whose usage errors end, like every other error, in one ``kincal: error:`` line."""
 
     def error(self, message):
-        self.print_usage(sys.stderr)
-        print(f"kincal: error: {self.prog}: {message}", file=sys.stderr)
+        # one line, not argparse's usage block before it: the options are one --help away
+        print(f"kincal: error: {self.prog}: {message} (see {self.prog} --help)",
+              file=sys.stderr)
         sys.exit(2)
 
 

@@ -21,6 +21,17 @@ def test_help_is_readable(capsys):
     assert "--marker K=LINK" in out and "[rad]" in out and "--export-urdf" in out
 
 
+def test_a_bad_option_is_one_error_line_without_the_usage_block(capsys):
+    for argv, culprit in ((["calibrate", "ur10", "x.csv", "--payload-kg", "-2"], "--payload-kg"),
+                          (["simulate", "ur10", "-n", "many"], "-n"), (["bogus"], "bogus")):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("kincal: error:"), err
+        assert culprit in err[0] and "--help)" in err[0], err
+
+
 def test_simulate_then_calibrate(tmp_path, capsys):
     train, val, truth = tmp_path / "t.csv", tmp_path / "v.csv", tmp_path / "truth.json"
     assert main(["simulate", "ur10", "-n", "60", "--marker", "1=tool0", "-o", str(train),

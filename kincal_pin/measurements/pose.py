@@ -57,20 +57,21 @@ def log3_jlog3_batch(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n = len(E)
     E9 = E.reshape(n, 9)
     v = E9[:, _VEE] - E9[:, _VEE_T]
-    s = 0.5 * np.sqrt(np.einsum("ni,ni->n", v, v))
-    c = 0.5 * (E9[:, 0] + E9[:, 4] + E9[:, 8] - 1.0)
-    th = np.arctan2(s, c)
+    r2 = np.sqrt(np.einsum("ni,ni->n", v, v))  # 2 sin th
+    tr1 = E9[:, ::4].sum(1) - 1.0  # 2 cos th
+    th = np.arctan2(r2, tr1)
     th2 = th * th
-    small = th < 1e-4
-    if small.any():  # second-order series there (0 / 0 at the identity)
-        s, th2_ = np.where(small, 1.0, s), np.where(small, 1.0, th2)
-        k = th / (2 * s)
-        a = (1 - (1 + c) * k) / th2_
+    lo, hi = th.min(), th.max()
+    if lo < 1e-4:  # second-order series there (0 / 0 at the identity)
+        small = th < 1e-4
+        r2, th2_ = np.where(small, 1.0, r2), np.where(small, 1.0, th2)
+        k = th / r2
+        a = (1 - (tr1 + 2) * (0.5 * k)) / th2_
         k[small] = 0.5 + th2[small] / 12
         a[small] = 1 / 12 + th2[small] / 720
-    else:
-        k = th / (2 * s)
-        a = (1 - (1 + c) * k) / th2
+    else:  # k = th / (2 sin th), a = (1 - (1 + cos th) k) / th^2
+        k = th / r2
+        a = (1 - (tr1 + 2) * (0.5 * k)) / th2
     w = k[:, None] * v
     # a w w^T, then the diagonal (1 - a th^2) and the skew part [w]x / 2 added in place
     J = (a[:, None] * w)[:, :, None] * w[:, None, :]
@@ -79,9 +80,10 @@ def log3_jlog3_batch(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     h = 0.5 * w
     J9[:, _VEE] += h
     J9[:, _VEE_T] -= h
-    for i in np.flatnonzero(th > np.pi - 1e-3):
-        w[i] = pin.log3(E[i])
-        J[i] = pin.Jlog3(E[i])
+    if hi > np.pi - 1e-3:
+        for i in np.flatnonzero(th > np.pi - 1e-3):
+            w[i] = pin.log3(E[i])
+            J[i] = pin.Jlog3(E[i])
     return w, J
 
 
