@@ -66,8 +66,6 @@ class OneMarkerPath:
         self.model, self.data = model, model.createData()
         self.root = _root = int(model.supports[link.parentJoint][1])
         self._root_cols = slice(6 * (_root - 1), 6 * _root)
-        cols = self.block._cols  # the chain's columns of the regressor (None: all)
-        self._cols = cols
         n, nx = len(prob.qs), prob.n
         self._q_rows = list(prob.qs)
         self._raw = np.empty((n, 6, 6 * (model.njoints - 1)))
@@ -105,10 +103,7 @@ class OneMarkerPath:
         J = np.empty((prob.n_residuals, prob.n))
         # the marker's local Jacobian: geometry joint by joint, base, marker
         Ml, ng = self._Ml, self._ng
-        G = raw if self._cols is None else raw[:, :, self._cols]
-        nj = ng // 6
-        np.matmul(G.reshape(-1, nj, 6).transpose(1, 0, 2), b._jr,
-                  out=Ml[:, :, :ng].reshape(-1, nj, 6).transpose(1, 0, 2))
+        b.finish(raw, out=Ml[:, :, :ng])
         Ml[:, :, self._base_cols] = (root.reshape(6 * n, 6) @ (M0.inverse().action @ V)
                                      ).reshape(n, 6, 6)
         Ml[:, :, self._marker_cols] = Jk

@@ -228,3 +228,17 @@ def test_the_one_marker_path_is_not_taken_where_it_does_not_apply(ur10):
     prob = build_problem(ur10, one, "full")
     prob.residuals(np.zeros(prob.n), jacobian=False)
     assert prob._fast is None
+
+
+def test_joint_placement_finish_writes_into_a_view_and_refuses_one_it_cannot(ur10):
+    from kincal_pin.parameters import JointPlacementErrors
+    b = JointPlacementErrors(ur10.model, [1, 2, 3, 4, 5, 6])
+    x = np.random.default_rng(0).normal(0, 1e-2, len(b))
+    b.prepare(ur10.model, x)
+    raw = np.random.default_rng(1).normal(size=(4, 6, 36))
+    want = b.finish(raw)
+    big = np.zeros((4, 6, 40))
+    assert b.finish(raw, out=big[:, :, :36]) is not None and np.array_equal(big[:, :, :36], want)
+    assert not big[:, :, 36:].any()
+    with pytest.raises(ValueError, match="merge"):
+        b.finish(raw, out=np.zeros((6, 4, 36)).transpose(1, 0, 2))

@@ -49,14 +49,23 @@ class JointPlacementErrors(ErrorModel):
         # also updates data.oMf[frame_id]
         return pin.computeFrameKinematicRegressor(model, data, frame_id, pin.LOCAL)
 
-    def finish(self, raw):
+    def finish(self, raw, out=None):
+        """The chain's columns of the regressors ``raw`` (N, 6, 6 (njoints - 1)) times the
+        right Jacobians of exp6: (N, 6, 6 n_joints), written into ``out`` if given (an
+        array or a view of that shape whose first two axes merge into one, e.g. a slice of
+        the last axis of a contiguous array)."""
         J = raw if self._cols is None else raw[:, :, self._cols]
         if self._jr_identity:
-            return J
+            if out is None:
+                return J
+            out[...] = J
+            return out
         # joint k's columns of every row, (n_joints, rows, 6) @ (n_joints, 6, 6): the
         # block-diagonal product without its zero blocks
         nj = len(self.joint_ids)
-        out = np.empty(J.shape)
-        np.matmul(J.reshape(-1, nj, 6).transpose(1, 0, 2), self._jr,
-                  out=out.reshape(-1, nj, 6).transpose(1, 0, 2))
+        out = np.empty(J.shape) if out is None else out
+        blocks = out.reshape(-1, nj, 6)
+        if not np.may_share_memory(blocks, out):  # (reshape copied: the product would be lost)
+            raise ValueError("finish(out=...): out's first two axes must merge into one")
+        np.matmul(J.reshape(-1, nj, 6).transpose(1, 0, 2), self._jr, out=blocks.transpose(1, 0, 2))
         return out
