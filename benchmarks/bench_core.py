@@ -7,7 +7,9 @@ Prints, for 100 and 1000 poses, side by side in one run:
 - time of one identification-Jacobian evaluation (``Problem.residuals``);
 - the floor: N plain calls of Pinocchio's frame kinematic regressor (with the forward
   kinematics it needs), and the ratio of the Jacobian to it (the median of the ratios of
-  Jacobian and floor timed in alternation).
+  Jacobian and floor timed in alternation), by wall time and by the process's CPU time
+  (which, under load, leaves out the waits for a CPU: a 3 ms Jacobian is preempted mid-way
+  by the busy processes far more often than a 1 ms floor).
 Times are the median of repeated runs [ms], with one BLAS thread as calibrate() uses. Targets (issue 2): <= 50 ms for 100 poses,
 <= 0.5 s for 1000, Jacobian within 3x of the floor.
 
@@ -51,7 +53,7 @@ def _main():
     model, data = robot.model, robot.model.createData()
     fid = robot.frame_id("tool0")
     print(f"{'poses':>6s} {'calibrate':>10s} {'one fit':>9s} {'jacobian':>9s} {'floor':>8s} "
-          f"{'(reg only)':>10s} {'jac/floor':>9s}   [ms]")
+          f"{'(reg only)':>10s} {'jac/floor':>9s} {'(CPU)':>9s}   [ms]")
     for n in (100, 1000):
         sim = simulate(robot, n, {1: "tool0"}, seed=0)
         rep = 15 if n == 100 else 5
@@ -80,13 +82,23 @@ def _main():
         # the Jacobian and its floor timed in alternation, pair by pair: this VM's speed
         # drifts by up to 2x within minutes, and a ratio of two series timed one after the
         # other carries that drift; each pair's ratio does not
-        pairs = [(median_ms(jacobian, 1), median_ms(floor, 1)) for _ in range(8 * rep)]
-        t_jac = statistics.median(a for a, _ in pairs)
-        t_floor = statistics.median(b for _, b in pairs)
-        ratio = statistics.median(a / b for a, b in pairs)
+        # (wall and CPU time of each run: under load a run longer than the scheduler's
+        # slice waits for the CPU mid-way, which the CPU time leaves out)
+        pairs = [(_timed(jacobian), _timed(floor)) for _ in range(8 * rep)]
+        t_jac = 1e3 * statistics.median(a[0] for a, _ in pairs)
+        t_floor = 1e3 * statistics.median(b[0] for _, b in pairs)
+        ratio = statistics.median(a[0] / b[0] for a, b in pairs)
+        ratio_cpu = statistics.median(a[1] / b[1] for a, b in pairs)
         t_reg = median_ms(reg_only, 4 * rep)
         print(f"{n:6d} {t_cal:10.1f} {t_fit:9.1f} {t_jac:9.2f} {t_floor:8.2f} {t_reg:10.2f} "
-              f"{ratio:9.2f}")
+              f"{ratio:9.2f} {ratio_cpu:9.2f}")
+
+
+def _timed(fn):
+    """(wall, process CPU) time of one call [s]."""
+    w, c = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - w, time.process_time() - c
 
 
 if __name__ == "__main__":

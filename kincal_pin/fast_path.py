@@ -68,8 +68,9 @@ class OneMarkerPath:
         self._root_cols = slice(6 * (_root - 1), 6 * _root)
         n, nx = len(prob.qs), prob.n
         self._q_rows = list(prob.qs)
-        self._raw = np.empty((n, 6, 6 * (model.njoints - 1)))
-        self._Ml = np.empty((n, 6, nx))
+        # (allocated per evaluation, not kept: with freed memory reused they cost ~1 us, and
+        # a problem of 10^5 poses would otherwise hold 0.4 GB between evaluations)
+        self._shapes = (n, 6, 6 * (model.njoints - 1)), (n, 6, nx)
         m = self.marker
         self._R_meas = np.ascontiguousarray(m.rotation) if m.has_orientation else None
         self._ng = prob.n_geometric
@@ -87,7 +88,7 @@ class OneMarkerPath:
         B, V = base.placement_and_jacobian(xb)
         Mk, Jk = mk.placement_and_jacobian(xm)
         model.frames[self.frame].placement = self._link_placement * Mk
-        raw, f = self._raw, self.frame
+        raw, f = np.empty(self._shapes[0]), self.frame
         fk, reg, L = pin.forwardKinematics, pin.computeFrameKinematicRegressor, pin.LOCAL
         for i, q in enumerate(self._q_rows):
             fk(model, data, q)
@@ -102,7 +103,7 @@ class OneMarkerPath:
         r = np.empty(prob.n_residuals)
         J = np.empty((prob.n_residuals, prob.n))
         # the marker's local Jacobian: geometry joint by joint, base, marker
-        Ml, ng = self._Ml, self._ng
+        Ml, ng = np.empty(self._shapes[1]), self._ng
         b.finish(raw, out=Ml[:, :, :ng])
         Ml[:, :, self._base_cols] = (root.reshape(6 * n, 6) @ (M0.inverse().action @ V)
                                      ).reshape(n, 6, 6)
