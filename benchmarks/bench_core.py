@@ -32,6 +32,10 @@ from kincal_pin.problem import Sigmas, build_problem
 from kincal_pin.simulate import simulate
 
 
+#: seconds of untimed Jacobian and floor calls before each size is timed
+WARM_UP_S = 2.0
+
+
 def median_ms(fn, repeat):
     out = []
     for _ in range(repeat):
@@ -82,6 +86,11 @@ def _main():
         # the Jacobian and its floor timed in alternation, pair by pair: this VM's speed
         # drifts by up to 2x within minutes, and a ratio of two series timed one after the
         # other carries that drift; each pair's ratio does not
+        # a warm-up of the timed calls (the VM's first second after an idle spell runs slow)
+        t_end = time.perf_counter() + WARM_UP_S
+        while time.perf_counter() < t_end:
+            jacobian()
+            floor()
         # (wall and CPU time of each run: under load a run longer than the scheduler's
         # slice waits for the CPU mid-way, which the CPU time leaves out)
         pairs = [(_timed(jacobian), _timed(floor)) for _ in range(8 * rep)]
