@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Big inputs, measured: reading 10⁶ CSV rows, ``--params frames`` on 10⁶ rows, ``full`` on
 10⁵ rows (UR10, one pose marker, simulated). Each case runs in a fresh process, so its peak
-memory (maximum resident set size) is its own; wall times are printed beside the targets.
+memory (maximum resident set size, read as VmHWM: ru_maxrss would carry over this parent's)
+is its own; wall times are printed beside the targets.
 
     python benchmarks/bench_inputs.py [--rows-read 1000000] [--rows-frames 1000000]
                                       [--rows-full 100000] [--keep DIR]
@@ -25,8 +26,19 @@ import numpy as np
 import kincal_pin as kp
 from kincal_pin.measurements import read_csv
 what, path, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+def peak_mb():
+    # this process's own peak: VmHWM starts afresh at exec, while ru_maxrss keeps the
+    # forking parent's resident size (1.1 GB after the parent simulated 10^6 poses)
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 robot = kp.load_robot("ur10")
-base_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+base_rss = peak_mb()
 out = {}
 t = time.perf_counter()
 meas = read_csv(path, {1: "tool0"}, robot.joint_names)
@@ -40,7 +52,7 @@ if what != "read":
     out["train_rms_mm"] = 1e3 * res.metrics["calibrated"].train["position_m"]["norm"]["rms"]
     out["nfev"] = res.fit.solution.nfev
 out["rows"] = len(meas)
-out["peak_rss_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+out["peak_rss_MB"] = peak_mb()
 out["base_rss_MB"] = base_rss
 print(json.dumps(out))
 """
