@@ -86,7 +86,8 @@ def _main():
         # the Jacobian and its floor timed in alternation, pair by pair: this VM's speed
         # drifts by up to 2x within minutes, and a ratio of two series timed one after the
         # other carries that drift; each pair's ratio does not
-        # a warm-up of the timed calls (the VM's first second after an idle spell runs slow)
+        # a warm-up of the timed calls (caches, the allocator, and this VM, whose speed after
+        # an idle spell can lag)
         t_end = time.perf_counter() + WARM_UP_S
         while time.perf_counter() < t_end:
             jacobian()
