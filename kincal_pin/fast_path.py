@@ -32,11 +32,7 @@ import pinocchio as pin
 
 from .measurements.pose import log3_jlog3_batch
 from .parameters.joint_placement import JointPlacementErrors
-
-#: columns of the root block gathered for s = vee(R_Y^T [t_Y]x R_Y) = R_Y^T t_Y (entries
-#: (2,1), (0,2), (1,0) of R_Y^T B12, B12 = [t_Y]x R_Y the block's upper right)
-_S_LEFT, _S_RIGHT = [2, 0, 1], [4, 5, 3]
-
+from .problem import _pose_from_regressor, _regressor_root
 
 class OneMarkerPath:
     """Residuals and Jacobian of a one-marker, full-model, serial problem (see the module)."""
@@ -44,17 +40,16 @@ class OneMarkerPath:
     @classmethod
     def for_problem(cls, prob) -> "OneMarkerPath | None":
         """This path for ``prob`` if its case is the one above, else None."""
-        from .problem import _regressor_root
         if prob.robot.loops or prob.residual_kind != "pose" or len(prob.meas.markers) != 1:
             return None
         if len(prob.blocks) != 1 or type(prob.blocks[0]) is not JointPlacementErrors:
             return None
         fid = prob.frame_ids[prob.meas.markers[0].index]
-        if _regressor_root(prob.nominal, fid) is None:
-            return None
-        return cls(prob, fid)
+        root = _regressor_root(prob.nominal, fid)
+        return None if root is None else cls(prob, fid, root)
 
-    def __init__(self, prob, fid: int):
+    def __init__(self, prob, fid: int, root: int):
+        """``root``: the first joint of the marker link's chain (its parent the universe)."""
         self.prob = prob
         self.block = prob.blocks[0]
         self.marker = prob.meas.markers[0]
@@ -64,10 +59,8 @@ class OneMarkerPath:
         self.frame = model.addFrame(pin.Frame("kincal_marker", link.parentJoint, fid,
                                               link.placement, pin.FrameType.OP_FRAME))
         self.model, self.data = model, model.createData()
-        self.root = _root = int(model.supports[link.parentJoint][1])
-        self._root_cols = slice(6 * (_root - 1), 6 * _root)
+        self.root, self._root_cols = root, slice(6 * (root - 1), 6 * root)
         n, nx = len(prob.qs), prob.n
-        self._q_rows = list(prob.qs)
         # (allocated per evaluation, not kept: with freed memory reused they cost ~1 us, and
         # a problem of 10^5 poses would otherwise hold 0.4 GB between evaluations)
         self._shapes = (n, 6, 6 * (model.njoints - 1)), (n, 6, nx)
@@ -90,16 +83,16 @@ class OneMarkerPath:
         model.frames[self.frame].placement = self._link_placement * Mk
         raw, f = np.empty(self._shapes[0]), self.frame
         fk, reg, L = pin.forwardKinematics, pin.computeFrameKinematicRegressor, pin.LOCAL
-        for i, q in enumerate(self._q_rows):
+        for i, q in enumerate(prob.reading_rows):
             fk(model, data, q)
             raw[i] = reg(model, data, f, L)
         n = len(raw)
-        # the marker's pose from the root block Ad(Y): R_pred^T = R_Y (R_B R_0)^T,
-        # p_pred = R_B p_0 + t_B - (R_B R_0) R_Y^T t_Y
+        # the marker's predicted pose in the sensor frame from the root block Ad(Y): the
+        # pose B oMm = (B M_0) Y^-1 that _pose_from_regressor reads for the placement B M_0
         M0 = model.jointPlacements[self.root]
-        RB0 = B.rotation @ M0.rotation
         root = raw[:, :, self._root_cols]
-        RpT = (root[:, :3, :3].reshape(3 * n, 3) @ RB0.T).reshape(n, 3, 3)
+        Rp, p = _pose_from_regressor(root, B * M0)
+        RpT = Rp.transpose(0, 2, 1)  # (contiguous: Rp is a transposed view)
         r = np.empty(prob.n_residuals)
         J = np.empty((prob.n_residuals, prob.n))
         # the marker's local Jacobian: geometry joint by joint, base, marker
@@ -110,11 +103,8 @@ class OneMarkerPath:
         Ml[:, :, self._marker_cols] = Jk
         row, sp, so = 0, prob.sigmas.position, prob.sigmas.orientation
         if m.has_position:
-            s = np.einsum("nka,nka->na", root[:, :3, _S_LEFT], root[:, :3, _S_RIGHT])
-            p = (B.rotation @ M0.translation + B.translation) - s @ RB0.T
             np.divide(p - m.position, sp, out=r[:3 * n].reshape(n, 3))
-            np.matmul(RpT.transpose(0, 2, 1) * (1 / sp), Ml[:, :3],
-                      out=J[:3 * n].reshape(n, 3, -1))
+            np.matmul(Rp * (1 / sp), Ml[:, :3], out=J[:3 * n].reshape(n, 3, -1))
             row = 3 * n
         if m.has_orientation:
             wT, JT = log3_jlog3_batch(RpT @ self._R_meas)  # -log3(E), Jlog3(E)^T

@@ -156,7 +156,7 @@ class Problem:
         self._prior_idx, self._prior_w = np.zeros(0, int), np.zeros(0)
         self._data = None  # (structure, pin.Data) reused by every evaluation (_work_data)
         self._wmodel = None  # the perturbed model of the last evaluation (_perturbed_work_model)
-        self._q_rows = None  # the readings as a list of rows (_link_poses)
+        self._q_rows = None  # the readings as a list of rows (reading_rows)
         self._plans = {}  # per-pose calls of _link_poses, with and without the Jacobian
         #: the one-marker full-model path of residuals() (fast_path.OneMarkerPath), False
         #: where it does not apply, None until the first Jacobian
@@ -179,6 +179,14 @@ class Problem:
 
     def __len__(self) -> int:
         return self.n
+
+    @property
+    def reading_rows(self) -> list:
+        """The configurations ``qs`` as a list of rows, made once: the per-pose loops iterate
+        it (iterating a 2-D numpy array makes a view per row, 0.06 us each)."""
+        if self._q_rows is None:
+            self._q_rows = list(self.qs)
+        return self._q_rows
 
     def __repr__(self) -> str:
         return (f"Problem(kind={self.kind!r}, poses={len(self.meas)}, parameters={self.n}, "
@@ -383,11 +391,8 @@ class Problem:
         # attribute look-ups cost ~0.3 us each: bound once
         oMf, update, L = data.oMf, pin.updateFramePlacement, pin.LOCAL
         reg = pin.computeFrameKinematicRegressor
-        if qs is self.qs:  # the readings themselves: iterated as a list of rows (a numpy
-            # 2-D array makes a view per row, 0.06 us each)
-            if self._q_rows is None:
-                self._q_rows = list(self.qs)
-            qs = self._q_rows
+        if qs is self.qs:
+            qs = self.reading_rows
         if len(frames) == 1 and frames[0] in from_reg:
             # the common case (one marker link, the full model, poses from the regressor):
             # two Pinocchio calls per pose

@@ -287,13 +287,16 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
     best = min(fitted, key=lambda s: s.score)
     within = [s for s in fitted if s.score <= best.score * 1.01]
     order = {k: i for i, k in enumerate(CANDIDATES)}
-    # effective counts compared as the table prints them (0.1): a prior too wide to matter
-    # (29.99 against 30) does not make a model simpler
-    sel.chosen = min(within, key=lambda s: (round(s.n_effective, 1), order.get(s.kind, 99))).kind
+
+    def simplest(scores):
+        # effective counts compared as the table prints them (0.1): a prior too wide to
+        # matter (29.99 against 30) does not make a model simpler
+        return min(scores, key=lambda s: (round(s.n_effective, 1), order.get(s.kind, 99))).kind
+    sel.chosen = simplest(within)
     sel.best = best.kind
     sel.tie = [s.kind for s in within] if len(within) > 1 else []
     near = [s for s in fitted if s.score <= best.score + best.score_se]
-    sel.one_se = min(near, key=lambda s: (round(s.n_effective, 1), order.get(s.kind, 99))).kind
+    sel.one_se = simplest(near)
     sel.rule = rule
     if rule == "1se":
         sel.chosen = sel.one_se

@@ -32,10 +32,21 @@ SETTLED_COST = 1e-2
 SETTLED_STEPS = 10
 
 
+def _settled(history: list, dof: int) -> bool:
+    """The settle rule on a list of costs, one per Jacobian evaluation (``SETTLED_COST``)."""
+    return (len(history) > SETTLED_STEPS and history[-SETTLED_STEPS - 1] - history[-1]
+            < SETTLED_COST * max(2 * history[-1] / dof, 1e-12))
+
+
+def _settled_message() -> str:
+    return (f"the cost settled: it fell by less than {SETTLED_COST:g} x the reduced "
+            f"chi-square over the last {SETTLED_STEPS} iterations")
+
+
 #: condition number from which plain least squares uses the dogleg trust region (scipy's
-#: dogbox, unbounded) rather than MINPACK's LM. On TALOS's arm (full model, condition 9e4)
-#: LM's damped steps crawl along a curved valley of nearly redundant parameters, ~1000
-#: iterations to the optimum, and the settle rule stops them wherever the crawl is (held-out
+#: dogbox, unbounded) rather than Levenberg-Marquardt (normal_lm, or MINPACK's). On TALOS's
+#: arm (full model, condition 9e4) LM's damped steps crawl along a curved valley of nearly
+#: redundant parameters, ~1000 iterations to the optimum, and the settle rule stops them wherever the crawl is (held-out
 #: figures then differ by 0.05 mm between models of the same span); the dogleg's Gauss-Newton
 #: steps reach the optimum in ~100. On well-conditioned problems (UR10: 7-220) LM is faster
 #: per iteration (one QR against dogbox's SVD).
@@ -44,6 +55,8 @@ DOGLEG_CONDITION = 1e4
 
 class _Settled(Exception):
     pass
+
+
 #: plain least squares with a condition number up to DOGLEG_CONDITION: "normal"
 #: (``normal_lm``) or "minpack" (MINPACK's LM through scipy). The same iteration; on the
 #: 22-pose UR10 camera fits scipy's wrapper and MINPACK cost ~1 ms of each 8-9 ms
@@ -111,9 +124,7 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     def jac(z):
         r, J = evaluate(z)
         history.append(0.5 * float(r @ r))
-        if (len(history) > SETTLED_STEPS
-                and history[-SETTLED_STEPS - 1] - history[-1]
-                < SETTLED_COST * max(2 * history[-1] / dof, 1e-12)):
+        if _settled(history, dof):
             settled["z"] = np.array(z, float)
             raise _Settled
         return J[:, idx]
@@ -140,8 +151,7 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
         z, ok, nfev, msg = np.asarray(sol.x, float), bool(sol.success), int(sol.nfev), str(sol.message)
     except _Settled:
         z, ok, nfev = settled["z"], True, len(history)
-        msg = (f"the cost settled: it fell by less than {SETTLED_COST:g} x the reduced "
-               f"chi-square over the last {SETTLED_STEPS} iterations")
+        msg = _settled_message()
     x = full(z)
     r, J = evaluate(z)  # usually the last point evaluated: no new work
     cost = 0.5 * float(r @ r)
@@ -216,12 +226,8 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
             if drop <= ftol * cost:
                 converged, message = True, "ftol: the cost reduction is below the tolerance"
                 break
-            if (len(history) > SETTLED_STEPS
-                    and history[-SETTLED_STEPS - 1] - cost
-                    < SETTLED_COST * max(2 * cost / dof, 1e-12)):
-                converged = True
-                message = (f"the cost settled: it fell by less than {SETTLED_COST:g} x the "
-                           f"reduced chi-square over the last {SETTLED_STEPS} iterations")
+            if _settled(history, dof):
+                converged, message = True, _settled_message()
                 break
         else:
             if predicted <= ftol * cost and abs(cost - cost_new) <= ftol * cost:
