@@ -215,8 +215,8 @@ def _process_xacro(path: Path, roots: ResourceRoots, args: dict) -> tuple[str, l
         inner = getattr(exc, "exc", None)
         if isinstance(inner, RobotLoadError):  # ours, wrapped by xacro
             raise inner from None
-        detail = str(exc) or type(exc).__name__
-        where = err.getvalue().strip().replace("\n", "; ")
+        detail = _shorten(str(exc) or type(exc).__name__)  # xacro quotes whole expressions
+        where = _shorten(err.getvalue().strip().replace("\n", "; "))
         raise RobotLoadError(path, f"xacro failed: {detail}" + (f" ({where})" if where else ""),
                              line=getattr(exc, "lineno", None)) from exc
     unused = sorted(set(mappings) - _declared_xacro_args(path, read))
@@ -224,6 +224,11 @@ def _process_xacro(path: Path, roots: ResourceRoots, args: dict) -> tuple[str, l
         raise RobotLoadError(path, f"xacro argument(s) {', '.join(unused)} not declared by the "
                              "description (<xacro:arg name=...>); check the spelling")
     return doc.toprettyxml(indent="  "), [path.resolve()] + [Path(f).resolve() for f in read]
+
+
+def _shorten(text: str, n: int = 400) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= n else text[: n - 3] + "..."
 
 
 def _declared_xacro_args(path: Path, included) -> set[str]:

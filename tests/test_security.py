@@ -201,3 +201,135 @@ def test_live_viewer_sockets_are_local_and_die_with_a_killed_parent(tmp_path):
         time.sleep(0.2)
     alive = [c.pid for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
     assert not alive, f"meshcat server outlived its killed parent: {alive}"
+
+
+# --------------------------------------------------------------------------- issue 19's payloads
+def _issue_payload(flag):
+    from test_safe_eval import ISSUE_PAYLOAD
+    return ISSUE_PAYLOAD.replace("touch X", f"touch {flag}")
+
+
+def _variants(flag, secret):
+    payload = _issue_payload(flag)
+    via_get = (payload.replace("python['vars']", "python.get('vars')")
+               .replace("python['type']", "python.get('type')")
+               .replace("python['tuple']", "python.get('tuple')"))
+    return {
+        "subscript of python": (f'<link name="x${{{payload}}}"/>', None, "namespace"),
+        "python.get": (f'<link name="x${{{via_get}}}"/>', None, "not an allowed function"),
+        "!degrees in YAML": ('<xacro:property name="y" value="${xacro.load_yaml(\'p.yaml\')}"/>'
+                             '<link name="x${y[\'a\']}"/>', f'a: !degrees "{payload}"\n', "namespace"),
+        "load_yaml through map": (f"<link name=\"x${{list(map(xacro.load_yaml, ['{secret}']))[0]}}\"/>",
+                                  None, "outside the robot's folders"),
+        "load_yaml as a sort key": (f"<link name=\"x${{sorted(['{secret}'], key=xacro.load_yaml)}}\"/>",
+                                    None, "is a function"),
+        "load_yaml by its direct name": (f"<link name=\"x${{list(map(load_yaml, ['{secret}']))}}\"/>",
+                                         None, "outside the robot's folders"),
+        "$(env)": ('<link name="x$(env HOME)"/>', None, "may not read environment variables"),
+        "$(eval) with env": ('<link name="x$(eval env)"/>', None, "'env' is not defined"),
+    }
+
+
+@pytest.mark.parametrize("case", ["subscript of python", "python.get", "!degrees in YAML",
+                                  "load_yaml through map", "load_yaml as a sort key",
+                                  "load_yaml by its direct name", "$(env)", "$(eval) with env"])
+def test_issue_19_payloads_run_nothing_and_read_nothing_outside(tmp_path, case, capsys):
+    """Each payload of the issue in a link name, on `kincal simulate`: one error line, no
+    command run, no outside file's content anywhere, nothing written."""
+    from kincal_pin.cli import main
+    flag = tmp_path / "pwned"
+    secret = tmp_path / "secret.yaml"
+    secret.write_text("TOPSECRET: 1\n")
+    body, yaml_text, reason = _variants(flag, secret)[case]
+    p = _xacro(tmp_path, body)
+    if yaml_text is not None:
+        (p.parent / "p.yaml").write_text(yaml_text)
+    out = tmp_path / "out.csv"
+    t0 = time.perf_counter()
+    code = main(["simulate", str(p), "-n", "5", "--marker", "1=l1", "-o", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and time.perf_counter() - t0 < 10
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("kincal: error:"), err
+    assert reason in err, err
+    assert "TOPSECRET" not in err and os.environ.get("HOME", "@@") not in err.split("$(")[0]
+    assert not flag.exists() and not out.exists()
+
+
+def test_the_sidecar_yaml_never_evaluates_tags_even_after_xacro_loaded_yaml(tmp_path):
+    """xacro.load_yaml registers !degrees on PyYAML's global SafeLoader; a robot.yaml read
+    afterwards in the same process is parsed by our own loader, which refuses the payload."""
+    import yaml
+
+    from kincal_pin.loops.definition import LoopDefinitionError, loops_from_yaml
+    flag = tmp_path / "pwned"
+    import xacro
+    (tmp_path / "u.yaml").write_text("a: !degrees 90\n")
+    xacro.load_yaml(str(tmp_path / "u.yaml"))  # as any other library in the process might
+    assert "!degrees" in yaml.SafeLoader.yaml_constructors  # the global loader is extended
+    side = tmp_path / "robot.yaml"
+    side.write_text(f'closed_loop: !degrees "{_issue_payload(flag)}"\n'
+                    "type: ['3d']\nname_mot: [m]\n")
+    with pytest.raises(LoopDefinitionError, match="robot.yaml") as e:
+        loops_from_yaml(side, {"a", "b"}, {"m": "revolute"})
+    assert "refused" in str(e.value) or "namespace" in str(e.value)
+    assert not flag.exists()
+    side.write_text("closed_loop: !!python/object/apply:os.system ['touch x']\n")
+    with pytest.raises(LoopDefinitionError, match="not allowed"):
+        loops_from_yaml(side, {"a", "b"}, {"m": "revolute"})
+
+
+def test_yaml_alias_bomb_and_huge_documents_are_refused_quickly(tmp_path):
+    from kincal_pin.io.safe_yaml import YamlError, loads
+    bomb = "a: &a [x, x, x, x, x, x, x, x, x, x]\n"
+    for k in "bcdefghi":
+        prev = chr(ord(k) - 1)
+        bomb += f"{k}: &{k} [*{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}]\n"
+    t0 = time.perf_counter()
+    with pytest.raises(YamlError, match="too large"):
+        loads(bomb)
+    assert time.perf_counter() - t0 < 5
+    p = _xacro(tmp_path, '<xacro:property name="y" value="${xacro.load_yaml(\'b.yaml\')}"/>'
+                         '<link name="x${len(str(y))}"/>')
+    (p.parent / "b.yaml").write_text(bomb)
+    with pytest.raises(RobotLoadError, match="too large"):
+        kp.load_robot(p)
+    assert time.perf_counter() - t0 < 10
+    assert loads("a: !degrees 180\nb: !millimeters 2 * 3\nc: [1, 2]\n") == {
+        "a": pytest.approx(np.pi), "b": pytest.approx(0.006), "c": [1, 2]}
+
+
+def test_hangs_of_the_issue_end_within_seconds_with_a_short_message(tmp_path):
+    """Each of the issue's slow payloads as a xacro property: refused in < 10 s, the error
+    line short (a 10^5-deep unary minus used to print a 100 KB line)."""
+    doubling = '<xacro:property name="p0" value="ab"/>' + "".join(
+        f'<xacro:property name="p{k}" value="${{p{k - 1} + p{k - 1}}}"/>' for k in range(1, 40))
+    cases = ["${'a'.ljust(10**10)}", "${'%0999999999d' % 1}", "${python.sum(python.range(10**12))}",
+             "${math.factorial(10**7)}", "${math.comb(10**6, 5 * 10**5)}",
+             "${len([1 for i in range(999999) for j in range(999999)])}",
+             "${" + "-" * 100_000 + "1}", None]
+    for expr in cases:
+        props = doubling + '<link name="x${len(p39)}"/>' if expr is None else f'<link name="x{expr}"/>'
+        p = _xacro(tmp_path, props)
+        t0 = time.perf_counter()
+        with pytest.raises(RobotLoadError) as e:
+            kp.load_robot(p)
+        assert time.perf_counter() - t0 < 10, expr
+        assert len(str(e.value)) < 1000, (expr, len(str(e.value)))
+        assert any(w in str(e.value) for w in ("too large", "too long", "budget", "not allowed"))
+
+
+def test_includes_must_be_regular_files_inside_and_globs_stay_inside(tmp_path):
+    d = tmp_path / "robot"
+    d.mkdir()
+    os.mkfifo(d / "fifo.xacro")
+    p = _xacro(tmp_path, '<xacro:include filename="fifo.xacro"/>')
+    t0 = time.perf_counter()
+    with pytest.raises(RobotLoadError, match="not a regular file"):
+        kp.load_robot(p)
+    assert time.perf_counter() - t0 < 5
+    p = _xacro(tmp_path, f'<xacro:include filename="{tmp_path}/*.xacro"/>')
+    with pytest.raises(RobotLoadError, match="outside the robot's folders"):
+        kp.load_robot(p)
+    p = _xacro(tmp_path, "", length="$(optenv HOME 0.25)")  # the default, never the variable
+    assert np.isclose(kp.load_robot(p).model.jointPlacements[1].translation[2], 0.25)

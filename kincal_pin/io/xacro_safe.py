@@ -1,264 +1,49 @@
 """Xacro without code execution, and without reading outside the robot's folders.
 
-xacro evaluates ``${...}`` and ``$(eval ...)`` with Python's ``eval``; ``$(eval)`` even with
-the full builtins, so a description can run any command as the user who loads it. Here both
-go through :func:`evaluate`, a small interpreter of a safe subset of Python expressions:
+xacro evaluates ``${...}`` and ``$(eval ...)`` with Python's ``eval`` (``$(eval)`` even with
+every builtin), so a description could run any command as the user who loads it. Inside
+:func:`safe_xacro` both go through :func:`kincal_pin.io.safe_eval.evaluate` instead, whose
+values are plain data only and whose calls name a fixed table of pure functions (see that
+module: there is no way out to look for, since no function, method, type or namespace is ever
+a value). One :class:`~kincal_pin.io.safe_eval.Budget` bounds the work and time of the whole
+description: expressions, property look-ups and macro expansions all spend it.
 
-- literals, names of xacro properties and arguments, arithmetic, comparisons, boolean logic,
-  ``a if c else b``, indexing and slicing, list / tuple / dict / set displays and
-  comprehensions;
-- calls of the functions xacro offers (``math.*``, ``xacro.arg``, ``xacro.load_yaml``,
-  ``xacro.dotify``, ``len``, ``min``, ``float`` …) and of methods of str, list and dict;
-- attribute access only to names that do not start with ``_`` and are not a way out
-  (``format``, ``mro``, frame and code attributes).
-
-``type``, ``vars``, ``exec``, ``eval``, ``open``, ``__import__``, lambdas and every dunder are
-refused with an error naming the expression; ``**`` and ``*`` refuse results too big to
-build. ``xacro:include`` and ``xacro.load_yaml`` read only inside the robot's folders
-(:class:`kincal_pin.io.paths.ResourceRoots`). There is no switch to turn this off: a
-description that needs more than arithmetic is not a description.
+Files: ``xacro:include`` (globs too) and ``xacro.load_yaml`` read only regular files inside
+the robot's folders (:class:`kincal_pin.io.paths.ResourceRoots`); YAML is parsed by
+:mod:`kincal_pin.io.safe_yaml`, never by PyYAML's global loaders. ``$(find pkg)`` resolves
+among the same folders; ``$(env VAR)`` is refused and ``$(optenv VAR default)`` gives its
+default, so no environment variable reaches a description. There is no switch to turn this
+off: a description that needs more than arithmetic is not a description.
 """
 
 from __future__ import annotations
 
-import ast
-import builtins
 import contextlib
-import operator
+import glob
+import os
+import re
+import stat
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Callable, Iterator
 
 from .paths import ResourceRoots
+from .safe_eval import Budget, Limits, UnsafeExpression, default_scope, evaluate
+from .safe_yaml import YamlError, load_file
 
-#: builtins never reachable, under whatever name a namespace offers them
-FORBIDDEN_NAMES = frozenset({
-    "type", "vars", "eval", "exec", "compile", "open", "input", "getattr", "setattr",
-    "delattr", "globals", "locals", "dir", "help", "breakpoint", "memoryview", "object",
-    "super", "classmethod", "staticmethod", "property", "exit", "quit", "print", "__import__",
-})
-_FORBIDDEN_OBJECTS = {id(getattr(builtins, n)) for n in FORBIDDEN_NAMES if hasattr(builtins, n)}
-FORBIDDEN_ATTRS = FORBIDDEN_NAMES | {
-    "format", "format_map", "mro", "gi_frame", "gi_code", "cr_frame", "cr_code", "ag_frame",
-    "ag_code", "f_globals", "f_locals", "f_builtins", "f_back", "tb_frame", "func_globals",
-}
+#: the largest file an include or load_yaml may read [bytes]
+MAX_FILE_BYTES = 20_000_000
+#: the most files one glob include may name
+MAX_GLOB = 1000
 
 
-def _checked(value, what: str):
-    if id(value) in _FORBIDDEN_OBJECTS:
-        raise UnsafeExpression(f"{what} is a builtin that is not allowed")
-    return value
-MAX_INT_BITS = 4096        # ``2 ** 5000`` and beyond are refused
-MAX_SEQUENCE = 1_000_000   # ``'a' * 10 ** 9`` is refused
-
-
-class UnsafeExpression(Exception):
-    """An expression outside the safe subset; the message names the construct."""
-
-
-def _pow(a, b):
-    if isinstance(a, int) and isinstance(b, int) and not isinstance(a, bool):
-        if b > 0 and abs(a) > 1 and b * max(abs(a).bit_length(), 1) > MAX_INT_BITS:
-            raise UnsafeExpression(f"{a} ** {b} is too large")
-    return operator.pow(a, b)
-
-
-def _mul(a, b):
-    for seq, n in ((a, b), (b, a)):
-        if isinstance(seq, (str, bytes, list, tuple)) and isinstance(n, int):
-            if len(seq) * n > MAX_SEQUENCE:
-                raise UnsafeExpression(f"a sequence of {len(seq) * n} items is too large")
-    if isinstance(a, int) and isinstance(b, int) and a.bit_length() + b.bit_length() > MAX_INT_BITS:
-        raise UnsafeExpression("integer product too large")
-    return operator.mul(a, b)
-
-
-def _lshift(a, b):
-    if isinstance(b, int) and b > MAX_INT_BITS:
-        raise UnsafeExpression(f"<< {b} is too large")
-    return operator.lshift(a, b)
-
-
-_BINOPS: dict[type, Callable] = {
-    ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: _mul, ast.Div: operator.truediv,
-    ast.FloorDiv: operator.floordiv, ast.Mod: operator.mod, ast.Pow: _pow,
-    ast.LShift: _lshift, ast.RShift: operator.rshift, ast.BitAnd: operator.and_,
-    ast.BitOr: operator.or_, ast.BitXor: operator.xor,
-}
-_UNOPS = {ast.UAdd: operator.pos, ast.USub: operator.neg, ast.Not: operator.not_,
-          ast.Invert: operator.invert}
-_CMPOPS = {ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Lt: operator.lt, ast.LtE: operator.le,
-           ast.Gt: operator.gt, ast.GtE: operator.ge, ast.In: lambda a, b: a in b,
-           ast.NotIn: lambda a, b: a not in b, ast.Is: operator.is_, ast.IsNot: operator.is_not}
-
-
-class _Interpreter:
-    def __init__(self, lookup: Callable[[str], Any], replace: dict):
-        self.lookup = lookup
-        self.replace = replace  # function object -> its confined stand-in
-        self.scopes: list[dict] = []
-
-    def name(self, n: str):
-        if n.startswith("__"):
-            raise UnsafeExpression(f"name {n!r} is not allowed")
-        for scope in reversed(self.scopes):
-            if n in scope:
-                return scope[n]
-        return _checked(self.lookup(n), f"name {n!r}")
-
-    def ev(self, node):  # noqa: C901 - one branch per node type reads best
-        t = type(node)
-        if t is ast.Expression:
-            return self.ev(node.body)
-        if t is ast.Constant:
-            return node.value
-        if t is ast.Name:
-            return self.name(node.id)
-        if t is ast.BinOp:
-            op = _BINOPS.get(type(node.op))
-            if op is None:
-                raise UnsafeExpression(f"operator {type(node.op).__name__} is not allowed")
-            return op(self.ev(node.left), self.ev(node.right))
-        if t is ast.UnaryOp:
-            return _UNOPS[type(node.op)](self.ev(node.operand))
-        if t is ast.BoolOp:
-            is_and = isinstance(node.op, ast.And)
-            val = None
-            for v in node.values:
-                val = self.ev(v)
-                if bool(val) != is_and:
-                    return val
-            return val
-        if t is ast.Compare:
-            left = self.ev(node.left)
-            for op, comp in zip(node.ops, node.comparators):
-                right = self.ev(comp)
-                if not _CMPOPS[type(op)](left, right):
-                    return False
-                left = right
-            return True
-        if t is ast.IfExp:
-            return self.ev(node.body) if self.ev(node.test) else self.ev(node.orelse)
-        if t is ast.Attribute:
-            if node.attr.startswith("_") or node.attr in FORBIDDEN_ATTRS:
-                raise UnsafeExpression(f"attribute {node.attr!r} is not allowed")
-            obj = self.ev(node.value)
-            if isinstance(obj, dict) and node.attr in obj and not hasattr(dict, node.attr):
-                return _checked(obj[node.attr], f"attribute {node.attr!r}")  # xacro namespaces
-            return _checked(getattr(obj, node.attr), f"attribute {node.attr!r}")
-        if t is ast.Subscript:
-            return self.ev(node.value)[self.ev(node.slice)]
-        if t is ast.Slice:
-            return slice(*(None if v is None else self.ev(v) for v in (node.lower, node.upper, node.step)))
-        if t in (ast.Tuple, ast.List, ast.Set):
-            items = []
-            for e in node.elts:
-                if isinstance(e, ast.Starred):
-                    items.extend(self.ev(e.value))
-                else:
-                    items.append(self.ev(e))
-            return {ast.Tuple: tuple, ast.List: list, ast.Set: set}[t](items)
-        if t is ast.Dict:
-            out = {}
-            for k, v in zip(node.keys, node.values):
-                if k is None:
-                    out.update(self.ev(v))
-                else:
-                    out[self.ev(k)] = self.ev(v)
-            return out
-        if t in (ast.ListComp, ast.SetComp, ast.GeneratorExp, ast.DictComp):
-            return self.comprehension(node)
-        if t is ast.JoinedStr:
-            return "".join(self.ev(v) for v in node.values)
-        if t is ast.FormattedValue:
-            if node.format_spec is not None:
-                raise UnsafeExpression("format specifications are not allowed")
-            v = self.ev(node.value)
-            return {-1: str, 115: str, 114: repr, 97: ascii}[node.conversion](v)
-        if t is ast.Call:
-            fn = _checked(self.ev(node.func), "the function called")
-            fn = self.replace.get(_key(fn), fn)
-            args = []
-            for a in node.args:
-                if isinstance(a, ast.Starred):
-                    args.extend(self.ev(a.value))
-                else:
-                    args.append(self.ev(a))
-            kwargs = {}
-            for kw in node.keywords:
-                if kw.arg is None:
-                    kwargs.update(self.ev(kw.value))
-                else:
-                    kwargs[kw.arg] = self.ev(kw.value)
-            return fn(*args, **kwargs)
-        raise UnsafeExpression(f"{t.__name__} is not allowed in an expression")
-
-    def comprehension(self, node):
-        results: list = []
-
-        def loop(gens):
-            if not gens:
-                if isinstance(node, ast.DictComp):
-                    results.append((self.ev(node.key), self.ev(node.value)))
-                else:
-                    results.append(self.ev(node.elt))
-                if len(results) > MAX_SEQUENCE:
-                    raise UnsafeExpression("comprehension too large")
-                return
-            g = gens[0]
-            if g.is_async:
-                raise UnsafeExpression("async comprehensions are not allowed")
-            for item in self.ev(g.iter):
-                self.scopes.append({})
-                try:
-                    self.bind(g.target, item)
-                    if all(self.ev(c) for c in g.ifs):
-                        loop(gens[1:])
-                finally:
-                    self.scopes.pop()
-
-        loop(node.generators)
-        if isinstance(node, ast.DictComp):
-            return dict(results)
-        return set(results) if isinstance(node, ast.SetComp) else list(results)
-
-    def bind(self, target, value):
-        if isinstance(target, ast.Name):
-            if target.id.startswith("__"):
-                raise UnsafeExpression(f"name {target.id!r} is not allowed")
-            self.scopes[-1][target.id] = value
-        elif isinstance(target, (ast.Tuple, ast.List)):
-            vals = list(value)
-            if len(vals) != len(target.elts):
-                raise UnsafeExpression("cannot unpack")
-            for t, v in zip(target.elts, vals):
-                self.bind(t, v)
-        else:
-            raise UnsafeExpression(f"{type(target).__name__} is not allowed as a loop target")
-
-
-def _key(fn):
-    try:
-        hash(fn)
-        return fn
-    except TypeError:
-        return None
-
-
-def evaluate(expr: str, lookup: Callable[[str], Any], replace: dict | None = None):
-    """Evaluate ``expr`` in the safe subset; names resolve through ``lookup``.
-
-    Raises:
-        UnsafeExpression: naming the construct outside the subset.
-    """
-    try:
-        tree = ast.parse(expr.strip(), mode="eval")
-    except SyntaxError as exc:
-        raise UnsafeExpression(f"invalid expression {expr.strip()!r}: {exc.msg}") from None
-    return _Interpreter(lookup, replace or {}).ev(tree)
+def _short(text, n: int = 120) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= n else text[: n - 3] + "..."
 
 
 @contextlib.contextmanager
-def safe_xacro(roots: ResourceRoots, find: Callable[[str], str]) -> Iterator[list[str]]:
+def safe_xacro(roots: ResourceRoots, find: Callable[[str], str],
+               limits: Limits | None = None) -> Iterator[list[str]]:
     """Run ``xacro.process_file`` inside this: its evaluators are :func:`evaluate`, its
     includes and YAML reads are confined to ``roots``, ``$(find pkg)`` calls ``find``.
 
@@ -267,79 +52,139 @@ def safe_xacro(roots: ResourceRoots, find: Callable[[str], str]) -> Iterator[lis
     import xacro
     from xacro import substitution_args as sa
 
+    budget = Budget(limits)
     read: list[str] = []
 
     def confined(path: str, what: str) -> str:
         p = Path(path)
         if not roots.allows(p):
-            raise xacro.XacroException(f"{what} {path!r} is outside the robot's folders "
+            raise xacro.XacroException(f"{what} {_short(path)!r} is outside the robot's folders "
                                        f"({roots.describe()}); pass its folder as a package dir")
+        try:
+            st = os.stat(p)
+        except OSError as exc:
+            raise xacro.XacroException(f"{what} {_short(path)!r}: {exc.strerror}") from None
+        if not stat.S_ISREG(st.st_mode):
+            raise xacro.XacroException(f"{what} {_short(path)!r} is not a regular file (a folder, "
+                                       "pipe or device); refusing to read it")
+        if st.st_size > MAX_FILE_BYTES:
+            raise xacro.XacroException(f"{what} {_short(path)!r} has {st.st_size} bytes, more "
+                                       f"than the {MAX_FILE_BYTES} a description may read")
         read.append(str(p))
-        return path
+        return str(path)
+
+    def load_yaml(filename):
+        if type(filename) is not str:
+            raise TypeError("load_yaml() takes a file name")
+        try:
+            path = confined(xacro.abs_filename_spec(filename), "YAML file")
+        except xacro.XacroException as exc:
+            raise UnsafeExpression(str(exc)) from None
+        try:
+            data = load_file(path, budget)
+        except (OSError, YamlError) as exc:
+            raise UnsafeExpression(f"YAML file {_short(filename)!r}: {exc}") from None
+        xacro.all_includes.append(path)
+        return data
+
+    def xacro_arg(name):
+        try:
+            return xacro.substitution_args_context["arg"][name]
+        except (KeyError, TypeError):
+            raise UnsafeExpression(f"xacro.arg({_short(name)!r}): no such argument") from None
+
+    def abs_filename(spec):
+        if type(spec) is not str:
+            raise TypeError("abs_filename() takes a file name")
+        return xacro.abs_filename_spec(spec)
+
+    def run(expr, scope) -> object:
+        if not isinstance(expr, str):
+            raise UnsafeExpression("an expression must be text")
+        return evaluate(expr, scope=scope, budget=budget)
 
     def safe_eval(expr, globals, locals=None):
         table = globals if locals is None else locals
-
-        def lookup(n):
-            try:
-                return table[n]
-            except KeyError:
-                raise NameError(f"name {n!r} is not defined") from None
+        scope = default_scope(table.__getitem__, arg=xacro_arg, load_yaml=load_yaml,
+                              abs_filename=abs_filename)
         try:
-            return evaluate(expr, lookup, replace)
+            return run(expr, scope)
         except UnsafeExpression as exc:
-            raise xacro.XacroException(f"refused expression {expr.strip()!r}: {exc}") from None
-
-    orig_load_yaml = xacro.load_yaml
-
-    def load_yaml(filename):
-        return orig_load_yaml(confined(xacro.abs_filename_spec(filename), "YAML file"))
-
-    replace = {orig_load_yaml: load_yaml}
-    ns = xacro._global_symbols.get("xacro")
-    if ns is not None and "load_yaml" in ns:
-        replace[ns["load_yaml"]] = load_yaml
-    for k in ("load_yaml",):
-        f = xacro._global_symbols.get(k)
-        if f is not None:
-            replace[f] = load_yaml
+            raise xacro.XacroException(f"refused expression {_short(expr)!r}: {exc}") from None
 
     def subst_eval(s, context):
-        context.setdefault("arg", {})
-        funcs = {"arg": lambda name: sa.convert_value(sa._eval_arg(name, args=context["arg"]), "auto"),
-                 "dirname": lambda: sa._eval_dirname(context["filename"])}
-        funcs.update({k: v for k, v in sa._eval_dict.items() if not k.startswith("_")})
+        args = context.setdefault("arg", {})
 
         def lookup(n):
-            if n in funcs:
-                return funcs[n]
-            if n in context["arg"]:
-                return sa.convert_value(context["arg"][n], "auto")
-            raise NameError(f"name {n!r} is not defined")
-        try:
-            return str(evaluate(s, lookup, replace))
-        except UnsafeExpression as exc:
-            raise sa.SubstitutionException(f"refused $(eval {s.strip()}): {exc}") from None
+            if n in args:
+                return sa.convert_value(args[n], "auto")
+            raise KeyError(n)
 
-    orig_includes = xacro.get_include_files
+        def arg(name):
+            return sa.convert_value(sa._eval_arg(name, args=args), "auto")
+        scope = default_scope(lookup, arg=arg, extra_functions={
+            "arg": lambda ip, name: arg(name),
+            "dirname": lambda ip: sa._eval_dirname(context.get("filename")),
+            "find": lambda ip, pkg: find(pkg)})
+        try:
+            return str(run(s, scope))
+        except UnsafeExpression as exc:
+            raise sa.SubstitutionException(f"refused $(eval {_short(s)}): {exc}") from None
+
+    def env(resolved, a, args, context):
+        raise sa.SubstitutionException(f"$({_short(a)}): a description may not read environment "
+                                       "variables; pass the value with --xacro-arg")
+
+    def optenv(resolved, a, args, context):
+        return resolved.replace(f"$({a})", " ".join(args[1:]))
 
     def get_include_files(spec, symbols):
-        for f in orig_includes(spec, symbols):
-            yield confined(f, "include")
+        spec = xacro.abs_filename_spec(str(xacro.eval_text(spec, symbols)))
+        if re.search(r"[*[?]+", spec):
+            fixed = Path(re.split(r"[*[?]", spec, maxsplit=1)[0])
+            folder = fixed if str(fixed).endswith(os.sep) else fixed.parent
+            if not roots.allows(folder):
+                raise xacro.XacroException(f"include {_short(spec)!r} is outside the robot's "
+                                           f"folders ({roots.describe()})")
+            names = sorted(glob.glob(spec))
+            if len(names) > MAX_GLOB:
+                raise xacro.XacroException(f"include {_short(spec)!r} names {len(names)} "
+                                           f"files, more than {MAX_GLOB}")
+        else:
+            names = [spec]
+        for f in names:
+            confined(f, "include")
+            xacro.all_includes.append(f)
+            yield f
 
-    saved = (xacro.safe_eval, sa._eval, xacro.get_include_files, sa._eval_find,
-             sa._eval_dict.get("find"), list(xacro.all_includes))
-    xacro.safe_eval, sa._eval, xacro.get_include_files = safe_eval, subst_eval, get_include_files
-    sa._eval_find = find
+    orig_eval_text, orig_macro_call = xacro.eval_text, xacro.handle_macro_call
+
+    def eval_text(text, symbols):
+        budget.charge(1 + (len(text) >> 6 if isinstance(text, str) else 0))
+        return orig_eval_text(text, symbols)
+
+    def handle_macro_call(node, macros, symbols):
+        budget.charge(16)
+        return orig_macro_call(node, macros, symbols)
+
+    patches = [(xacro, "safe_eval", safe_eval), (xacro, "get_include_files", get_include_files),
+               (xacro, "eval_text", eval_text), (xacro, "handle_macro_call", handle_macro_call),
+               (xacro, "load_yaml", load_yaml), (sa, "_eval", subst_eval),
+               (sa, "_eval_find", find), (sa, "_env", env), (sa, "_optenv", optenv)]
+    saved = [(mod, name, getattr(mod, name)) for mod, name, _ in patches]
+    saved_find = sa._eval_dict.get("find")
+    saved_includes = list(xacro.all_includes)
+    for mod, name, value in patches:
+        setattr(mod, name, value)
     sa._eval_dict["find"] = find
     try:
         yield read
     finally:
-        (xacro.safe_eval, sa._eval, xacro.get_include_files, sa._eval_find, old_find,
-         old_includes) = saved
-        if old_find is not None:
-            sa._eval_dict["find"] = old_find
-        xacro.all_includes[:] = old_includes
+        for mod, name, value in saved:
+            setattr(mod, name, value)
+        if saved_find is not None:
+            sa._eval_dict["find"] = saved_find
+        xacro.all_includes[:] = saved_includes
 
 
 __all__ = ["UnsafeExpression", "evaluate", "safe_xacro"]

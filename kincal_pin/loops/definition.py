@@ -365,16 +365,14 @@ def loops_from_yaml(path, links: set[str], joints: dict[str, str]) -> LoopSpec:
     would turn into spherical or universal ones: not supported; describe them as revolute
     chains in the URDF instead).
     """
-    import yaml
+    from ..io.safe_yaml import YamlError, load_file
 
     src = str(path)
-    try:
-        with open(path) as fh:
-            d = yaml.safe_load(fh) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        line = getattr(getattr(exc, "problem_mark", None), "line", None)
-        raise LoopDefinitionError(src, f"cannot read the loop sidecar: {exc}",
-                                  line=None if line is None else line + 1) from exc
+    try:  # our own loader: plain data only, never PyYAML's (xacro-extended) global one
+        d = load_file(path)
+        d = {} if d is None else d
+    except (OSError, YamlError) as exc:
+        raise LoopDefinitionError(src, f"cannot read the loop sidecar: {exc}") from None
     if not isinstance(d, dict):
         raise LoopDefinitionError(src, "expected a mapping with closed_loop, type, name_mot")
     pairs, types, mots = d.get("closed_loop") or [], d.get("type") or [], d.get("name_mot") or []
