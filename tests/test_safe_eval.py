@@ -246,3 +246,54 @@ def test_every_table_function_gives_plain_data_or_an_error():
         _WATCH[0] = False
     assert not _EVENTS, _EVENTS
     assert count > 500  # the sweep really called them
+
+
+def _benign():
+    """Expressions of the safe subset, to compare with Python's own eval."""
+    leaf = st.one_of(st.integers(-5, 9).map(str), st.sampled_from(
+        ["x", "pi", "2.5", "s", "L", "'q'", "True", "None", "D"]))
+
+    def extend(inner):
+        return st.one_of(
+            st.tuples(inner, st.sampled_from(["+", "-", "*", "/", "//", "%", "**", "<", "==", "and", "or", "in"]),
+                      inner).map(lambda t: f"({t[0]} {t[1]} {t[2]})"),
+            st.tuples(st.sampled_from(["-", "not ", "+"]), inner).map(lambda t: f"({t[0]}{t[1]})"),
+            st.tuples(st.sampled_from(["len", "abs", "str", "float", "int", "sorted", "min", "max",
+                                       "math.sqrt", "sin", "round", "list", "bool"]), inner)
+            .map(lambda t: f"{t[0]}({t[1]})"),
+            st.tuples(inner, inner).map(lambda t: f"{t[0]}[{t[1]}]"),
+            st.tuples(inner, inner, inner).map(lambda t: f"({t[0]} if {t[1]} else {t[2]})"),
+            st.tuples(inner, inner).map(lambda t: f"[{t[0]} for i in {t[1]}]"),
+            st.lists(inner, max_size=3).map(lambda xs: f"[{', '.join(xs)}]"),
+            st.tuples(inner, st.sampled_from(["upper", "split", "strip"])).map(lambda t: f"{t[0]}.{t[1]}()"),
+        )
+    return st.recursive(leaf, extend, max_leaves=8)
+
+
+@settings(max_examples=1500, deadline=None, suppress_health_check=list(HealthCheck))
+@given(_benign())
+def test_the_safe_subset_agrees_with_python(expr):  # noqa: C901
+    """Differential oracle: where Python's eval gives plain data, ours gives the same value;
+    where Python raises, so do we (small values only: the limits are not in play here)."""
+    import math
+    names = {"x": 1.5, "s": "ab c", "L": [1, 2, 3], "D": {"a": 1}, "pi": math.pi,
+             "sin": math.sin, "math": math}
+    try:
+        want = ("ok", eval(expr, {"__builtins__": __builtins__, **names}))
+    except Exception as exc:
+        want = ("error", type(exc))
+    if want[0] == "ok" and not _plain(want[1]):
+        return  # (a complex from (-1) ** 0.5 and the like: refused by us, rightly)
+    if want[0] == "ok" and "**" in expr and isinstance(want[1], int) and want[1].bit_length() > 4096:
+        return
+    got = _run_lookup(expr, {k: v for k, v in names.items() if k in ("x", "s", "L", "D")})
+    assert got[0] == want[0], (expr, want, got)
+    if want[0] == "ok":
+        assert got[1] == want[1] or (got[1] != got[1] and want[1] != want[1]), (expr, want, got)
+
+
+def _run_lookup(expr, table):
+    try:
+        return ("ok", evaluate(expr, table.__getitem__, budget=Budget(Limits(max_steps=10**6))))
+    except Exception as exc:  # noqa: BLE001 - compared with Python's own failure
+        return ("error", type(exc))
