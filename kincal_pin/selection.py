@@ -149,7 +149,10 @@ def same_span_as(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
         Jk = Jk[:prob.n_measurement_residuals]
         J[kind] = Jk
         size[kind] = prob.n
-        rank[kind] = analyze(Jk, prob.names, [q.group for q in prob.parameters]).rank
+        # spans compared by numerical rank alone (unique=0): the conditioning test's choice
+        # of which near-dependent parameter to drop depends on the parameterization
+        rank[kind] = analyze(Jk, prob.names, [q.group for q in prob.parameters],
+                             unique=0.0).rank
     out: dict = {}
     kinds = list(J)
     for i, b in enumerate(kinds):
@@ -157,7 +160,9 @@ def same_span_as(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
             if a in out or rank[a] != rank[b]:
                 continue
             both = np.hstack([J[a], J[b]])
-            if analyze(both, [str(c) for c in range(both.shape[1])], ["placement"] * both.shape[1]).rank == rank[a]:
+            union = analyze(both, [str(c) for c in range(both.shape[1])],
+                            ["placement"] * both.shape[1], unique=0.0)
+            if union.rank == rank[a]:
                 out[b] = (a, size[b])
                 break
     return out

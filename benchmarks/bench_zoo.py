@@ -1,0 +1,207 @@
+"""The robot zoo: does calibration reach the noise floor on every robot, not only the tested ones?
+
+For each robot (every fixed-base arm example-robot-data ships that loads, and the serial
+robots of robots/), each error model and each sensor set-up:
+
+- the truth is written with **plain Pinocchio**, independent of kincal_pin's error models:
+  every joint placement M_j <- M_j exp6(xi_j), xi_j ~ N(0, 1 mm, 0.1 deg) per component, a
+  random sensor-to-base transform and marker placements (~0.1 m from the link);
+- measurements = the true marker poses (``framesForwardKinematics`` on the perturbed model)
+  at configurations uniform within the joint limits, plus noise 50 um / 0.01 deg;
+- kincal_pin calibrates the training set (100 poses) and predicts the validation set (100
+  other poses); the **noise floor** is the true model on the same validation data (the RMS
+  of the noise drawn), so the ratio held-out / floor is 1.00 for a perfect calibration.
+
+Models: full, dh, mdh, offsets, shrunk. Set-ups: one pose marker (position + orientation),
+three position markers. Printed per case: held-out position RMS [mm], its floor, the ratio
+(and the orientation ratio for pose markers), the solver's verdict, whether a correction is
+beyond the plausible range, residual evaluations, time. Models that cannot represent the
+truth (offsets, dh on a robot whose placements DH cannot express) are expected above 1.10:
+the table says which model spans the truth.
+
+    python benchmarks/bench_zoo.py               # the whole zoo (about 10-20 minutes)
+    python benchmarks/bench_zoo.py --quick       # every robot, the default model, 40 poses
+    python benchmarks/bench_zoo.py --robots xarm7 --models full mdh
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+import kincal_pin as kp
+from kincal_pin.measurements.dataset import from_arrays
+
+#: fixed-base arms of example-robot-data 5.0.0 (each loads; mobile, legged, floating and
+#: multi-arm robots are left out: their "arm" is a choice of ours, not the description's)
+ERD_ARMS = ["ur3", "ur5", "ur10", "panda", "kinova", "xarm7", "z1", "talos_arm",
+            "bravo7_no_ee", "so100", "so101", "finger_edu", "double_pendulum", "asr_twodof"]
+OURS = ["cmm3dof"]  # hybrid5dof and docking_pus are closed loops: bench_loops.py
+MODELS = ["full", "dh", "mdh", "offsets", "shrunk"]
+SETUPS = ["pose", "3pos"]
+NOISE = (50e-6, np.deg2rad(0.01))
+ERRORS = (1e-3, np.deg2rad(0.1))
+
+
+@dataclass
+class Case:
+    robot: str
+    model: str
+    setup: str
+    n_train: int = 100
+    n_val: int = 100
+    seed: int = 0
+
+
+#: marker links where the last moving joint is not the arm's (a gripper's finger)
+TIPS = {"panda": "panda_link8", "bravo7_no_ee": None}
+
+
+def tip_link(robot) -> str:
+    """The link the last moving joint carries (its child body), as a marker's link."""
+    if TIPS.get(robot.name):
+        return TIPS[robot.name]
+    model = robot.model
+    last = max(range(1, model.njoints), key=lambda j: (model.joints[j].nq > 0, j))
+    for f in model.frames:
+        if f.type == pin.FrameType.BODY and f.parentJoint == last:
+            return f.name
+    raise RuntimeError(f"{robot.name}: no body frame on joint {model.names[last]}")
+
+
+def truth_model(model: pin.Model, rng) -> pin.Model:
+    """The true robot: every joint placement moved by exp6 of a random twist (plain
+    Pinocchio; no kincal_pin code involved)."""
+    true = pin.Model(model)
+    for j in range(1, model.njoints):
+        xi = np.concatenate([rng.normal(0, ERRORS[0], 3), rng.normal(0, ERRORS[1], 3)])
+        true.jointPlacements[j] = model.jointPlacements[j] * pin.exp6(xi)
+    return true
+
+
+def configurations(robot, n, rng) -> np.ndarray:
+    lo, hi = robot.joint_limits()
+    span = hi - lo
+    return rng.uniform(lo + 0.05 * span, hi - 0.05 * span, size=(n, len(lo)))
+
+
+def measure(robot, true_model, q_read, link, base, placements, orientation, rng):
+    """Marker poses of the true robot at the readings, with noise; and the noise drawn."""
+    data = true_model.createData()
+    fid = true_model.getFrameId(link)
+    out, noise = {}, {}
+    for k, M in placements.items():
+        P, R, dP, dR = [], [], [], []
+        for qr in q_read:
+            q = robot.configuration(qr)
+            pin.framesForwardKinematics(true_model, data, q)
+            T = base * data.oMf[fid] * M
+            e = rng.normal(0, NOISE[0], 3)
+            P.append(T.translation + e)
+            dP.append(e)
+            if orientation:
+                w = rng.normal(0, NOISE[1], 3)
+                R.append(T.rotation @ pin.exp3(w))
+                dR.append(w)
+        spec = {"frame": link, "position": np.array(P)}
+        if orientation:
+            spec["rotation"] = np.array(R)
+        out[k] = spec
+        noise[k] = (np.array(dP), np.array(dR) if orientation else None)
+    return out, noise
+
+
+def _rms_norm(v):
+    return float(np.sqrt(np.mean(np.sum(np.square(v), axis=1))))
+
+
+def run(case: Case, robots: dict) -> dict:
+    robot = robots.get(case.robot) or robots.setdefault(case.robot, kp.load_robot(case.robot))
+    rng = np.random.default_rng(case.seed)
+    link = tip_link(robot)
+    true = truth_model(robot.model, rng)
+    base = pin.SE3(pin.exp3(rng.normal(size=3)), rng.uniform(-1.5, 1.5, 3))
+    orientation = case.setup == "pose"
+    ks = [1] if orientation else [1, 2, 3]
+    placements = {k: pin.SE3(pin.exp3(rng.normal(size=3)) if orientation else np.eye(3),
+                             rng.uniform(-0.1, 0.1, 3)) for k in ks}
+    q_tr = configurations(robot, case.n_train, rng)
+    q_va = configurations(robot, case.n_val, rng)
+    m_tr, _ = measure(robot, true, q_tr, link, base, placements, orientation, rng)
+    m_va, noise_va = measure(robot, true, q_va, link, base, placements, orientation, rng)
+    train = from_arrays(robot.reading_names, q_tr, m_tr)
+    val = from_arrays(robot.reading_names, q_va, m_va)
+    t0 = time.perf_counter()
+    res = kp.calibrate(robot, train, params=case.model, validation=val)
+    wall = time.perf_counter() - t0
+    cal = res.metrics["calibrated"].validation
+    held = cal["position_m"]["norm"]["rms"]
+    floor = _rms_norm(np.vstack([noise_va[k][0] for k in ks]))
+    row = {"robot": case.robot, "model": case.model, "setup": case.setup,
+           "dof": len(robot.reading_names), "held_mm": held * 1e3, "floor_mm": floor * 1e3,
+           "ratio": held / floor, "ratio_o": None,
+           "converged": res.fit.solution.converged, "message": res.fit.solution.message,
+           "implausible": any("plausible" in str(d) for d in res.diagnostics),
+           "evaluations": res.totals.get("residual_evaluations"), "final_nfev": res.fit.solution.nfev,
+           "wall_s": wall, "condition": res.fit.identifiability.condition_number}
+    if orientation and cal.get("orientation_rad"):
+        floor_o = _rms_norm(noise_va[1][1])
+        row["ratio_o"] = cal["orientation_rad"]["norm"]["rms"] / floor_o
+    return row
+
+
+def table(rows) -> str:
+    head = (f"{'robot':14s} {'dof':>3s} {'model':8s} {'setup':5s} {'held mm':>8s} {'floor':>7s} "
+            f"{'ratio':>6s} {'rat.o':>6s} {'cond':>8s} {'conv':>4s} {'impl':>4s} {'evals':>6s} "
+            f"{'final':>5s} {'time s':>7s}")
+    out = [head, "-" * len(head)]
+    for r in rows:
+        ro = "" if r["ratio_o"] is None else f"{r['ratio_o']:.2f}"
+        out.append(f"{r['robot']:14s} {r['dof']:3d} {r['model']:8s} {r['setup']:5s} "
+                   f"{r['held_mm']:8.4f} {r['floor_mm']:7.4f} {r['ratio']:6.2f} {ro:>6s} "
+                   f"{r['condition']:8.2g} {'yes' if r['converged'] else 'NO':>4s} "
+                   f"{'YES' if r['implausible'] else '':>4s} {r['evaluations']:6d} "
+                   f"{r['final_nfev']:5d} {r['wall_s']:7.2f}")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robots", nargs="+", default=ERD_ARMS + OURS)
+    ap.add_argument("--models", nargs="+", default=MODELS)
+    ap.add_argument("--setups", nargs="+", default=SETUPS)
+    ap.add_argument("-n", type=int, default=100, help="training and validation poses")
+    ap.add_argument("--quick", action="store_true", help="the default model, 40 poses")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.models, args.n = ["full"], 40
+    robots: dict = {}
+    rows, errors = [], []
+    for name in args.robots:
+        for model in args.models:
+            for setup in args.setups:
+                try:
+                    row = run(Case(name, model, setup, args.n, args.n), robots)
+                except Exception as exc:  # noqa: BLE001 - a model the robot cannot take
+                    errors.append(f"{name} {model} {setup}: {type(exc).__name__}: "
+                                  f"{' '.join(str(exc).split())[:150]}")
+                    print(f"[zoo] {errors[-1]}", file=sys.stderr, flush=True)
+                    continue
+                rows.append(row)
+                print(f"[zoo] {name} {model} {setup}: ratio {row['ratio']:.2f} "
+                      f"({row['evaluations']} evaluations, {row['wall_s']:.1f} s)",
+                      file=sys.stderr, flush=True)
+    print(table(rows))
+    if errors:
+        print("\nnot run (the model does not apply):")
+        print("\n".join(f"  {e}" for e in errors))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
