@@ -44,3 +44,114 @@ def test_outputs_checked_against_inputs_each_other_and_special_files(tmp_path):
         check_outputs({"--json": inp}, [])
     check_outputs({"--json": tmp_path / "new.json", "--export-urdf": None}, [inp])
     assert inp.read_text() == "a"
+
+
+def test_planted_links_at_the_partial_names_are_never_written_through(tmp_path):
+    # the names of earlier versions (<name>.kincal-partial-<pid>.tmp) planted as symbolic
+    # links to an unrelated file, for this process and a dead one
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    target = tmp_path / "out.json"
+    dead = 2 ** 22 + 12345
+    links = [tmp_path / f"out.json.kincal-partial-{pid}.tmp" for pid in (os.getpid(), dead)]
+    links.append(tmp_path / f"out.json.kincal-partial-{dead}-abc123.tmp")  # today's pattern
+    for link in links:
+        link.symlink_to(victim)
+    atomic_write_text(target, "{}")
+    atomic_write_text(target, '{"a": 1}', overwrite=True)
+    assert victim.read_text() == "precious"
+    assert target.read_text() == '{"a": 1}' and not target.is_symlink()
+    assert all(link.is_symlink() for link in links)  # neither followed nor removed
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["victim.txt", "out.json"] + [link.name for link in links])
+
+
+def test_stale_partial_files_cleaned_only_when_regular_and_of_a_dead_run(tmp_path):
+    dead = 2 ** 22 + 12345
+    stale = tmp_path / f"out.json.kincal-partial-{dead}-x1y2z3.tmp"
+    stale.write_text("half a file")
+    alive = tmp_path / f"out.json.kincal-partial-{os.getppid()}-q9.tmp"  # a live process
+    alive.write_text("being written")
+    atomic_write_text(tmp_path / "out.json", "{}")
+    assert not stale.exists() and alive.read_text() == "being written"
+
+
+def test_written_file_has_the_mode_of_a_new_file(tmp_path):
+    old = os.umask(0o022)
+    try:
+        p = atomic_write_text(tmp_path / "x.json", "{}")
+    finally:
+        os.umask(old)
+    assert (p.stat().st_mode & 0o777) == 0o644  # not mkstemp's 0600
+
+
+def test_a_file_appearing_after_the_checks_is_not_replaced(tmp_path):
+    from kincal_pin.io import files
+    tmp = tmp_path / "t.tmp"
+    tmp.write_text("new")
+    target = tmp_path / "out.json"
+    target.write_text("someone else's")  # created between the checks and the rename
+    with pytest.raises(FileExists):
+        files._publish_new(str(tmp), target)
+    assert target.read_text() == "someone else's"
+
+
+def test_unwritable_output_folder_refused_by_the_checks(tmp_path):
+    target = "/sys/kincal-test-output.json"  # sysfs: no new files, even for root
+    if os.access("/sys", os.W_OK):
+        try:
+            open(target, "x").close()
+        except OSError:
+            pass
+        else:  # pragma: no cover - not this machine
+            os.unlink(target)
+            pytest.skip("/sys accepts files here")
+    with pytest.raises(UnsafeOutput, match=r"--json /sys/kincal-test-output.json: cannot write in"):
+        check_outputs({"--json": target}, [])
+    # a folder yet to be created is checked where it would be created; nothing is left behind
+    check_outputs({"--json": tmp_path / "new" / "sub" / "r.json"}, [])
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes in a read-only folder")
+def test_read_only_output_folder_refused_by_the_checks(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        with pytest.raises(UnsafeOutput, match="cannot write in its folder"):
+            check_outputs({"-o": ro / "out.csv"}, [])
+    finally:
+        ro.chmod(0o700)
+
+
+def test_unwritable_output_found_before_the_calibration(tmp_path, capsys):
+    import time
+
+    from kincal_pin.cli import main
+    data = tmp_path / "d.csv"
+    assert main(["simulate", "cmm3dof", "-n", "12", "--marker", "1=tip", "-o", str(data)]) == 0
+    capsys.readouterr()
+    t0 = time.perf_counter()
+    assert main(["calibrate", "cmm3dof", str(data), "--marker", "1=tip", "--params", "frames",
+                 "--quiet", "--json", str(tmp_path / "r.json"),
+                 "--export-urdf", "/sys/kincal-test.urdf"]) == 2
+    out, err = capsys.readouterr()
+    assert err.count("kincal: error:") == 1 and "--export-urdf" in err and "cannot write" in err
+    assert out == "" and not (tmp_path / "r.json").exists()  # no report: nothing was fitted
+    assert time.perf_counter() - t0 < 10
+
+
+def test_cli_write_through_a_planted_link_to_its_own_input(tmp_path, capsys):
+    from kincal_pin.cli import main
+    data = tmp_path / "d.csv"
+    assert main(["simulate", "cmm3dof", "-n", "12", "--marker", "1=tip", "-o", str(data)]) == 0
+    before = data.read_bytes()
+    out = tmp_path / "r.json"
+    for pid in range(os.getpid() - 3, os.getpid() + 4):  # the names earlier versions used
+        (tmp_path / f"r.json.kincal-partial-{pid}.tmp").symlink_to(data)
+    assert main(["calibrate", "cmm3dof", str(data), "--marker", "1=tip", "--params", "frames",
+                 "--quiet", "--json", str(out)]) == 0
+    assert data.read_bytes() == before
+    import json
+    assert json.loads(out.read_text())["params"] == "frames"
