@@ -81,6 +81,19 @@ def _load(args):
     return load_robot(args.robot, package_dirs=args.package_dir or (), **_xacro_args(args.xacro_arg))
 
 
+def _regular_inputs(*items) -> None:
+    """Refuse, before any work, an input file that is not a regular file (a pipe or a device
+    would block or never end, a folder or a typo would be found only after the robot loads).
+    ``items``: (option or "", path or None, what it is)."""
+    from .io.files import InputFileError, require_regular_file
+    for option, path, what in items:
+        if path:
+            try:
+                require_regular_file(path, what)
+            except InputFileError as exc:
+                raise InputFileError(exc.path, exc.reason, option) from None
+
+
 def _add_robot_args(p):
     p.add_argument("robot", metavar="ROBOT", help="URDF/xacro file, robots/ name or example-robot-data name")
     p.add_argument("--package-dir", action="append", metavar="DIR",
@@ -98,6 +111,7 @@ def cmd_calibrate(args) -> int:
     markers = _markers(args.marker)
     if not markers:
         raise KincalError("give the link of each marker: --marker 1=LINK")
+    _regular_inputs(("", args.data, "CSV file"), ("--validate", args.validate, "CSV file"))
     robot = _load(args)
     for link in markers.values():
         robot.check_chain(link)
@@ -369,6 +383,8 @@ def cmd_plan(args) -> int:
     markers = _markers(args.marker)
     if not markers:
         raise KincalError("give the link of each marker: --marker 1=LINK")
+    _regular_inputs(("--candidates-csv", args.candidates_csv, "CSV file"),
+                    ("--srdf", args.srdf, "SRDF file"))
     robot = _load(args)
     cand = None
     inputs = list(robot.input_files)

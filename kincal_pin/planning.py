@@ -305,9 +305,12 @@ def collision_checker(robot: Robot, srdf: str | os.PathLike | None = None):
     if srdf is not None:
         from pathlib import Path
         from .errors import RobotLoadError
-        try:
-            text = Path(srdf).read_text()
+        from .io.files import InputFileError, read_input_bytes
+        try:  # a regular file only: a pipe or a device would block or never end
+            text = read_input_bytes(Path(srdf), "SRDF file").decode("utf-8")
             pin.removeCollisionPairsFromXML(model, geom, text)
+        except InputFileError as exc:
+            raise RobotLoadError(srdf, exc.reason) from None
         except (OSError, RuntimeError, ValueError) as exc:
             raise RobotLoadError(srdf, f"cannot use the SRDF: {exc}") from None
     for k in reversed(range(len(geom.collisionPairs))):

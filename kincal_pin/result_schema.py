@@ -18,6 +18,10 @@ from .errors import KincalError
 
 SCHEMA_VERSION = 1
 
+#: a larger result file is refused before it is read (json would hold several times its size
+#: in memory); a result of 10^5 poses is about 60 MB
+MAX_RESULT_BYTES = 512 * 10**6
+
 
 class ResultFileError(KincalError):
     """A result file that is missing, not JSON, of another version, or malformed."""
@@ -265,17 +269,24 @@ def check_result(d, source: str = "result") -> dict:
 
 def load_result(path: str | os.PathLike) -> dict:
     """Read and validate a result file (``CalibrationResult.to_json``)."""
+    from .io.files import InputFileError, read_input_bytes
+
     path = Path(path)
-    if not path.is_file():
-        raise ResultFileError(f"{path}: " + ("is a folder, not a result file" if path.is_dir()
-                                             else "no such result file"))
+    if not path.exists():
+        raise ResultFileError(f"{path}: no such result file")
+    if path.is_dir():
+        raise ResultFileError(f"{path}: is a folder, not a result file")
+    try:  # a regular file only (a pipe or a device would block or never end), of bounded size
+        raw = read_input_bytes(path, "result file", MAX_RESULT_BYTES,
+                               "; to read it deliberately, raise "
+                               "kincal_pin.result_schema.MAX_RESULT_BYTES")
+    except InputFileError as exc:
+        raise ResultFileError(str(exc)) from None
     try:
-        d = json.loads(path.read_text(encoding="utf-8"))
+        d = json.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise ResultFileError(f"{path}: not a text file (expected a kincal result .json)") from None
     except json.JSONDecodeError as exc:
         raise ResultFileError(f"{path}: not JSON: {exc.msg} at line {exc.lineno}, column "
                               f"{exc.colno}") from None
-    except OSError as exc:
-        raise ResultFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
     return check_result(d, str(path))

@@ -412,6 +412,12 @@ def _load_robot(source, package_dirs, xacro_args) -> Robot:
     looks_like_file = path.suffix in (".urdf", ".xacro", ".xml") or os.sep in src
     if path.exists() and path.is_file():
         return _load_file(path, dirs, xacro_args)
+    if looks_like_file and path.exists():  # a pipe, a device or a folder: never opened
+        from .io.files import InputFileError, require_regular_file
+        try:
+            require_regular_file(path, "robot file")
+        except InputFileError as exc:
+            raise RobotLoadError(src, exc.reason) from None
     if looks_like_file:
         raise RobotLoadError(src, "file not found")
     if src in REGISTRY:

@@ -327,3 +327,92 @@ def test_a_bad_prior_is_named_not_used():
     for prior in [(-1e-3, 1e-3), (0.0, 1e-3), (float("nan"), 1e-3), (1e-3,), "1 mm"]:
         with pytest.raises(InvalidArgument, match="prior="):
             kp.calibrate(robot, sim.measurements, params="shrunk", prior=prior)
+
+
+class _Hang(BaseException):
+    """Raised by the watchdog: not an Exception, so that main() does not turn it into a line."""
+
+
+def _special_inputs(d, t):
+    """(name, argv, culprit) of inputs that are pipes, devices or folders: each refused
+    before anything is read (a FIFO blocked forever, /dev/zero never ended)."""
+    import os
+    for name in ("pipe.csv", "pipe.json", "pipe.urdf", "pipe.srdf"):
+        os.mkfifo(t / name)
+    (t / "folder.json").mkdir()
+    plan = ["plan", "cmm3dof", "--marker", "1=tip", "-n", "5", "--quiet", "-o", f"{t}/p.csv"]
+    return [
+        ("csv fifo", _cal_data("x")[:2] + [f"{t}/pipe.csv"] + _cal_data("x")[3:],
+         f"{t}/pipe.csv: is a named pipe (FIFO), not a CSV file"),
+        ("csv /dev/zero", _cal_data("x")[:2] + ["/dev/zero"] + _cal_data("x")[3:],
+         "/dev/zero: is a character device, not a CSV file"),
+        ("validate fifo", CAL + ["--validate", f"{t}/pipe.csv"], f"--validate {t}/pipe.csv: is a named pipe"),
+        ("candidates fifo", plan + ["--candidates-csv", f"{t}/pipe.csv"],
+         f"--candidates-csv {t}/pipe.csv: is a named pipe"),
+        ("srdf fifo", plan + ["--srdf", f"{t}/pipe.srdf"], f"--srdf {t}/pipe.srdf: is a named pipe"),
+        ("srdf /dev/zero", plan + ["--srdf", "/dev/zero"], "--srdf /dev/zero: is a character device"),
+        ("result fifo view", ["view", f"{t}/pipe.json", "--static", f"{t}/s.html"],
+         f"{t}/pipe.json: is a named pipe (FIFO), not a result file"),
+        ("result fifo report", ["report", f"{t}/pipe.json", "-o", f"{t}/r.html"],
+         f"{t}/pipe.json: is a named pipe (FIFO), not a result file"),
+        ("result folder report", ["report", f"{t}/folder.json", "-o", f"{t}/r.html"], "is a folder"),
+        ("robot fifo", ["simulate", f"{t}/pipe.urdf", "-o", f"{t}/s.csv"],
+         f"{t}/pipe.urdf: is a named pipe (FIFO), not a robot file"),
+        ("robot /dev/zero view", ["view", "/dev/zero", "--static", f"{t}/s.html"],
+         "/dev/zero: is a character device, not a robot file"),
+    ]
+
+
+def test_inputs_that_are_pipes_devices_or_folders_end_in_one_line_quickly(d, tmp_path, capsys):
+    import signal
+    import time
+
+    def hang(signum, frame):
+        raise _Hang
+
+    old = signal.signal(signal.SIGALRM, hang)
+    try:
+        for name, argv, culprit in _special_inputs(d, tmp_path):
+            args = [a.replace("{d}", str(d)) for a in argv]
+            t0 = time.perf_counter()
+            signal.alarm(20)
+            try:
+                rc = main(args)
+            except _Hang:
+                pytest.fail(f"{name}: still reading after 20 s")
+            finally:
+                signal.alarm(0)
+            err = capsys.readouterr().err
+            lines = [ln for ln in err.splitlines() if ln.startswith("kincal: error:")]
+            assert rc == 2 and len(lines) == 1 and culprit in lines[0], (name, err)
+            assert time.perf_counter() - t0 < 10, name
+            assert not (tmp_path / "s.html").exists() and not (tmp_path / "r.html").exists()
+    finally:
+        signal.signal(signal.SIGALRM, old)
+
+
+def test_api_readers_refuse_pipes_before_reading(tmp_path):
+    import os
+
+    from kincal_pin.measurements.csv_io import read_joint_csv
+    from kincal_pin.result_schema import ResultFileError, load_result
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    with pytest.raises(kp.MeasurementError, match="is a named pipe"):
+        kp.read_csv(fifo, {1: "tip"}, ["joint1"])
+    with pytest.raises(kp.MeasurementError, match="is a named pipe"):
+        read_joint_csv(fifo, ["joint1"])
+    with pytest.raises(ResultFileError, match="is a named pipe"):
+        load_result(fifo)
+    with pytest.raises(ResultFileError, match="is a character device"):
+        load_result("/dev/zero")
+
+
+def test_result_file_over_the_size_limit_is_refused_before_reading(d, monkeypatch):
+    from kincal_pin import result_schema
+    size = (d / "result.json").stat().st_size
+    monkeypatch.setattr(result_schema, "MAX_RESULT_BYTES", size - 1)
+    with pytest.raises(result_schema.ResultFileError, match="over the limit of .*result_schema.MAX_RESULT_BYTES"):
+        result_schema.load_result(d / "result.json")
+    monkeypatch.setattr(result_schema, "MAX_RESULT_BYTES", size)
+    assert result_schema.load_result(d / "result.json")["params"] == "offsets"

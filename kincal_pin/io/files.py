@@ -38,12 +38,12 @@ class InputFileError(KincalError):
 
     Attributes:
         path: the file as given.
-        reason: the cause alone (``str(exc)`` is ``"{path}: {reason}"``).
+        reason: the cause alone (``str(exc)`` is ``"[option ]{path}: {reason}"``).
     """
 
-    def __init__(self, path, reason: str):
+    def __init__(self, path, reason: str, option: str = ""):
         self.path, self.reason = str(path), reason
-        super().__init__(f"{path}: {reason}")
+        super().__init__(f"{option} {path}: {reason}" if option else f"{path}: {reason}")
 
 
 def _kind(mode: int) -> str:
@@ -61,8 +61,7 @@ def _kind(mode: int) -> str:
 
 
 def _not_regular(path, mode: int, what: str) -> InputFileError:
-    return InputFileError(path, f"{what} is {_kind(mode)}, not a regular file; refusing to "
-                          "read it")
+    return InputFileError(path, f"is {_kind(mode)}, not a {what} (only regular files are read)")
 
 
 def require_regular_file(path, what: str = "input") -> Path:
@@ -105,14 +104,15 @@ def read_input_bytes(path, what: str = "input", max_bytes: int | None = None,
         if not stat.S_ISREG(st.st_mode):
             raise _not_regular(path, st.st_mode, what)
         if max_bytes is not None and st.st_size > max_bytes:
-            raise InputFileError(path, f"{what} of {st.st_size / 1e6:.0f} MB, over the limit of "
-                                 f"{max_bytes / 1e6:.0f} MB{limit_hint}")
+            raise InputFileError(path, f"is {st.st_size / 1e6:.4g} MB, over the limit of "
+                                 f"{max_bytes / 1e6:.4g} MB for a {what}{limit_hint}")
         try:
             data = fh.read() if max_bytes is None else fh.read(max_bytes + 1)
         except OSError as exc:
             raise InputFileError(path, f"cannot read: {exc.strerror or exc}") from None
     if max_bytes is not None and len(data) > max_bytes:  # grew while read
-        raise InputFileError(path, f"{what} over the limit of {max_bytes / 1e6:.0f} MB{limit_hint}")
+        raise InputFileError(path, f"over the limit of {max_bytes / 1e6:.4g} MB for a {what}"
+                             f"{limit_hint}")
     return data
 
 

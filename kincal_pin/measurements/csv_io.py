@@ -85,6 +85,16 @@ def _locate_bad_cell(src, lines, linenos, header, used) -> MeasurementError:
     return MeasurementError("cannot be read as numbers", source=src)
 
 
+def _read_input(path: Path, what: str) -> bytes:
+    """The bytes of an input CSV, which must be a regular file (a FIFO or a device such as
+    ``/dev/zero`` is refused before reading: it would block or never end)."""
+    from ..io.files import InputFileError, read_input_bytes
+    try:
+        return read_input_bytes(path, what)
+    except InputFileError as exc:
+        raise MeasurementError(exc.reason, source=str(path)) from None
+
+
 def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list[str]) -> Measurements:
     """Read a measurement CSV (vectorized: 10⁶ rows in a few seconds).
 
@@ -101,10 +111,7 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
     src = str(path)
     if path.is_dir():
         raise MeasurementError("is a folder, not a CSV file", source=src)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise MeasurementError(f"cannot read: {exc.strerror or exc}", source=src) from exc
+    raw = _read_input(path, "CSV file")
     if b"\0" in raw:
         raise MeasurementError("not a text file (NUL bytes)", source=src)
     if not raw.isascii():
@@ -277,8 +284,8 @@ def read_joint_csv(path, joint_names: list[str]) -> np.ndarray:
     path = Path(path)
     src = str(path)
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
+        text = _read_input(path, "CSV file").decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
         raise MeasurementError(f"cannot read: {exc}", source=src) from None
     lines = text.splitlines()
     keep = [i for i, ln in enumerate(lines) if ln.strip().strip(",").strip()]
