@@ -268,16 +268,24 @@ def cmd_view(args) -> int:
     from .io.files import atomic_write_bytes, atomic_write_text, check_outputs
     from .view.scene import SceneBuilder, new_visualizer, static_html, stop
 
+    outputs = {"--static": args.static, "--png": args.png}
+    check_outputs(outputs, [args.result], args.overwrite)  # before loading anything
     print(f"[view] loading {args.result}", file=sys.stderr)
     robot_only = Path(args.result).suffix.lower() != ".json"
     if robot_only:  # a robot, not a result: draw it with its loops
         from .robot import load_robot
-        robot = load_robot(args.result)
+        robot = load_robot(args.result, package_dirs=args.package_dir or ())
         inputs = robot.input_files
         q_act = _actuated_values(robot, args.actuated)
     else:
         from .view.data import ResultData
-        data = ResultData.from_json(args.result)
+        # the result's robot reads only its own folders and the --package-dir ones: the
+        # package folders a result file records are data, never trusted
+        data = ResultData.from_json(args.result, package_dirs=args.package_dir or ())
+        if data.ignored_package_dirs:
+            print(f"note: {args.result} names the package folder(s) "
+                  f"{', '.join(data.ignored_package_dirs)}; a result file cannot grant them: "
+                  "pass the ones you trust with --package-dir", file=sys.stderr)
         inputs = [args.result, *data.robot.input_files]
         if args.split not in data.splits:
             raise KincalError(f"{args.result}: no {args.split!r} data in this result (it has: "
@@ -286,7 +294,7 @@ def cmd_view(args) -> int:
         if not 0 <= args.pose < n:
             raise KincalError(f"--pose {args.pose}: the {args.split} data have {n} poses "
                               f"(0 to {n - 1})")
-    check_outputs({"--static": args.static, "--png": args.png}, inputs, args.overwrite)
+    check_outputs(outputs, inputs, args.overwrite)
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"warning: the viewer will listen on {args.host}: anyone who can reach this "
               "machine there can open it", file=sys.stderr)
@@ -553,6 +561,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("result", metavar="RESULT.json|ROBOT",
                    help="a result file, or a robot (drawn alone, loops closed and marked)")
     v.add_argument("--actuated", metavar="V1,V2,...", help="actuated joint values for a robot [rad, m]")
+    v.add_argument("--package-dir", action="append", metavar="DIR",
+                   help="folder the robot may read from, besides its own (repeatable); the "
+                   "package folders a result file records are not used")
     v.add_argument("--static", metavar="OUT.html", help="write a self-contained page")
     v.add_argument("--png", metavar="OUT.png", help="write a screenshot (headless Chromium)")
     v.add_argument("--split", default="train", choices=["train", "validation"])

@@ -155,3 +155,11 @@ def test_cli_write_through_a_planted_link_to_its_own_input(tmp_path, capsys):
     assert data.read_bytes() == before
     import json
     assert json.loads(out.read_text())["params"] == "frames"
+
+
+def test_view_checks_its_outputs_before_loading_anything(capsys):
+    from kincal_pin.cli import main
+    assert main(["view", "cmm3dof", "--static", "/sys/kincal-test.html"]) == 2
+    err = capsys.readouterr().err
+    assert "[view] loading" not in err and err.count("kincal: error:") == 1
+    assert "--static /sys/kincal-test.html: cannot write" in err

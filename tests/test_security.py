@@ -201,3 +201,82 @@ def test_live_viewer_sockets_are_local_and_die_with_a_killed_parent(tmp_path):
         time.sleep(0.2)
     alive = [c.pid for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
     assert not alive, f"meshcat server outlived its killed parent: {alive}"
+
+
+def _embedded(page: str, needle: bytes) -> bool:
+    """Whether ``needle`` is in the page, as text or inside one of its base64 blobs (meshcat's
+    static export packs the scene, meshes included, as base64 msgpack)."""
+    import base64
+    import re
+    if needle.decode() in page:
+        return True
+    for blob in re.findall(r"[A-Za-z0-9+/]{64,}={0,2}", page):
+        try:
+            if needle in base64.b64decode(blob + "=" * (-len(blob) % 4)):
+                return True
+        except ValueError:
+            continue
+    return False
+
+
+def _mesh_result(tmp_path):
+    """A calibration of a robot whose meshes are one inside its folder and one outside, its
+    result file edited to claim ``package_dirs: ["/"]``."""
+    import json
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "secret.stl").write_text(STL.replace("solid t", "solid kincalsecretmesh"))
+    rob = tmp_path / "robot"
+    rob.mkdir()
+    (rob / "ok.stl").write_text(STL.replace("solid t", "solid kincalokmesh"))
+    urdf = rob / "m.urdf"
+    secret = f"file://{outside}/secret.stl"
+    urdf.write_text(MESH_URDF.format("ok.stl", secret, secret, "ok.stl"))
+    robot = kp.load_robot(urdf)
+    sim = kp.simulate(robot, 12, {1: "l3"}, orientation=False, seed=0)
+    path = kp.calibrate(robot, sim.measurements, params="frames").to_json(tmp_path / "r.json")
+    d = json.loads(path.read_text())
+    d["robot"]["load"]["package_dirs"] = ["/"]
+    path.write_text(json.dumps(d))
+    return path, outside
+
+
+def test_result_file_cannot_widen_the_folders_its_robot_reads(tmp_path, capsys):
+    from kincal_pin.cli import main
+    from kincal_pin.view.data import ResultData
+    path, outside = _mesh_result(tmp_path)
+    data = ResultData.from_json(path)  # the Python API: the file's package folders unused
+    assert data.ignored_package_dirs == ["/"]
+    assert not data.robot.resources.allows(outside / "secret.stl")
+    page = tmp_path / "s.html"
+    assert main(["view", str(path), "--static", str(page)]) == 0
+    err = capsys.readouterr().err
+    assert "a result file cannot grant them" in err
+    text = page.read_text()
+    assert _embedded(text, b"kincalokmesh")  # the mesh inside the robot's folder is drawn
+    assert not _embedded(text, b"kincalsecretmesh")
+    # the test can see an embedded mesh: the folder given on the command line is honoured
+    page2 = tmp_path / "s2.html"
+    assert main(["view", str(path), "--static", str(page2), "--package-dir", str(outside)]) == 0
+    assert _embedded(page2.read_text(), b"kincalsecretmesh")
+
+
+def test_result_file_robot_is_loaded_only_with_the_command_line_folders(tmp_path, capsys):
+    """A result naming a xacro that includes a file outside its folder, with package_dirs
+    ["/"] recorded: the include is refused, and the error says how to grant a folder."""
+    import json
+
+    from kincal_pin.cli import main
+    path, outside = _mesh_result(tmp_path)
+    (outside / "part.xacro").write_text('<robot xmlns:xacro="http://www.ros.org/wiki/xacro">'
+                                        '<xacro:property name="L" value="0.2"/></robot>')
+    evil = _xacro(tmp_path, f'<xacro:include filename="{outside}/part.xacro"/>', "${L}",
+                  name="inc.urdf.xacro")
+    d = json.loads(path.read_text())
+    d["robot"]["load"]["source"] = str(evil)
+    path.write_text(json.dumps(d))
+    assert main(["view", str(path), "--static", str(tmp_path / "s.html")]) == 2
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("kincal: error:")]
+    assert len(lines) == 1 and str(evil) in lines[0] and "--package-dir" in lines[0], err
+    assert not (tmp_path / "s.html").exists()

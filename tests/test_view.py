@@ -200,3 +200,20 @@ def test_live_cli_viewer_stops_its_server_on_sigterm(results):
     time.sleep(0.5)
     with pytest.raises(OSError):
         urllib.request.urlopen(url, timeout=5)
+
+
+def test_report_checks_every_output_before_writing_the_first(results, tmp_path, capsys):
+    """`report` wrote the HTML and then refused the Markdown's plots (or its folder)."""
+    from kincal_pin.cli import main
+    res, path = results["cmm3dof"]
+    d = json.loads(Path(path).read_text())
+    html_out, md_out = tmp_path / "r.html", tmp_path / "r.md"
+    (tmp_path / "r_plots").mkdir()
+    (tmp_path / "r_plots" / "convergence.svg").write_text("an earlier run's")
+    with pytest.raises(kp.KincalError, match="convergence.svg: exists"):
+        write_report(d, html_out, markdown=md_out)
+    assert not html_out.exists() and not md_out.exists()
+    assert main(["report", str(path), "-o", str(html_out), "--markdown", "/sys/kincal-r.md"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("kincal: error:") == 1 and "cannot write" in err
+    assert not html_out.exists()

@@ -46,13 +46,14 @@ class ResultData:
             "calibrated": ModelState}.
     """
 
-    def __init__(self, d: dict, robot: Robot | None = None, source: str = "result"):
+    def __init__(self, d: dict, robot: Robot | None = None, source: str = "result",
+                 package_dirs=()):
         self.d = d
         self.source = source
+        #: package folders the result file names but that were not given: never used
+        self.ignored_package_dirs: list[str] = []
         if robot is None:
-            load = d["robot"].get("load") or {"source": d["robot"]["source"]}
-            robot = load_robot(load["source"], package_dirs=load.get("package_dirs", ()),
-                               **load.get("xacro_args", {}))
+            robot = self._load(d, source, package_dirs)
         self.robot = robot
         self.params = d["params"]
         sig = Sigmas(d["sigmas"]["position_m"], d["sigmas"]["orientation_rad"], estimated=False)
@@ -79,10 +80,37 @@ class ResultData:
             self.splits[split] = {"nominal": ModelState("nominal", nom, np.zeros(nom.n)),
                                   "calibrated": ModelState("calibrated", cal, x)}
 
+    def _load(self, d: dict, source: str, package_dirs) -> Robot:
+        """The result's robot, loaded as if named on the command line: its own folders and
+        ``package_dirs`` (the caller's, ``--package-dir``) only. A result file is data, not
+        authority: the package folders it records are never added (one naming ``/`` would
+        let the description read, and a static page embed, any file)."""
+        from ..errors import RobotLoadError
+
+        load = d["robot"].get("load") or {"source": d["robot"]["source"]}
+        given = {os.path.realpath(p) for p in package_dirs}
+        self.ignored_package_dirs = [p for p in load.get("package_dirs", ())
+                                     if os.path.realpath(p) not in given]
+        try:
+            return load_robot(load["source"], package_dirs=list(package_dirs),
+                              **load.get("xacro_args", {}))
+        except RobotLoadError as exc:
+            if not self.ignored_package_dirs:
+                raise
+            where = exc.source if exc.line is None else f"{exc.source}:{exc.line}"
+            text = str(exc)
+            text = text[len(where) + 2:] if text.startswith(where + ": ") else text
+            raise RobotLoadError(
+                exc.source, f"{text} (the result file {source} was made with the package "
+                f"folder(s) {', '.join(self.ignored_package_dirs)}, which a result file cannot "
+                "grant: give the ones you trust with --package-dir)", exc.line) from None
+
     @classmethod
-    def from_json(cls, path: str | os.PathLike) -> "ResultData":
+    def from_json(cls, path: str | os.PathLike, package_dirs=()) -> "ResultData":
+        """Rebuild from a result file; its robot may read only inside its own folders and
+        ``package_dirs`` (see ``_load``)."""
         from ..result_schema import load_result
-        return cls(load_result(path), source=str(path))
+        return cls(load_result(path), source=str(path), package_dirs=package_dirs)
 
     @classmethod
     def from_result(cls, result) -> "ResultData":

@@ -121,18 +121,29 @@ def convergence(d: dict):
     return fig
 
 
+def _figure_plan(d: dict) -> dict:
+    """{name: function drawing it} for every plot the result supports."""
+    splits = [s for s in ("train", "validation") if d["metrics"]["calibrated"].get(s)]
+    plan = {}
+    for s in splits:
+        plan[f"per_pose_{s}"] = lambda s=s: per_pose(d, s)
+        plan[f"boxes_{s}"] = lambda s=s: boxes(d, s)
+        plan[f"histograms_{s}"] = lambda s=s: histograms(d, s)
+        if d["data"][s]["markers"][0]["position_m"] is not None:  # not an attitude sensor
+            plan[f"spatial_map_{s}"] = lambda s=s: spatial_map(d, s)
+    plan["convergence"] = lambda: convergence(d)
+    return plan
+
+
 def all_figures(d: dict) -> dict:
     """{name: matplotlib figure} for every plot the result supports."""
-    splits = [s for s in ("train", "validation") if d["metrics"]["calibrated"].get(s)]
-    figs = {}
-    for s in splits:
-        figs[f"per_pose_{s}"] = per_pose(d, s)
-        figs[f"boxes_{s}"] = boxes(d, s)
-        figs[f"histograms_{s}"] = histograms(d, s)
-        if d["data"][s]["markers"][0]["position_m"] is not None:  # not an attitude sensor
-            figs[f"spatial_map_{s}"] = spatial_map(d, s)
-    figs["convergence"] = convergence(d)
-    return figs
+    return {name: draw() for name, draw in _figure_plan(d).items()}
+
+
+def figure_paths(d: dict, out_dir: str | Path, formats=("png", "svg")) -> dict:
+    """{name: {format: path}} of the files ``save_figures`` writes (nothing is drawn)."""
+    out_dir = Path(out_dir)
+    return {name: {fmt: out_dir / f"{name}.{fmt}" for fmt in formats} for name in _figure_plan(d)}
 
 
 def save_figures(d: dict, out_dir: str | Path, formats=("png", "svg"), overwrite: bool = False,
@@ -143,9 +154,8 @@ def save_figures(d: dict, out_dir: str | Path, formats=("png", "svg"), overwrite
     from ..io.files import atomic_write_bytes, check_target
 
     plt = _plt()
-    out_dir = Path(out_dir)
+    targets = figure_paths(d, out_dir, formats)
     figs = all_figures(d)
-    targets = {name: {fmt: out_dir / f"{name}.{fmt}" for fmt in formats} for name in figs}
     for by_fmt in targets.values():  # refuse before writing anything
         for p in by_fmt.values():
             check_target(p, overwrite, protect)

@@ -221,10 +221,15 @@ def write_report(d: dict, out: str | os.PathLike, markdown: str | os.PathLike | 
 
     Nothing is replaced without ``overwrite``; ``protect`` (the inputs) never is."""
     from ..io.files import check_outputs
-    check_outputs({"report": out, "markdown": markdown}, protect, overwrite)
+    from .plots import figure_paths
+    outputs = {"report": out, "markdown": markdown}
+    if markdown:  # every file, the Markdown's plots too, checked before the first is written
+        md = Path(markdown)
+        for by_fmt in figure_paths(d, md.parent / f"{md.stem}_plots").values():
+            outputs.update({f"markdown plot {p.name}": p for p in by_fmt.values()})
+    check_outputs(outputs, protect, overwrite)
     written = [atomic_write_text(out, render_html(d), overwrite=overwrite, protect=protect)]
     if markdown:
-        md = Path(markdown)
         plots = save_figures(d, md.parent / f"{md.stem}_plots", overwrite=overwrite,
                              protect=protect)
         written.append(atomic_write_text(md, render_markdown(d, plots, md.parent),

@@ -291,24 +291,26 @@ def static_html(data: ResultData, residuals: bool = True, split: str = "train",
     return page.replace("</body>", legend.html() + "</body>", 1)
 
 
-def show(result, residuals: bool = True, split: str = "train"):
+def show(result, residuals: bool = True, split: str = "train", package_dirs=()):
     """Start the live viewer on a CalibrationResult, ResultData or result-file path.
 
+    ``package_dirs``: the package folders the robot of a result file may read from, besides
+    its own (those the file records are not used: a result file is data, not authority).
     Returns (visualizer, url, legend); the meshcat server (bound to 127.0.0.1) stops when
     this process exits, or with ``stop(visualizer)``.
     """
-    data = as_data(result)
+    data = as_data(result, package_dirs)
     vis = new_visualizer()
     legend = SceneBuilder(data, split).draw(vis, residuals=residuals)
     return vis, vis.url(), legend
 
 
-def as_data(result) -> ResultData:
+def as_data(result, package_dirs=()) -> ResultData:
     if isinstance(result, ResultData):
         return result
     if hasattr(result, "to_dict") and hasattr(result, "robot"):
         return ResultData.from_result(result)
-    return ResultData.from_json(result)
+    return ResultData.from_json(result, package_dirs=package_dirs)
 
 
 def draw_robot(vis, robot, q_act=None, loops: bool = True) -> list[str]:
