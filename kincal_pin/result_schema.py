@@ -18,9 +18,10 @@ from .errors import KincalError
 
 SCHEMA_VERSION = 1
 
-#: a larger result file is refused before it is read (json would hold several times its size
-#: in memory); a result of 10^5 poses is about 60 MB
-MAX_RESULT_BYTES = 512 * 10**6
+#: a larger result file is refused before it is read. Measured: a UR10 result (full model,
+#: positions and orientations) takes 1.06 kB per training pose with as many validation
+#: poses, so this is about 240 000 poses; json.loads holds 2.5 times the file's size
+MAX_RESULT_BYTES = 256 * 10**6
 
 
 class ResultFileError(KincalError):
