@@ -163,3 +163,9 @@ def test_view_checks_its_outputs_before_loading_anything(capsys):
     err = capsys.readouterr().err
     assert "[view] loading" not in err and err.count("kincal: error:") == 1
     assert "--static /sys/kincal-test.html: cannot write" in err
+
+
+def test_a_name_too_long_for_the_temporary_file_is_found_by_the_checks(tmp_path):
+    with pytest.raises(UnsafeOutput, match="--json .*cannot write in its folder"):
+        check_outputs({"--json": tmp_path / ("r" * 240 + ".json")}, [])
+    assert os.listdir(tmp_path) == []

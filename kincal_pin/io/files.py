@@ -167,8 +167,8 @@ def check_writable(path) -> None:
     what = "its folder" if folder == path.parent else f"{folder} (where its folder would be created)"
     if not os.access(folder, os.W_OK | os.X_OK):
         raise UnsafeOutput(f"{path}: cannot write in {what}: permission denied")
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".kincal-probe-", suffix=".tmp", dir=folder)
+    try:  # named as the write's temporary file will be (a name too long fails here too)
+        fd, probe = tempfile.mkstemp(prefix=_partial_prefix(path), suffix=".tmp", dir=folder)
     except OSError as exc:
         raise UnsafeOutput(f"{path}: cannot write in {what}: {exc.strerror or exc}") from None
     os.close(fd)
@@ -197,6 +197,10 @@ def check_outputs(outputs: Mapping[str, object], inputs: Iterable = (), overwrit
             check_writable(v)
         except UnsafeOutput as exc:
             raise UnsafeOutput(f"{k} {exc}") from None
+
+
+def _partial_prefix(path: Path) -> str:
+    return f"{path.name}.kincal-partial-{os.getpid()}-"
 
 
 _PARTIAL = re.compile(r"\.kincal-partial-(\d+)(?:-\w+)?\.tmp$")
@@ -260,8 +264,7 @@ def atomic_write_bytes(path, data: bytes, overwrite: bool = False, protect: Iter
     tmp = None
     try:
         # O_CREAT | O_EXCL under a random name: never an existing file, never through a link
-        fd, tmp = tempfile.mkstemp(prefix=f"{path.name}.kincal-partial-{os.getpid()}-",
-                                   suffix=".tmp", dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=_partial_prefix(path), suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "wb") as fh:
             os.fchmod(fh.fileno(), 0o666 & ~umask)  # as an ordinary new file (mkstemp: 0600)
             fh.write(data)
