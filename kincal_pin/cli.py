@@ -81,6 +81,19 @@ def _load(args):
     return load_robot(args.robot, package_dirs=args.package_dir or (), **_xacro_args(args.xacro_arg))
 
 
+def _regular_inputs(*items) -> None:
+    """Refuse, before any work, an input file that is not a regular file (a pipe or a device
+    would block or never end, a folder or a typo would be found only after the robot loads).
+    ``items``: (option or "", path or None, what it is)."""
+    from .io.files import InputFileError, require_regular_file
+    for option, path, what in items:
+        if path:
+            try:
+                require_regular_file(path, what)
+            except InputFileError as exc:
+                raise InputFileError(exc.path, exc.reason, option) from None
+
+
 def _add_robot_args(p):
     p.add_argument("robot", metavar="ROBOT", help="URDF/xacro file, robots/ name or example-robot-data name")
     p.add_argument("--package-dir", action="append", metavar="DIR",
@@ -98,6 +111,7 @@ def cmd_calibrate(args) -> int:
     markers = _markers(args.marker)
     if not markers:
         raise KincalError("give the link of each marker: --marker 1=LINK")
+    _regular_inputs(("", args.data, "CSV file"), ("--validate", args.validate, "CSV file"))
     robot = _load(args)
     for link in markers.values():
         robot.check_chain(link)
@@ -254,16 +268,24 @@ def cmd_view(args) -> int:
     from .io.files import atomic_write_bytes, atomic_write_text, check_outputs
     from .view.scene import SceneBuilder, new_visualizer, static_html, stop
 
+    outputs = {"--static": args.static, "--png": args.png}
+    check_outputs(outputs, [args.result], args.overwrite)  # before loading anything
     print(f"[view] loading {args.result}", file=sys.stderr)
     robot_only = Path(args.result).suffix.lower() != ".json"
     if robot_only:  # a robot, not a result: draw it with its loops
         from .robot import load_robot
-        robot = load_robot(args.result)
+        robot = load_robot(args.result, package_dirs=args.package_dir or ())
         inputs = robot.input_files
         q_act = _actuated_values(robot, args.actuated)
     else:
         from .view.data import ResultData
-        data = ResultData.from_json(args.result)
+        # the result's robot reads only its own folders and the --package-dir ones: the
+        # package folders a result file records are data, never trusted
+        data = ResultData.from_json(args.result, package_dirs=args.package_dir or ())
+        if data.ignored_package_dirs:
+            print(f"note: {args.result} names the package folder(s) "
+                  f"{', '.join(data.ignored_package_dirs)}; a result file cannot grant them: "
+                  "pass the ones you trust with --package-dir", file=sys.stderr)
         inputs = [args.result, *data.robot.input_files]
         if args.split not in data.splits:
             raise KincalError(f"{args.result}: no {args.split!r} data in this result (it has: "
@@ -272,7 +294,7 @@ def cmd_view(args) -> int:
         if not 0 <= args.pose < n:
             raise KincalError(f"--pose {args.pose}: the {args.split} data have {n} poses "
                               f"(0 to {n - 1})")
-    check_outputs({"--static": args.static, "--png": args.png}, inputs, args.overwrite)
+    check_outputs(outputs, inputs, args.overwrite)
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"warning: the viewer will listen on {args.host}: anyone who can reach this "
               "machine there can open it", file=sys.stderr)
@@ -369,6 +391,8 @@ def cmd_plan(args) -> int:
     markers = _markers(args.marker)
     if not markers:
         raise KincalError("give the link of each marker: --marker 1=LINK")
+    _regular_inputs(("--candidates-csv", args.candidates_csv, "CSV file"),
+                    ("--srdf", args.srdf, "SRDF file"))
     robot = _load(args)
     cand = None
     inputs = list(robot.input_files)
@@ -537,6 +561,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("result", metavar="RESULT.json|ROBOT",
                    help="a result file, or a robot (drawn alone, loops closed and marked)")
     v.add_argument("--actuated", metavar="V1,V2,...", help="actuated joint values for a robot [rad, m]")
+    v.add_argument("--package-dir", action="append", metavar="DIR",
+                   help="folder the robot may read from, besides its own (repeatable); the "
+                   "package folders a result file records are not used")
     v.add_argument("--static", metavar="OUT.html", help="write a self-contained page")
     v.add_argument("--png", metavar="OUT.png", help="write a screenshot (headless Chromium)")
     v.add_argument("--split", default="train", choices=["train", "validation"])
