@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 import warnings
@@ -31,7 +32,25 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def _number(kind, low=None, strict=True, what="a number"):
+#: Upper limits of the command line's counts, far above any real use: they turn a typo
+#: (``-n 1000000000``) into an error at once instead of hours of work or gigabytes of memory.
+#: ``KINCAL_LIMITS=off`` in the environment lifts them all, deliberately.
+LIMITS = {"poses": 10**6, "samples": 10**6, "candidates": 10**6, "population": 10**4,
+          "generations": 10**5, "folds": 1000, "workers": 4 * (os.cpu_count() or 1)}
+LIMITS_ENV = "KINCAL_LIMITS"
+LIMITS_HELP = (f"Counts are bounded (poses and -n {LIMITS['poses']:.0e}, --samples "
+               f"{LIMITS['samples']:.0e}, --candidates {LIMITS['candidates']:.0e}, --population "
+               f"{LIMITS['population']:.0e}, --generations {LIMITS['generations']:.0e}, --folds "
+               f"{LIMITS['folds']}, --workers 4 x cores = {LIMITS['workers']}); "
+               f"{LIMITS_ENV}=off lifts these limits.").replace("e+0", "e")
+SEED_MAX = 2**32 - 1
+
+
+def _limits_on() -> bool:
+    return os.environ.get(LIMITS_ENV, "").strip().lower() != "off"
+
+
+def _number(kind, low=None, strict=True, what="a number", limit=None):
     def parse(text):
         try:
             v = kind(text)
@@ -41,13 +60,62 @@ def _number(kind, low=None, strict=True, what="a number"):
             raise argparse.ArgumentTypeError(f"{text!r} is not finite")
         if low is not None and (v <= low if strict else v < low):
             raise argparse.ArgumentTypeError(f"{text!r}: must be {'>' if strict else '>='} {low}")
+        if limit is not None and v > LIMITS[limit] and _limits_on():
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: at most {LIMITS[limit]} (kincal's limit on {limit}, against typos; "
+                f"{LIMITS_ENV}=off in the environment lifts it)")
         return v
     return parse
+
+
+def _seed(text):
+    """A random seed: a whole number 0 <= seed < 2**32 (what every generator we use takes)."""
+    try:
+        v = int(text)
+    except ValueError:
+        v = None
+    if v is None or not 0 <= v <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"{text!r}: a seed is a whole number from 0 to "
+                                         f"{SEED_MAX} (2**32 - 1)")
+    return v
+
+
+def _scheduler(text):
+    """serial, local or tcp://HOST:PORT, checked before any work (see parallel.check_address)."""
+    from .parallel import check_address
+    try:
+        return check_address(text)
+    except KincalError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _loopback_host(text):
+    """The live viewer's address: a loopback one, by the project's policy (see view.server)."""
+    from .view.server import check_host
+    try:
+        return check_host(text, what="address")
+    except KincalError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 POSITIVE_INT = _number(int, 0, what="a whole number")
 POSITIVE = _number(float, 0.0)
 NONNEGATIVE = _number(float, 0.0, strict=False)
+
+
+def _whole(text):
+    """int of ``text``, also written as a float of a whole value (1e6, 2000.0)."""
+    try:
+        return int(text)
+    except ValueError:
+        v = float(text)  # ValueError: not a number at all
+        if not (np.isfinite(v) and v == int(v)):
+            raise ValueError(text) from None
+        return int(v)
+
+
+def _count(limit):
+    return _number(_whole, 0, what="a whole number", limit=limit)
 
 
 def _markers(items) -> dict[int, str]:
@@ -273,9 +341,6 @@ def cmd_view(args) -> int:
             raise KincalError(f"--pose {args.pose}: the {args.split} data have {n} poses "
                               f"(0 to {n - 1})")
     check_outputs({"--static": args.static, "--png": args.png}, inputs, args.overwrite)
-    if args.host not in ("127.0.0.1", "localhost", "::1"):
-        print(f"warning: the viewer will listen on {args.host}: anyone who can reach this "
-              "machine there can open it", file=sys.stderr)
     if args.static or args.png:
         print("[view] building the scene (meshcat server on 127.0.0.1, stopped afterwards)",
               file=sys.stderr)
@@ -387,6 +452,8 @@ def cmd_plan(args) -> int:
     if args.cone:
         v = _floats(args.cone, (7, 8), "--cone")
         cone = (v[:3], v[3:6], np.deg2rad(v[6]), v[7] if len(v) > 7 else None)
+    from .planning import check_volume
+    check_volume(box, cone, names=(f"--box {args.box!r}", f"--cone {args.cone!r}"))
     p = plan(robot, args.n, markers, params=args.params, candidates=args.candidates,
              criterion=args.criterion, noise=(args.noise_mm * 1e-3, np.deg2rad(args.noise_deg)),
              orientation=not args.position_only, candidate_q=cand,
@@ -431,7 +498,7 @@ def cmd_robots(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="kincal", description=DESCRIPTION,
+    ap = _Parser(prog="kincal", description=DESCRIPTION, epilog=LIMITS_HELP,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -455,9 +522,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--solver", default="lm", choices=["lm", "ga", "pso", "qpso", "sapso", "de"],
                    help="lm (default), or a global optimizer for the final fit, searching within "
                    "the parameters' tolerances, then polished by LM (--no-refine: not)")
-    c.add_argument("--population", type=POSITIVE_INT, default=40, help="global optimizers' population")
-    c.add_argument("--generations", type=POSITIVE_INT, default=100, help="global optimizers' generations")
-    c.add_argument("--seed", type=int, default=0, help="global optimizers' random seed")
+    c.add_argument("--population", type=_count("population"), default=40, help="global optimizers' population")
+    c.add_argument("--generations", type=_count("generations"), default=100, help="global optimizers' generations")
+    c.add_argument("--seed", type=_seed, default=0, help="global optimizers' random seed")
     c.add_argument("--no-refine", action="store_true",
                    help="keep the global optimizer's best point (no LM polish)")
     c.add_argument("--residual", default="auto", choices=["auto", "pose", "ik"],
@@ -478,7 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--cv-order", default="auto", choices=["auto", "random", "acquisition"],
                    help="model-choice folds: random, or contiguous blocks in row order "
                    "(acquisition); auto = acquisition when the CSV has a time column")
-    c.add_argument("--folds", type=_number(int, 1, what="a whole number"),
+    c.add_argument("--folds", type=_number(int, 1, what="a whole number", limit="folds"),
                    help="k of k-fold CV, >= 2 (default LOO up to 30 poses, else 5)")
     c.add_argument("--sigma-position", type=POSITIVE, metavar="M", help="position noise [m] (default: estimated)")
     c.add_argument("--sigma-orientation", type=POSITIVE, metavar="DEG", help="orientation noise [deg] (default: estimated)")
@@ -498,11 +565,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="simulate measurements of a robot with known errors")
     _add_robot_args(s)
-    s.add_argument("-n", type=POSITIVE_INT, default=100, help="number of poses (default 100)")
+    s.add_argument("-n", type=_count("poses"), default=100, help="number of poses (default 100)")
     s.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K")
     s.add_argument("-o", "--output", required=True, metavar="OUT.csv")
     s.add_argument("--validation-output", metavar="VAL.csv", help="also simulate validation poses")
-    s.add_argument("--n-validation", type=POSITIVE_INT, default=100)
+    s.add_argument("--n-validation", type=_count("poses"), default=100)
     s.add_argument("--truth", metavar="TRUTH.json", help="write the injected truth")
     s.add_argument("--params", default="full", choices=["offsets", "physical", "full", "dh", "mdh"],
                    help="error model of the injected errors (physical: the robot's declared "
@@ -517,16 +584,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="distribution of the injected errors (default normal)")
     s.add_argument("--noise-mm", type=NONNEGATIVE, default=0.05, help="position noise std [mm]")
     s.add_argument("--noise-deg", type=NONNEGATIVE, default=0.01, help="orientation noise std [deg]")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=_seed, default=0)
     s.add_argument("--overwrite", action="store_true")
     s.set_defaults(func=cmd_simulate)
 
     d = sub.add_parser("demo", help="simulate + calibrate + report + export on a bundled robot")
     d.add_argument("--robot", default="ur10")
     d.add_argument("--link", default="tool0", help="marker link (default tool0)")
-    d.add_argument("-n", type=_number(int, 9, what="a whole number"), default=100,
+    d.add_argument("-n", type=_number(int, 9, what="a whole number", limit="poses"), default=100,
                    help="poses (>= 10, default 100)")
-    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--seed", type=_seed, default=0)
     d.add_argument("--out", default="demo_output", help="parent folder of the timestamped output")
     d.set_defaults(func=cmd_demo)
 
@@ -542,8 +609,10 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--split", default="train", choices=["train", "validation"])
     v.add_argument("--pose", type=_number(int, 0, strict=False, what="a whole number"), default=0,
                    help="pose shown first (0-based)")
-    v.add_argument("--host", default="127.0.0.1",
-                   help="address the live viewer listens on (default 127.0.0.1: this machine only)")
+    v.add_argument("--host", default="127.0.0.1", type=_loopback_host,
+                   help="loopback address the live viewer listens on (default 127.0.0.1: "
+                   "this machine only; other addresses are refused, forward the port instead: "
+                   "ssh -L 7000:127.0.0.1:7000 HOST)")
     v.add_argument("--no-residuals", action="store_true",
                    help="hide the residual vectors (for a robot: the loop markers)")
     v.add_argument("--width", type=POSITIVE_INT, default=1280)
@@ -568,16 +637,16 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--marker", required=True, metavar="LINK", help="the link whose pose is the output")
     se.add_argument("--params", default=None, choices=["offsets", "physical", "full", "dh", "mdh"],
                     help="the parameters studied (default: the robot's declared ones, else full)")
-    se.add_argument("-M", "--samples", type=POSITIVE_INT, default=1000,
+    se.add_argument("-M", "--samples", type=_count("samples"), default=1000,
                     help="draws per parameter (default 1000, as seed 002)")
     se.add_argument("--keep", type=POSITIVE, default=0.1,
                     help="reduced set: effect at least this share of the largest (default 0.1)")
-    se.add_argument("--seed", type=int, default=0)
-    se.add_argument("--scheduler", default="serial", metavar="ADDRESS",
+    se.add_argument("--seed", type=_seed, default=0)
+    se.add_argument("--scheduler", default="serial", type=_scheduler, metavar="ADDRESS",
                     help="serial (this process, default), local (a Dask cluster of processes on "
                     "this machine, on 127.0.0.1) or an existing Dask scheduler's address "
                     "(tcp://host:8786); the result is the same")
-    se.add_argument("--workers", type=POSITIVE_INT, help="local cluster's workers (default: cores)")
+    se.add_argument("--workers", type=_count("workers"), help="local cluster's workers (default: cores)")
     se.add_argument("--png", metavar="OUT.png", help="bar chart of the ranking")
     se.add_argument("--json", metavar="OUT.json")
     se.add_argument("--overwrite", action="store_true")
@@ -591,12 +660,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "standard errors and the held-out RMS they will give. Writes OUT.csv "
                         "(joint columns [rad, m]) and OUT.json (the prediction).")
     _add_robot_args(pl)
-    pl.add_argument("-n", type=POSITIVE_INT, default=30, help="poses to plan (default 30)")
+    pl.add_argument("-n", type=_count("poses"), default=30, help="poses to plan (default 30)")
     pl.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K")
     pl.add_argument("-o", "--output", required=True, metavar="OUT.csv")
     pl.add_argument("--params", default="full", choices=["offsets", "physical", "full", "dh", "mdh"])
     pl.add_argument("--criterion", default="D", choices=["D", "A", "I", "E", "O1", "O4"])
-    pl.add_argument("--candidates", type=POSITIVE_INT, default=5000,
+    pl.add_argument("--candidates", type=_count("candidates"), default=5000,
                     help="candidates sampled within the limits (default 5000)")
     pl.add_argument("--candidates-csv", metavar="Q.csv", help="candidate configurations instead "
                     "(joint columns named as in the URDF)")
@@ -615,11 +684,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the sensor's field of view: apex, axis (base frame) [m], half angle "
                     "[deg], maximum range [m]")
     pl.add_argument("--curve", metavar="OUT.png", help="plot predicted RMS against poses")
-    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--seed", type=_seed, default=0)
     pl.add_argument("--quiet", action="store_true")
     pl.add_argument("--overwrite", action="store_true")
     pl.set_defaults(func=cmd_plan)
 
+    for counted in (c, s, d, se, pl):
+        counted.epilog = LIMITS_HELP
     r = sub.add_parser("robots", help="list the robots of robots/")
     r.set_defaults(func=cmd_robots)
     return ap

@@ -13,8 +13,42 @@ Robots are passed to workers by their ``load_robot`` arguments and loaded once p
 from __future__ import annotations
 
 import os
+import re
 
 _ROBOTS: dict = {}
+#: seconds to wait for an existing scheduler before giving up (Dask's own default is 30 s)
+CONNECT_TIMEOUT = 5.0
+_ADDRESS = re.compile(r"tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?):([0-9]{1,5})",
+                      re.ASCII)
+
+
+def check_address(scheduler: str | None) -> str | None:
+    """``scheduler`` if it is None, "serial", "local" or tcp://HOST:PORT with a port from 1
+    to 65535; else a KincalError saying what is expected."""
+    from .errors import KincalError
+    if scheduler is None or scheduler in ("serial", "local"):
+        return scheduler
+    m = _ADDRESS.fullmatch(str(scheduler))
+    if not m or not 1 <= int(m.group(2)) <= 65535:
+        raise KincalError(f"scheduler {scheduler!r}: expected serial, local or a Dask "
+                          "scheduler's address tcp://HOST:PORT (port 1 to 65535), e.g. "
+                          "tcp://127.0.0.1:8786")
+    return scheduler
+
+
+def connect(scheduler: str):
+    """A Dask client of the scheduler at ``scheduler``, or one KincalError naming it."""
+    from dask.distributed import Client
+
+    from .errors import KincalError
+    try:
+        return Client(check_address(scheduler), timeout=CONNECT_TIMEOUT)
+    except Exception as exc:  # noqa: BLE001 -- whatever the failure, one error naming the address
+        detail = " ".join(str(exc).split())[:200] or type(exc).__name__
+        if not isinstance(exc, OSError):  # e.g. MemoryError: bytes that are no Dask frame
+            detail = ("what listens there does not answer as a Dask scheduler "
+                      f"({type(exc).__name__}: {detail})")
+        raise KincalError(f"cannot reach the Dask scheduler at {scheduler}: {detail}") from None
 
 
 def _key(load_args: dict) -> str:
@@ -40,6 +74,8 @@ def run_tasks(fn, items, scheduler: str | None = None, workers: int | None = Non
               progress=None) -> list:
     """[fn(item) for item in items], in parallel on Dask (see the module docstring)."""
     items = list(items)
+    if check_address(scheduler) == "local":
+        scheduler = None
 
     def tell(k):
         if progress is not None and (k % max(1, len(items) // 10) == 0 or k == len(items)):
@@ -58,7 +94,7 @@ def run_tasks(fn, items, scheduler: str | None = None, workers: int | None = Non
                                dashboard_address="127.0.0.1:0")  # None still takes :8787
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        client = connect(scheduler)
     try:
         futures = client.map(fn, items, pure=False)
         if progress is not None:

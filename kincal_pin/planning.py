@@ -329,6 +329,32 @@ def collision_checker(robot: Robot, srdf: str | os.PathLike | None = None):
     return colliding
 
 
+def check_volume(box=None, cone=None, names=("box", "cone")) -> None:
+    """InvalidArgument naming the option and its values if the sensor's volume is empty or
+    undefined: a box whose minimum is not below its maximum on an axis, a cone with a zero
+    or non-finite axis, a half angle outside (0, 180] deg or a range not > 0."""
+    if box is not None:
+        lo, hi = np.asarray(box[0], float), np.asarray(box[1], float)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite([lo, hi])):
+            raise InvalidArgument(f"{names[0]}: expected (xmin, ymin, zmin), (xmax, ymax, zmax), "
+                                  "six finite numbers [m]")
+        for a, l, h in zip("xyz", lo, hi):
+            if not l < h:
+                raise InvalidArgument(f"{names[0]}: {a}min {l:g} is not below {a}max {h:g}; "
+                                      "give XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX [m]")
+    if cone is not None:
+        apex, axis, half, rng = cone
+        axis = np.asarray(axis, float)
+        if axis.shape != (3,) or not np.all(np.isfinite(axis)) or not np.linalg.norm(axis) > 0:
+            raise InvalidArgument(f"{names[1]}: the axis ({', '.join(f'{v:g}' for v in np.ravel(axis))}) "
+                                  "must be a non-zero direction")
+        if not 0 < half <= np.pi:
+            raise InvalidArgument(f"{names[1]}: half angle {np.rad2deg(half):g} deg must be "
+                                  "above 0 and at most 180")
+        if rng is not None and not rng > 0:
+            raise InvalidArgument(f"{names[1]}: range {rng:g} m must be > 0")
+
+
 def inside_volume(points: np.ndarray, box=None, cone=None) -> np.ndarray:
     """(N,) True where marker positions (N, 3) [m, robot base frame] are inside the sensor's
     working volume: a ``box`` ((xmin, ymin, zmin), (xmax, ymax, zmax)) and/or a ``cone``
@@ -377,6 +403,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
         box, cone: the sensor's working volume in the robot base frame (``inside_volume``):
             candidates whose markers fall outside are rejected.
     """
+    check_volume(box, cone)
     if criterion not in CRITERIA:
         raise InvalidArgument(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)}")
     for link in markers.values():  # an unknown link is named before any sampling

@@ -27,6 +27,11 @@ class _Bad(Exception):
     pass
 
 
+#: the largest parameter value a result file may carry [m, rad, or the parameter's unit]:
+#: far beyond any calibration's correction, and below where the rebuilt model breaks down
+PARAMETER_BOUND = 1e6
+
+
 def _num(v, key, positive=False):
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise _Bad(f"key {key!r}: expected a finite number, got {v!r:.60}")
@@ -177,7 +182,9 @@ def validate(d) -> None:
         k = f"parameters[{i}]"
         for f in ("name", "unit", "group"):
             _type(_get(p, f, k), str, f"{k}.{f}", "a string")
-        _num(_get(p, "value", k), f"{k}.value")
+        if abs(_num(_get(p, "value", k), f"{k}.value")) > PARAMETER_BOUND:
+            raise _Bad(f"key '{k}.value': {p['value']:.6g} is no physical correction of "
+                       f"{p.get('name')!r} (|value| <= {PARAMETER_BOUND:g} [m, rad])")
         _type(_get(p, "identifiable", k), bool, f"{k}.identifiable", "true/false")
         if p["identifiable"]:
             _num(_get(p, "std", k), f"{k}.std")
@@ -273,6 +280,9 @@ def load_result(path: str | os.PathLike) -> dict:
         d = json.loads(path.read_text(encoding="utf-8"))
     except UnicodeDecodeError:
         raise ResultFileError(f"{path}: not a text file (expected a kincal result .json)") from None
+    except RecursionError:
+        raise ResultFileError(f"{path}: not a kincal result file: its JSON is nested too "
+                              "deeply") from None
     except json.JSONDecodeError as exc:
         raise ResultFileError(f"{path}: not JSON: {exc.msg} at line {exc.lineno}, column "
                               f"{exc.colno}") from None

@@ -4,9 +4,14 @@
 - per marker k: ``x{k}, y{k}, z{k}`` [m] in the sensor frame and optionally
   ``phix{k}, phiy{k}, phiz{k}`` [rad], roll-pitch-yaw (R = Rz(phiz) Ry(phiy) Rx(phix));
   the phi columns alone are an orientation-only sensor (an attitude sensor on a wrist);
-- any other column is ignored, with a note naming it.
+- any other column is ignored, with a note naming it; a column that is a marker column but
+  for its case (``X1``, ``PHIX1``) is ignored with a warning: marker columns are lower case;
+- lines starting with ``#`` before the header are comments, skipped with a note (not after
+  it); line endings may be LF, CRLF or CR alone; a quoted field may not span lines;
+- every value must be finite and of a physical magnitude: ``|value| <= 1e6`` (m, rad).
 
-Row numbers in messages count the header as row 1.
+Row numbers in messages count the file's lines: the header is row 1 unless comment or
+blank lines come before it.
 """
 
 from __future__ import annotations
@@ -20,11 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeasurementError, UnknownJoint
-from .dataset import MarkerData, Measurements, matrices_to_rpy, rpy_to_matrices
+from .dataset import MAGNITUDE_BOUND, MarkerData, Measurements, matrices_to_rpy, rpy_to_matrices
 
 #: column names that mark the rows as a time series (acquisition order)
 TIME_COLUMNS = ("t", "time", "timestamp", "stamp", "time_s")
 _MARKER_COL = re.compile(r"^(x|y|z|phix|phiy|phiz)([0-9]+)$", re.ASCII)
+_MARKER_COL_ANY_CASE = re.compile(r"^(x|y|z|phix|phiy|phiz)([0-9]+)$", re.ASCII | re.IGNORECASE)
 #: what a number may look like in a cell: ASCII digits, optional sign, point and exponent
 _NUMBER = re.compile(r"^\s*[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?\s*$", re.ASCII)
 _NONFINITE = re.compile(r"^\s*[+-]?(nan|inf|infinity)\s*$", re.IGNORECASE)
@@ -61,9 +67,66 @@ def _cells(line: str) -> list[str]:
     return next(csv.reader([line]))
 
 
+def _open_quote(line: str) -> int | None:
+    """0-based column of a quoted field that the line opens and does not close, else None."""
+    if '"' not in line:
+        return None
+    inside, col, start = False, 0, None
+    for ch in line:
+        if ch == '"':
+            inside = not inside  # a doubled quote "" toggles twice
+            if inside and start is None:
+                start = col
+        elif ch == "," and not inside:
+            col, start = col + 1, None
+    return start if inside else None
+
+
+def _check_quotes(src, lines, linenos, header) -> None:
+    """A quoted field that spans lines, named by its row and column (csv would otherwise
+    give a cell count)."""
+    for line, lineno in zip(lines, linenos):
+        c = _open_quote(line)
+        if c is not None:
+            name = header[c] if header is not None and c < len(header) else f"{c + 1}"
+            raise MeasurementError("a quoted field spans lines (a newline inside quotes); "
+                                   "write each row on one line", source=src, row=int(lineno),
+                                   column=name)
+
+
+def _check_magnitude(src, values, linenos, header, used) -> None:
+    """Values beyond any physical measurement (|value| > MAGNITUDE_BOUND [m, rad]), named by
+    row and column: later they would only show up as absurd sigmas."""
+    big = np.abs(values) > MAGNITUDE_BOUND
+    if big.any():
+        i, j = np.argwhere(big)[0]
+        raise MeasurementError(f"{values[i, j]:.6g} is beyond any physical value (|value| <= "
+                               f"{MAGNITUDE_BOUND:g} [m, rad])", source=src,
+                               row=int(linenos[i]), column=header[used[j]])
+
+
+def _skip_comments(raw: bytes, pos: int, lineno: int):
+    """(pos, lineno, n_comments) after the lines starting with '#' (and blank lines) that
+    come before the header."""
+    n = 0
+    while pos < len(raw):
+        end = raw.find(b"\n", pos)
+        end = len(raw) if end < 0 else end
+        line = raw[pos:end].strip(b" \t\r")
+        if line.startswith(b"#"):
+            n += 1
+        elif line.strip(b","):
+            break
+        pos, lineno = end + 1, lineno + 1
+    return pos, lineno, n
+
+
 def _locate_bad_cell(src, lines, linenos, header, used) -> MeasurementError:
     """The first bad cell of the data (slow path, run only when the fast parse failed)."""
     for line, lineno in zip(lines, linenos):
+        if line.lstrip().startswith("#"):
+            return MeasurementError("a line starting with '#': comment lines are allowed only "
+                                    "before the header", source=src, row=int(lineno))
         r = _cells(line)
         if len(r) != len(header):
             return MeasurementError(f"{len(r)} cells for {len(header)} header columns",
@@ -114,8 +177,11 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
             raise MeasurementError(f"not a UTF-8 text file (byte {exc.start})", source=src) from None
     if raw.startswith(b"\xef\xbb\xbf"):
         raw = raw[3:]
-    # the header: the first line that is not blank
-    pos, lineno, header_line = 0, 0, None
+    if b"\r" in raw:  # CRLF or CR-only line endings (old Mac, some instruments): as LF
+        raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    # comment lines before the header are skipped; the header: the first line not blank
+    pos, lineno, n_comments = _skip_comments(raw, 0, 0)
+    header_line = None
     while pos < len(raw):
         end = raw.find(b"\n", pos)
         end = len(raw) if end < 0 else end
@@ -127,6 +193,7 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
     if header_line is None:
         raise MeasurementError("empty file", source=src)
     first = lineno - 1  # 0-based index of the header line
+    _check_quotes(src, [header_line], [lineno], None)
     header = [h.strip() for h in _cells(header_line)]
     # fast path: no blank line and no quote after the header (the usual file): numpy reads
     # it in C; otherwise the lines are split in Python so that blank lines keep their numbers
@@ -143,10 +210,11 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
         keep = [i for i in range(first + 1, len(lines)) if not blank[i]]
         data_lines = [lines[i] for i in keep]
         linenos = np.array(keep, dtype=int) + 1
+        _check_quotes(src, data_lines, linenos, header)
     if not len(linenos):
         raise MeasurementError("header only, no data rows", source=src, row=first + 1)
 
-    joint_cols, marker_cols, ignored, seen = {}, {}, [], {}
+    joint_cols, marker_cols, ignored, seen, upper = {}, {}, [], {}, []
     for c, h in enumerate(header):
         if h and h in seen:
             raise MeasurementError(f"column {h!r} appears twice (columns {seen[h] + 1} and "
@@ -163,16 +231,23 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
             marker_cols.setdefault(int(m.group(2)), {})[m.group(1)] = c
         elif _looks_like_joint(h):
             raise UnknownJoint(h, joint_names, where=f"{src}, column {h!r}")
+        elif _MARKER_COL_ANY_CASE.match(h):
+            upper.append(h)
         else:
             ignored.append(h if h else f"(unnamed column {c + 1})")
     if not joint_cols:
         raise MeasurementError("no joint column; columns must be named as the robot's joints: "
                                + ", ".join(joint_names), source=src)
+    case_note = ""
+    if upper:
+        lower = ", ".join(h.lower() for h in upper[:3]) + (", ..." if len(upper) > 3 else "")
+        case_note = (f"marker columns are lower case: column(s) {', '.join(upper)} are not "
+                     f"read ({lower} would be)")
     for k in markers:
         if k not in marker_cols:
             raise MeasurementError(f"marker {k} was given a link but the file has no x{k}, y{k}, "
-                                   f"z{k} columns (marker columns: {sorted(marker_cols)})",
-                                   source=src)
+                                   f"z{k} columns (marker columns: {sorted(marker_cols)})"
+                                   + (f"; {case_note}" if case_note else ""), source=src)
     for k, cols in sorted(marker_cols.items()):
         if k not in markers:
             raise MeasurementError(f"marker {k} has columns but no link: say which link carries "
@@ -212,6 +287,7 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
             raise ValueError
     except ValueError:
         raise _locate_bad_cell(src, lines_of_data(), linenos, header, used) from None
+    _check_magnitude(src, values, linenos, header, used)
     col = {c: i for i, c in enumerate(used)}
 
     names = list(joint_cols)
@@ -229,8 +305,12 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
                              "look like degrees; roll-pitch-yaw is expected in radians")
             rot = rpy_to_matrices(rpy)
         mdata.append(MarkerData(k, markers[k], pos, rot))
+    if upper:
+        notes.append(f"{case_note}; rename them to use them")
     if ignored:
         notes.append(f"ignored column(s): {', '.join(ignored)}")
+    if n_comments:
+        notes.append(f"skipped {n_comments} comment line(s) starting with '#' before the header")
     time_cols = [h for h in header if h.lower() in TIME_COLUMNS]
     meas = Measurements(names, q, mdata, source=src, rows=linenos, notes=[],
                         ordered=bool(time_cols))
@@ -282,6 +362,8 @@ def read_joint_csv(path, joint_names: list[str]) -> np.ndarray:
         raise MeasurementError(f"cannot read: {exc}", source=src) from None
     lines = text.splitlines()
     keep = [i for i, ln in enumerate(lines) if ln.strip().strip(",").strip()]
+    while keep and lines[keep[0]].lstrip().startswith("#"):  # comments before the header
+        keep.pop(0)
     if len(keep) < 2:
         raise MeasurementError("needs a header and at least one row", source=src)
     header = [h.strip() for h in _cells(lines[keep[0]])]
@@ -291,10 +373,12 @@ def read_joint_csv(path, joint_names: list[str]) -> np.ndarray:
     cols = [header.index(n) for n in joint_names]
     body = [lines[i] for i in keep[1:]]
     linenos = np.array(keep[1:]) + 1
+    _check_quotes(src, body, linenos, header)
     try:
         q = np.loadtxt(body, delimiter=",", usecols=cols, ndmin=2, comments=None)
         if not np.all(np.isfinite(q)):
             raise ValueError
     except ValueError:
         raise _locate_bad_cell(src, body, linenos, header, cols) from None
+    _check_magnitude(src, q, linenos, header, cols)
     return q

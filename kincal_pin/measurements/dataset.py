@@ -17,6 +17,11 @@ from ..errors import MeasurementError, ModelError, UnknownJoint
 from ..robot import Robot
 
 
+#: the largest magnitude a joint reading or a measured coordinate may have [m, rad]: far
+#: beyond any robot or sensor; larger values are refused where they are read
+MAGNITUDE_BOUND = 1e6
+
+
 class KincalWarning(UserWarning):
     """Suspicious but usable input (values that look like degrees or millimetres)."""
 
@@ -120,6 +125,11 @@ class Measurements:
         bad = np.flatnonzero(~np.isfinite(col))
         if bad.size:
             raise MeasurementError(f"value {col[bad[0]]!r} is not a finite number",
+                                   source=self.source, row=int(self.rows[bad[0]]), column=name)
+        bad = np.flatnonzero(np.abs(col) > MAGNITUDE_BOUND)
+        if bad.size:
+            raise MeasurementError(f"value {col[bad[0]]:.6g} is beyond any physical value "
+                                   f"(|value| <= {MAGNITUDE_BOUND:g} [m, rad])",
                                    source=self.source, row=int(self.rows[bad[0]]), column=name)
 
     def _warn(self, msg):

@@ -3,7 +3,7 @@
 meshcat's own server listens for browsers on every interface (only its ZeroMQ socket is on
 127.0.0.1) and, started in a session of its own, outlives a parent killed by SIGKILL. This
 module runs the same server (``meshcat.servers.zmqserver``) with both sockets on one host
-(127.0.0.1 unless the caller widens it), and ends it when its parent process ends: by the
+(127.0.0.1, or another loopback address: ``check_host``), and ends it when its parent process ends: by the
 kernel's parent-death signal on Linux, and by a watchdog thread everywhere.
 
     python -m kincal_pin.view.server --host 127.0.0.1 --parent PID
@@ -21,7 +21,46 @@ import tempfile
 import threading
 import time
 
-LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+LOCAL_HOSTS = ("127.0.0.1", "localhost")
+
+
+def check_host(host: str, what: str = "host") -> str:
+    """``host`` if it is an IPv4 loopback address (127.0.0.0/8) or ``localhost``; else a
+    KincalError saying why not. The server serves the scene without authentication, so by
+    the project's policy it listens on this machine only; meshcat's ZeroMQ socket does not
+    take IPv6 addresses."""
+    import ipaddress
+
+    from ..errors import KincalError
+    if host == "localhost":
+        return host
+    try:
+        ip = ipaddress.ip_address(host.strip("[]"))
+    except ValueError:
+        ip = None
+    if ip is not None and ip.version == 4 and ip.is_loopback:
+        return host
+    if ip is not None and ip.version == 6 and ip.is_loopback:
+        raise KincalError(f"{what} {host!r}: meshcat's server does not listen on IPv6 "
+                          "addresses; use 127.0.0.1")
+    raise KincalError(f"{what} {host!r}: the viewer listens on a loopback address only "
+                      "(127.0.0.1, localhost): it serves the scene to anyone who connects, "
+                      "without authentication; to view it from another machine, forward the "
+                      "port (ssh -L 7000:127.0.0.1:7000 THIS_MACHINE)")
+
+
+def _check_bind(host: str) -> None:
+    """Bind a socket on ``host`` once, so that an address this machine cannot listen on is
+    named with its real cause (meshcat says only "Could not find an available port")."""
+    import socket
+
+    from ..errors import KincalError
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind((host, 0))
+    except OSError as exc:
+        raise KincalError(f"the viewer cannot listen on {host}: "
+                          f"{exc.strerror or exc}") from None
 
 
 def _die_with_parent(parent: int) -> None:
@@ -62,6 +101,9 @@ def serve(host: str, parent: int) -> None:
 
 def start(host: str = "127.0.0.1"):
     """Start the server; returns (process, zmq_url, web_url)."""
+    from ..errors import KincalError
+    check_host(host)
+    _check_bind(host)
     cmd = [sys.executable, "-u", "-m", "kincal_pin.view.server", "--host", host,
            "--parent", str(os.getpid())]
     errfile = tempfile.TemporaryFile()
@@ -72,7 +114,8 @@ def start(host: str = "127.0.0.1"):
         if not line and proc.poll() is not None:
             errfile.seek(0)
             err = errfile.read().decode(errors="replace").strip().splitlines()
-            raise RuntimeError("the meshcat server exited: " + (err[-1] if err else "no message"))
+            raise KincalError(f"the meshcat server (on {host}) exited: "
+                              + (err[-1] if err else "no message"))
         key, sep, value = line.partition("=")
         if sep and key in ("zmq_url", "web_url"):
             urls[key] = value
