@@ -27,14 +27,18 @@ class _Bad(Exception):
     pass
 
 
-#: the largest parameter value a result file may carry [m, rad, or the parameter's unit]:
-#: far beyond any calibration's correction, and below where the rebuilt model breaks down
-PARAMETER_BOUND = 1e6
+#: the largest magnitude a result file's parameter values, translations, joint readings and
+#: measured coordinates may have [m, rad, or the parameter's unit]: far beyond any robot or
+#: calibration, and below where the rebuilt model breaks down (as ``dataset.MAGNITUDE_BOUND``)
+MAGNITUDE_BOUND = 1e6
 
 
-def _num(v, key, positive=False):
+def _num(v, key, positive=False, bounded=False):
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise _Bad(f"key {key!r}: expected a finite number, got {v!r:.60}")
+    if bounded and abs(v) > MAGNITUDE_BOUND:
+        raise _Bad(f"key {key!r}: {v:.6g} is beyond any physical value (|value| <= "
+                   f"{MAGNITUDE_BOUND:g} [m, rad])")
     if positive and v <= 0:
         raise _Bad(f"key {key!r}: expected a positive number, got {v!r}")
     return v
@@ -55,14 +59,14 @@ def _get(d, k, key):
     return d[k]
 
 
-def _matrix(v, key, rows, cols):
+def _matrix(v, key, rows, cols, bounded=False):
     if not isinstance(v, list) or (rows is not None and len(v) != rows):
         raise _Bad(f"key {key!r}: expected {rows if rows is not None else 'N'} rows of {cols} numbers")
     for i, r in enumerate(v):
         if not isinstance(r, list) or len(r) != cols:
             raise _Bad(f"key {key!r}: row {i} is not {cols} numbers")
         for x in r:
-            _num(x, f"{key}[{i}]")
+            _num(x, f"{key}[{i}]", bounded=bounded)
     return v
 
 
@@ -86,6 +90,8 @@ def _se3(v, key):
                 raise _Bad(f"key {key + '.matrix'!r}: the rotation part is not orthonormal")
     if any(abs(a - b) > 1e-9 for a, b in zip(H[3], (0, 0, 0, 1))):
         raise _Bad(f"key {key + '.matrix'!r}: last row must be 0 0 0 1")
+    for i in range(3):
+        _num(H[i][3], f"{key}.matrix[{i}]", bounded=True)
 
 
 def _measurements(m, key) -> int:
@@ -96,7 +102,7 @@ def _measurements(m, key) -> int:
     if not isinstance(q, list) or not q:
         raise _Bad(f"key {key + '.q_rad'!r}: expected a non-empty list of rows")
     n = len(q)
-    _matrix(q, f"{key}.q_rad", n, len(names))
+    _matrix(q, f"{key}.q_rad", n, len(names), bounded=True)
     payload = m.get("payload_kg", 0.0)
     if (isinstance(payload, bool) or not isinstance(payload, (int, float))
             or not math.isfinite(payload) or payload < 0):
@@ -109,9 +115,9 @@ def _measurements(m, key) -> int:
         _type(_get(mk, "index", k), int, f"{k}.index", "an integer")
         _type(_get(mk, "frame", k), str, f"{k}.frame", "a link name")
         if _get(mk, "position_m", k) is not None:
-            _matrix(mk["position_m"], f"{k}.position_m", n, 3)
+            _matrix(mk["position_m"], f"{k}.position_m", n, 3, bounded=True)
         if _get(mk, "rpy_rad", k) is not None:
-            _matrix(mk["rpy_rad"], f"{k}.rpy_rad", n, 3)
+            _matrix(mk["rpy_rad"], f"{k}.rpy_rad", n, 3, bounded=True)
         if mk["position_m"] is None and mk["rpy_rad"] is None:
             raise _Bad(f"key {k!r}: neither position_m nor rpy_rad")
     return n
@@ -182,9 +188,9 @@ def validate(d) -> None:
         k = f"parameters[{i}]"
         for f in ("name", "unit", "group"):
             _type(_get(p, f, k), str, f"{k}.{f}", "a string")
-        if abs(_num(_get(p, "value", k), f"{k}.value")) > PARAMETER_BOUND:
+        if abs(_num(_get(p, "value", k), f"{k}.value")) > MAGNITUDE_BOUND:
             raise _Bad(f"key '{k}.value': {p['value']:.6g} is no physical correction of "
-                       f"{p.get('name')!r} (|value| <= {PARAMETER_BOUND:g} [m, rad])")
+                       f"{p.get('name')!r} (|value| <= {MAGNITUDE_BOUND:g} [m, rad])")
         _type(_get(p, "identifiable", k), bool, f"{k}.identifiable", "true/false")
         if p["identifiable"]:
             _num(_get(p, "std", k), f"{k}.std")

@@ -27,6 +27,12 @@ def d(tmp_path_factory):
     for p in base["parameters"]:
         p["value"] = 1e300
     (root / "huge.json").write_text(json.dumps(base))
+    fresh = json.loads((root / "result.json").read_text())
+    fresh["base_in_sensor"]["matrix"][0][3] = 1e300
+    (root / "huge_base.json").write_text(json.dumps(fresh))
+    fresh = json.loads((root / "result.json").read_text())
+    fresh["data"]["train"]["markers"][0]["position_m"][2][1] = -1e300
+    (root / "huge_position.json").write_text(json.dumps(fresh))
     (root / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
     lines = good.read_text().splitlines()
     header, rows = lines[0], lines[1:]
@@ -229,6 +235,17 @@ def test_absurd_parameter_values_are_refused_by_view_and_report(d, tmp_path, cap
         _one_error(capsys, argv, "huge.json", "parameters[0].value", "1e+300",
                    "no physical correction")
     assert not (tmp_path / "r.html").exists()
+
+
+@pytest.mark.parametrize("name,key", [
+    ("huge_base.json", "key 'base_in_sensor.matrix[0]': 1e+300 is beyond any physical value"),
+    ("huge_position.json", "key 'data.train.markers[0].position_m[2]': -1e+300 is beyond"),
+])
+def test_absurd_translations_and_data_are_refused_by_view_and_report(d, tmp_path, capsys, name, key):
+    """They gave overflow warnings and a scene or report of nonsense (exit 0)."""
+    for argv in (["view", str(d / name), "--static", str(tmp_path / "s.html")],
+                 ["report", str(d / name), "-o", str(tmp_path / "r.html")]):
+        _one_error(capsys, argv, name, key)
 
 
 def test_a_deeply_nested_result_is_named(d, tmp_path, capsys):
