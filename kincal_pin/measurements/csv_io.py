@@ -68,18 +68,24 @@ def _cells(line: str) -> list[str]:
 
 
 def _open_quote(line: str) -> int | None:
-    """0-based column of a quoted field that the line opens and does not close, else None."""
+    """0-based column of a quoted field that the line opens and does not close, else None
+    (as Python's csv reads it: a quote opens a field only at its start; "" inside is one)."""
     if '"' not in line:
         return None
-    inside, col, start = False, 0, None
+    state, col = "start", 0  # start of a field, unquoted, quoted, quote seen inside quoted
     for ch in line:
-        if ch == '"':
-            inside = not inside  # a doubled quote "" toggles twice
-            if inside and start is None:
-                start = col
-        elif ch == "," and not inside:
-            col, start = col + 1, None
-    return start if inside else None
+        if state == "quoted":
+            if ch == '"':
+                state = "quote"
+        elif state == "quote" and ch == '"':
+            state = "quoted"
+        elif ch == ",":
+            state, col = "start", col + 1
+        elif ch == '"' and state == "start":
+            state = "quoted"
+        else:
+            state = "unquoted"
+    return col if state == "quoted" else None
 
 
 def _check_quotes(src, lines, linenos, header) -> None:
@@ -97,9 +103,8 @@ def _check_quotes(src, lines, linenos, header) -> None:
 def _check_magnitude(src, values, linenos, header, used) -> None:
     """Values beyond any physical measurement (|value| > MAGNITUDE_BOUND [m, rad]), named by
     row and column: later they would only show up as absurd sigmas."""
-    big = np.abs(values) > MAGNITUDE_BOUND
-    if big.any():
-        i, j = np.argwhere(big)[0]
+    if values.size and max(values.max(), -values.min()) > MAGNITUDE_BOUND:  # no copy
+        i, j = np.argwhere(np.abs(values) > MAGNITUDE_BOUND)[0]
         raise MeasurementError(f"{values[i, j]:.6g} is beyond any physical value (|value| <= "
                                f"{MAGNITUDE_BOUND:g} [m, rad])", source=src,
                                row=int(linenos[i]), column=header[used[j]])
@@ -177,7 +182,8 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
             raise MeasurementError(f"not a UTF-8 text file (byte {exc.start})", source=src) from None
     if raw.startswith(b"\xef\xbb\xbf"):
         raw = raw[3:]
-    if b"\r" in raw:  # CRLF or CR-only line endings (old Mac, some instruments): as LF
+    if b"\r" in raw and raw.count(b"\r") != raw.count(b"\r\n"):
+        # CR-only line endings (old Mac, some instruments): read as LF (CRLF is read as it is)
         raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
     # comment lines before the header are skipped; the header: the first line not blank
     pos, lineno, n_comments = _skip_comments(raw, 0, 0)

@@ -126,8 +126,8 @@ class Measurements:
         if bad.size:
             raise MeasurementError(f"value {col[bad[0]]!r} is not a finite number",
                                    source=self.source, row=int(self.rows[bad[0]]), column=name)
-        bad = np.flatnonzero(np.abs(col) > MAGNITUDE_BOUND)
-        if bad.size:
+        if col.size and max(col.max(), -col.min()) > MAGNITUDE_BOUND:
+            bad = np.flatnonzero(np.abs(col) > MAGNITUDE_BOUND)
             raise MeasurementError(f"value {col[bad[0]]:.6g} is beyond any physical value "
                                    f"(|value| <= {MAGNITUDE_BOUND:g} [m, rad])",
                                    source=self.source, row=int(self.rows[bad[0]]), column=name)
