@@ -47,6 +47,8 @@ def d(tmp_path_factory):
     cells = rows[3].split(",")
     quoted = ",".join(cells[:2] + ['"1.0\n2.0"'] + cells[3:])
     csv("quoted_newline.csv", "\n".join([header] + rows[:3] + [quoted] + rows[4:]) + "\n")
+    stray = ",".join(cells[:2] + ['1.0"'] + cells[3:])
+    csv("stray_quote.csv", "\n".join([header] + rows[:3] + [stray] + rows[4:]) + "\n")
     csv("upper_only.csv", "\n".join([header.replace("x1", "X1").replace("y1", "Y1")
                                      .replace("z1", "Z1")] + rows) + "\n")
     big = rows[4].split(",")
@@ -315,6 +317,12 @@ def test_a_quoted_newline_is_named_with_its_row_and_column(d, capsys):
     _one_error(capsys, ["calibrate", "cmm3dof", str(d / "quoted_newline.csv"), "--marker",
                         "1=tip", "--quiet"], "quoted_newline.csv, row 5, column 'z1'",
                "a quoted field spans lines")
+
+
+def test_a_stray_quote_inside_a_cell_is_not_taken_for_a_quoted_newline(d, capsys):
+    _one_error(capsys, ["calibrate", "cmm3dof", str(d / "stray_quote.csv"), "--marker",
+                        "1=tip", "--quiet"], "stray_quote.csv, row 5, column 'z1'",
+               "is not a number")
 
 
 def test_upper_case_marker_columns_warn(d):
