@@ -15,7 +15,31 @@ and are printed in the report, the CLI output, the HTML report and the result fi
   advice to use a robust loss;
 - ``worse_than_frames``: on validation data, the calibrated model predicts worse than the
   nominal geometry with fitted frames alone;
-- ``not_converged``: the solver did not report convergence.
+- ``not_converged``: the solver did not report convergence;
+- ``identical_poses``: the joint readings do not vary (every pose the same configuration
+  within ``SAME_READING``), or so few distinct configurations repeat that they leave fewer
+  than ``MIN_DOF`` equations beyond the identified parameters (then the residuals' shape
+  says nothing about outliers: ``heavy_tails`` and ``outlier_poses`` are not given);
+- ``validation_is_training``: validation poses that are training poses too (same joint
+  readings and measured values): the held-out figures are not held out;
+- ``measurements_unexplained``: the calibrated model leaves position residuals above
+  ``UNEXPLAINED`` (10 %) of the measured positions' own spread about their centroid or
+  above ``UNEXPLAINED_REACH`` (3 %) of the marker's reach (its largest distance from the
+  robot's base origin), or orientation residuals above 10 % of the measured orientations'
+  spread and above 1 deg: the model explains little of what was measured (pure noise, a
+  marker on the wrong link, joint columns swapped). Scale-free. Measured: simulated good
+  data (UR10, Panda, CMM3DOF) 1e-4 of the spread and of the reach; the real data sets with
+  the nominal geometry (frames only) at most 0.036 of the spread and 0.0087 of the reach
+  (UR10 camera), 0.006 of the orientation spread; UR10 data with the marker given on
+  wrist_1_link instead of tool0 0.11-0.13 of the spread, 0.07-0.09 of the reach, 0.92-0.97
+  of the orientation spread; pure noise 0.8-1.4 of the spread;
+- ``unreliable_noise_estimate``: sigmas estimated from residuals with fewer than ``MIN_DOF``
+  (30) degrees of freedom behind one of them (measurement residuals minus identified
+  parameters, shared by the position and orientation sigmas in proportion to their rows):
+  the relative standard error is about 1 / sqrt(2 dof), and with few spare equations the
+  fit's weighing of position against orientation collapses (simulated UR10 and Panda pose
+  data at 14-26 degrees of freedom: position sigma 0.00-0.01 of the true one; from 38
+  on within 0.57-1.6).
 
 The model-choice tie (two candidates within 1 % of the best held-out score) is stated by the
 selection itself (:class:`kincal_pin.selection.Selection`).
@@ -29,6 +53,18 @@ import numpy as np
 
 #: default plausible range of geometric corrections: length [m], angle [rad]
 PLAUSIBLE = (20e-3, np.deg2rad(2.0))
+#: joint readings closer than this [rad or m] in every joint are the same configuration
+SAME_READING = 1e-4
+#: fewest residual degrees of freedom for a trustworthy noise estimate (relative standard
+#: error 1 / sqrt(2 * 30) = 13 %)
+MIN_DOF = 30
+#: calibrated residual RMS / measured spread RMS beyond which the model explains little
+UNEXPLAINED = 0.1
+#: calibrated position residual RMS / the marker's reach (its largest distance from the
+#: robot's base origin over the poses) beyond which the model explains little
+UNEXPLAINED_REACH = 0.03
+#: orientation residuals below this RMS [rad] are never called unexplained
+UNEXPLAINED_MIN_ANGLE = np.deg2rad(1.0)
 
 
 @dataclass
@@ -137,4 +173,175 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
     if not fit.solution.converged:
         out.append(Diagnostic("not_converged",
                               f"the solver did not report convergence: {fit.solution.message}"))
-    return out
+    data = _identical_poses(fit) + _validation_is_training(meas, result.validation)
+    same = any(d.code == "identical_poses" for d in data)
+    if same:  # repeats of few configurations: no robust loss helps, nothing to explain
+        out = [d for d in out if d.code not in ("heavy_tails", "outlier_poses")]
+    else:
+        data += _unexplained(fit, errs)
+    if not user_sigmas:
+        data += _unreliable_noise(result)
+    return data + out  # the data's own problems first
+
+
+def distinct_configurations(q: np.ndarray, tol: float = SAME_READING) -> int:
+    """How many different joint configurations the rows of ``q`` hold (readings within
+    ``tol`` in every joint are the same; one when no joint moves by more than ``tol``)."""
+    q = np.asarray(q, float)
+    if len(q) == 0:
+        return 0
+    if np.ptp(q, axis=0).max(initial=0.0) <= tol:
+        return 1
+    return len(np.unique(np.round(q / tol), axis=0))
+
+
+def _identical_poses(fit) -> list[Diagnostic]:
+    meas = fit.problem.meas
+    n, eq = len(meas), meas.equations_per_pose
+    k = distinct_configurations(meas.q)
+    rank = fit.identifiability.rank
+    if k == 1 and n > 1:
+        return [Diagnostic(
+            "identical_poses",
+            f"all {n} poses have the same joint readings (no joint moves by more than "
+            f"{SAME_READING:g} rad or m): one configuration determines no geometric error and "
+            "the residuals measure only the sensor's repeatability; measure the robot in many "
+            "different configurations (kincal plan suggests them)")]
+    if k < n and k * eq - rank < MIN_DOF <= n * eq - rank:  # (else: the noise check says)
+        return [Diagnostic(
+            "identical_poses",
+            f"only {k} distinct joint configurations among the {n} poses (the others repeat "
+            f"them): {k * eq} equations for {rank} identified parameters leave "
+            f"{max(k * eq - rank, 0)} degrees of freedom between configurations; the fit "
+            "interpolates them and its residuals measure repeatability, not the model: "
+            "measure more different configurations")]
+    return []
+
+
+def _pose_table(meas) -> np.ndarray:
+    """(N, ...) one row per pose: joint readings in name order, then each marker's measured
+    position and rotation (zeros where it has none: the marker kinds are compared apart)."""
+    n = len(meas)
+    parts = [meas.q[:, np.argsort(meas.joint_names)]]
+    for m in sorted(meas.markers, key=lambda m: m.index):
+        parts.append(m.position if m.position is not None else np.zeros((n, 3)))
+        parts.append(m.rotation.reshape(n, 9) if m.rotation is not None else np.zeros((n, 9)))
+    return np.hstack(parts) + 0.0  # (-0.0 as 0.0)
+
+
+def _validation_is_training(train, val) -> list[Diagnostic]:
+    if val is None or sorted(train.joint_names) != sorted(val.joint_names):
+        return []
+    if sorted((m.index, m.kind) for m in train.markers) != \
+            sorted((m.index, m.kind) for m in val.markers):
+        return []
+    a, b = _pose_table(train), _pose_table(val)
+    _, inv = np.unique(np.vstack([a, b]), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    shared = np.isin(inv[len(a):], inv[:len(a)]).sum()
+    if not shared:
+        return []
+    if shared == len(val) == len(train):
+        what = (f"the validation data ({val.source}, {len(val)} poses) are the training data "
+                "(the same poses, joint readings and measured values)")
+    elif shared == len(val):
+        what = (f"every one of the {len(val)} validation poses ({val.source}) is a training "
+                "pose too")
+    else:
+        what = (f"{shared} of the {len(val)} validation poses ({val.source}) are training "
+                "poses too (same joint readings and measured values)")
+    return [Diagnostic(
+        "validation_is_training",
+        f"{what}: the validation figures are not held out and overstate how well the model "
+        "predicts new poses; validate on poses measured apart from the training set")]
+
+
+def _chordal_mean(R: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(R.sum(axis=0))
+    if np.linalg.det(U @ Vt) < 0:
+        U[:, -1] *= -1
+    return U @ Vt
+
+
+def _unexplained(fit, errs: dict) -> list[Diagnostic]:
+    """Per marker, the calibrated residuals against the spread of what was measured."""
+    said = []
+    origin = fit.base_placement().translation  # the robot's base origin, in the sensor frame
+    for m in fit.problem.meas.markers:
+        found = []
+        dp, do = errs.get(m.index, (None, None))
+        if dp is not None and len(dp) > 1:
+            spread = float(np.sqrt(np.mean(np.sum((m.position - m.position.mean(axis=0)) ** 2,
+                                                  axis=1))))
+            res = float(np.sqrt(np.mean(np.sum(dp ** 2, axis=1))))
+            reach = float(np.max(np.linalg.norm(m.position + dp - origin, axis=1)))
+            if res > UNEXPLAINED * spread or res > UNEXPLAINED_REACH * reach:
+                found.append(f"position residuals {1e3 * res:.4g} mm RMS, "
+                             f"{100 * res / max(spread, 1e-300):.0f} % of the measured "
+                             f"positions' own spread ({1e3 * spread:.4g} mm RMS about their "
+                             f"centroid) and {100 * res / max(reach, 1e-300):.0f} % of the "
+                             f"marker's reach ({1e3 * reach:.4g} mm from the robot's base)")
+        if do is not None and len(do) > 1:
+            M = _chordal_mean(m.rotation)
+            c = (np.einsum("ij,nij->n", M, m.rotation) - 1.0) / 2.0  # cos of angle to M
+            spread = float(np.sqrt(np.mean(np.arccos(np.clip(c, -1.0, 1.0)) ** 2)))
+            res = float(np.sqrt(np.mean(np.sum(do ** 2, axis=1))))
+            if res > UNEXPLAINED * spread and res > UNEXPLAINED_MIN_ANGLE:
+                found.append(f"orientation residuals "
+                             f"{np.rad2deg(res):.3g} deg RMS, "
+                             f"{100 * res / max(spread, 1e-300):.0f} % of the measured "
+                             f"orientations' own spread ({np.rad2deg(spread):.3g} deg RMS)")
+        if found:
+            said.append(f"marker {m.index} ({m.frame}): " + ", ".join(found))
+    if not said:
+        return []
+    return [Diagnostic(
+        "measurements_unexplained",
+        "the model does not explain the measurements: " + "; ".join(said)
+        + f" (calibrations leave well under {100 * UNEXPLAINED:g} % of the spread and "
+        f"{100 * UNEXPLAINED_REACH:g} % of the reach). Check the marker's link "
+        "and the joint columns (names, order, units), that the data are of this robot, and "
+        "that the poses move the marker well beyond the sensor's noise")]
+
+
+def _unreliable_noise(result) -> list[Diagnostic]:
+    """Few degrees of freedom behind an estimated sigma: the residual degrees of freedom
+    shared among the sigmas by their rows (position and orientation rows each carry about
+    half of a pose marker's)."""
+    fit = result.fit
+    m = fit.problem.n_measurement_residuals
+    rank = fit.identifiability.rank
+    dof = m - rank
+    s = result.sigmas
+    markers = fit.problem.meas.markers
+    n_pos = sum(3 * mk.has_position for mk in markers)
+    n_ori = sum(3 * mk.has_orientation for mk in markers)
+    kinds = []
+    if fit.problem.residual_kind == "ik":  # one scale for both: every row behind it
+        kinds = [("noise scale", 1.0)]
+    else:
+        if n_pos:
+            kinds.append(("position sigma", n_pos / (n_pos + n_ori)))
+        if n_ori:
+            kinds.append(("orientation sigma", n_ori / (n_pos + n_ori)))
+    per = min(share * dof for _, share in kinds)
+    if per >= MIN_DOF:
+        return []
+    shown = []
+    if n_pos:
+        shown.append(f"{s.position * 1e3:.3g} mm")
+    if n_ori:
+        shown.append(f"{np.rad2deg(s.orientation):.3g} deg")
+    split = ("" if len(kinds) == 1 else
+             ", about " + " and ".join(f"{max(share * dof, 0):.0f} behind the {k}"
+                                       for k, share in kinds))
+    rel = 1 / np.sqrt(2 * max(per, 1))
+    return [Diagnostic(
+        "unreliable_noise_estimate",
+        f"the noise ({' / '.join(shown)}) was estimated from {m} residuals with {max(dof, 0)} "
+        f"degree(s) of freedom beyond the {rank} identified parameters{split} (fewer than "
+        f"{MIN_DOF} behind a sigma: relative standard error {100 * rel:.0f} % or more, and a fit "
+        "with so few spare equations absorbs noise into its parameters, more so where it "
+        "weighs position against orientation): the noise estimate, the weights and every "
+        "standard deviation are unreliable; give the sensor's noise (--sigma-position / "
+        "--sigma-orientation, or sigmas=) or measure more poses")]

@@ -87,3 +87,105 @@ def test_ur3_alias_warns_naming_the_model_loaded():
     with pytest.warns(kp.robot.RobotWarning, match=r"'ur3' to ur5_robot.urdf \(robot 'ur5'\)"):
         r = kp.load_robot("ur3")
     assert any("ur5" in n for n in r.notes)
+
+
+# --- silent nonsense (issue 19): legal input the tool must not pass over in silence
+
+def test_pure_noise_the_model_does_not_explain(ur10):
+    """Noise positions: params='auto' chose the frames alone (no correction to call
+    implausible) and said nothing; the residuals are of the order of the data's own spread."""
+    rng = np.random.default_rng(0)
+    lo, hi = ur10.joint_limits()
+    meas = from_arrays(ur10.joint_names, rng.uniform(lo, hi, (30, 6)),
+                       {1: {"frame": "tool0", "position": rng.uniform(-1, 1, (30, 3))}})
+    res = kp.calibrate(ur10, meas, params="frames")
+    assert res.diagnostics[0].code == "measurements_unexplained"
+    msg = res.diagnostics[0].message
+    assert "the model does not explain the measurements" in msg and "% of the measured" in msg
+    assert "measurements_unexplained" in res.report()
+
+
+def test_marker_on_the_wrong_link_the_model_does_not_explain(ur10):
+    """wrist_1_link for tool0: 100 mm / 120 deg of residuals, no diagnostic before."""
+    m = kp.simulate(ur10, 30, {1: "tool0"}, seed=4).measurements
+    for ori in (True, False):
+        spec = {"frame": "wrist_1_link", "position": m.markers[0].position}
+        if ori:
+            spec["rotation"] = m.markers[0].rotation
+        res = kp.calibrate(ur10, from_arrays(m.joint_names, m.q, {1: spec}), params="frames")
+        d = [x for x in res.diagnostics if x.code == "measurements_unexplained"]
+        assert d, (ori, res.diagnostics)
+        assert "marker 1 (wrist_1_link)" in d[0].message
+        assert "Check the marker's link and the joint columns" in d[0].message
+        assert ("orientation residuals" in d[0].message) == ori
+
+
+def test_identical_poses_are_said_plainly_without_the_robust_loss_advice(ur10):
+    m = kp.simulate(ur10, 30, {1: "tool0"}, seed=4).measurements
+    same = m.subset(np.zeros(30, int))  # one configuration, 30 times
+    res = kp.calibrate(ur10, same, params="full")
+    assert [d.code for d in res.diagnostics][:1] == ["identical_poses"]
+    assert "all 30 poses have the same joint readings" in res.diagnostics[0].message
+    assert "--loss huber" not in res.report()
+    # near-identical (readings 10 urad apart, noisy measurements): the same
+    q = np.tile(m.q[:1], (30, 1)) + np.random.default_rng(1).normal(0, 1e-5, (30, 6))
+    near = kp.simulate(ur10, 30, {1: "tool0"}, q=q, seed=4).measurements
+    assert "identical_poses" in _codes(kp.calibrate(ur10, near, params="full"))
+    # a few configurations repeated: 6 x 5 poses give 36 equations for 30 parameters
+    few = kp.calibrate(ur10, m.subset(np.repeat(np.arange(6), 5)), params="full")
+    d = next(d for d in few.diagnostics if d.code == "identical_poses")
+    assert "only 6 distinct joint configurations among the 30 poses" in d.message
+    assert "--loss huber" not in few.report()
+
+
+def test_few_degrees_of_freedom_make_the_noise_estimate_unreliable(ur10):
+    """7 poses, full model: 42 residuals, 30 parameters; the position sigma came out
+    1.3e-5 mm against the true 0.05 mm, silently."""
+    sim = kp.simulate(ur10, 7, {1: "tool0"}, seed=4)
+    res = kp.calibrate(ur10, sim.measurements, params="full")
+    d = next(d for d in res.diagnostics if d.code == "unreliable_noise_estimate")
+    assert "12 degree(s) of freedom beyond the 30 identified parameters" in d.message
+    assert "--sigma-position" in d.message
+    # the sensor's noise given: nothing estimated, nothing to say
+    given = kp.calibrate(ur10, sim.measurements, params="full", sigmas=(50e-6, np.deg2rad(0.01)))
+    assert "unreliable_noise_estimate" not in _codes(given)
+
+
+def test_validation_identical_to_training_is_flagged(ur10):
+    sim = kp.simulate(ur10, 40, {1: "tool0"}, seed=4)
+    m = sim.measurements
+    res = kp.calibrate(ur10, m, params="full", validation=m)
+    d = res.diagnostics[0]
+    assert d.code == "validation_is_training" and "are the training data" in d.message
+    part = kp.calibrate(ur10, m.subset(np.arange(30)), params="full",
+                        validation=m.subset(np.arange(25, 40)))
+    d = next(d for d in part.diagnostics if d.code == "validation_is_training")
+    assert "5 of the 15 validation poses" in d.message
+    val = kp.simulate(ur10, 20, {1: "tool0"}, seed=5, errors=sim.truth, base=sim.base,
+                      marker_placements=sim.markers)
+    assert kp.calibrate(ur10, m, params="full", validation=val.measurements).diagnostics == []
+
+
+def test_cli_validate_with_the_training_file_warns(tmp_path, capsys):
+    from kincal_pin.cli import main
+    train = tmp_path / "t.csv"
+    assert main(["simulate", "ur10", "-n", "40", "--marker", "1=tool0", "-o", str(train)]) == 0
+    copy = tmp_path / "copy.csv"
+    copy.write_bytes(train.read_bytes())
+    for val in (train, copy):
+        assert main(["calibrate", "ur10", str(train), "--marker", "1=tool0", "--validate",
+                     str(val), "--params", "frames", "--quiet"]) == 0
+        out = capsys.readouterr().out
+        assert "[validation_is_training]" in out and "are the training data" in out
+
+
+def test_new_checks_are_silent_on_good_data_of_several_robots(ur10, panda, cmm):
+    """None of the checks above fires on simulated good data (the measured ratios: residuals
+    1e-4 of the spread; 30 poses leave 60-150 degrees of freedom)."""
+    new = {"measurements_unexplained", "identical_poses", "validation_is_training",
+           "unreliable_noise_estimate"}
+    for robot, mk in ((ur10, {1: "tool0"}), (panda, None), (cmm, None)):
+        for ori in (True, False):
+            sim = kp.simulate(robot, 30, mk, seed=7, orientation=ori)
+            res = kp.calibrate(robot, sim.measurements, params="full")
+            assert not new & _codes(res), (robot.name, ori, res.diagnostics)
