@@ -228,3 +228,94 @@ def test_rpy_convention_against_hand_built_matrices(tmp_path, ur10):
     # and the writer writes the same convention back
     back = read_csv(write_csv(m, tmp_path / "back.csv"), {1: "tool0"}, ur10.joint_names)
     assert np.allclose(back.markers[0].rotation, m.markers[0].rotation, atol=1e-14)
+
+
+def test_arrays_api_refuses_matrices_that_are_not_rotations():
+    """Rotations scaled by 2 were accepted (issue 19): refused, naming the marker and row."""
+    from kincal_pin.measurements.dataset import rpy_to_matrices
+    q = np.zeros((5, 6))
+    R = rpy_to_matrices(np.random.default_rng(0).uniform(-1, 1, (5, 3)))
+    ok = from_arrays(JOINTS, q, {2: {"frame": "tool0", "position": np.zeros((5, 3)), "rotation": R}})
+    assert np.allclose(ok.markers[0].rotation, R)
+    for bad, what in ((2 * R, "det 8"), (R @ np.diag([1, 1, -1]), "det -1"),
+                      (R + 1e-3, "|R^T R - I|")):
+        B = R.copy()
+        B[3] = bad[3]
+        with pytest.raises(MeasurementError, match=r"marker 2 rotation: the matrix at row index 3 "
+                                                   r"is not a rotation") as e:
+            from_arrays(JOINTS, q, {2: {"frame": "tool0", "position": np.zeros((5, 3)), "rotation": B}})
+        assert what in str(e.value)
+    # 6 printed decimals pass
+    from_arrays(JOINTS, q, {2: {"frame": "tool0", "rotation": np.round(R, 6)}})
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"q": np.zeros((5, 5))}, r"q \(joint readings\): shape \(5, 5\), expected \(N, 6\)"),
+    ({"q": [["a"] * 6] * 5}, "q \\(joint readings\\): not an array of numbers"),
+    ({"position": np.zeros(15)}, r"marker 1 position: shape \(15,\), expected \(N, 3\)"),
+    ({"rotation": np.tile(np.eye(3), (5, 1, 1))[:, :2]}, r"marker 1 rotation: shape \(5, 2, 3\)"),
+    ({"rotation": np.full((5, 3, 3), np.nan)}, "marker 1 rotation: row index 0 holds a value that "
+                                               "is not a finite number"),
+    ({"rpy": np.array([[0, 0, 0]] * 4 + [[0, np.inf, 0]])}, "marker 1 rpy: row index 4"),
+    ({"rpy": np.zeros((5, 3)), "rotation": np.tile(np.eye(3), (5, 1, 1))}, "not both"),
+    ({"positions": np.zeros((5, 3))}, "marker 1: unknown key\\(s\\) positions"),
+    ({"frame": None}, "marker 1: 'frame' must name a link"),
+    ({"names": "shoulder_pan_joint"}, "a list of names is expected"),
+    ({"names": JOINTS[:5] + JOINTS[:1]}, "shoulder_pan_joint given twice"),
+    ({"key": "one"}, "marker key 'one'"),
+])
+def test_arrays_api_checks_every_input(kw, match):
+    spec = {"frame": "tool0", "position": np.zeros((5, 3))}
+    spec.update({k: v for k, v in kw.items() if k in ("position", "rotation", "rpy", "positions",
+                                                      "frame")})
+    if "positions" in kw:
+        del spec["position"]
+    with pytest.raises(MeasurementError, match=match):
+        from_arrays(kw.get("names", JOINTS), kw.get("q", np.zeros((5, 6))), {kw.get("key", 1): spec})
+
+
+def test_arrays_api_one_joint_and_subset_indices():
+    m = from_arrays(["j"], np.linspace(0, 1, 5), {1: {"frame": "tip", "position": np.zeros((5, 3))}})
+    assert m.q.shape == (5, 1)
+    assert len(m.subset([0, -1])) == 2 and len(m.subset(np.arange(5) > 2)) == 2
+    assert len(m.subset([])) == 0
+    with pytest.raises(MeasurementError, match="subset: index 5 out of range for 5 poses"):
+        m.subset([0, 5])
+    with pytest.raises(MeasurementError, match="subset: indices must be integers"):
+        m.subset([0.5])
+    with pytest.raises(MeasurementError, match="boolean mask"):
+        m.subset([True, False])
+
+
+MIMIC_URDF = """<robot name="mim">
+  <link name="base"/><link name="l1"/><link name="l2"/><link name="tip"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.3"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.4 0 0"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="tip"/><origin xyz="0.3 0 0"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/>
+    <mimic joint="j2" multiplier="-1" offset="0.1"/></joint>
+</robot>"""
+
+
+def test_missing_column_of_a_mimic_joint_says_mimic(tmp_path):
+    """A URDF <mimic> joint is a joint of its own here: the missing column's message says
+    which joint mimics which (it said only 'missing joint column(s) j3')."""
+    import kincal_pin as kp
+    p = tmp_path / "mim.urdf"
+    p.write_text(MIMIC_URDF)
+    robot = kp.load_robot(p)
+    for given, text in ((["j1", "j2"], "joint j3 mimics j2 in the URDF (multiplier -1, offset 0.1)"
+                                       ", but kincal_pin reads every joint from its own column"),
+                        (["j1", "j3"], "joint j2 is mimicked by j3 in the URDF")):
+        m = from_arrays(given, np.zeros((4, 2)), {1: {"frame": "tip", "position": np.zeros((4, 3))}})
+        with pytest.raises(MeasurementError, match="missing joint column") as e:
+            m.bind(robot)
+        assert text in str(e.value)
+    # a robot without mimic joints: the message as before
+    m = from_arrays(["j1"], np.zeros(4), {1: {"frame": "tip", "position": np.zeros((4, 3))}})
+    p.write_text(MIMIC_URDF.replace('<mimic joint="j2" multiplier="-1" offset="0.1"/>', ""))
+    with pytest.raises(MeasurementError) as e:
+        m.bind(kp.load_robot(p))
+    assert "mimic" not in str(e.value)

@@ -112,7 +112,8 @@ class Measurements:
                 if len(m.rotation) != n:
                     raise MeasurementError(f"marker {m.index}: {len(m.rotation)} orientations "
                                            f"for {n} joint rows", source=self.source)
-            if m.position is not None and np.nanmax(np.abs(m.position)) > 50.0:
+            if (m.position is not None and m.position.size
+                    and np.nanmax(np.abs(m.position)) > 50.0):
                 self._warn(f"marker {m.index} positions reach {np.abs(m.position).max():.1f}; "
                            "they look like millimetres, positions are expected in metres")
 
@@ -146,7 +147,23 @@ class Measurements:
                     for k, f in sorted(markers.items())], source=source)
 
     def subset(self, idx) -> "Measurements":
+        """The poses at ``idx`` (integer indices, negative from the end, or a boolean mask of
+        one entry per pose)."""
         idx = np.asarray(idx)
+        if idx.dtype == bool:
+            if idx.shape != (len(self),):
+                raise MeasurementError(f"subset: a boolean mask of {idx.shape} for {len(self)} "
+                                       "poses", source=self.source)
+            idx = np.flatnonzero(idx)
+        elif idx.size == 0:
+            idx = idx.astype(int)
+        elif not np.issubdtype(idx.dtype, np.integer) or idx.ndim > 1:
+            raise MeasurementError(f"subset: indices must be integers (got {idx.dtype} of "
+                                   f"shape {idx.shape})", source=self.source)
+        out = idx[(idx >= len(self)) | (idx < -len(self))]
+        if out.size:
+            raise MeasurementError(f"subset: index {int(out[0])} out of range for {len(self)} "
+                                   "poses", source=self.source)
         return Measurements(
             self.joint_names, self.q[idx],
             [MarkerData(m.index, m.frame, None if m.position is None else m.position[idx],
@@ -186,7 +203,8 @@ class Measurements:
         if missing:
             raise MeasurementError(
                 f"missing joint column(s) {', '.join(missing)}, needed by the marker link(s); "
-                f"the robot's joints are: {', '.join(names)}", source=self.source)
+                f"the robot's joints are: {', '.join(names)}"
+                + _mimic_advice(robot, missing, self.joint_names), source=self.source)
         absent = [n for n in names if n not in self.joint_names]
         if absent and not any("set to zero" in s for s in self.notes):
             self.notes.append(f"joint(s) {', '.join(absent)} not in the data (no marker depends "
@@ -245,6 +263,49 @@ class Measurements:
                            "readings are expected in radians")
 
 
+def mimic_joints(robot: Robot) -> dict[str, tuple[str, float, float]]:
+    """{joint: (the joint it mimics, multiplier, offset)} of the URDF's ``<mimic>`` tags."""
+    if robot.urdf_xml is None or "mimic" not in robot.urdf_xml:
+        return {}
+    from lxml import etree
+    try:
+        root = etree.fromstring(robot.urdf_xml.encode(),
+                                etree.XMLParser(resolve_entities=False, no_network=True))
+    except etree.XMLSyntaxError:
+        return {}
+    out = {}
+    for j in root.iter("joint"):
+        mm = j.find("mimic")
+        if mm is None or not j.get("name") or not mm.get("joint"):
+            continue
+        try:
+            mult, off = float(mm.get("multiplier", 1.0)), float(mm.get("offset", 0.0))
+        except ValueError:
+            mult, off = float("nan"), float("nan")
+        out[j.get("name")] = (mm.get("joint"), mult, off)
+    return out
+
+
+def _mimic_advice(robot: Robot, missing: list[str], given: list[str]) -> str:
+    """What the URDF's mimic tags say about the missing columns ('' when nothing)."""
+    mim = mimic_joints(robot)
+    if not mim:
+        return ""
+    said = []
+    for n in missing:
+        if n in mim:
+            src, mult, off = mim[n]
+            said.append(f"joint {n} mimics {src} in the URDF (multiplier {mult:g}, offset "
+                        f"{off:g}), but kincal_pin reads every joint from its own column and "
+                        f"calibrates it as a joint of its own: give a column for {n} (its "
+                        f"reading, or {mult:g} * {src} + {off:g})")
+        followers = sorted(k for k, v in mim.items() if v[0] == n)
+        if followers:
+            said.append(f"joint {n} is mimicked by {', '.join(followers)} in the URDF; the "
+                        f"mimicking joint(s) do not stand in for it: give a column for {n}")
+    return ("; " + "; ".join(said)) if said else ""
+
+
 def rpy_to_matrices(rpy: np.ndarray) -> np.ndarray:
     """(N, 3) roll-pitch-yaw [rad] to (N, 3, 3), R = Rz(yaw) Ry(pitch) Rx(roll) (vectorized)."""
     rpy = np.asarray(rpy, float).reshape(-1, 3)
@@ -271,20 +332,109 @@ def matrices_to_rpy(R: np.ndarray) -> np.ndarray:
     return out
 
 
+#: largest |R^T R - I| entry and |det R - 1| accepted in a measured rotation matrix: a matrix
+#: printed with 6 decimals passes (its entries' rounding gives ~1e-6), a scaled or sheared
+#: one does not
+ROTATION_TOLERANCE = 1e-5
+
+_SPEC_KEYS = {"frame", "position", "rpy", "rotation"}
+
+
+def _array(value, shape_tail: tuple, what: str, finite: bool = False) -> np.ndarray:
+    """``value`` as a float array of shape (N, *shape_tail); ``finite``: every entry finite
+    (the constructor checks the joint readings and positions, naming row and column)."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise MeasurementError(f"{what}: not an array of numbers ({exc})", source="arrays") \
+            from None
+    if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail:
+        want = "(N, " + ", ".join(map(str, shape_tail)) + ")"
+        raise MeasurementError(f"{what}: shape {a.shape}, expected {want}", source="arrays")
+    bad = np.flatnonzero(~np.isfinite(a.reshape(len(a), -1)).all(axis=1)) if finite else ()
+    if len(bad):
+        raise MeasurementError(f"{what}: row index {int(bad[0])} holds a value that is not a "
+                               "finite number", source="arrays")
+    return a
+
+
+def check_rotations(R: np.ndarray, what: str, source: str = "arrays",
+                    tolerance: float = ROTATION_TOLERANCE) -> None:
+    """Refuse (N, 3, 3) matrices that are not rotations (R^T R = I, det R = +1 within
+    ``tolerance``), naming the first bad row index."""
+    dev = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2))
+    det = np.linalg.det(R)
+    bad = np.flatnonzero((dev > tolerance) | (np.abs(det - 1.0) > tolerance))
+    if bad.size:
+        i = int(bad[0])
+        raise MeasurementError(
+            f"{what}: the matrix at row index {i} is not a rotation (largest |R^T R - I| entry "
+            f"{dev[i]:.3g}, det {det[i]:.6g}; both must be within {tolerance:g} of a rotation's)"
+            + (f"; {bad.size} such rows" if bad.size > 1 else ""), source=source)
+
+
 def from_arrays(joint_names, q, markers: dict) -> Measurements:
     """Measurements from numpy arrays, no CSV needed.
 
     Args:
         joint_names: joint names as in the URDF, one per column of ``q``.
-        q: (N, J) joint readings [rad].
+        q: (N, J) joint readings [rad] (with one joint, (N,) too).
         markers: ``{k: {"frame": link, "position": (N, 3) [m] (optional: an
             orientation-only sensor), "rpy": (N, 3) [rad] (optional) or "rotation": (N, 3, 3)}}``.
+
+    Every input is checked: shapes, finite values, rotation matrices orthonormal with
+    determinant +1 (within ``ROTATION_TOLERANCE``); errors name the marker and row index.
     """
+    if isinstance(joint_names, str):
+        raise MeasurementError(f"joint_names {joint_names!r}: a list of names is expected, "
+                               "not one string", source="arrays")
+    joint_names = list(joint_names)
+    if not all(isinstance(n, str) and n for n in joint_names):
+        raise MeasurementError(f"joint_names: every name must be a non-empty string "
+                               f"({joint_names!r})", source="arrays")
+    twice = sorted({n for n in joint_names if joint_names.count(n) > 1})
+    if twice:
+        raise MeasurementError(f"joint_names: {', '.join(twice)} given twice", source="arrays")
+    if len(joint_names) == 1 and np.ndim(q) == 1:  # one joint: (N,) readings
+        q = np.reshape(q, (-1, 1))
+    q = _array(q, (len(joint_names),), "q (joint readings)")
+    if not isinstance(markers, dict) or not markers:
+        raise MeasurementError("markers: a non-empty dict {k: {'frame': link, 'position': ...}} "
+                               "is expected", source="arrays")
+    specs = {}
+    for k, spec in markers.items():
+        if isinstance(k, str) and k.isdigit():
+            k = int(k)
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+            raise MeasurementError(f"marker key {k!r}: a marker number (int >= 0) is expected",
+                                   source="arrays")
+        if int(k) in specs:
+            raise MeasurementError(f"marker {k} given twice", source="arrays")
+        specs[int(k)] = spec
     ms = []
-    for k, spec in sorted(markers.items()):
+    for k, spec in sorted(specs.items()):  # (row counts: checked by the constructor)
+        if not isinstance(spec, dict):
+            raise MeasurementError(f"marker {k}: a dict with 'frame' and 'position', 'rpy' or "
+                                   "'rotation' is expected", source="arrays")
+        unknown = sorted(set(map(str, spec)) - _SPEC_KEYS)
+        if unknown:
+            raise MeasurementError(f"marker {k}: unknown key(s) {', '.join(unknown)} (known: "
+                                   f"{', '.join(sorted(_SPEC_KEYS))})", source="arrays")
+        frame = spec.get("frame")
+        if not isinstance(frame, str) or not frame:
+            raise MeasurementError(f"marker {k}: 'frame' must name a link of the robot "
+                                   f"(got {frame!r})", source="arrays")
+        if spec.get("rotation") is not None and spec.get("rpy") is not None:
+            raise MeasurementError(f"marker {k}: give 'rpy' or 'rotation', not both",
+                                   source="arrays")
         rot = spec.get("rotation")
-        if rot is None and spec.get("rpy") is not None:
-            rot = rpy_to_matrices(spec["rpy"])
+        if rot is not None:
+            rot = _array(rot, (3, 3), f"marker {k} rotation", finite=True)
+            check_rotations(rot, f"marker {k} rotation")
+        elif spec.get("rpy") is not None:
+            rot = rpy_to_matrices(_array(spec["rpy"], (3,), f"marker {k} rpy", finite=True))
         pos = spec.get("position")
-        ms.append(MarkerData(int(k), spec["frame"], None if pos is None else np.asarray(pos), rot))
-    return Measurements(list(joint_names), q, ms)
+        if pos is not None:
+            pos = _array(pos, (3,), f"marker {k} position")
+        ms.append(MarkerData(k, frame, pos, rot))
+    return Measurements(joint_names, q, ms)
