@@ -236,9 +236,9 @@ def _validation_is_training(train, val) -> list[Diagnostic]:
             sorted((m.index, m.kind) for m in val.markers):
         return []
     a, b = _pose_table(train), _pose_table(val)
-    _, inv = np.unique(np.vstack([a, b]), axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
-    shared = np.isin(inv[len(a):], inv[:len(a)]).sum()
+    rows = np.dtype((np.void, a.dtype.itemsize * a.shape[1]))  # one pose: one bytes key
+    seen = set(np.ascontiguousarray(a).view(rows).ravel().tolist())
+    shared = sum(key in seen for key in np.ascontiguousarray(b).view(rows).ravel().tolist())
     if not shared:
         return []
     if shared == len(val) == len(train):
