@@ -263,6 +263,11 @@ def _chordal_mean(R: np.ndarray) -> np.ndarray:
     return U @ Vt
 
 
+def _percent(a: float, b: float) -> str:
+    """``a`` as a percentage of ``b``, readable when ``b`` is (near) zero."""
+    return f"{100 * a / b:.0f} %" if b > 0 and a < 1e3 * b else "over 100000 %"
+
+
 def _unexplained(fit, errs: dict) -> list[Diagnostic]:
     """Per marker, the calibrated residuals against the spread of what was measured."""
     said = []
@@ -277,9 +282,9 @@ def _unexplained(fit, errs: dict) -> list[Diagnostic]:
             reach = float(np.max(np.linalg.norm(m.position + dp - origin, axis=1)))
             if res > UNEXPLAINED * spread or res > UNEXPLAINED_REACH * reach:
                 found.append(f"position residuals {1e3 * res:.4g} mm RMS, "
-                             f"{100 * res / max(spread, 1e-300):.0f} % of the measured "
+                             f"{_percent(res, spread)} of the measured "
                              f"positions' own spread ({1e3 * spread:.4g} mm RMS about their "
-                             f"centroid) and {100 * res / max(reach, 1e-300):.0f} % of the "
+                             f"centroid) and {_percent(res, reach)} of the "
                              f"marker's reach ({1e3 * reach:.4g} mm from the robot's base)")
         if do is not None and len(do) > 1:
             M = _chordal_mean(m.rotation)
@@ -289,7 +294,7 @@ def _unexplained(fit, errs: dict) -> list[Diagnostic]:
             if res > UNEXPLAINED * spread and res > UNEXPLAINED_MIN_ANGLE:
                 found.append(f"orientation residuals "
                              f"{np.rad2deg(res):.3g} deg RMS, "
-                             f"{100 * res / max(spread, 1e-300):.0f} % of the measured "
+                             f"{_percent(res, spread)} of the measured "
                              f"orientations' own spread ({np.rad2deg(spread):.3g} deg RMS)")
         if found:
             said.append(f"marker {m.index} ({m.frame}): " + ", ".join(found))
