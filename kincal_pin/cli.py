@@ -138,7 +138,10 @@ def cmd_calibrate(args) -> int:
     if args.json:
         print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite)}")
     if args.export_urdf:
+        n_notes = len(res.notes)
         print(f"wrote {res.export_urdf(args.export_urdf, overwrite=args.overwrite)}")
+        for note in res.notes[n_notes:]:  # the export's own (a marker moved to its link)
+            print(f"note: {note}", file=sys.stderr)
     return 0
 
 
@@ -243,6 +246,9 @@ def _actuated_values(robot, text: str | None):
     if len(vals) != len(names) or not np.all(np.isfinite(vals)):
         raise KincalError(f"--actuated {text!r}: {len(vals)} value(s) for the {len(names)} "
                           f"{'actuated ' if robot.loops else ''}joints {', '.join(names)}")
+    for what in robot.beyond_limits(names, vals):
+        print(f"warning: --actuated: {what}: the pose drawn is not one the robot can reach",
+              file=sys.stderr)
     return vals
 
 

@@ -63,13 +63,18 @@ def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
         roots = [n for n in links if n not in children]
         for k, Mk in result.markers.items():
             frame = next(m.frame for m in result.fit.problem.meas.markers if m.index == k)
-            if frame not in links:
-                result.notes.append(f"marker {k}: {frame!r} is not a URDF link, not exported")
+            link = _carrying_link(root, model, robot.frame_id(frame), frame, links)
+            if link is None:
+                result.notes.append(f"marker {k}: {frame!r} is not a URDF link nor rigidly "
+                                    "attached to one: not exported")
                 continue
+            if link != frame:
+                result.notes.append(f"marker {k}: {frame!r} is not a link; exported on the link "
+                                    f"that carries it, {link!r}")
             fid = robot.frame_id(frame)
             # marker placement is relative to the frame the user named; express it in the link
-            rel = link_pose(frame).inverse() * data.oMf[fid] * Mk
-            _add_fixed(root, f"kincal_marker{k}", frame, rel)
+            rel = link_pose(link).inverse() * data.oMf[fid] * Mk
+            _add_fixed(root, f"kincal_marker{k}", link, rel)
         if len(roots) == 1:
             _add_fixed(root, "kincal_sensor", roots[0],
                        link_pose(roots[0]).inverse() * result.base.inverse())
@@ -80,6 +85,27 @@ def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
     root.insert(0, comment)
     text = etree.tostring(root, xml_declaration=True, encoding="utf-8").decode()
     return atomic_write_text(path, text, overwrite=overwrite, protect=result.input_files())
+
+
+def _carrying_link(root, model: pin.Model, fid: int, frame: str, links: set) -> str | None:
+    """The URDF link rigidly carrying a marker frame: the link itself; for a joint's frame
+    (a marker given as a joint name), the joint's child link, whose frame it is; for another
+    frame (a loop frame), the link frame it was attached to. None if there is none."""
+    if frame in links:
+        return frame
+    for j in root.findall("joint"):
+        if j.get("name") == frame:
+            return j.find("child").get("link")
+    f, seen = model.frames[fid], set()
+    while f.name not in links or f.type != pin.FrameType.BODY:
+        if f.parentFrame in seen or f.parentFrame >= model.nframes:
+            return None
+        seen.add(f.parentFrame)
+        nxt = model.frames[f.parentFrame]
+        if nxt.parentJoint != f.parentJoint:  # not rigidly attached
+            return None
+        f = nxt
+    return f.name
 
 
 def _write_loop_frames(root, model: pin.Model) -> None:

@@ -841,6 +841,7 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
     ik = _check_ik(robot, meas, params) if residual == "ik" else None
 
     sigmas = sigmas or Sigmas()
+    robot.check_moved((m.index, m.frame) for m in meas.markers)
     blocks = make_blocks(robot, meas, params)
     if base is None or markers is None or any(m.index not in markers for m in meas.markers):
         b0, m0 = initial_frames(robot, meas)

@@ -24,6 +24,35 @@ from .registry import REGISTRY, robot_path
 
 _XACRO_SUFFIXES = (".xacro", ".urdf.xacro")
 
+#: links a description may have unless ``KINCAL_MAX_LINKS`` says otherwise (real robots, even
+#: humanoids with hands, have a few hundred at most)
+DEFAULT_MAX_LINKS = 1000
+#: the most ``KINCAL_MAX_LINKS`` may allow. Measured with Pinocchio 4.1 (urdfdom), 8 MB stack:
+#: a 3000-link chain loads in 0.44 s, 3750 in 0.73 s, 4000 segfaults (the parser recurses once
+#: per level of the tree: the crash is the chain's depth, at about 2.1 kB of stack per level:
+#: 4 MB crashes between 1800 and 2000, 16 MB between 7000 and 7800); a flat tree of 10^4
+#: revolute joints loads in 3.9 s, 2x10^4 in 25.6 s (quadratic)
+MAX_LINKS_CAP = 3000
+#: movable degrees of freedom (Pinocchio's nv) a robot may have unless ``KINCAL_MAX_DOF`` says
+#: otherwise, and the most it may allow. Pinocchio's work data (``createData``) hold nv^3
+#: tensors (second-order derivatives): measured, one of them takes 10 MB at nv = 50, 70 MB at
+#: 100, 0.5 GB at 200, 1.7 GB at 300; at 1000 a `simulate` filled 24 GB. Humanoids with hands
+#: have 50-70.
+DEFAULT_MAX_DOF = 100
+MAX_DOF_CAP = 200
+_DOF_WHY = ("Pinocchio's work data grow as the cube of that number (measured: 70 MB at 100, "
+            "0.5 GB at 200, 1.7 GB at 300, over 24 GB at 1000)")
+#: stack bytes allowed per level of the tree (measured 2.1-2.2 kB per level at the crash;
+#: 3 kB leaves a third in reserve)
+_STACK_PER_LEVEL = 3000
+#: |xyz| [m] of a joint origin or loop frame beyond which a description is refused: the largest
+#: robots (gantries, cranes) span tens of metres; 1 km is past any of them while keeping
+#: float64 positions exact to 1e-13 m (an origin of 1e308 loads, then every residual is inf)
+MAX_LENGTH_M = 1e3
+#: |rpy| [rad] of an origin beyond which it is refused: +-2 pi is the natural range; 100 rad
+#: (16 turns) leaves room for generated files and is no angle anyone means
+MAX_ANGLE_RAD = 100.0
+
 
 def is_prismatic(model: pin.Model, joint_id: int) -> bool:
     """True for a translational one-dof joint of a Pinocchio model."""
@@ -131,6 +160,17 @@ class Robot:
                              f"degrees of freedom: {', '.join(multi)}; kincal_pin reads one value "
                              "per joint: describe them as chains of 1-dof joints, or fix them")
 
+    def check_moved(self, markers) -> None:
+        """Refuse markers none of which is moved by a joint (a marker on the root link): the
+        data would say nothing about the joints. ``markers``: (index, link) pairs."""
+        markers = list(markers)
+        moved = [any(self.model.joints[j].nv > 0 for j in self.chain_joints(f)) for _, f in markers]
+        if markers and not any(moved):
+            which = "; ".join(f"marker {k}'s link {f}" for k, f in markers)
+            raise ModelError(f"{which} {'is' if len(markers) == 1 else 'are'} not moved by any "
+                             "joint: nothing to calibrate; put the marker on a link the joints "
+                             f"move (the robot's joints: {', '.join(self.joint_names)})")
+
     def is_prismatic(self, joint_id: int) -> bool:
         """True for a translational one-dof joint (readings in m, not rad)."""
         return is_prismatic(self.model, joint_id)
@@ -182,6 +222,20 @@ class Robot:
             lo.append(a)
             hi.append(b)
         return np.array(lo), np.array(hi)
+
+    def beyond_limits(self, names, values) -> list[str]:
+        """``name = value beyond [lower, upper]`` for each joint value outside its URDF limits
+        (joints without finite limits, continuous ones, are never beyond)."""
+        out = []
+        for name, v in zip(names, values):
+            jm = self.model.joints[self.joint_id(name)]
+            if jm.nq != 1:
+                continue
+            a, b = self.model.lowerPositionLimit[jm.idx_q], self.model.upperPositionLimit[jm.idx_q]
+            if np.isfinite(a) and np.isfinite(b) and b - a <= 1e6 and not a - 1e-9 <= v <= b + 1e-9:
+                unit = "m" if self.is_prismatic(self.joint_id(name)) else "rad"
+                out.append(f"{name} = {v:g} beyond its limits [{a:g}, {b:g}] {unit}")
+        return out
 
     def __repr__(self) -> str:
         return (f"Robot({self.name!r}, joints={self.joint_names}, source={self.source!r}, "
@@ -241,6 +295,99 @@ def _declared_xacro_args(path: Path, included) -> set[str]:
 
 
 # --------------------------------------------------------------------------- URDF checks
+def _env_limit(var: str, default: int, cap: int, why: str) -> int:
+    raw = os.environ.get(var)
+    if raw is None or not raw.strip():
+        return default
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= cap:
+        raise KincalError(f"{var}={raw!r}: expected a whole number from 1 to {cap} ({why})")
+    return n
+
+
+def max_links() -> int:
+    """The link limit: ``KINCAL_MAX_LINKS`` if set (1 to ``MAX_LINKS_CAP``), else
+    ``DEFAULT_MAX_LINKS``."""
+    return _env_limit("KINCAL_MAX_LINKS", DEFAULT_MAX_LINKS, MAX_LINKS_CAP,
+                      "Pinocchio's URDF parser crashes on chains of about 4000 links and slows "
+                      "quadratically with the count")
+
+
+def max_dof() -> int:
+    """The limit on movable degrees of freedom: ``KINCAL_MAX_DOF`` if set (1 to
+    ``MAX_DOF_CAP``), else ``DEFAULT_MAX_DOF``."""
+    return _env_limit("KINCAL_MAX_DOF", DEFAULT_MAX_DOF, MAX_DOF_CAP, _DOF_WHY)
+
+
+def _check_dof(source: str, model: pin.Model) -> None:
+    """Refuse a model whose Pinocchio work data would not fit (checked before any
+    ``createData``)."""
+    limit = max_dof()
+    if model.nv > limit:
+        lift = (f"to load it deliberately set KINCAL_MAX_DOF={model.nv} (at most {MAX_DOF_CAP})"
+                if model.nv <= MAX_DOF_CAP else f"KINCAL_MAX_DOF lifts the limit to "
+                f"{MAX_DOF_CAP} at most")
+        raise RobotLoadError(source, f"{model.nv} movable degrees of freedom, more than the limit "
+                             f"of {limit}: {_DOF_WHY}; {lift}")
+
+
+def _max_depth() -> int:
+    """The deepest chain Pinocchio's recursive parser is given, for this process's stack."""
+    try:
+        import resource
+        soft = resource.getrlimit(resource.RLIMIT_STACK)[0]
+        unlimited = soft == resource.RLIM_INFINITY or soft < 0
+    except (ImportError, ValueError, OSError):  # no POSIX limits (Windows: 1 MB main stack)
+        soft, unlimited = 1 << 20, False
+    if unlimited:
+        return MAX_LINKS_CAP
+    return max(1, min(MAX_LINKS_CAP, soft // _STACK_PER_LEVEL))
+
+
+def _check_size(source: str, what: str, n: int, line=None) -> None:
+    """Refuse a description of more than ``max_links()`` links (or MJCF bodies) before
+    Pinocchio parses it."""
+    limit = max_links()
+    if n > limit:
+        lift = (f"to load it deliberately set KINCAL_MAX_LINKS={n} (at most {MAX_LINKS_CAP})"
+                if n <= MAX_LINKS_CAP else
+                f"KINCAL_MAX_LINKS lifts the limit to {MAX_LINKS_CAP} at most: split or reduce "
+                "the description")
+        raise RobotLoadError(source, f"{n} {what}, more than the limit of {limit}: refused before "
+                             "Pinocchio parses it (its parser crashes on chains of about 4000 "
+                             f"links and slows quadratically with the count); {lift}", line=line)
+
+
+def _check_depth(source: str, parent_of: dict, line=None) -> None:
+    """Refuse a chain deeper than the stack allows Pinocchio's recursive parser to walk."""
+    limit = _max_depth()
+    depth: dict[str, int] = {}
+    for start in parent_of:
+        path, link = [], start
+        while link in parent_of and link not in depth and len(path) <= len(parent_of):
+            path.append(link)
+            link = parent_of[link][0]
+        base = depth.get(link, 0)
+        for k, lk in enumerate(reversed(path)):
+            depth[lk] = base + k + 1
+    deepest = max(depth, key=depth.get, default=None)
+    if deepest is not None and depth[deepest] > limit:
+        raise RobotLoadError(source, f"a chain {depth[deepest]} joints deep (to link "
+                             f"{deepest!r}), deeper than {limit}: Pinocchio's URDF parser "
+                             "recurses once per level and would crash with this process's stack "
+                             "(ulimit -s; measured: 4000 levels crash with 8 MB)", line=line)
+
+
+def _check_numbers(source: str, name: str, attr: str, nums, bound: float, unit: str, line) -> None:
+    if not np.all(np.isfinite(nums)) or np.max(np.abs(nums)) > bound:
+        raise RobotLoadError(source, f"joint {name!r}: <origin {attr}="
+                             f"{' '.join(f'{x:g}' for x in nums)!r}> is not finite or beyond "
+                             f"{bound:g} {unit}: not a robot's geometry", line=line)
+
+
 def _parse_urdf(text: str, source: str) -> etree._Element:
     try:
         root = etree.fromstring(text.encode() if isinstance(text, str) else text)
@@ -250,9 +397,12 @@ def _parse_urdf(text: str, source: str) -> etree._Element:
     if root.tag != "robot":
         raise RobotLoadError(source, f"root element is <{root.tag}>, expected <robot>",
                              line=root.sourceline)
-    links = {e.get("name") for e in root.findall("link")}
-    if not links:
+    link_elements = root.findall("link")
+    if not link_elements:
         raise RobotLoadError(source, "no <link> element", line=root.sourceline)
+    _check_size(source, "links", len(link_elements), line=root.sourceline)
+    _check_size(source, "joints", len(root.findall("joint")), line=root.sourceline)
+    links = {e.get("name") for e in link_elements}
     seen_joints: dict[str, int] = {}
     parent_of: dict[str, tuple[str, int]] = {}
     for j in root.findall("joint"):
@@ -276,11 +426,11 @@ def _parse_urdf(text: str, source: str) -> etree._Element:
         seen_joints[name] = j.sourceline
         child = j.find("child").get("link")
         if child in parent_of:
-            other, line = parent_of[child]
+            other, line, _ = parent_of[child]
             raise RobotLoadError(source, f"link {child!r} is the child of two joints, {other!r} "
                                  f"(line {line}) and {name!r}: a URDF is a tree; declare the "
                                  "second one as a kincal:loop", line=j.sourceline)
-        parent_of[child] = (name, j.sourceline)
+        parent_of[child] = (name, j.sourceline, j.find("parent").get("link"))
         if jtype in ("revolute", "prismatic"):
             lim = j.find("limit")
             if lim is None or lim.get("lower") is None or lim.get("upper") is None:
@@ -306,6 +456,10 @@ def _parse_urdf(text: str, source: str) -> etree._Element:
                 if len(v) != 3 or not np.all(np.isfinite(v)):
                     raise RobotLoadError(source, f"joint {name!r}: <axis xyz={ax.get('xyz')!r}> "
                                          "needs three numbers", line=ax.sourceline)
+                if max(abs(x) for x in v) > MAX_LENGTH_M:
+                    raise RobotLoadError(source, f"joint {name!r}: <axis xyz={ax.get('xyz')!r}> "
+                                         f"has a component beyond {MAX_LENGTH_M:g}: write a "
+                                         "direction (it is normalised)", line=ax.sourceline)
                 if np.linalg.norm(v) < 1e-9:
                     raise RobotLoadError(source, f"joint {name!r}: <axis xyz={ax.get('xyz')!r}> "
                                          "is zero; a joint needs a direction", line=ax.sourceline)
@@ -323,6 +477,10 @@ def _parse_urdf(text: str, source: str) -> etree._Element:
                     raise RobotLoadError(
                         source, f"joint {name!r}: <origin {attr}={val!r}> needs three numbers",
                         line=origin.sourceline)
+                _check_numbers(source, name, attr, nums,
+                               MAX_LENGTH_M if attr == "xyz" else MAX_ANGLE_RAD,
+                               "m" if attr == "xyz" else "rad", origin.sourceline)
+    _check_depth(source, {c: (p[2],) for c, p in parent_of.items()}, line=root.sourceline)
     return root
 
 
@@ -345,14 +503,70 @@ def _mesh_notes(root: etree._Element, roots: ResourceRoots) -> list[str]:
     return notes
 
 
+@contextlib.contextmanager
+def _c_stderr():
+    """Capture what C++ code (urdfdom) writes on file descriptor 2 while the block runs.
+
+    Yields a function that returns the text, one line, shortened (``at line N in
+    /project/...cpp`` locations dropped). Without a usable fd 2, nothing is captured."""
+    import re
+    import sys
+    import tempfile
+
+    text = [""]
+
+    def said() -> str:
+        return text[0]
+
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):
+        yield said
+        return
+    with tempfile.TemporaryFile() as tmp:
+        try:
+            os.dup2(tmp.fileno(), 2)
+            yield said
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            raw = tmp.read(20000).decode("utf-8", "replace")
+            lines = [ln.strip() for ln in raw.splitlines()
+                     if ln.strip() and not re.match(r"\s*at line \d+ in ", ln)]
+            msg = "; ".join(re.sub(r"^Error:\s*", "", ln) for ln in lines)
+            text[0] = msg if len(msg) <= 500 else msg[:497] + "..."
+
+
+def _check_movable(source: str, model: pin.Model, n_joints: int | None = None) -> None:
+    """Refuse a robot without a movable joint: there is nothing to calibrate.
+    ``n_joints``: the joints the description declares (fixed ones included), if known."""
+    if not any(model.joints[j].nv > 0 for j in range(1, model.njoints)):
+        what = ("" if n_joints is None else " (it declares no joint)" if n_joints == 0
+                else f" (its {n_joints} joint(s) are fixed)")
+        raise RobotLoadError(source, f"the robot has no movable joint{what}: nothing to "
+                             "calibrate")
+
+
 def _build(text: str, source: str, roots: ResourceRoots, package_dirs: Sequence[Path],
            notes: list[str]) -> Robot:
     root = _parse_urdf(text, source)
     notes.extend(_mesh_notes(root, roots))
-    try:
-        model = pin.buildModelFromXML(text)
-    except Exception as exc:
-        raise RobotLoadError(source, f"Pinocchio could not build the model: {exc}") from exc
+    with _c_stderr() as said:
+        try:
+            model = pin.buildModelFromXML(text)
+        except Exception as exc:
+            failed = exc
+        else:
+            failed = None
+    if failed is not None:
+        raise RobotLoadError(source, f"Pinocchio could not build the model: {failed}"
+                             + (f" (urdfdom: {said()})" if said() else "")) from failed
+    if said():  # urdfdom complained about a part it skipped (an <inertial>, a <visual>)
+        notes.append(f"urdfdom: {said()}")
+    _check_movable(source, model, len(root.findall("joint")))
+    _check_dof(source, model)
     from .loops.definition import parse_loops
     loops = parse_loops(root, source, {e.get("name") for e in root.findall("link")},
                         {e.get("name"): e.get("type") for e in root.findall("joint")})
@@ -438,10 +652,19 @@ def _load_mjcf(path: Path) -> Robot:
         raise RobotLoadError(path, f"Pinocchio parses only the first <body> under <worldbody>; this "
                              f"file has {len(bodies)} ({', '.join(b.get('name', '?') for b in bodies)}): "
                              "wrap the mechanism in one root body", line=None if world is None else world.sourceline)
-    try:
-        model, points, frames = pin.buildModelAndConstraintsFromMJCF(str(path))
-    except Exception as exc:
-        raise RobotLoadError(path, f"Pinocchio could not read the MJCF: {exc}") from exc
+    _check_size(str(path), "bodies", sum(1 for _ in root.iter("body")))
+    with _c_stderr() as said:
+        try:
+            model, points, frames = pin.buildModelAndConstraintsFromMJCF(str(path))
+        except Exception as exc:
+            failed = exc
+        else:
+            failed = None
+    if failed is not None:
+        raise RobotLoadError(path, f"Pinocchio could not read the MJCF: {failed}"
+                             + (f" ({said()})" if said() else "")) from failed
+    _check_movable(str(path), model)
+    _check_dof(str(path), model)
     spec = loops_from_mjcf(path, model, points, frames)
     return Robot(name=root.get("model", path.stem), model=model, urdf_xml=None, source=str(path),
                  urdf_path=None, notes=["MJCF model: kinematics and loops only (no URDF export)"],

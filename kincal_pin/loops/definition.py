@@ -45,11 +45,15 @@ import pinocchio as pin
 from lxml import etree
 
 from ..errors import LoopDefinitionError
+from ..robot import MAX_ANGLE_RAD, MAX_LENGTH_M
 
 NS = "https://kincal-pin.org/loops"
 KINDS = {"planar": 2, "point": 3, "rigid": 6}
 COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz", "offset")
 #: units a tolerance may be written in, and their SI factor
+#: the largest |scale| of a <kincal:term> (a physical parameter moves an elementary error by
+#: a factor of order one: half a coupler length, a lever ratio)
+MAX_SCALE = 1e3
 UNITS = {"m": ("m", 1.0), "mm": ("m", 1e-3), "um": ("m", 1e-6),
          "rad": ("rad", 1.0), "deg": ("rad", np.pi / 180)}
 
@@ -135,16 +139,37 @@ class LoopSpec:
         return bool(self.loops)
 
 
-def _floats(text: str | None, n: int, what: str, source: str, line) -> np.ndarray:
+def _floats(text: str | None, n: int, what: str, source: str, line,
+            bound: float | None = None, element: str = "") -> np.ndarray:
+    """``n`` finite numbers from an attribute; with ``bound``, each of magnitude at most
+    ``bound`` (lengths [m]: ``MAX_LENGTH_M``, angles [rad]: ``MAX_ANGLE_RAD``, as for a URDF
+    joint origin)."""
     if text is None:
         return np.zeros(n)
     try:
         v = np.array([float(x) for x in text.split()])
     except ValueError:
         v = np.array([])
+    where = f"{element}: " if element else ""
     if v.shape != (n,) or not np.all(np.isfinite(v)):
-        raise LoopDefinitionError(source, f"{what}={text!r}: needs {n} finite numbers", line=line)
+        raise LoopDefinitionError(source, f"{where}{what}={text!r}: needs {n} finite numbers",
+                                  line=line)
+    if bound is not None and np.max(np.abs(v)) > bound:
+        raise LoopDefinitionError(source, f"{where}{what}={text!r}: beyond {bound:g} "
+                                  "(m or rad): not a robot's geometry", line=line)
     return v
+
+
+def _joint_range(root, joint: str):
+    """(lower, upper) of a revolute / prismatic joint's <limit>, else None."""
+    for j in root.findall("joint"):
+        if j.get("name") == joint and j.get("type") in ("revolute", "prismatic"):
+            lim = j.find("limit")
+            try:
+                return float(lim.get("lower")), float(lim.get("upper"))
+            except (AttributeError, TypeError, ValueError):
+                return None
+    return None
 
 
 def _q(tag: str) -> str:
@@ -207,8 +232,9 @@ def parse_loops(root: etree._Element, source: str, links: set[str],
                 if link not in links:
                     raise LoopDefinitionError(source, f"<kincal:loop name={name!r}>: frame link "
                                               f"{link!r} is not a link of the robot", line=f.sourceline)
-                xyz = _floats(f.get("xyz"), 3, "xyz", source, f.sourceline)
-                rpy = _floats(f.get("rpy"), 3, "rpy", source, f.sourceline)
+                el_name = f"<kincal:loop name={name!r}> frame on {link!r}"
+                xyz = _floats(f.get("xyz"), 3, "xyz", source, f.sourceline, MAX_LENGTH_M, el_name)
+                rpy = _floats(f.get("rpy"), 3, "rpy", source, f.sourceline, MAX_ANGLE_RAD, el_name)
                 sides.append(LoopFrame(link, pin.SE3(pin.rpy.rpyToMatrix(*rpy), xyz)))
             if sides[0].link == sides[1].link:
                 raise LoopDefinitionError(source, f"<kincal:loop name={name!r}>: both frames on "
@@ -219,7 +245,15 @@ def parse_loops(root: etree._Element, source: str, links: set[str],
             if joint not in joints:
                 raise LoopDefinitionError(source, f"<kincal:reference>: joint {joint!r} is not a "
                                           "joint of the robot", line=line)
-            spec.reference[joint] = float(_floats(value, 1, "value", source, line)[0])
+            where = f"<kincal:reference joint={joint!r}>"
+            v = float(_floats(value, 1, "value", source, line,
+                              MAX_LENGTH_M if joints[joint] == "prismatic" else MAX_ANGLE_RAD,
+                              where)[0])
+            rng = _joint_range(root, joint)
+            if rng is not None and not rng[0] - 1e-9 <= v <= rng[1] + 1e-9:
+                raise LoopDefinitionError(source, f"{where}: value {v:g} is outside the joint's "
+                                          f"limits [{rng[0]:g}, {rng[1]:g}]", line=line)
+            spec.reference[joint] = v
         elif tag == "parameter":
             spec.parameters.append(_parameter(el, source, joints))
         elif tag == "workspace":
@@ -264,7 +298,8 @@ def _parameter(el, source: str, joints: dict) -> DeclaredParameter:
         if frame not in ("child", "parent"):
             raise LoopDefinitionError(source, f"{where}: in={frame!r} is not child or parent",
                                       line=t.sourceline)
-        scale = float(_floats(t.get("scale", "1"), 1, "scale", source, t.sourceline)[0])
+        scale = float(_floats(t.get("scale", "1"), 1, "scale", source, t.sourceline,
+                              MAX_SCALE, where)[0])
         jnames, loop = (t.get("joint") or "").split(), t.get("loop")
         if bool(jnames) == bool(loop):
             raise LoopDefinitionError(source, f"{where}: each term moves joint=\"...\" or "
@@ -301,9 +336,15 @@ def _parameter(el, source: str, joints: dict) -> DeclaredParameter:
             raise LoopDefinitionError(source, f"{where}: unit {given!r} is not a unit of "
                                       f"{'length' if unit == 'm' else 'angle'} ({', '.join(ok)})",
                                       line=line)
-        tol = float(_floats(el.get("tolerance"), 1, "tolerance", source, line)[0]) * UNITS[given][1]
+        tol = float(_floats(el.get("tolerance"), 1, "tolerance", source, line,
+                            element=where)[0]) * UNITS[given][1]
         if not tol > 0:
             raise LoopDefinitionError(source, f"{where}: tolerance must be positive", line=line)
+        if tol > (MAX_LENGTH_M if unit == "m" else MAX_ANGLE_RAD):
+            raise LoopDefinitionError(source, f"{where}: tolerance {el.get('tolerance')} "
+                                      f"{given} is beyond {MAX_LENGTH_M:g} m / "
+                                      f"{MAX_ANGLE_RAD:g} rad: not a manufacturing tolerance",
+                                      line=line)
     return DeclaredParameter(name, unit, terms, tol, line)
 
 
@@ -326,12 +367,16 @@ def _workspace(el, source: str, links: set) -> Workspace:
     if unit not in ("deg", "rad"):
         raise LoopDefinitionError(source, f"<kincal:workspace>: angle_unit {unit!r} is not deg "
                                   "or rad", line=line)
-    vals = {k: float(_floats(el.get(k), 1, k, source, line)[0]) for k in ("radius", "length")}
-    angle = float(_floats(el.get("max_angle", "0"), 1, "max_angle", source, line)[0])
+    vals = {k: float(_floats(el.get(k), 1, k, source, line, MAX_LENGTH_M,
+                             "<kincal:workspace>")[0]) for k in ("radius", "length")}
+    angle = float(_floats(el.get("max_angle", "0"), 1, "max_angle", source, line,
+                          MAX_ANGLE_RAD * (180 / np.pi if unit == "deg" else 1.0),
+                          "<kincal:workspace>")[0])
     if not (vals["radius"] > 0 and vals["length"] > 0 and angle >= 0):
         raise LoopDefinitionError(source, "<kincal:workspace>: radius and length must be "
                                   "positive, max_angle not negative", line=line)
-    center = tuple(_floats(el.get("center", "0 0 0"), 3, "center", source, line))
+    center = tuple(_floats(el.get("center", "0 0 0"), 3, "center", source, line, MAX_LENGTH_M,
+                           "<kincal:workspace>"))
     return Workspace(link, axis, center, vals["radius"], vals["length"],
                      angle * (np.pi / 180 if unit == "deg" else 1.0), line)
 
@@ -377,11 +422,18 @@ def loops_from_yaml(path, links: set[str], joints: dict[str, str]) -> LoopSpec:
                                   line=None if line is None else line + 1) from exc
     if not isinstance(d, dict):
         raise LoopDefinitionError(src, "expected a mapping with closed_loop, type, name_mot")
-    pairs, types, mots = d.get("closed_loop") or [], d.get("type") or [], d.get("name_mot") or []
+    # a key left empty (None) is an empty list; any other non-list (closed_loop: 0.0, a
+    # string) is refused, not read as "no loops"
+    pairs, types, mots = ([] if d.get(k) is None else d.get(k)
+                          for k in ("closed_loop", "type", "name_mot"))
     for key, val in (("closed_loop", pairs), ("type", types), ("name_mot", mots)):
         if not isinstance(val, list):
             raise LoopDefinitionError(src, f"{key}: expected a list, got {type(val).__name__} "
                                       f"{val!r:.60}")
+    for key in ("joint_name", "joint_type"):
+        if d.get(key) is not None and not isinstance(d.get(key), list):
+            raise LoopDefinitionError(src, f"{key}: expected a list, got "
+                                      f"{type(d.get(key)).__name__} {d.get(key)!r:.60}")
     for k, name in enumerate(mots):
         if not isinstance(name, str):
             raise LoopDefinitionError(src, f"name_mot[{k}]: expected a joint name, got {name!r:.60}")
