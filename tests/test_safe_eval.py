@@ -7,6 +7,7 @@ interpreter performs while an expression is evaluated; none may appear. The orac
 "values are plain data" is a type walk written here, not the evaluator's own measure."""
 
 import ast
+import warnings
 import sys
 import time
 
@@ -273,6 +274,7 @@ def _benign():
 @settings(max_examples=1500, deadline=None, suppress_health_check=list(HealthCheck))
 @given(_benign())
 def test_the_safe_subset_agrees_with_python(expr):  # noqa: C901
+    warnings.simplefilter("ignore", SyntaxWarning)  # (Python warns of 1[2] before raising)
     """Differential oracle: where Python's eval gives plain data, ours gives the same value;
     where Python raises, so do we (small values only: the limits are not in play here)."""
     import math
