@@ -7,9 +7,9 @@ interpreter performs while an expression is evaluated; none may appear. The orac
 "values are plain data" is a type walk written here, not the evaluator's own measure."""
 
 import ast
-import warnings
 import sys
 import time
+import warnings
 
 import pytest
 from hypothesis import HealthCheck, given, settings
