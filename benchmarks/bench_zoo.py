@@ -12,7 +12,7 @@ robots of robots/), each error model and each sensor set-up:
   other poses); the **noise floor** is the true model on the same validation data (the RMS
   of the noise drawn), so the ratio held-out / floor is 1.00 for a perfect calibration.
 
-Models: full, dh, mdh, offsets, shrunk. Set-ups: one pose marker (position + orientation),
+Models: auto (the default: the cross-validated choice), full, dh, mdh, offsets, shrunk. Set-ups: one pose marker (position + orientation),
 three position markers. Printed per case: held-out position RMS [mm], its floor, the ratio
 (and the orientation ratio for pose markers), the solver's verdict, whether a correction is
 beyond the plausible range, residual evaluations, time. Models that cannot represent the
@@ -20,7 +20,7 @@ truth (offsets, dh on a robot whose placements DH cannot express) are expected a
 the table says which model spans the truth.
 
     python benchmarks/bench_zoo.py               # the whole zoo (about 10-20 minutes)
-    python benchmarks/bench_zoo.py --quick       # every robot, the default model, 40 poses
+    python benchmarks/bench_zoo.py --quick       # every robot, the default model, 80 poses
     python benchmarks/bench_zoo.py --robots xarm7 --models full mdh
 """
 
@@ -38,11 +38,17 @@ import kincal_pin as kp
 from kincal_pin.measurements.dataset import from_arrays
 
 #: fixed-base arms of example-robot-data 5.0.0 (each loads; mobile, legged, floating and
-#: multi-arm robots are left out: their "arm" is a choice of ours, not the description's)
-ERD_ARMS = ["ur3", "ur5", "ur10", "panda", "kinova", "xarm7", "z1", "talos_arm",
+#: multi-arm robots are left out: their "arm" is a choice of ours, not the description's;
+#: "ur3" loads the UR5's description in 5.0.0, and the *_limited / *_gripper variants the
+#: same chains)
+ERD_ARMS = ["ur5", "ur10", "panda", "kinova", "xarm7", "z1", "talos_arm",
             "bravo7_no_ee", "so100", "so101", "finger_edu", "double_pendulum", "asr_twodof"]
 OURS = ["cmm3dof"]  # hybrid5dof and docking_pus are closed loops: bench_loops.py
-MODELS = ["full", "dh", "mdh", "offsets", "shrunk"]
+MODELS = ["auto", "full", "dh", "mdh", "offsets", "shrunk"]
+#: models that can represent the truth (every joint placement moved in all six directions);
+#: dh cannot where consecutive axes are parallel, offsets never: their ratios are not held to
+#: the floor, and the table says so
+SPANS_TRUTH = {"auto", "full", "mdh", "shrunk"}
 SETUPS = ["pose", "3pos"]
 NOISE = (50e-6, np.deg2rad(0.01))
 ERRORS = (1e-3, np.deg2rad(0.1))
@@ -142,7 +148,7 @@ def run(case: Case, robots: dict) -> dict:
     cal = res.metrics["calibrated"].validation
     held = cal["position_m"]["norm"]["rms"]
     floor = _rms_norm(np.vstack([noise_va[k][0] for k in ks]))
-    row = {"robot": case.robot, "model": case.model, "setup": case.setup,
+    row = {"robot": case.robot, "model": case.model, "chosen": res.params, "setup": case.setup,
            "dof": len(robot.reading_names), "held_mm": held * 1e3, "floor_mm": floor * 1e3,
            "ratio": held / floor, "ratio_o": None,
            "converged": res.fit.solution.converged, "message": res.fit.solution.message,
@@ -156,13 +162,15 @@ def run(case: Case, robots: dict) -> dict:
 
 
 def table(rows) -> str:
-    head = (f"{'robot':14s} {'dof':>3s} {'model':8s} {'setup':5s} {'held mm':>8s} {'floor':>7s} "
+    head = (f"{'robot':14s} {'dof':>3s} {'model':14s} {'setup':5s} {'held mm':>8s} {'floor':>7s} "
             f"{'ratio':>6s} {'rat.o':>6s} {'cond':>8s} {'conv':>4s} {'impl':>4s} {'evals':>6s} "
             f"{'final':>5s} {'time s':>7s}")
     out = [head, "-" * len(head)]
     for r in rows:
         ro = "" if r["ratio_o"] is None else f"{r['ratio_o']:.2f}"
-        out.append(f"{r['robot']:14s} {r['dof']:3d} {r['model']:8s} {r['setup']:5s} "
+        model = r["model"] if r["model"] == r["chosen"] else f"{r['model']}->{r['chosen']}"
+        model += "" if r["model"] in SPANS_TRUTH else "*"
+        out.append(f"{r['robot']:14s} {r['dof']:3d} {model:14s} {r['setup']:5s} "
                    f"{r['held_mm']:8.4f} {r['floor_mm']:7.4f} {r['ratio']:6.2f} {ro:>6s} "
                    f"{r['condition']:8.2g} {'yes' if r['converged'] else 'NO':>4s} "
                    f"{'YES' if r['implausible'] else '':>4s} {r['evaluations']:6d} "
@@ -179,7 +187,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="the default model, 40 poses")
     args = ap.parse_args(argv)
     if args.quick:
-        args.models, args.n = ["full"], 40
+        args.models, args.n = ["auto"], 80
     robots: dict = {}
     rows, errors = [], []
     for name in args.robots:
@@ -197,6 +205,15 @@ def main(argv=None) -> int:
                       f"({row['evaluations']} evaluations, {row['wall_s']:.1f} s)",
                       file=sys.stderr, flush=True)
     print(table(rows))
+    print("\n* the model cannot represent the truth (dh with parallel consecutive axes, offsets): "
+          "not held to the floor")
+    held = [r for r in rows if r["model"] in SPANS_TRUTH]
+    if held:
+        worst = max(held, key=lambda r: max(r["ratio"], r["ratio_o"] or 0))
+        print(f"models that span the truth: {len(held)} cases, worst ratio "
+              f"{max(worst['ratio'], worst['ratio_o'] or 0):.3f} ({worst['robot']} {worst['model']} "
+              f"{worst['setup']}); {sum(r['converged'] for r in held)} converged, "
+              f"{sum(r['implausible'] for r in held)} with implausible corrections")
     if errors:
         print("\nnot run (the model does not apply):")
         print("\n".join(f"  {e}" for e in errors))

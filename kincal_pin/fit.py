@@ -38,6 +38,9 @@ class Fit:
     n_effective: float = 0.0
     #: the identifiability analysis' threshold
     rtol: float = 1e-6
+    #: why the covariance cannot be trusted ("" when it passed ``check_covariance``): then
+    #: no standard error or correlation is reported
+    covariance_problem: str = ""
 
     @property
     def x(self) -> np.ndarray:
@@ -45,6 +48,9 @@ class Fit:
 
     @property
     def std(self) -> np.ndarray:
+        """Standard errors [parameter units]; NaN when the covariance failed its check."""
+        if self.covariance_problem:
+            return np.full(len(self.covariance), np.nan)
         return np.sqrt(np.clip(np.diag(self.covariance), 0, None))
 
     def base_placement(self) -> pin.SE3:
@@ -56,7 +62,10 @@ class Fit:
         return {k: self.problem.markers[k].placement(v) for k, v in xm.items()}
 
     def correlations(self, threshold: float = 0.95) -> list[tuple[str, str, float]]:
-        """Pairs of free parameters whose estimates correlate beyond ``threshold``."""
+        """Pairs of free parameters whose estimates correlate beyond ``threshold`` (none when
+        the covariance failed its check: its coefficients would mean nothing)."""
+        if self.covariance_problem:
+            return []
         idx = np.flatnonzero(self.identifiability.free)
         C = self.covariance[np.ix_(idx, idx)]
         s = np.sqrt(np.clip(np.diag(C), 1e-300, None))
@@ -68,6 +77,33 @@ class Fit:
                     out.append((self.problem.names[idx[a]], self.problem.names[idx[b]],
                                 float(rho[a, b])))
         return sorted(out, key=lambda t: -abs(t[2]))
+
+
+def check_covariance(C: np.ndarray) -> str:
+    """"" when ``C`` (the free parameters' covariance) is finite, symmetric and positive
+    semi-definite with positive variances, so that every correlation is within [-1, 1];
+    otherwise the reason. Positive semi-definiteness is judged on the correlation matrix
+    (scale-free: lengths and angles alike), to round-off relative to its largest eigenvalue."""
+    if C.size == 0:
+        return ""
+    if not np.all(np.isfinite(C)):
+        return "it has non-finite entries"
+    if not np.allclose(C, C.T, rtol=1e-8, atol=1e-300):
+        return "it is not symmetric"
+    d = np.diag(C)
+    if np.any(d <= 0):
+        return f"{int(np.sum(d <= 0))} variance(s) are not positive"
+    s = np.sqrt(d)
+    rho = C / np.outer(s, s)
+    w = np.linalg.eigvalsh(0.5 * (rho + rho.T))
+    if w[0] < -1e-9 * max(w[-1], 1.0):
+        return (f"it is not positive semi-definite (smallest eigenvalue of the correlation "
+                f"matrix {w[0]:.3g}): the identification Jacobian is numerically singular at "
+                "the solution")
+    worst = float(np.max(np.abs(rho - np.diag(np.diag(rho))))) if len(rho) > 1 else 0.0
+    if worst > 1 + 1e-9:
+        return f"a correlation coefficient is {worst:.3g}, beyond 1"
+    return ""
 
 
 def estimate_sigmas(problem: Problem, x: np.ndarray | None, n_free: int, robust: bool = False,
@@ -306,4 +342,5 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     cov[np.ix_(idx, idx)] = s2 * H_inv
     Jm = Jf[:prob.n_measurement_residuals]
     n_eff = float(np.trace(H_inv @ (Jm.T @ Jm))) if prob.n_residuals > len(Jm) else float(idx.size)
-    return Fit(prob, ida, sol, cov, dof, n_eff, rtol)
+    return Fit(prob, ida, sol, cov, dof, n_eff, rtol,
+               covariance_problem=check_covariance(cov[np.ix_(idx, idx)]))

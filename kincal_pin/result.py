@@ -107,7 +107,8 @@ class CalibrationResult:
         prob, ida = self.fit.problem, self.fit.identifiability
         std = self.fit.std
         return [{"name": p.name, "value": float(self.fit.x[i]),
-                 "std": float(std[i]) if ida.free[i] else None, "unit": p.unit,
+                 "std": float(std[i]) if ida.free[i] and np.isfinite(std[i]) else None,
+                 "unit": p.unit,
                  "group": p.group, "identifiable": bool(ida.free[i])}
                 for i, p in enumerate(prob.parameters)]
 
@@ -156,6 +157,8 @@ class CalibrationResult:
                             for x in ida.dropped]},
             "parameters": self.parameters(),
             "correlations": [[a, b, r] for a, b, r in self.fit.correlations()],
+            "uncertainty": {"ok": not self.fit.covariance_problem,
+                            "problem": self.fit.covariance_problem},
             "base_in_sensor": se3_dict(self.base),
             "marker_on_link": {str(k): se3_dict(v) for k, v in self.markers.items()},
             "frames_only": {"base_in_sensor": se3_dict(self.frames_fit.base_placement()),
@@ -250,11 +253,16 @@ class CalibrationResult:
                 if o:
                     line += f"   {np.rad2deg(o['norm']['rms']):8.4f} {np.rad2deg(o['norm']['max']):8.4f}"
                 L.append(line)
-        L += ["", "parameters (value ± standard error):"]
+        if self.fit.covariance_problem:
+            L += ["", "parameters (value; no standard errors: the covariance is not to be "
+                  f"trusted, {self.fit.covariance_problem}):"]
+        else:
+            L += ["", "parameters (value ± standard error):"]
         for p in self.parameters():
             if p["identifiable"] and p["group"] != "frames":
                 scale, unit = display(p["unit"])
-                L.append(f"  {p['name']:32s} {p['value'] * scale:+10.4f} ± {p['std'] * scale:.4f} {unit}")
+                err = "" if p["std"] is None else f" ± {p['std'] * scale:.4f}"
+                L.append(f"  {p['name']:32s} {p['value'] * scale:+10.4f}{err} {unit}")
         B = self.base
         L += ["", "base in sensor frame: xyz [m] " + np.array2string(B.translation, precision=5)
               + ", rpy [rad] " + np.array2string(pin.rpy.matrixToRpy(B.rotation), precision=5)]

@@ -189,6 +189,12 @@ def validate(d) -> None:
             if not (isinstance(c, list) and len(c) == 2 and isinstance(c[0], str)):
                 raise _Bad(f"key '{k}.combined_with[{j}]': expected [name, coefficient]")
             _num(c[1], f"{k}.combined_with[{j}]")
+    unc = d.get("uncertainty")  # (absent in results written before it was checked)
+    if unc is not None:
+        _type(unc, dict, "uncertainty", "an object")
+        _type(_get(unc, "ok", "uncertainty"), bool, "uncertainty.ok", "true/false")
+        _type(_get(unc, "problem", "uncertainty"), str, "uncertainty.problem", "a string")
+    unreliable = unc is not None and not unc["ok"]
     for i, p in enumerate(_type(_get(d, "parameters", ""), list, "parameters", "a list")):
         k = f"parameters[{i}]"
         for f in ("name", "unit", "group"):
@@ -197,7 +203,7 @@ def validate(d) -> None:
             raise _Bad(f"key '{k}.value': {p['value']:.6g} is no physical correction of "
                        f"{p.get('name')!r} (|value| <= {MAGNITUDE_BOUND:g} [m, rad])")
         _type(_get(p, "identifiable", k), bool, f"{k}.identifiable", "true/false")
-        if p["identifiable"]:
+        if p["identifiable"] and not (p.get("std") is None and unreliable):
             _num(_get(p, "std", k), f"{k}.std")
     for i, c in enumerate(_type(_get(d, "correlations", ""), list, "correlations", "a list")):
         if not (isinstance(c, list) and len(c) == 3 and all(isinstance(x, str) for x in c[:2])):

@@ -2,6 +2,7 @@
 
 import numpy as np
 
+import kincal_pin as kp
 from kincal_pin.calibrate import calibrate
 from kincal_pin.identifiability import analyze
 from kincal_pin.simulate import simulate
@@ -114,3 +115,70 @@ def test_known_frames_are_fixed_and_free_what_they_absorbed(ur10):
     auto = calibrate(ur10, sim.measurements, known_base=sim.base, known_markers=sim.markers)
     assert auto.params in ("full", "mdh", "shrunk")
     assert np.allclose(auto.base.homogeneous, sim.base.homogeneous)
+
+
+def test_near_duplicates_that_pass_gram_schmidt_one_by_one_are_dropped():
+    """Columns each 2e-6 apart from a kept one (as a description's rpy 1.5708 makes them)
+    pass the Gram-Schmidt threshold one by one; together they leave a kept set of condition
+    1e15. The conditioning test drops the later of each pair, reports its own share, and
+    keeps a column that has 1e-3 of its own."""
+    from kincal_pin.identifiability import UNIQUE
+    rng = np.random.default_rng(0)
+    base = rng.normal(size=(300, 6))
+    near = base[:, :4] + 2e-6 * rng.normal(size=(300, 4))
+    fine = base[:, 4:5] + 1e-3 * rng.normal(size=(300, 1))
+    J = np.hstack([base, near, fine])
+    names = [f"b{i}" for i in range(6)] + [f"n{i}" for i in range(4)] + ["f"]
+    loose = analyze(J, names, ["placement"] * 11, unique=0.0)
+    assert loose.rank == 11  # every column passes test 1 alone
+    ida = analyze(J, names, ["placement"] * 11)
+    assert ida.rank == 7 and ida.condition_number < 1e4
+    assert [d.name for d in ida.dropped] == ["n0", "n1", "n2", "n3"]
+    for d in ida.dropped:
+        assert d.reason == "combined" and 1e-7 < d.unique < UNIQUE
+        assert d.combined_with[0][0] == "b" + d.name[1] and abs(d.combined_with[0][1] - 1) < 1e-3
+        assert "of its effect" in str(d)
+    assert ida.free[names.index("f")]
+
+
+def test_covariance_check_names_what_is_wrong():
+    from kincal_pin.fit import check_covariance
+    good = np.array([[4.0, 1.0], [1.0, 1.0]])
+    assert check_covariance(good) == ""
+    assert "not positive semi-definite" in check_covariance(np.array([[1.0, 2.0], [2.0, 1.0]]))
+    assert "not symmetric" in check_covariance(np.array([[1.0, 0.5], [0.1, 1.0]]))
+    assert "not positive" in check_covariance(np.array([[1.0, 0.0], [0.0, -1e-3]]))
+    assert "non-finite" in check_covariance(np.array([[np.nan, 0.0], [0.0, 1.0]]))
+
+
+def test_an_untrustworthy_covariance_is_reported_not_printed(ur10, tmp_path):
+    """A result whose covariance fails the check prints the reason instead of standard
+    errors and correlations, in the text, JSON (which still loads), HTML and Markdown."""
+    import dataclasses
+
+    from kincal_pin.fit import check_covariance
+    from kincal_pin.result_schema import load_result
+    from kincal_pin.view.report import write_report
+    sim = kp.simulate(ur10, 30, {1: "tool0"}, seed=3)
+    res = kp.calibrate(ur10, sim.measurements, params="full")
+    assert res.fit.covariance_problem == "" and "±" in res.report()
+    idx = np.flatnonzero(res.fit.identifiability.free)
+    bad = res.fit.covariance.copy()
+    a, b = idx[0], idx[1]
+    bad[a, b] = bad[b, a] = 3 * np.sqrt(bad[a, a] * bad[b, b])  # |rho| = 3
+    why = check_covariance(bad[np.ix_(idx, idx)])
+    assert why
+    broken = dataclasses.replace(res, fit=dataclasses.replace(res.fit, covariance=bad,
+                                                              covariance_problem=why))
+    text = broken.report()
+    assert "no standard errors" in text and why in text and "±" not in text
+    assert "strongly correlated" not in text
+    d = broken.to_dict()
+    assert d["uncertainty"] == {"ok": False, "problem": why} and d["correlations"] == []
+    assert all(p["std"] is None for p in d["parameters"])
+    path = broken.to_json(tmp_path / "r.json")
+    loaded = load_result(path)
+    html_path = tmp_path / "r.html"
+    write_report(loaded, html_path, markdown=tmp_path / "r.md")
+    assert "No standard errors" in html_path.read_text()
+    assert "No standard errors" in (tmp_path / "r.md").read_text()

@@ -136,7 +136,12 @@ def render_html(d: dict, figures: dict | None = None) -> str:
         rows.append(f"<tr><td><code>{html.escape(p['name'])}</code></td>"
                     + _cell(p["value"], fmt, f"parameters.{p['name']}.value")
                     + _cell(p["std"], fmt, f"parameters.{p['name']}.std") + f"<td>{unit}</td></tr>")
-    parts.append(_section("Identified parameters", _table(["parameter", "value", "standard error", "unit"], rows)))
+    unc = d.get("uncertainty") or {"ok": True}
+    warn = ("" if unc["ok"] else
+            f"<p><b>No standard errors:</b> the covariance is not to be trusted: "
+            f"{html.escape(unc['problem'])}.</p>")
+    parts.append(_section("Identified parameters",
+                          warn + _table(["parameter", "value", "standard error", "unit"], rows)))
     B = d["base_in_sensor"]
     frames = [f"<p>base in sensor frame: xyz {np.round(B['xyz_m'], 6).tolist()} m, rpy "
               f"{np.round(B['rpy_rad'], 6).tolist()} rad</p>"]
@@ -204,11 +209,16 @@ def render_markdown(d: dict, plot_paths: dict, base: Path) -> str:
     for split, m, q, st in metric_rows(d):
         fmt, unit = (_mm, "mm") if q == "position_m" else (_deg, "deg")
         L.append(f"| {split} | {m} | {q.split('_')[0]} [{unit}] | " + " | ".join(fmt(st[s]) for s in STATS) + " |")
-    L += ["", "## Identified parameters", "", "| parameter | value | standard error | unit |", "|---|---|---|---|"]
+    L += ["", "## Identified parameters", ""]
+    unc = d.get("uncertainty") or {"ok": True}
+    if not unc["ok"]:
+        L += [f"No standard errors: the covariance is not to be trusted: {unc['problem']}.", ""]
+    L += ["| parameter | value | standard error | unit |", "|---|---|---|---|"]
     for p in d["parameters"]:
         if p["identifiable"] and p["group"] != "frames":
             fmt, unit = _unit_fmt(p["unit"])
-            L.append(f"| `{p['name']}` | {fmt(p['value'])} | {fmt(p['std'])} | {unit} |")
+            err = "–" if p["std"] is None else fmt(p["std"])
+            L.append(f"| `{p['name']}` | {fmt(p['value'])} | {err} | {unit} |")
     L += ["", "## Plots", ""]
     for name, paths in plot_paths.items():
         L.append(f"![{name}]({os.path.relpath(paths['png'], base)})")

@@ -1,0 +1,41 @@
+"""The robot zoo, reduced (benchmarks/bench_zoo.py has the whole table): every fixed-base arm
+example-robot-data ships and robots/'s serial arm, calibrated with the default model choice,
+must predict poses it never saw within 1.10x the noise floor. The truth is written with plain
+Pinocchio (every joint placement times exp6 of 1 mm / 0.1 deg), not with kincal_pin's error
+models, and the floor is the noise actually drawn on the validation poses."""
+
+import sys
+import warnings
+
+import pytest
+
+from conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import bench_zoo as zoo  # noqa: E402
+
+ROBOTS: dict = {}
+
+
+@pytest.mark.parametrize("setup", ["pose", "3pos"])
+@pytest.mark.parametrize("robot", zoo.ERD_ARMS + zoo.OURS)
+def test_every_robot_reaches_the_noise_floor_with_the_default_model(robot, setup):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # (example-robot-data's mapping notes)
+        row = zoo.run(zoo.Case(robot, "auto", setup, n_train=80, n_val=80), ROBOTS)
+    assert row["ratio"] <= 1.10, row
+    assert row["ratio_o"] is None or row["ratio_o"] <= 1.10, row
+    assert row["converged"] and not row["implausible"], row
+
+
+@pytest.mark.parametrize("model, setup", [("full", "3pos"), ("mdh", "3pos"), ("full", "pose")])
+def test_the_xarm7_regression_of_issue_20(model, setup):
+    """xarm7, 1 mm / 0.1 deg on every joint, 100 + 100 poses, 50 um noise: the solver traded
+    metres between near-duplicate parameters (rpy 1.5708 is 3.7e-6 off pi/2) and ended 3.6x
+    the floor after 1659 evaluations, reported as converged."""
+    row = zoo.run(zoo.Case("xarm7", model, setup), ROBOTS)
+    assert row["ratio"] <= 1.05, row
+    assert row["ratio_o"] is None or row["ratio_o"] <= 1.05, row
+    assert row["evaluations"] <= 30, row
+    assert row["converged"] and not row["implausible"], row
+    assert row["condition"] < 1e3, row
