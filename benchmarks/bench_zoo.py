@@ -43,7 +43,7 @@ from kincal_pin.measurements.dataset import from_arrays
 #: same chains)
 ERD_ARMS = ["ur5", "ur10", "panda", "kinova", "xarm7", "z1", "talos_arm",
             "bravo7_no_ee", "so100", "so101", "finger_edu", "double_pendulum", "asr_twodof"]
-OURS = ["cmm3dof"]  # hybrid5dof and docking_pus are closed loops: bench_loops.py
+OURS = ["cmm3dof", "hybrid5dof", "docking_pus"]
 MODELS = ["auto", "full", "dh", "mdh", "offsets", "shrunk"]
 #: models that can represent the truth (every joint placement moved in all six directions);
 #: dh cannot where consecutive axes are parallel, offsets never: their ratios are not held to
@@ -65,7 +65,7 @@ class Case:
 
 
 #: marker links where the last moving joint is not the arm's (a gripper's finger)
-TIPS = {"panda": "panda_link8", "bravo7_no_ee": None}
+TIPS = {"panda": "panda_link8", "hybrid5dof": "tool", "docking_pus": "platform"}
 
 
 def tip_link(robot) -> str:
@@ -90,21 +90,60 @@ def truth_model(model: pin.Model, rng) -> pin.Model:
     return true
 
 
+#: hybrid5dof's loops are planar parallelograms: turned out of their plane by 0.1 deg a 4R loop
+#: is a spatial one, rigid unless Bennett's conditions hold, and the truth does not close
+#: (residuals 7e-6 to 3e-4 on the path from the reference); its truth is 1/20 of the others'
+#: (0.05 mm / 0.005 deg, as tests/test_closed_loop_calibration.py's oracle)
+ERROR_SCALE = {"hybrid5dof": 0.05}
+
+
+def perturbed_description(text: str, rng, scale: float = 1.0) -> str:
+    """A closed-loop robot's truth: its URDF text with every joint origin and every loop frame
+    (``<kincal:frame>``) moved by N(0, 1 mm) and turned by N(0, 0.1 deg) per component (roll,
+    pitch, yaw added), everything else kept; loaded and closed like any description."""
+    from lxml import etree
+    root = etree.fromstring(text.encode())
+    elems = list(root.findall("joint")) + list(root.iter("{https://kincal-pin.org/loops}frame"))
+    for e in elems:
+        o = e.find("origin") if e.tag == "joint" else e
+        if o is None:
+            o = etree.SubElement(e, "origin")
+        xyz = np.array([float(v) for v in o.get("xyz", "0 0 0").split()])
+        rpy = np.array([float(v) for v in o.get("rpy", "0 0 0").split()])
+        o.set("xyz", " ".join(repr(float(v)) for v in xyz + rng.normal(0, scale * ERRORS[0], 3)))
+        o.set("rpy", " ".join(repr(float(v)) for v in rpy + rng.normal(0, scale * ERRORS[1], 3)))
+    return etree.tostring(root).decode()
+
+
+def closed_truth(robot, rng, tmp):
+    """(true robot, its closed-loop model) from the perturbed description."""
+    import os
+    path = os.path.join(tmp, f"{robot.name}_true.urdf")
+    with open(path, "w") as fh:
+        fh.write(perturbed_description(robot.urdf_xml, rng, ERROR_SCALE.get(robot.name, 1.0)))
+    true = kp.load_robot(path)
+    return true, true.closed_loop()
+
+
 def configurations(robot, n, rng) -> np.ndarray:
+    if robot.loops:  # actuated values at which the loops close, clear of singularities
+        from kincal_pin.simulate import sample_closed_configurations
+        return sample_closed_configurations(robot, n, rng)
     lo, hi = robot.joint_limits()
     span = hi - lo
     return rng.uniform(lo + 0.05 * span, hi - 0.05 * span, size=(n, len(lo)))
 
 
-def measure(robot, true_model, q_read, link, base, placements, orientation, rng):
-    """Marker poses of the true robot at the readings, with noise; and the noise drawn."""
+def measure(robot, true_model, q_read, link, base, placements, orientation, rng, closure=None):
+    """Marker poses of the true robot at the readings, with noise; and the noise drawn.
+    ``closure``: the true robot's closed loop (readings are then actuated values)."""
     data = true_model.createData()
     fid = true_model.getFrameId(link)
     out, noise = {}, {}
     for k, M in placements.items():
         P, R, dP, dR = [], [], [], []
         for qr in q_read:
-            q = robot.configuration(qr)
+            q = closure.solve(qr) if closure is not None else robot.configuration(qr)
             pin.framesForwardKinematics(true_model, data, q)
             T = base * data.oMf[fid] * M
             e = rng.normal(0, NOISE[0], 3)
@@ -130,7 +169,14 @@ def run(case: Case, robots: dict) -> dict:
     robot = robots.get(case.robot) or robots.setdefault(case.robot, kp.load_robot(case.robot))
     rng = np.random.default_rng(case.seed)
     link = tip_link(robot)
-    true = truth_model(robot.model, rng)
+    closure = None
+    if robot.loops:
+        import tempfile
+        with tempfile.TemporaryDirectory() as tmp:
+            _, closure = closed_truth(robot, rng, tmp)
+        true = closure.model
+    else:
+        true = truth_model(robot.model, rng)
     base = pin.SE3(pin.exp3(rng.normal(size=3)), rng.uniform(-1.5, 1.5, 3))
     orientation = case.setup == "pose"
     ks = [1] if orientation else [1, 2, 3]
@@ -138,8 +184,8 @@ def run(case: Case, robots: dict) -> dict:
                              rng.uniform(-0.1, 0.1, 3)) for k in ks}
     q_tr = configurations(robot, case.n_train, rng)
     q_va = configurations(robot, case.n_val, rng)
-    m_tr, _ = measure(robot, true, q_tr, link, base, placements, orientation, rng)
-    m_va, noise_va = measure(robot, true, q_va, link, base, placements, orientation, rng)
+    m_tr, _ = measure(robot, true, q_tr, link, base, placements, orientation, rng, closure)
+    m_va, noise_va = measure(robot, true, q_va, link, base, placements, orientation, rng, closure)
     train = from_arrays(robot.reading_names, q_tr, m_tr)
     val = from_arrays(robot.reading_names, q_va, m_va)
     t0 = time.perf_counter()
@@ -154,7 +200,11 @@ def run(case: Case, robots: dict) -> dict:
            "converged": res.fit.solution.converged, "message": res.fit.solution.message,
            "implausible": any("plausible" in str(d) for d in res.diagnostics),
            "evaluations": res.totals.get("residual_evaluations"), "final_nfev": res.fit.solution.nfev,
-           "wall_s": wall, "condition": res.fit.identifiability.condition_number}
+           "wall_s": wall, "condition": res.fit.identifiability.condition_number,
+           "rank": res.fit.identifiability.rank,
+           # a correctly specified least-squares fit of p parameters to m residuals predicts
+           # new data with mean square sigma^2 (1 + p / m): the ratio a perfect solver expects
+           "expected": float(np.sqrt(1 + res.fit.identifiability.rank / res.fit.problem.n_residuals))}
     if orientation and cal.get("orientation_rad"):
         floor_o = _rms_norm(noise_va[1][1])
         row["ratio_o"] = cal["orientation_rad"]["norm"]["rms"] / floor_o
@@ -163,7 +213,7 @@ def run(case: Case, robots: dict) -> dict:
 
 def table(rows) -> str:
     head = (f"{'robot':14s} {'dof':>3s} {'model':14s} {'setup':5s} {'held mm':>8s} {'floor':>7s} "
-            f"{'ratio':>6s} {'rat.o':>6s} {'cond':>8s} {'conv':>4s} {'impl':>4s} {'evals':>6s} "
+            f"{'ratio':>6s} {'rat.o':>6s} {'expect':>6s} {'rank':>4s} {'cond':>8s} {'conv':>4s} {'impl':>4s} {'evals':>6s} "
             f"{'final':>5s} {'time s':>7s}")
     out = [head, "-" * len(head)]
     for r in rows:
@@ -172,6 +222,7 @@ def table(rows) -> str:
         model += "" if r["model"] in SPANS_TRUTH else "*"
         out.append(f"{r['robot']:14s} {r['dof']:3d} {model:14s} {r['setup']:5s} "
                    f"{r['held_mm']:8.4f} {r['floor_mm']:7.4f} {r['ratio']:6.2f} {ro:>6s} "
+                   f"{r['expected']:6.2f} {r['rank']:4d} "
                    f"{r['condition']:8.2g} {'yes' if r['converged'] else 'NO':>4s} "
                    f"{'YES' if r['implausible'] else '':>4s} {r['evaluations']:6d} "
                    f"{r['final_nfev']:5d} {r['wall_s']:7.2f}")
