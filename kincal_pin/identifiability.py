@@ -140,7 +140,6 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6,
         if not pruned:
             break
         excluded |= {chosen[j] for j in pruned}
-    t = len(chosen)
     free = np.zeros(n, bool)
     free[chosen] = True
     base = np.flatnonzero(free)

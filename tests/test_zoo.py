@@ -14,11 +14,10 @@ import sys
 import warnings
 
 import pytest
-
 from conftest import ROOT
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-import bench_zoo as zoo  # noqa: E402
+import bench_zoo as zoo
 
 ROBOTS: dict = {}
 

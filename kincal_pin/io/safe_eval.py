@@ -39,8 +39,9 @@ import operator
 import os
 import re
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 
 class UnsafeExpression(Exception):
@@ -397,7 +398,7 @@ METHODS: dict[type, dict[str, Callable]] = {
 }
 
 # printf-style conversions: flags, width, precision, conversion; '*' and big widths refused
-_PERCENT = re.compile(r"%(?:\([^)]*\))?[-#0 +]*(\*|\d+)?(?:\.(\*|\d+))?[hlL]?(.)", re.S)
+_PERCENT = re.compile(r"%(?:\([^)]*\))?[-#0 +]*(\*|\d+)?(?:\.(\*|\d+))?[hlL]?(.)", re.DOTALL)
 _FORMAT_SPEC = re.compile(r"^(?:.?[<>=^])?[-+ ]?#?0?(\d{0,3})[,_]?(?:\.(\d{1,3}))?[bcdeEfFgGnosxX%]?$")
 
 
@@ -431,7 +432,7 @@ class Scope:
         self.namespaces, self.constants = namespaces, constants
 
 
-def default_scope(lookup: Callable[[str], Any] = None, *, arg: Callable | None = None,
+def default_scope(lookup: Callable[[str], Any] | None = None, *, arg: Callable | None = None,
                   load_yaml: Callable | None = None, abs_filename: Callable | None = None,
                   extra_functions: dict | None = None) -> Scope:
     """xacro's names: ``math.*`` and ``python.*`` (and both directly, as xacro offers them),

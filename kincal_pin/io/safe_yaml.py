@@ -118,4 +118,4 @@ def load_file(path, budget: Budget | None = None):
     return loads(text, budget)
 
 
-__all__ = ["PlainLoader", "UNIT_TAGS", "YamlError", "load_file", "loads"]
+__all__ = ["UNIT_TAGS", "PlainLoader", "YamlError", "load_file", "loads"]

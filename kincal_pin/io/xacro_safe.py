@@ -24,7 +24,7 @@ import os
 import re
 import stat
 from pathlib import Path
-from typing import Callable, Iterator
+from collections.abc import Callable, Iterator
 
 from .paths import ResourceRoots
 from .safe_eval import Budget, Limits, UnsafeExpression, default_scope, evaluate
