@@ -12,6 +12,8 @@ Prints, for 100 and 1000 poses, side by side in one run:
   by the busy processes far more often than a 1 ms floor).
 Times are the median of repeated runs [ms], with one BLAS thread as calibrate() uses. Targets (issue 2): <= 50 ms for 100 poses,
 <= 0.5 s for 1000, Jacobian within 3x of the floor.
+The allocator setting is on, as the ``kincal`` command has it (``allocator.keep_freed_memory``;
+a library user opts in): ``KINCAL_MALLOPT=0`` times the library's default instead.
 
     python benchmarks/bench_core.py
 """
@@ -46,6 +48,8 @@ def median_ms(fn, repeat):
 
 
 def main():
+    from kincal_pin.allocator import keep_freed_memory
+    print(f"glibc keeps freed memory (as the kincal command): {keep_freed_memory()}")
     # one fit and one Jacobian with the BLAS pool calibrate() uses by default (one thread);
     # calibrate itself sets it
     with threadpool_limits(limits=1, user_api="blas"):

@@ -154,8 +154,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
     if residual == "ik" and params == "auto":
         raise ModelError("residual='ik' fits one model: choose params frames, offsets or "
                          "physical (the model choice of params='auto' is in pose space)")
-    from .problem import Problem
-    evals0, t0 = Problem.evaluations, time.perf_counter()
+    from .counters import evaluations
+    evals0, t0 = evaluations(), time.perf_counter()
     if not isinstance(robot, Robot):
         robot = load_robot(robot)
     notes = list(robot.notes) + list(measurements.notes)
@@ -272,7 +272,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
                                n_validation=0 if validation is None else len(validation),
                                validation=validation)
     result.diagnostics = check_diagnostics(result, plausible, loss, user_sigmas)
-    result.totals = {"residual_evaluations": Problem.evaluations - evals0,
+    result.totals = {"residual_evaluations": evaluations() - evals0,
                      "wall_time_s": time.perf_counter() - t0}
     for dg in result.diagnostics:
         say(f"warning: {dg.message}")

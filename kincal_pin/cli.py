@@ -220,9 +220,9 @@ def cmd_calibrate(args) -> int:
     if args.json:
         print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite)}")
     if args.export_urdf:
-        n_notes = len(res.notes)
-        print(f"wrote {res.export_urdf(args.export_urdf, overwrite=args.overwrite)}")
-        for note in res.notes[n_notes:]:  # the export's own (a marker moved to its link)
+        exported = res.export_urdf(args.export_urdf, overwrite=args.overwrite)
+        print(f"wrote {exported.path}")
+        for note in exported.notes:  # the export's own (a marker moved to its link)
             print(f"note: {note}", file=sys.stderr)
     return 0
 

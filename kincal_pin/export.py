@@ -12,6 +12,7 @@ inertias, comments and unknown elements are kept. Markers and the sensor frame a
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import pinocchio as pin
@@ -25,15 +26,32 @@ def _fmt(v) -> str:
     return " ".join(repr(float(x)) if abs(x) > 1e-300 else "0" for x in v)
 
 
+@dataclass(frozen=True)
+class ExportedURDF:
+    """What ``export_urdf`` wrote: the file and the notes of the export (a marker moved to
+    the link that carries it or not exported, mesh paths kept as written). The result it was
+    made from is left as it was. Usable as the path (``os.fspath``, ``str``)."""
+    path: Path
+    notes: tuple[str, ...] = ()
+
+    def __fspath__(self) -> str:
+        return os.fspath(self.path)
+
+    def __str__(self) -> str:
+        return str(self.path)
+
+
 def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
-                add_frames: bool = True) -> Path:
-    """Write the corrected URDF of ``result`` to ``path``.
+                add_frames: bool = True) -> ExportedURDF:
+    """Write the corrected URDF of ``result`` to ``path``; returns the path written and the
+    export's notes (``ExportedURDF``).
 
     Args:
         overwrite: replace an existing ``path`` (never the input URDF itself).
         add_frames: add ``kincal_marker<k>`` and ``kincal_sensor`` fixed links.
     """
     robot = result.robot
+    notes: list[str] = []
     model, dv = result.calibrated_model()
     q = pin.integrate(model, pin.neutral(model), dv)
     data = model.createData()
@@ -65,12 +83,12 @@ def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
             frame = next(m.frame for m in result.fit.problem.meas.markers if m.index == k)
             link = _carrying_link(root, model, robot.frame_id(frame), frame, links)
             if link is None:
-                result.notes.append(f"marker {k}: {frame!r} is not a URDF link nor rigidly "
-                                    "attached to one: not exported")
+                notes.append(f"marker {k}: {frame!r} is not a URDF link nor rigidly "
+                             "attached to one: not exported")
                 continue
             if link != frame:
-                result.notes.append(f"marker {k}: {frame!r} is not a link; exported on the link "
-                                    f"that carries it, {link!r}")
+                notes.append(f"marker {k}: {frame!r} is not a link; exported on the link "
+                             f"that carries it, {link!r}")
             fid = robot.frame_id(frame)
             # marker placement is relative to the frame the user named; express it in the link
             rel = link_pose(link).inverse() * data.oMf[fid] * Mk
@@ -78,13 +96,14 @@ def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
         if len(roots) == 1:
             _add_fixed(root, "kincal_sensor", roots[0],
                        link_pose(roots[0]).inverse() * result.base.inverse())
-    _rewrite_mesh_paths(root, robot, Path(path), result.notes)
+    _rewrite_mesh_paths(root, robot, Path(path), notes)
     comment = etree.Comment(
         f" corrected by kincal_pin {__import__('kincal_pin').__version__}: model "
         f"'{result.params}', {result.n_train} poses; joint offsets folded into <origin> ")
     root.insert(0, comment)
     text = etree.tostring(root, xml_declaration=True, encoding="utf-8").decode()
-    return atomic_write_text(path, text, overwrite=overwrite, protect=result.input_files())
+    written = atomic_write_text(path, text, overwrite=overwrite, protect=result.input_files())
+    return ExportedURDF(Path(written), tuple(notes))
 
 
 def _carrying_link(root, model: pin.Model, fid: int, frame: str, links: set) -> str | None:

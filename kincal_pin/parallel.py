@@ -6,8 +6,10 @@ workers and dashboard bound to 127.0.0.1, the dashboard on a free port), on an e
 ``scheduler="tcp://host:8786"``, or in this process with ``scheduler="serial"``. Tasks carry
 their own seeds, so the results do not depend on where or in which order they run.
 
-Robots are passed to workers by their ``load_robot`` arguments and loaded once per worker
-(``worker_robot``), not pickled.
+What the tasks share (``shared``: e.g. the robot and the problem they all use) is one
+object, passed as the first argument of every call: as it is in this process, or sent once to
+each Dask worker (scattered, broadcast), where its tasks find the same copy. Robots travel by
+their ``load_robot`` arguments (``load_robot_of``), not pickled.
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ from __future__ import annotations
 import os
 import re
 
-_ROBOTS: dict = {}
 #: seconds to wait for an existing scheduler before giving up (Dask's own default is 30 s)
 CONNECT_TIMEOUT = 5.0
 _ADDRESS = re.compile(r"tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?):([0-9]{1,5})",
@@ -51,29 +52,19 @@ def connect(scheduler: str):
         raise KincalError(f"cannot reach the Dask scheduler at {scheduler}: {detail}") from None
 
 
-def _key(load_args: dict) -> str:
-    return repr(sorted((k, repr(v)) for k, v in load_args.items()))
-
-
-def share_robot(robot) -> None:
-    """Let this process's tasks use ``robot`` instead of loading it again."""
-    _ROBOTS[_key(robot.load_args)] = robot
-
-
-def worker_robot(load_args: dict):
-    """The robot of ``load_args`` (``Robot.load_args``), loaded once per process."""
+def load_robot_of(load_args: dict):
+    """The robot of ``load_args`` (``Robot.load_args``), loaded again."""
     from .robot import load_robot
-    key = _key(load_args)
-    if key not in _ROBOTS:
-        _ROBOTS[key] = load_robot(load_args["source"], package_dirs=load_args.get("package_dirs", ()),
-                                  **load_args.get("xacro_args", {}))
-    return _ROBOTS[key]
+    return load_robot(load_args["source"], package_dirs=load_args.get("package_dirs", ()),
+                      **load_args.get("xacro_args", {}))
 
 
 def run_tasks(fn, items, scheduler: str | None = None, workers: int | None = None,
-              progress=None) -> list:
-    """[fn(item) for item in items], in parallel on Dask (see the module docstring)."""
+              progress=None, shared=None) -> list:
+    """[fn(item) for item in items], or [fn(shared, item) ...] when ``shared`` is given, in
+    parallel on Dask (see the module docstring)."""
     items = list(items)
+    call = fn if shared is None else (lambda item: fn(shared, item))
     if check_address(scheduler) == "local":
         scheduler = None
 
@@ -83,7 +74,7 @@ def run_tasks(fn, items, scheduler: str | None = None, workers: int | None = Non
     if scheduler == "serial" or len(items) <= 1:
         out = []
         for k, item in enumerate(items, 1):
-            out.append(fn(item))
+            out.append(call(item))
             tell(k)
         return out
     from dask.distributed import Client, LocalCluster, as_completed
@@ -96,7 +87,11 @@ def run_tasks(fn, items, scheduler: str | None = None, workers: int | None = Non
     else:
         client = connect(scheduler)
     try:
-        futures = client.map(fn, items, pure=False)
+        if shared is None:
+            futures = client.map(fn, items, pure=False)
+        else:  # one copy per worker, which all its tasks receive
+            one = client.scatter(shared, broadcast=True, hash=False)
+            futures = client.map(fn, [one] * len(items), items, pure=False)
         if progress is not None:
             for k, _ in enumerate(as_completed(futures), 1):
                 tell(k)

@@ -124,9 +124,9 @@ class Plan:
         import io
 
         from .io.files import atomic_write_bytes
-        from .view.plots import _plt
-        plt = _plt()
-        fig, ax = plt.subplots(figsize=(7, 4))
+        from .view.plots import figure
+        fig = figure(figsize=(7, 4))
+        ax = fig.subplots()
         for key, style in (("planned", "o-"), ("random", "s--")):
             pts = [(r["n"], 1e3 * r[f"{key}_position_rms_m"]) for r in self.curve
                    if r[f"{key}_position_rms_m"] is not None]
@@ -143,7 +143,6 @@ class Plan:
         fig.tight_layout()
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110)
-        plt.close(fig)
         return str(atomic_write_bytes(path, buf.getvalue(), overwrite, protect))
 
     def summary(self) -> str:
@@ -423,9 +422,10 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     if candidate_q is None and robot.loops:
         # closing on the reference branch, clear of singularities all along the path
         say(f"sampling {candidates} closed-loop candidates")
-        cand = sample_closed_configurations(robot, candidates, rng, min_singularity=SINGULAR)
-        rejected.update({f"sampling: {k}": v for k, v in
-                         sample_closed_configurations.refused.items() if v})
+        refused = {}
+        cand = sample_closed_configurations(robot, candidates, rng, min_singularity=SINGULAR,
+                                            refused=refused)
+        rejected.update({f"sampling: {k}": v for k, v in refused.items() if v})
     elif candidate_q is None:
         cand = sample_configurations(robot, candidates, rng)
     else:

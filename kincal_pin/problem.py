@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from .allocator import keep_freed_memory
+from . import allocator, counters
 from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
 from .measurements.pose import orientation_residual, orientation_residual_and_jlog3
@@ -112,25 +112,36 @@ def _lmul(C: np.ndarray, A: np.ndarray) -> np.ndarray:
     return (C @ A.transpose(1, 0, 2).reshape(k, n * c)).reshape(len(C), n, c).transpose(1, 0, 2)
 
 
+class _ThreadEvaluations:
+    """``Problem.evaluations``: ``counters.evaluations()``, the calling thread's residual
+    evaluations (kept for code that read the former process-wide class counter)."""
+
+    def __get__(self, obj, owner=None) -> int:
+        return counters.evaluations()
+
+
 class Problem:
     """One identification problem: robot, measurements, error model, frames, weights.
 
     Inspect it before solving: ``parameters``, ``len(problem)``, ``jacobian(x)``.
     """
 
-    #: residual evaluations of every Problem in this process (with or without Jacobian)
-    evaluations = 0
+    #: residual evaluations done by the calling thread so far (read-only; count a call's own
+    #: with ``counters.counting()``)
+    evaluations = _ThreadEvaluations()
 
     def __init__(self, robot: Robot, meas: Measurements, blocks: list[ErrorModel],
                  base: FrameBlock, markers: dict[int, FrameBlock], sigmas: Sigmas,
-                 kind: str, residual: str = "pose"):
-        keep_freed_memory()  # its large arrays reused, not page-faulted in per evaluation
+                 kind: str, residual: str = "pose", ik: dict | None = None):
+        allocator.from_environment()  # glibc's thresholds only if KINCAL_MALLOPT=1 asks
         self.robot, self.meas, self.blocks, self.kind = robot, meas, blocks, kind
         #: "pose": measured minus predicted marker poses; "ik": actuator values predicted by
         #: the closed-form inverse kinematics of the measured pose minus the readings
         self.residual_kind = residual
         self._n_meas_rows = None
-        self._ik = None
+        #: residual "ik": the legs and actuated indices (``_check_ik``), given at construction
+        self._ik = None if ik is None else dict(ik)
+        self._ik_w = None  # (whitening matrices or None,) once the first "ik" evaluation made them
         #: "ik" residuals whitened by the pose noise (generalized least squares; default) or
         #: plain actuator differences [m] (each row one leg only: chain-by-chain solutions)
         self.ik_whiten = True
@@ -491,7 +502,7 @@ class Problem:
         orientation itself (no ``Jlog3`` of the measured error): it does not depend on the
         measured values, which keeps the identifiability analysis independent of the noise.
         """
-        Problem.evaluations += 1
+        counters.count_evaluation()
         x = np.asarray(x, float)
         if self.residual_kind == "ik":
             return self._ik_residuals(x, jacobian)
@@ -590,8 +601,8 @@ class Problem:
         same estimator. The weights stay fixed during a fit (exact Jacobian)."""
         from .loops.pus import PUSGeometry
 
-        if "W" not in self._ik:
-            self._ik["W"] = self._ik_weights() if self.ik_whiten else None
+        if self._ik_w is None:
+            self._ik_w = (self._ik_weights() if self.ik_whiten else None,)
         model, dv = self.model_at(x)
         legs = self._ik["legs"]
         geo = PUSGeometry.from_model(model, legs, derivatives=jacobian,
@@ -604,7 +615,7 @@ class Problem:
         order = [self.robot.loops.actuated.index(n) for n in geo.legs]
         read = self.qs[:, act_q] + dv[act_v]
         q, Jpose, Jgeo = geo.inverse_with_derivatives(p, R)
-        W = self._ik["W"]
+        W = self._ik_w[0]
         n, nl = len(q), len(order)
         r = np.empty(self.n_residuals)
         nm = self.n_measurement_residuals
@@ -852,8 +863,7 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
                               known=f"marker{m.index}" in known,
                               rotation_only=m.kind == "orientation")
           for m in meas.markers}
-    prob = Problem(robot, meas, blocks, fb, mb, sigmas, params, residual)
-    prob._ik = ik
+    prob = Problem(robot, meas, blocks, fb, mb, sigmas, params, residual, ik=ik)
     if params == "shrunk":
         prior = check_prior(prior)
     if params in ("compliant", "shrunk"):

@@ -206,7 +206,8 @@ class CalibrationResult:
                                  overwrite=overwrite, protect=self.input_files())
 
     def export_urdf(self, path: str | os.PathLike, overwrite: bool = False, **kw):
-        """Write the corrected URDF (see ``kincal_pin.export.export_urdf``)."""
+        """Write the corrected URDF; returns its path and the export's notes, ``.path`` and
+        ``.notes`` (see ``kincal_pin.export.export_urdf``). The result is not changed."""
         from .export import export_urdf
         return export_urdf(self, path, overwrite=overwrite, **kw)
 

@@ -75,12 +75,10 @@ class Sensitivity:
         """A bar chart of the ranking (position effect [mm]), PNG."""
         import io
 
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
         from .io.files import atomic_write_bytes
-        fig, ax = plt.subplots(figsize=(10, 0.25 * len(self.names) + 1.5))
+        from .view.plots import figure
+        fig = figure(figsize=(10, 0.25 * len(self.names) + 1.5))
+        ax = fig.subplots()
         idx = self.order[::-1]
         colors = ["tab:blue" if self.names[i] in self.reduced else "tab:gray" for i in idx]
         ax.barh([self.names[i] for i in idx], 1e3 * self.position[idx], color=colors)
@@ -91,7 +89,6 @@ class Sensitivity:
         fig.tight_layout()
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=100)
-        plt.close(fig)
         return str(atomic_write_bytes(path, buf.getvalue(), overwrite, protect))
 
 
@@ -118,14 +115,14 @@ def sensitivity(robot: Robot, marker: str, params: str | None = None, samples: i
         q = sample_closed_configurations(robot, n_conf, rng)
     else:
         q = sample_configurations(robot, n_conf, rng)
-    prob = _problem(robot, marker, params, q)[0]
+    study = _Study(robot, marker, params, q, levels, seed)
+    prob = study.problem()[0]
     ng = prob.n_geometric
     tol = prob.tolerances()
-    from .parallel import run_tasks, share_robot
-    if scheduler == "serial":  # the tasks find this robot instead of loading it again
-        share_robot(robot)
-    tasks = [(robot.load_args, marker, params, q, i, float(tol[i]), levels, seed) for i in range(ng)]
-    out = run_tasks(_one_parameter, tasks, scheduler=scheduler, workers=workers, progress=progress)
+    from .parallel import run_tasks
+    tasks = [(i, float(tol[i])) for i in range(ng)]
+    out = run_tasks(_one_parameter, tasks, scheduler=scheduler, workers=workers, progress=progress,
+                    shared=study)
     pos, ori = np.array([o[0] for o in out]), np.array([o[1] for o in out])
     order = np.argsort(-pos, kind="stable")
     reduced = [prob.names[i] for i in order if pos[i] >= keep * pos.max()]
@@ -134,29 +131,41 @@ def sensitivity(robot: Robot, marker: str, params: str | None = None, samples: i
                        levels * n_conf, order, reduced, keep)
 
 
-_PROBLEMS: dict = {}
+class _Study:
+    """What the tasks of one study share: the robot, the problem of its parameters at the
+    sampled configurations and the nominal prediction, built once where the study runs. On
+    Dask the study is sent to each worker once (``run_tasks(shared=...)``) without them and
+    the worker builds them again (the robot from its ``load_robot`` arguments)."""
+
+    def __init__(self, robot, marker, params, q, levels, seed):
+        self.load_args, self.marker, self.params, self.q = robot.load_args, marker, params, q
+        self.levels, self.seed = levels, seed
+        self._robot, self._built = robot, None
+
+    def __getstate__(self):
+        return {**self.__dict__, "_robot": None, "_built": None}
+
+    def problem(self):
+        """(problem, nominal prediction, nominal closed configurations or None)."""
+        if self._built is None:
+            import pinocchio as pin
+            if self._robot is None:
+                from .parallel import load_robot_of
+                self._robot = load_robot_of(self.load_args)
+            meas = Measurements.placeholder(self._robot.reading_names, self.q, {1: self.marker},
+                                            source="sensitivity")
+            prob = build_problem(self._robot, meas, self.params, base=pin.SE3.Identity(),
+                                 markers={1: pin.SE3.Identity()})
+            ref = prob.predict(np.zeros(prob.n))
+            self._built = (prob, ref, prob._closed_cache)
+        return self._built
 
 
-def _problem(robot, marker, params, q):
-    import pinocchio as pin
-    key = (id(robot), marker, params, q.tobytes())
-    if key not in _PROBLEMS:
-        meas = Measurements.placeholder(robot.reading_names, q, {1: marker},
-                                        source="sensitivity")
-        prob = build_problem(robot, meas, params, base=pin.SE3.Identity(),
-                             markers={1: pin.SE3.Identity()})
-        _PROBLEMS.clear()  # one study at a time per process
-        ref = prob.predict(np.zeros(prob.n))
-        _PROBLEMS[key] = (prob, ref, prob._closed_cache)
-    return _PROBLEMS[key]
-
-
-def _one_parameter(task):
+def _one_parameter(study: _Study, task):
     """The largest position [m] and orientation [rad] error parameter i causes: one task."""
-    from .parallel import worker_robot
-    load_args, marker, params, q, i, tol, levels, seed = task
-    robot = worker_robot(load_args)
-    prob, ref, closed = _problem(robot, marker, params, q)
+    i, tol = task
+    levels, seed = study.levels, study.seed
+    prob, ref, closed = study.problem()
     if closed is not None:  # every task closes its loops from the nominal closure: the same
         prob._closed_cache = closed.copy()  # answer whichever tasks ran before on this worker
     rng = np.random.default_rng([seed, i])  # its own stream: the same on any worker

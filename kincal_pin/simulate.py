@@ -50,7 +50,7 @@ def sample_configurations(robot: Robot, n: int, rng: np.random.Generator,
 
 def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
                                  margin: float = 0.05, min_singularity: float = 0.05,
-                                 max_tries: int = 50) -> np.ndarray:
+                                 max_tries: int = 50, refused: dict | None = None) -> np.ndarray:
     """(n, n_actuated) actuated values within their limits (shrunk by ``margin``) at which the
     loops close on the reference branch and stay clear of singularities (smallest singular
     value of the passive constraint Jacobian above ``min_singularity`` times its reference
@@ -60,7 +60,8 @@ def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
     have a closed-form inverse kinematics (PUS) is sampled in its workspace instead: link
     poses uniform in the cylinder (orientations within its angle), actuated values by the
     IK, then the same checks, and the closed pose must be the sampled one (else it is another
-    assembly). Refused samples are counted in ``sample_closed_configurations.refused``."""
+    assembly). ``refused``, a dict of the caller's, gets the refused samples added to its
+    counts by reason (also when too few samples close and a KincalError is raised)."""
     from .errors import KincalError, LoopNotClosed
     cl = robot.closed_loop()
     m = cl.model
@@ -69,7 +70,10 @@ def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
     span = hi - lo
     alo, ahi = lo + margin * span, hi - margin * span
     s_ref = cl.closeness_to_singularity(cl.q_reference)
-    out, refused = [], {"unreachable": 0, "near-singular": 0, "passive limits": 0}
+    out = []
+    refused = {} if refused is None else refused
+    for reason in ("unreachable", "near-singular", "passive limits"):
+        refused.setdefault(reason, 0)
     # passive joints kept inside their limits shrunk like the actuated ones: a perturbed
     # parallelogram folds a few degrees before its nominal flat configuration
     pspan = np.where(np.isfinite(m.upperPositionLimit - m.lowerPositionLimit),
@@ -131,7 +135,6 @@ def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
             refused["near-singular"] += 1
             continue
         out.append(a)
-    sample_closed_configurations.refused = refused
     if len(out) < n:
         raise KincalError(f"{robot.name}: only {len(out)} of {n} sampled configurations close on "
                           f"the reference branch clear of singularities ({refused})")

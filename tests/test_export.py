@@ -75,7 +75,7 @@ def test_unknown_elements_comments_and_meshes_survive(tmp_path):
     robot = kp.load_robot(src)
     sim = simulate(robot, 40, {1: "tip"}, orientation=True, seed=0)
     res = calibrate(robot, sim.measurements, params="full")
-    out = res.export_urdf(tmp_path / "arm_cal.urdf")
+    out = res.export_urdf(tmp_path / "arm_cal.urdf").path
     text = out.read_text()
     root = etree.fromstring(text.encode())
     assert "keep me" in text
@@ -130,7 +130,7 @@ def test_export_to_another_folder_keeps_relative_meshes_found(tmp_path):
     robot = kp.load_robot(src / "r.urdf")
     sim = simulate(robot, 20, {1: "tip"}, orientation=False, seed=0)
     res = calibrate(robot, sim.measurements, params="offsets")
-    out = res.export_urdf(tmp_path / "elsewhere" / "deep" / "r_cal.urdf")
+    out = res.export_urdf(tmp_path / "elsewhere" / "deep" / "r_cal.urdf").path
     from lxml import etree
     fn = etree.parse(str(out)).getroot().find(".//mesh").get("filename")
     assert fn != "meshes/l1.stl"

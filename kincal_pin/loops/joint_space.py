@@ -25,6 +25,7 @@ import dataclasses
 
 import numpy as np
 
+from ..counters import count_evaluation
 from ..errors import InvalidArgument, LoopNotClosed
 from ..parameters.base import Parameter
 from ..parameters.loop_geometry import LoopGeometryErrors
@@ -168,8 +169,7 @@ class JointSpaceProblem:
         """(N, nq) configurations with the measured joints imposed and the loops closed, and
         optionally the (N, n_predicted, n_theta) derivatives of the predicted joints w.r.t.
         the elementary geometric errors (original layout; reading offsets included)."""
-        from ..problem import Problem
-        Problem.evaluations += 1
+        count_evaluation()
         model, dv = self.model_at(x)
         cl = ClosedLoop(model, self._spec, self.robot.reference_configuration())
         cl.q_reference = cl.solve(cl.q[cl.actuated_q])

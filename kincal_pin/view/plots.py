@@ -13,11 +13,14 @@ MODELS = ("nominal", "frames", "calibrated")
 COLORS = {"nominal": "#f08a24", "frames": "#9b59b6", "calibrated": "#4a78c2"}
 
 
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+def figure(**kw):
+    """A matplotlib ``Figure`` drawn by the Agg canvas, made without pyplot: no backend is
+    switched and no figure is registered anywhere (it is freed with its last reference)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(**kw)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def _per_pose(d: dict, split: str, kind: str):
@@ -37,9 +40,9 @@ def _quantities(d: dict, split: str):
 
 
 def per_pose(d: dict, split: str = "train"):
-    plt = _plt()
     qs = _quantities(d, split)
-    fig, axes = plt.subplots(len(qs), 1, figsize=(9, 3.2 * len(qs)), squeeze=False)
+    fig = figure(figsize=(9, 3.2 * len(qs)))
+    axes = fig.subplots(len(qs), 1, squeeze=False)
     for ax, (kind, label) in zip(axes[:, 0], qs):
         for m, v in _per_pose(d, split, kind).items():
             ax.plot(np.arange(1, len(v) + 1), v, "o-", ms=3, lw=1, color=COLORS[m], label=m)
@@ -56,9 +59,9 @@ def per_pose(d: dict, split: str = "train"):
 def _panels(d: dict, split: str, title: str, height: float, draw):
     """One panel per measured quantity (position, orientation); ``draw(ax, data, label)``
     fills a panel from {model: per-pose errors}."""
-    plt = _plt()
     qs = _quantities(d, split)
-    fig, axes = plt.subplots(1, len(qs), figsize=(4.5 * len(qs), height), squeeze=False)
+    fig = figure(figsize=(4.5 * len(qs), height))
+    axes = fig.subplots(1, len(qs), squeeze=False)
     for ax, (kind, label) in zip(axes[0], qs):
         draw(ax, _per_pose(d, split, kind), label)
     fig.suptitle(f"{title} ({split})")
@@ -90,9 +93,8 @@ def histograms(d: dict, split: str = "train"):
 
 def spatial_map(d: dict, split: str = "train"):
     """Measured marker positions in the sensor frame, coloured by position error."""
-    plt = _plt()
     pts = np.array(d["data"][split]["markers"][0]["position_m"])
-    fig = plt.figure(figsize=(10, 4.4))
+    fig = figure(figsize=(10, 4.4))
     data = _per_pose(d, split, "position_m")
     shown = [m for m in ("nominal", "calibrated") if m in data]
     for k, m in enumerate(shown):
@@ -109,9 +111,9 @@ def spatial_map(d: dict, split: str = "train"):
 
 
 def convergence(d: dict):
-    plt = _plt()
     h = np.array(d["solver"]["history"], float)
-    fig, ax = plt.subplots(figsize=(6, 3.2))
+    fig = figure(figsize=(6, 3.2))
+    ax = fig.subplots()
     ax.semilogy(np.arange(len(h)), h, "o-", color=COLORS["calibrated"])
     ax.set_xlabel("Jacobian evaluation")
     ax.set_ylabel("cost (0.5 sum of squared weighted residuals)")
@@ -153,7 +155,6 @@ def save_figures(d: dict, out_dir: str | Path, formats=("png", "svg"), overwrite
     Existing plot files are replaced only with ``overwrite``; ``protect`` are never."""
     from ..io.files import atomic_write_bytes, check_target
 
-    plt = _plt()
     targets = figure_paths(d, out_dir, formats)
     figs = all_figures(d)
     for by_fmt in targets.values():  # refuse before writing anything
@@ -164,12 +165,10 @@ def save_figures(d: dict, out_dir: str | Path, formats=("png", "svg"), overwrite
             buf = io.BytesIO()
             fig.savefig(buf, format=fmt, dpi=110)
             atomic_write_bytes(p, buf.getvalue(), overwrite, protect)
-        plt.close(fig)
     return targets
 
 
 def png_bytes(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    _plt().close(fig)
     return buf.getvalue()
