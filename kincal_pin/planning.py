@@ -88,6 +88,8 @@ class Plan:
     #: the most any plan of this many poses from these candidates can give: a certified lower
     #: bound of the predicted held-out position RMS [m] ("position_m", ``design_bound``)
     bound: dict | None = None
+    #: what planning left out (collision meshes not found or outside the robot's folders)
+    notes: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {"joint_names": self.joint_names, "q_rad": self.q.tolist(),
@@ -98,7 +100,7 @@ class Plan:
                 "predicted_std": self.predicted_std, "units": self.units,
                 "predicted_rms": self.predicted_rms,
                 "singularity": self.singularity, "bound": self.bound,
-                "curve": self.curve}
+                "curve": self.curve, "notes": self.notes}
 
     def write(self, csv_path, overwrite: bool = False, protect=()) -> tuple:
         """The CSV of joint columns (ready for the controller; after measurement, add the
@@ -168,6 +170,7 @@ class Plan:
             if worst:
                 L.append(f"largest predicted standard errors [{name}]: " + ", ".join(
                     f"{k} {v * scale:.4f}" for k, v in worst))
+        L += [f"note: {n}" for n in self.notes]
         return "\n".join(L)
 
 
@@ -266,14 +269,16 @@ def design_bound(Jc: np.ndarray, W: np.ndarray, n: int, iterations: int = 60,
     return lb / n, f / n
 
 
-def collision_checker(robot: Robot, srdf: str | os.PathLike | None = None):
+def collision_checker(robot: Robot, srdf: str | os.PathLike | None = None,
+                      notes: list | None = None):
     """A function ``colliding(q (N, J)) -> (N,) bool`` from the URDF's collision geometry
     (Pinocchio's collision model, coal), or None when the robot has none.
 
     Pairs of geometries on the same or on adjacent links are never checked; the SRDF's
     ``<disable_collisions>`` pairs are removed too when given. Mesh files are read only
     inside the robot's folders (``robot.resources``); collision elements whose mesh is
-    refused or missing are left out (``robot.notes`` says how many).
+    refused or missing are left out (a note saying how many is appended to ``notes``, a list
+    of the caller's; the robot is not changed).
     """
     from lxml import etree
 
@@ -293,9 +298,9 @@ def collision_checker(robot: Robot, srdf: str | os.PathLike | None = None):
                     continue
                 mesh.set("filename", str(path))
             found += 1
-    if dropped:
-        robot.notes.append(f"planning: {dropped} collision mesh(es) not found or outside the "
-                           "robot's folders, left out of the self-collision check")
+    if dropped and notes is not None:
+        notes.append(f"planning: {dropped} collision mesh(es) not found or outside the "
+                     "robot's folders, left out of the self-collision check")
     if not found:
         return None
     model = robot.model
@@ -418,7 +423,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
             print(f"[plan {time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
     rng = np.random.default_rng(seed)
-    rejected = {}
+    rejected, notes = {}, []
     if candidate_q is None and robot.loops:
         # closing on the reference branch, clear of singularities all along the path
         say(f"sampling {candidates} closed-loop candidates")
@@ -452,7 +457,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
             rejected["loops do not close"] = int((~ok).sum())
             cand, orig, closed = cand[ok], orig[ok], closed[ok]
     if evaluate is None and collisions:
-        check = collision_checker(robot, srdf)
+        check = collision_checker(robot, srdf, notes)
         if check is not None:
             say(f"self-collision check of {len(cand)} candidates ({check.n_pairs} pairs)")
             if cl is not None and closed is None:  # every link where the closed loops put it
@@ -616,7 +621,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     return Plan(names, cand[chosen_arr], orig[chosen_arr], criterion, float(value),
                 {nm: float(s) for nm, s in zip(pnames, std)}, pred, curve, tuple(noise),
                 len(cand), closest, rejected, {nm: str(u) for nm, u in zip(pnames, unit)},
-                singular, bound)
+                singular, bound, notes)
 
 
 def _predict(Jw: np.ndarray, cov: np.ndarray, noise: tuple, orientation: bool) -> dict:

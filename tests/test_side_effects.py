@@ -170,3 +170,21 @@ def test_export_returns_its_notes_and_leaves_the_result_alone(tmp_path, ur10):
     assert "kincal_marker1" in out.path.read_text()
     with pytest.raises(dataclasses.FrozenInstanceError):
         out.notes = ()
+
+
+def test_planning_notes_what_it_left_out_in_the_plan_not_in_the_robot(tmp_path):
+    from kincal_pin.planning import plan
+    text = kp.load_robot("cmm3dof").urdf_xml.replace(
+        '<link name="link1"/>',
+        '<link name="link1"><collision><geometry><mesh filename="meshes/gone.stl"/></geometry>'
+        '</collision></link>', 1)
+    assert "gone.stl" in text
+    (tmp_path / "r.urdf").write_text(text)
+    robot = kp.load_robot(tmp_path / "r.urdf")
+    before = list(robot.notes)
+    p = plan(robot, 4, {1: "tip"}, params="offsets", candidates=40, orientation=False)
+    assert robot.notes == before  # a later calibrate of this robot does not inherit the note
+    assert p.notes == ["planning: 1 collision mesh(es) not found or outside the robot's "
+                       "folders, left out of the self-collision check"]
+    assert "note: planning: 1 collision mesh(es)" in p.summary()
+    assert p.to_dict()["notes"] == p.notes
