@@ -3,25 +3,35 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import sys
 import time
 import warnings
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Callable, Mapping
 
 import numpy as np
 import pinocchio as pin
 
-from .diagnostics import PLAUSIBLE
+from .diagnostics import NOT_CONVERGED, PLAUSIBLE, objective, verdict
 from .diagnostics import check as check_diagnostics
 from .errors import InvalidArgument, KincalError, ModelError, NotEnoughData
 from .fit import Fit, estimate_sigmas, fit, noise_sigmas, reweighted
 from .measurements.dataset import Measurements
 from .metrics import error_metrics, per_pose_errors
-from .problem import AUTO_CANDIDATES, CANDIDATES, Sigmas, build_problem
+from .options import CalibrationOptions, FitOptions
+from .parameters import models
+from .parameters.models import FRAMES
+from .problem import Sigmas, build_problem
 from .result import CalibrationResult, ModelMetrics
 from .robot import Robot, load_robot
-from .selection import Selection, cross_validate, same_span_as
+from .selection import Selection, choose, same_span_as
 from .solvers.frames_init import initial_frames
+
+
+_EMPTY = MappingProxyType({})
 
 
 def _progress_printer(enabled: bool):
@@ -33,31 +43,34 @@ def _progress_printer(enabled: bool):
     return say
 
 
-def _usable_candidates(robot: Robot, meas: Measurements, notes: list) -> list[str]:
-    from .problem import make_blocks
-
-    out = []
-    for kind in AUTO_CANDIDATES:
-        if kind == "physical" and not (robot.loops and robot.loops.parameters):
-            continue  # nothing declared: not a candidate, nothing to say
+def _usable_candidates(robot: Robot, meas: Measurements) -> tuple[list[str], tuple]:
+    """The registry's models ``auto`` considers that apply to this robot and these marker
+    links, and a note for each left out."""
+    out, notes = [], ()
+    for kind in models.names(auto=True):
+        model = models.get(kind)
+        if not model.offered_for(robot):
+            continue  # (physical without declared parameters): nothing to say
         try:
-            make_blocks(robot, meas, kind)
+            model.blocks(robot, meas)
         except ModelError as exc:
-            notes.append(f"candidate {kind!r} skipped: {exc}")
+            notes += (f"candidate {kind!r} skipped: {exc}",)
             continue
         out.append(kind)
-    return out
+    return out, notes
 
 
 def _score_units(robot, meas, cands, sig, frames_fit, known) -> Sigmas:
     """Noise sigmas for the model choice's scores (``fit.noise_sigmas``: one linearized step
-    of the richest geometric candidate), or the frames-only ones when it cannot be built."""
-    richest = next((k for k in ("full", "physical", "offsets") if k in cands), None)
-    if richest is None:
+    of the richest geometric candidate, ``noise_rank`` in the registry), or the frames-only
+    ones when it cannot be built."""
+    ranked = sorted((models.get(k).noise_rank, k) for k in cands
+                    if models.get(k).noise_rank is not None)
+    if not ranked:
         return sig
     try:
         return noise_sigmas(robot, meas, sig, frames_fit.base_placement(),
-                            frames_fit.marker_placements(), known, kind=richest)
+                            frames_fit.marker_placements(), known, kind=ranked[0][1])
     except KincalError:
         return sig
 
@@ -140,144 +153,239 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             (40), generations (100), seed (0), spread (3: tolerances searched), refine (True:
             polish the best point by LM). Model choice and the weight re-estimation use LM.
     """
-    if blas_threads is not None:  # the whole job with a limited BLAS pool
-        kw = {k: v for k, v in locals().items() if k != "blas_threads"}
-        with _blas_pools().limit(limits=blas_threads):
-            return calibrate(**kw, blas_threads=None)
-    say = _progress_printer(verbose)
-    from .solvers.global_opt import SOLVERS
-    if solver not in SOLVERS:
-        raise InvalidArgument(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
-    if prior is not None:
-        from .problem import check_prior
-        prior = check_prior(prior)
-    if residual == "ik" and params == "auto":
-        raise ModelError("residual='ik' fits one model: choose params frames, offsets or "
-                         "physical (the model choice of params='auto' is in pose space)")
+    opts = CalibrationOptions(
+        params=params, sigmas=sigmas, loss=loss, folds=folds, base=base, markers=markers,
+        verbose=verbose, plausible=plausible, prior=prior, known_base=known_base,
+        known_markers=known_markers, cv_order=cv_order, residual=residual, solver=solver,
+        solver_options=solver_options, rule=rule)
+    with _blas_limit(blas_threads):  # the whole job with a limited BLAS pool
+        return run(robot, measurements, validation, opts)
+
+
+def run(robot: Robot | str, measurements: Measurements, validation: Measurements | None,
+        opts: CalibrationOptions) -> CalibrationResult:
+    """The calibration pipeline: read -> frames -> candidates -> choose -> final fit ->
+    metrics -> result, each stage a function of the stages before (frozen outputs)."""
     from .problem import Problem
     evals0, t0 = Problem.evaluations, time.perf_counter()
+    job = _read(robot, measurements, validation, opts)
+    with warnings.catch_warnings(), _numerical_failures(measurements):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        start = _frames(job)
+        cands = _candidates(job, start)
+        choice = _choose(job, start, cands)
+        final = _final_fit(job, start, choice)
+    metrics = _figures(job, start, choice, final)
+    return _result(job, start, cands, choice, final, metrics, evals0, t0)
+
+
+# ------------------------------------------------------------------------ the stages
+@dataclass(frozen=True)
+class _Job:
+    """Stage read: the robot loaded, the data checked, what the user should know."""
+
+    robot: Robot
+    meas: Measurements
+    validation: Measurements | None
+    opts: CalibrationOptions
+    say: Callable
+    notes: tuple
+
+
+@dataclass(frozen=True)
+class _Start:
+    """Stage frames: the closed-form frames' problem (nominal geometry), the frames-only
+    fit, the weights after it, and the options every later fit starts from."""
+
+    nominal: object  # Problem
+    frames_fit: Fit
+    sigmas: Sigmas
+    options: FitOptions
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    """Stage candidates: the models to choose among (the one given, or auto's usable ones),
+    those with the same span as an earlier one, and why some were left out."""
+
+    names: tuple
+    twins: Mapping
+    notes: tuple
+
+
+@dataclass(frozen=True)
+class _Choice:
+    """Stage choose: the model, its prior, the residual kind of its final fit."""
+
+    model: str
+    selection: Selection | None
+    prior: tuple | None
+    residual: str
+
+
+@dataclass(frozen=True)
+class _Final:
+    """Stage final fit: the fit (its verdict decided), the weights, what to note."""
+
+    fit: Fit
+    sigmas: Sigmas
+    notes: tuple
+
+
+def _read(robot, measurements, validation, opts: CalibrationOptions) -> _Job:
     if not isinstance(robot, Robot):
         robot = load_robot(robot)
-    notes = list(robot.notes) + list(measurements.notes)
     _check_enough(measurements, "training")
     if validation is not None:
         _check_enough(validation, "validation", minimum=1)
-    if isinstance(sigmas, tuple):
-        sigmas = Sigmas(*sigmas, estimated=False)
-    user_sigmas = sigmas is not None
-    sig = sigmas or Sigmas()
-    known = set()
-    if known_base is not None:
-        base, known = known_base, known | {"base"}
-    if known_markers:
-        markers = {**(markers or {}), **known_markers}
-        known |= {f"marker{k}" for k in known_markers}
+    say = _progress_printer(opts.verbose)
     say(f"{len(measurements)} poses, {measurements.equations_per_pose} equations per pose")
+    return _Job(robot, measurements, validation, opts, say,
+                tuple(robot.notes) + tuple(measurements.notes))
 
-    with warnings.catch_warnings(), _numerical_failures(measurements):
-        warnings.simplefilter("ignore", RuntimeWarning)
-        if base is None or markers is None or set(markers) != {m.index for m in measurements.markers}:
-            say("closed-form sensor-to-base and marker frames")
-            b0, m0 = initial_frames(robot, measurements)
-            base = b0 if base is None else base
-            markers = {**m0, **(markers or {})}
-        nominal_prob = build_problem(robot, measurements, "frames", sig, base=base, markers=markers,
-                                     known=known)
-        if not user_sigmas:
-            # first weights from the closed-form frames' residuals: the frames-only fit then
-            # rarely moves their ratio enough to need a second solve
-            sig = estimate_sigmas(nominal_prob, np.zeros(nominal_prob.n), nominal_prob.n,
-                                  robust=loss != "linear")
-            nominal_prob.sigmas = sig
-        say("fitting the frames alone (geometry nominal)")
-        frames_fit = fit(robot, measurements, "frames", sig, base=base, markers=markers, loss=loss,
-                         known=known)
-        if not user_sigmas:  # one re-weighting round (the model's fit re-weights again)
-            frames_fit, sig = reweighted(
-                lambda s, start: fit(robot, measurements, "frames", s, base=base,
-                                     markers=markers, loss=loss, start=start, known=known),
-                frames_fit, robust=loss != "linear", rounds=1)
-        selection: Selection | None = None
-        if params == "auto":
-            cands = _usable_candidates(robot, measurements, notes)
-            say("comparing the candidates' parameter spans")
-            twins = same_span_as(robot, measurements, cands, sig, base=base, markers=markers)
-            for b, (a, _) in twins.items():
-                notes.append(f"candidate {b!r} spans the same parameter space as {a!r} on these "
-                             "poses: not cross-validated again, its held-out figures apply")
-            units = sig if user_sigmas else _score_units(robot, measurements, cands, sig,
-                                                         frames_fit, known)
-            selection = cross_validate(robot, measurements, cands, sig, k=folds, loss=loss,
-                                       score_sigmas=units,
-                                       progress=say, prior=prior, same_span=twins, order=cv_order,
-                                       known_base=known_base, known_markers=known_markers,
-                                       rule=rule)
-            chosen = selection.chosen
-            if chosen == "shrunk":  # with the prior width the folds chose
-                prior = selection.shrunk_prior
-            say(f"chosen model: {chosen}")
-        elif params in CANDIDATES:
-            chosen = params
-        else:
-            raise ModelError(f"unknown params {params!r}; choose auto or one of "
-                             + ", ".join(CANDIDATES))
 
-        resid = _resolve_residual(robot, measurements, chosen, params, residual)
-        if resid == "ik":
-            say("actuator-space residuals through the closed-form inverse kinematics")
+def _frames(job: _Job) -> _Start:
+    robot, meas, opts, say = job.robot, job.meas, job.opts, job.say
+    base, markers = opts.start_base, opts.start_markers
+    if base is None or set(markers) != {m.index for m in meas.markers}:
+        say("closed-form sensor-to-base and marker frames")
+        b0, m0 = initial_frames(robot, meas)
+        base = b0 if base is None else base
+        markers = {**m0, **markers}
+    o = FitOptions(robot, meas, opts.sigmas or Sigmas(), base=base, markers=markers,
+                   known=opts.known, loss=opts.loss)
+    nominal = build_problem(robot, meas, FRAMES, o.sigmas, base=base, markers=markers,
+                            known=opts.known)
+    if not opts.user_sigmas:
+        # first weights from the closed-form frames' residuals: the frames-only fit then
+        # rarely moves their ratio enough to need a second solve
+        o = o.but(sigmas=estimate_sigmas(nominal, np.zeros(nominal.n), nominal.n,
+                                         robust=o.robust))
+    say("fitting the frames alone (geometry nominal)")
+    frames_fit, sig = fit(**o.fit_args(FRAMES)), o.sigmas
+    if not opts.user_sigmas:  # one re-weighting round (the model's fit re-weights again)
+        frames_fit, sig = reweighted(
+            lambda s, start: fit(**o.but(sigmas=s).fit_args(FRAMES), start=start),
+            frames_fit, robust=o.robust, rounds=1)
+    return _Start(nominal, frames_fit, sig, o.but(sigmas=sig))
 
-        def final_fit(s, start=None):
-            if chosen == "frames":
-                return fit(robot, measurements, "frames", s, base=base, markers=markers, loss=loss,
-                           known=known,
-                           start=start)
-            first = start is None and solver != "lm"  # the global search once, then LM
-            return fit(robot, measurements, chosen, s, base=frames_fit.base_placement(),
-                       markers=frames_fit.marker_placements(), loss=loss, start=start,
-                       prior=prior, known=known, residual=resid,
-                       first_weights=start is None and solver == "lm",
-                       solver=solver if first else "lm",
-                       solver_options={"progress": say, **(solver_options or {})} if first else None)
 
-        if chosen == "frames":  # fitted above, with these weights: nothing to fit twice
-            final: Fit = frames_fit
-        else:
-            say(f"fitting the {chosen} model on all {len(measurements)} poses")
-            final = final_fit(sig)
-        first_message = final.solution.message
+def _candidates(job: _Job, start: _Start) -> _Candidates:
+    if job.opts.params != "auto":
+        return _Candidates((job.opts.params,), _EMPTY, ())
+    cands, notes = _usable_candidates(job.robot, job.meas)
+    job.say("comparing the candidates' parameter spans")
+    twins = same_span_as(job.robot, job.meas, cands, start.sigmas, base=start.options.base,
+                         markers=dict(start.options.markers))
+    notes += tuple(f"candidate {b!r} spans the same parameter space as {a!r} on these "
+                   "poses: not cross-validated again, its held-out figures apply"
+                   for b, (a, _) in twins.items())
+    return _Candidates(tuple(cands), MappingProxyType(twins), notes)
+
+
+def _choose(job: _Job, start: _Start, cands: _Candidates) -> _Choice:
+    opts = job.opts
+    selection, chosen, prior = None, cands.names[0], opts.prior
+    if opts.params == "auto":
+        units = (start.sigmas if opts.user_sigmas else
+                 _score_units(job.robot, job.meas, cands.names, start.sigmas, start.frames_fit,
+                              opts.known))
+        # the folds refit the frames too: only the known ones are given
+        folds = FitOptions(job.robot, job.meas, start.sigmas, base=opts.known_base,
+                           markers=opts.known_markers or None, known=opts.known,
+                           loss=opts.loss, prior=opts.prior)
+        selection = choose(folds, cands.names, k=opts.folds, progress=job.say,
+                           same_span=dict(cands.twins), order=opts.cv_order, rule=opts.rule,
+                           score_sigmas=units)
+        chosen = selection.chosen
+        if models.get(chosen).prior_widths:  # with the prior width the folds chose
+            prior = selection.shrunk_prior
+        job.say(f"chosen model: {chosen}")
+    resid = _resolve_residual(job.robot, job.meas, chosen, opts.params, opts.residual)
+    if resid == "ik":
+        job.say("actuator-space residuals through the closed-form inverse kinematics")
+    return _Choice(chosen, selection, prior, resid)
+
+
+def _final_fit(job: _Job, start: _Start, choice: _Choice) -> _Final:
+    opts, say = job.opts, job.say
+    if choice.model == FRAMES:  # fitted by the frames stage, with these weights
+        return _Final(start.frames_fit, start.sigmas, ())
+    fr = start.frames_fit
+    o = start.options.but(base=fr.base_placement(), markers=fr.marker_placements(),
+                          prior=choice.prior, residual=choice.residual)
+    solver = opts.solver
+
+    def final_fit(s, start=None):
+        first = start is None and solver != "lm"  # the global search once, then LM
+        return fit(**o.but(sigmas=s).fit_args(choice.model), start=start,
+                   first_weights=start is None and solver == "lm",
+                   solver=solver if first else "lm",
+                   solver_options={"progress": say, **opts.solver_options} if first else None)
+
+    say(f"fitting the {choice.model} model on all {len(job.meas)} poses")
+    final, sig = final_fit(start.sigmas), start.sigmas
+    first_message = final.solution.message
+    notes = ()
+    if opts.unrefined:  # the global optimizer's own answer: no LM re-fit with new weights
+        notes = (f"solver {solver} without LM refinement: the weights stay those of the "
+                 "frames-only fit",)
+    elif not opts.user_sigmas:
         # re-estimate the weights from the calibrated residuals until they settle
-        unrefined = solver != "lm" and not (solver_options or {}).get("refine", True)
-        if unrefined:  # the global optimizer's own answer: no LM re-fit with new weights
-            notes.append(f"solver {solver} without LM refinement: the weights stay those of "
-                         "the frames-only fit")
-        if not (user_sigmas or chosen == "frames" or unrefined):
-            final, sig = reweighted(lambda s, start: final_fit(s, start=start), final,
-                                    robust=loss != "linear")
-        if solver != "lm" and chosen != "frames" and solver not in final.solution.message:
-            final.solution.message = (f"{first_message}; re-fitted by LM with the re-estimated "
-                                      f"weights: {final.solution.message}")
+        final, sig = reweighted(lambda s, start: final_fit(s, start=start), final,
+                                robust=o.robust)
+    message = final.solution.message
+    if solver != "lm" and solver not in message:
+        message = (f"{first_message}; re-fitted by LM with the re-estimated weights: "
+                   f"{message}")
+    # the verdict: the frames-only fit is this problem at x = 0 (its frames the references)
+    r0, _ = final.problem.residuals(np.zeros(final.problem.n), jacobian=False)
+    reason = verdict(final, objective(r0, opts.loss), opts.plausible, opts.loss)
+    converged = final.solution.converged and reason is None
+    if reason is not None:
+        message = f"{NOT_CONVERGED} {reason} (the solver: {message})"
+    if (converged, message) != (final.solution.converged, final.solution.message):
+        final = dataclasses.replace(final, solution=dataclasses.replace(
+            final.solution, converged=converged, message=message))
+    return _Final(final, sig, notes)
 
+
+def _figures(job: _Job, start: _Start, choice: _Choice, final: _Final) -> dict:
     held: dict = {}
-    metrics = {
-        "nominal": _metrics(nominal_prob, np.zeros(nominal_prob.n), validation,
-                            robot, "nominal", sig, held),
-        "frames": _metrics(frames_fit.problem, frames_fit.x, validation, robot,
-                           "frames", sig, held),
-        "calibrated": _metrics(final.problem, final.x, validation, robot, chosen,
-                               sig, held),
+    nominal, fr, sig = start.nominal, start.frames_fit, final.sigmas
+    return {
+        "nominal": _metrics(nominal, np.zeros(nominal.n), job.validation, job.robot,
+                            "nominal", sig, held),
+        "frames": _metrics(fr.problem, fr.x, job.validation, job.robot, FRAMES, sig, held),
+        "calibrated": _metrics(final.fit.problem, final.fit.x, job.validation, job.robot,
+                               choice.model, sig, held),
     }
-    result = CalibrationResult(robot=robot, params=chosen, fit=final, frames_fit=frames_fit,
-                               sigmas=sig, metrics=metrics, selection=selection, notes=notes,
-                               n_train=len(measurements),
-                               n_validation=0 if validation is None else len(validation),
-                               validation=validation)
-    result.diagnostics = check_diagnostics(result, plausible, loss, user_sigmas)
-    result.totals = {"residual_evaluations": Problem.evaluations - evals0,
-                     "wall_time_s": time.perf_counter() - t0}
-    for dg in result.diagnostics:
-        say(f"warning: {dg.message}")
-    say("done")
-    return result
+
+
+def _result(job: _Job, start: _Start, cands: _Candidates, choice: _Choice, final: _Final,
+            metrics: dict, evals0: int, t0: float) -> CalibrationResult:
+    from .problem import Problem
+    opts = job.opts
+    result = CalibrationResult(
+        robot=job.robot, params=choice.model, fit=final.fit, frames_fit=start.frames_fit,
+        sigmas=final.sigmas, metrics=metrics, selection=choice.selection,
+        notes=list(job.notes + cands.notes + final.notes), n_train=len(job.meas),
+        n_validation=0 if job.validation is None else len(job.validation),
+        validation=job.validation)
+    found = check_diagnostics(result, opts.plausible, opts.loss, opts.user_sigmas)
+    totals = {"residual_evaluations": Problem.evaluations - evals0,
+              "wall_time_s": time.perf_counter() - t0}
+    for dg in found:
+        job.say(f"warning: {dg.message}")
+    job.say("done")
+    return dataclasses.replace(result, diagnostics=found, totals=totals)
+
+
+def _blas_limit(threads: int | None):
+    """threadpoolctl's limit of the BLAS pool to ``threads`` (None: the pool as it is)."""
+    if threads is None:
+        return contextlib.nullcontext()
+    return _blas_pools().limit(limits=threads)
 
 
 @functools.lru_cache(maxsize=1)
@@ -292,7 +400,7 @@ def _resolve_residual(robot, meas, chosen: str, params: str, residual: str) -> s
     from .problem import _check_ik, ik_link
     if residual not in ("auto", "pose", "ik"):
         raise InvalidArgument(f"residual={residual!r}: auto, pose or ik")
-    if residual == "pose" or chosen == "frames":
+    if residual == "pose" or chosen == FRAMES:
         return "pose"
     if residual == "ik":
         _check_ik(robot, meas, chosen)  # says why it does not apply

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import KincalError
-from .problem import CANDIDATES
+from .parameters import models
 
 DESCRIPTION = """Model-based kinematic calibration on Pinocchio and URDF.
 
@@ -540,7 +540,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("data", metavar="DATA.csv")
     c.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K (repeatable)")
     c.add_argument("--validate", metavar="VAL.csv", help="held-out measurements for the report")
-    c.add_argument("--params", default="auto", choices=["auto", *CANDIDATES],
+    c.add_argument("--params", default="auto", choices=["auto", *models.names()],
                    help="error model; auto = cross-validated choice (default); physical = the "
                    "robot's declared <kincal:parameter>s (closed-loop robots); compliant = full "
                    "plus one compliance per joint (deflection = compliance x gravity torque); "
@@ -601,7 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--validation-output", metavar="VAL.csv", help="also simulate validation poses")
     s.add_argument("--n-validation", type=_count("poses"), default=100)
     s.add_argument("--truth", metavar="TRUTH.json", help="write the injected truth")
-    s.add_argument("--params", default="full", choices=["offsets", "physical", "full", "dh", "mdh"],
+    s.add_argument("--params", default="full", choices=models.names(geometric=True),
                    help="error model of the injected errors (physical: the robot's declared "
                    "parameters)")
     s.add_argument("--position-only", action="store_true", help="measure positions only")
@@ -668,7 +668,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "ranked, and the reduced parameter set.")
     _add_robot_args(se)
     se.add_argument("--marker", required=True, metavar="LINK", help="the link whose pose is the output")
-    se.add_argument("--params", default=None, choices=["offsets", "physical", "full", "dh", "mdh"],
+    se.add_argument("--params", default=None, choices=models.names(geometric=True),
                     help="the parameters studied (default: the robot's declared ones, else full)")
     se.add_argument("-M", "--samples", type=_count("samples"), default=1000,
                     help="draws per parameter (default 1000, as seed 002)")
@@ -696,7 +696,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("-n", type=_count("poses"), default=30, help="poses to plan (default 30)")
     pl.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K")
     pl.add_argument("-o", "--output", required=True, metavar="OUT.csv")
-    pl.add_argument("--params", default="full", choices=["offsets", "physical", "full", "dh", "mdh"])
+    pl.add_argument("--params", default="full", choices=models.names(geometric=True))
     pl.add_argument("--criterion", default="D", choices=["D", "A", "I", "E", "O1", "O4"])
     pl.add_argument("--candidates", type=_count("candidates"), default=5000,
                     help="candidates sampled within the limits (default 5000)")

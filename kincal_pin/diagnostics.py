@@ -15,7 +15,9 @@ and are printed in the report, the CLI output, the HTML report and the result fi
   advice to use a robust loss;
 - ``worse_than_frames``: on validation data, the calibrated model predicts worse than the
   nominal geometry with fitted frames alone;
-- ``not_converged``: the solver did not report convergence;
+- ``not_converged``: the solver did not report convergence, or the fit is not converged
+  whatever the solver says (``verdict``: corrections beyond the plausible range, or a
+  training cost above the frames-only fit's);
 - ``identical_poses``: the joint readings do not vary (every pose the same configuration
   within ``SAME_READING``), or so few distinct configurations repeat that they leave fewer
   than ``MIN_DOF`` equations beyond the identified parameters (then the residuals' shape
@@ -88,26 +90,14 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
     out: list[Diagnostic] = []
     fit = result.fit
     # --- corrections beyond the plausible range
-    big = []
-    for p in result.parameters():
-        if not p["identifiable"] or p["group"] == "frames":
-            continue
-        if p["unit"] not in ("m", "rad"):
-            continue  # compliances: no geometric plausibility limit
-        limit = plausible[0] if p["unit"] == "m" else plausible[1]
-        if abs(p["value"]) > limit:
-            big.append(p)
+    big = implausible(fit, plausible)
     if big:
-        big.sort(key=lambda p: -abs(p["value"]) / (plausible[0] if p["unit"] == "m" else plausible[1]))
-        shown = ", ".join(
-            f"{p['name']} {p['value'] * 1e3:+.1f} mm" if p["unit"] == "m"
-            else f"{p['name']} {np.rad2deg(p['value']):+.2f} deg" for p in big[:4])
         out.append(Diagnostic(
             "implausible_correction",
             f"{len(big)} correction(s) beyond the plausible range ({plausible[0] * 1e3:g} mm / "
-            f"{np.rad2deg(plausible[1]):g} deg): {shown}. Real geometric errors are rarely this "
-            "large: check the robot model (is it this robot?), the marker links, the units and "
-            "the data, before using this result"))
+            f"{np.rad2deg(plausible[1]):g} deg): {_shown(big)}. Real geometric errors are rarely "
+            "this large: check the robot model (is it this robot?), the marker links, the units "
+            "and the data, before using this result"))
     # --- residual level and shape
     r = fit.solution.residuals  # at the solution, with the fit's weights
     if r is None:
@@ -171,8 +161,10 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
                 "geometric corrections do not generalize (overfitting, outliers or a wrong "
                 "model); prefer params='frames' or fewer parameters"))
     if not fit.solution.converged:
+        said = fit.solution.message
         out.append(Diagnostic("not_converged",
-                              f"the solver did not report convergence: {fit.solution.message}"))
+                              f"the final fit is {said}" if said.startswith(NOT_CONVERGED) else
+                              f"the solver did not report convergence: {said}"))
     data = _identical_poses(fit) + _validation_is_training(meas, result.validation)
     same = any(d.code == "identical_poses" for d in data)
     if same:  # repeats of few configurations: no robust loss helps, nothing to explain
@@ -182,6 +174,73 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
     if not user_sigmas:
         data += _unreliable_noise(result)
     return data + out  # the data's own problems first
+
+
+def implausible(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[str, float, str]]:
+    """(name, value, unit) of the identified geometric corrections of ``fit`` beyond the
+    plausible range (length [m], angle [rad]), the farthest (relative to its limit) first;
+    compliances have no geometric limit."""
+    big = []
+    ida = fit.identifiability
+    for i, p in enumerate(fit.problem.parameters):
+        if not ida.free[i] or p.group == "frames" or p.unit not in ("m", "rad"):
+            continue
+        value = float(fit.x[i])
+        if abs(value) > (plausible[0] if p.unit == "m" else plausible[1]):
+            big.append((p.name, value, p.unit))
+    return sorted(big, key=lambda b: -abs(b[1]) / (plausible[0] if b[2] == "m" else plausible[1]))
+
+
+def _shown(big: list, most: int = 4) -> str:
+    return ", ".join(f"{n} {v * 1e3:+.1f} mm" if u == "m" else f"{n} {np.rad2deg(v):+.2f} deg"
+                     for n, v, u in big[:most])
+
+
+#: the start of a fit's solver message when the verdict overrules the solver (``verdict``)
+NOT_CONVERGED = "not converged:"
+#: the robust losses' threshold in the fits of ``calibrate`` [weighted residual units]
+#: (``solvers.lm.solve``'s ``f_scale``)
+F_SCALE = 3.0
+
+
+def objective(r: np.ndarray, loss: str = "linear", f_scale: float = F_SCALE) -> float:
+    """What the solver minimizes for weighted residuals ``r``: half their sum of squares, or
+    with a robust loss scipy's ``0.5 sum f^2 rho((r / f)^2)``."""
+    z = np.square(np.asarray(r, float))
+    if loss == "linear":
+        return 0.5 * float(z.sum())
+    z = z / f_scale ** 2
+    if loss == "huber":
+        rho = np.where(z <= 1, z, 2 * np.sqrt(z) - 1)
+    elif loss == "soft_l1":
+        rho = 2 * (np.sqrt(1 + z) - 1)
+    else:
+        from .errors import InvalidArgument
+        raise InvalidArgument(f"unknown loss {loss!r}")
+    return 0.5 * f_scale ** 2 * float(rho.sum())
+
+
+def verdict(fit, frames_objective: float | None, plausible: tuple[float, float] = PLAUSIBLE,
+            loss: str = "linear") -> str | None:
+    """Why ``fit`` is not converged whatever its solver says, or None: identified
+    corrections beyond the plausible range, or a training objective (``objective`` of its
+    residuals at the solution) above ``frames_objective``, the same objective at the
+    frames-only fit (a model that contains the frames-only one ends at most there)."""
+    reasons = []
+    big = implausible(fit, plausible)
+    if big:
+        reasons.append(f"{len(big)} correction(s) beyond the plausible range "
+                       f"({plausible[0] * 1e3:g} mm / {np.rad2deg(plausible[1]):g} deg): "
+                       f"{_shown(big, 2)}")
+    if frames_objective is not None:
+        r = fit.solution.residuals
+        if r is None:
+            r, _ = fit.problem.residuals(fit.x, jacobian=False)
+        cost = objective(r, loss)
+        if cost > frames_objective * (1 + 1e-9) + 1e-12:
+            reasons.append(f"its training cost ({cost:.6g}) ends above the frames-only fit's "
+                           f"({frames_objective:.6g})")
+    return "; ".join(reasons) or None
 
 
 def distinct_configurations(q: np.ndarray, tol: float = SAME_READING) -> int:

@@ -21,19 +21,15 @@ from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
 from .measurements.pose import orientation_residual, orientation_residual_and_jlog3
 from .measurements.position import position_residual
-from .parameters import (DHErrors, ErrorModel, FrameBlock, JointCompliance, JointOffsets,
-                         JointPlacementErrors, LoopGeometryErrors, Parameter)
+from .parameters import ErrorModel, FrameBlock, Parameter, models
+from .parameters.models import COMPLIANCE_PRIOR, PRIOR  # noqa: F401 (public names here too)
 from .robot import Robot
 
-CANDIDATES = ("frames", "offsets", "physical", "full", "dh", "mdh", "compliant", "shrunk")
+#: the error models' names in simplicity order, from the registry (``parameters.models``)
+CANDIDATES = models.names()
 #: the candidates ``params="auto"`` cross-validates (shrunk with its prior's width chosen by
 #: the same folds: ``selection.PRIOR_SCALES``)
-AUTO_CANDIDATES = ("frames", "offsets", "physical", "full", "dh", "mdh", "compliant", "shrunk")
-#: prior standard deviation of a joint compliance in the ``compliant`` model [rad/(N m)]:
-#: 1e-4, i.e. 0.57 deg under 100 N m
-COMPLIANCE_PRIOR = 1e-4
-#: default prior standard deviations of geometric errors (``shrunk``): length [m], angle [rad]
-PRIOR = (1e-3, np.deg2rad(0.1))
+AUTO_CANDIDATES = models.names(auto=True)
 
 
 @dataclass
@@ -695,31 +691,6 @@ class Problem:
         return out
 
 
-def _chain(robot: Robot, meas: Measurements) -> list[int]:
-    """Movable joints that move the measured links (union of their chains, model order)."""
-    joints = set()
-    for m in meas.markers:
-        joints |= {j for j in robot.chain_joints(m.frame) if robot.model.joints[j].nv == 1}
-    return sorted(joints)
-
-
-def _single_chain(robot: Robot, meas: Measurements) -> tuple[list[int], int]:
-    chains = [(robot.chain_joints(m.frame), robot.frame_id(m.frame)) for m in meas.markers]
-    chains.sort(key=lambda c: len(c[0]))
-    longest, fid = chains[-1]
-    for c, _ in chains:
-        if c != longest[:len(c)]:
-            raise ModelError("DH/MDH models need all markers on one serial chain; the marker "
-                             "links lie on different branches: use params='full'")
-    return [j for j in longest if robot.model.joints[j].nv == 1], fid
-
-
-def _payload(robot: Robot, meas: Measurements) -> dict:
-    """{frame id: mass [kg]} of the payload at the first marker's link (``meas.payload_kg``)."""
-    mass = meas.payload_kg
-    return {robot.frame_id(m.frame): mass for m in meas.markers[:1]} if mass > 0 else {}
-
-
 def check_prior(prior) -> tuple[float, float]:
     """The shrunk model's prior as (length [m], angle [rad]), two finite positive numbers."""
     try:
@@ -734,42 +705,8 @@ def check_prior(prior) -> tuple[float, float]:
 
 
 def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]:
-    """The geometric error blocks of a candidate model ``kind`` (see CANDIDATES)."""
-    model = robot.model
-    if kind == "frames":
-        return []
-    if robot.loops:  # every joint moves the markers through the loops
-        if kind in ("full", "shrunk"):
-            return [LoopGeometryErrors.for_full(model, robot.loops)]
-        if kind == "offsets":
-            return [LoopGeometryErrors.for_offsets(model, robot.loops)]
-        if kind == "physical":
-            return [LoopGeometryErrors.for_physical(model, robot.loops)]
-        if kind == "compliant":
-            raise ModelError("the compliant model is for serial chains so far (its gravity "
-                             "torques would need the loops' constraint forces)")
-        if kind in ("dh", "mdh"):
-            raise ModelError(f"the {kind!r} model is for serial chains; a closed-loop robot "
-                             "declares its physical parameters (params='physical') or takes "
-                             "every joint placement and loop frame (params='full')")
-    if kind == "physical":
-        raise ModelError("the 'physical' model is the declared <kincal:parameter> elements of a "
-                         "closed-loop robot; this robot has no loops: use full, dh or mdh")
-    if kind == "compliant":
-        chain = _chain(robot, meas)
-        return [JointPlacementErrors(model, chain),
-                JointCompliance(model, chain, meas.bind(robot),
-                                payload=_payload(robot, meas))]
-    if kind == "offsets":
-        return [JointOffsets(model, _chain(robot, meas))]
-    if kind in ("full", "shrunk"):
-        return [JointPlacementErrors(model, _chain(robot, meas))]
-    if kind in ("dh", "mdh"):
-        joints, fid = _single_chain(robot, meas)
-        data = model.createData()
-        pin.framesForwardKinematics(model, data, pin.neutral(model))
-        return [DHErrors(model, joints, data.oMf[fid].translation.copy(), beta=(kind == "mdh"))]
-    raise ModelError(f"unknown error model {kind!r}; choose one of: auto, " + ", ".join(CANDIDATES))
+    """The geometric error blocks of a candidate model ``kind`` (see ``parameters.models``)."""
+    return models.get(kind).blocks(robot, meas)
 
 
 def ik_link(robot: Robot) -> str | None:
@@ -803,7 +740,7 @@ def _check_ik(robot: Robot, meas: Measurements, params: str) -> dict:
     if len(meas.markers) != 1 or not meas.markers[0].has_orientation or meas.markers[0].frame != link:
         raise ModelError(f"residual='ik' inverts the measured pose of {link!r}: give one marker "
                          f"with position and orientation on {link!r}")
-    if params not in ("frames", "offsets", "physical"):
+    if not models.get(params).ik:
         raise ModelError(f"residual='ik' keeps the legs' PUS geometry (rail, U joint, link, S "
                          f"joint): params frames, offsets or physical, not {params!r}")
     from .loops.pus import PUSLegs
@@ -854,17 +791,12 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
           for m in meas.markers}
     prob = Problem(robot, meas, blocks, fb, mb, sigmas, params, residual)
     prob._ik = ik
-    if params == "shrunk":
-        prior = check_prior(prior)
-    if params in ("compliant", "shrunk"):
-        # shrunk: every geometric parameter toward nominal by ``prior``; compliant: the
-        # compliances (small and positive in a physical joint) by COMPLIANCE_PRIOR, which keeps
-        # undetermined ones near zero instead of fitting noise
+    model = models.get(params)
+    if model.prior is not None:
+        # (shrunk: every geometric parameter toward nominal by ``prior``; compliant: the
+        # compliances by COMPLIANCE_PRIOR)
+        widths = check_prior(prior) if model.prior_widths else prior
         sd = np.full(prob.n, np.inf)
-        for i, p in enumerate(prob.parameters[:prob.n_geometric]):
-            if params == "shrunk":
-                sd[i] = prior[0] if p.unit == "m" else prior[1]
-            elif p.group == "compliance":
-                sd[i] = COMPLIANCE_PRIOR
+        sd[:prob.n_geometric] = model.prior(prob.parameters[:prob.n_geometric], widths)
         prob.set_prior(sd)
     return prob

@@ -162,9 +162,9 @@ def validate(d) -> None:
         _type(p, str, f"robot.load.package_dirs[{i}]", "a string")
     for k, v in _type(load.get("xacro_args", {}), dict, "robot.load.xacro_args", "an object").items():
         _type(v, str, f"robot.load.xacro_args.{k}", "a string")
-    from .problem import CANDIDATES
-    if _get(d, "params", "") not in CANDIDATES:
-        raise _Bad(f"key 'params': {d['params']!r} is not one of {', '.join(CANDIDATES)}")
+    from .parameters import models
+    if _get(d, "params", "") not in models.MODELS:
+        raise _Bad(f"key 'params': {d['params']!r} is not one of {', '.join(models.names())}")
     if d.get("residual", "pose") not in ("pose", "ik"):
         raise _Bad(f"key 'residual': {d['residual']!r} is not pose or ik")
     for k in ("n_train_poses", "n_validation_poses"):

@@ -17,11 +17,14 @@ import numpy as np
 
 from .errors import KincalError
 from .measurements.dataset import Measurements
-from .problem import CANDIDATES, PRIOR, Sigmas, build_problem
+from .options import FitOptions, known_frames
+from .parameters import models
+from .parameters.models import FRAMES, PRIOR
+from .problem import Sigmas, build_problem
 from .robot import Robot
 
 #: widths tried for the shrunk model's prior, as multiples of its base prior (the default
-#: ``problem.PRIOR`` or the user's), widest first
+#: ``models.PRIOR`` or the user's), widest first
 PRIOR_SCALES = (10.0, 3.0, 1.0)
 
 
@@ -62,12 +65,17 @@ class Selection:
     shrunk_prior: tuple | None = None
     #: the scores' units: noise sigmas (position [m], orientation [rad])
     units: tuple | None = None
-    RULE_1SE = ("the one-standard-error rule: of the candidates whose score is within one "
+    @property
+    def RULE_1SE(self) -> str:
+        return ("the one-standard-error rule: of the candidates whose score is within one "
                 "standard error of the best's, the one with the fewest effective parameters "
-                "(then the order frames, offsets, physical, full, dh, mdh, compliant, shrunk)")
-    RULE = ("lowest held-out score; candidates within 1 % of the best are a tie, broken by "
-            "the fewest effective parameters (identifiable ones, fewer with a prior; to 0.1), then by "
-            "the order frames, offsets, physical, full, dh, mdh, compliant, shrunk")
+                f"(then the order {', '.join(models.names())})")
+
+    @property
+    def RULE(self) -> str:
+        return ("lowest held-out score; candidates within 1 % of the best are a tie, broken by "
+                "the fewest effective parameters (identifiable ones, fewer with a prior; to "
+                f"0.1), then by the order {', '.join(models.names())}")
 
     def table(self) -> str:
         lines = [f"model choice by {self.scheme} (held-out figures; lower is better):",
@@ -142,7 +150,7 @@ def same_span_as(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
 
     J, rank, size = {}, {}, {}
     for kind in candidates:
-        if kind in ("frames", "shrunk", "compliant"):
+        if kind == FRAMES or models.get(kind).prior is not None:
             continue  # (a prior makes the fit differ from an unregularized twin's)
         prob = build_problem(robot, meas, kind, sigmas, base=base, markers=markers)
         _, Jk = prob.residuals(np.zeros(prob.n), jacobian=True, kinematic=True)
@@ -175,9 +183,23 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                    rule: str = "1%", score_sigmas: Sigmas | None = None) -> Selection:
     """Cross-validate ``candidates`` on ``meas``; ``sigmas``: the weights each fold's fits
     start from (re-estimated in the fold when ``sigmas.estimated``); ``score_sigmas``: the
-    units of the held-out score, the same for every candidate (default ``sigmas``)."""
+    units of the held-out score, the same for every candidate (default ``sigmas``).
+    ``choose`` with these as the options."""
+    options = FitOptions(robot, meas, sigmas, base=known_base, markers=known_markers,
+                         known=known_frames(known_base, known_markers), loss=loss, prior=prior)
+    return choose(options, candidates, k=k, progress=progress, same_span=same_span,
+                  order=order, rule=rule, score_sigmas=score_sigmas)
+
+
+def choose(options: FitOptions, candidates, k: int | None = None, progress=None,
+           same_span: dict | None = None, order: str = "auto", rule: str = "1%",
+           score_sigmas: Sigmas | None = None) -> Selection:
+    """Cross-validate ``candidates`` with the fits' ``options`` (their measurements, the
+    weights each fold's fits start from, the known frames as ``base``/``markers``, the loss
+    and the base of a prior's widths); see ``cross_validate``."""
     from .fit import fit, reweighted
 
+    meas, sigmas, loss = options.measurements, options.sigmas, options.loss
     if order == "auto":
         order = "acquisition" if meas.ordered else "random"
     scheme, test_sets = folds(len(meas), k, order=order)
@@ -185,8 +207,6 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
     sel = Selection(scheme, units=(units.position, units.orientation))
     n = len(meas)
     same_span = same_span or {}
-    known = (({"base"} if known_base is not None else set())
-             | {f"marker{k}" for k in (known_markers or {})})
     fold_cache: dict = {}
 
     def fold(i):
@@ -195,8 +215,7 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
         if i not in fold_cache:
             test = test_sets[i]
             tr, te = meas.subset(np.setdiff1d(np.arange(n), test)), meas.subset(test)
-            fr = fit(robot, tr, "frames", sigmas, loss=loss, base=known_base,
-                     markers=known_markers, known=known)
+            fr = fit(**options.but(measurements=tr).fit_args(FRAMES))
             fold_cache[i] = (tr, te, fr)
         return fold_cache[i]
 
@@ -206,20 +225,20 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
         try:
             for i in range(len(test_sets)):
                 tr, te, fr = fold(i)
-                if kind == "frames":
+                if kind == FRAMES:
                     res = fr
                 else:
                     def refit(s, start=None, tr=tr, fr=fr):
-                        return fit(robot, tr, kind, s, base=fr.base_placement(),
-                                   markers=fr.marker_placements(), loss=loss, prior=kind_prior,
-                                   known=known, start=start, first_weights=start is None)
+                        o = options.but(measurements=tr, sigmas=s, base=fr.base_placement(),
+                                        markers=fr.marker_placements(), prior=kind_prior)
+                        return fit(**o.fit_args(kind), start=start, first_weights=start is None)
                     res = refit(sigmas)
                     if sigmas.estimated:  # the weights re-estimated as the final fit's are:
                         # with a prior they weigh the data against it (the frames-only
                         # residuals' scale would make the compliant model's prior win)
-                        res, _ = reweighted(refit, res, robust=loss != "linear")
+                        res, _ = reweighted(refit, res, robust=options.robust)
                 prob = res.problem
-                held = build_problem(robot, te, kind, sigmas, base=prob.base.reference,
+                held = build_problem(options.robot, te, kind, sigmas, base=prob.base.reference,
                                      markers={j: b.reference for j, b in prob.markers.items()})
                 pose_score = np.zeros(len(te))
                 for dp, da in held.errors(res.x).values():
@@ -257,14 +276,14 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                     progress(f"{scheme}: {kind} skipped (same span as {twin.kind})")
                 sel.scores.append(sc)
                 continue
-        if kind != "shrunk":
+        if not models.get(kind).prior_widths:
             if progress:
                 progress(f"{scheme}: {kind}")
-            sel.scores.append(score(kind, prior))
+            sel.scores.append(score(kind, options.prior))
             continue
         # the prior's width by the same folds: from the widest (nearest the full model)
         # inward, while the score improves
-        base_prior = np.asarray(prior if prior is not None else PRIOR, float)
+        base_prior = np.asarray(options.prior if options.prior is not None else PRIOR, float)
         tried = []
         for f in PRIOR_SCALES:
             if progress:
@@ -291,12 +310,13 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                           "; ".join(f"{s.kind}: {s.note}" for s in sel.scores))
     best = min(fitted, key=lambda s: s.score)
     within = [s for s in fitted if s.score <= best.score * 1.01]
-    order = {k: i for i, k in enumerate(CANDIDATES)}
 
     def simplest(scores):
         # effective counts compared as the table prints them (0.1): a prior too wide to
-        # matter (29.99 against 30) does not make a model simpler
-        return min(scores, key=lambda s: (round(s.n_effective, 1), order.get(s.kind, 99))).kind
+        # matter (29.99 against 30) does not make a model simpler; then the registry's
+        # simplicity order
+        return min(scores, key=lambda s: (round(s.n_effective, 1),
+                                          models.simplicity(s.kind))).kind
     sel.chosen = simplest(within)
     sel.best = best.kind
     sel.tie = [s.kind for s in within] if len(within) > 1 else []

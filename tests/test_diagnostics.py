@@ -54,8 +54,11 @@ def test_data_of_another_robot_are_flagged(ur10):
     ur5 = kp.load_robot("ur5")
     sim = kp.simulate(ur10, 60, {1: "tool0"}, seed=2)
     res = kp.calibrate(ur5, sim.measurements, params="full")
-    assert res.converged  # the solver is happy ...
-    assert "implausible_correction" in _codes(res)  # ... the diagnostics are not
+    assert "implausible_correction" in _codes(res)
+    # the solver is happy, the verdict is not (issue 20: corrections beyond the plausible
+    # range are not "converged")
+    assert not res.converged and "not_converged" in _codes(res)
+    assert res.fit.solution.message.startswith("not converged: ")
 
 
 def test_given_noise_far_below_the_residuals_is_flagged(ur10):
