@@ -3,7 +3,8 @@
 One file per model: ``joint_placement`` (full, 6 per joint), ``joint_offsets``, ``dh``
 (DH and Hayati MDH), ``frames`` (sensor-to-base and marker transforms), ``loop_geometry``
 (closed-loop robots: joint placements, loop frames, actuator zeros, declared physical
-parameters), ``compliance`` (joint deflection = compliance x gravity torque).
+parameters), ``compliance`` (joint deflection = compliance x gravity torque). ``models``:
+the registry of named models (``params=``) built from these blocks.
 """
 
 from .base import ErrorModel, Parameter
