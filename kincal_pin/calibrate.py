@@ -111,8 +111,10 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
     Args:
         robot: a Robot, or anything ``load_robot`` accepts.
         measurements: training measurements (``read_csv`` or ``from_arrays``).
-        params: "auto" (cross-validated choice among frames, offsets, full, dh, mdh), or one
-            of those names, or "shrunk" (full with a Gaussian prior toward nominal, ``prior``).
+        params: "auto" (cross-validated choice among the models of the registry,
+            ``parameters/models.py``, that auto considers), or one of their names
+            (``kincal_pin.CANDIDATES``): frames, offsets, physical, full, dh, mdh, compliant,
+            "shrunk" (full with a Gaussian prior toward nominal, ``prior``).
         validation: held-out measurements for the report (never used to fit).
         sigmas: measurement noise (position [m], orientation [rad]) used as weights; default
             estimated from the residuals (two passes), starting from (1 mm, 0.01 rad).
@@ -123,7 +125,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             closed-form estimates).
         verbose: print progress to stderr.
         plausible: corrections beyond (length [m], angle [rad]) are flagged in the
-            diagnostics (``result.diagnostics``); default (20 mm, 2 deg).
+            diagnostics (``result.diagnostics``) and make the fit not converged; default
+            (20 mm, 2 deg).
         prior: standard deviations (length [m], angle [rad]) of the ``shrunk`` model's
             Gaussian prior on the geometric errors; default (1 mm, 0.1 deg). With
             params="auto" the base of the widths tried (x10, x3, x1, chosen by the folds).

@@ -185,3 +185,12 @@ def test_the_verdict_rule(ur10):
         sol = least_squares(lambda x: y - x, np.zeros(40) + 0.3, loss=loss, f_scale=3.0,
                             max_nfev=1)
         assert objective(sol.fun, loss, 3.0) == pytest.approx(sol.cost, rel=1e-12), loss
+
+
+def test_calibrate_keeps_its_keywords():
+    """The pipeline behind it changed; the public signature did not."""
+    import inspect
+    assert list(inspect.signature(kp.calibrate).parameters) == [
+        "robot", "measurements", "params", "validation", "sigmas", "loss", "folds", "base",
+        "markers", "verbose", "plausible", "prior", "known_base", "known_markers", "cv_order",
+        "residual", "solver", "solver_options", "rule", "blas_threads"]
