@@ -541,10 +541,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K (repeatable)")
     c.add_argument("--validate", metavar="VAL.csv", help="held-out measurements for the report")
     c.add_argument("--params", default="auto", choices=["auto", *models.names()],
-                   help="error model; auto = cross-validated choice (default); physical = the "
-                   "robot's declared <kincal:parameter>s (closed-loop robots); compliant = full "
-                   "plus one compliance per joint (deflection = compliance x gravity torque); "
-                   "shrunk = full with a Gaussian prior toward the nominal model")
+                   help="error model; auto = cross-validated choice (default); "
+                   + "; ".join(f"{n} = {models.get(n).description}" for n in models.names()
+                               if models.get(n).description))
     c.add_argument("--payload-kg", type=NONNEGATIVE, default=0.0, metavar="KG",
                    help="mass carried at the origin of the (first) marker's link while "
                    "measuring [kg]: the compliance model adds its weight to the gravity "

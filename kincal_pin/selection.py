@@ -65,6 +65,7 @@ class Selection:
     shrunk_prior: tuple | None = None
     #: the scores' units: noise sigmas (position [m], orientation [rad])
     units: tuple | None = None
+
     @property
     def RULE_1SE(self) -> str:
         return ("the one-standard-error rule: of the candidates whose score is within one "
@@ -287,7 +288,7 @@ def choose(options: FitOptions, candidates, k: int | None = None, progress=None,
         tried = []
         for f in PRIOR_SCALES:
             if progress:
-                progress(f"{scheme}: shrunk, prior x{f:g}")
+                progress(f"{scheme}: {kind}, prior x{f:g}")
             sc = score(kind, tuple(base_prior * f))
             if sc.score is None:
                 break

@@ -45,8 +45,11 @@ def test_a_registered_model_is_offered_everywhere(ur10, monkeypatch):
     assert "toy" not in _params_choices("calibrate")
     with pytest.raises(SystemExit):
         build_parser().parse_args(["calibrate", "ur10", "d.csv", "--params", "toy"])
-    monkeypatch.setitem(models.MODELS, "toy", _toy(8, geometric=True))
+    monkeypatch.setitem(models.MODELS, "toy", _toy(8, geometric=True,
+                                                   description="offsets by another name"))
     assert "toy" in _params_choices("calibrate")
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert "toy = offsets by another name" in " ".join(sub.choices["calibrate"].format_help().split())
     assert "toy" in _params_choices("simulate") and "toy" in _params_choices("plan")
     assert build_parser().parse_args(["calibrate", "ur10", "d.csv", "--params", "toy"]).params == "toy"
     sim = kp.simulate(ur10, 20, {1: "tool0"}, seed=0)
