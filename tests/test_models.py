@@ -197,3 +197,11 @@ def test_calibrate_keeps_its_keywords():
         "robot", "measurements", "params", "validation", "sigmas", "loss", "folds", "base",
         "markers", "verbose", "plausible", "prior", "known_base", "known_markers", "cv_order",
         "residual", "solver", "solver_options", "rule", "blas_threads"]
+
+
+def test_the_readme_documents_every_registered_model():
+    from pathlib import Path
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for name in models.names():
+        assert f"| `{name}` |" in readme, name
+    assert "--params auto|" + "|".join(models.names()) in readme
