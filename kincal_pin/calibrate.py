@@ -69,12 +69,14 @@ def _metrics(prob, x, validation, robot, kind, sigmas, held: dict | None = None)
     out = ModelMetrics(kind=kind, train=error_metrics(train), train_per_pose=per_pose_errors(train))
     if validation is not None:
         key = (prob.kind, prob.base.reference.homogeneous.tobytes(),
-               tuple((k, b.reference.homogeneous.tobytes()) for k, b in prob.markers.items()))
+               tuple((k, b.reference.homogeneous.tobytes()) for k, b in prob.markers.items()),
+               tuple((k, v.tobytes()) for k, v in prob.target_references.items()))
         held = {} if held is None else held
         if key not in held:
             held[key] = build_problem(robot, validation, prob.kind, sigmas,
                                       base=prob.base.reference,
-                                      markers={k: b.reference for k, b in prob.markers.items()})
+                                      markers={k: b.reference for k, b in prob.markers.items()},
+                                      targets=prob.target_references)
         vp = held[key]
         val = vp.errors(x)
         out.validation = error_metrics(val)

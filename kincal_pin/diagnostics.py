@@ -226,6 +226,9 @@ def _pose_table(meas) -> np.ndarray:
     for m in sorted(meas.markers, key=lambda m: m.index):
         parts.append(m.position if m.position is not None else np.zeros((n, 3)))
         parts.append(m.rotation.reshape(n, 9) if m.rotation is not None else np.zeros((n, 9)))
+        if m.contact is not None:  # a tool-point marker: its target and distance
+            parts.append(np.column_stack([m.target, m.distance if m.distance is not None
+                                          else np.zeros(n)]))
     return np.hstack(parts) + 0.0  # (-0.0 as 0.0)
 
 
@@ -275,6 +278,8 @@ def _unexplained(fit, errs: dict) -> list[Diagnostic]:
     for m in fit.problem.meas.markers:
         found = []
         dp, do = errs.get(m.index, (None, None))
+        if m.contact is not None:  # a tool point against a target: no measured positions
+            dp = None
         if dp is not None and len(dp) > 1:
             spread = float(np.sqrt(np.mean(np.sum((m.position - m.position.mean(axis=0)) ** 2,
                                                   axis=1))))
@@ -318,11 +323,10 @@ def _unreliable_noise(result) -> list[Diagnostic]:
     rank = fit.identifiability.rank
     dof = m - rank
     s = result.sigmas
-    markers = fit.problem.meas.markers
-    n_pos = sum(3 * mk.has_position for mk in markers)
-    n_ori = sum(3 * mk.has_orientation for mk in markers)
+    layout = fit.problem.layout  # the rows of each noise group
+    n_pos, n_ori = layout.rows_in_group("position"), layout.rows_in_group("orientation")
     kinds = []
-    if fit.problem.residual_kind == "ik":  # one scale for both: every row behind it
+    if "whitened" in layout.groups():  # one scale for both: every row behind it
         kinds = [("noise scale", 1.0)]
     else:
         if n_pos:

@@ -42,6 +42,8 @@ class OneMarkerPath:
         """This path for ``prob`` if its case is the one above, else None."""
         if prob.robot.loops or prob.residual_kind != "pose" or len(prob.meas.markers) != 1:
             return None
+        if {b.kind for b in prob.layout} - {"position", "orientation"}:
+            return None  # (a tool-point kind: the general path)
         if len(prob.blocks) != 1 or type(prob.blocks[0]) is not JointPlacementErrors:
             return None
         fid = prob.frame_ids[prob.meas.markers[0].index]

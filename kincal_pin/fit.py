@@ -88,21 +88,13 @@ def estimate_sigmas(problem: Problem, x: np.ndarray | None, n_free: int, robust:
         return float(np.sqrt(np.mean(v ** 2) / share))
 
     s = problem.sigmas
-    if problem.residual_kind == "ik":  # whitened actuator rows: one scale for both sigmas
-        f = scale(r[:m])
+    # the rows of each noise group, in their units, from the problem's row layout
+    groups = problem.layout.by_group(r[:m], s)
+    if "whitened" in groups:  # whitened actuator rows: one scale for both sigmas
+        f = scale(groups["whitened"])
         return Sigmas(max(s.position * f, 1e-9), max(s.orientation * f, 1e-9), estimated=True)
-    pos, ori = [], []
-    i = 0
-    n = len(problem.meas)
-    for mk in problem.meas.markers:
-        if mk.has_position:
-            pos.append(r[i:i + 3 * n] * problem.sigmas.position)
-            i += 3 * n
-        if mk.has_orientation:
-            ori.append(r[i:i + 3 * n] * problem.sigmas.orientation)
-            i += 3 * n
-    sp = scale(np.concatenate(pos)) if pos else problem.sigmas.position
-    so = scale(np.concatenate(ori)) if ori else problem.sigmas.orientation
+    sp = scale(groups["position"]) if "position" in groups else s.position
+    so = scale(groups["orientation"]) if "orientation" in groups else s.orientation
     return Sigmas(max(sp, 1e-9), max(so, 1e-9), estimated=True)
 
 

@@ -173,15 +173,16 @@ class Plan:
 
 
 def _pose_jacobians(robot, q, markers, params, orientation, sigmas, base, marker_placements,
-                    names=None):
-    """(N, k, p) weighted Jacobian rows per configuration, and the problem."""
-    n = len(q)
+                    names=None, contacts=None, targets=None):
+    """(N, k, p) weighted Jacobian rows per configuration (each pose's rows in the order of
+    the problem's row layout), and the problem."""
     meas = Measurements.placeholder(names or robot.reading_names, q, markers,
-                                    orientation=orientation, source="planning")
-    prob = build_problem(robot, meas, params, sigmas, base=base, markers=marker_placements)
+                                    orientation=orientation, source="planning",
+                                    contacts=contacts)
+    prob = build_problem(robot, meas, params, sigmas, base=base, markers=marker_placements,
+                         targets=targets)
     _, J = prob.residuals(np.zeros(prob.n), jacobian=True, kinematic=True)
-    blocks = J[:prob.n_measurement_residuals].reshape(-1, n, 3, prob.n)
-    return np.concatenate(list(blocks), axis=1), prob
+    return J[prob.layout.pose_rows()], prob
 
 
 def _criterion(kind: str, M: np.ndarray, m_rows: int, W: np.ndarray | None = None) -> float:
@@ -384,7 +385,8 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
          base: pin.SE3 | None = None, marker_placements: dict | None = None,
          exchange_passes: int = 3, workspace: int = 500, evaluate=None,
          collisions: bool = True, srdf=None, box=None, cone=None,
-         verbose: bool = False) -> Plan:
+         verbose: bool = False, contacts: dict | None = None,
+         targets: dict | None = None) -> Plan:
     """Choose ``n`` configurations to measure (see the module docstring).
 
     Args:
@@ -405,6 +407,11 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
             geometry; ``srdf`` adds its disabled pairs).
         box, cone: the sensor's working volume in the robot base frame (``inside_volume``):
             candidates whose markers fall outside are rejected.
+        contacts: {k: "plane" | "point" | "distance"}: marker k is a tool point against a
+            target instead of a sensor marker; ``targets`` {name: reference} the expected
+            plane (unit normal, offset [m]), point or pivot (default: fitted to the
+            candidates' nominal tool points, which serves a rough plan only). Rows, weights
+            and predictions follow the problem's row layout.
     """
     check_volume(box, cone)
     if criterion not in CRITERIA:
@@ -490,7 +497,8 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     marker_placements = marker_placements or {k: pin.SE3.Identity() for k in markers}
     say(f"identification Jacobian of {len(cand)} candidates")
     Jc, prob = _pose_jacobians(robot, cand, markers, params, orientation, sig, base,
-                               marker_placements, names)
+                               marker_placements, names, contacts, targets)
+    layout = prob.layout
     ida = analyze(Jc.reshape(-1, prob.n), prob.names, [p.group for p in prob.parameters])
     free = np.flatnonzero(ida.free)
     Jc = np.ascontiguousarray(Jc[:, :, free])
@@ -574,10 +582,11 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     unit = np.array([prob.parameters[j].unit for j in free])
     work_idx = np.setdiff1d(work_idx, chosen_arr)
-    pred = _predict(Jc[work_idx], cov, noise, orientation)
+    pred = _predict(Jc[work_idx], cov, noise, layout)
     # the position rows of the workspace, weighted units: sigma_p^2 trace(Wp cov) + 3 sigma_p^2
     # is the predicted held-out position RMS squared (_predict)
-    rows = np.concatenate([np.arange(b, b + 3) for b in range(0, k_rows, 6 if orientation else 3)])
+    rows = np.concatenate([np.arange(k_rows)[c] for b, c in layout.pose_row_blocks()
+                           if b.sigma == "position"])
     Jp = Jc[work_idx][:, rows].reshape(-1, p)
     lb, _ = design_bound(Jc, Jp.T @ Jp / len(work_idx), n)
     bound = {"position_m": float(noise[0] * np.sqrt(lb + 3))}
@@ -597,7 +606,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
             except np.linalg.LinAlgError:
                 cm = None
             row[f"{key}_position_rms_m"] = (None if cm is None else
-                                            _predict(Jc[work_idx], cm, noise, orientation)["position_m"])
+                                            _predict(Jc[work_idx], cm, noise, layout)["position_m"])
         curve.append(row)
     d = np.linalg.norm(cand[chosen_arr][:, None] - cand[chosen_arr][None], axis=2)
     closest = float(np.min(d[np.triu_indices(n, 1)])) if n > 1 else 0.0
@@ -619,21 +628,20 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
                 singular, bound)
 
 
-def _predict(Jw: np.ndarray, cov: np.ndarray, noise: tuple, orientation: bool) -> dict:
-    """Predicted held-out RMS: instrument noise plus model uncertainty, raw units."""
+def _predict(Jw: np.ndarray, cov: np.ndarray, noise: tuple, layout) -> dict:
+    """Predicted held-out RMS: instrument noise plus model uncertainty, raw units; per pose
+    and block of the row layout (``RowLayout.pose_row_blocks``), the error's squared norm
+    (a position: 3 rows, a plane's distance: 1), pooled by noise group."""
     n, k, p = Jw.shape
     T = (Jw.reshape(n * k, p) @ cov).reshape(n, k, p)
     diag = np.einsum("nkp,nkp->nk", T, Jw)  # diagonal of J cov J^T, weighted units
     out = {"position_m": None, "orientation_rad": None}
-    # rows per pose: position 3 (then orientation 3) per marker, each weighted by its sigma
-    blocks = k // (6 if orientation else 3)
-    pos, ori = [], []
-    for b in range(blocks):
-        base_row = b * (6 if orientation else 3)
-        pos.append(diag[:, base_row:base_row + 3].sum(1) * noise[0] ** 2 + 3 * noise[0] ** 2)
-        if orientation:
-            ori.append(diag[:, base_row + 3:base_row + 6].sum(1) * noise[1] ** 2 + 3 * noise[1] ** 2)
-    out["position_m"] = float(np.sqrt(np.mean(np.concatenate(pos))))
-    if orientation:
-        out["orientation_rad"] = float(np.sqrt(np.mean(np.concatenate(ori))))
+    sig = {"position": noise[0], "orientation": noise[1]}
+    parts = {"position": [], "orientation": []}
+    for b, cols in layout.pose_row_blocks():
+        s2 = sig[b.sigma] ** 2
+        parts[b.sigma].append(diag[:, cols].sum(1) * s2 + b.per_pose * s2)
+    for g, key in (("position", "position_m"), ("orientation", "orientation_rad")):
+        if parts[g]:
+            out[key] = float(np.sqrt(np.mean(np.concatenate(parts[g]))))
     return out

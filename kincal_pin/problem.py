@@ -19,8 +19,8 @@ import pinocchio as pin
 from .allocator import keep_freed_memory
 from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
-from .measurements.pose import orientation_residual, orientation_residual_and_jlog3
-from .measurements.position import position_residual
+from .measurements.kinds import KINDS, marker_kinds, tool_kind
+from .measurements.layout import RowLayout
 from .parameters import (DHErrors, ErrorModel, FrameBlock, JointCompliance, JointOffsets,
                          JointPlacementErrors, LoopGeometryErrors, Parameter)
 from .robot import Robot
@@ -123,7 +123,7 @@ class Problem:
 
     def __init__(self, robot: Robot, meas: Measurements, blocks: list[ErrorModel],
                  base: FrameBlock, markers: dict[int, FrameBlock], sigmas: Sigmas,
-                 kind: str, residual: str = "pose"):
+                 kind: str, residual: str = "pose", targets: tuple = ()):
         keep_freed_memory()  # its large arrays reused, not page-faulted in per evaluation
         self.robot, self.meas, self.blocks, self.kind = robot, meas, blocks, kind
         #: "pose": measured minus predicted marker poses; "ik": actuator values predicted by
@@ -141,7 +141,10 @@ class Problem:
         self.qs = meas.bind(robot)
         self.frame_ids = {m.index: robot.frame_id(m.frame) for m in meas.markers}
         self._uniq_frames = sorted(set(self.frame_ids.values()))
-        sizes = [len(b) for b in blocks] + [len(base)] + [len(markers[m.index]) for m in meas.markers]
+        #: the unknown targets of tool-point markers (planes, points, pivots), after the markers
+        self.targets = list(targets)
+        sizes = ([len(b) for b in blocks] + [len(base)] + [len(markers[m.index]) for m in meas.markers]
+                 + [len(t) for t in self.targets])
         self._slices, start = [], 0
         for s in sizes:
             self._slices.append(slice(start, start + s))
@@ -149,7 +152,11 @@ class Problem:
         self.n = start
         self.parameters: list[Parameter] = (
             [p for b in blocks for p in b.parameters] + base.parameters
-            + [p for m in meas.markers for p in markers[m.index].parameters])
+            + [p for m in meas.markers for p in markers[m.index].parameters]
+            + [p for t in self.targets for p in t.parameters])
+        nm = len(blocks) + 1 + len(meas.markers)
+        #: {target name: its columns}
+        self.target_cols = {t.name: sl for t, sl in zip(self.targets, self._slices[nm:])}
         self.n_geometric = sum(len(b) for b in blocks)
         self._static = None  # link poses of a model without geometric blocks (constant)
         self._closed_cache = None  # closed configurations of the last evaluation (loops)
@@ -157,6 +164,7 @@ class Problem:
         self._data = None  # (structure, pin.Data) reused by every evaluation (_work_data)
         self._wmodel = None  # the perturbed model of the last evaluation (_perturbed_work_model)
         self._q_rows = None  # the readings as a list of rows (reading_rows)
+        self._layout = None
         self._plans = {}  # per-pose calls of _link_poses, with and without the Jacobian
         #: the one-marker full-model path of residuals() (fast_path.OneMarkerPath), False
         #: where it does not apply, None until the first Jacobian
@@ -194,16 +202,40 @@ class Problem:
                 f"{self.sigmas.orientation:.3g} rad))")
 
     @property
+    def layout(self) -> RowLayout:
+        """Which measurement rows belong to which marker and kind (``RowLayout``): fixed by
+        the measurements and the residual kind, made once."""
+        if self._layout is None:
+            n_act = len(self.robot.loops.actuated) if self.residual_kind == "ik" else None
+            self._layout = RowLayout.of(self.meas, self.residual_kind, n_act)
+        return self._layout
+
+    @property
     def equations_per_pose(self) -> int:
-        if self.residual_kind == "ik":
-            return len(self.robot.loops.actuated)
-        return self.meas.equations_per_pose
+        return self.layout.rows_per_pose
 
     @property
     def n_measurement_residuals(self) -> int:
         if self._n_meas_rows is None:  # fixed by the measurements and the residual kind
-            self._n_meas_rows = len(self.meas) * self.equations_per_pose
+            self._n_meas_rows = self.layout.n_rows
         return self._n_meas_rows
+
+    def targets_of(self, k: int, x: np.ndarray) -> list:
+        """[(TargetBlock, its parameters in x)] of marker k's targets."""
+        return [(t, x[self.target_cols[t.name]]) for t in self.targets if t.marker == k]
+
+    @property
+    def target_references(self) -> dict:
+        """{target name: its reference} (``build_problem(targets=)``: another problem on other
+        poses about the same targets, e.g. the validation's)."""
+        return {t.name: t.reference for t in self.targets}
+
+    def target_values(self, x: np.ndarray) -> dict:
+        """{target name: its value at x} (a plane: unit normal and offset [m] (4,); a point
+        or a pivot: coordinates [m] (3,)), in the robot's base frame."""
+        x = np.asarray(x, float)
+        return {t.name: KINDS[t.kind].truth_value(t.reference, x[self.target_cols[t.name]])
+                for t in self.targets}
 
     @property
     def n_residuals(self) -> int:
@@ -511,61 +543,24 @@ class Problem:
         # every measurement row's block is written below; only the other markers' columns
         # and the prior's rows are zeros (np.zeros would touch the whole matrix twice)
         J = np.empty((self.n_residuals, self.n)) if jacobian else None
+        ctx = _Rows(n=n, ng=ng, x=x, xm=xm, R=R, p=p, Jg=Jg, B=B, Ms=Ms, pred=pred,
+                    sigmas=self.sigmas, kinematic=kinematic, base_cols=self._slices[nb],
+                    marker_cols={m.index: sl for m, sl in zip(self.meas.markers,
+                                                              self._slices[nb + 1:])})
         if jacobian:
             if len(self.meas.markers) > 1:
                 J[:, self._slices[nb + 1].start:] = 0.0
             J[self.n_measurement_residuals:] = 0.0
             V = self.base.right_jacobian(xb)          # base twist per parameter (6, 6)
-            W = B.rotation @ V[3:]                    # its rotation part in the sensor frame
-            BV = B.rotation @ V[:3]
-        row = 0
-        for m, sl in zip(self.meas.markers, self._slices[nb + 1:]):
-            k, f = m.index, self.frame_ids[m.index]
-            if jacobian:
-                Mk = Ms[k]
-                Jk = self.markers[k].right_jacobian(xm[k])
-            # Rows per pose (derivation in docs/DESIGN.md, "residual Jacobians"): with the link
-            # frame's local twist Jg, the marker Mk = (Rk, tk), the sensor B and the predicted
-            # marker pose (R, p) in the sensor frame,
-            #   position:    geometry  R_B R_f [I, -[tk]x] Jg;  base  R_B V_lin - [p - t_B]x W;
-            #                marker    R Jk_lin
-            #   orientation: geometry  L Rk^T Jg_ang;  base  L R^T W;  marker  L Jk_ang
-            # (L = Jlog3 of the residual, or the identity for the kinematic Jacobian).
-            if m.has_position:
-                r[row:row + 3 * n] = (position_residual(pred.p[k], m.position).ravel()
-                                      / self.sigmas.position)
-                if jacobian:
-                    sp = self.sigmas.position
-                    Jr = J[row:row + 3 * n].reshape(n, 3, self.n)
-                    if ng:  # (R_B R_f [I, -[tk]x]) per pose, then one batched product
-                        # R_B R_f = R R_k^T (R the predicted marker rotation)
-                        C = np.empty((3, 6))
-                        C[:, :3], C[:, 3:] = Mk.rotation.T, Mk.rotation.T @ -pin.skew(Mk.translation)
-                        np.matmul(_rmul(pred.R[k], C / sp), Jg[f], out=Jr[:, :, :ng])
-                    # [q]x W = sum_a q_a [e_a]x W: one product with the three [e_a]x W stacked
-                    q = pred.p[k] - B.translation
-                    G = (_SKEW_BASIS @ (W / sp)).reshape(3, -1)
-                    Jr[:, :, self._slices[nb]] = BV / sp - (q @ G).reshape(n, 3, -1)
-                    Jr[:, :, sl] = _rmul(pred.R[k], Jk[:3] / sp)
-                row += 3 * n
-            if m.has_orientation:
-                so = self.sigmas.orientation
-                if jacobian and not kinematic:
-                    ro, L = orientation_residual_and_jlog3(pred.R[k], m.rotation)
-                else:
-                    ro, L = orientation_residual(pred.R[k], m.rotation), None
-                r[row:row + 3 * n] = ro.ravel() / so
-                if jacobian:
-                    Jr = J[row:row + 3 * n].reshape(n, 3, self.n)
-                    Rt = np.transpose(pred.R[k], (0, 2, 1))
-                    if ng:
-                        LRk = (Mk.rotation.T / so) if L is None else L @ (Mk.rotation.T / so)
-                        np.matmul(LRk, Jg[f][:, 3:], out=Jr[:, :, :ng])
-                    RtW = _rmul(Rt, W / so)
-                    Jr[:, :, self._slices[nb]] = RtW if L is None else L @ RtW
-                    Jr[:, :, sl] = (np.broadcast_to(Jk[3:] / so, (n, 3, Jk.shape[1])) if L is None
-                                    else _rmul(L, Jk[3:] / so))
-                row += 3 * n
+            ctx.W = B.rotation @ V[3:]                # its rotation part in the sensor frame
+            ctx.BV = B.rotation @ V[:3]
+            ctx.Jk = {m.index: self.markers[m.index].right_jacobian(xm[m.index])
+                      for m in self.meas.markers}
+        markers = {m.index: m for m in self.meas.markers}
+        # the rows of each (marker, kind) block, by its kind (measurements/<kind>.py)
+        for blk in self.layout:
+            KINDS[blk.kind].fill(self, ctx, markers[blk.marker], blk, r, J)
+        row = self.layout.n_rows
         return self._finish_residuals(x, r, J, row)
 
     def _finish_residuals(self, x, r, J, row: int):
@@ -668,31 +663,43 @@ class Problem:
         if self._errors is not None and np.array_equal(self._errors[0], x):
             return self._errors[1]
         last = self._last_residuals
-        if last is not None and np.array_equal(last[0], x):
+        tools = any(tool_kind(m) is not None for m in self.meas.markers)
+        if last is not None and np.array_equal(last[0], x) and not tools:
             # (unweighted by the sigmas they were weighted with, whatever the problem's now)
             out = self._errors_from_residuals(last[2], *last[1])
         else:
-            pred = self.predict(x)
+            R, p, _ = self.link_poses(x)
+            pred = self._compose(x, R, p)
             out = {}
             for m in self.meas.markers:
-                dp = pred.p[m.index] - m.position if m.has_position else None
-                do = (orientation_residual(pred.R[m.index], m.rotation) if m.has_orientation
+                tk = tool_kind(m)
+                if tk is not None:  # the error along what the rows measure [m]
+                    f, Mk = self.frame_ids[m.index], self._frame_placements(x)[1][m.index]
+                    pw = np.einsum("nij,j->ni", R[f], Mk.translation) + p[f]
+                    out[m.index] = (tk.errors(m, pw, self.targets_of(m.index, x)), None)
+                    continue
+                dp = KINDS["position"].errors(m, pred.p[m.index]) if m.has_position else None
+                do = (KINDS["orientation"].errors(m, pred.R[m.index]) if m.has_orientation
                       else None)
                 out[m.index] = (dp, do)
         self._errors = (x.copy(), out)
         return out
 
     def _errors_from_residuals(self, r: np.ndarray, sp: float, so: float) -> dict:
-        """``errors()`` read from pose residuals (the same differences, weighted)."""
-        out, row, n = {}, 0, len(self.qs)
-        for m in self.meas.markers:
-            dp = do = None
-            if m.has_position:
-                dp, row = r[row:row + 3 * n].reshape(n, 3) * sp, row + 3 * n
-            if m.has_orientation:
-                do, row = r[row:row + 3 * n].reshape(n, 3) * so, row + 3 * n
-            out[m.index] = (dp, do)
-        return out
+        """``errors()`` read from pose residuals (the same differences, weighted), through
+        the row layout."""
+        rows = self.layout.unweighted(r, Sigmas(sp, so))
+        return {m.index: (rows.get((m.index, "position")), rows.get((m.index, "orientation")))
+                for m in self.meas.markers}
+
+
+
+class _Rows:
+    """What the kinds' ``fill`` read of one evaluation (``Problem.residuals``): link poses
+    and Jacobians, frames, prediction, weights, columns."""
+
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
 
 
 def _chain(robot: Robot, meas: Measurements) -> list[int]:
@@ -815,7 +822,8 @@ def _check_ik(robot: Robot, meas: Measurements, params: str) -> dict:
 def build_problem(robot: Robot, meas: Measurements, params: str = "full",
                   sigmas: Sigmas | None = None, base: pin.SE3 | None = None,
                   markers: dict | None = None, prior: tuple[float, float] = PRIOR,
-                  known: frozenset | set = frozenset(), residual: str = "pose") -> Problem:
+                  known: frozenset | set = frozenset(), residual: str = "pose",
+                  targets: dict | None = None) -> Problem:
     """An inspectable problem for the error model ``params``.
 
     ``shrunk`` is the full model with a Gaussian prior on every geometric parameter,
@@ -833,8 +841,12 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
             actuator values predicted from each measured platform pose minus the readings
             [m], whitened by the pose noise mapped through the inverse kinematics; no loop
             solve).
+        targets: references of the tool-point markers' targets {name: reference} (a
+            plane's (unit normal, offset), a point's or a pivot's coordinates, robot base
+            frame), e.g. ``Problem.target_values`` of the fit whose poses these are not
+            (validation); default: closed form (``frames_init.tool_starts``).
     """
-    from .solvers.frames_init import initial_frames
+    from .solvers.frames_init import initial_frames, tool_starts
 
     if residual not in ("pose", "ik"):
         raise InvalidArgument(f"residual={residual!r}: pose or ik")
@@ -847,12 +859,22 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
         b0, m0 = initial_frames(robot, meas)
         base = b0 if base is None else base
         markers = {**m0, **(markers or {})}
-    fb = FrameBlock("base", base, True, known="base" in known)
+    # tool-point markers see no sensor: without a sensor marker the base frame is fixed
+    sensor = any(tool_kind(m) is None for m in meas.markers)
+    fb = FrameBlock("base", base, True, known="base" in known or not sensor)
+    tb = []
+    starts = tool_starts(robot, meas)
+    for m in meas.markers:
+        kind = tool_kind(m)
+        if kind is not None:
+            refs = {j: (targets or {}).get(kind.target_name(m.index, j), ref)
+                    for j, ref in starts[m.index][1].items()}
+            tb += kind.target_blocks(m, refs)
     mb = {m.index: FrameBlock(f"marker{m.index}", markers[m.index], m.kind == "pose",
                               known=f"marker{m.index}" in known,
                               rotation_only=m.kind == "orientation")
           for m in meas.markers}
-    prob = Problem(robot, meas, blocks, fb, mb, sigmas, params, residual)
+    prob = Problem(robot, meas, blocks, fb, mb, sigmas, params, residual, targets=tb)
     prob._ik = ik
     if params == "shrunk":
         prior = check_prior(prior)

@@ -235,7 +235,13 @@ class CalibrationResult:
             L.append("residuals: actuator-space (closed-form inverse kinematics of each measured "
                      "pose minus the readings [m], whitened by the pose noise); metrics below "
                      "in pose space, loops closed")
-        L += ["identifiability: " + ida.summary().replace("\n", "\n  "), ""]
+        L += ["identifiability: " + ida.summary().replace("\n", "\n  ")]
+        from .measurements.kinds import KINDS
+        for b in self.fit.problem.layout:  # what each kind of rows cannot see
+            if b.kind in ("plane", "point", "distance"):
+                L.append(f"  marker {b.marker} ({b.kind} rows, {KINDS[b.kind].description}): "
+                         f"{KINDS[b.kind].blind_spot}")
+        L.append("")
         L.append("metrics (position [mm]: RMS / mean / max; orientation [deg]: RMS / max):")
         for split in ("train", "validation"):
             for name, m in self.metrics.items():

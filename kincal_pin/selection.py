@@ -220,7 +220,8 @@ def cross_validate(robot: Robot, meas: Measurements, candidates, sigmas: Sigmas,
                         res, _ = reweighted(refit, res, robust=loss != "linear")
                 prob = res.problem
                 held = build_problem(robot, te, kind, sigmas, base=prob.base.reference,
-                                     markers={j: b.reference for j, b in prob.markers.items()})
+                                     markers={j: b.reference for j, b in prob.markers.items()},
+                                     targets=prob.target_references)
                 pose_score = np.zeros(len(te))
                 for dp, da in held.errors(res.x).values():
                     if dp is not None:

@@ -38,6 +38,9 @@ class Simulation:
     markers: dict
     noise: tuple
     x_true: np.ndarray
+    #: tool-point kinds (``simulate_contact``): the true targets {name: value} (a plane: unit
+    #: normal and offset [m]; a point, a pivot: coordinates [m]), robot base frame
+    targets: dict | None = None
 
 
 def sample_configurations(robot: Robot, n: int, rng: np.random.Generator,
@@ -247,3 +250,103 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
     truth = {n: float(v) for n, v in zip(prob.names[:prob.n_geometric], x)}
     sim = Simulation(meas, truth, params, base, marker_placements, tuple(noise), x)
     return sim
+
+
+def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | None = None,
+                     marker: int = 1, params: str = "full", errors: dict | None = None,
+                     tolerance: tuple[float, float] | None = None, noise: float = 30e-6,
+                     tool: np.ndarray | None = None, n_targets: int = 1, seed: int = 0,
+                     draw: str = "normal") -> Simulation:
+    """Simulated tool-point measurements (``kind``: "plane", "point" or "distance").
+
+    The true robot is the nominal one with geometric errors of ``params`` (drawn as in
+    ``simulate``), a tool point ``tool`` on ``link`` (default random, ~0.1 m), and
+    ``n_targets`` targets. Configurations: uniform within the limits, then for a plane or a
+    point moved by Newton steps on the true model until the tool point touches its target
+    (a plane: signed distance = noise; a point: tool point = point + noise (3)); for a
+    distance, as drawn, with the measured distance = true distance + noise. ``noise`` [m].
+    """
+    from .measurements.kinds import KINDS, TOOL_KINDS
+    if kind not in TOOL_KINDS:
+        raise InvalidArgument(f"kind={kind!r}: one of {', '.join(TOOL_KINDS)}")
+    if robot.loops:
+        raise InvalidArgument("simulate_contact: serial robots")
+    rng = np.random.default_rng(seed)
+    link = link or robot.model.frames[-1].name
+    names = robot.reading_names
+    q0 = sample_configurations(robot, max(n_poses, 1), rng)
+    dummy = Measurements.placeholder(names, q0, {marker: link}, orientation=False,
+                                     source="simulation")
+    prob = build_problem(robot, dummy, params, base=pin.SE3.Identity(),
+                         markers={marker: pin.SE3.Identity()})
+    x = np.zeros(prob.n)
+    if errors is None:
+        tol = prob.tolerances(tolerance, declared=tolerance is None)
+        for i in range(prob.n_geometric):
+            x[i] = rng.normal(0, tol[i]) if draw == "normal" else rng.uniform(-tol[i], tol[i])
+    else:
+        for i, nm in enumerate(prob.names[:prob.n_geometric]):
+            x[i] = errors.get(nm, 0.0)
+    model, dv = prob.model_at(x)
+    tool = rng.uniform(-0.1, 0.1, 3) if tool is None else np.asarray(tool, float)
+    f0 = robot.frame_id(link)
+    fr = model.frames[f0]
+    fid = model.addFrame(pin.Frame("kincal_sim_tool", fr.parentJoint, f0,
+                                   fr.placement * pin.SE3(np.eye(3), tool), pin.FrameType.OP_FRAME))
+    data = model.createData()
+    lo, hi = robot.joint_limits()
+
+    def point(qr):  # tool point and its Jacobian in the readings (world-aligned)
+        qc = robot.configuration(qr) + dv if model.nq == model.nv else robot.configuration(qr)
+        J = pin.computeFrameJacobian(model, data, qc, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+        return data.oMf[fid].translation.copy(), J[:, [model.joints[model.getJointId(nm)].idx_v
+                                                        for nm in names]]
+
+    # the targets: through the tool point at random configurations
+    seeds = [point(qr)[0] for qr in sample_configurations(robot, n_targets, rng)]
+    if kind == "plane":
+        truth_t = []
+        for c in seeds:
+            nrm = rng.normal(size=3)
+            nrm /= np.linalg.norm(nrm)
+            truth_t.append(np.concatenate([nrm, [nrm @ c]]))
+    elif kind == "point":
+        truth_t = seeds
+    else:  # a pivot 0.3-0.6 m from a tool point
+        truth_t = [c + rng.normal(size=3) * 0.25 for c in seeds]
+    ids = np.arange(n_poses) % n_targets
+    qs, dist, tries = [], [], 0
+    while len(qs) < n_poses and tries < 50 * n_poses:
+        tries += 1
+        qr = sample_configurations(robot, 1, rng)[0]
+        j = int(ids[len(qs)])
+        tg = truth_t[j]
+        eps = rng.normal(0, noise, 1 if kind == "plane" else 3)
+        if kind == "distance":
+            p, _ = point(qr)
+            qs.append(qr)
+            dist.append(np.linalg.norm(p - tg) + eps[0])
+            continue
+        for _ in range(60):
+            p, Jq = point(qr)
+            if kind == "plane":
+                g, G = np.array([tg[:3] @ p - tg[3] - eps[0]]), tg[:3][None] @ Jq
+            else:
+                g, G = p - tg - eps, Jq
+            if np.abs(g).max() < 1e-13:
+                break
+            qr = qr - np.linalg.lstsq(G, g, rcond=None)[0]
+        if np.abs(g).max() < 1e-12 and np.all((qr > lo) & (qr < hi)):
+            qs.append(qr)
+    if len(qs) < n_poses:
+        raise InvalidArgument(f"simulate_contact: only {len(qs)} of {n_poses} configurations "
+                              f"reach the {kind} target(s)")
+    m = MarkerData(marker, link, None, None, contact=kind, target=ids,
+                   distance=np.array(dist) if kind == "distance" else None)
+    meas = Measurements(names, np.array(qs), [m], source="simulation")
+    k = KINDS[kind]
+    targets = {k.target_name(marker, j): np.asarray(v, float) for j, v in enumerate(truth_t)}
+    truth = {nm: float(v) for nm, v in zip(prob.names[:prob.n_geometric], x)}
+    return Simulation(meas, truth, params, pin.SE3.Identity(),
+                      {marker: pin.SE3(np.eye(3), tool)}, (noise, 0.0), x[:prob.n_geometric],
+                      targets)

@@ -4,6 +4,11 @@
 - per marker k: ``x{k}, y{k}, z{k}`` [m] in the sensor frame and optionally
   ``phix{k}, phiy{k}, phiz{k}`` [rad], roll-pitch-yaw (R = Rz(phiz) Ry(phiy) Rx(phix));
   the phi columns alone are an orientation-only sensor (an attitude sensor on a wrist);
+- or, for a tool point on marker k's link against an unknown target (no sensor):
+  ``plane{k}`` (the number of the plane it touches), ``point{k}`` (the number of the fixed
+  point it touches) or ``dist{k}`` [m] (a ball bar's or cable sensor's distance to a pivot,
+  with ``pivot{k}`` its number, optional): ``measurements/plane.py``, ``fixed_point.py``,
+  ``distance.py``;
 - any other column is ignored, with a note naming it; a column that is a marker column but
   for its case (``X1``, ``PHIX1``) is ignored with a warning: marker columns are lower case;
 - lines starting with ``#`` before the header are comments, skipped with a note (not after
@@ -29,8 +34,11 @@ from .dataset import MAGNITUDE_BOUND, MarkerData, Measurements, matrices_to_rpy,
 
 #: column names that mark the rows as a time series (acquisition order)
 TIME_COLUMNS = ("t", "time", "timestamp", "stamp", "time_s")
-_MARKER_COL = re.compile(r"^(x|y|z|phix|phiy|phiz)([0-9]+)$", re.ASCII)
-_MARKER_COL_ANY_CASE = re.compile(r"^(x|y|z|phix|phiy|phiz)([0-9]+)$", re.ASCII | re.IGNORECASE)
+_MARKER_COL = re.compile(r"^(x|y|z|phix|phiy|phiz|plane|point|dist|pivot)([0-9]+)$", re.ASCII)
+_MARKER_COL_ANY_CASE = re.compile(r"^(x|y|z|phix|phiy|phiz|plane|point|dist|pivot)([0-9]+)$",
+                                  re.ASCII | re.IGNORECASE)
+#: the tool-point kinds' columns (``measurements.kinds``): the column that says the kind
+_CONTACT_COLS = {"plane": "plane", "point": "point", "dist": "distance"}
 #: what a number may look like in a cell: ASCII digits, optional sign, point and exponent
 _NUMBER = re.compile(r"^\s*[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?\s*$", re.ASCII)
 _NONFINITE = re.compile(r"^\s*[+-]?(nan|inf|infinity)\s*$", re.IGNORECASE)
@@ -267,6 +275,15 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
                                    f"it (--marker {k}=LINK, or markers={{{k}: 'link'}})", source=src)
         xyz = [a for a in "xyz" if a in cols]
         phis = [p for p in ("phix", "phiy", "phiz") if p in cols]
+        contact = [c for c in _CONTACT_COLS if c in cols]
+        if contact or "pivot" in cols:
+            if len(contact) != 1 or xyz or phis or ("pivot" in cols and contact != ["dist"]):
+                raise MeasurementError(
+                    f"marker {k}: a tool-point marker has one of plane{k} (plane number), "
+                    f"point{k} (point number) or dist{k} [m] (with pivot{k}, the pivot "
+                    f"number, optional), and no x, y, z or phi columns; found "
+                    + ", ".join(f"{c}{k}" for c in sorted(cols)), source=src)
+            continue
         if len(xyz) != 3 and (xyz or not phis):  # orientation-only: phi columns, no x, y, z
             missing = next(a for a in "xyz" if a not in cols)
             raise MeasurementError(f"marker {k}: column {missing}{k} missing", source=src)
@@ -308,6 +325,15 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
     mdata, notes = [], []
     for k in sorted(markers):
         cols = marker_cols[k]
+        contact = next((c for c in _CONTACT_COLS if c in cols), None)
+        if contact is not None:
+            first = col[cols[contact]]
+            ids = values[:, first] if contact != "dist" else (
+                values[:, col[cols["pivot"]]] if "pivot" in cols else np.zeros(len(values)))
+            kind = _CONTACT_COLS[contact]
+            mdata.append(MarkerData(k, markers[k], None, None, contact=kind, target=ids,
+                                    distance=values[:, first] if kind == "distance" else None))
+            continue
         pos = values[:, [col[cols["x"]], col[cols["y"]], col[cols["z"]]]] if "x" in cols else None
         rot = None
         if "phix" in cols:
@@ -349,6 +375,14 @@ def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = Fal
 
     header, cols = [], []
     for m in meas.markers:
+        if m.contact is not None:  # a tool-point marker: its target number (and distance)
+            if m.contact == "distance":
+                header += [f"dist{m.index}", f"pivot{m.index}"]
+                cols.append(np.column_stack([m.distance, m.target]))
+            else:
+                header.append(f"{m.contact}{m.index}")
+                cols.append(m.target[:, None].astype(float))
+            continue
         if m.position is not None:
             header += [f"x{m.index}", f"y{m.index}", f"z{m.index}"]
             cols.append(m.position)

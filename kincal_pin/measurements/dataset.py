@@ -36,12 +36,20 @@ class MarkerData:
         position: (N, 3) measured positions in the sensor frame [m], or None (an
             orientation-only sensor: an attitude sensor, an inclinometer pair).
         rotation: (N, 3, 3) measured orientations, or None (position-only sensor).
+        contact: a tool-point kind instead of a sensor (``measurements.kinds``): "plane"
+            (the marker touches a plane), "point" (it touches a fixed point) or "distance"
+            (a ball bar or cable sensor to a pivot); position and rotation are then None.
+        target: (N,) integer number of the plane, point or pivot of each pose (contact).
+        distance: (N,) measured distances [m] (contact "distance").
     """
 
     index: int
     frame: str
     position: np.ndarray | None
     rotation: np.ndarray | None = None
+    contact: str | None = None
+    target: np.ndarray | None = None
+    distance: np.ndarray | None = None
 
     @property
     def has_orientation(self) -> bool:
@@ -53,7 +61,10 @@ class MarkerData:
 
     @property
     def kind(self) -> str:
-        """"pose", "position" or "orientation"."""
+        """"pose", "position" or "orientation", or the contact kind ("plane", "point",
+        "distance")."""
+        if self.contact is not None:
+            return self.contact
         return "pose" if self.has_position and self.has_orientation else \
             "position" if self.has_position else "orientation"
 
@@ -102,6 +113,9 @@ class Measurements:
         for name, col in zip(self.joint_names, self.q.T):
             self._finite(col, name)
         for m in self.markers:
+            if m.contact is not None:
+                self._check_contact(m, n)
+                continue
             if m.position is None and m.rotation is None:
                 raise MeasurementError(f"marker {m.index}: neither positions nor orientations",
                                        source=self.source)
@@ -121,6 +135,47 @@ class Measurements:
                     and np.nanmax(np.abs(m.position)) > 50.0):
                 self._warn(f"marker {m.index} positions reach {np.abs(m.position).max():.1f}; "
                            "they look like millimetres, positions are expected in metres")
+
+    def _check_contact(self, m, n):
+        """A tool-point marker (plane, point, distance): its target numbers and distances."""
+        from .kinds import TOOL_KINDS
+        if m.contact not in TOOL_KINDS:
+            raise MeasurementError(f"marker {m.index}: unknown contact kind {m.contact!r} "
+                                   f"(known: {', '.join(TOOL_KINDS)})", source=self.source)
+        if m.position is not None or m.rotation is not None:
+            raise MeasurementError(f"marker {m.index}: a {m.contact} marker has no measured "
+                                   "position or orientation (x, y, z, phi columns)",
+                                   source=self.source)
+        t = np.zeros(n) if m.target is None else np.asarray(m.target, float).reshape(-1)
+        if len(t) != n:
+            raise MeasurementError(f"marker {m.index}: {len(t)} target numbers for {n} joint "
+                                   "rows", source=self.source)
+        col = {"plane": "plane", "point": "point", "distance": "pivot"}[m.contact]
+        self._finite(t, f"{col}{m.index}")
+        bad = np.flatnonzero((t != np.round(t)) | (t < 0))
+        if bad.size:
+            raise MeasurementError(f"{t[bad[0]]:g} is not a {col} number (an integer >= 0)",
+                                   source=self.source, row=int(self.rows[bad[0]]),
+                                   column=f"{col}{m.index}")
+        m.target = t.astype(int)
+        if m.contact == "distance":
+            if m.distance is None:
+                raise MeasurementError(f"marker {m.index}: a distance marker needs its "
+                                       f"distances (column dist{m.index})", source=self.source)
+            d = np.asarray(m.distance, float).reshape(-1)
+            if len(d) != n:
+                raise MeasurementError(f"marker {m.index}: {len(d)} distances for {n} joint "
+                                       "rows", source=self.source)
+            self._finite(d, f"dist{m.index}")
+            neg = np.flatnonzero(d <= 0)
+            if neg.size:
+                raise MeasurementError(f"distance {d[neg[0]]:g} m: a distance must be > 0",
+                                       source=self.source, row=int(self.rows[neg[0]]),
+                                       column=f"dist{m.index}")
+            m.distance = d
+        elif m.distance is not None:
+            raise MeasurementError(f"marker {m.index}: distances given to a {m.contact} "
+                                   "marker", source=self.source)
 
     def _finite(self, col, name):
         bad = np.flatnonzero(~np.isfinite(col))
@@ -142,19 +197,29 @@ class Measurements:
 
     @property
     def equations_per_pose(self) -> int:
-        return sum(3 * m.has_position + 3 * m.has_orientation for m in self.markers)
+        from .kinds import KINDS, marker_kinds
+        return sum(KINDS[k].rows_per_pose for m in self.markers for k in marker_kinds(m))
 
     @classmethod
     def placeholder(cls, joint_names, q, markers: dict, position: bool = True,
-                    orientation: bool = True, source: str = "arrays") -> "Measurements":
+                    orientation: bool = True, source: str = "arrays",
+                    contacts: dict | None = None) -> "Measurements":
         """Configurations ``q`` with markers {k: link} whose measured values are zeros and
         identities: the structure a problem needs to predict, plan or simulate, before any
-        value is measured."""
+        value is measured. ``contacts``: {k: "plane" | "point" | "distance"} for tool-point
+        markers (target 0 at every pose; distances 1 m)."""
         n = len(q)
+        contacts = contacts or {}
+
+        def marker(k, f):
+            c = contacts.get(k)
+            if c is not None:
+                return MarkerData(k, f, None, None, contact=c, target=np.zeros(n, int),
+                                  distance=np.ones(n) if c == "distance" else None)
+            return MarkerData(k, f, np.zeros((n, 3)) if position else None,
+                              np.tile(np.eye(3), (n, 1, 1)) if orientation else None)
         return cls(list(joint_names), np.asarray(q, float),
-                   [MarkerData(k, f, np.zeros((n, 3)) if position else None,
-                               np.tile(np.eye(3), (n, 1, 1)) if orientation else None)
-                    for k, f in sorted(markers.items())], source=source)
+                   [marker(k, f) for k, f in sorted(markers.items())], source=source)
 
     def subset(self, idx) -> "Measurements":
         """The poses at ``idx`` (integer indices, negative from the end, or a boolean mask of
@@ -177,7 +242,10 @@ class Measurements:
         return Measurements(
             self.joint_names, self.q[idx],
             [MarkerData(m.index, m.frame, None if m.position is None else m.position[idx],
-                        None if m.rotation is None else m.rotation[idx]) for m in self.markers],
+                        None if m.rotation is None else m.rotation[idx], m.contact,
+                        None if m.target is None else m.target[idx],
+                        None if m.distance is None else m.distance[idx])
+             for m in self.markers],
             source=self.source, rows=self.rows[idx], notes=list(self.notes), ordered=self.ordered,
             payload_kg=self.payload_kg)
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .kind import ResidualKind, _rmul
+
 
 def skew(w: np.ndarray) -> np.ndarray:
     """[w]x of one vector (3,) -> (3, 3), or batched (..., 3) -> (..., 3, 3)."""
@@ -104,3 +106,46 @@ def orientation_residual(R_m: np.ndarray, R_meas: np.ndarray) -> np.ndarray:
     """Residual log3(R_meas^T R_m) (N, 3) [rad] (with its Jlog3:
     ``orientation_residual_and_jlog3``)."""
     return log3_batch(np.transpose(R_meas, (0, 2, 1)) @ R_m)
+
+
+class Orientation(ResidualKind):
+    """A marker's orientation in a sensor's frame: log3(R_meas^T R_pred) [rad], 3 rows (a
+    pose marker has a position block and an orientation block)."""
+
+    name = "orientation"
+    rows_per_pose = 3
+    unit = "rad"
+    sigma = "orientation"
+    columns = ("phix{k}", "phiy{k}", "phiz{k}")
+    description = "marker orientation in the sensor frame [rad] (roll-pitch-yaw columns)"
+    blind_spot = ("an orientation cannot see translations: no length parameter of the marker, "
+                  "the sensor frame or the joints' positions")
+    marker_frame = "rotation"
+
+    def fill(self, prob, ctx, m, blk, r, J) -> None:
+        """Rows: geometry L Rk^T Jg_ang; base L R^T W; marker L Jk_ang (L = Jlog3 of the
+        residual, or the identity for the kinematic Jacobian)."""
+        k, f, n = m.index, prob.frame_ids[m.index], ctx.n
+        pred, so = ctx.pred, ctx.sigmas.orientation
+        rows = blk.rows
+        if J is not None and not ctx.kinematic:
+            ro, L = orientation_residual_and_jlog3(pred.R[k], m.rotation)
+        else:
+            ro, L = orientation_residual(pred.R[k], m.rotation), None
+        r[rows] = ro.ravel() / so
+        if J is None:
+            return
+        Mk = ctx.Ms[k]
+        Jk = ctx.Jk[k]
+        Jr = J[rows].reshape(n, 3, prob.n)
+        Rt = np.transpose(pred.R[k], (0, 2, 1))
+        if ctx.ng:
+            LRk = (Mk.rotation.T / so) if L is None else L @ (Mk.rotation.T / so)
+            np.matmul(LRk, ctx.Jg[f][:, 3:], out=Jr[:, :, :ctx.ng])
+        RtW = _rmul(Rt, ctx.W / so)
+        Jr[:, :, ctx.base_cols] = RtW if L is None else L @ RtW
+        Jr[:, :, ctx.marker_cols[k]] = (np.broadcast_to(Jk[3:] / so, (n, 3, Jk.shape[1]))
+                                        if L is None else _rmul(L, Jk[3:] / so))
+
+    def errors(self, m, pred_R):
+        return orientation_residual(pred_R, m.rotation)

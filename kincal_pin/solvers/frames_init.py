@@ -139,8 +139,12 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
     B = None
     markers = {}
     order = {"pose": 0, "position": 1, "orientation": 2}
-    for m in sorted(meas.markers, key=lambda m: order[m.kind]):
+    tools = tool_starts(robot, meas, link)
+    for m in sorted(meas.markers, key=lambda m: order.get(m.kind, 3)):
         R, t = link[robot.frame_id(m.frame)]
+        if m.index in tools:  # a tool point against a target: no sensor frame
+            markers[m.index] = pin.SE3(np.eye(3), tools[m.index][0])
+            continue
         if m.kind == "orientation":  # rotations only: R_meas = B_R R_link M_R
             if B is None:
                 X, Z = hand_eye(R, t, m.rotation, np.zeros((len(R), 3)))
@@ -163,4 +167,44 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
         else:
             B, p = position_frames(R, t, m.position, B)
             markers[m.index] = pin.SE3(np.eye(3), p)
-    return B, markers
+    return (pin.SE3.Identity() if B is None else B), markers
+
+
+def tool_starts(robot: Robot, meas: Measurements, link: dict | None = None) -> dict:
+    """{k: (tool point on the link (3,) [m], {target number: reference})} of the tool-point
+    markers (plane, point, distance: ``ToolPointKind.initial``) from nominal kinematics; made
+    once per measurements and robot. ``link``: {frame id: nominal (R, t)} when known."""
+    from ..measurements.kinds import tool_kind
+    tools = [m for m in meas.markers if tool_kind(m) is not None]
+    if not tools:
+        return {}
+    key = ("tool_starts", id(robot.model))
+    hit = meas.cache.get(key)
+    if hit is not None and hit[0] is robot.model:
+        return hit[1]
+    out = {}
+    for m in tools:
+        f = robot.frame_id(m.frame)
+        if link is None or f not in link or len(link[f][0]) != len(meas):
+            R, t = _nominal_link_poses(robot, meas, f)
+        else:
+            R, t = link[f]
+        tk, refs = tool_kind(m).initial(m, R, t)
+        out[m.index] = (tk, refs)
+    meas.cache[key] = (robot.model, out)
+    return out
+
+
+def _nominal_link_poses(robot: Robot, meas: Measurements, f: int):
+    model, qs = robot.model, meas.bind(robot)
+    if robot.loops:
+        cl = robot.closed_loop()
+        qs = np.array([cl.solve(q[cl.actuated_q], cl.q_reference) for q in qs])
+        model = cl.model
+    data = model.createData()
+    R, t = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3))
+    for i, q in enumerate(qs):
+        pin.forwardKinematics(model, data, q)
+        M = pin.updateFramePlacement(model, data, f)
+        R[i], t[i] = M.rotation, M.translation
+    return R, t
