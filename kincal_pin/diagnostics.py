@@ -181,7 +181,31 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
         data += _unexplained(fit, errs)
     if not user_sigmas:
         data += _unreliable_noise(result)
+    data += _no_length_scale(fit)
     return data + out  # the data's own problems first
+
+
+def _no_length_scale(fit) -> list[Diagnostic]:
+    """Plane and fixed-point rows alone measure no length: the arm scaled about the targets
+    (with the planes' offsets) changes no row. With every tool point estimated and length
+    parameters in the model, the least-squares optimum shrinks the arm (the noise shrinks
+    with it)."""
+    prob = fit.problem
+    kinds = {b.kind for b in prob.layout}
+    if not kinds or not kinds <= {"plane", "point"}:
+        return []
+    lengths = [p.name for p, free in zip(prob.parameters[:prob.n_geometric],
+                                         fit.identifiability.free) if free and p.unit == "m"]
+    tools = [prob.markers[m.index] for m in prob.meas.markers]
+    if not lengths or all(b.known for b in tools):
+        return []
+    return [Diagnostic(
+        "no_length_scale",
+        f"{' and '.join(sorted(kinds))} rows measure no length: scaling the arm about the "
+        f"target(s) changes none of them, so with the tool point estimated the fit may shrink "
+        f"the arm ({len(lengths)} length parameters estimated, e.g. {lengths[0]}); give the "
+        "tool point (known_markers, a probe's calibrated stylus) or add distance rows "
+        "(a ball bar) or a sensor marker")]
 
 
 def distinct_configurations(q: np.ndarray, tol: float = SAME_READING) -> int:

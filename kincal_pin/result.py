@@ -31,21 +31,32 @@ class ModelMetrics:
 def measurements_dict(meas) -> dict:
     """Measurements as JSON-ready lists (joint readings [rad], positions [m], rpy [rad])."""
     from .measurements.dataset import matrices_to_rpy
+    def marker(m):
+        d = {"index": m.index, "frame": m.frame,
+             "position_m": None if m.position is None else m.position.tolist(),
+             "rpy_rad": None if m.rotation is None else matrices_to_rpy(m.rotation).tolist()}
+        if m.contact is not None:  # a tool-point marker: its kind, targets and distances
+            d.update(contact=m.contact, target=m.target.tolist(),
+                     distance_m=None if m.distance is None else m.distance.tolist())
+        return d
     return {"source": meas.source, "joint_names": meas.joint_names, "q_rad": meas.q.tolist(),
-            "payload_kg": meas.payload_kg,
-            "markers": [{"index": m.index, "frame": m.frame,
-                         "position_m": None if m.position is None else m.position.tolist(),
-                         "rpy_rad": None if m.rotation is None else matrices_to_rpy(m.rotation).tolist()}
-                        for m in meas.markers]}
+            "payload_kg": meas.payload_kg, "markers": [marker(m) for m in meas.markers]}
 
 
 def measurements_from_dict(d: dict):
     from .measurements.dataset import from_arrays
+    def spec(mk):
+        if mk.get("contact") is not None:
+            c = mk["contact"]
+            out = {"frame": mk["frame"], {"distance": "pivot"}.get(c, c): np.array(mk["target"])}
+            if mk.get("distance_m") is not None:
+                out["distance"] = np.array(mk["distance_m"])
+            return out
+        return {"frame": mk["frame"],
+                "position": None if mk["position_m"] is None else np.array(mk["position_m"]),
+                "rpy": None if mk["rpy_rad"] is None else np.array(mk["rpy_rad"])}
     m = from_arrays(d["joint_names"], np.array(d["q_rad"]),
-                    {mk["index"]: {"frame": mk["frame"],
-                                   "position": None if mk["position_m"] is None else np.array(mk["position_m"]),
-                                   "rpy": None if mk["rpy_rad"] is None else np.array(mk["rpy_rad"])}
-                     for mk in d["markers"]})
+                    {mk["index"]: spec(mk) for mk in d["markers"]})
     m.source = d.get("source", "result file")
     m.payload_kg = float(d.get("payload_kg", 0.0))  # (files before it was recorded: none)
     return m
@@ -158,9 +169,15 @@ class CalibrationResult:
             "correlations": [[a, b, r] for a, b, r in self.fit.correlations()],
             "base_in_sensor": se3_dict(self.base),
             "marker_on_link": {str(k): se3_dict(v) for k, v in self.markers.items()},
+            # the tool-point kinds' targets (planes: unit normal and offset [m]; points and
+            # pivots [m]) in the robot's base frame
+            "targets": {k: v.tolist() for k, v in self.fit.problem.target_values(self.fit.x).items()},
             "frames_only": {"base_in_sensor": se3_dict(self.frames_fit.base_placement()),
                             "marker_on_link": {str(k): se3_dict(v) for k, v in
-                                               self.frames_fit.marker_placements().items()}},
+                                               self.frames_fit.marker_placements().items()},
+                            "targets": {k: v.tolist() for k, v in
+                                        self.frames_fit.problem.target_values(
+                                            self.frames_fit.x).items()}},
             "data": {"train": measurements_dict(self.fit.problem.meas),
                      "validation": (measurements_dict(self.validation)
                                     if self.validation is not None else None)},

@@ -119,6 +119,14 @@ def _measurements(m, key) -> int:
         k = f"{key}.markers[{i}]"
         _type(_get(mk, "index", k), int, f"{k}.index", "an integer")
         _type(_get(mk, "frame", k), str, f"{k}.frame", "a link name")
+        if mk.get("contact") is not None:  # a tool-point marker (plane, point, distance)
+            if mk["contact"] not in ("plane", "point", "distance"):
+                raise _Bad(f"key {k + '.contact'!r}: {mk['contact']!r} is not plane, point or "
+                           "distance")
+            _vector(_get(mk, "target", k), f"{k}.target", n)
+            _vector(mk.get("distance_m"), f"{k}.distance_m", n,
+                    optional=mk["contact"] != "distance")
+            continue
         if _get(mk, "position_m", k) is not None:
             _matrix(mk["position_m"], f"{k}.position_m", n, 3, bounded=True)
         if _get(mk, "rpy_rad", k) is not None:
@@ -169,6 +177,10 @@ def validate(d) -> None:
         raise _Bad(f"key 'residual': {d['residual']!r} is not pose or ik")
     for k in ("n_train_poses", "n_validation_poses"):
         _type(_get(d, k, ""), int, k, "an integer")
+    for where in (d, d.get("frames_only") or {}):
+        for name, v in _type(where.get("targets", {}), dict, "targets", "an object").items():
+            if len(_vector(v, f"targets.{name}", None)) not in (3, 4):
+                raise _Bad(f"key 'targets.{name}': expected 3 (a point) or 4 (a plane) numbers")
     for i, m in enumerate(_type(_get(d, "markers", ""), list, "markers", "a list")):
         _type(_get(m, "index", f"markers[{i}]"), int, f"markers[{i}].index", "an integer")
         _type(_get(m, "link", f"markers[{i}]"), str, f"markers[{i}].link", "a string")

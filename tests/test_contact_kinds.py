@@ -156,3 +156,38 @@ def test_tool_kind_calibrates_ur10_to_the_noise_floor(ur10, kind, targets):
     assert held < 1.10 * floor
     rep = res.report()
     assert f"({kind} rows" in rep and KINDS[kind].blind_spot[:20] in rep
+
+
+@pytest.mark.parametrize("kind", TOOL)
+def test_result_file_viewer_and_report(ur10, tmp_path, kind):
+    """A tool-point calibration's result file reads back (its targets included), the viewer's
+    rebuilt problems reproduce the stored figures, and the report and scene are written."""
+    from kincal_pin.view.data import ResultData
+    from kincal_pin.view.report import write_report
+    from kincal_pin.view.scene import static_html
+    sim = simulate_contact(ur10, kind, 90, "tool0", n_targets=2, seed=5)
+    train, val = sim.measurements.subset(np.arange(60)), sim.measurements.subset(np.arange(60, 90))
+    known = None if kind == "distance" else {1: sim.markers[1]}
+    res = calibrate(ur10, train, params="full", validation=val, known_markers=known)
+    path = res.to_json(tmp_path / "result.json")
+    data = ResultData.from_json(path)
+    for split in ("train", "validation"):
+        for model, key in (("calibrated", "calibrated"), ("nominal", "frames")):
+            dp = np.vstack([v[0] for v in data.errors(split, model).values()])
+            rms = np.sqrt(np.mean(np.sum(dp ** 2, axis=1)))
+            assert np.isclose(rms, data.d["metrics"][key][split]["position_m"]["norm"]["rms"],
+                              rtol=1e-6)
+    assert "<" in static_html(data, residuals=True)
+    write_report(data.d, tmp_path / "report.html")
+    assert (tmp_path / "report.html").stat().st_size > 1000
+
+
+def test_plane_with_the_tool_point_estimated_is_flagged(ur10):
+    """Planes measure no length: with the tool point estimated too, the fit shrinks the arm
+    (residuals far below the noise) and the diagnostics say why."""
+    sim = simulate_contact(ur10, "plane", 200, "tool0", n_targets=3, seed=11,
+                           tolerance=(1e-3, np.deg2rad(0.1)), noise=30e-6)
+    res = calibrate(ur10, sim.measurements, params="full")
+    assert "no_length_scale" in [d.code for d in res.diagnostics]
+    known = calibrate(ur10, sim.measurements, params="full", known_markers={1: sim.markers[1]})
+    assert "no_length_scale" not in [d.code for d in known.diagnostics]

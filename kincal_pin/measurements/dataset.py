@@ -415,7 +415,7 @@ def matrices_to_rpy(R: np.ndarray) -> np.ndarray:
 #: one does not
 ROTATION_TOLERANCE = 1e-5
 
-_SPEC_KEYS = {"frame", "position", "rpy", "rotation"}
+_SPEC_KEYS = {"frame", "position", "rpy", "rotation", "plane", "point", "distance", "pivot"}
 
 
 def _array(value, shape_tail: tuple, what: str, finite: bool = False) -> np.ndarray:
@@ -502,6 +502,21 @@ def from_arrays(joint_names, q, markers: dict) -> Measurements:
         if not isinstance(frame, str) or not frame:
             raise MeasurementError(f"marker {k}: 'frame' must name a link of the robot "
                                    f"(got {frame!r})", source="arrays")
+        contact = [c for c in ("plane", "point", "distance") if spec.get(c) is not None]
+        if contact or spec.get("pivot") is not None:  # a tool point against a target
+            c = contact[0] if len(contact) == 1 else None
+            if c is None or any(spec.get(o) is not None for o in ("position", "rpy", "rotation")) \
+                    or (spec.get("pivot") is not None and c != "distance"):
+                raise MeasurementError(f"marker {k}: a tool-point marker has one of 'plane' "
+                                       "(plane numbers), 'point' (point numbers) or 'distance' "
+                                       "[m] (with 'pivot' numbers, optional), and no position "
+                                       "or orientation", source="arrays")
+            ids = spec.get("pivot") if c == "distance" else spec[c]
+            ms.append(MarkerData(k, frame, None, None, contact=c,
+                                 target=None if ids is None else _array(ids, (), f"marker {k} {c}"),
+                                 distance=(_array(spec["distance"], (), f"marker {k} distance")
+                                           if c == "distance" else None)))
+            continue
         if spec.get("rotation") is not None and spec.get("rpy") is not None:
             raise MeasurementError(f"marker {k}: give 'rpy' or 'rotation', not both",
                                    source="arrays")

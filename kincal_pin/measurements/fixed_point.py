@@ -4,7 +4,9 @@ frame. Each point (``point{k}`` column: its number) has three parameters, its co
 
 A fixed point sees nothing that moves every pose's tool point alike: the point itself
 carries a common translation (the first joints' translations, the base), and with one point
-the arm's rotation about a vertical axis through it is unseen too.
+the arm's rotation about a vertical axis through it is unseen too. Nor does it measure a
+length (the arm scaled about the point changes no row): as for a plane, the tool point must
+be known or distances measured too (``diagnostics``: ``no_length_scale``).
 """
 
 from __future__ import annotations
@@ -25,7 +27,9 @@ class FixedPoint(ToolPointKind):
     description = "tool point minus an unknown fixed point [m]"
     blind_spot = ("a fixed point sees nothing that moves every tool point alike: a common "
                   "translation is the point's own, so the translations before the first "
-                  "moved joint are not identifiable; the sensor frame has no meaning")
+                  "moved joint are not identifiable; nor does scaling the arm about the point (no "
+                  "length scale: give the tool point or add distance rows); the sensor frame "
+                  "has no meaning")
     target = "point"
     target_axes = ("x", "y", "z")
     target_units = ("m", "m", "m")

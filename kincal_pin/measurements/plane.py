@@ -6,7 +6,11 @@ base frame: the normal's tilt along two tangent directions [rad] and the offset 
 A plane sees nothing along itself: moving the tool point within the plane changes no row,
 so what only does that (with one plane, the translations within it and the rotation about
 its normal of the whole arm) is not identifiable; several planes of different normals see
-more.
+more. Nor does a plane measure a length: the arm scaled about any point, the planes' offsets
+with it, changes no row, and the least-squares optimum with every length free is the arm
+shrunk to a point on the planes (zero residuals). So the tool point must be known (a probe's
+calibrated stylus: ``known_markers``), or distances measured too (``distance.py``);
+``diagnostics`` says so (``no_length_scale``).
 """
 
 from __future__ import annotations
@@ -40,7 +44,9 @@ class Plane(ToolPointKind):
     description = "signed distance of the tool point to an unknown plane [m]"
     blind_spot = ("a plane sees nothing along itself: motions of the tool point within the "
                   "plane (with one plane: translations within it and the rotation about its "
-                  "normal) change no row; the sensor frame has no meaning (no sensor)")
+                  "normal) change no row; nor does scaling the arm about the planes (no length scale: give the "
+                  "tool point or add distance rows); the sensor frame has no meaning (no "
+                  "sensor)")
     target = "plane"
     target_axes = ("nu", "nv", "d")
     target_units = ("rad", "rad", "m")

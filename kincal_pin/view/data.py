@@ -62,13 +62,17 @@ class ResultData:
         nom_base = se3_from_dict(d["frames_only"]["base_in_sensor"])
         nom_mk = {int(k): se3_from_dict(v) for k, v in d["frames_only"]["marker_on_link"].items()}
         values = {p["name"]: p["value"] for p in d["parameters"]}
+        # the tool-point kinds' targets, as the references of the rebuilt problems
+        cal_t = {k: np.array(v) for k, v in d.get("targets", {}).items()}
+        nom_t = {k: np.array(v) for k, v in d["frames_only"].get("targets", {}).items()}
         self.splits = {}
         for split in ("train", "validation"):
             md = d["data"].get(split)
             if md is None:
                 continue
             meas = measurements_from_dict(md)
-            cal = build_problem(robot, meas, self.params, sig, base=cal_base, markers=cal_mk)
+            cal = build_problem(robot, meas, self.params, sig, base=cal_base, markers=cal_mk,
+                                targets=cal_t)
             unknown = sorted(set(values) - set(cal.names))
             if unknown:
                 from ..result_schema import ResultFileError
@@ -76,7 +80,8 @@ class ResultData:
                                       f"parameter of the {self.params!r} model of {robot.name}")
             x = np.array([values.get(n, 0.0) if i < cal.n_geometric else 0.0
                           for i, n in enumerate(cal.names)])
-            nom = build_problem(robot, meas, "frames", sig, base=nom_base, markers=nom_mk)
+            nom = build_problem(robot, meas, "frames", sig, base=nom_base, markers=nom_mk,
+                                targets=nom_t)
             self.splits[split] = {"nominal": ModelState("nominal", nom, np.zeros(nom.n)),
                                   "calibrated": ModelState("calibrated", cal, x)}
 

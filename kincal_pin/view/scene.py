@@ -211,8 +211,14 @@ class SceneBuilder:
 
         meas = self.data.splits[self.split]["calibrated"].problem.meas
         pc, pn = cal.problem.predict(cal.x), nom.problem.predict(nom.x)
-        # an orientation-only marker has no measured point: drawn at its calibrated prediction
-        measured = np.vstack([m.position if m.has_position else pc.p[m.index]
+        # an orientation-only marker has no measured point: drawn at its calibrated prediction;
+        # a tool point against a target (plane, point, pivot) at the target's point its
+        # calibrated rows measure (the prediction minus its error vector)
+        ec = (cal.problem.errors(cal.x) if any(m.contact is not None for m in meas.markers)
+              else {})
+        measured = np.vstack([m.position if m.has_position else
+                              pc.p[m.index] - ec[m.index][0] if m.contact is not None else
+                              pc.p[m.index]
                               for m in meas.markers]) @ D.rotation.T + D.translation
         pred_c = np.vstack([pc.p[m.index] for m in meas.markers]) @ D.rotation.T + D.translation
         pred_n = np.vstack([pn.p[m.index] for m in meas.markers]) @ D.rotation.T + D.translation
