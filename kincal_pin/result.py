@@ -62,6 +62,11 @@ def measurements_from_dict(d: dict):
     return m
 
 
+def _kinds():
+    from .measurements.kinds import KINDS
+    return KINDS
+
+
 def se3_from_dict(d: dict) -> pin.SE3:
     H = np.array(d["matrix"])
     return pin.SE3(H[:3, :3], H[:3, 3])
@@ -164,7 +169,11 @@ class CalibrationResult:
                 "condition_number": ida.condition_number,
                 "dropped": [{"name": x.name, "reason": x.reason,
                              "combined_with": [[n, c] for n, c in x.combined_with]}
-                            for x in ida.dropped]},
+                            for x in ida.dropped],
+                # what each tool-point kind's rows cannot see (measurements/<kind>.py)
+                "blind_spots": {b.kind: _kinds()[b.kind].blind_spot
+                                for b in self.fit.problem.layout
+                                if b.kind in ("plane", "point", "distance")}},
             "parameters": self.parameters(),
             "correlations": [[a, b, r] for a, b, r in self.fit.correlations()],
             "base_in_sensor": se3_dict(self.base),
@@ -238,9 +247,9 @@ class CalibrationResult:
                if self.fit.problem.meas.payload_kg else []),
              "  weights: sigma " + ", ".join(
                  ([f"position {self.sigmas.position * 1e3:.4g} mm"]
-                  if any(m.has_position for m in self.fit.problem.meas.markers) else [])
+                  if {"position", "whitened"} & self.fit.problem.layout.groups() else [])
                  + ([f"orientation {np.rad2deg(self.sigmas.orientation):.4g} deg"]
-                    if any(m.has_orientation for m in self.fit.problem.meas.markers) else []))
+                    if {"orientation", "whitened"} & self.fit.problem.layout.groups() else []))
              + f" ({'estimated from residuals' if self.sigmas.estimated else 'given'})", ""]
         if self.diagnostics:
             L += [f"DIAGNOSTICS: {len(self.diagnostics)} finding(s) to check before using this "
@@ -260,6 +269,8 @@ class CalibrationResult:
                          f"{KINDS[b.kind].blind_spot}")
         L.append("")
         L.append("metrics (position [mm]: RMS / mean / max; orientation [deg]: RMS / max):")
+        if self.fit.problem.targets:
+            L.append("  (tool-point markers: the error along what their rows measure, [mm])")
         for split in ("train", "validation"):
             for name, m in self.metrics.items():
                 fig = getattr(m, split)

@@ -178,6 +178,7 @@ def test_result_file_viewer_and_report(ur10, tmp_path, kind):
             assert np.isclose(rms, data.d["metrics"][key][split]["position_m"]["norm"]["rms"],
                               rtol=1e-6)
     assert "<" in static_html(data, residuals=True)
+    assert list(data.d["identifiability"]["blind_spots"]) == [kind]
     write_report(data.d, tmp_path / "report.html")
     assert (tmp_path / "report.html").stat().st_size > 1000
 
