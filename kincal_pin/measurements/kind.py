@@ -126,7 +126,7 @@ class ToolPointKind(ResidualKind):
         tg = prob.targets_of(k, ctx.x)
         e, Dp, Dt = self.values(m, pw, tg)
         n, kk = e.shape
-        s = ctx.sigmas.position
+        s = prob.layout.sigma_of(blk, ctx.sigmas)  # the block's weight (its noise group)
         r[blk.rows] = e.ravel() / s
         if J is None:
             return

@@ -126,7 +126,7 @@ class Orientation(ResidualKind):
         """Rows: geometry L Rk^T Jg_ang; base L R^T W; marker L Jk_ang (L = Jlog3 of the
         residual, or the identity for the kinematic Jacobian)."""
         k, f, n = m.index, prob.frame_ids[m.index], ctx.n
-        pred, so = ctx.pred, ctx.sigmas.orientation
+        pred, so = ctx.pred, prob.layout.sigma_of(blk, ctx.sigmas)  # the block's weight
         rows = blk.rows
         if J is not None and not ctx.kinematic:
             ro, L = orientation_residual_and_jlog3(pred.R[k], m.rotation)

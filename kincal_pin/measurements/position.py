@@ -39,7 +39,7 @@ class Position(ResidualKind):
         (R, p) in the sensor frame: geometry R_B R_f [I, -[tk]x] Jg; base R_B V_lin -
         [p - t_B]x W; marker R Jk_lin."""
         k, f, n = m.index, prob.frame_ids[m.index], ctx.n
-        pred, sp = ctx.pred, ctx.sigmas.position
+        pred, sp = ctx.pred, prob.layout.sigma_of(blk, ctx.sigmas)  # the block's weight
         rows = blk.rows
         r[rows] = position_residual(pred.p[k], m.position).ravel() / sp
         if J is None:
