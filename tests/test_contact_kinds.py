@@ -137,14 +137,16 @@ def _true_rows(robot, sim, meas):
 
 @pytest.mark.parametrize("kind,targets", [("plane", 3), ("point", 2), ("distance", 2)])
 def test_tool_kind_calibrates_ur10_to_the_noise_floor(ur10, kind, targets):
-    """1 mm / 0.1 deg errors on every joint placement (full model), 30 um noise, 300
-    training and 200 validation poses. A plane or a point sees no length scale (the arm
-    scaled about the target, with the targets' offsets, changes no row): their tool point is
-    given (a probe's known stylus); a distance measures lengths, so its tool point is
-    estimated."""
-    sim = simulate_contact(ur10, kind, 500, "tool0", n_targets=targets, seed=11,
+    """1 mm / 0.1 deg errors on every joint placement (full model), 30 um noise, 200
+    validation poses; training poses: 300 with three rows each (point), 600 with one (plane,
+    distance: the held-out excess is about sqrt(1 + p / rows), p ~ 28 identifiable
+    parameters). A plane or a point sees no length scale (the arm scaled about the target,
+    with the targets' offsets, changes no row): their tool point is given (a probe's known
+    stylus); a distance measures lengths, so its tool point is estimated."""
+    n = 300 if kind == "point" else 600
+    sim = simulate_contact(ur10, kind, n + 200, "tool0", n_targets=targets, seed=11,
                            tolerance=(1e-3, np.deg2rad(0.1)), noise=30e-6)
-    train, val = sim.measurements.subset(np.arange(300)), sim.measurements.subset(np.arange(300, 500))
+    train, val = sim.measurements.subset(np.arange(n)), sim.measurements.subset(np.arange(n, n + 200))
     known = None if kind == "distance" else {1: sim.markers[1]}
     res = calibrate(ur10, train, params="full", validation=val, known_markers=known)
     held = res.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
