@@ -19,7 +19,7 @@ import pinocchio as pin
 from .allocator import keep_freed_memory
 from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
-from .measurements.kinds import KINDS, marker_kinds, tool_kind
+from .measurements.kinds import KINDS, tool_kind
 from .measurements.layout import RowLayout
 from .parameters import (DHErrors, ErrorModel, FrameBlock, JointCompliance, JointOffsets,
                          JointPlacementErrors, LoopGeometryErrors, Parameter)
@@ -95,10 +95,6 @@ def _pose_from_regressor(block: np.ndarray, M0: pin.SE3) -> tuple[np.ndarray, np
     return R, p
 
 
-#: [e_x]x, [e_y]x, [e_z]x stacked (9, 3): row 3a + i of [e_a]x
-_SKEW_BASIS = np.vstack([pin.skew(e) for e in np.eye(3)])
-
-
 def _rmul(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     """A[i] @ C for every i, as one BLAS product: (N, r, k) x (k, c) -> (N, r, c)."""
     n, r, k = A.shape
@@ -143,8 +139,8 @@ class Problem:
         self._uniq_frames = sorted(set(self.frame_ids.values()))
         #: the unknown targets of tool-point markers (planes, points, pivots), after the markers
         self.targets = list(targets)
-        sizes = ([len(b) for b in blocks] + [len(base)] + [len(markers[m.index]) for m in meas.markers]
-                 + [len(t) for t in self.targets])
+        sizes = ([len(b) for b in blocks] + [len(base)]
+                 + [len(markers[m.index]) for m in meas.markers] + [len(t) for t in self.targets])
         self._slices, start = [], 0
         for s in sizes:
             self._slices.append(slice(start, start + s))

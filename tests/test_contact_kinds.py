@@ -115,7 +115,8 @@ def _true_rows(robot, sim, meas):
     model = robot.model.copy()
     for j in range(1, model.njoints):
         nm = model.names[j]
-        xi = np.array([sim.truth.get(f"{nm}.{a}", 0.0) for a in ("tx", "ty", "tz", "rx", "ry", "rz")])
+        xi = np.array([sim.truth.get(f"{nm}.{a}", 0.0)
+                       for a in ("tx", "ty", "tz", "rx", "ry", "rz")])
         model.jointPlacements[j] = model.jointPlacements[j] * pin.exp6(xi)
     data = model.createData()
     fid = robot.frame_id(meas.markers[0].frame)
@@ -125,7 +126,8 @@ def _true_rows(robot, sim, meas):
     for i, q in enumerate(meas.bind(robot)):
         pin.framesForwardKinematics(model, data, q)
         p = data.oMf[fid] * tool
-        t = sim.targets[f"{ {'plane': 'plane', 'point': 'point', 'distance': 'pivot'}[m.kind]}1_{m.target[i]}"]
+        prefix = {"plane": "plane", "point": "point", "distance": "pivot"}[m.kind]
+        t = sim.targets[f"{prefix}1_{m.target[i]}"]
         if m.kind == "plane":
             out.append(abs(t[:3] @ p - t[3]))
         elif m.kind == "point":
@@ -146,7 +148,8 @@ def test_tool_kind_calibrates_ur10_to_the_noise_floor(ur10, kind, targets):
     n = 300 if kind == "point" else 600
     sim = simulate_contact(ur10, kind, n + 200, "tool0", n_targets=targets, seed=11,
                            tolerance=(1e-3, np.deg2rad(0.1)), noise=30e-6)
-    train, val = sim.measurements.subset(np.arange(n)), sim.measurements.subset(np.arange(n, n + 200))
+    train = sim.measurements.subset(np.arange(n))
+    val = sim.measurements.subset(np.arange(n, n + 200))
     known = None if kind == "distance" else {1: sim.markers[1]}
     res = calibrate(ur10, train, params="full", validation=val, known_markers=known)
     held = res.metrics["calibrated"].validation["position_m"]["norm"]["rms"]

@@ -44,9 +44,9 @@ class Plane(ToolPointKind):
     description = "signed distance of the tool point to an unknown plane [m]"
     blind_spot = ("a plane sees nothing along itself: motions of the tool point within the "
                   "plane (with one plane: translations within it and the rotation about its "
-                  "normal) change no row; nor does scaling the arm about the planes (no length scale: give the "
-                  "tool point or add distance rows); the sensor frame has no meaning (no "
-                  "sensor)")
+                  "normal) change no row; nor does scaling the arm about the planes (no "
+                  "length scale: give the tool point or add distance rows); the sensor frame "
+                  "has no meaning (no sensor)")
     target = "plane"
     target_axes = ("nu", "nv", "d")
     target_units = ("rad", "rad", "m")
