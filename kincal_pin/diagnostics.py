@@ -173,6 +173,7 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
         data += _unexplained(fit, errs)
     if not user_sigmas:
         data += _unreliable_noise(result)
+    data += _no_length_scale(fit)
     return data + out  # the data's own problems first
 
 
@@ -243,6 +244,29 @@ def verdict(fit, frames_objective: float | None, plausible: tuple[float, float] 
     return "; ".join(reasons) or None
 
 
+def _no_length_scale(fit) -> list[Diagnostic]:
+    """Plane and fixed-point rows alone measure no length: the arm scaled about the targets
+    (with the planes' offsets) changes no row. With every tool point estimated and length
+    parameters in the model, the least-squares optimum shrinks the arm (the noise shrinks
+    with it)."""
+    prob = fit.problem
+    kinds = {b.kind for b in prob.layout}
+    if not kinds or not kinds <= {"plane", "point"}:
+        return []
+    lengths = [p.name for p, free in zip(prob.parameters[:prob.n_geometric],
+                                         fit.identifiability.free) if free and p.unit == "m"]
+    tools = [prob.markers[m.index] for m in prob.meas.markers]
+    if not lengths or all(b.known for b in tools):
+        return []
+    return [Diagnostic(
+        "no_length_scale",
+        f"{' and '.join(sorted(kinds))} rows measure no length: scaling the arm about the "
+        f"target(s) changes none of them, so with the tool point estimated the fit may shrink "
+        f"the arm ({len(lengths)} length parameters estimated, e.g. {lengths[0]}); give the "
+        "tool point (known_markers, a probe's calibrated stylus) or add distance rows "
+        "(a ball bar) or a sensor marker")]
+
+
 def distinct_configurations(q: np.ndarray, tol: float = SAME_READING) -> int:
     """How many different joint configurations the rows of ``q`` hold (readings within
     ``tol`` in every joint are the same; one when no joint moves by more than ``tol``)."""
@@ -285,6 +309,9 @@ def _pose_table(meas) -> np.ndarray:
     for m in sorted(meas.markers, key=lambda m: m.index):
         parts.append(m.position if m.position is not None else np.zeros((n, 3)))
         parts.append(m.rotation.reshape(n, 9) if m.rotation is not None else np.zeros((n, 9)))
+        if m.contact is not None:  # a tool-point marker: its target and distance
+            parts.append(np.column_stack([m.target, m.distance if m.distance is not None
+                                          else np.zeros(n)]))
     return np.hstack(parts) + 0.0  # (-0.0 as 0.0)
 
 
@@ -334,6 +361,8 @@ def _unexplained(fit, errs: dict) -> list[Diagnostic]:
     for m in fit.problem.meas.markers:
         found = []
         dp, do = errs.get(m.index, (None, None))
+        if m.contact is not None:  # a tool point against a target: no measured positions
+            dp = None
         if dp is not None and len(dp) > 1:
             spread = float(np.sqrt(np.mean(np.sum((m.position - m.position.mean(axis=0)) ** 2,
                                                   axis=1))))
@@ -377,11 +406,10 @@ def _unreliable_noise(result) -> list[Diagnostic]:
     rank = fit.identifiability.rank
     dof = m - rank
     s = result.sigmas
-    markers = fit.problem.meas.markers
-    n_pos = sum(3 * mk.has_position for mk in markers)
-    n_ori = sum(3 * mk.has_orientation for mk in markers)
+    layout = fit.problem.layout  # the rows of each noise group
+    n_pos, n_ori = layout.rows_in_group("position"), layout.rows_in_group("orientation")
     kinds = []
-    if fit.problem.residual_kind == "ik":  # one scale for both: every row behind it
+    if "whitened" in layout.groups():  # one scale for both: every row behind it
         kinds = [("noise scale", 1.0)]
     else:
         if n_pos:

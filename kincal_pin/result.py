@@ -31,24 +31,40 @@ class ModelMetrics:
 def measurements_dict(meas) -> dict:
     """Measurements as JSON-ready lists (joint readings [rad], positions [m], rpy [rad])."""
     from .measurements.dataset import matrices_to_rpy
+    def marker(m):
+        d = {"index": m.index, "frame": m.frame,
+             "position_m": None if m.position is None else m.position.tolist(),
+             "rpy_rad": None if m.rotation is None else matrices_to_rpy(m.rotation).tolist()}
+        if m.contact is not None:  # a tool-point marker: its kind, targets and distances
+            d.update(contact=m.contact, target=m.target.tolist(),
+                     distance_m=None if m.distance is None else m.distance.tolist())
+        return d
     return {"source": meas.source, "joint_names": meas.joint_names, "q_rad": meas.q.tolist(),
-            "payload_kg": meas.payload_kg,
-            "markers": [{"index": m.index, "frame": m.frame,
-                         "position_m": None if m.position is None else m.position.tolist(),
-                         "rpy_rad": None if m.rotation is None else matrices_to_rpy(m.rotation).tolist()}
-                        for m in meas.markers]}
+            "payload_kg": meas.payload_kg, "markers": [marker(m) for m in meas.markers]}
 
 
 def measurements_from_dict(d: dict):
     from .measurements.dataset import from_arrays
+    def spec(mk):
+        if mk.get("contact") is not None:
+            c = mk["contact"]
+            out = {"frame": mk["frame"], {"distance": "pivot"}.get(c, c): np.array(mk["target"])}
+            if mk.get("distance_m") is not None:
+                out["distance"] = np.array(mk["distance_m"])
+            return out
+        return {"frame": mk["frame"],
+                "position": None if mk["position_m"] is None else np.array(mk["position_m"]),
+                "rpy": None if mk["rpy_rad"] is None else np.array(mk["rpy_rad"])}
     m = from_arrays(d["joint_names"], np.array(d["q_rad"]),
-                    {mk["index"]: {"frame": mk["frame"],
-                                   "position": None if mk["position_m"] is None else np.array(mk["position_m"]),
-                                   "rpy": None if mk["rpy_rad"] is None else np.array(mk["rpy_rad"])}
-                     for mk in d["markers"]})
+                    {mk["index"]: spec(mk) for mk in d["markers"]})
     m.source = d.get("source", "result file")
     m.payload_kg = float(d.get("payload_kg", 0.0))  # (files before it was recorded: none)
     return m
+
+
+def _kinds():
+    from .measurements.kinds import KINDS
+    return KINDS
 
 
 def se3_from_dict(d: dict) -> pin.SE3:
@@ -154,16 +170,26 @@ class CalibrationResult:
                 "condition_number": ida.condition_number,
                 "dropped": [{"name": x.name, "reason": x.reason,
                              "combined_with": [[n, c] for n, c in x.combined_with]}
-                            for x in ida.dropped]},
+                            for x in ida.dropped],
+                # what each tool-point kind's rows cannot see (measurements/<kind>.py)
+                "blind_spots": {b.kind: _kinds()[b.kind].blind_spot
+                                for b in self.fit.problem.layout
+                                if b.kind in ("plane", "point", "distance")}},
             "parameters": self.parameters(),
             "correlations": [[a, b, r] for a, b, r in self.fit.correlations()],
             "uncertainty": {"ok": not self.fit.covariance_problem,
                             "problem": self.fit.covariance_problem},
             "base_in_sensor": se3_dict(self.base),
             "marker_on_link": {str(k): se3_dict(v) for k, v in self.markers.items()},
+            # the tool-point kinds' targets (planes: unit normal and offset [m]; points and
+            # pivots [m]) in the robot's base frame
+            "targets": {k: v.tolist() for k, v in self.fit.problem.target_values(self.fit.x).items()},
             "frames_only": {"base_in_sensor": se3_dict(self.frames_fit.base_placement()),
                             "marker_on_link": {str(k): se3_dict(v) for k, v in
-                                               self.frames_fit.marker_placements().items()}},
+                                               self.frames_fit.marker_placements().items()},
+                            "targets": {k: v.tolist() for k, v in
+                                        self.frames_fit.problem.target_values(
+                                            self.frames_fit.x).items()}},
             "data": {"train": measurements_dict(self.fit.problem.meas),
                      "validation": (measurements_dict(self.validation)
                                     if self.validation is not None else None)},
@@ -225,9 +251,9 @@ class CalibrationResult:
                if self.fit.problem.meas.payload_kg else []),
              "  weights: sigma " + ", ".join(
                  ([f"position {self.sigmas.position * 1e3:.4g} mm"]
-                  if any(m.has_position for m in self.fit.problem.meas.markers) else [])
+                  if {"position", "whitened"} & self.fit.problem.layout.groups() else [])
                  + ([f"orientation {np.rad2deg(self.sigmas.orientation):.4g} deg"]
-                    if any(m.has_orientation for m in self.fit.problem.meas.markers) else []))
+                    if {"orientation", "whitened"} & self.fit.problem.layout.groups() else []))
              + f" ({'estimated from residuals' if self.sigmas.estimated else 'given'})", ""]
         if self.diagnostics:
             L += [f"DIAGNOSTICS: {len(self.diagnostics)} finding(s) to check before using this "
@@ -239,8 +265,16 @@ class CalibrationResult:
             L.append("residuals: actuator-space (closed-form inverse kinematics of each measured "
                      "pose minus the readings [m], whitened by the pose noise); metrics below "
                      "in pose space, loops closed")
-        L += ["identifiability: " + ida.summary().replace("\n", "\n  "), ""]
+        L += ["identifiability: " + ida.summary().replace("\n", "\n  ")]
+        from .measurements.kinds import KINDS
+        for b in self.fit.problem.layout:  # what each kind of rows cannot see
+            if b.kind in ("plane", "point", "distance"):
+                L.append(f"  marker {b.marker} ({b.kind} rows, {KINDS[b.kind].description}): "
+                         f"{KINDS[b.kind].blind_spot}")
+        L.append("")
         L.append("metrics (position [mm]: RMS / mean / max; orientation [deg]: RMS / max):")
+        if self.fit.problem.targets:
+            L.append("  (tool-point markers: the error along what their rows measure, [mm])")
         for split in ("train", "validation"):
             for name, m in self.metrics.items():
                 fig = getattr(m, split)

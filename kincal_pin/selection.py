@@ -240,7 +240,8 @@ def choose(options: FitOptions, candidates, k: int | None = None, progress=None,
                         res, _ = reweighted(refit, res, robust=options.robust)
                 prob = res.problem
                 held = build_problem(options.robot, te, kind, sigmas, base=prob.base.reference,
-                                     markers={j: b.reference for j, b in prob.markers.items()})
+                                     markers={j: b.reference for j, b in prob.markers.items()},
+                                     targets=prob.target_references)
                 pose_score = np.zeros(len(te))
                 for dp, da in held.errors(res.x).values():
                     if dp is not None:
