@@ -40,7 +40,7 @@ class OneMarkerPath:
     @classmethod
     def for_problem(cls, prob) -> "OneMarkerPath | None":
         """This path for ``prob`` if its case is the one above, else None."""
-        if prob.robot.loops or prob.residual_kind != "pose" or len(prob.meas.markers) != 1:
+        if prob.robot.kinematics.closed or prob.residual_kind != "pose" or len(prob.meas.markers) != 1:
             return None
         if {b.kind for b in prob.layout} - {"position", "orientation"}:
             return None  # (a tool-point kind: the general path)

@@ -18,6 +18,7 @@ import pinocchio as pin
 
 from . import allocator, counters
 from .errors import InvalidArgument, ModelError
+from .kinematics.serial import _pose_from_regressor, _regressor_root  # noqa: F401 (fast_path)
 from .measurements.dataset import Measurements
 from .measurements.kinds import KINDS, tool_kind
 from .measurements.layout import RowLayout
@@ -66,29 +67,6 @@ def _ad_inv(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     A[:, 3:, 3:] = Rt
     A[:, :3, 3:] = -Rt @ px
     return A
-
-
-def _regressor_root(model: pin.Model, frame_id: int) -> int | None:
-    """The first joint on the frame's chain when its parent is the universe (its placement
-    error block in the frame's kinematic regressor then holds the frame's pose), or None."""
-    sup = model.supports[model.frames[frame_id].parentJoint]
-    if len(sup) < 2 or model.parents[sup[1]] != 0:
-        return None
-    return int(sup[1])
-
-
-def _pose_from_regressor(block: np.ndarray, M0: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
-    """World poses (R (N,3,3), p (N,3)) of a frame from the (N, 6, 6) LOCAL regressor block of
-    the root joint's placement: the block is Ad(Y), Y = oMf^-1 M0 (M0 the root joint's
-    placement, whose parent is the universe), so oMf = M0 Y^-1. Ad(Y) = [[R, [t]x R], [0, R]]."""
-    Ry = block[:, :3, :3]
-    # [t]x = block[:3, 3:] Ry^T; only its entries (2,1), (0,2), (1,0) are needed: row-by-row
-    # dot products
-    t = np.einsum("nak,nak->na", block[:, :3, 3:][:, [2, 0, 1]], Ry[:, [1, 2, 0]])
-    # R = R0 Ry^T, as R^T = Ry R0^T: one BLAS product (a transposed view is returned)
-    R = _rmul(Ry, M0.rotation.T).transpose(0, 2, 1)
-    p = M0.translation - np.einsum("nij,nj->ni", R, t)
-    return R, p
 
 
 def _rmul(A: np.ndarray, C: np.ndarray) -> np.ndarray:
@@ -169,7 +147,7 @@ class Problem:
         self._wmodel = None  # the perturbed model of the last evaluation (_perturbed_work_model)
         self._q_rows = None  # the readings as a list of rows (reading_rows)
         self._layout = None
-        self._plans = {}  # per-pose calls of _link_poses, with and without the Jacobian
+        self._plans = {}  # per-pose calls of the serial link poses, with and without the Jacobian
         #: the one-marker full-model path of residuals() (fast_path.OneMarkerPath), False
         #: where it does not apply, None until the first Jacobian
         self._fast = None
@@ -315,89 +293,17 @@ class Problem:
 
     # ------------------------------------------------------------------ kinematics
     def link_poses(self, x: np.ndarray, qs: np.ndarray | None = None, jacobian: bool = False):
-        """World placement of each marker link, and optionally its geometric Jacobian.
+        """World placement of each marker link, and optionally its geometric Jacobian, by the
+        robot's kinematics (``kincal_pin.kinematics``: serial or closed-loop).
 
         Returns ({fid: R (N,3,3)}, {fid: p (N,3)}, {fid: J (N,6,n_geometric)} or None).
-        Per pose only Pinocchio calls run in Python; everything else is batched.
         """
-        x = np.asarray(x, float)
-        if self.robot.loops:
-            return self._closed_link_poses(x, jacobian)
-        if not self.blocks and qs is None:
-            # nominal geometry: the link poses do not depend on x; compute them once
-            if self._static is None:
-                # shared by every nominal-geometry problem on these measurements and robot
-                cache = self.meas.cache
-                key = ("nominal_link_poses", id(self.robot.model), tuple(self._uniq_frames))
-                if key not in cache:
-                    cache[key] = self._link_poses(x, None, False)[:2]
-                self._static = cache[key]
-            R, p = self._static
-            return R, p, ({f: np.zeros((len(self.qs), 6, 0)) for f in R} if jacobian else None)
-        return self._link_poses(x, qs, jacobian)
+        return self.robot.kinematics.link_poses(self, np.asarray(x, float), qs, jacobian)
 
     def closed_configurations(self, x: np.ndarray) -> np.ndarray:
         """(N, nq) configurations of the perturbed model with its loops closed (closed-loop
         robots; the readings' configurations otherwise)."""
-        if not self.robot.loops:
-            model, dv = self.model_at(x)
-            return self._configs(model, dv, self.qs, self.split(np.asarray(x, float))[0])
-        self._closed_link_poses(np.asarray(x, float), False)
-        return self._closed_cache.copy()
-
-    def _closed_link_poses(self, x, jacobian):
-        """Marker-link poses of a closed-loop robot: each pose's loops closed on the perturbed
-        model (warm-started from the last evaluation, on the reference assembly branch), and
-        the parameter Jacobian by the implicit function theorem (the passive joints move to
-        keep the loops closed: ``ClosedLoop.parameter_jacobians``)."""
-        from .errors import LoopNotClosed
-        from .loops.closure import ClosedLoop
-
-        if not self.blocks and self._static is not None:
-            R, p = self._static
-            return R, p, ({f: np.zeros((len(self.qs), 6, 0)) for f in R} if jacobian else None)
-        model, dv = self.model_at(x)
-        cl = ClosedLoop(model, self.robot.loops, self.robot.reference_configuration())
-        cl.q_reference = cl.solve(cl.q[cl.actuated_q])
-        geo, _, _ = self.split(x)
-        for b, xb in zip(self.blocks, geo):
-            b.prepare(model, xb)
-        n, frames = len(self.qs), self._uniq_frames
-        Q = np.empty((n, model.nq))
-        H = {f: np.empty((n, 4, 4)) for f in frames}
-        raw = {f: None for f in frames}
-        data = cl.model.createData()
-        warm = self._closed_cache
-        act = self.qs[:, cl.actuated_q] + dv[cl.actuated_v]  # readings + zero offsets
-        for i in range(n):
-            # each pose from its own last closure, or from the reference: never from another
-            # pose (a path between two poses may lead to another assembly mode)
-            cl.q = warm[i] if warm is not None else cl.q_reference.copy()
-            try:
-                q = cl.solve(act[i])
-            except LoopNotClosed as exc:
-                raise LoopNotClosed(exc.loops, exc.residual,
-                                    f"{self.meas.source} row {int(self.meas.rows[i])}: "
-                                    f"{exc}") from None
-            Q[i] = q
-            pin.framesForwardKinematics(cl.model, data, q)
-            for f in frames:
-                H[f][i] = data.oMf[f].homogeneous
-            if jacobian and self.blocks:
-                for f, P in cl.parameter_jacobians(frames, q).items():
-                    if raw[f] is None:
-                        raw[f] = np.empty((n,) + P.shape)
-                    raw[f][i] = P
-        self._closed_cache = Q
-        R = {f: H[f][:, :3, :3] for f in frames}
-        p = {f: H[f][:, :3, 3] for f in frames}
-        if not self.blocks:
-            self._static = (R, p)
-        J = None
-        if jacobian:
-            J = {f: (np.concatenate([b.finish(raw[f]) for b in self.blocks], axis=2)
-                     if self.blocks else np.zeros((n, 6, 0))) for f in frames}
-        return R, p, J
+        return self.robot.kinematics.closed_configurations(self, np.asarray(x, float))
 
     def _work_data(self, model: pin.Model) -> pin.Data:
         """A Data for the perturbed copies of the nominal model, made once per problem: a
@@ -408,59 +314,6 @@ class Problem:
             self._data = (key, model.createData())
         return self._data[1]
 
-    def _link_poses(self, x, qs, jacobian):
-        geo, _, _ = self.split(x)
-        model, dv = self._perturbed_work_model(geo)
-        data = self._work_data(model)
-        qs = self._configs(model, dv, self.qs, geo) if qs is None else self._configs(model, dv, qs)
-        n = len(qs)
-        blocks = self.blocks if jacobian else []
-        for b, xb in zip(blocks, geo):
-            b.prepare(model, xb)
-        plan = self._link_plan(model, data, jacobian)
-        frames, fk, ufp, from_reg = plan["frames"], plan["fk"], plan["ufp"], plan["from_reg"]
-        H = {f: np.empty((n, 4, 4)) for f in frames if f not in from_reg}
-        raw = {fk_: np.empty((n,) + shape) for fk_, shape in plan["shapes"].items()}
-        stores = [(f, [(b.record, raw[f, k], getattr(b, "records_full_regressor", False))
-                       for k, b in enumerate(blocks)], H.get(f))
-                  for f in frames]
-        # attribute look-ups cost ~0.3 us each: bound once
-        oMf, update, L = data.oMf, pin.updateFramePlacement, pin.LOCAL
-        reg = pin.computeFrameKinematicRegressor
-        if qs is self.qs:
-            qs = self.reading_rows
-        if len(frames) == 1 and frames[0] in from_reg:
-            # the common case (one marker link, the full model, poses from the regressor):
-            # two Pinocchio calls per pose
-            f, out = frames[0], raw[frames[0], 0]
-            for i, q in enumerate(qs):
-                fk(model, data, q)
-                out[i] = reg(model, data, f, L)
-        else:
-            for i, q in enumerate(qs):
-                fk(model, data, q)
-                for f, recs, Hf in stores:
-                    if ufp:
-                        update(model, data, f)
-                    for rec, out, is_reg in recs:
-                        # (the full regressor called directly: a method call costs 0.3 us)
-                        out[i] = reg(model, data, f, L) if is_reg else rec(model, data, f)
-                    if Hf is not None:
-                        Hf[i] = oMf[f].homogeneous
-        R = {f: H[f][:, :3, :3] for f in H}
-        p = {f: H[f][:, :3, 3] for f in H}
-        for f, j0 in from_reg.items():
-            R[f], p[f] = _pose_from_regressor(raw[f, 0][:, :, 6 * (j0 - 1):6 * j0],
-                                              model.jointPlacements[j0])
-        J = None
-        if jacobian:
-            J = {}
-            for f in frames:
-                parts = [b.finish(raw[f, k]) for k, b in enumerate(blocks)]
-                J[f] = (parts[0] if len(parts) == 1 else
-                        np.concatenate(parts, axis=2) if parts else np.zeros((n, 6, 0)))
-        return R, p, J
-
     def _perturbed_work_model(self, geo):
         """``model_at(x)``, from x's geometric parts ``geo``, in a copy of the nominal model
         kept by the problem and perturbed in place (``_perturb``): a copy per evaluation costs
@@ -468,33 +321,6 @@ class Problem:
         if self._wmodel is None:
             self._wmodel = self.nominal.copy()
         return self._wmodel, self._perturb(self._wmodel, geo)
-
-    def _link_plan(self, model, data, jacobian: bool) -> dict:
-        """What one ``_link_poses`` evaluation calls per pose, fixed by the model's structure
-        and the blocks (worked out once per problem): the marker links, the forward
-        kinematics call, whether the frames need an update, the links whose poses come
-        from their full regressor, and the shape of each block's record."""
-        if jacobian in self._plans:
-            return self._plans[jacobian]
-        blocks = self.blocks if jacobian else []
-        frames = self._uniq_frames
-        jj = any(b.needs == "joint_jacobians" for b in blocks)
-        fk = pin.computeJointJacobians if jj else pin.forwardKinematics
-        # the full regressor of a frame holds its pose: no per-pose copy of oMf needed
-        from_reg = {}
-        if len(blocks) == 1 and getattr(blocks[0], "records_full_regressor", False):
-            from_reg = {f: j0 for f in frames
-                        if (j0 := _regressor_root(model, f)) is not None}
-        shapes = {}
-        fk(model, data, self.qs[0])
-        for f in frames:
-            pin.updateFramePlacement(model, data, f)
-            for k, b in enumerate(blocks):
-                shapes[f, k] = b.record(model, data, f).shape
-        plan = {"frames": frames, "fk": fk, "from_reg": from_reg, "shapes": shapes,
-                "ufp": not (len(blocks) == 1 and blocks[0].updates_frame)}
-        self._plans[jacobian] = plan
-        return plan
 
     def predict(self, x: np.ndarray, qs: np.ndarray | None = None) -> Prediction:
         """Predicted marker poses in the sensor frame."""
@@ -727,24 +553,7 @@ def make_blocks(robot: Robot, meas: Measurements, kind: str) -> list[ErrorModel]
 def ik_link(robot: Robot) -> str | None:
     """The link whose pose the closed-form inverse kinematics inverts (the platform of a
     robot whose loops are PUS legs), or None."""
-    from .errors import KincalError
-    from .loops.pus import PUSGeometry
-    if not robot.loops:
-        return None
-    if "ik_link" not in robot.cache:
-        link = robot.loops.workspace.link if robot.loops.workspace else None
-        cl = robot.closed_loop()
-        if link is None:  # the body every loop's second frame is on
-            names = {cl.model.frames[fb].parentFrame for _, fb in cl.loop_frames}
-            link = cl.model.frames[names.pop()].name if len(names) == 1 else None
-        try:
-            if link is None or any(lp.kind != "point" for lp in robot.loops.loops):
-                raise KincalError("not PUS")
-            PUSGeometry.from_closed_loop(cl, link)
-        except KincalError:
-            link = None
-        robot.cache["ik_link"] = link
-    return robot.cache["ik_link"]
+    return robot.kinematics.ik_link()
 
 
 def _check_ik(robot: Robot, meas: Measurements, params: str) -> dict:

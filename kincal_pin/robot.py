@@ -17,8 +17,8 @@ import numpy as np
 import pinocchio as pin
 from lxml import etree
 
-from .errors import (KincalError, LoopDefinitionError, ModelError, RobotLoadError, UnknownFrame,
-                     UnknownJoint, UnknownRobot)
+from .errors import (KincalError, ModelError, RobotLoadError, UnknownFrame, UnknownJoint,
+                     UnknownRobot)
 from .io.paths import ResourceRoots
 from .registry import REGISTRY, robot_path
 
@@ -91,38 +91,23 @@ class Robot:
     #: derived data that depends on this robot only (e.g. its inverse-kinematics link)
     cache: dict = field(default_factory=dict, repr=False, compare=False)
 
+    #: the robot's kinematics (``kincal_pin.kinematics``): serial or closed-loop, built by
+    #: the loader; everything else asks it instead of asking whether there are loops
+    kinematics: object = field(default=None, repr=False, compare=False)
+
     def __post_init__(self):
-        if self.loops:
-            # the loop frames (kincal_loop_<name>_a/_b) belong to the model: loop geometry
-            # errors perturb their placements like joint placements
-            from .loops.closure import add_loop_frames
-            add_loop_frames(self.model, self.loops)
+        from .kinematics import kinematics_of
+        self.kinematics = kinematics_of(self)
 
     def reference_configuration(self) -> np.ndarray:
-        """Neutral configuration with the loops' reference joint values (nominal assembly)."""
-        q = pin.neutral(self.model)
-        for name, value in (self.loops.reference.items() if self.loops else ()):
-            j = self.model.getJointId(name)
-            q[self.model.joints[j].idx_q] = value
-        return q
+        """The nominal configuration: neutral, with a closed-loop robot's reference joint
+        values (nominal assembly)."""
+        return self.kinematics.reference_configuration()
 
     def closed_loop(self):
-        """Loop-closure kinematics (``kincal_pin.loops.ClosedLoop``), closed at the reference."""
-        from .loops.closure import ClosedLoop
-        if not self.loops:
-            raise KincalError(f"robot {self.name!r} has no loops")
-        cl = ClosedLoop(self.model, self.loops, self.reference_configuration())
-        q0 = cl.solve(cl.q[cl.actuated_q])
-        cl.q_reference = q0.copy()
-        try:
-            cl.check_mobility(q0)
-        except LoopDefinitionError as exc:
-            if self.urdf_xml is not None:
-                raise
-            # MJCF has no planar closure: its connect constraints on planar mechanisms carry
-            # redundant (consistent) equations. Say so instead of refusing the file.
-            self.notes.append(f"redundant closure equations: {exc}")
-        return cl
+        """Loop-closure kinematics (``kincal_pin.loops.ClosedLoop``), closed at the reference
+        (closed-loop robots)."""
+        return self.kinematics.closed_loop()
 
     # ----------------------------------------------------------------- joints
     @property
@@ -135,7 +120,7 @@ class Robot:
     def reading_names(self) -> list[str]:
         """The joints a data set of this robot reads: the actuated joints of a closed-loop
         robot (its passive joints follow from the loops), every movable joint otherwise."""
-        return list(self.loops.actuated) if self.loops else self.joint_names
+        return self.kinematics.reading_names
 
     def joint_id(self, name: str) -> int:
         if not self.model.existJointName(name) or name == "universe":
@@ -146,19 +131,7 @@ class Robot:
         """Refuse a marker link moved by a joint of several degrees of freedom (floating,
         planar): readings are one value per joint. A closed-loop robot's multi-dof joints
         are passive (a free platform located by its legs): loop closure sets them."""
-        if self.loops:
-            return
-        j = self.model.frames[self.frame_id(frame)].parentJoint
-        multi = []
-        while j > 0:
-            if self.model.joints[j].nv != 1:
-                multi.append(f"{self.model.names[j]} ({self.model.joints[j].shortname()}, "
-                             f"{self.model.joints[j].nv} dof)")
-            j = self.model.parents[j]
-        if multi:
-            raise ModelError(f"{self.name}: the link {frame!r} is moved by joint(s) with several "
-                             f"degrees of freedom: {', '.join(multi)}; kincal_pin reads one value "
-                             "per joint: describe them as chains of 1-dof joints, or fix them")
+        self.kinematics.check_chain(frame)
 
     def check_moved(self, markers) -> None:
         """Refuse markers none of which is moved by a joint (a marker on the root link): the
@@ -613,7 +586,7 @@ def load_robot(source: str | os.PathLike, package_dirs: Sequence[str | os.PathLi
         root = etree.fromstring(robot.urdf_xml.encode())
         robot.loops = loops_from_yaml(sidecar, {e.get("name") for e in root.findall("link")},
                                       {e.get("name"): e.get("type") for e in root.findall("joint")})
-        robot.__post_init__()  # its loop frames
+        robot.__post_init__()  # its kinematics, closed-loop now (and its loop frames)
         robot.notes.append(f"loops read from {sidecar}")
         robot.input_files.append(sidecar.resolve())
     elif loops is not None and not Path(loops).is_file():

@@ -45,141 +45,20 @@ class Simulation:
 
 def sample_configurations(robot: Robot, n: int, rng: np.random.Generator,
                           margin: float = 0.05) -> np.ndarray:
-    """(n, J) joint readings uniform within the limits (shrunk by ``margin`` of the range)."""
-    lo, hi = robot.joint_limits()
-    span = hi - lo
-    return rng.uniform(lo + margin * span, hi - margin * span, size=(n, len(lo)))
+    """(n, J) joint readings uniform within the limits (shrunk by ``margin`` of the range):
+    a tree's sampling (``kinematics.serial.SerialKinematics.sample``)."""
+    from .kinematics.serial import SerialKinematics
+    return SerialKinematics(robot).sample(n, rng, margin)
 
 
 def sample_closed_configurations(robot: Robot, n: int, rng: np.random.Generator,
                                  margin: float = 0.05, min_singularity: float = 0.05,
                                  max_tries: int = 50, refused: dict | None = None) -> np.ndarray:
-    """(n, n_actuated) actuated values within their limits (shrunk by ``margin``) at which the
-    loops close on the reference branch and stay clear of singularities (smallest singular
-    value of the passive constraint Jacobian above ``min_singularity`` times its reference
-    value, all along the straight actuated path from the reference).
-
-    A robot whose description declares a workspace (``<kincal:workspace>``) and whose legs
-    have a closed-form inverse kinematics (PUS) is sampled in its workspace instead: link
-    poses uniform in the cylinder (orientations within its angle), actuated values by the
-    IK, then the same checks, and the closed pose must be the sampled one (else it is another
-    assembly). ``refused``, a dict of the caller's, gets the refused samples added to its
-    counts by reason (also when too few samples close and a KincalError is raised)."""
-    from .errors import KincalError, LoopNotClosed
-    cl = robot.closed_loop()
-    m = cl.model
-    lo, hi = m.lowerPositionLimit[cl.actuated_q], m.upperPositionLimit[cl.actuated_q]
-    lo, hi = np.where(np.isfinite(lo), lo, -np.pi), np.where(np.isfinite(hi), hi, np.pi)
-    span = hi - lo
-    alo, ahi = lo + margin * span, hi - margin * span
-    s_ref = cl.closeness_to_singularity(cl.q_reference)
-    out = []
-    refused = {} if refused is None else refused
-    for reason in ("unreachable", "near-singular", "passive limits"):
-        refused.setdefault(reason, 0)
-    # passive joints kept inside their limits shrunk like the actuated ones: a perturbed
-    # parallelogram folds a few degrees before its nominal flat configuration
-    pspan = np.where(np.isfinite(m.upperPositionLimit - m.lowerPositionLimit),
-                     m.upperPositionLimit - m.lowerPositionLimit, 0.0)
-    pspan = np.where(pspan > 1e6, 0.0, pspan)
-    plo, phi = m.lowerPositionLimit + margin * pspan, m.upperPositionLimit - margin * pspan
-    plo[cl.actuated_q], phi[cl.actuated_q] = -np.inf, np.inf
-    for j in range(1, m.njoints):  # a free body's quaternion has no limits to keep
-        if m.joints[j].nq != 1:
-            sl = slice(m.joints[j].idx_q, m.joints[j].idx_q + m.joints[j].nq)
-            plo[sl], phi[sl] = -np.inf, np.inf
-    # first-order screen: the passive joints predicted from the reference by the implicit
-    # function theorem (exact for ideal parallelograms), before any loop is closed
-    S = cl.passive_sensitivity(cl.q_reference)
-    a_ref = cl.q_reference[cl.actuated_q]
-    pv = cl.passive_v  # velocity indices; equal to configuration indices when nq == nv
-    same = all(m.joints[j].nq == m.joints[j].nv for j in range(1, m.njoints))
-    draw = _workspace_sampler(robot, cl, rng, refused)
-    data = m.createData()  # for the workspace samples' check
-    for _ in range(max_tries * n):
-        if len(out) == n:
-            break
-        if draw is None:
-            a, target = rng.uniform(alo, ahi), None
-        else:
-            a, target = draw()
-            if a is None:
-                continue
-            if np.any(a < alo) or np.any(a > ahi):
-                refused["actuated limits"] = refused.get("actuated limits", 0) + 1
-                continue
-        if same:
-            pred = cl.q_reference[pv] + S @ (a - a_ref)
-            if np.any(pred < plo[pv] - 0.2) or np.any(pred > phi[pv] + 0.2):
-                refused["passive limits"] += 1
-                continue
-        cl.q = cl.q_reference.copy()
-        try:
-            q = cl.solve(a)
-        except LoopNotClosed:
-            refused["unreachable"] += 1
-            continue
-        if np.any((q < plo - 1e-9) | (q > phi + 1e-9)):
-            refused["passive limits"] += 1
-            continue
-        if target is not None:
-            fid, M = target
-            pin.framesForwardKinematics(m, data, q)
-            if np.abs(pin.log6(data.oMf[fid].inverse() * M).vector).max() > 1e-6:
-                refused["other assembly"] = refused.get("other assembly", 0) + 1
-                continue
-        # the straight actuated path from the reference must stay clear of singularities too:
-        # a perturbed robot cannot pass where the nominal one is singular
-        cl.q = cl.q_reference.copy()
-        worst = np.inf
-        for t in np.linspace(0.2, 1.0, 5):
-            worst = min(worst, cl.closeness_to_singularity(cl.solve(a_ref + t * (a - a_ref))))
-        if worst < min_singularity * s_ref:
-            refused["near-singular"] += 1
-            continue
-        out.append(a)
-    if len(out) < n:
-        raise KincalError(f"{robot.name}: only {len(out)} of {n} sampled configurations close on "
-                          f"the reference branch clear of singularities ({refused})")
-    return np.array(out)
-
-
-def _workspace_sampler(robot: Robot, cl, rng, refused):
-    """A function drawing (actuated values, (frame id, target pose)) from the robot's declared
-    workspace through the closed-form IK, or None (no workspace, or no closed-form IK)."""
-    ws = robot.loops.workspace
-    if ws is None:
-        return None
-    from .errors import KincalError, LoopNotClosed
-    from .loops.pus import PUSGeometry
-    try:
-        ik = PUSGeometry.from_closed_loop(cl, ws.link)
-    except KincalError:
-        return None
-    m = cl.model
-    fid = m.getFrameId(ws.link, pin.FrameType.BODY)
-    data = m.createData()
-    pin.framesForwardKinematics(m, data, cl.q_reference)
-    R0 = data.oMf[fid].rotation.copy()
-    ax = "xyz".index(ws.axis)
-    others = [i for i in range(3) if i != ax]
-
-    def draw():
-        p = np.array(ws.center, float)
-        rad, ang = ws.radius * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
-        p[ax] += rng.uniform(-ws.length / 2, ws.length / 2)
-        p[others[0]] += rad * np.cos(ang)
-        p[others[1]] += rad * np.sin(ang)
-        w = rng.normal(size=3)
-        w *= ws.max_angle * rng.uniform() ** (1 / 3) / np.linalg.norm(w)
-        R = pin.exp3(w) @ R0
-        try:
-            a = ik.inverse(p, R[None])[0]
-        except LoopNotClosed:
-            refused["unreachable"] += 1
-            return None, None
-        return a, (fid, pin.SE3(R, p))
-    return draw
+    """(n, n_actuated) actuated values of a closed-loop robot where its loops close on the
+    reference branch clear of singularities (``kinematics.closed_loop.sample_closed``).
+    ``robot.kinematics.sample`` samples any robot."""
+    from .kinematics.closed_loop import sample_closed
+    return sample_closed(robot, n, rng, margin, min_singularity, max_tries, refused)
 
 
 def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = None,
@@ -212,8 +91,7 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
         markers = {1: robot.model.frames[-1].name}
     names = robot.reading_names
     if q is None:
-        q = (sample_closed_configurations if robot.loops else sample_configurations)(
-            robot, n_poses, rng)
+        q = robot.kinematics.sample(n_poses, rng)
     dummy = Measurements.placeholder(names, q, markers, orientation=orientation,
                                      source="simulation")
     if base is None:
@@ -272,12 +150,11 @@ def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | No
     from .measurements.kinds import KINDS, TOOL_KINDS
     if kind not in TOOL_KINDS:
         raise InvalidArgument(f"kind={kind!r}: one of {', '.join(TOOL_KINDS)}")
-    if robot.loops:
-        raise InvalidArgument("simulate_contact: serial robots")
+    robot.kinematics.require_serial("simulate_contact")
     rng = np.random.default_rng(seed)
     link = link or robot.model.frames[-1].name
     names = robot.reading_names
-    q0 = sample_configurations(robot, max(n_poses, 1), rng)
+    q0 = robot.kinematics.sample(max(n_poses, 1), rng)
     dummy = Measurements.placeholder(names, q0, {marker: link}, orientation=False,
                                      source="simulation")
     prob = build_problem(robot, dummy, params, base=pin.SE3.Identity(),
@@ -306,7 +183,7 @@ def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | No
                                                         for nm in names]]
 
     # the targets: through the tool point at random configurations
-    seeds = [point(qr)[0] for qr in sample_configurations(robot, n_targets, rng)]
+    seeds = [point(qr)[0] for qr in robot.kinematics.sample(n_targets, rng)]
     if kind == "plane":
         truth_t = []
         for c in seeds:
@@ -321,7 +198,7 @@ def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | No
     qs, dist, tries = [], [], 0
     while len(qs) < n_poses and tries < 50 * n_poses:
         tries += 1
-        qr = sample_configurations(robot, 1, rng)[0]
+        qr = robot.kinematics.sample(1, rng)[0]
         j = int(ids[len(qs)])
         tg = truth_t[j]
         eps = rng.normal(0, noise, 1 if kind == "plane" else 3)

@@ -265,8 +265,11 @@ class Measurements:
         return hit[1]
 
     def _bind(self, robot: Robot) -> np.ndarray:
-        if robot.loops:
-            return self._bind_closed(robot)
+        return robot.kinematics.bind(self)
+
+    def _bind_serial(self, robot: Robot) -> np.ndarray:
+        """A tree's readings: every movable one-dof joint (those no marker needs may be
+        absent, set to zero)."""
         names = robot.joint_names
         for m in self.markers:
             robot.check_chain(m.frame)  # raises UnknownFrame, or ModelError for multi-dof joints
@@ -306,7 +309,7 @@ class Measurements:
     def _bind_closed(self, robot: Robot) -> np.ndarray:
         """A closed-loop robot's readings are its actuated joints only: (N, nq) reference
         configurations with the actuated values set (the loops are closed by the problem)."""
-        act = list(robot.loops.actuated)
+        act = list(robot.kinematics.actuated)
         for m in self.markers:
             robot.frame_id(m.frame)
         passive = [n for n in self.joint_names if n not in act and n in robot.joint_names]

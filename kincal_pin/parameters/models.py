@@ -89,12 +89,19 @@ class Model:
 
     def blocks(self, robot, meas) -> list[ErrorModel]:
         """The model's error blocks for ``robot`` and the marker links of ``meas``
-        (ModelError where the model does not apply)."""
-        if robot.loops:
-            if self.closed_loop is None:
-                raise ModelError(self.closed_loop_refusal
-                                 or f"the {self.name!r} model is for serial robots")
-            return self.closed_loop(robot, meas)
+        (ModelError where the model does not apply): the robot's kinematics picks the
+        serial or the closed-loop builder (``Kinematics.error_blocks``)."""
+        return robot.kinematics.error_blocks(self, meas)
+
+    def closed_loop_blocks(self, robot, meas) -> list[ErrorModel]:
+        """The blocks of a closed-loop robot (``ClosedLoopKinematics.error_blocks``)."""
+        if self.closed_loop is None:
+            raise ModelError(self.closed_loop_refusal
+                             or f"the {self.name!r} model is for serial robots")
+        return self.closed_loop(robot, meas)
+
+    def serial_blocks(self, robot, meas) -> list[ErrorModel]:
+        """The blocks of a tree (``SerialKinematics.error_blocks``)."""
         if self.serial is None:
             raise ModelError(self.serial_refusal
                              or f"the {self.name!r} model is for closed-loop robots")
@@ -151,7 +158,7 @@ def _compliant(robot, meas):
 
 
 def _loops(make) -> Builder:
-    return lambda robot, meas: [make(robot.model, robot.loops)]
+    return lambda robot, meas: [make(robot.model, robot.kinematics.spec)]
 
 
 # ---------------------------------------------------------------------------- priors
@@ -183,7 +190,7 @@ MODELS: dict[str, Model] = {m.name: m for m in (
     Model("physical", 2, closed_loop=_loops(LoopGeometryErrors.for_physical),
           serial_refusal="the 'physical' model is the declared <kincal:parameter> elements of "
                          "a closed-loop robot; this robot has no loops: use full, dh or mdh",
-          offered=lambda robot: bool(robot.loops and robot.loops.parameters),
+          offered=lambda robot: robot.kinematics.declares_parameters,
           geometric=True, ik=True, noise_rank=1,
           description="the robot's declared <kincal:parameter>s (closed-loop robots)"),
     Model("full", 3, serial=_full, closed_loop=_loops(LoopGeometryErrors.for_full),
