@@ -327,7 +327,7 @@ def _actuated_values(robot, text: str | None):
                           f"[rad, m], one per joint: {', '.join(names)}") from None
     if len(vals) != len(names) or not np.all(np.isfinite(vals)):
         raise KincalError(f"--actuated {text!r}: {len(vals)} value(s) for the {len(names)} "
-                          f"{'actuated ' if robot.loops else ''}joints {', '.join(names)}")
+                          f"{robot.kinematics.reading_label} {', '.join(names)}")
     for what in robot.beyond_limits(names, vals):
         print(f"warning: --actuated: {what}: the pose drawn is not one the robot can reach",
               file=sys.stderr)
@@ -469,8 +469,7 @@ def cmd_plan(args) -> int:
     inputs = list(robot.input_files)
     if args.candidates_csv:
         from .measurements.csv_io import read_joint_csv
-        cand = read_joint_csv(args.candidates_csv, list(robot.loops.actuated) if robot.loops
-                              else robot.joint_names)
+        cand = read_joint_csv(args.candidates_csv, robot.reading_names)
         inputs.append(args.candidates_csv)
     json_out = str(Path(args.output).with_suffix(".json"))
     check_outputs({"-o": args.output, "companion JSON": json_out, "--curve": args.curve},

@@ -73,8 +73,7 @@ def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
             j.insert(0, origin)
         origin.set("xyz", _fmt(M.translation))
         origin.set("rpy", _fmt(pin.rpy.matrixToRpy(M.rotation)))
-    if robot.loops:
-        _write_loop_frames(root, model)
+    _write_loop_frames(root, model)  # (a description without loops has none to write)
     if add_frames:
         links = {e.get("name") for e in root.findall("link")}
         children = {j.find("child").get("link") for j in root.findall("joint")}

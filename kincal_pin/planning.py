@@ -40,7 +40,6 @@ from .identifiability import analyze
 from .measurements.dataset import Measurements
 from .problem import Sigmas, build_problem
 from .robot import Robot
-from .simulate import sample_closed_configurations, sample_configurations
 
 CRITERIA = ("D", "A", "I", "E", "O1", "O4")
 #: closed-loop candidates whose loops come closer to a singularity than this (smallest
@@ -431,35 +430,26 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
 
     rng = np.random.default_rng(seed)
     rejected, notes = {}, []
-    if candidate_q is None and robot.loops:
-        # closing on the reference branch, clear of singularities all along the path
-        say(f"sampling {candidates} closed-loop candidates")
+    kin = robot.kinematics
+    if candidate_q is None:
+        # within the limits (a closed-loop robot's: closing on the reference branch, clear of
+        # singularities all along the path)
+        say(f"sampling {candidates} candidates")
         refused = {}
-        cand = sample_closed_configurations(robot, candidates, rng, min_singularity=SINGULAR,
-                                            refused=refused)
+        cand = kin.sample(candidates, rng, min_singularity=SINGULAR, refused=refused)
         rejected.update({f"sampling: {k}": v for k, v in refused.items() if v})
-    elif candidate_q is None:
-        cand = sample_configurations(robot, candidates, rng)
     else:
         cand = np.atleast_2d(np.asarray(candidate_q, float))
         if cand.shape[1] != len(names) or not np.all(np.isfinite(cand)):
             raise InvalidArgument(f"candidate configurations must be (N, {len(names)}) "
-                                  f"finite values, one column per {'actuated ' if robot.loops else ''}"
-                                  f"joint {names}")
+                                  f"finite values, one column per "
+                                  f"{kin.reading_label.removesuffix('s')} {names}")
     orig = np.arange(len(cand))  # rows of the candidates as given or sampled
     closed = None
-    cl = robot.closed_loop() if robot.loops else None
-    if cl is not None and (candidate_q is not None or box is not None or cone is not None):
-        # given candidates must close; the volume test needs the closed poses (sampled
-        # candidates were closed by the sampler already)
-        from .errors import LoopNotClosed
-        closed, ok = np.empty((len(cand), cl.model.nq)), np.ones(len(cand), bool)
-        for i, a in enumerate(cand):
-            try:
-                cl.q = cl.q_reference.copy()
-                closed[i] = cl.solve(a)
-            except LoopNotClosed:
-                ok[i] = False
+    if candidate_q is not None or box is not None or cone is not None:
+        # given candidates must close (a closed-loop robot's loops); the volume test needs
+        # the configurations (sampled candidates were closed by the sampler already)
+        closed, ok = kin.close(cand)
         if not ok.all():
             rejected["loops do not close"] = int((~ok).sum())
             cand, orig, closed = cand[ok], orig[ok], closed[ok]
@@ -467,12 +457,9 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
         check = collision_checker(robot, srdf, notes)
         if check is not None:
             say(f"self-collision check of {len(cand)} candidates ({check.n_pairs} pairs)")
-            if cl is not None and closed is None:  # every link where the closed loops put it
-                closed = np.empty((len(cand), cl.model.nq))
-                for i, a in enumerate(cand):
-                    cl.q = cl.q_reference.copy()
-                    closed[i] = cl.solve(a)
-            hit = check(cand) if cl is None else check(closed, configurations=True)
+            if closed is None:  # every link where the (closed) kinematics puts it
+                closed = kin.close(cand)[0]
+            hit = check(closed, configurations=True)
             rejected["self-collision"] = int(hit.sum())
             cand, orig = cand[~hit], orig[~hit]
             closed = None if closed is None else closed[~hit]
@@ -483,9 +470,8 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
             fid = robot.frame_id(link)
             Mk = (marker_placements or {}).get(k, pin.SE3.Identity())
             pts = np.empty((len(cand), 3))
-            for i, a in enumerate(cand):
-                pin.framesForwardKinematics(robot.model, data, robot.configuration(a)
-                                            if closed is None else closed[i])
+            for i in range(len(cand)):
+                pin.framesForwardKinematics(robot.model, data, closed[i])
                 pts[i] = (data.oMf[fid] * Mk).translation
             keep &= inside_volume(pts, box, cone)
         rejected["outside the sensor's volume"] = int((~keep).sum())
@@ -615,17 +601,9 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
         curve.append(row)
     d = np.linalg.norm(cand[chosen_arr][:, None] - cand[chosen_arr][None], axis=2)
     closest = float(np.min(d[np.triu_indices(n, 1)])) if n > 1 else 0.0
-    singular = None
-    if cl is not None:
-        s_ref = cl.closeness_to_singularity(cl.q_reference)
-
-        def closed_at(i):
-            if closed is not None:
-                return closed[i]
-            cl.q = cl.q_reference.copy()
-            return cl.solve(cand[i])
-        s = [cl.closeness_to_singularity(closed_at(i)) / s_ref for i in chosen_arr]
-        singular = {"closest": float(min(s)), "pose": int(np.argmin(s)), "threshold": SINGULAR}
+    # how close the chosen poses come to a singularity of the loops (None for a tree)
+    singular = kin.singularity(closed[chosen_arr] if closed is not None
+                               else kin.close(cand[chosen_arr])[0], SINGULAR)
     say("done")
     return Plan(names, cand[chosen_arr], orig[chosen_arr], criterion, float(value),
                 {nm: float(s) for nm, s in zip(pnames, std)}, pred, curve, tuple(noise),

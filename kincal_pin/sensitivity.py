@@ -25,7 +25,6 @@ from .measurements.dataset import Measurements
 from .measurements.pose import orientation_residual
 from .problem import build_problem
 from .robot import Robot
-from .simulate import sample_closed_configurations, sample_configurations
 
 
 @dataclass
@@ -108,13 +107,10 @@ def sensitivity(robot: Robot, marker: str, params: str | None = None, samples: i
     """
     robot.frame_id(marker)  # an unknown link is named before any work
     if params is None:
-        params = "physical" if robot.loops and robot.loops.parameters else "full"
+        params = "physical" if robot.kinematics.declares_parameters else "full"
     rng = np.random.default_rng(seed)
     n_conf = max(1, samples // levels)
-    if robot.loops:
-        q = sample_closed_configurations(robot, n_conf, rng)
-    else:
-        q = sample_configurations(robot, n_conf, rng)
+    q = robot.kinematics.sample(n_conf, rng)
     study = _Study(robot, marker, params, q, levels, seed)
     prob = study.problem()[0]
     ng = prob.n_geometric

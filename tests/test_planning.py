@@ -199,11 +199,10 @@ def test_closed_loop_planning_rejects_self_collision_with_the_loops_closed():
 
 
 def test_an_unknown_marker_link_is_named_before_any_sampling(ur10, monkeypatch):
-    from kincal_pin import planning
     from kincal_pin.errors import KincalError
 
     def never(*a, **k):
         raise AssertionError("sampled before checking the marker link")
-    monkeypatch.setattr(planning, "sample_configurations", never)
+    monkeypatch.setattr(type(ur10.kinematics), "sample", never)
     with pytest.raises(KincalError, match="unknown link or frame 'nolink'"):
         plan(ur10, 3, {1: "nolink"})

@@ -115,16 +115,13 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
 
     Returns (B: SE3, {k: SE3}).
     """
-    model = robot.model if model is None else model
-    data = model.createData()
     if len(meas) > INIT_POSES:
         # a starting point for the fit: an evenly spread subset determines it as well
         meas = meas.subset(np.linspace(0, len(meas) - 1, INIT_POSES).round().astype(int))
-    qs = meas.bind(robot)
-    if robot.loops:  # the readings are the actuated joints: close the loops (nominal model)
-        cl = robot.closed_loop()
-        qs = np.array([cl.solve(q[cl.actuated_q], cl.q_reference) for q in qs])
-        model, data = cl.model, cl.model.createData()
+    # a closed-loop robot's readings are its actuated joints: its kinematics closes the loops
+    # (nominal model)
+    model, qs = robot.kinematics.nominal_configurations(meas.bind(robot), model)
+    data = model.createData()
     link = {}
     for m in meas.markers:
         f = robot.frame_id(m.frame)
@@ -196,11 +193,7 @@ def tool_starts(robot: Robot, meas: Measurements, link: dict | None = None) -> d
 
 
 def _nominal_link_poses(robot: Robot, meas: Measurements, f: int):
-    model, qs = robot.model, meas.bind(robot)
-    if robot.loops:
-        cl = robot.closed_loop()
-        qs = np.array([cl.solve(q[cl.actuated_q], cl.q_reference) for q in qs])
-        model = cl.model
+    model, qs = robot.kinematics.nominal_configurations(meas.bind(robot))
     data = model.createData()
     R, t = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3))
     for i, q in enumerate(qs):

@@ -329,13 +329,8 @@ def draw_robot(vis, robot, q_act=None, loops: bool = True) -> list[str]:
     import meshcat.transformations as tf
 
     size = reach(robot)
-    if robot.loops:
-        cl = robot.closed_loop()
-        q = cl.solve(q_act) if q_act is not None else cl.q
-        model = cl.model
-    else:
-        model, q = robot.model, pin.neutral(robot.model) if q_act is None else robot.configuration(q_act)
-        cl = None
+    kin = robot.kinematics
+    model, q = kin.at(q_act)
     data = model.createData()
     pin.framesForwardKinematics(model, data, q)
     vis["kincal"].delete()
@@ -345,15 +340,16 @@ def draw_robot(vis, robot, q_act=None, loops: bool = True) -> list[str]:
         vis["kincal"]["robot"][f"j{j}"][f"g{k}"].set_transform(H)
     for j in range(model.njoints):
         vis["kincal"]["robot"][f"j{j}"].set_transform(data.oMi[j].homogeneous)
-    lines = [f"{robot.name}: {model.njoints - 1} joints" + (f", {len(robot.loops.loops)} loops" if robot.loops else "")]
+    lines = [f"{robot.name}: {model.njoints - 1} joints" + kin.describe()]
     pts = [data.oMi[j].translation for j in range(model.njoints)]
-    if cl is not None and loops:
-        worst = max(cl.loop_residuals(q).values())
+    closures = kin.closures() if loops else []  # (a tree has none)
+    if closures:
+        worst = kin.closure_residual(q)
         seg = []
-        for (lp, _, _), (fa, fb) in zip(cl.constraints, cl.loop_frames):
+        for loop, fa, fb in closures:
             a, b = data.oMf[fa].translation, data.oMf[fb].translation
             for name, p, col in (("a", a, 0xd62728), ("b", b, MEAS_COLOR)):
-                node = vis["kincal"]["loops"][lp.name][name]
+                node = vis["kincal"]["loops"][loop][name]
                 node.set_object(g.Sphere(0.012 * size), g.MeshLambertMaterial(color=col))
                 node.set_transform(tf.translation_matrix(p))
             seg += [a, b]
@@ -361,7 +357,7 @@ def draw_robot(vis, robot, q_act=None, loops: bool = True) -> list[str]:
             g.PointsGeometry(np.array(seg).T), g.LineBasicMaterial(color=0xd62728)))
         lines.append(f"red / green spheres: the two closure frames of each loop "
                      f"(largest closure residual {worst:.1e} m)")
-        lines.append("actuated: " + ", ".join(robot.loops.actuated))
+        lines.append("actuated: " + ", ".join(kin.actuated))
     frame_camera(vis, np.array(pts))
     return lines
 
