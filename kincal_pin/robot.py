@@ -19,6 +19,7 @@ from lxml import etree
 
 from .errors import (KincalError, ModelError, RobotLoadError, UnknownFrame, UnknownJoint,
                      UnknownRobot)
+from .geometry import MAX_ANGLE_RAD, MAX_LENGTH_M, is_prismatic  # noqa: F401 (public here too)
 from .io.paths import ResourceRoots
 from .registry import REGISTRY, robot_path
 
@@ -45,21 +46,6 @@ _DOF_WHY = ("Pinocchio's work data grow as the cube of that number (measured: 70
 #: stack bytes allowed per level of the tree (measured 2.1-2.2 kB per level at the crash;
 #: 3 kB leaves a third in reserve)
 _STACK_PER_LEVEL = 3000
-#: |xyz| [m] of a joint origin or loop frame beyond which a description is refused: the largest
-#: robots (gantries, cranes) span tens of metres; 1 km is past any of them while keeping
-#: float64 positions exact to 1e-13 m (an origin of 1e308 loads, then every residual is inf)
-MAX_LENGTH_M = 1e3
-#: |rpy| [rad] of an origin beyond which it is refused: +-2 pi is the natural range; 100 rad
-#: (16 turns) leaves room for generated files and is no angle anyone means
-MAX_ANGLE_RAD = 100.0
-
-
-def is_prismatic(model: pin.Model, joint_id: int) -> bool:
-    """True for a translational one-dof joint of a Pinocchio model."""
-    short = model.joints[joint_id].shortname()
-    return "Prismatic" in short or short.startswith("JointModelP")
-
-
 @dataclass
 class Robot:
     """A loaded robot.

@@ -129,7 +129,7 @@ class ClosedLoop:
         #: the columns of the parameter Jacobians (elementary geometric errors)
         self.layout = GeometryLayout(m.njoints, len(spec.loops), len(self.actuated_v))
         self.n_joint_columns, self.n_geometry = self.layout.n_joint_columns, self.layout.n
-        from ..robot import is_prismatic
+        from ..geometry import is_prismatic
         self._revolute_q = np.array([m.joints[j].idx_q for j in range(1, m.njoints)
                                      if m.joints[j].nq == 1 and not is_prismatic(m, j)], dtype=int)
         self.n_rows = sum(lp.size for lp in spec.loops)

@@ -45,7 +45,7 @@ import pinocchio as pin
 from lxml import etree
 
 from ..errors import LoopDefinitionError
-from ..robot import MAX_ANGLE_RAD, MAX_LENGTH_M
+from ..geometry import MAX_ANGLE_RAD, MAX_LENGTH_M
 
 NS = "https://kincal-pin.org/loops"
 KINDS = {"planar": 2, "point": 3, "rigid": 6}
