@@ -1,28 +1,32 @@
-"""The identification Jacobian of the most common problem, in a score of array operations.
+"""The pose rows of every problem (``Problem.residuals``, residual "pose"): one formulation.
 
-The case: one marker (pose, position or orientation) on a serial chain whose first joint
-hangs from the universe, the full joint-placement model (``full``, ``shrunk``), pose
-residuals: a camera, a laser tracker or an attitude sensor on an arm. ``Problem.residuals``
-takes this path when it asks for the Jacobian; the general path gives the same rows to
-round-off (tests), and both are checked against finite differences.
+Every measurement row of a marker k is a function of the marker frame's pose and, for the
+Jacobian, of the marker frame's local twist per parameter,
 
-What makes it short:
+    Ml_k (N, 6, n_k)  over the columns [geometry | sensor frame | marker k],
 
-- The marker is a Pinocchio frame of a work model of its own (placement: the link frame's
-  times ``M_k``, set per evaluation), so the one frame kinematic regressor per pose is
-  already the marker's local twist per joint-placement error ``G`` (n, 6, 6 n_joints).
-- The root joint's block of ``G`` is ``Ad(Y)``, ``Y = oMm^-1 M_0`` (``M_0`` the root joint's
-  placement), so it gives the marker's pose ``oMm = M_0 Y^-1`` and the base columns:
-  ``B exp6(V dz) oMm = B oMm exp6(Ad(oMm^-1) V dz)``, ``Ad(oMm^-1) = Ad(Y) Ad(M_0^-1)``.
-- The marker's local Jacobian per parameter
-  ``Ml = [G blockdiag(Jexp6(xi_j)) | Ad(Y) Ad(M_0^-1) V | Jk]`` (n, 6, n_x) then gives every
-  measurement row in one batched product per kind:
+so each residual kind is written once, as one batched product on it (the kinds' ``fill``,
+``measurements/<kind>.py``, through ``MarkerRows.put``):
 
-      position rows      R_pred Ml_lin / sigma_p       R_pred = R_B R_0 R_Y^T
-      orientation rows   Jlog3(E) Ml_ang / sigma_o     E = R_meas^T R_pred
+    position rows      R_pred Ml_lin / sigma_p               R_pred: the marker's rotation in
+    orientation rows   Jlog3(E) Ml_ang / sigma_o             the sensor frame, E = R_meas^T R_pred
+    tool-point rows    de/dp R_world Ml_lin / sigma_p (no sensor frame columns) + the targets'
 
-  (``log3_jlog3_batch`` of ``E^T = R_pred^T R_meas``, which is ``-log3(E)`` and ``Jlog3(E)^T``
-  exactly.)
+Two ways to get the marker poses and ``Ml`` (``MarkerRows``), one set of rows:
+
+- **the marker as a Pinocchio frame** (``MarkerFrames``; the full joint-placement model, alone
+  (``full``, ``shrunk``), on a serial chain whose first joint hangs from the universe, any
+  number of markers of any kinds): each marker is a frame of a work model of its own
+  (placement: the link frame's times ``M_k``, set per evaluation), so the one frame kinematic
+  regressor per pose and marker is already the marker's local twist per joint-placement error
+  ``G`` (N, 6, 6 n_joints). The root joint's block of ``G`` is ``Ad(Y)``, ``Y = oMm^-1 M_0``
+  (``M_0`` the root joint's placement), so it gives the marker's pose ``oMm = M_0 Y^-1`` and
+  the sensor frame's columns: ``B exp6(V dz) oMm = B oMm exp6(Ad(oMm^-1) V dz)``,
+  ``Ad(oMm^-1) = Ad(Y) Ad(M_0^-1)``; ``Ml = [G blockdiag(Jexp6(xi_j)) | Ad(Y) Ad(M_0^-1) V | Jk]``.
+- **the link poses** (every other case: other models, several error blocks, closed loops):
+  the problem's ``link_poses`` (poses and geometric Jacobians ``Jg`` of the marker links,
+  whatever the kinematics), and ``Ml = [Ad(M_k^-1) Jg | Ad(oMm^-1) V | Jk]``. Without a
+  Jacobian every problem takes this one.
 """
 
 from __future__ import annotations
@@ -30,92 +34,217 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .measurements.pose import log3_jlog3_batch
+from . import lie
+from .measurements.kinds import KINDS, tool_kind
 from .parameters.joint_placement import JointPlacementErrors
-from .problem import _pose_from_regressor, _regressor_root
 
-class OneMarkerPath:
-    """Residuals and Jacobian of a one-marker, full-model, serial problem (see the module)."""
+
+def regressor_root(model: pin.Model, frame_id: int) -> int | None:
+    """The first joint on the frame's chain when its parent is the universe (its placement
+    error block in the frame's kinematic regressor then holds the frame's pose), or None."""
+    sup = model.supports[model.frames[frame_id].parentJoint]
+    if len(sup) < 2 or model.parents[sup[1]] != 0:
+        return None
+    return int(sup[1])
+
+
+def compose(B: pin.SE3, R: np.ndarray, p: np.ndarray, Mk: pin.SE3):
+    """The poses ``B (R, p) M_k``: R_B R R_k (N, 3, 3) and R_B (R t_k + p) + t_B (N, 3), as
+    one-BLAS-call products."""
+    return (lie.lmul(B.rotation, lie.rmul(R, Mk.rotation)),
+            (lie.rmul(R, Mk.translation[:, None])[:, :, 0] + p) @ B.rotation.T + B.translation)
+
+
+class MarkerRows:
+    """One evaluation's marker poses and local Jacobians: what the kinds' ``fill`` read.
+
+    Attributes: ``n`` poses, ``x``, ``sigmas``, ``kinematic`` (orientation rows without
+    Jlog3), ``jacobian``; per marker k: ``world[k]`` (R (N,3,3), p (N,3)) the marker frame in
+    the robot's base frame (tool-point markers), ``sensor[k]`` the same in the sensor frame
+    (sensor markers), ``Ml[k]`` (N, 6, n_k) its local twist per parameter over the columns
+    ``cols[k]`` ([(Ml columns, x columns)], ``Columns``).
+    """
+
+    def __init__(self, prob, x, kinematic: bool, jacobian: bool, cols: dict):
+        self.n, self.x, self.kinematic, self.jacobian = len(prob.qs), x, kinematic, jacobian
+        self.sigmas, self.cols = prob.sigmas, cols
+        self.world, self.sensor, self.Ml = {}, {}, {}
+
+    def put(self, Jr: np.ndarray, k: int, A, part: str) -> None:
+        """``Jr`` (N, rows, n) = ``A Ml_k[part]`` on marker k's columns, zero elsewhere, with
+        ``A`` (N, rows, 3) or a number, ``part`` "lin" (Ml's first three rows) or "ang"."""
+        M = self.Ml[k][:, :3] if part == "lin" else self.Ml[k][:, 3:]
+        number = isinstance(A, float)
+        c = self.cols[k]
+        if c.full:  # marker k's columns are all of x's, in order: straight into J
+            (np.multiply if number else np.matmul)(A, M, out=Jr)
+            return
+        P = M * A if number else A @ M
+        Jr[:] = 0.0
+        for src, dst in c.pairs:
+            Jr[:, :, dst] = P[:, :, src]
+
+
+class Columns:
+    """Marker k's columns of ``Ml``: geometry, the sensor frame (sensor markers only), its
+    own frame; ``pairs`` [(Ml columns, x columns)], ``width``, ``full`` (they are all of x's
+    columns in order), ``sensor``."""
+
+    def __init__(self, prob, k: int, sensor: bool):
+        ng = prob.n_geometric
+        base, mk = prob.base_cols, prob.marker_cols[k]
+        pairs, c = [(slice(0, ng), slice(0, ng))], ng
+        if sensor:
+            pairs.append((slice(c, c + 6), base))
+            c += 6
+        pairs.append((slice(c, c + mk.stop - mk.start), mk))
+        c += mk.stop - mk.start
+        self.pairs = [(s, d) for s, d in pairs if s.stop > s.start]
+        self.width, self.sensor = c, sensor
+        self.full = c == prob.n and all(s == d for s, d in self.pairs)
+
+
+class MarkerFrames:
+    """Marker poses and local Jacobians with each marker a Pinocchio frame of a work model
+    (the full model on a serial chain from the universe: see the module)."""
 
     @classmethod
-    def for_problem(cls, prob) -> "OneMarkerPath | None":
-        """This path for ``prob`` if its case is the one above, else None."""
-        if prob.robot.loops or prob.residual_kind != "pose" or len(prob.meas.markers) != 1:
+    def for_problem(cls, prob) -> "MarkerFrames | None":
+        """This kinematics for ``prob`` if its case is the one above, else None."""
+        if prob.robot.loops or prob.residual_kind != "pose":
             return None
-        if {b.kind for b in prob.layout} - {"position", "orientation"}:
-            return None  # (a tool-point kind: the general path)
         if len(prob.blocks) != 1 or type(prob.blocks[0]) is not JointPlacementErrors:
             return None
-        fid = prob.frame_ids[prob.meas.markers[0].index]
-        root = _regressor_root(prob.nominal, fid)
-        return None if root is None else cls(prob, fid, root)
+        roots = {}
+        for m in prob.meas.markers:
+            roots[m.index] = regressor_root(prob.nominal, prob.frame_ids[m.index])
+            if roots[m.index] is None:
+                return None
+        return cls(prob, roots)
 
-    def __init__(self, prob, fid: int, root: int):
-        """``root``: the first joint of the marker link's chain (its parent the universe)."""
-        self.prob = prob
-        self.block = prob.blocks[0]
-        self.marker = prob.meas.markers[0]
+    def __init__(self, prob, roots: dict):
+        """``roots``: per marker the first joint of its link's chain (parent: the universe)."""
+        self.prob, self.block, self.roots = prob, prob.blocks[0], roots
         model = prob.nominal.copy()
-        link = model.frames[fid]
-        self._link_placement = link.placement.copy()
-        self.frame = model.addFrame(pin.Frame("kincal_marker", link.parentJoint, fid,
-                                              link.placement, pin.FrameType.OP_FRAME))
+        self.frames, self._link_placements = {}, {}
+        for m in prob.meas.markers:
+            fid = prob.frame_ids[m.index]
+            link = model.frames[fid]
+            self._link_placements[m.index] = link.placement.copy()
+            self.frames[m.index] = model.addFrame(pin.Frame(
+                f"kincal_marker{m.index}", link.parentJoint, fid, link.placement,
+                pin.FrameType.OP_FRAME))
         self.model, self.data = model, model.createData()
-        self.root, self._root_cols = root, slice(6 * (root - 1), 6 * root)
-        n, nx = len(prob.qs), prob.n
         # (allocated per evaluation, not kept: with freed memory reused they cost ~1 us, and
         # a problem of 10^5 poses would otherwise hold 0.4 GB between evaluations)
-        self._shapes = (n, 6, 6 * (model.njoints - 1)), (n, 6, nx)
-        m = self.marker
-        self._R_meas = np.ascontiguousarray(m.rotation) if m.has_orientation else None
-        self._ng = prob.n_geometric
-        nb = len(prob.blocks)
-        self._base_cols, self._marker_cols = prob._slices[nb], prob._slices[nb + 1]
+        self._raw_shape = (len(prob.qs), 6, 6 * (model.njoints - 1))
 
-    def residuals(self, x: np.ndarray, kinematic: bool = False):
-        """Weighted residuals (n_residuals,) and Jacobian (n_residuals, n) at x; the prior's
-        rows are left to the problem."""
-        prob, b, m, model, data = self.prob, self.block, self.marker, self.model, self.data
-        xg, xb, xm = x[:self._ng], x[self._base_cols], x[self._marker_cols]
+    def evaluate(self, out: MarkerRows, x: np.ndarray, B: pin.SE3, V: np.ndarray,
+                 frames: dict) -> None:
+        """Fill ``out`` at x (``B``, ``V``: the sensor frame's placement and right Jacobian;
+        ``frames``: {k: (M_k, Jk)})."""
+        prob, b, model, data = self.prob, self.block, self.model, self.data
+        ng = prob.n_geometric
+        xg = x[:ng]
         b.apply(model, xg)
         b.prepare(model, xg)
-        base, mk = prob.base, prob.markers[m.index]
-        B, V = base.placement_and_jacobian(xb)
-        Mk, Jk = mk.placement_and_jacobian(xm)
-        model.frames[self.frame].placement = self._link_placement * Mk
-        raw, f = np.empty(self._shapes[0]), self.frame
+        ks = list(self.frames)
+        for k in ks:
+            model.frames[self.frames[k]].placement = self._link_placements[k] * frames[k][0]
+        raw = {k: np.empty(self._raw_shape) for k in ks}
         fk, reg, L = pin.forwardKinematics, pin.computeFrameKinematicRegressor, pin.LOCAL
-        for i, q in enumerate(prob.reading_rows):
-            fk(model, data, q)
-            raw[i] = reg(model, data, f, L)
-        n = len(raw)
-        # the marker's predicted pose in the sensor frame from the root block Ad(Y): the
-        # pose B oMm = (B M_0) Y^-1 that _pose_from_regressor reads for the placement B M_0
-        M0 = model.jointPlacements[self.root]
-        root = raw[:, :, self._root_cols]
-        Rp, p = _pose_from_regressor(root, B * M0)
-        RpT = Rp.transpose(0, 2, 1)  # (contiguous: Rp is a transposed view)
-        r = np.empty(prob.n_residuals)
-        J = np.empty((prob.n_residuals, prob.n))
-        # the marker's local Jacobian: geometry joint by joint, base, marker
-        Ml, ng = np.empty(self._shapes[1]), self._ng
-        b.finish(raw, out=Ml[:, :, :ng])
-        Ml[:, :, self._base_cols] = (root.reshape(6 * n, 6) @ (M0.inverse().action @ V)
-                                     ).reshape(n, 6, 6)
-        Ml[:, :, self._marker_cols] = Jk
-        row, sp, so = 0, prob.sigmas.position, prob.sigmas.orientation
-        if m.has_position:
-            np.divide(p - m.position, sp, out=r[:3 * n].reshape(n, 3))
-            np.matmul(Rp * (1 / sp), Ml[:, :3], out=J[:3 * n].reshape(n, 3, -1))
-            row = 3 * n
-        if m.has_orientation:
-            wT, JT = log3_jlog3_batch(RpT @ self._R_meas)  # -log3(E), Jlog3(E)^T
-            np.multiply(wT, -1 / so, out=r[row:row + 3 * n].reshape(n, 3))
-            Jo = J[row:row + 3 * n].reshape(n, 3, -1)
-            if kinematic:  # the predicted orientation's own Jacobian (no Jlog3)
-                np.multiply(Ml[:, 3:], 1 / so, out=Jo)
+        rows = prob.reading_rows
+        if len(ks) == 1:  # (the common case: two Pinocchio calls per pose)
+            f, a = self.frames[ks[0]], raw[ks[0]]
+            for i, q in enumerate(rows):
+                fk(model, data, q)
+                a[i] = reg(model, data, f, L)
+        else:
+            fr = [(self.frames[k], raw[k]) for k in ks]
+            for i, q in enumerate(rows):
+                fk(model, data, q)
+                for f, a in fr:
+                    a[i] = reg(model, data, f, L)
+        n = len(rows)
+        for m in prob.meas.markers:
+            k = m.index
+            sensor = out.cols[k].sensor
+            j0 = self.roots[k]
+            M0 = model.jointPlacements[j0]
+            root = raw[k][:, :, 6 * (j0 - 1):6 * j0]
+            if sensor:  # the marker's pose in the sensor frame, B oMm = (B M_0) Y^-1
+                out.sensor[k] = lie.pose_from_regressor(root, B * M0)
             else:
-                np.matmul(JT.transpose(0, 2, 1) * (1 / so), Ml[:, 3:], out=Jo)
-            row += 3 * n
-        J[row:] = 0.0
+                out.world[k] = lie.pose_from_regressor(root, M0)
+            Ml = np.empty((n, 6, out.cols[k].width))
+            b.finish(raw[k], out=Ml[:, :, :ng])
+            c = ng
+            if sensor:
+                Ml[:, :, c:c + 6] = (root.reshape(6 * n, 6) @ (M0.inverse().action @ V)
+                                     ).reshape(n, 6, 6)
+                c += 6
+            Ml[:, :, c:] = frames[k][1]
+            out.Ml[k] = Ml
+
+
+class PoseRows:
+    """The pose residuals and their Jacobian of one problem (see the module)."""
+
+    def __init__(self, prob, marker_frames: bool = True):
+        """``marker_frames=False``: the link poses' way even where the marker frames apply
+        (tests)."""
+        self.prob = prob
+        self.frames = MarkerFrames.for_problem(prob) if marker_frames else None
+        self._markers = {m.index: m for m in prob.meas.markers}
+        self._cols = {m.index: Columns(prob, m.index, tool_kind(m) is None)
+                      for m in prob.meas.markers}
+        # fixed per problem: the frames' columns of x and each row block's fill
+        self._base_cols, self._marker_cols = prob.base_cols, prob.marker_cols
+        self._fills = [(KINDS[blk.kind].fill, self._markers[blk.marker], blk)
+                       for blk in prob.layout]
+
+    def residuals(self, x: np.ndarray, jacobian: bool = True, kinematic: bool = False):
+        """Weighted residuals (n_residuals,) and Jacobian (n_residuals, n) or None at x; the
+        prior's rows are left to the problem (zeros in J)."""
+        prob = self.prob
+        out = MarkerRows(prob, x, kinematic, jacobian, self._cols)
+        B, V = prob.base.placement_and_jacobian(x[self._base_cols])
+        frames = {k: prob.markers[k].placement_and_jacobian(x[sl])
+                  for k, sl in self._marker_cols.items()}
+        if jacobian and self.frames is not None:
+            self.frames.evaluate(out, x, B, V, frames)
+        else:
+            self._from_link_poses(out, x, B, V, frames)
+        r = np.empty(prob.n_residuals)
+        J = np.empty((prob.n_residuals, prob.n)) if jacobian else None
+        # the rows of each (marker, kind) block, by its kind (measurements/<kind>.py)
+        for fill, m, blk in self._fills:
+            fill(prob, out, m, blk, r, J)
+        if J is not None:
+            J[prob.n_measurement_residuals:] = 0.0
         return r, J
+
+    def _from_link_poses(self, out: MarkerRows, x, B, V, frames) -> None:
+        prob = self.prob
+        R, p, Jg = prob.link_poses(x, jacobian=out.jacobian)
+        I = pin.SE3.Identity()
+        ng, n = prob.n_geometric, out.n
+        for m in prob.meas.markers:
+            k, f = m.index, prob.frame_ids[m.index]
+            Mk, Jk = frames[k]
+            sensor = out.cols[k].sensor
+            if sensor:
+                out.sensor[k] = compose(B, R[f], p[f], Mk)
+            if not sensor or out.jacobian:
+                out.world[k] = compose(I, R[f], p[f], Mk)
+            if not out.jacobian:
+                continue
+            Ml = np.empty((n, 6, out.cols[k].width))
+            if ng:
+                np.matmul(Mk.inverse().action, Jg[f], out=Ml[:, :, :ng])
+            c = ng
+            if sensor:
+                Ml[:, :, c:c + 6] = lie.ad_inv(*out.world[k]) @ V
+                c += 6
+            Ml[:, :, c:] = Jk
+            out.Ml[k] = Ml

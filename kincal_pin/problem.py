@@ -16,8 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from . import allocator, counters
+from . import allocator, counters, lie
 from .errors import InvalidArgument, ModelError
+from .fast_path import PoseRows, compose, regressor_root
 from .measurements.dataset import Measurements
 from .measurements.kinds import KINDS, tool_kind
 from .measurements.layout import RowLayout
@@ -54,54 +55,10 @@ class Prediction:
     p: dict = field(default_factory=dict)
 
 
-def _ad_inv(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Batched action matrix of T^-1 for T = (R, p): (N, 6, 6)."""
-    n = len(R)
-    Rt = np.transpose(R, (0, 2, 1))
-    px = np.zeros((n, 3, 3))
-    px[:, 0, 1], px[:, 0, 2], px[:, 1, 2] = -p[:, 2], p[:, 1], -p[:, 0]
-    px[:, 1, 0], px[:, 2, 0], px[:, 2, 1] = p[:, 2], -p[:, 1], p[:, 0]
-    A = np.zeros((n, 6, 6))
-    A[:, :3, :3] = Rt
-    A[:, 3:, 3:] = Rt
-    A[:, :3, 3:] = -Rt @ px
-    return A
-
-
-def _regressor_root(model: pin.Model, frame_id: int) -> int | None:
-    """The first joint on the frame's chain when its parent is the universe (its placement
-    error block in the frame's kinematic regressor then holds the frame's pose), or None."""
-    sup = model.supports[model.frames[frame_id].parentJoint]
-    if len(sup) < 2 or model.parents[sup[1]] != 0:
-        return None
-    return int(sup[1])
-
-
-def _pose_from_regressor(block: np.ndarray, M0: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
-    """World poses (R (N,3,3), p (N,3)) of a frame from the (N, 6, 6) LOCAL regressor block of
-    the root joint's placement: the block is Ad(Y), Y = oMf^-1 M0 (M0 the root joint's
-    placement, whose parent is the universe), so oMf = M0 Y^-1. Ad(Y) = [[R, [t]x R], [0, R]]."""
-    Ry = block[:, :3, :3]
-    # [t]x = block[:3, 3:] Ry^T; only its entries (2,1), (0,2), (1,0) are needed: row-by-row
-    # dot products
-    t = np.einsum("nak,nak->na", block[:, :3, 3:][:, [2, 0, 1]], Ry[:, [1, 2, 0]])
-    # R = R0 Ry^T, as R^T = Ry R0^T: one BLAS product (a transposed view is returned)
-    R = _rmul(Ry, M0.rotation.T).transpose(0, 2, 1)
-    p = M0.translation - np.einsum("nij,nj->ni", R, t)
-    return R, p
-
-
-def _rmul(A: np.ndarray, C: np.ndarray) -> np.ndarray:
-    """A[i] @ C for every i, as one BLAS product: (N, r, k) x (k, c) -> (N, r, c)."""
-    n, r, k = A.shape
-    return (A.reshape(n * r, k) @ C).reshape(n, r, C.shape[1])
-
-
-def _lmul(C: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """C @ A[i] for every i, as one BLAS product: (r, k) x (N, k, c) -> (N, r, c) (a
-    transposed view)."""
-    n, k, c = A.shape
-    return (C @ A.transpose(1, 0, 2).reshape(k, n * c)).reshape(len(C), n, c).transpose(1, 0, 2)
+# the batched Lie-group helpers live in the leaf module ``lie``, the regressor's root joint
+# with the pose rows (``fast_path``); named here as the kinematics below calls them
+_ad_inv, _rmul, _lmul = lie.ad_inv, lie.rmul, lie.lmul
+_pose_from_regressor, _regressor_root = lie.pose_from_regressor, regressor_root
 
 
 class _ThreadEvaluations:
@@ -170,9 +127,8 @@ class Problem:
         self._q_rows = None  # the readings as a list of rows (reading_rows)
         self._layout = None
         self._plans = {}  # per-pose calls of _link_poses, with and without the Jacobian
-        #: the one-marker full-model path of residuals() (fast_path.OneMarkerPath), False
-        #: where it does not apply, None until the first Jacobian
-        self._fast = None
+        #: the pose rows of residuals() (``fast_path.PoseRows``), made on the first call
+        self._rows = None
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -265,6 +221,17 @@ class Problem:
                                     for b in self.blocks])
             out = np.where(np.isfinite(given), given, out)
         return out
+
+    @property
+    def base_cols(self) -> slice:
+        """The sensor-to-base frame's columns of x."""
+        return self._slices[len(self.blocks)]
+
+    @property
+    def marker_cols(self) -> dict:
+        """{marker index: its frame's columns of x}."""
+        nb = len(self.blocks)
+        return {m.index: sl for m, sl in zip(self.meas.markers, self._slices[nb + 1:])}
 
     def split(self, x):
         nb = len(self.blocks)
@@ -511,12 +478,8 @@ class Problem:
         B, Ms = self._frame_placements(x) if frames is None else frames
         out = Prediction()
         for m in self.meas.markers:
-            f = self.frame_ids[m.index]
-            Mk = Ms[m.index]
-            # R_B R_f R_k and R_B (R_f t_k + p_f) + t_B, as one-BLAS-call products
-            out.R[m.index] = _lmul(B.rotation, _rmul(R[f], Mk.rotation))
-            out.p[m.index] = ((_rmul(R[f], Mk.translation[:, None])[:, :, 0] + p[f]) @ B.rotation.T
-                              + B.translation)
+            out.R[m.index], out.p[m.index] = compose(B, R[self.frame_ids[m.index]],
+                                                     p[self.frame_ids[m.index]], Ms[m.index])
         return out
 
     # ------------------------------------------------------------------ residuals
@@ -531,41 +494,10 @@ class Problem:
         x = np.asarray(x, float)
         if self.residual_kind == "ik":
             return self._ik_residuals(x, jacobian)
-        if jacobian:
-            if self._fast is None:
-                from .fast_path import OneMarkerPath
-                self._fast = OneMarkerPath.for_problem(self) or False
-            if self._fast:
-                r, J = self._fast.residuals(x, kinematic)
-                return self._finish_residuals(x, r, J, self.n_measurement_residuals)
-        R, p, Jg = self.link_poses(x, jacobian=jacobian)
-        B, Ms = frames = self._frame_placements(x)
-        pred = self._compose(x, R, p, frames)
-        nb, ng, n = len(self.blocks), self.n_geometric, len(self.qs)
-        _, xb, xm = self.split(x)
-        r = np.empty(self.n_residuals)
-        # every measurement row's block is written below; only the other markers' columns
-        # and the prior's rows are zeros (np.zeros would touch the whole matrix twice)
-        J = np.empty((self.n_residuals, self.n)) if jacobian else None
-        ctx = _Rows(n=n, ng=ng, x=x, xm=xm, R=R, p=p, Jg=Jg, B=B, Ms=Ms, pred=pred,
-                    sigmas=self.sigmas, kinematic=kinematic, base_cols=self._slices[nb],
-                    marker_cols={m.index: sl for m, sl in zip(self.meas.markers,
-                                                              self._slices[nb + 1:])})
-        if jacobian:
-            if len(self.meas.markers) > 1:
-                J[:, self._slices[nb + 1].start:] = 0.0
-            J[self.n_measurement_residuals:] = 0.0
-            V = self.base.right_jacobian(xb)          # base twist per parameter (6, 6)
-            ctx.W = B.rotation @ V[3:]                # its rotation part in the sensor frame
-            ctx.BV = B.rotation @ V[:3]
-            ctx.Jk = {m.index: self.markers[m.index].right_jacobian(xm[m.index])
-                      for m in self.meas.markers}
-        markers = {m.index: m for m in self.meas.markers}
-        # the rows of each (marker, kind) block, by its kind (measurements/<kind>.py)
-        for blk in self.layout:
-            KINDS[blk.kind].fill(self, ctx, markers[blk.marker], blk, r, J)
-        row = self.layout.n_rows
-        return self._finish_residuals(x, r, J, row)
+        if self._rows is None:
+            self._rows = PoseRows(self)
+        r, J = self._rows.residuals(x, jacobian, kinematic)
+        return self._finish_residuals(x, r, J, self.n_measurement_residuals)
 
     def _finish_residuals(self, x, r, J, row: int):
         """The prior's rows after the measurement rows (from ``row``), and the residuals kept
@@ -696,14 +628,6 @@ class Problem:
         return {m.index: (rows.get((m.index, "position")), rows.get((m.index, "orientation")))
                 for m in self.meas.markers}
 
-
-
-class _Rows:
-    """What the kinds' ``fill`` read of one evaluation (``Problem.residuals``): link poses
-    and Jacobians, frames, prediction, weights, columns."""
-
-    def __init__(self, **kw):
-        self.__dict__.update(kw)
 
 
 def check_prior(prior) -> tuple[float, float]:

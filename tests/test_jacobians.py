@@ -50,7 +50,7 @@ def test_two_markers_on_different_links(ur10):
 
 def test_batched_log3_jlog3_match_pinocchio():
     import pinocchio as pin
-    from kincal_pin.measurements.pose import log3_batch, log3_jlog3_batch
+    from kincal_pin.lie import log3_batch, log3_jlog3_batch
 
     rng = np.random.default_rng(0)
     axes = rng.normal(size=(40, 3))
@@ -67,7 +67,7 @@ def test_one_pass_log3_jlog3_matches_pinocchio_at_every_angle():
     Pinocchio's log3 / Jlog3, at the identity, around the small-angle switch (1e-4 rad), and
     near and at a half turn (handed to Pinocchio)."""
     import pinocchio as pin
-    from kincal_pin.measurements.pose import log3_jlog3_batch
+    from kincal_pin.lie import log3_jlog3_batch
 
     rng = np.random.default_rng(1)
     angles = np.concatenate([[0.0, 1e-12, 1e-9, 1e-6, 0.99e-4, 1e-4, 1.01e-4, 1e-3],
@@ -175,14 +175,14 @@ def test_small_sets_take_pinocchios_log3_per_pose_with_the_batched_figures():
 @pytest.mark.parametrize("robot_name,link", CASES)
 @pytest.mark.parametrize("sensor", ["pose", "position", "orientation"])
 @pytest.mark.parametrize("kind", ["full", "shrunk"])
-def test_one_marker_path_equals_the_general_path_and_plain_pinocchio(request, robot_name, link,
-                                                                     sensor, kind):
-    """The one-marker full-model path of residuals() (fast_path.OneMarkerPath) gives the
-    general path's rows, kinematic ones too, and its residuals are the measured poses minus
-    plain Pinocchio's frame placements of the perturbed model composed by hand with the base
-    and marker placements."""
+def test_marker_frames_equal_the_link_poses_way_and_plain_pinocchio(request, robot_name, link,
+                                                                    sensor, kind):
+    """The pose rows with the marker as a Pinocchio frame (fast_path.MarkerFrames: the full
+    model) equal those from the link poses (the way of every other model), kinematic ones
+    too, and the residuals are the measured poses minus plain Pinocchio's frame placements
+    of the perturbed model composed by hand with the base and marker placements."""
     import pinocchio as pin
-    from kincal_pin.fast_path import OneMarkerPath
+    from kincal_pin.fast_path import MarkerFrames, PoseRows
 
     robot = request.getfixturevalue({"ur10": "ur10", "panda": "panda", "cmm3dof": "cmm"}[robot_name])
     sim = simulate(robot, 7, {1: link}, orientation=sensor != "position",
@@ -190,9 +190,9 @@ def test_one_marker_path_equals_the_general_path_and_plain_pinocchio(request, ro
     prob = build_problem(robot, sim.measurements, kind)
     x = np.random.default_rng(8).normal(0, 2e-2, prob.n)
     r, J = prob.residuals(x)
-    assert isinstance(prob._fast, OneMarkerPath)
+    assert isinstance(prob._rows.frames, MarkerFrames)
     rk, Jk = prob.residuals(x, kinematic=True)
-    prob._fast = False  # the general path
+    prob._rows = PoseRows(prob, marker_frames=False)  # from the link poses
     r0, J0 = prob.residuals(x)
     _, Jk0 = prob.residuals(x, kinematic=True)
     scale = np.abs(J0).max()
@@ -217,17 +217,104 @@ def test_one_marker_path_equals_the_general_path_and_plain_pinocchio(request, ro
     assert np.abs(r[:len(want)] - want).max() < 1e-9
 
 
-def test_the_one_marker_path_is_not_taken_where_it_does_not_apply(ur10):
-    """Two markers, DH or compliant geometry, or no Jacobian asked: the general path."""
+def _both_ways(prob, x):
+    """The Jacobian at x through the marker frames, checked equal (rows and residuals) to
+    the link poses' way."""
+    from kincal_pin.fast_path import MarkerFrames, PoseRows
+    r, J = prob.residuals(x)
+    assert isinstance(prob._rows.frames, MarkerFrames)
+    prob._rows = PoseRows(prob, marker_frames=False)
+    r0, J0 = prob.residuals(x)
+    assert np.abs(r - r0).max() < 1e-9 and np.abs(J - J0).max() / np.abs(J0).max() < 1e-12
+    return J
+
+
+@pytest.mark.parametrize("links", [("tool0", "forearm_link"), ("tool0", "tool0", "wrist_2_link")],
+                         ids=["two links", "three markers"])
+def test_marker_frames_of_several_markers_equal_the_link_poses_way_and_differences(ur10, links):
+    """Several markers (a pose marker and position markers, two on one link) through the
+    marker frames: the rows of the link poses' way, and finite differences."""
+    sim = simulate(ur10, 50, {k + 1: f for k, f in enumerate(links)}, seed=6)
+    meas = sim.measurements
+    for m in meas.markers[1:]:  # position markers after the first
+        m.rotation = None
+    prob = build_problem(ur10, meas, "full")
+    x = np.random.default_rng(2).normal(0, 2e-2, prob.n)
+    J = _both_ways(prob, x)
+    assert np.abs(J - _fd(prob, x)).max() / np.abs(J).max() < 1e-6
+
+
+def test_marker_frames_are_taken_by_the_full_model_only(ur10):
+    """The full model (one marker or several) takes the marker frames; DH, compliant and
+    offset geometry the link poses' way."""
     two = simulate(ur10, 5, {1: "tool0", 2: "forearm_link"}, seed=2).measurements
     one = simulate(ur10, 5, {1: "tool0"}, seed=2).measurements
-    for meas, kind in ((two, "full"), (one, "dh"), (one, "compliant"), (one, "offsets")):
+    for meas, kind, taken in ((two, "full", True), (one, "shrunk", True), (one, "dh", False),
+                              (one, "compliant", False), (one, "offsets", False)):
         prob = build_problem(ur10, meas, kind)
         prob.residuals(np.zeros(prob.n))
-        assert prob._fast is False, kind
-    prob = build_problem(ur10, one, "full")
-    prob.residuals(np.zeros(prob.n), jacobian=False)
-    assert prob._fast is None
+        assert (prob._rows.frames is not None) is taken, kind
+
+
+@pytest.mark.parametrize("kind", ["plane", "point", "distance", "beside a camera"])
+def test_tool_kinds_through_marker_frames_equal_the_link_poses_way(ur10, kind):
+    """Tool-point markers (no sensor frame columns) through the marker frames: the rows of
+    the link poses' way, alone and beside a pose marker."""
+    from kincal_pin.measurements.dataset import Measurements
+    from kincal_pin.simulate import simulate_contact
+
+    if kind == "beside a camera":
+        pl = simulate_contact(ur10, "plane", 60, "wrist_2_link", marker=2, seed=4)
+        cam = simulate(ur10, 60, {1: "tool0"}, q=pl.measurements.q, seed=4).measurements
+        meas = Measurements(cam.joint_names, pl.measurements.q,
+                            [cam.markers[0], pl.measurements.markers[0]])
+    else:
+        meas = simulate_contact(ur10, kind, 60, "tool0", n_targets=2, seed=1).measurements
+    prob = build_problem(ur10, meas, "full")
+    _both_ways(prob, np.random.default_rng(5).normal(0, 2e-2, prob.n))
+
+
+def test_lie_helpers_match_pinocchio():
+    """The leaf module's batched helpers against Pinocchio's own, pose by pose."""
+    import pinocchio as pin
+
+    from kincal_pin import lie
+    rng = np.random.default_rng(3)
+    T = [pin.SE3.Random() for _ in range(50)]
+    R = np.array([t.rotation for t in T])
+    p = np.array([t.translation for t in T])
+    assert np.allclose(lie.skew(p), [pin.skew(v) for v in p], atol=0)
+    assert np.allclose(lie.ad_inv(R, p), [t.inverse().action for t in T], atol=1e-14)
+    C = rng.normal(size=(3, 4))
+    assert np.allclose(lie.rmul(R, C), R @ C) and np.allclose(lie.lmul(C.T, R), C.T @ R)
+    # a frame's pose from its regressor's root block Ad(oMf^-1 M0)
+    M0 = pin.SE3.Random()
+    block = np.array([(t.inverse() * M0).action for t in T])
+    Rf, pf = lie.pose_from_regressor(block, M0)
+    assert np.abs(Rf - R).max() < 1e-13 and np.abs(pf - p).max() < 1e-13
+    assert (lie.SKEW_BASIS @ np.array([1.0, 2, 3])).reshape(3, 3).shape == (3, 3)
+    assert np.array_equal(lie.SKEW_BASIS[3:6], pin.skew(np.array([0.0, 1, 0])))
+
+
+def test_lie_is_a_leaf_and_the_pose_rows_do_not_import_the_problem():
+    """``lie`` imports nothing of kincal_pin; ``fast_path`` (the pose rows) never imports
+    ``problem`` (the problem imports it: no circle)."""
+    import ast
+    import importlib
+    from pathlib import Path
+
+    def imports(module):
+        tree = ast.parse(Path(importlib.import_module(module).__file__).read_text())
+        out = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                out.add(("." * node.level) + (node.module or ""))
+            elif isinstance(node, ast.Import):
+                out.update(a.name for a in node.names)
+        return out
+
+    assert not {m for m in imports("kincal_pin.lie") if m.startswith(".") or "kincal" in m}
+    assert not {m for m in imports("kincal_pin.fast_path") if "problem" in m}
 
 
 def test_joint_placement_finish_writes_into_a_view_and_refuses_one_it_cannot(ur10):

@@ -19,15 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
+from ..lie import rmul
 from ..parameters.base import Parameter
-
-
-def _rmul(A: np.ndarray, C: np.ndarray) -> np.ndarray:
-    """A[i] @ C for every i, as one BLAS product: (N, r, k) x (k, c) -> (N, r, c)."""
-    n, r, k = A.shape
-    return (A.reshape(n * r, k) @ C).reshape(n, r, C.shape[1])
 
 
 class ResidualKind:
@@ -117,12 +111,12 @@ class ToolPointKind(ResidualKind):
         return f"{self.target}{k}_{ident}"
 
     def fill(self, prob, ctx, m, blk, r, J) -> None:
-        """The rows of ``blk`` (marker ``m``) in ``r`` and ``J`` (see the module)."""
-        k, f = m.index, prob.frame_ids[m.index]
-        Mk = ctx.Ms[k]
-        Rf, pf = ctx.R[f], ctx.p[f]
-        tk = Mk.translation
-        pw = _rmul(Rf, tk[:, None])[:, :, 0] + pf
+        """The rows of ``blk`` (marker ``m``) in ``r`` and ``J``: the kind's rows ``e`` of the
+        tool point ``p`` (the marker frame's origin in the base frame, R_w its rotation) and
+        its targets; Jacobian de/dp R_w Ml_lin (``fast_path.MarkerRows``: no sensor frame
+        columns) and the targets' de/dtheta, over sigma."""
+        k = m.index
+        Rw, pw = ctx.world[k]
         tg = prob.targets_of(k, ctx.x)
         e, Dp, Dt = self.values(m, pw, tg)
         n, kk = e.shape
@@ -131,17 +125,7 @@ class ToolPointKind(ResidualKind):
         if J is None:
             return
         Jr = J[blk.rows].reshape(n, kk, prob.n)
-        Jr[:] = 0.0
-        DpS = Dp / s
-        if ctx.ng:  # R_f [I, -[t_k]x] Jg
-            C = np.empty((3, 6))
-            C[:, :3], C[:, 3:] = np.eye(3), -pin.skew(tk)
-            A = _rmul(Rf, C)
-            np.matmul(DpS @ A, ctx.Jg[f], out=Jr[:, :, :ctx.ng])
-        mk = prob.markers[k]
-        if len(mk):
-            Jk = mk.right_jacobian(ctx.xm[k])
-            Jr[:, :, ctx.marker_cols[k]] = (DpS @ Rf) @ (Mk.rotation @ Jk[:3])
+        ctx.put(Jr, k, (Dp / s) @ Rw, "lin")
         for (tb, _), D in zip(tg, Dt):
             Jr[:, :, prob.target_cols[tb.name]] = D / s
 
@@ -195,7 +179,7 @@ def polish(kind: ToolPointKind, m, R: np.ndarray, t: np.ndarray, tk: np.ndarray,
     references ``refs`` of a tool-point kind, from nominal link poses R (N,3,3), t (N,3)."""
     def cost_of(tk_, refs_):
         tbs = kind.target_blocks(m, refs_)
-        e, Dp, Dt = kind.values(m, _rmul(R, tk_[:, None])[:, :, 0] + t,
+        e, Dp, Dt = kind.values(m, rmul(R, tk_[:, None])[:, :, 0] + t,
                                 [(tb, np.zeros(len(tb))) for tb in tbs])
         return float(np.sum(e ** 2)), e, Dp, Dt, tbs
 

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kind import ToolPointKind, _rmul, polish, tangent_basis
+from ..lie import rmul
+from .kind import ToolPointKind, polish, tangent_basis
 
 
 def plane_at(reference: np.ndarray, x: np.ndarray):
@@ -79,7 +80,7 @@ class Plane(ToolPointKind):
         tk = np.zeros(3)
         refs = {}
         for _ in range(40):
-            P = _rmul(R, tk[:, None])[:, :, 0] + t
+            P = rmul(R, tk[:, None])[:, :, 0] + t
             A, b = np.zeros((len(P), 3 + len(ids))), np.empty(len(P))
             for c, j in enumerate(ids):
                 sel = m.target == j

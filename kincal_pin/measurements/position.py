@@ -1,23 +1,19 @@
 """Position measurement of a marker (laser tracker, optical tracker, camera) [m].
 
 Residual: predicted minus measured position, in the sensor frame [m]. Jacobian: the
-translation moves by ``R_m v`` for a local twist ``[v, w]`` of the marker frame.
+translation moves by ``R_m v`` for a local twist ``[v, w]`` of the marker frame: the rows are
+``R_pred Ml_lin / sigma`` (``fast_path``: ``Ml`` the marker frame's local twist per parameter).
 """
 
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
-from .kind import ResidualKind, _rmul
-
-#: [e_x]x, [e_y]x, [e_z]x stacked (9, 3): row 3a + i of [e_a]x
-_SKEW_BASIS = np.vstack([pin.skew(e) for e in np.eye(3)])
+from .kind import ResidualKind
 
 
 def position_residual(p_m: np.ndarray, p_meas: np.ndarray) -> np.ndarray:
-    """Residual: predicted minus measured positions (N, 3) [m] (the Jacobian rows are
-    assembled in ``Problem.residuals``)."""
+    """Residual: predicted minus measured positions (N, 3) [m]."""
     return p_m - p_meas
 
 
@@ -34,29 +30,16 @@ class Position(ResidualKind):
                   "parameters, not requested for a position-only marker)")
 
     def fill(self, prob, ctx, m, blk, r, J) -> None:
-        """The rows of ``blk`` (docs/DESIGN.md, "residual Jacobians"): with the link frame's
-        local twist Jg, the marker Mk = (Rk, tk), the sensor B and the predicted marker pose
-        (R, p) in the sensor frame: geometry R_B R_f [I, -[tk]x] Jg; base R_B V_lin -
-        [p - t_B]x W; marker R Jk_lin."""
-        k, f, n = m.index, prob.frame_ids[m.index], ctx.n
-        pred, sp = ctx.pred, prob.layout.sigma_of(blk, ctx.sigmas)  # the block's weight
-        rows = blk.rows
-        r[rows] = position_residual(pred.p[k], m.position).ravel() / sp
-        if J is None:
-            return
-        Mk = ctx.Ms[k]
-        Jk = ctx.Jk[k]
-        Jr = J[rows].reshape(n, 3, prob.n)
-        if ctx.ng:  # (R_B R_f [I, -[tk]x]) per pose, then one batched product
-            # R_B R_f = R R_k^T (R the predicted marker rotation)
-            C = np.empty((3, 6))
-            C[:, :3], C[:, 3:] = Mk.rotation.T, Mk.rotation.T @ -pin.skew(Mk.translation)
-            np.matmul(_rmul(pred.R[k], C / sp), ctx.Jg[f], out=Jr[:, :, :ctx.ng])
-        # [q]x W = sum_a q_a [e_a]x W: one product with the three [e_a]x W stacked
-        q = pred.p[k] - ctx.B.translation
-        G = (_SKEW_BASIS @ (ctx.W / sp)).reshape(3, -1)
-        Jr[:, :, ctx.base_cols] = ctx.BV / sp - (q @ G).reshape(n, 3, -1)
-        Jr[:, :, ctx.marker_cols[k]] = _rmul(pred.R[k], Jk[:3] / sp)
+        """The rows of ``blk`` (docs/DESIGN.md, "residual Jacobians"): with the predicted
+        marker pose (R, p) in the sensor frame and the marker frame's local twist per
+        parameter ``Ml`` (``fast_path.MarkerRows``): residual p - p_meas, Jacobian R Ml_lin,
+        both over sigma."""
+        k, n = m.index, ctx.n
+        R, p = ctx.sensor[k]
+        sp = prob.layout.sigma_of(blk, ctx.sigmas)  # the block's weight
+        np.divide(position_residual(p, m.position), sp, out=r[blk.rows].reshape(n, 3))
+        if J is not None:
+            ctx.put(J[blk.rows].reshape(n, 3, -1), k, R * (1 / sp), "lin")
 
     def errors(self, m, pred_p):
         return pred_p - m.position
