@@ -48,11 +48,20 @@ def regressor_root(model: pin.Model, frame_id: int) -> int | None:
     return int(sup[1])
 
 
+def marker_pose(R: np.ndarray, p: np.ndarray, Mk: pin.SE3):
+    """The poses ``(R, p) M_k`` of a marker on a link at the link's poses R (N,3,3), p (N,3):
+    R R_k and R t_k + p, as one-BLAS-call products."""
+    return lie.rmul(R, Mk.rotation), lie.rmul(R, Mk.translation[:, None])[:, :, 0] + p
+
+
+def in_sensor_frame(B: pin.SE3, R: np.ndarray, p: np.ndarray):
+    """The poses ``B (R, p)``: R_B R (a transposed view) and R_B p + t_B."""
+    return lie.lmul(B.rotation, R), p @ B.rotation.T + B.translation
+
+
 def compose(B: pin.SE3, R: np.ndarray, p: np.ndarray, Mk: pin.SE3):
-    """The poses ``B (R, p) M_k``: R_B R R_k (N, 3, 3) and R_B (R t_k + p) + t_B (N, 3), as
-    one-BLAS-call products."""
-    return (lie.lmul(B.rotation, lie.rmul(R, Mk.rotation)),
-            (lie.rmul(R, Mk.translation[:, None])[:, :, 0] + p) @ B.rotation.T + B.translation)
+    """The poses ``B (R, p) M_k`` (a marker's in the sensor frame from its link's)."""
+    return in_sensor_frame(B, *marker_pose(R, p, Mk))
 
 
 class MarkerRows:
@@ -61,47 +70,60 @@ class MarkerRows:
     Attributes: ``n`` poses, ``x``, ``sigmas``, ``kinematic`` (orientation rows without
     Jlog3), ``jacobian``; per marker k: ``world[k]`` (R (N,3,3), p (N,3)) the marker frame in
     the robot's base frame (tool-point markers), ``sensor[k]`` the same in the sensor frame
-    (sensor markers), ``Ml[k]`` (N, 6, n_k) its local twist per parameter over the columns
-    ``cols[k]`` ([(Ml columns, x columns)], ``Columns``).
+    (sensor markers), and its local twist per parameter: ``Ml[k]`` (N, 6, w) over the columns
+    that vary per pose (geometry, the sensor frame: ``cols[k]``, a ``Columns``) and ``Jk[k]``
+    (6, len) over the marker's own (the same at every pose).
     """
 
     def __init__(self, prob, x, kinematic: bool, jacobian: bool, cols: dict):
         self.n, self.x, self.kinematic, self.jacobian = len(prob.qs), x, kinematic, jacobian
         self.sigmas, self.cols = prob.sigmas, cols
-        self.world, self.sensor, self.Ml = {}, {}, {}
+        self.world, self.sensor, self.Ml, self.Jk = {}, {}, {}, {}
 
     def put(self, Jr: np.ndarray, k: int, A, part: str) -> None:
         """``Jr`` (N, rows, n) = ``A Ml_k[part]`` on marker k's columns, zero elsewhere, with
-        ``A`` (N, rows, 3) or a number, ``part`` "lin" (Ml's first three rows) or "ang"."""
-        M = self.Ml[k][:, :3] if part == "lin" else self.Ml[k][:, 3:]
+        ``A`` (N, rows, 3) or a number, ``part`` "lin" (the twist's first three rows) or
+        "ang": one batched product on ``Ml``, and one BLAS product on the marker's own
+        columns when they are apart (``Columns.apart``)."""
+        rows = slice(0, 3) if part == "lin" else slice(3, 6)
+        M = self.Ml[k][:, rows]
         number = isinstance(A, float)
         c = self.cols[k]
         if c.full:  # marker k's columns are all of x's, in order: straight into J
-            (np.multiply if number else np.matmul)(A, M, out=Jr)
-            return
-        P = M * A if number else A @ M
-        Jr[:] = 0.0
-        for src, dst in c.pairs:
-            Jr[:, :, dst] = P[:, :, src]
+            (np.multiply if number else np.matmul)(A, M, out=Jr[:, :, :c.width])
+        else:
+            Jr[:] = 0.0
+            if c.width:
+                P = M * A if number else A @ M
+                for src, dst in c.pairs:
+                    Jr[:, :, dst] = P[:, :, src]
+        if c.apart:
+            K = self.Jk[k][rows]
+            Jr[:, :, c.own] = K * A if number else lie.rmul(A, K)
 
 
 class Columns:
-    """Marker k's columns of ``Ml``: geometry, the sensor frame (sensor markers only), its
-    own frame; ``pairs`` [(Ml columns, x columns)], ``width``, ``full`` (they are all of x's
-    columns in order), ``sensor``."""
+    """Marker k's columns: ``pairs`` [(Ml columns, x columns)], ``width`` the number of Ml's
+    columns, ``full`` (the pairs, then ``own`` if apart, are all of x's columns in order),
+    ``sensor``. Ml holds the geometry's columns, the sensor frame's (a sensor marker), and
+    the marker frame's own (``own``) unless they are ``apart``: without geometry they are
+    half of Ml and the same at every pose, a BLAS product (``MarkerRows.Jk``); with it, one
+    batched product over all of them costs less than two."""
 
     def __init__(self, prob, k: int, sensor: bool):
         ng = prob.n_geometric
-        base, mk = prob.base_cols, prob.marker_cols[k]
+        self.own, self.sensor, self.apart = prob.marker_cols[k], sensor, ng == 0
         pairs, c = [(slice(0, ng), slice(0, ng))], ng
         if sensor:
-            pairs.append((slice(c, c + 6), base))
+            pairs.append((slice(c, c + 6), prob.base_cols))
             c += 6
-        pairs.append((slice(c, c + mk.stop - mk.start), mk))
-        c += mk.stop - mk.start
+        if not self.apart:
+            pairs.append((slice(c, c + self.own.stop - self.own.start), self.own))
+            c += self.own.stop - self.own.start
         self.pairs = [(s, d) for s, d in pairs if s.stop > s.start]
-        self.width, self.sensor = c, sensor
-        self.full = c == prob.n and all(s == d for s, d in self.pairs)
+        self.width = c
+        end = self.own.stop if self.apart and self.own.start == c else c
+        self.full = all(s == d for s, d in self.pairs) and end == prob.n
 
 
 class MarkerFrames:
@@ -183,7 +205,7 @@ class MarkerFrames:
                 Ml[:, :, c:c + 6] = (root.reshape(6 * n, 6) @ (M0.inverse().action @ V)
                                      ).reshape(n, 6, 6)
                 c += 6
-            Ml[:, :, c:] = frames[k][1]
+            Ml[:, :, c:] = frames[k][1]  # (the marker's own: not apart, the model has geometry)
             out.Ml[k] = Ml
 
 
@@ -227,16 +249,14 @@ class PoseRows:
     def _from_link_poses(self, out: MarkerRows, x, B, V, frames) -> None:
         prob = self.prob
         R, p, Jg = prob.link_poses(x, jacobian=out.jacobian)
-        I = pin.SE3.Identity()
         ng, n = prob.n_geometric, out.n
         for m in prob.meas.markers:
             k, f = m.index, prob.frame_ids[m.index]
             Mk, Jk = frames[k]
             sensor = out.cols[k].sensor
+            Rw, pw = out.world[k] = marker_pose(R[f], p[f], Mk)
             if sensor:
-                out.sensor[k] = compose(B, R[f], p[f], Mk)
-            if not sensor or out.jacobian:
-                out.world[k] = compose(I, R[f], p[f], Mk)
+                out.sensor[k] = in_sensor_frame(B, Rw, pw)
             if not out.jacobian:
                 continue
             Ml = np.empty((n, 6, out.cols[k].width))
@@ -244,7 +264,15 @@ class PoseRows:
                 np.matmul(Mk.inverse().action, Jg[f], out=Ml[:, :, :ng])
             c = ng
             if sensor:
-                Ml[:, :, c:c + 6] = lie.ad_inv(*out.world[k]) @ V
+                # Ad(oMm^-1) V = [R_w^T (V_lin - [p_w]x V_ang); R_w^T V_ang], with
+                # [p_w]x V_ang = sum_a p_w,a [e_a]x V_ang as one product
+                Va, RwT = V[3:], np.ascontiguousarray(Rw.transpose(0, 2, 1))
+                C = V[:3] - (pw @ (lie.SKEW_BASIS @ Va).reshape(3, -1)).reshape(n, 3, 6)
+                np.matmul(RwT, C, out=Ml[:, :3, c:c + 6])
+                Ml[:, 3:, c:c + 6] = lie.rmul(RwT, Va)
                 c += 6
-            Ml[:, :, c:] = Jk
+            if out.cols[k].apart:
+                out.Jk[k] = Jk
+            else:
+                Ml[:, :, c:] = Jk
             out.Ml[k] = Ml

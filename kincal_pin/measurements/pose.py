@@ -1,9 +1,9 @@
 """Orientation part of a pose measurement (camera, optical tracker, attitude sensor) [rad].
 
 Residual: ``log3(R_meas^T R_pred)`` [rad]; Jacobian: ``Jlog3`` times the angular part of the
-marker frame's local twist. ``log3``/``Jlog3`` are Pinocchio's, batched here over poses with
-numpy (same formulas; checked against Pinocchio in the tests), falling back to Pinocchio
-itself near a half turn.
+marker frame's local twist (``fast_path``). ``log3``/``Jlog3`` are Pinocchio's, batched over
+poses with numpy in the leaf module ``lie`` (same formulas; checked against Pinocchio in the
+tests), falling back to Pinocchio itself near a half turn.
 """
 
 from __future__ import annotations
