@@ -216,7 +216,9 @@ class PoseRows:
         """``marker_frames=False``: the link poses' way even where the marker frames apply
         (tests)."""
         self.prob = prob
-        self.frames = MarkerFrames.for_problem(prob) if marker_frames else None
+        #: the marker frames (``MarkerFrames``) or None where they do not apply; made with
+        #: the first Jacobian (a model copy and its Data: 450 us on TALOS)
+        self._frames, self._use_frames = None, marker_frames
         self._markers = {m.index: m for m in prob.meas.markers}
         self._cols = {m.index: Columns(prob, m.index, tool_kind(m) is None)
                       for m in prob.meas.markers}
@@ -224,6 +226,12 @@ class PoseRows:
         self._base_cols, self._marker_cols = prob.base_cols, prob.marker_cols
         self._fills = [(KINDS[blk.kind].fill, self._markers[blk.marker], blk)
                        for blk in prob.layout]
+
+    @property
+    def frames(self) -> "MarkerFrames | None":
+        if self._use_frames:
+            self._frames, self._use_frames = MarkerFrames.for_problem(self.prob), False
+        return self._frames
 
     def residuals(self, x: np.ndarray, jacobian: bool = True, kinematic: bool = False):
         """Weighted residuals (n_residuals,) and Jacobian (n_residuals, n) or None at x; the
@@ -233,8 +241,9 @@ class PoseRows:
         B, V = prob.base.placement_and_jacobian(x[self._base_cols])
         frames = {k: prob.markers[k].placement_and_jacobian(x[sl])
                   for k, sl in self._marker_cols.items()}
-        if jacobian and self.frames is not None:
-            self.frames.evaluate(out, x, B, V, frames)
+        mf = self.frames if jacobian else None
+        if mf is not None:
+            mf.evaluate(out, x, B, V, frames)
         else:
             self._from_link_poses(out, x, B, V, frames)
         r = np.empty(prob.n_residuals)

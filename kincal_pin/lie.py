@@ -30,6 +30,8 @@ SKEW_BASIS = np.vstack([skew(e) for e in np.eye(3)])
 _VEE = np.array([7, 2, 3])
 #: the entries (1,2), (2,0), (0,1): their mirror images
 _VEE_T = np.array([5, 6, 1])
+#: both: [w]x = w on _VEE, -w on _VEE_T
+_SKEW_ENTRIES = np.concatenate([_VEE, _VEE_T])
 
 #: below this many poses Pinocchio's own log3 / Jlog3, pose by pose, beat the batched numpy
 #: (whose ~20 array operations cost ~40 us whatever the size; measured crossover ~45 poses)
@@ -86,17 +88,18 @@ def log3_jlog3_batch(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         a = (1 - (tr1 + 2) * (0.5 * k)) / th2_
         k[small] = 0.5 + th2[small] / 12
         a[small] = 1 / 12 + th2[small] / 720
-    else:  # k = th / (2 sin th), a = (1 - (1 + cos th) k) / th^2
+        diag = 1.0 - a * th2
+    else:  # k = th / (2 sin th), 1 - a th^2 = (1 + cos th) k, a = (1 - that) / th^2
         k = th / r2
-        a = (1 - (tr1 + 2) * (0.5 * k)) / th2
+        diag = (tr1 + 2) * (0.5 * k)
+        a = (1 - diag) / th2
     w = k[:, None] * v
     # a w w^T, then the diagonal (1 - a th^2) and the skew part [w]x / 2 added in place
     J = (a[:, None] * w)[:, :, None] * w[:, None, :]
     J9 = J.reshape(n, 9)
-    J9[:, ::4] += (1.0 - a * th2)[:, None]
+    J9[:, ::4] += diag[:, None]
     h = 0.5 * w
-    J9[:, _VEE] += h
-    J9[:, _VEE_T] -= h
+    J9[:, _SKEW_ENTRIES] += np.concatenate([h, -h], axis=1)
     if hi > np.pi - 1e-3:
         for i in np.flatnonzero(th > np.pi - 1e-3):
             w[i] = pin.log3(E[i])

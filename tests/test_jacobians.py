@@ -245,8 +245,9 @@ def test_marker_frames_of_several_markers_equal_the_link_poses_way_and_differenc
 
 
 def test_marker_frames_are_taken_by_the_full_model_only(ur10):
-    """The full model (one marker or several) takes the marker frames; DH, compliant and
-    offset geometry the link poses' way."""
+    """The full model (one marker or several) takes the marker frames with the Jacobian; DH,
+    compliant and offset geometry, and every evaluation without a Jacobian, the link poses'
+    way."""
     two = simulate(ur10, 5, {1: "tool0", 2: "forearm_link"}, seed=2).measurements
     one = simulate(ur10, 5, {1: "tool0"}, seed=2).measurements
     for meas, kind, taken in ((two, "full", True), (one, "shrunk", True), (one, "dh", False),
@@ -254,6 +255,10 @@ def test_marker_frames_are_taken_by_the_full_model_only(ur10):
         prob = build_problem(ur10, meas, kind)
         prob.residuals(np.zeros(prob.n))
         assert (prob._rows.frames is not None) is taken, kind
+    # without a Jacobian the link poses' way, and no marker frames made
+    prob = build_problem(ur10, one, "full")
+    prob.residuals(np.zeros(prob.n), jacobian=False)
+    assert prob._rows._frames is None and prob._rows._use_frames
 
 
 @pytest.mark.parametrize("kind", ["plane", "point", "distance", "beside a camera"])

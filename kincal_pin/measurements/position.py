@@ -39,8 +39,7 @@ class Position(ResidualKind):
         sp = prob.layout.sigma_of(blk, ctx.sigmas)  # the block's weight
         np.divide(position_residual(p, m.position), sp, out=r[blk.rows].reshape(n, 3))
         if J is not None:
-            # (C order: R may be a transposed view, and put's BLAS products want rows)
-            ctx.put(J[blk.rows].reshape(n, 3, -1), k, np.multiply(R, 1 / sp, order="C"), "lin")
+            ctx.put(J[blk.rows].reshape(n, 3, -1), k, R * (1 / sp), "lin")
 
     def errors(self, m, pred_p):
         return pred_p - m.position
