@@ -16,10 +16,10 @@ Two ways to get the marker poses and ``Ml`` (``MarkerRows``), one set of rows:
 
 - **the marker as a Pinocchio frame** (``MarkerFrames``; the full joint-placement model, alone
   (``full``, ``shrunk``), on a serial chain whose first joint hangs from the universe, any
-  number of markers of any kinds): each marker is a frame of a work model of its own
-  (placement: the link frame's times ``M_k``, set per evaluation), so the one frame kinematic
-  regressor per pose and marker is already the marker's local twist per joint-placement error
-  ``G`` (N, 6, 6 n_joints). The root joint's block of ``G`` is ``Ad(Y)``, ``Y = oMm^-1 M_0``
+  number of markers of any kinds, each on a link of its own): each marker is a frame of a
+  work model of its own (placement: the link frame's times ``M_k``, set per evaluation), so
+  the one frame kinematic regressor per pose and marker is already the marker's local twist
+  per joint-placement error ``G`` (N, 6, 6 n_joints). The root joint's block of ``G`` is ``Ad(Y)``, ``Y = oMm^-1 M_0``
   (``M_0`` the root joint's placement), so it gives the marker's pose ``oMm = M_0 Y^-1`` and
   the sensor frame's columns: ``B exp6(V dz) oMm = B oMm exp6(Ad(oMm^-1) V dz)``,
   ``Ad(oMm^-1) = Ad(Y) Ad(M_0^-1)``; ``Ml = [G blockdiag(Jexp6(xi_j)) | Ad(Y) Ad(M_0^-1) V | Jk]``.
@@ -136,6 +136,11 @@ class MarkerFrames:
         if prob.robot.loops or prob.residual_kind != "pose":
             return None
         if len(prob.blocks) != 1 or type(prob.blocks[0]) is not JointPlacementErrors:
+            return None
+        links = [prob.frame_ids[m.index] for m in prob.meas.markers]
+        if len(set(links)) < len(links):
+            # (markers sharing a link: the link poses' one regressor per link and pose beats
+            # one per marker: three position markers on UR10's tool0, 4.7 vs 6.5 ms at 1000)
             return None
         roots = {}
         for m in prob.meas.markers:

@@ -229,11 +229,12 @@ def _both_ways(prob, x):
     return J
 
 
-@pytest.mark.parametrize("links", [("tool0", "forearm_link"), ("tool0", "tool0", "wrist_2_link")],
+@pytest.mark.parametrize("links", [("tool0", "forearm_link"),
+                                   ("tool0", "wrist_1_link", "wrist_2_link")],
                          ids=["two links", "three markers"])
 def test_marker_frames_of_several_markers_equal_the_link_poses_way_and_differences(ur10, links):
-    """Several markers (a pose marker and position markers, two on one link) through the
-    marker frames: the rows of the link poses' way, and finite differences."""
+    """Several markers (a pose marker and position markers) through the marker frames: the
+    rows of the link poses' way, and finite differences."""
     sim = simulate(ur10, 50, {k + 1: f for k, f in enumerate(links)}, seed=6)
     meas = sim.measurements
     for m in meas.markers[1:]:  # position markers after the first
@@ -245,13 +246,15 @@ def test_marker_frames_of_several_markers_equal_the_link_poses_way_and_differenc
 
 
 def test_marker_frames_are_taken_by_the_full_model_only(ur10):
-    """The full model (one marker or several) takes the marker frames with the Jacobian; DH,
-    compliant and offset geometry, and every evaluation without a Jacobian, the link poses'
-    way."""
+    """The full model (one marker or several, each on a link of its own) takes the marker
+    frames with the Jacobian; DH, compliant and offset geometry, markers sharing a link, and
+    every evaluation without a Jacobian, the link poses' way."""
     two = simulate(ur10, 5, {1: "tool0", 2: "forearm_link"}, seed=2).measurements
     one = simulate(ur10, 5, {1: "tool0"}, seed=2).measurements
+    same = simulate(ur10, 5, {1: "tool0", 2: "tool0"}, seed=2).measurements  # one link
     for meas, kind, taken in ((two, "full", True), (one, "shrunk", True), (one, "dh", False),
-                              (one, "compliant", False), (one, "offsets", False)):
+                              (one, "compliant", False), (one, "offsets", False),
+                              (same, "full", False)):
         prob = build_problem(ur10, meas, kind)
         prob.residuals(np.zeros(prob.n))
         assert (prob._rows.frames is not None) is taken, kind
