@@ -78,42 +78,61 @@ class MarkerRows:
     def __init__(self, prob, x, kinematic: bool, jacobian: bool, cols: dict):
         self.n, self.x, self.kinematic, self.jacobian = len(prob.qs), x, kinematic, jacobian
         self.sigmas, self.cols = prob.sigmas, cols
-        self.world, self.sensor, self.Ml, self.Jk = {}, {}, {}, {}
+        self.world, self.sensor, self.Ml, self.Jk, self.Tg = {}, {}, {}, {}, {}
 
     def put(self, Jr: np.ndarray, k: int, A, part: str) -> None:
         """``Jr`` (N, rows, n) = ``A Ml_k[part]`` on marker k's columns, zero elsewhere, with
         ``A`` (N, rows, 3) or a number, ``part`` "lin" (the twist's first three rows) or
-        "ang": one batched product on ``Ml``, and one BLAS product on the marker's own
-        columns when they are apart (``Columns.apart``)."""
-        rows = slice(0, 3) if part == "lin" else slice(3, 6)
+        "ang": one batched product on ``Ml``; with the link poses' geometry
+        ``Ml_geo = T Jg`` (``Tg``), ``(A T) Jg``; and one BLAS product on the marker's own
+        columns when they are apart (``Columns``)."""
+        lin = part == "lin"
+        rows = slice(0, 3) if lin else slice(3, 6)
         M = self.Ml[k][:, rows]
         number = isinstance(A, float)
         c = self.cols[k]
         if c.full:  # marker k's columns are all of x's, in order: straight into J
             (np.multiply if number else np.matmul)(A, M, out=Jr[:, :, :c.width])
         else:
-            Jr[:] = 0.0
+            for z in c.zero:  # (the other markers', the targets', ...: written by no one here)
+                Jr[:, :, z] = 0.0
             if c.width:
                 P = M * A if number else A @ M
                 for src, dst in c.pairs:
                     Jr[:, :, dst] = P[:, :, src]
+        if c.factored:  # Ml_geo = T Jg, T = Ad(M_k^-1) = [[Rk^T, -Rk^T [tk]x], [0, Rk^T]]
+            T, Jg = self.Tg[k]
+            if lin:
+                AT = T[:3] * A if number else lie.rmul(A, T[:3])
+                np.matmul(AT, Jg, out=Jr[:, :, c.geo])
+            else:  # (the angular rows of T: zero on the translations)
+                AT = T[3:, 3:] * A if number else lie.rmul(A, T[3:, 3:])
+                np.matmul(AT, Jg[:, 3:], out=Jr[:, :, c.geo])
         if c.apart:
             K = self.Jk[k][rows]
             Jr[:, :, c.own] = K * A if number else lie.rmul(A, K)
 
 
 class Columns:
-    """Marker k's columns: ``pairs`` [(Ml columns, x columns)], ``width`` the number of Ml's
-    columns, ``full`` (the pairs, then ``own`` if apart, are all of x's columns in order),
-    ``sensor``. Ml holds the geometry's columns, the sensor frame's (a sensor marker), and
-    the marker frame's own (``own``) unless they are ``apart``: without geometry they are
-    half of Ml and the same at every pose, a BLAS product (``MarkerRows.Jk``); with it, one
-    batched product over all of them costs less than two."""
+    """Marker k's columns: ``pairs`` [(Ml columns, x columns)] of what ``Ml`` holds, ``width``
+    its number of columns, ``full`` (the pairs are all of x's columns in order), ``zero``
+    (slices of the columns neither they nor ``geo`` and ``own`` write), ``sensor``.
 
-    def __init__(self, prob, k: int, sensor: bool):
+    With the marker frames (``frames``) Ml holds the geometry's columns, the sensor frame's
+    (a sensor marker) and the marker frame's own (``own``), one batched product over all.
+    From the link poses the geometry is ``factored`` (``Ml_geo = Ad(M_k^-1) Jg``: the
+    constant Ad folded into the kind's A, one BLAS product, then one batched product on Jg),
+    and the marker's own columns, the same at every pose, are ``apart`` (a BLAS product)."""
+
+    def __init__(self, prob, k: int, sensor: bool, frames: bool):
         ng = prob.n_geometric
-        self.own, self.sensor, self.apart = prob.marker_cols[k], sensor, ng == 0
-        pairs, c = [(slice(0, ng), slice(0, ng))], ng
+        self.own, self.sensor = prob.marker_cols[k], sensor
+        self.factored, self.apart = not frames and ng > 0, not frames
+        self.geo = slice(0, ng)
+        pairs, c = [], 0
+        if frames:
+            pairs.append((slice(0, ng), slice(0, ng)))
+            c = ng
         if sensor:
             pairs.append((slice(c, c + 6), prob.base_cols))
             c += 6
@@ -122,8 +141,19 @@ class Columns:
             c += self.own.stop - self.own.start
         self.pairs = [(s, d) for s, d in pairs if s.stop > s.start]
         self.width = c
-        end = self.own.stop if self.apart and self.own.start == c else c
-        self.full = all(s == d for s, d in self.pairs) and end == prob.n
+        self.full = frames and all(s == d for s, d in self.pairs) and c == prob.n
+        covered = {i for _, d in self.pairs for i in range(d.start, d.stop)}
+        if self.factored:
+            covered |= set(range(ng))
+        if self.apart:
+            covered |= set(range(self.own.start, self.own.stop))
+        self.zero, start = [], None
+        for i in range(prob.n + 1):
+            if i < prob.n and i not in covered:
+                start = i if start is None else start
+            elif start is not None:
+                self.zero.append(slice(start, i))
+                start = None
 
 
 class MarkerFrames:
@@ -225,8 +255,8 @@ class PoseRows:
         #: the first Jacobian (a model copy and its Data: 450 us on TALOS)
         self._frames, self._use_frames = None, marker_frames
         self._markers = {m.index: m for m in prob.meas.markers}
-        self._cols = {m.index: Columns(prob, m.index, tool_kind(m) is None)
-                      for m in prob.meas.markers}
+        self._cols = {way: {m.index: Columns(prob, m.index, tool_kind(m) is None, way)
+                            for m in prob.meas.markers} for way in (True, False)}
         # fixed per problem: the frames' columns of x and each row block's fill
         self._base_cols, self._marker_cols = prob.base_cols, prob.marker_cols
         self._fills = [(KINDS[blk.kind].fill, self._markers[blk.marker], blk)
@@ -242,11 +272,11 @@ class PoseRows:
         """Weighted residuals (n_residuals,) and Jacobian (n_residuals, n) or None at x; the
         prior's rows are left to the problem (zeros in J)."""
         prob = self.prob
-        out = MarkerRows(prob, x, kinematic, jacobian, self._cols)
+        mf = self.frames if jacobian else None
+        out = MarkerRows(prob, x, kinematic, jacobian, self._cols[mf is not None])
         B, V = prob.base.placement_and_jacobian(x[self._base_cols])
         frames = {k: prob.markers[k].placement_and_jacobian(x[sl])
                   for k, sl in self._marker_cols.items()}
-        mf = self.frames if jacobian else None
         if mf is not None:
             mf.evaluate(out, x, B, V, frames)
         else:
@@ -274,9 +304,9 @@ class PoseRows:
             if not out.jacobian:
                 continue
             Ml = np.empty((n, 6, out.cols[k].width))
-            if ng:
-                np.matmul(Mk.inverse().action, Jg[f], out=Ml[:, :, :ng])
-            c = ng
+            if ng:  # Ml_geo = Ad(M_k^-1) Jg, left factored (MarkerRows.put)
+                out.Tg[k] = Mk.inverse().action, Jg[f]
+            c = 0
             if sensor:
                 # Ad(oMm^-1) V = [R_w^T (V_lin - [p_w]x V_ang); R_w^T V_ang], with
                 # [p_w]x V_ang = sum_a p_w,a [e_a]x V_ang as one product
@@ -284,9 +314,4 @@ class PoseRows:
                 C = V[:3] - (pw @ (lie.SKEW_BASIS @ Va).reshape(3, -1)).reshape(n, 3, 6)
                 np.matmul(RwT, C, out=Ml[:, :3, c:c + 6])
                 Ml[:, 3:, c:c + 6] = lie.rmul(RwT, Va)
-                c += 6
-            if out.cols[k].apart:
-                out.Jk[k] = Jk
-            else:
-                Ml[:, :, c:] = Jk
-            out.Ml[k] = Ml
+            out.Ml[k], out.Jk[k] = Ml, Jk
