@@ -1,28 +1,32 @@
-"""The identification Jacobian of the most common problem, in a score of array operations.
+"""The pose rows of every problem (``Problem.residuals``, residual "pose"): one formulation.
 
-The case: one marker (pose, position or orientation) on a serial chain whose first joint
-hangs from the universe, the full joint-placement model (``full``, ``shrunk``), pose
-residuals: a camera, a laser tracker or an attitude sensor on an arm. ``Problem.residuals``
-takes this path when it asks for the Jacobian; the general path gives the same rows to
-round-off (tests), and both are checked against finite differences.
+Every measurement row of a marker k is a function of the marker frame's pose and, for the
+Jacobian, of the marker frame's local twist per parameter,
 
-What makes it short:
+    Ml_k (N, 6, n_k)  over the columns [geometry | sensor frame | marker k],
 
-- The marker is a Pinocchio frame of a work model of its own (placement: the link frame's
-  times ``M_k``, set per evaluation), so the one frame kinematic regressor per pose is
-  already the marker's local twist per joint-placement error ``G`` (n, 6, 6 n_joints).
-- The root joint's block of ``G`` is ``Ad(Y)``, ``Y = oMm^-1 M_0`` (``M_0`` the root joint's
-  placement), so it gives the marker's pose ``oMm = M_0 Y^-1`` and the base columns:
-  ``B exp6(V dz) oMm = B oMm exp6(Ad(oMm^-1) V dz)``, ``Ad(oMm^-1) = Ad(Y) Ad(M_0^-1)``.
-- The marker's local Jacobian per parameter
-  ``Ml = [G blockdiag(Jexp6(xi_j)) | Ad(Y) Ad(M_0^-1) V | Jk]`` (n, 6, n_x) then gives every
-  measurement row in one batched product per kind:
+so each residual kind is written once, as one batched product on it (the kinds' ``fill``,
+``measurements/<kind>.py``, through ``MarkerRows.put``):
 
-      position rows      R_pred Ml_lin / sigma_p       R_pred = R_B R_0 R_Y^T
-      orientation rows   Jlog3(E) Ml_ang / sigma_o     E = R_meas^T R_pred
+    position rows      R_pred Ml_lin / sigma_p               R_pred: the marker's rotation in
+    orientation rows   Jlog3(E) Ml_ang / sigma_o             the sensor frame, E = R_meas^T R_pred
+    tool-point rows    de/dp R_world Ml_lin / sigma_p (no sensor frame columns) + the targets'
 
-  (``log3_jlog3_batch`` of ``E^T = R_pred^T R_meas``, which is ``-log3(E)`` and ``Jlog3(E)^T``
-  exactly.)
+Two ways to get the marker poses and ``Ml`` (``MarkerRows``), one set of rows:
+
+- **the marker as a Pinocchio frame** (``MarkerFrames``; the full joint-placement model, alone
+  (``full``, ``shrunk``), on a serial chain whose first joint hangs from the universe, any
+  number of markers of any kinds, each on a link of its own): each marker is a frame of a
+  work model of its own (placement: the link frame's times ``M_k``, set per evaluation), so
+  the one frame kinematic regressor per pose and marker is already the marker's local twist
+  per joint-placement error ``G`` (N, 6, 6 n_joints). The root joint's block of ``G`` is ``Ad(Y)``, ``Y = oMm^-1 M_0``
+  (``M_0`` the root joint's placement), so it gives the marker's pose ``oMm = M_0 Y^-1`` and
+  the sensor frame's columns: ``B exp6(V dz) oMm = B oMm exp6(Ad(oMm^-1) V dz)``,
+  ``Ad(oMm^-1) = Ad(Y) Ad(M_0^-1)``; ``Ml = [G blockdiag(Jexp6(xi_j)) | Ad(Y) Ad(M_0^-1) V | Jk]``.
+- **the link poses** (every other case: other models, several error blocks, closed loops):
+  the problem's ``link_poses`` (poses and geometric Jacobians ``Jg`` of the marker links,
+  whatever the kinematics), and ``Ml = [Ad(M_k^-1) Jg | Ad(oMm^-1) V | Jk]``. Without a
+  Jacobian every problem takes this one.
 """
 
 from __future__ import annotations
@@ -30,92 +34,278 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .measurements.pose import log3_jlog3_batch
+from . import lie
+from .measurements.kinds import KINDS, tool_kind
 from .parameters.joint_placement import JointPlacementErrors
-from .problem import _pose_from_regressor, _regressor_root
 
-class OneMarkerPath:
-    """Residuals and Jacobian of a one-marker, full-model, serial problem (see the module)."""
+
+regressor_root = lie.regressor_root  # (where the pose rows read it)
+
+
+def marker_pose(R: np.ndarray, p: np.ndarray, Mk: pin.SE3):
+    """The poses ``(R, p) M_k`` of a marker on a link at the link's poses R (N,3,3), p (N,3):
+    R R_k and R t_k + p, as one-BLAS-call products."""
+    return lie.rmul(R, Mk.rotation), lie.rmul(R, Mk.translation[:, None])[:, :, 0] + p
+
+
+def in_sensor_frame(B: pin.SE3, R: np.ndarray, p: np.ndarray):
+    """The poses ``B (R, p)``: R_B R (a transposed view) and R_B p + t_B."""
+    return lie.lmul(B.rotation, R), p @ B.rotation.T + B.translation
+
+
+def compose(B: pin.SE3, R: np.ndarray, p: np.ndarray, Mk: pin.SE3):
+    """The poses ``B (R, p) M_k`` (a marker's in the sensor frame from its link's)."""
+    return in_sensor_frame(B, *marker_pose(R, p, Mk))
+
+
+class MarkerRows:
+    """One evaluation's marker poses and local Jacobians: what the kinds' ``fill`` read.
+
+    Attributes: ``n`` poses, ``x``, ``sigmas``, ``kinematic`` (orientation rows without
+    Jlog3), ``jacobian``; per marker k: ``world[k]`` (R (N,3,3), p (N,3)) the marker frame in
+    the robot's base frame (tool-point markers), ``sensor[k]`` the same in the sensor frame
+    (sensor markers), and its local twist per parameter: ``Ml[k]`` (N, 6, w) over the columns
+    that vary per pose (geometry, the sensor frame: ``cols[k]``, a ``Columns``) and ``Jk[k]``
+    (6, len) over the marker's own (the same at every pose).
+    """
+
+    def __init__(self, prob, x, kinematic: bool, jacobian: bool, cols: dict):
+        self.n, self.x, self.kinematic, self.jacobian = len(prob.qs), x, kinematic, jacobian
+        self.sigmas, self.cols = prob.sigmas, cols
+        self.world, self.sensor, self.Ml, self.Jk, self.Tg = {}, {}, {}, {}, {}
+
+    def put(self, Jr: np.ndarray, k: int, A, part: str) -> None:
+        """``Jr`` (N, rows, n) = ``A Ml_k[part]`` on marker k's columns, zero elsewhere, with
+        ``A`` (N, rows, 3) or a number, ``part`` "lin" (the twist's first three rows) or
+        "ang": one batched product on ``Ml``; with the link poses' geometry
+        ``Ml_geo = T Jg`` (``Tg``), ``(A T) Jg``; and one BLAS product on the marker's own
+        columns when they are apart (``Columns``)."""
+        lin = part == "lin"
+        rows = slice(0, 3) if lin else slice(3, 6)
+        M = self.Ml[k][:, rows]
+        number = isinstance(A, float)
+        c = self.cols[k]
+        if c.full:  # marker k's columns are all of x's, in order: straight into J
+            (np.multiply if number else np.matmul)(A, M, out=Jr[:, :, :c.width])
+        else:
+            for z in c.zero:  # (the other markers', the targets', ...: written by no one here)
+                Jr[:, :, z] = 0.0
+            if c.width:
+                P = M * A if number else A @ M
+                for src, dst in c.pairs:
+                    Jr[:, :, dst] = P[:, :, src]
+        if c.factored:  # Ml_geo = T Jg, T = Ad(M_k^-1) = [[Rk^T, -Rk^T [tk]x], [0, Rk^T]]
+            T, Jg = self.Tg[k]
+            if lin:
+                AT = T[:3] * A if number else lie.rmul(A, T[:3])
+                np.matmul(AT, Jg, out=Jr[:, :, c.geo])
+            else:  # (the angular rows of T: zero on the translations)
+                AT = T[3:, 3:] * A if number else lie.rmul(A, T[3:, 3:])
+                np.matmul(AT, Jg[:, 3:], out=Jr[:, :, c.geo])
+        if c.apart:
+            K = self.Jk[k][rows]
+            Jr[:, :, c.own] = K * A if number else lie.rmul(A, K)
+
+
+class Columns:
+    """Marker k's columns: ``pairs`` [(Ml columns, x columns)] of what ``Ml`` holds, ``width``
+    its number of columns, ``full`` (the pairs are all of x's columns in order), ``zero``
+    (slices of the columns neither they nor ``geo`` and ``own`` write), ``sensor``.
+
+    With the marker frames (``frames``) Ml holds the geometry's columns, the sensor frame's
+    (a sensor marker) and the marker frame's own (``own``), one batched product over all.
+    From the link poses the geometry is ``factored`` (``Ml_geo = Ad(M_k^-1) Jg``: the
+    constant Ad folded into the kind's A, one BLAS product, then one batched product on Jg),
+    and the marker's own columns, the same at every pose, are ``apart`` (a BLAS product)."""
+
+    def __init__(self, prob, k: int, sensor: bool, frames: bool):
+        ng = prob.n_geometric
+        self.own, self.sensor = prob.marker_cols[k], sensor
+        self.factored, self.apart = not frames and ng > 0, not frames
+        self.geo = slice(0, ng)
+        pairs, c = [], 0
+        if frames:
+            pairs.append((slice(0, ng), slice(0, ng)))
+            c = ng
+        if sensor:
+            pairs.append((slice(c, c + 6), prob.base_cols))
+            c += 6
+        if not self.apart:
+            pairs.append((slice(c, c + self.own.stop - self.own.start), self.own))
+            c += self.own.stop - self.own.start
+        self.pairs = [(s, d) for s, d in pairs if s.stop > s.start]
+        self.width = c
+        self.full = frames and all(s == d for s, d in self.pairs) and c == prob.n
+        covered = {i for _, d in self.pairs for i in range(d.start, d.stop)}
+        if self.factored:
+            covered |= set(range(ng))
+        if self.apart:
+            covered |= set(range(self.own.start, self.own.stop))
+        self.zero, start = [], None
+        for i in range(prob.n + 1):
+            if i < prob.n and i not in covered:
+                start = i if start is None else start
+            elif start is not None:
+                self.zero.append(slice(start, i))
+                start = None
+
+
+class MarkerFrames:
+    """Marker poses and local Jacobians with each marker a Pinocchio frame of a work model
+    (the full model on a serial chain from the universe: see the module)."""
 
     @classmethod
-    def for_problem(cls, prob) -> "OneMarkerPath | None":
-        """This path for ``prob`` if its case is the one above, else None."""
-        if prob.robot.kinematics.closed or prob.residual_kind != "pose" or len(prob.meas.markers) != 1:
+    def for_problem(cls, prob) -> "MarkerFrames | None":
+        """This kinematics for ``prob`` if its case is the one above, else None."""
+        if prob.robot.kinematics.closed or prob.residual_kind != "pose":
             return None
-        if {b.kind for b in prob.layout} - {"position", "orientation"}:
-            return None  # (a tool-point kind: the general path)
         if len(prob.blocks) != 1 or type(prob.blocks[0]) is not JointPlacementErrors:
             return None
-        fid = prob.frame_ids[prob.meas.markers[0].index]
-        root = _regressor_root(prob.nominal, fid)
-        return None if root is None else cls(prob, fid, root)
+        links = [prob.frame_ids[m.index] for m in prob.meas.markers]
+        if len(set(links)) < len(links):
+            # (markers sharing a link: the link poses' one regressor per link and pose beats
+            # one per marker: three position markers on UR10's tool0, 4.7 vs 6.5 ms at 1000)
+            return None
+        roots = {}
+        for m in prob.meas.markers:
+            roots[m.index] = regressor_root(prob.nominal, prob.frame_ids[m.index])
+            if roots[m.index] is None:
+                return None
+        return cls(prob, roots)
 
-    def __init__(self, prob, fid: int, root: int):
-        """``root``: the first joint of the marker link's chain (its parent the universe)."""
-        self.prob = prob
-        self.block = prob.blocks[0]
-        self.marker = prob.meas.markers[0]
+    def __init__(self, prob, roots: dict):
+        """``roots``: per marker the first joint of its link's chain (parent: the universe)."""
+        self.prob, self.block, self.roots = prob, prob.blocks[0], roots
         model = prob.nominal.copy()
-        link = model.frames[fid]
-        self._link_placement = link.placement.copy()
-        self.frame = model.addFrame(pin.Frame("kincal_marker", link.parentJoint, fid,
-                                              link.placement, pin.FrameType.OP_FRAME))
+        self.frames, self._link_placements = {}, {}
+        for m in prob.meas.markers:
+            fid = prob.frame_ids[m.index]
+            link = model.frames[fid]
+            self._link_placements[m.index] = link.placement.copy()
+            self.frames[m.index] = model.addFrame(pin.Frame(
+                f"kincal_marker{m.index}", link.parentJoint, fid, link.placement,
+                pin.FrameType.OP_FRAME))
         self.model, self.data = model, model.createData()
-        self.root, self._root_cols = root, slice(6 * (root - 1), 6 * root)
-        n, nx = len(prob.qs), prob.n
         # (allocated per evaluation, not kept: with freed memory reused they cost ~1 us, and
         # a problem of 10^5 poses would otherwise hold 0.4 GB between evaluations)
-        self._shapes = (n, 6, 6 * (model.njoints - 1)), (n, 6, nx)
-        m = self.marker
-        self._R_meas = np.ascontiguousarray(m.rotation) if m.has_orientation else None
-        self._ng = prob.n_geometric
-        nb = len(prob.blocks)
-        self._base_cols, self._marker_cols = prob._slices[nb], prob._slices[nb + 1]
+        self._raw_shape = (len(prob.qs), 6, 6 * (model.njoints - 1))
 
-    def residuals(self, x: np.ndarray, kinematic: bool = False):
-        """Weighted residuals (n_residuals,) and Jacobian (n_residuals, n) at x; the prior's
-        rows are left to the problem."""
-        prob, b, m, model, data = self.prob, self.block, self.marker, self.model, self.data
-        xg, xb, xm = x[:self._ng], x[self._base_cols], x[self._marker_cols]
+    def evaluate(self, out: MarkerRows, x: np.ndarray, B: pin.SE3, V: np.ndarray,
+                 frames: dict) -> None:
+        """Fill ``out`` at x (``B``, ``V``: the sensor frame's placement and right Jacobian;
+        ``frames``: {k: (M_k, Jk)})."""
+        prob, b, model, data = self.prob, self.block, self.model, self.data
+        ng = prob.n_geometric
+        xg = x[:ng]
         b.apply(model, xg)
         b.prepare(model, xg)
-        base, mk = prob.base, prob.markers[m.index]
-        B, V = base.placement_and_jacobian(xb)
-        Mk, Jk = mk.placement_and_jacobian(xm)
-        model.frames[self.frame].placement = self._link_placement * Mk
-        raw, f = np.empty(self._shapes[0]), self.frame
+        ks = list(self.frames)
+        for k in ks:
+            model.frames[self.frames[k]].placement = self._link_placements[k] * frames[k][0]
+        raw = {k: np.empty(self._raw_shape) for k in ks}
         fk, reg, L = pin.forwardKinematics, pin.computeFrameKinematicRegressor, pin.LOCAL
-        for i, q in enumerate(prob.reading_rows):
-            fk(model, data, q)
-            raw[i] = reg(model, data, f, L)
-        n = len(raw)
-        # the marker's predicted pose in the sensor frame from the root block Ad(Y): the
-        # pose B oMm = (B M_0) Y^-1 that _pose_from_regressor reads for the placement B M_0
-        M0 = model.jointPlacements[self.root]
-        root = raw[:, :, self._root_cols]
-        Rp, p = _pose_from_regressor(root, B * M0)
-        RpT = Rp.transpose(0, 2, 1)  # (contiguous: Rp is a transposed view)
-        r = np.empty(prob.n_residuals)
-        J = np.empty((prob.n_residuals, prob.n))
-        # the marker's local Jacobian: geometry joint by joint, base, marker
-        Ml, ng = np.empty(self._shapes[1]), self._ng
-        b.finish(raw, out=Ml[:, :, :ng])
-        Ml[:, :, self._base_cols] = (root.reshape(6 * n, 6) @ (M0.inverse().action @ V)
-                                     ).reshape(n, 6, 6)
-        Ml[:, :, self._marker_cols] = Jk
-        row, sp, so = 0, prob.sigmas.position, prob.sigmas.orientation
-        if m.has_position:
-            np.divide(p - m.position, sp, out=r[:3 * n].reshape(n, 3))
-            np.matmul(Rp * (1 / sp), Ml[:, :3], out=J[:3 * n].reshape(n, 3, -1))
-            row = 3 * n
-        if m.has_orientation:
-            wT, JT = log3_jlog3_batch(RpT @ self._R_meas)  # -log3(E), Jlog3(E)^T
-            np.multiply(wT, -1 / so, out=r[row:row + 3 * n].reshape(n, 3))
-            Jo = J[row:row + 3 * n].reshape(n, 3, -1)
-            if kinematic:  # the predicted orientation's own Jacobian (no Jlog3)
-                np.multiply(Ml[:, 3:], 1 / so, out=Jo)
+        rows = prob.reading_rows
+        if len(ks) == 1:  # (the common case: two Pinocchio calls per pose)
+            f, a = self.frames[ks[0]], raw[ks[0]]
+            for i, q in enumerate(rows):
+                fk(model, data, q)
+                a[i] = reg(model, data, f, L)
+        else:
+            fr = [(self.frames[k], raw[k]) for k in ks]
+            for i, q in enumerate(rows):
+                fk(model, data, q)
+                for f, a in fr:
+                    a[i] = reg(model, data, f, L)
+        n = len(rows)
+        for m in prob.meas.markers:
+            k = m.index
+            sensor = out.cols[k].sensor
+            j0 = self.roots[k]
+            M0 = model.jointPlacements[j0]
+            root = raw[k][:, :, 6 * (j0 - 1):6 * j0]
+            if sensor:  # the marker's pose in the sensor frame, B oMm = (B M_0) Y^-1
+                out.sensor[k] = lie.pose_from_regressor(root, B * M0)
             else:
-                np.matmul(JT.transpose(0, 2, 1) * (1 / so), Ml[:, 3:], out=Jo)
-            row += 3 * n
-        J[row:] = 0.0
+                out.world[k] = lie.pose_from_regressor(root, M0)
+            Ml = np.empty((n, 6, out.cols[k].width))
+            b.finish(raw[k], out=Ml[:, :, :ng])
+            c = ng
+            if sensor:
+                Ml[:, :, c:c + 6] = (root.reshape(6 * n, 6) @ (M0.inverse().action @ V)
+                                     ).reshape(n, 6, 6)
+                c += 6
+            Ml[:, :, c:] = frames[k][1]  # (the marker's own: not apart, the model has geometry)
+            out.Ml[k] = Ml
+
+
+class PoseRows:
+    """The pose residuals and their Jacobian of one problem (see the module)."""
+
+    def __init__(self, prob, marker_frames: bool = True):
+        """``marker_frames=False``: the link poses' way even where the marker frames apply
+        (tests)."""
+        self.prob = prob
+        #: the marker frames (``MarkerFrames``) or None where they do not apply; made with
+        #: the first Jacobian (a model copy and its Data: 450 us on TALOS)
+        self._frames, self._use_frames = None, marker_frames
+        self._markers = {m.index: m for m in prob.meas.markers}
+        self._cols = {way: {m.index: Columns(prob, m.index, tool_kind(m) is None, way)
+                            for m in prob.meas.markers} for way in (True, False)}
+        # fixed per problem: the frames' columns of x and each row block's fill
+        self._base_cols, self._marker_cols = prob.base_cols, prob.marker_cols
+        self._fills = [(KINDS[blk.kind].fill, self._markers[blk.marker], blk)
+                       for blk in prob.layout]
+
+    @property
+    def frames(self) -> "MarkerFrames | None":
+        if self._use_frames:
+            self._frames, self._use_frames = MarkerFrames.for_problem(self.prob), False
+        return self._frames
+
+    def residuals(self, x: np.ndarray, jacobian: bool = True, kinematic: bool = False):
+        """Weighted residuals (n_residuals,) and Jacobian (n_residuals, n) or None at x; the
+        prior's rows are left to the problem (zeros in J)."""
+        prob = self.prob
+        mf = self.frames if jacobian else None
+        out = MarkerRows(prob, x, kinematic, jacobian, self._cols[mf is not None])
+        B, V = prob.base.placement_and_jacobian(x[self._base_cols])
+        frames = {k: prob.markers[k].placement_and_jacobian(x[sl])
+                  for k, sl in self._marker_cols.items()}
+        if mf is not None:
+            mf.evaluate(out, x, B, V, frames)
+        else:
+            self._from_link_poses(out, x, B, V, frames)
+        r = np.empty(prob.n_residuals)
+        J = np.empty((prob.n_residuals, prob.n)) if jacobian else None
+        # the rows of each (marker, kind) block, by its kind (measurements/<kind>.py)
+        for fill, m, blk in self._fills:
+            fill(prob, out, m, blk, r, J)
+        if J is not None:
+            J[prob.n_measurement_residuals:] = 0.0
         return r, J
+
+    def _from_link_poses(self, out: MarkerRows, x, B, V, frames) -> None:
+        prob = self.prob
+        R, p, Jg = prob.link_poses(x, jacobian=out.jacobian)
+        ng, n = prob.n_geometric, out.n
+        for m in prob.meas.markers:
+            k, f = m.index, prob.frame_ids[m.index]
+            Mk, Jk = frames[k]
+            sensor = out.cols[k].sensor
+            Rw, pw = out.world[k] = marker_pose(R[f], p[f], Mk)
+            if sensor:
+                out.sensor[k] = in_sensor_frame(B, Rw, pw)
+            if not out.jacobian:
+                continue
+            Ml = np.empty((n, 6, out.cols[k].width))
+            if ng:  # Ml_geo = Ad(M_k^-1) Jg, left factored (MarkerRows.put)
+                out.Tg[k] = Mk.inverse().action, Jg[f]
+            c = 0
+            if sensor:
+                # Ad(oMm^-1) V = [R_w^T (V_lin - [p_w]x V_ang); R_w^T V_ang], with
+                # [p_w]x V_ang = sum_a p_w,a [e_a]x V_ang as one product
+                Va, RwT = V[3:], np.ascontiguousarray(Rw.transpose(0, 2, 1))
+                C = V[:3] - (pw @ (lie.SKEW_BASIS @ Va).reshape(3, -1)).reshape(n, 3, 6)
+                np.matmul(RwT, C, out=Ml[:, :3, c:c + 6])
+                Ml[:, 3:, c:c + 6] = lie.rmul(RwT, Va)
+            out.Ml[k], out.Jk[k] = Ml, Jk

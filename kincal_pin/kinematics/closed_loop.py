@@ -5,8 +5,6 @@ the loops closed) for every elementary error: joint placements, loop frames, act
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import pinocchio as pin
 
@@ -15,8 +13,6 @@ from ..loops.closure import ClosedLoop, add_loop_frames
 from ..loops.pus import PUSGeometry
 from .base import Kinematics
 
-if TYPE_CHECKING:
-    from ..robot import Robot
 
 
 class ClosedLoopKinematics(Kinematics):
@@ -198,10 +194,11 @@ class ClosedLoopKinematics(Kinematics):
 
 
 # ---------------------------------------------------------------------------- sampling
-def sample_closed(robot: Robot, n: int, rng: np.random.Generator, margin: float = 0.05,
+def sample_closed(robot, n: int, rng: np.random.Generator, margin: float = 0.05,
                   min_singularity: float = 0.05, max_tries: int = 50,
                   refused: dict | None = None) -> np.ndarray:
-    """(n, n_actuated) actuated values within their limits (shrunk by ``margin``) at which the
+    """(n, n_actuated) actuated values of ``robot`` (a ``kincal_pin.Robot``; not imported
+    here, which imports this module) within their limits (shrunk by ``margin``) at which the
     loops close on the reference branch and stay clear of singularities (smallest singular
     value of the passive constraint Jacobian above ``min_singularity`` times its reference
     value, all along the straight actuated path from the reference).
@@ -290,7 +287,7 @@ def sample_closed(robot: Robot, n: int, rng: np.random.Generator, margin: float 
     return np.array(out)
 
 
-def _workspace_sampler(robot: Robot, cl, rng, refused):
+def _workspace_sampler(robot, cl, rng, refused):
     """A function drawing (actuated values, (frame id, target pose)) from the robot's declared
     workspace through the closed-form IK, or None (no workspace, or no closed-form IK)."""
     ws = robot.loops.workspace

@@ -6,37 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .. import lie
 from ..errors import ModelError
 from .base import Kinematics
 
 
-def _rmul(A: np.ndarray, C: np.ndarray) -> np.ndarray:
-    """A[i] @ C for every i, as one BLAS product: (N, r, k) x (k, c) -> (N, r, c)."""
-    n, r, k = A.shape
-    return (A.reshape(n * r, k) @ C).reshape(n, r, C.shape[1])
-
-
-def _regressor_root(model: pin.Model, frame_id: int) -> int | None:
-    """The first joint on the frame's chain when its parent is the universe (its placement
-    error block in the frame's kinematic regressor then holds the frame's pose), or None."""
-    sup = model.supports[model.frames[frame_id].parentJoint]
-    if len(sup) < 2 or model.parents[sup[1]] != 0:
-        return None
-    return int(sup[1])
-
-
-def _pose_from_regressor(block: np.ndarray, M0: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
-    """World poses (R (N,3,3), p (N,3)) of a frame from the (N, 6, 6) LOCAL regressor block of
-    the root joint's placement: the block is Ad(Y), Y = oMf^-1 M0 (M0 the root joint's
-    placement, whose parent is the universe), so oMf = M0 Y^-1. Ad(Y) = [[R, [t]x R], [0, R]]."""
-    Ry = block[:, :3, :3]
-    # [t]x = block[:3, 3:] Ry^T; only its entries (2,1), (0,2), (1,0) are needed: row-by-row
-    # dot products
-    t = np.einsum("nak,nak->na", block[:, :3, 3:][:, [2, 0, 1]], Ry[:, [1, 2, 0]])
-    # R = R0 Ry^T, as R^T = Ry R0^T: one BLAS product (a transposed view is returned)
-    R = _rmul(Ry, M0.rotation.T).transpose(0, 2, 1)
-    p = M0.translation - np.einsum("nij,nj->ni", R, t)
-    return R, p
+# the batched helpers of the leaf module ``lie``, under the names this code uses
+_rmul, _regressor_root, _pose_from_regressor = lie.rmul, lie.regressor_root, lie.pose_from_regressor
 
 
 class SerialKinematics(Kinematics):
