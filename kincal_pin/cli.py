@@ -304,7 +304,9 @@ def cmd_demo(args) -> int:
                     verbose=True)
     print(res.report())
     res.to_json(out / "result.json")
-    res.export_urdf(out / f"{robot.name}_calibrated.urdf")
+    exported = res.export_urdf(out / f"{robot.name}_calibrated.urdf")
+    for note in exported.notes:  # (the export's own: a marker moved to its link, ...)
+        print(f"note: {note}", file=sys.stderr)
     (out / "report.txt").write_text(res.report() + "\n")
     from .view.report import write_report
     print("[demo] rendering the HTML report", file=sys.stderr)

@@ -119,3 +119,12 @@ def test_calibrate_limits_the_blas_pool_during_the_job_and_restores_it(monkeypat
     b = kp.calibrate(robot, sim.measurements, params="full", blas_threads=None)
     assert seen and max(seen) == max(before)
     assert np.allclose(a.fit.x, b.fit.x, rtol=1e-7, atol=1e-12)
+
+
+def test_demo_prints_the_exports_notes(tmp_path, capsys):
+    """A marker on a joint's frame is exported on the joint's child link, with a note: the
+    demo prints it as calibrate does (it wrote the URDF silently before)."""
+    assert main(["demo", "--robot", "ur10", "--link", "wrist_3_joint", "-n", "20",
+                 "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "note:" in err and "wrist_3_joint" in err.split("note:", 1)[1]
