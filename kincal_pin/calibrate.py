@@ -320,12 +320,14 @@ def _final_fit(job: _Job, start: _Start, choice: _Choice) -> _Final:
     o = start.options.but(base=fr.base_placement(), markers=fr.marker_placements(),
                           prior=choice.prior, residual=choice.residual)
     solver = opts.solver
+    from .solvers.global_opt import GLOBAL_SOLVERS
+    is_global = solver in GLOBAL_SOLVERS
 
     def final_fit(s, start=None):
-        first = start is None and solver != "lm"  # the global search once, then LM
+        first = start is None and is_global  # the global search once, then LM
         return fit(**o.but(sigmas=s).fit_args(choice.model), start=start,
-                   first_weights=start is None and solver == "lm",
-                   solver=solver if first else "lm",
+                   first_weights=start is None and not is_global,
+                   solver=solver if (first or not is_global) else "lm",
                    solver_options={"progress": say, **opts.solver_options} if first else None)
 
     say(f"fitting the {choice.model} model on all {len(job.meas)} poses")
@@ -340,7 +342,7 @@ def _final_fit(job: _Job, start: _Start, choice: _Choice) -> _Final:
         final, sig = reweighted(lambda s, start: final_fit(s, start=start), final,
                                 robust=o.robust)
     message = final.solution.message
-    if solver != "lm" and solver not in message:
+    if is_global and solver not in message:
         message = (f"{first_message}; re-fitted by LM with the re-estimated weights: "
                    f"{message}")
     # the verdict: the frames-only fit is this problem at x = 0 (its frames the references)

@@ -14,6 +14,7 @@ import numpy as np
 
 from .errors import KincalError
 from .parameters import models
+from .solvers.global_opt import SOLVERS
 
 DESCRIPTION = """Model-based kinematic calibration on Pinocchio and URDF.
 
@@ -549,9 +550,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mass carried at the origin of the (first) marker's link while "
                    "measuring [kg]: the compliance model adds its weight to the gravity "
                    "torques (default 0)")
-    c.add_argument("--solver", default="lm", choices=["lm", "ga", "pso", "qpso", "sapso", "de"],
-                   help="lm (default), or a global optimizer for the final fit, searching within "
-                   "the parameters' tolerances, then polished by LM (--no-refine: not)")
+    c.add_argument("--solver", default="lm", choices=list(SOLVERS),
+                   help="a local least-squares method by scipy's name: lm (default: "
+                   "Levenberg-Marquardt, the dogleg past condition 1e4), minpack, trf, dogbox; or "
+                   "a global optimizer for the final fit (ga, pso, qpso, sapso, de), searching "
+                   "within the parameters' tolerances, then polished by LM (--no-refine: not)")
     c.add_argument("--population", type=_count("population"), default=40, help="global optimizers' population")
     c.add_argument("--generations", type=_count("generations"), default=100, help="global optimizers' generations")
     c.add_argument("--seed", type=_seed, default=0, help="global optimizers' random seed")

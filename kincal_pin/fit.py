@@ -317,8 +317,9 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     elif first_weights and sigmas.estimated and prob.residual_kind == "pose":
         J0 = _nominal_jacobian(prob, at0)
         prob.sigmas = linearized_sigmas(prob, ida.free, at0["r"], J0, robust=loss != "linear")
-    if solver == "lm":
-        sol = solve(prob, x0, ida.free, loss=loss, condition=ida.condition_number)
+    from .solvers.global_opt import LOCAL_SOLVERS
+    if solver in LOCAL_SOLVERS:  # by name, as scipy's least_squares takes its method
+        sol = solve(prob, x0, ida.free, loss=loss, condition=ida.condition_number, method=solver)
     else:
         sol = _solve_global(prob, x0, ida.free, solver, loss, dict(solver_options or {}),
                             condition=ida.condition_number)

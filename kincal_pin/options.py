@@ -142,7 +142,8 @@ class CalibrationOptions:
     @property
     def unrefined(self) -> bool:
         """A global optimizer's own answer, without LM refinement."""
-        return self.solver != "lm" and not self.solver_options.get("refine", True)
+        from .solvers.global_opt import GLOBAL_SOLVERS
+        return self.solver in GLOBAL_SOLVERS and not self.solver_options.get("refine", True)
 
 
 __all__ = ["CalibrationOptions", "FitOptions", "known_frames"]

@@ -95,3 +95,24 @@ def test_every_global_solver_alone_reaches_the_lm_optimum_within_one_percent(sol
     ratio = res.fit.solution.cost / lm.fit.solution.cost
     print(f"{solver}: cost {ratio:.6f} x LM's, {res.fit.solution.nfev} evaluations")
     assert 1 - 1e-9 <= ratio <= 1.01
+
+
+def test_local_methods_by_name_reach_the_same_optimum(ur10):
+    """solver= takes scipy's local method names: lm (the default), minpack, trf, dogbox; on
+    the same data each reaches the same optimum (the default to 1e-6 of the cost), and a
+    robust loss is refused by minpack, which has none."""
+    from kincal_pin.errors import InvalidArgument
+    sim = kp.simulate(ur10, 40, {1: "tool0"}, seed=5)
+    costs, x = {}, {}
+    for method in ("lm", "minpack", "trf", "dogbox"):
+        res = kp.calibrate(ur10, sim.measurements, params="full", solver=method,
+                           sigmas=(50e-6, np.deg2rad(0.01)))
+        assert res.converged, (method, res.fit.solution.message)
+        costs[method], x[method] = res.fit.solution.cost, res.fit.x
+    for method in ("minpack", "trf", "dogbox"):
+        assert abs(costs[method] - costs["lm"]) <= 1e-6 * costs["lm"] + 1e-9, costs
+        assert np.allclose(x[method], x["lm"], atol=1e-6), method
+    with pytest.raises(InvalidArgument, match="no robust loss"):
+        kp.calibrate(ur10, sim.measurements, params="full", solver="minpack", loss="huber")
+    with pytest.raises(InvalidArgument, match="dogbox"):
+        kp.calibrate(ur10, sim.measurements, params="full", solver="newton")

@@ -29,7 +29,9 @@ import numpy as np
 from .lm import SolveResult
 
 GLOBAL_SOLVERS = ("ga", "pso", "qpso", "sapso", "de")
-SOLVERS = ("lm",) + GLOBAL_SOLVERS
+#: local least-squares methods by name, as scipy names them (``solvers.lm.METHODS``)
+LOCAL_SOLVERS = ("lm", "trf", "dogbox", "minpack")
+SOLVERS = LOCAL_SOLVERS + GLOBAL_SOLVERS
 
 
 def population_costs(problem, x0: np.ndarray, idx: np.ndarray, Z: np.ndarray) -> np.ndarray:

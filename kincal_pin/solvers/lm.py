@@ -84,21 +84,34 @@ class SolveResult:
     jacobian: np.ndarray | None = None
 
 
+#: the local methods by name. "lm" (the default, the one the robot zoo runs on): Levenberg-
+#: Marquardt on the normal equations, scipy's dogleg past ``DOGLEG_CONDITION`` (where LM
+#: crawls), scipy's trust region reflective with a robust loss; "minpack": MINPACK's LM
+#: through scipy; "trf", "dogbox": scipy's least_squares with that method (any loss)
+METHODS = ("lm", "minpack", "trf", "dogbox")
+
+
 def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
           f_scale: float = 3.0, max_nfev: int | None = None,
-          condition: float = 1.0) -> SolveResult:
+          condition: float = 1.0, method: str = "lm") -> SolveResult:
     """Minimize the weighted residuals over the parameters where ``free`` is True.
 
     Args:
+        method: one of ``METHODS``, by name as scipy's ``least_squares`` takes it.
         loss: "linear", "huber" or "soft_l1"; ``f_scale`` is the robust threshold in
             weighted-residual units (sigmas).
         condition: condition number of the free parameters' column-normalized Jacobian
             (``Identifiability.condition_number``); up to ``DOGLEG_CONDITION`` plain least
             squares uses ``normal_lm`` (or MINPACK's LM, ``PLAIN``), beyond it the dogleg.
     """
+    from ..errors import InvalidArgument
     if loss not in LOSSES:
-        from ..errors import InvalidArgument
         raise InvalidArgument(f"unknown loss {loss!r}; choose one of {', '.join(LOSSES)}")
+    if method not in METHODS:
+        raise InvalidArgument(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if method == "minpack" and loss != "linear":
+        raise InvalidArgument(f"method 'minpack' takes no robust loss ({loss!r}): use trf or "
+                              "dogbox")
     x0 = np.asarray(x0, float).copy()
     free = np.asarray(free, bool)
     idx = np.flatnonzero(free)
@@ -135,15 +148,18 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     n_res = problem.n_residuals
     dof = max(n_res - idx.size, 1)
     tall = n_res >= TALL_ROWS and n_res >= TALL_RATIO * idx.size
-    if loss == "linear" and (tall or (PLAIN == "normal" and n_res >= idx.size
-                                      and condition <= DOGLEG_CONDITION)):
+    if method == "lm" and loss == "linear" and (tall or (PLAIN == "normal" and n_res >= idx.size
+                                                         and condition <= DOGLEG_CONDITION)):
         # (MINPACK's default budget; the settle rule ends a crawl long before it)
         return normal_lm(problem, x0, idx, max_iter=max_nfev or 100 * (idx.size + 1))
-    method = "lm" if (loss == "linear" and n_res >= idx.size) else "trf"
-    if method == "lm" and condition > DOGLEG_CONDITION:
-        method = "dogbox"
+    if method == "lm":  # the adaptive default (METHODS)
+        method = "lm" if (loss == "linear" and n_res >= idx.size) else "trf"
+        if method == "lm" and condition > DOGLEG_CONDITION:
+            method = "dogbox"
+    elif method == "minpack":
+        method = "lm"
     kw = dict(jac=jac, method=method, x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8)
-    if method == "trf":
+    if method in ("trf", "dogbox") and loss != "linear":
         kw.update(loss=loss, f_scale=f_scale)
     kw["max_nfev"] = max_nfev or (100 * (idx.size + 1) if method != "trf" else 200)
     try:
