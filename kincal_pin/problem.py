@@ -160,7 +160,7 @@ class Problem:
         """Which measurement rows belong to which marker and kind (``RowLayout``): fixed by
         the measurements and the residual kind, made once."""
         if self._layout is None:
-            n_act = len(self.robot.loops.actuated) if self.residual_kind == "ik" else None
+            n_act = len(self.robot.kinematics.actuated) if self.residual_kind == "ik" else None
             self._layout = RowLayout.of(self.meas, self.residual_kind, n_act)
         return self._layout
 
@@ -374,7 +374,7 @@ class Problem:
         nb = len(self.blocks)
         geo_x, xb, xm = self.split(x)
         R, p, Mk = self._ik_platform_poses(x)
-        order = [self.robot.loops.actuated.index(n) for n in geo.legs]
+        order = [self.robot.kinematics.actuated.index(n) for n in geo.legs]
         read = self.qs[:, act_q] + dv[act_v]
         q, Jpose, Jgeo = geo.inverse_with_derivatives(p, R)
         W = self._ik_w[0]
