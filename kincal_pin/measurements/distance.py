@@ -31,23 +31,11 @@ class Distance(ToolPointKind):
     target_axes = ("x", "y", "z")
     target_units = ("m", "m", "m")
 
-    def values(self, m, p, targets):
-        n = len(p)
-        e, Dp, Dt = np.empty((n, 1)), np.empty((n, 1, 3)), []
-        for tb, xs in targets:
-            sel = m.target == tb.ident
-            v = p[sel] - (tb.reference + xs)
-            L = np.linalg.norm(v, axis=1)
-            u = v / L[:, None]
-            e[sel, 0] = L - m.distance[sel]
-            Dp[sel, 0] = u
-            D = np.zeros((n, 1, 3))
-            D[sel, 0] = -u
-            Dt.append(D)
-        return e, Dp, Dt
-
-    def rebase(self, reference, x):
-        return reference + x
+    def target_rows(self, m, sel, p, reference, x):
+        v = p - (reference + x)
+        L = np.linalg.norm(v, axis=1)
+        u = (v / L[:, None])[:, None, :]
+        return (L - m.distance[sel])[:, None], u, -u
 
     def initial(self, m, R, t):
         """Pivot from the link origins by linear least squares (|t_i|^2 - 2 t_i . c + |c|^2 =

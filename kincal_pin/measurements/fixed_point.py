@@ -34,19 +34,9 @@ class FixedPoint(ToolPointKind):
     target_axes = ("x", "y", "z")
     target_units = ("m", "m", "m")
 
-    def values(self, m, p, targets):
-        n = len(p)
-        e, Dp, Dt = np.empty((n, 3)), np.broadcast_to(np.eye(3), (n, 3, 3)), []
-        for tb, xs in targets:
-            sel = m.target == tb.ident
-            e[sel] = p[sel] - (tb.reference + xs)
-            D = np.zeros((n, 3, 3))
-            D[sel] = -np.eye(3)
-            Dt.append(D)
-        return e, Dp, Dt
-
-    def rebase(self, reference, x):
-        return reference + x
+    def target_rows(self, m, sel, p, reference, x):
+        eye = np.broadcast_to(np.eye(3), (len(p), 3, 3))
+        return p - (reference + x), eye, -eye
 
     def initial(self, m, R, t):
         """Linear least squares (pivot calibration): R_i t_k - c_j = -t_i."""

@@ -85,11 +85,27 @@ class ToolPointKind(ResidualKind):
     target_units: tuple = ()
 
     # -- to be given by each kind
+    def target_rows(self, m, sel: np.ndarray, p: np.ndarray, reference: np.ndarray,
+                    x: np.ndarray):
+        """Rows of the poses ``sel`` of marker ``m`` against one target (``reference`` moved by
+        its parameters ``x``), at their world tool points ``p`` (n, 3) [m]: e (n, k) [m],
+        de/dp (n, k, 3), de/dx (n, k, len(x))."""
+        raise NotImplementedError
+
+    # -- shared
     def values(self, m, p: np.ndarray, targets: list):
         """Rows of marker ``m`` at world tool points ``p`` (N, 3) [m] with its targets
         ``[(TargetBlock, parameters)]``: e (N, k) [m], de/dp (N, k, 3), and per target
-        de/dtheta (N, k, len(target))."""
-        raise NotImplementedError
+        de/dtheta (N, k, len(target)), zero on the poses of the other targets."""
+        n, k = len(p), self.rows_per_pose
+        e, Dp, Dt = np.empty((n, k)), np.empty((n, k, 3)), []
+        for tb, xs in targets:
+            sel = m.target == tb.ident
+            e[sel], Dp[sel], d = self.target_rows(m, sel, p[sel], tb.reference, xs)
+            D = np.zeros((n, k, len(xs)))
+            D[sel] = d
+            Dt.append(D)
+        return e, Dp, Dt
 
     def initial(self, m, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, dict]:
         """Closed-form (or a few Gauss-Newton steps) tool point on the link (3,) [m] and
@@ -98,6 +114,10 @@ class ToolPointKind(ResidualKind):
 
     def truth_value(self, reference: np.ndarray, x: np.ndarray):
         """The target at parameters ``x`` about ``reference`` (for reports and simulation)."""
+        return reference + x
+
+    def rebase(self, reference: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """The reference that ``x`` moved to (a point's or pivot's: ``reference + x``)."""
         return reference + x
 
     # -- shared

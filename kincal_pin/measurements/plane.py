@@ -52,19 +52,12 @@ class Plane(ToolPointKind):
     target_axes = ("nu", "nv", "d")
     target_units = ("rad", "rad", "m")
 
-    def values(self, m, p, targets):
-        n = len(p)
-        e, Dp, Dt = np.empty((n, 1)), np.empty((n, 1, 3)), []
-        for tb, xs in targets:
-            sel = m.target == tb.ident
-            nrm, h, dn = plane_at(tb.reference, xs)
-            e[sel, 0] = p[sel] @ nrm - h
-            Dp[sel, 0] = nrm
-            D = np.zeros((n, 1, 3))
-            D[sel, 0, :2] = p[sel] @ dn
-            D[sel, 0, 2] = -1.0
-            Dt.append(D)
-        return e, Dp, Dt
+    def target_rows(self, m, sel, p, reference, x):
+        nrm, h, dn = plane_at(reference, x)
+        d = np.empty((len(p), 1, 3))
+        d[:, 0, :2] = p @ dn
+        d[:, 0, 2] = -1.0
+        return (p @ nrm - h)[:, None], np.broadcast_to(nrm, (len(p), 1, 3)), d
 
     def rebase(self, reference, x):
         nrm, h, _ = plane_at(reference, x)
