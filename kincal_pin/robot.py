@@ -513,22 +513,30 @@ def _check_movable(source: str, model: pin.Model, n_joints: int | None = None) -
                              "calibrate")
 
 
-def _build(text: str, source: str, roots: ResourceRoots, package_dirs: Sequence[Path],
-           notes: list[str]) -> Robot:
-    root = _parse_urdf(text, source)
-    notes.extend(_mesh_notes(root, roots))
+def _pinocchio(source, what: str, label: str, build):
+    """``build()``'s result and what the C++ side wrote on stderr meanwhile ("" if nothing);
+    a failure is one RobotLoadError naming ``source``, with that text (after ``label``)."""
     with _c_stderr() as said:
         try:
-            model = pin.buildModelFromXML(text)
+            out = build()
         except Exception as exc:
             failed = exc
         else:
             failed = None
     if failed is not None:
-        raise RobotLoadError(source, f"Pinocchio could not build the model: {failed}"
-                             + (f" (urdfdom: {said()})" if said() else "")) from failed
-    if said():  # urdfdom complained about a part it skipped (an <inertial>, a <visual>)
-        notes.append(f"urdfdom: {said()}")
+        raise RobotLoadError(source, f"Pinocchio could not {what}: {failed}"
+                             + (f" ({label}{said()})" if said() else "")) from failed
+    return out, said()
+
+
+def _build(text: str, source: str, roots: ResourceRoots, package_dirs: Sequence[Path],
+           notes: list[str]) -> Robot:
+    root = _parse_urdf(text, source)
+    notes.extend(_mesh_notes(root, roots))
+    model, said = _pinocchio(source, "build the model", "urdfdom: ",
+                             lambda: pin.buildModelFromXML(text))
+    if said:  # urdfdom complained about a part it skipped (an <inertial>, a <visual>)
+        notes.append(f"urdfdom: {said}")
     _check_movable(source, model, len(root.findall("joint")))
     _check_dof(source, model)
     from .loops.definition import parse_loops
@@ -623,16 +631,8 @@ def _load_mjcf(path: Path) -> Robot:
                              f"file has {len(bodies)} ({', '.join(b.get('name', '?') for b in bodies)}): "
                              "wrap the mechanism in one root body", line=None if world is None else world.sourceline)
     _check_size(str(path), "bodies", sum(1 for _ in root.iter("body")))
-    with _c_stderr() as said:
-        try:
-            model, points, frames = pin.buildModelAndConstraintsFromMJCF(str(path))
-        except Exception as exc:
-            failed = exc
-        else:
-            failed = None
-    if failed is not None:
-        raise RobotLoadError(path, f"Pinocchio could not read the MJCF: {failed}"
-                             + (f" ({said()})" if said() else "")) from failed
+    (model, points, frames), _ = _pinocchio(
+        path, "read the MJCF", "", lambda: pin.buildModelAndConstraintsFromMJCF(str(path)))
     _check_movable(str(path), model)
     _check_dof(str(path), model)
     spec = loops_from_mjcf(path, model, points, frames)
