@@ -37,6 +37,11 @@ import pinocchio as pin
 import kincal_pin as kp
 from kincal_pin.measurements.dataset import from_arrays
 
+# the tests' independent oracle writes a closed-loop robot's truth (its description with every
+# joint origin and loop frame perturbed): one implementation for both
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1] / "tests"))
+from oracle import perturbed_urdf  # noqa: E402
+
 #: fixed-base arms of example-robot-data 5.0.0 (each loads; mobile, legged, floating and
 #: multi-arm robots are left out: their "arm" is a choice of ours, not the description's;
 #: "ur3" loads the UR5's description in 5.0.0, and the *_limited / *_gripper variants the
@@ -97,30 +102,14 @@ def truth_model(model: pin.Model, rng) -> pin.Model:
 ERROR_SCALE = {"hybrid5dof": 0.05}
 
 
-def perturbed_description(text: str, rng, scale: float = 1.0) -> str:
-    """A closed-loop robot's truth: its URDF text with every joint origin and every loop frame
-    (``<kincal:frame>``) moved by N(0, 1 mm) and turned by N(0, 0.1 deg) per component (roll,
-    pitch, yaw added), everything else kept; loaded and closed like any description."""
-    from lxml import etree
-    root = etree.fromstring(text.encode())
-    elems = list(root.findall("joint")) + list(root.iter("{https://kincal-pin.org/loops}frame"))
-    for e in elems:
-        o = e.find("origin") if e.tag == "joint" else e
-        if o is None:
-            o = etree.SubElement(e, "origin")
-        xyz = np.array([float(v) for v in o.get("xyz", "0 0 0").split()])
-        rpy = np.array([float(v) for v in o.get("rpy", "0 0 0").split()])
-        o.set("xyz", " ".join(repr(float(v)) for v in xyz + rng.normal(0, scale * ERRORS[0], 3)))
-        o.set("rpy", " ".join(repr(float(v)) for v in rpy + rng.normal(0, scale * ERRORS[1], 3)))
-    return etree.tostring(root).decode()
-
-
 def closed_truth(robot, rng, tmp):
     """(true robot, its closed-loop model) from the perturbed description."""
     import os
     path = os.path.join(tmp, f"{robot.name}_true.urdf")
     with open(path, "w") as fh:
-        fh.write(perturbed_description(robot.urdf_xml, rng, ERROR_SCALE.get(robot.name, 1.0)))
+        scale = ERROR_SCALE.get(robot.name, 1.0)
+        fh.write(perturbed_urdf(robot.urdf_xml, rng, mm=scale * ERRORS[0] * 1e3,
+                                deg=scale * np.rad2deg(ERRORS[1]), loop_frames=True))
     true = kp.load_robot(path)
     return true, true.closed_loop()
 
