@@ -113,16 +113,43 @@ def test_unwritable_output_folder_refused_by_the_checks(tmp_path):
     assert os.listdir(tmp_path) == []
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes in a read-only folder")
-def test_read_only_output_folder_refused_by_the_checks(tmp_path):
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o500)
+_READ_ONLY_CHECK = """
+import sys
+from kincal_pin.io.files import UnsafeOutput, check_outputs
+try:
+    check_outputs({"-o": sys.argv[1]}, [])
+except UnsafeOutput as exc:
+    print(exc)
+    sys.exit(0 if "cannot write in its folder" in str(exc) else 1)
+sys.exit(1)
+"""
+
+
+def test_read_only_output_folder_refused_by_the_checks():
+    """A folder the user may not write (mode 0555, not theirs) is refused by the checks. Root
+    writes anywhere, so under root the check runs as the unprivileged user 65534."""
+    import subprocess
+    import sys
+    import tempfile
+    top = tempfile.mkdtemp(prefix="kincal-ro-")  # (pytest's tmp_path is root's alone)
     try:
-        with pytest.raises(UnsafeOutput, match="cannot write in its folder"):
-            check_outputs({"-o": ro / "out.csv"}, [])
+        os.chmod(top, 0o755)
+        ro = os.path.join(top, "ro")
+        os.mkdir(ro)
+        os.chmod(ro, 0o555)
+
+        def drop():  # the child gives up root before it runs anything
+            if os.geteuid() == 0:
+                os.setgid(65534)
+                os.setuid(65534)
+        r = subprocess.run([sys.executable, "-c", _READ_ONLY_CHECK, os.path.join(ro, "out.csv")],
+                           preexec_fn=drop, capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, (r.stdout, r.stderr)
+        assert not os.listdir(ro)
     finally:
-        ro.chmod(0o700)
+        os.chmod(os.path.join(top, "ro"), 0o755)
+        import shutil
+        shutil.rmtree(top)
 
 
 def test_unwritable_output_found_before_the_calibration(tmp_path, capsys):
