@@ -565,13 +565,7 @@ class _Interpreter:
             key = self.ev(node.slice) if type(node.slice) is not ast.Slice else self.slice(node.slice)
             return obj[key]
         if t in (ast.Tuple, ast.List, ast.Set):
-            items = []
-            for e in node.elts:
-                if type(e) is ast.Starred:
-                    items.extend(self._iterable(self.ev(e.value)))
-                else:
-                    items.append(self.ev(e))
-                self._cap(len(items))
+            items = self._items(node.elts)
             return self.sizes.check({ast.Tuple: tuple, ast.List: list, ast.Set: set}[t](items))
         if t is ast.Dict:
             out = {}
@@ -725,13 +719,19 @@ class _Interpreter:
         args, kwargs = self._arguments(node)
         return self.sizes.check(fn(self, *args, **kwargs))
 
-    def _arguments(self, node):
-        args = []
-        for a in node.args:
-            if type(a) is ast.Starred:
-                args.extend(self._iterable(self.ev(a.value)))
+    def _items(self, nodes) -> list:
+        """The values of a display's elements or a call's arguments, ``*x`` expanded."""
+        items: list = []
+        for e in nodes:
+            if type(e) is ast.Starred:
+                items.extend(self._iterable(self.ev(e.value)))
             else:
-                args.append(self.ev(a))
+                items.append(self.ev(e))
+            self._cap(len(items))
+        return items
+
+    def _arguments(self, node):
+        args = self._items(node.args)
         kwargs = {}
         for kw in node.keywords:
             if kw.arg is None:
