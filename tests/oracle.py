@@ -38,3 +38,15 @@ def write_pose_csv(path, joints, q, P, R) -> None:
         w.writerow(["x1", "y1", "z1", "phix1", "phiy1", "phiz1", *joints])
         for p, (yaw, pitch, roll), qi in zip(P, zyx, q):
             w.writerow([repr(float(v)) for v in (*p, roll, pitch, yaw, *qi)])
+
+
+def finite_difference_jacobian(prob, x, eps=1e-7):
+    """Central differences of ``prob.residuals`` at ``x``: the oracle every analytic Jacobian
+    is held to (no derivative code of kincal_pin involved)."""
+    J = np.zeros((prob.n_residuals, prob.n))
+    for i in range(prob.n):
+        xp, xm = x.copy(), x.copy()
+        xp[i] += eps
+        xm[i] -= eps
+        J[:, i] = (prob.residuals(xp, False)[0] - prob.residuals(xm, False)[0]) / (2 * eps)
+    return J

@@ -13,18 +13,12 @@ from kincal_pin.measurements import read_csv, write_csv
 from kincal_pin.measurements.kinds import KINDS, MARKER_KINDS
 from kincal_pin.problem import Sigmas, build_problem
 from kincal_pin.simulate import simulate, simulate_contact
+from oracle import finite_difference_jacobian
 
 TOOL = ("plane", "point", "distance")
 
 
-def _fd(prob, x, eps=1e-7):
-    J = np.zeros((prob.n_residuals, prob.n))
-    for i in range(prob.n):
-        xp, xm = x.copy(), x.copy()
-        xp[i] += eps
-        xm[i] -= eps
-        J[:, i] = (prob.residuals(xp, False)[0] - prob.residuals(xm, False)[0]) / (2 * eps)
-    return J
+_fd = finite_difference_jacobian
 
 
 def test_registry_one_entry_per_kind():

@@ -7,18 +7,12 @@ import kincal_pin as kp
 from kincal_pin.errors import ModelError
 from kincal_pin.problem import CANDIDATES, build_problem
 from kincal_pin.simulate import simulate
+from oracle import finite_difference_jacobian
 
 CASES = [("ur10", "tool0"), ("panda", "panda_hand"), ("cmm3dof", "tip")]
 
 
-def _fd(prob, x, eps=1e-7):
-    J = np.zeros((prob.n_residuals, prob.n))
-    for i in range(prob.n):
-        xp, xm = x.copy(), x.copy()
-        xp[i] += eps
-        xm[i] -= eps
-        J[:, i] = (prob.residuals(xp, False)[0] - prob.residuals(xm, False)[0]) / (2 * eps)
-    return J
+_fd = finite_difference_jacobian
 
 
 @pytest.mark.parametrize("robot_name,link", CASES)
