@@ -187,7 +187,7 @@ def run(case: Case, robots: dict) -> dict:
            "dof": len(robot.reading_names), "held_mm": held * 1e3, "floor_mm": floor * 1e3,
            "ratio": held / floor, "ratio_o": None,
            "converged": res.fit.solution.converged, "message": res.fit.solution.message,
-           "implausible": any("plausible" in str(d) for d in res.diagnostics),
+           "implausible": any(d.code == "implausible_correction" for d in res.diagnostics),
            "evaluations": res.totals.get("residual_evaluations"), "final_nfev": res.fit.solution.nfev,
            "wall_s": wall, "condition": res.fit.identifiability.condition_number,
            "rank": res.fit.identifiability.rank,

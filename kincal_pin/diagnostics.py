@@ -5,7 +5,12 @@ outliers; the numbers it returns are then garbage. These checks run after every 
 and are printed in the report, the CLI output, the HTML report and the result file:
 
 - ``implausible_correction``: an identified geometric correction beyond the plausible range
-  (default 20 mm / 2 deg: far more than machining and assembly tolerances; settable);
+  (default 20 mm / 2 deg: far more than machining and assembly tolerances; settable); the
+  chain's geometry (joint placements, DH/MDH, offsets) by its effect, a joint axis turned or
+  moved that far (``axis_effects``), loop frames and declared parameters by their values;
+- ``compensating_corrections``: chain corrections beyond the range in value whose effect on
+  every joint axis is within it (DH/MDH pairs near parallel axes): informative, the fit is
+  converged;
 - ``residuals_above_noise``: with the noise given by the user, calibrated residuals whose RMS
   is more than twice that noise;
 - ``outlier_poses``: poses whose error exceeds 5 robust standard deviations (1.4826 MAD),
@@ -52,6 +57,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import pinocchio as pin
 
 #: default plausible range of geometric corrections: length [m], angle [rad]
 PLAUSIBLE = (20e-3, np.deg2rad(2.0))
@@ -98,6 +104,19 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
             f"{np.rad2deg(plausible[1]):g} deg): {_shown(big)}. Real geometric errors are rarely "
             "this large: check the robot model (is it this robot?), the marker links, the units "
             "and the data, before using this result"))
+    else:
+        values = large_values(fit, plausible)
+        if values:
+            effects = axis_effects(fit)
+            angle = max((a for _, a, _ in effects), default=0.0)
+            dist = max((d for _, _, d in effects), default=0.0)
+            out.append(Diagnostic(
+                "compensating_corrections",
+                f"{len(values)} correction(s) large in value but not in effect: {_shown(values)}; "
+                f"every joint axis lies within {dist * 1e3:.1f} mm / {np.rad2deg(angle):.2f} deg "
+                "of the nominal one. A compensating set of a parameterization near its "
+                "singularity (DH/MDH near parallel axes): the values are not physical "
+                "dimensions, the corrected geometry is (use the corrected URDF)"))
     # --- residual level and shape
     r = fit.solution.residuals  # at the solution, with the fit's weights
     if r is None:
@@ -177,24 +196,135 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
     return data + out  # the data's own problems first
 
 
+#: parameter groups that describe the chain's geometry (joint placements, DH/MDH, joint
+#: offsets): judged by their effect on the joint axes, not by their values
+CHAIN_GROUPS = frozenset({"placement", "dh", "mdh", "offset"})
+#: the lever [m] that turns an axis's direction into points for the rigid alignment of
+#: ``axis_effects`` (the axis's point and a point this far along it)
+AXIS_LEVER = 0.5
+
+
+def _axis_lines(prob, x, joints, q_ref):
+    """[(point (3,), unit direction (3,), prismatic)] of ``joints``' axes in the robot's
+    base frame, on the problem's model at parameters ``x`` at the reference configuration
+    (with the model's joint offsets)."""
+    model, dv = prob.model_at(x)
+    data = model.createData()
+    pin.computeJointJacobians(model, data, pin.integrate(model, q_ref, dv))
+    out = []
+    for j in joints:
+        s = pin.getJointJacobian(model, data, j, pin.LOCAL)[:, model.joints[j].idx_v]
+        prismatic = bool(np.linalg.norm(s[3:]) < 0.5)
+        a = s[:3] if prismatic else s[3:]
+        M = data.oMi[j]
+        out.append((M.translation.copy(), M.rotation @ (a / np.linalg.norm(a)), prismatic))
+    return out
+
+
+def _rigid(P: np.ndarray, Q: np.ndarray):
+    """(R, t) minimizing sum |R P_i + t - Q_i|^2 (Kabsch)."""
+    cp, cq = P.mean(0), Q.mean(0)
+    U, _, Vt = np.linalg.svd((P - cp).T @ (Q - cq))
+    R = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+    return R, cq - R @ cp
+
+
+def _align(nominal, calibrated):
+    """(R, t) moving the calibrated axis lines onto the nominal ones: least squares of each
+    nominal joint origin's distance from its calibrated line and of ``AXIS_LEVER`` times the
+    directions' cross product (zero for an exact rigid move), from Kabsch's alignment of the
+    joint origins and a point ``AXIS_LEVER`` along each axis."""
+    from scipy.optimize import least_squares
+    p0, d0, pr = (np.array([a[i] for a in nominal]) for i in range(3))
+    p1, d1 = (np.array([a[i] for a in calibrated]) for i in range(2))
+    R0, t0 = _rigid(np.vstack([p1, p1 + AXIS_LEVER * d1]), np.vstack([p0, p0 + AXIS_LEVER * d0]))
+    revolute = ~pr.astype(bool)
+
+    def misfit(z):
+        R = pin.exp3(z[:3]) @ R0
+        d = d1 @ R.T
+        line = np.cross(p0 - (p1 @ R.T + t0 + z[3:]), d)[revolute]
+        return np.concatenate([line.ravel(), AXIS_LEVER * np.cross(d0, d).ravel()])
+    z = least_squares(misfit, np.zeros(6), method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    return pin.exp3(z[:3]) @ R0, t0 + z[3:]
+
+
+def axis_effects(fit) -> list[tuple[str, float, float]]:
+    """(joint name, angle [rad], distance [m]) by which each joint axis of the calibrated
+    model lies off the nominal one, at the reference configuration: the angle between the
+    axes' directions and the distance of the nominal joint origin from the calibrated axis
+    line (0 for a prismatic joint, whose line has no place). This is what a correction
+    does, whatever parameterization wrote it: near parallel axes DH/MDH (Hayati) pairs such
+    as ``dh_theta -2.6 deg`` with ``dh_beta -2.5 deg`` compensate each other and leave every
+    axis within 0.4 deg / 4 mm of the nominal one, as the full model's corrections of the
+    same data do. With the base estimated, the calibrated axes are first moved by the rigid
+    transform that best aligns them with the nominal ones (the robot's placement in the
+    world is the base frame's part, not the geometry's; ``_align``)."""
+    prob = fit.problem
+    kin = prob.robot.kinematics
+    joints = kin.shape_joints(sorted(set(prob.frame_ids.values())))
+    if not joints:
+        return []
+    q_ref = kin.reference_configuration()
+    nominal = _axis_lines(prob, np.zeros_like(fit.x), joints, q_ref)
+    calibrated = _axis_lines(prob, fit.x, joints, q_ref)
+    R, t = np.eye(3), np.zeros(3)
+    if not getattr(prob.base, "known", False) and len(joints) > 1:
+        R, t = _align(nominal, calibrated)
+    out = []
+    for j, (p0, d0, prismatic), (p1, d1, _) in zip(joints, nominal, calibrated):
+        p1, d1 = R @ p1 + t, R @ d1
+        angle = float(np.arctan2(np.linalg.norm(np.cross(d0, d1)), abs(float(d0 @ d1))))
+        dist = 0.0 if prismatic else float(np.linalg.norm(np.cross(p0 - p1, d1)))
+        out.append((prob.robot.model.names[j], angle, dist))
+    return out
+
+
 def implausible(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[str, float, str]]:
-    """(name, value, unit) of the identified geometric corrections of ``fit`` beyond the
-    plausible range (length [m], angle [rad]), the farthest (relative to its limit) first;
-    compliances have no geometric limit."""
+    """(name, value, unit) of the identified corrections of ``fit`` beyond the plausible range
+    (length [m], angle [rad]), the farthest (relative to its limit) first. The chain's
+    geometry (``CHAIN_GROUPS``) is judged by its effect (``axis_effects``: a joint axis
+    turned or moved beyond the range, named ``"<joint> axis"``); the other geometric
+    corrections (loop frames, declared physical parameters) by their values; compliances have
+    no geometric limit."""
     big = []
     ida = fit.identifiability
+    chain = False
     for i, p in enumerate(fit.problem.parameters):
         if not ida.free[i] or p.group == "frames" or p.unit not in ("m", "rad"):
+            continue
+        if p.group in CHAIN_GROUPS:
+            chain = True
             continue
         value = float(fit.x[i])
         if abs(value) > (plausible[0] if p.unit == "m" else plausible[1]):
             big.append((p.name, value, p.unit))
+    if chain:
+        for name, angle, dist in axis_effects(fit):
+            if angle > plausible[1]:
+                big.append((f"{name} axis", angle, "rad"))
+            if dist > plausible[0]:
+                big.append((f"{name} axis", dist, "m"))
+    return sorted(big, key=lambda b: -abs(b[1]) / (plausible[0] if b[2] == "m" else plausible[1]))
+
+
+def large_values(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[str, float, str]]:
+    """(name, value, unit) of the chain's identified corrections (``CHAIN_GROUPS``) whose
+    values lie beyond the plausible range, the largest first: beside a plausible effect
+    (``axis_effects``), a compensating set of a parameterization near its singularity."""
+    ida = fit.identifiability
+    big = [(p.name, float(fit.x[i]), p.unit) for i, p in enumerate(fit.problem.parameters)
+           if ida.free[i] and p.group in CHAIN_GROUPS and p.unit in ("m", "rad")
+           and abs(fit.x[i]) > (plausible[0] if p.unit == "m" else plausible[1])]
     return sorted(big, key=lambda b: -abs(b[1]) / (plausible[0] if b[2] == "m" else plausible[1]))
 
 
 def _shown(big: list, most: int = 4) -> str:
-    return ", ".join(f"{n} {v * 1e3:+.1f} mm" if u == "m" else f"{n} {np.rad2deg(v):+.2f} deg"
-                     for n, v, u in big[:most])
+    def one(n, v, u):
+        if n.endswith(" axis"):
+            return f"{n} moved {v * 1e3:.1f} mm" if u == "m" else f"{n} turned {np.rad2deg(v):.2f} deg"
+        return f"{n} {v * 1e3:+.1f} mm" if u == "m" else f"{n} {np.rad2deg(v):+.2f} deg"
+    return ", ".join(one(*b) for b in big[:most])
 
 
 #: the start of a fit's solver message when the verdict overrules the solver (``verdict``)

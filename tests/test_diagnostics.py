@@ -192,3 +192,90 @@ def test_new_checks_are_silent_on_good_data_of_several_robots(ur10, panda, cmm):
             sim = kp.simulate(robot, 30, mk, seed=7, orientation=ori)
             res = kp.calibrate(robot, sim.measurements, params="full")
             assert not new & _codes(res), (robot.name, ori, res.diagnostics)
+
+
+# --------------------------------------------------------------- plausibility by effect
+def _axis_problem(robot, known):
+    from kincal_pin.problem import Sigmas, build_problem
+    sim = kp.simulate(robot, 12, {1: "tool0"}, seed=1)
+    return build_problem(robot, sim.measurements, "full", Sigmas(5e-5, 1e-4, estimated=False),
+                         base=sim.base, markers=sim.markers, known=known)
+
+
+def _effects(prob, **values):
+    from types import SimpleNamespace
+
+    from kincal_pin.diagnostics import axis_effects
+    x = np.zeros(prob.n)
+    names = [p.name for p in prob.parameters]
+    for k, v in values.items():
+        x[names.index(k.replace("__", "."))] = v
+    return {n: (a, d) for n, a, d in axis_effects(SimpleNamespace(problem=prob, x=x))}
+
+
+def test_axis_effects_are_the_geometric_move_of_each_axis(ur10):
+    """Hand-made oracle: ``M_j <- M_j exp6(xi)``, and the elbow turns about one local axis
+    (its joint type says which). A 30 mm translation across that axis moves its line by
+    30 mm and leaves it parallel; a 3 deg turn about a perpendicular axis tilts it by 3 deg;
+    a translation along it moves its line not at all (the next axes do move); the joints
+    before it do not move. With the base known there is no alignment."""
+    prob = _axis_problem(ur10, {"base"})
+    along = ur10.model.joints[ur10.model.getJointId("elbow_joint")].shortname()[-1].lower()
+    across = next(c for c in "xyz" if c != along)
+    eff = _effects(prob, **{f"elbow_joint__t{across}": 0.03})
+    assert eff["elbow_joint"][1] == pytest.approx(0.03, abs=1e-12)
+    assert eff["elbow_joint"][0] == pytest.approx(0.0, abs=1e-12)
+    assert eff["shoulder_lift_joint"] == pytest.approx((0.0, 0.0), abs=1e-12)
+    eff = _effects(prob, **{f"elbow_joint__r{across}": np.deg2rad(3.0)})
+    assert np.rad2deg(eff["elbow_joint"][0]) == pytest.approx(3.0, abs=1e-9)
+    eff = _effects(prob, **{f"elbow_joint__t{along}": 0.05})
+    assert eff["elbow_joint"] == pytest.approx((0.0, 0.0), abs=1e-12)
+    assert eff["wrist_2_joint"][1] > 0.04
+
+
+def test_axis_effects_leave_the_robots_placement_to_the_base(ur10):
+    """With the base estimated, a rigid move of the whole arm (the first joint's placement,
+    which every axis follows) is the base frame's part: no axis is judged moved, while the
+    same correction with the base known moves every axis by the same rigid transform."""
+    move = dict(shoulder_pan_joint__tx=0.05, shoulder_pan_joint__ty=-0.04,
+                shoulder_pan_joint__rx=np.deg2rad(4.0), shoulder_pan_joint__ry=np.deg2rad(-3.0))
+    free = _effects(_axis_problem(ur10, set()), **move)
+    assert max(max(a, d) for a, d in free.values()) < 1e-9, free
+    known = _effects(_axis_problem(ur10, {"base"}), **move)
+    assert max(d for _, d in known.values()) > 0.04
+    # one joint's error is no rigid move: alignment cannot hide it
+    one = _effects(_axis_problem(ur10, set()), elbow_joint__tx=0.03)
+    assert max(d for _, d in one.values()) > 0.01, one
+
+
+def test_a_compensating_mdh_pair_is_converged_and_said(talos_arm_zoo_row=None):
+    """TALOS's arm, MDH, the zoo's truth (1 mm / 0.1 deg on every joint): Hayati's theta and
+    beta of the fourth joint end near -2.6 / -2.5 deg, compensating, while every joint axis
+    lies within 0.4 deg / 4 mm of the nominal one (the full model's fit of the same data
+    moves them the same): converged, predicting at the floor, and the diagnostics say the
+    values are not physical."""
+    import sys
+    import warnings
+
+    from conftest import ROOT
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_zoo as zoo
+    holder = {}
+    calibrate = kp.calibrate
+
+    def keep(*a, **k):
+        holder["res"] = calibrate(*a, **k)
+        return holder["res"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        kp.calibrate = keep
+        try:
+            row = zoo.run(zoo.Case("talos_arm", "mdh", "pose"), {})
+        finally:
+            kp.calibrate = calibrate
+    res = holder["res"]
+    assert row["ratio"] <= 1.10 and row["converged"] and not row["implausible"], row
+    codes = _codes(res)
+    assert "compensating_corrections" in codes and "implausible_correction" not in codes
+    msg = next(d.message for d in res.diagnostics if d.code == "compensating_corrections")
+    assert "dh_theta" in msg and "dh_beta" in msg

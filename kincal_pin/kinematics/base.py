@@ -85,6 +85,17 @@ class Kinematics(ABC):
         ({"closest", "pose", "threshold"}), or None (a tree has none of its own)."""
         return None
 
+    def shape_joints(self, frame_ids) -> list[int]:
+        """Ids of the one-dof joints whose axes make the robot's shape as markers on the
+        frames ``frame_ids`` see it: a tree's chains from the root to the marker links
+        (``diagnostics.axis_effects`` compares them before and after a calibration)."""
+        model = self.robot.model
+        out = set()
+        for f in frame_ids:
+            out.update(j for j in model.supports[model.frames[f].parentJoint]
+                       if j > 0 and model.joints[j].nv == 1)
+        return sorted(out)
+
     # ------------------------------------------------------------------ link poses
     @abstractmethod
     def link_poses(self, prob, x: np.ndarray, qs: np.ndarray | None = None,

@@ -136,6 +136,11 @@ class ClosedLoopKinematics(Kinematics):
         return f", {len(self.spec.loops)} loops"
 
     # ------------------------------------------------------------------ link poses
+    def shape_joints(self, frame_ids) -> list[int]:
+        """Every one-dof joint: the legs of the loops place the marker links together."""
+        model = self.robot.model
+        return [j for j in range(1, model.njoints) if model.joints[j].nv == 1]
+
     def link_poses(self, prob, x, qs=None, jacobian=False):
         """Marker-link poses of a closed-loop robot: each pose's loops closed on the
         perturbed model (warm-started from the last evaluation, on the reference assembly
