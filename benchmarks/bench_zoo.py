@@ -49,6 +49,9 @@ from oracle import perturbed_urdf  # noqa: E402
 ERD_ARMS = ["ur5", "ur10", "panda", "kinova", "xarm7", "z1", "talos_arm",
             "bravo7_no_ee", "so100", "so101", "finger_edu", "double_pendulum", "asr_twodof"]
 OURS = ["cmm3dof", "hybrid5dof", "docking_pus"]
+#: descriptions as people write them by hand: xarm7 with its 1.5708 angles written 1.57
+#: (8e-4 rad off pi/2: near-duplicate parameters, conditions of 4e3-1.2e5)
+ROUNDED = ["xarm7_rounded"]
 MODELS = ["auto", "full", "dh", "mdh", "offsets", "shrunk"]
 #: models that can represent the truth (every joint placement moved in all six directions);
 #: dh cannot where consecutive axes are parallel, offsets never: their ratios are not held to
@@ -154,8 +157,24 @@ def _rms_norm(v):
     return float(np.sqrt(np.mean(np.sum(np.square(v), axis=1))))
 
 
+def load(name: str):
+    """A zoo robot by name: a registry or example-robot-data name, or one of ``ROUNDED``."""
+    if name not in ROUNDED:
+        return kp.load_robot(name)
+    import os
+    import re
+    import tempfile
+    xml = kp.load_robot(name.removesuffix("_rounded")).urdf_xml
+    xml = xml.decode() if isinstance(xml, bytes) else xml
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, f"{name}.urdf")
+        with open(path, "w") as fh:
+            fh.write(re.sub(r"1\.5708\d*", "1.57", xml))
+        return kp.load_robot(path)
+
+
 def run(case: Case, robots: dict) -> dict:
-    robot = robots.get(case.robot) or robots.setdefault(case.robot, kp.load_robot(case.robot))
+    robot = robots.get(case.robot) or robots.setdefault(case.robot, load(case.robot))
     rng = np.random.default_rng(case.seed)
     link = tip_link(robot)
     closure = None
@@ -220,7 +239,7 @@ def table(rows) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--robots", nargs="+", default=ERD_ARMS + OURS)
+    ap.add_argument("--robots", nargs="+", default=ERD_ARMS + ROUNDED + OURS)
     ap.add_argument("--models", nargs="+", default=MODELS)
     ap.add_argument("--setups", nargs="+", default=SETUPS)
     ap.add_argument("-n", type=int, default=100, help="training and validation poses")

@@ -44,3 +44,14 @@ def test_the_xarm7_regression_of_issue_20(model, setup):
     assert row["evaluations"] <= 30, row
     assert row["converged"] and not row["implausible"], row
     assert row["condition"] < 1e3, row
+
+
+def test_a_description_with_rounded_angles():
+    """xarm7 with its 1.5708 angles written 1.57 (8e-4 rad off pi/2), mdh, three position
+    markers (condition 1.2e5): the cost-only settle rule stopped the dogleg after 251
+    Jacobians at 2.89x the floor with a reduced chi-square of 6.5; asked of the Gauss-Newton
+    model too (``solvers.lm.gn_decrement``), the fit goes on to the optimum (1.04x)."""
+    row = zoo.run(zoo.Case("xarm7_rounded", "mdh", "3pos"), ROBOTS)
+    assert row["condition"] > 1e4, row  # the regime the rule is for
+    assert row["ratio"] <= 1.10, row
+    assert row["converged"] and not row["implausible"], row

@@ -32,10 +32,32 @@ SETTLED_COST = 1e-2
 SETTLED_STEPS = 10
 
 
-def _settled(history: list, dof: int) -> bool:
-    """The settle rule on a list of costs, one per Jacobian evaluation (``SETTLED_COST``)."""
-    return (len(history) > SETTLED_STEPS and history[-SETTLED_STEPS - 1] - history[-1]
-            < SETTLED_COST * max(2 * history[-1] / dof, 1e-12))
+def _settled(history: list, dof: int, J: np.ndarray | None = None,
+             r: np.ndarray | None = None) -> bool:
+    """The settle rule on a list of costs, one per Jacobian evaluation (``SETTLED_COST``),
+    and, given the free columns ``J`` and residuals ``r`` at the last one, the decrease the
+    Gauss-Newton model still predicts below ``SETTLED_COST`` too (``gn_decrement``): a crawl
+    far from the optimum (the dogleg inching along a valley of near-duplicate parameters, as
+    "1.57"-rounded URDF angles make) is not settled. ``solve`` asks it past
+    ``DOGLEG_CONDITION`` only: below it (every zoo case) the crawl that remains moves nothing
+    held out (hybrid5dof, three markers: 33 evaluations and 1.21x the floor with the cost
+    alone, 444 and 1.21x with the model's decrement too)."""
+    if not (len(history) > SETTLED_STEPS and history[-SETTLED_STEPS - 1] - history[-1]
+            < SETTLED_COST * max(2 * history[-1] / dof, 1e-12)):
+        return False
+    return J is None or gn_decrement(J, r) < SETTLED_COST * max(2 * history[-1] / dof, 1e-12)
+
+
+def gn_decrement(J: np.ndarray, r: np.ndarray) -> float:
+    """The cost reduction the undamped Gauss-Newton step predicts, 0.5 |J J^+ r|^2 (the
+    projection of the residuals on the Jacobian's columns, by least squares): what is left
+    to gain on the linearized problem. (Measured: xarm7 with its 1.5708 angles written
+    1.57, mdh, three position markers, condition 1.2e5: the cost-only rule stopped the
+    dogleg after 251 Jacobians at a reduced chi-square of 6.5 with 2.4e3 of cost still
+    predicted, 2.89x the noise floor held out; on to the optimum, 540 evaluations: 1.04x.)"""
+    h, *_ = np.linalg.lstsq(J, r, rcond=None)
+    v = J @ h
+    return 0.5 * float(v @ v)
 
 
 def _settled_message() -> str:
@@ -118,6 +140,8 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     history: list[float] = []
     cache = {}
     settled = {}
+    # past DOGLEG_CONDITION the settle rule asks the Gauss-Newton model too (``_settled``)
+    ill = condition > DOGLEG_CONDITION
 
     def full(z):
         x = x0.copy()
@@ -137,7 +161,7 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     def jac(z):
         r, J = evaluate(z)
         history.append(0.5 * float(r @ r))
-        if _settled(history, dof):
+        if _settled(history, dof, J[:, idx] if ill else None, r):
             settled["z"] = np.array(z, float)
             raise _Settled
         return J[:, idx]
