@@ -170,6 +170,48 @@ def _add_robot_args(p):
     p.add_argument("--xacro-arg", action="append", metavar="NAME=VALUE", help="xacro argument (repeatable)")
 
 
+def _add_bag_args(p, calibrate: bool):
+    """The options that read a ROS recording (``measurements/bag.py``)."""
+    g = p.add_argument_group("ROS recordings (ROS 1 .bag, rosbag2 folder, .mcap, .db3)")
+    if calibrate:
+        g.add_argument("--bag", metavar="REC", help="read the poses from a ROS recording "
+                       "instead of a CSV (with --joints and --measure)")
+    g.add_argument("--joints", default="/joint_states", metavar="TOPIC",
+                   help="the sensor_msgs/JointState topic (default /joint_states)")
+    g.add_argument("--measure", action="append", metavar="TOPIC:K=LINK",
+                   help="marker K on LINK, measured on TOPIC (PoseStamped, TransformStamped or "
+                   "PointStamped), or 'TOPIC:PARENT>CHILD:K=LINK' for a TF topic: the pose of "
+                   "CHILD in PARENT (quote it: the shell reads >) (repeatable)")
+    g.add_argument("--tolerance", type=POSITIVE, default=0.05, metavar="S",
+                   help="largest stamp difference of a marker sample and a joint state [s] "
+                   "(default 0.05)")
+    g.add_argument("--still-velocity", type=POSITIVE, default=0.01, metavar="RAD_S",
+                   help="a still robot's largest joint speed [rad/s, m/s] (default 0.01)")
+    g.add_argument("--still-window", type=POSITIVE, default=0.5, metavar="S",
+                   help="shortest still stretch that becomes a pose [s] (default 0.5)")
+
+
+def _read_bag(args, robot):
+    """The poses of ``args``' recording (``read_bag``)."""
+    from .measurements import read_bag
+    return read_bag(args.bag, robot, args.joints, args.measure, tolerance=args.tolerance,
+                    still_velocity=args.still_velocity, still_window=args.still_window)
+
+
+def _bag_markers(args) -> dict[int, str]:
+    """{k: link} of the --measure sources, checked before the robot loads."""
+    from .measurements.bag import marker_sources
+    if not args.measure:
+        raise KincalError("give the source of each marker: --measure TOPIC:K=LINK (or "
+                          "'TOPIC:PARENT>CHILD:K=LINK' for a TF topic)")
+    return {m.index: m.link for m in marker_sources(args.measure)}
+
+
+def _bag_inputs(path) -> list:
+    from .measurements.bag import bag_files
+    return [path, *bag_files(path)] if os.path.exists(path) else [path]
+
+
 def cmd_calibrate(args) -> int:
     from .calibrate import calibrate
     from .measurements import read_csv
@@ -177,16 +219,29 @@ def cmd_calibrate(args) -> int:
 
     from .io.files import check_outputs
 
-    markers = _markers(args.marker)
+    if (args.data is None) == (args.bag is None):
+        raise KincalError("give a CSV or --bag, not both" if args.data else
+                          "give the measurements: DATA.csv, or --bag REC with --measure")
+    if args.bag is not None:
+        if args.marker:
+            raise KincalError("--marker is for a CSV; with --bag each marker's link is in its "
+                              "--measure TOPIC:K=LINK")
+        markers = _bag_markers(args)
+    else:
+        if args.measure:
+            raise KincalError("--measure is for --bag; a CSV's markers are --marker K=LINK")
+        markers = _markers(args.marker)
     if not markers:
         raise KincalError("give the link of each marker: --marker 1=LINK")
     _regular_inputs(("", args.data, "CSV file"), ("--validate", args.validate, "CSV file"))
     robot = _load(args)
     for link in markers.values():
         robot.check_chain(link)
-    inputs = [*robot.input_files, args.data, args.validate]
+    bag = _bag_inputs(args.bag) if args.bag else []
+    inputs = [*robot.input_files, args.data, args.validate, *bag]
     check_outputs({"--export-urdf": args.export_urdf, "--json": args.json}, inputs, args.overwrite)
-    meas = read_csv(args.data, markers, robot.joint_names)
+    meas = _read_bag(args, robot).measurements if args.bag else \
+        read_csv(args.data, markers, robot.joint_names)
     val = read_csv(args.validate, markers, robot.joint_names) if args.validate else None
     for m in (meas, val):
         if m is not None:
@@ -225,6 +280,24 @@ def cmd_calibrate(args) -> int:
         print(f"wrote {exported.path}")
         for note in exported.notes:  # the export's own (a marker moved to its link)
             print(f"note: {note}", file=sys.stderr)
+    return 0
+
+
+def cmd_bag2csv(args) -> int:
+    """A ROS recording's poses written as our CSV (the rest of the pipeline unchanged)."""
+    from .io.files import check_outputs
+    from .measurements import write_csv
+
+    _bag_markers(args)
+    robot = _load(args)
+    check_outputs({"-o": args.output}, [*robot.input_files, *_bag_inputs(args.bag)],
+                  args.overwrite)
+    poses = _read_bag(args, robot)
+    for note in poses.measurements.notes:
+        print(f"note: {note}", file=sys.stderr)
+    out = write_csv(poses.measurements, args.output, overwrite=args.overwrite,
+                    protect=_bag_inputs(args.bag), extra=poses.columns())
+    print(f"wrote {out} ({len(poses.measurements)} poses)")
     return 0
 
 
@@ -539,7 +612,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "(joint columns [rad] named as in the URDF; x{k},y{k},z{k} [m] and "
                        "optionally phix{k},phiy{k},phiz{k} [rad] per marker k).")
     _add_robot_args(c)
-    c.add_argument("data", metavar="DATA.csv")
+    c.add_argument("data", metavar="DATA.csv", nargs="?",
+                   help="the measurement CSV (or --bag REC)")
     c.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K (repeatable)")
     c.add_argument("--validate", metavar="VAL.csv", help="held-out measurements for the report")
     c.add_argument("--params", default="auto", choices=["auto", *models.names()],
@@ -594,7 +668,21 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", metavar="OUT.json", help="write everything as JSON")
     c.add_argument("--overwrite", action="store_true", help="replace existing output files")
     c.add_argument("--quiet", action="store_true", help="no progress messages")
+    _add_bag_args(c, calibrate=True)
     c.set_defaults(func=cmd_calibrate)
+
+    b2 = sub.add_parser("bag2csv", help="write the poses of a ROS recording as a measurement CSV",
+                        description="One pose per still stretch of the joint states (the mean "
+                        "of its samples), paired with the markers' samples by header stamp; "
+                        "written in the CSV contract with the columns time_s [s], samples, "
+                        "spread_q_rad and per marker spread_pos{k}_m, spread_rot{k}_rad (the "
+                        "samples' spread), which the reader ignores.")
+    _add_robot_args(b2)
+    b2.add_argument("bag", metavar="REC", help="ROS 1 .bag, rosbag2 folder, .mcap or .db3")
+    b2.add_argument("-o", "--output", required=True, metavar="OUT.csv")
+    b2.add_argument("--overwrite", action="store_true")
+    _add_bag_args(b2, calibrate=False)
+    b2.set_defaults(func=cmd_bag2csv)
 
     s = sub.add_parser("simulate", help="simulate measurements of a robot with known errors")
     _add_robot_args(s)

@@ -365,11 +365,14 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
 
 
 def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = False,
-              protect=()) -> Path:
+              protect=(), extra: dict | None = None) -> Path:
     """Write measurements in the CSV contract (marker columns first, then joints).
 
     Numbers are written with 17 significant digits (they read back exactly); column names
     that need it are quoted. ``protect``: files that must not be replaced (the run's inputs).
+    ``extra``: {name: (N,) values} columns written after the joints (a time column, the
+    spreads of a recording's poses); the reader ignores them with a note, a time column
+    marks the rows as a time series.
     """
     from ..io.files import atomic_write_text
 
@@ -391,6 +394,9 @@ def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = Fal
             cols.append(matrices_to_rpy(m.rotation))
     header += meas.joint_names
     cols.append(meas.q)
+    for name, values in (extra or {}).items():
+        header.append(name)
+        cols.append(np.asarray(values, float).reshape(len(meas), 1))
     table = np.hstack(cols)
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerow(header)

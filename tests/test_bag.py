@@ -1,0 +1,393 @@
+"""ROS recordings in (``kincal_pin.measurements.bag``), on small recordings written here with
+rosbags' own writers (rosbag2 MCAP and sqlite3, ROS 1) and its typestores.
+
+The oracle: a UR10 whose truth is a perturbed URDF (``oracle.perturbed_urdf``), measured by
+plain Pinocchio; the robot stands still at each pose for a while (a tracker samples it with
+noise) and moves in between on a cosine profile (the tracker samples that too). The CSV of
+the same poses is written by ``oracle.write_pose_csv`` from the means of the samples taken
+at rest (numpy, scipy's rotation mean): a recording must calibrate to the same result.
+"""
+
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from rosbags.rosbag1 import Writer as Writer1
+from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
+from rosbags.typesys import Stores, get_typestore
+from scipy.spatial.transform import Rotation
+
+import kincal_pin as kp
+from kincal_pin.cli import main
+from kincal_pin.errors import MeasurementError
+from kincal_pin.measurements import from_bag, read_bag, read_csv
+from kincal_pin.measurements.bag import MarkerSource
+from oracle import perturbed_urdf, write_pose_csv
+
+LINK = "tool0"
+STILL, MOVE = 1.0, 0.6      # [s] at rest at each pose, moving between poses
+RATE_J, RATE_M = 50.0, 20.0  # [Hz] joint states, tracker
+NOISE = (50e-6, np.deg2rad(0.01))  # tracker noise [m, rad]
+N_POSES = 24
+B = pin.SE3(pin.exp3(np.array([0.2, -0.1, 0.4])), np.array([1.2, -0.4, 0.3]))
+M = pin.SE3(pin.exp3(np.array([0.1, 0.3, -0.2])), np.array([0.03, -0.02, 0.05]))
+
+
+class Session:
+    """A simulated calibration session: joint states and tracker samples in time."""
+
+    def __init__(self, tmp_path, ur10, seed=3, moving_only=False):
+        rng = np.random.default_rng(seed)
+        self.joints = ur10.joint_names
+        truth = tmp_path / "true.urdf"
+        truth.write_text(perturbed_urdf(ur10.urdf_xml, rng))
+        model = pin.buildModelFromUrdf(str(truth))
+        data = model.createData()
+        fid = model.getFrameId(LINK)
+        lo, hi = ur10.joint_limits()
+        lo, hi = np.maximum(lo, -3.0), np.minimum(hi, 3.0)
+        self.Q = rng.uniform(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), (N_POSES, len(lo)))
+        still = 0.0 if moving_only else STILL
+        period = still + MOVE
+        T = N_POSES * period
+
+        def q_at(t):
+            """Configuration [rad] and joint velocity [rad/s] at time t [s]."""
+            i = min(int(t // period), N_POSES - 1)
+            s = t - i * period
+            a, b = self.Q[i], self.Q[(i + 1) % N_POSES]
+            if not moving_only and (s < still or i == N_POSES - 1):
+                return a.copy(), np.zeros_like(a)
+            u = (s - still) / MOVE
+            return (a + (b - a) * (1 - np.cos(np.pi * u)) / 2,
+                    (b - a) * np.pi / (2 * MOVE) * np.sin(np.pi * u))
+
+        def measure(q):
+            pin.framesForwardKinematics(model, data, q)
+            X = B * data.oMf[fid] * M
+            return (X.translation + rng.normal(0, NOISE[0], 3),
+                    X.rotation @ pin.exp3(rng.normal(0, NOISE[1], 3)))
+
+        t0 = 1_700_000_000.0  # epoch seconds, as a robot's clock gives
+        self.t0 = t0
+        tj = np.arange(0.0, T, 1 / RATE_J)
+        self.js = [(t0 + t, *q_at(t)) for t in tj]
+        # tracker samples: at rest away from the stretch's edges, and while moving
+        self.tracker, self.rest = [], [[] for _ in range(N_POSES)]
+        for i in range(N_POSES):
+            start = i * period
+            for t in np.arange(start + 0.1, start + still - 0.1, 1 / RATE_M):
+                p, R = measure(self.Q[i])
+                self.tracker.append((t0 + t, p, R))
+                self.rest[i].append((p, R))
+            if i < N_POSES - 1:
+                for t in np.arange(start + still + 0.1, start + period - 0.1, 1 / RATE_M):
+                    self.tracker.append((t0 + t, *measure(q_at(t)[0])))
+
+    def csv(self, path):
+        """The CSV of the same poses: the mean of each pose's samples at rest."""
+        P = np.array([np.mean([p for p, _ in r], axis=0) for r in self.rest])
+        R = np.array([Rotation.from_matrix(np.array([R for _, R in r])).mean().as_matrix()
+                      for r in self.rest])
+        write_pose_csv(path, self.joints, self.Q, P, R)
+        return path
+
+
+# ------------------------------------------------------------------ writing recordings
+
+def _time(ts, t):
+    sec = int(np.floor(t))
+    return ts.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=int(round((t - sec) * 1e9)))
+
+
+def _header(ts, t, frame):
+    H = ts.types["std_msgs/msg/Header"]
+    kw = {"seq": 0} if "seq" in H.__dataclass_fields__ else {}
+    return H(stamp=_time(ts, t), frame_id=frame, **kw)
+
+
+def _messages(ts, s, kind="pose", velocity=False, drop_joint=None, swap=False, names=None):
+    """[(topic, msgtype, log time [ns], message)] of a session, in log-time order.
+
+    kind: the tracker's message, "pose" (PoseStamped), "transform" (TransformStamped), "point"
+    (PointStamped) or "tf" (TFMessage on /tf with other edges, the marker's inverted)."""
+    T = ts.types
+    out = []
+    names = names or s.joints
+    for n, (t, q, v) in enumerate(s.js):
+        nm, pos, vel = list(names), q.copy(), v.copy()
+        if drop_joint is not None and n % 7 == 3:
+            k = nm.index(drop_joint)
+            nm.pop(k)
+            pos, vel = np.delete(pos, k), np.delete(vel, k)
+        stamp = t
+        if swap and n % 10 == 4 and n + 1 < len(s.js):  # this message's stamp is the next's
+            stamp, q1, v1 = s.js[n + 1]
+            pos, vel = q1.copy(), v1.copy()
+        elif swap and n % 10 == 5:
+            stamp, q0, v0 = s.js[n - 1]
+            pos, vel = q0.copy(), v0.copy()
+        msg = T["sensor_msgs/msg/JointState"](
+            header=_header(ts, stamp, ""), name=nm, position=pos,
+            velocity=vel if velocity else np.array([], float), effort=np.array([], float))
+        out.append(("/joint_states", "sensor_msgs/msg/JointState", int(t * 1e9), msg))
+    for t, p, R in s.tracker:
+        x, y, z, w = Rotation.from_matrix(R).as_quat()
+        Pt, Qt, V3 = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"], \
+            T["geometry_msgs/msg/Vector3"]
+        log = int((t + 0.003) * 1e9)  # the tracker's latency: logged after its stamp
+        if kind == "pose":
+            msg = T["geometry_msgs/msg/PoseStamped"](
+                header=_header(ts, t, "tracker"),
+                pose=T["geometry_msgs/msg/Pose"](position=Pt(x=p[0], y=p[1], z=p[2]),
+                                                 orientation=Qt(x=x, y=y, z=z, w=w)))
+            out.append(("/tracker/tool_pose", "geometry_msgs/msg/PoseStamped", log, msg))
+        elif kind == "point":
+            msg = T["geometry_msgs/msg/PointStamped"](header=_header(ts, t, "tracker"),
+                                                      point=Pt(x=p[0], y=p[1], z=p[2]))
+            out.append(("/tracker/tool_point", "geometry_msgs/msg/PointStamped", log, msg))
+        else:
+            def tf(parent, child, p, R):
+                x, y, z, w = Rotation.from_matrix(R).as_quat()
+                return T["geometry_msgs/msg/TransformStamped"](
+                    header=_header(ts, t, parent), child_frame_id=child,
+                    transform=T["geometry_msgs/msg/Transform"](
+                        translation=V3(x=p[0], y=p[1], z=p[2]),
+                        rotation=Qt(x=x, y=y, z=z, w=w)))
+            if kind == "transform":
+                out.append(("/tracker/tool_tf", "geometry_msgs/msg/TransformStamped", log,
+                            tf("tracker", "tool_marker", p, R)))
+            else:  # the marker's edge recorded child -> parent, beside another edge
+                inv = pin.SE3(R, p).inverse()
+                msg = T["tf2_msgs/msg/TFMessage"](transforms=[
+                    tf("world", "odom", np.zeros(3), np.eye(3)),
+                    tf("/tool_marker", "tracker", inv.translation, inv.rotation)])
+                out.append(("/tf", "tf2_msgs/msg/TFMessage", log, msg))
+    out.sort(key=lambda m: m[2])
+    return out
+
+
+def write_recording(path, fmt, msgs):
+    """A recording of ``msgs`` with rosbags' own writers: fmt "mcap", "sqlite3" (rosbag2
+    folders) or "ros1" (a .bag)."""
+    ros1 = fmt == "ros1"
+    ts = _store(ros1)
+    if ros1:
+        writer = Writer1(path)
+    else:
+        writer = Writer2(path, version=9, storage_plugin=StoragePlugin.MCAP if fmt == "mcap"
+                         else StoragePlugin.SQLITE3)
+    with writer as w:
+        conns = {}
+        for topic, typ, log, msg in msgs:
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, typ, typestore=ts)
+            raw = ts.serialize_ros1(msg, typ) if ros1 else ts.serialize_cdr(msg, typ)
+            w.write(conns[topic], log, raw)
+    return path
+
+
+def _store(ros1):
+    """rosbags' typestore; ROS 1's given tf2_msgs/TFMessage (Noetic's store lacks it)."""
+    if not ros1:
+        return get_typestore(Stores.ROS2_HUMBLE)
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    ts.register({"tf2_msgs/msg/TFMessage":
+                 get_typestore(Stores.ROS2_HUMBLE).fielddefs["tf2_msgs/msg/TFMessage"]})
+    return ts
+
+
+def _recording(tmp_path, s, fmt, name="rec", **kw):
+    ts = _store(fmt == "ros1")
+    path = tmp_path / (f"{name}.bag" if fmt == "ros1" else name)
+    return write_recording(path, fmt, _messages(ts, s, **kw))
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("session")
+    ur10 = kp.load_robot("ur10")
+    s = Session(tmp, ur10)
+    s.csv_path = s.csv(tmp / "poses.csv")
+    s.robot = ur10
+    s.csv_fit = kp.calibrate(ur10, read_csv(s.csv_path, {1: LINK}, ur10.joint_names),
+                             params="full")
+    return s
+
+
+# ------------------------------------------------------------------ the same result as the CSV
+
+CASES = {  # format: (tracker message, --measure source, with JointState velocities)
+    "mcap": ("pose", "/tracker/tool_pose:1=tool0", False),
+    "sqlite3": ("transform", "/tracker/tool_tf:1=tool0", False),
+    "ros1": ("tf", "/tf:tracker>tool_marker:1=tool0", True),
+}
+
+
+@pytest.mark.parametrize("fmt", list(CASES))
+def test_recording_calibrates_as_the_csv_of_the_same_poses(tmp_path, session, fmt):
+    kind, spec, velocity = CASES[fmt]
+    path = _recording(tmp_path, session, fmt, kind=kind, velocity=velocity)
+    got = read_bag(path, session.robot, "/joint_states", [spec])
+    meas = got.measurements
+    assert len(meas) == N_POSES
+    assert meas.ordered and meas.joint_names == session.joints
+    np.testing.assert_allclose(meas.q, session.Q, atol=1e-12)
+    assert got.counts["still_stretches"] == N_POSES
+    assert got.counts["marker1_moving"] > 0 and got.counts["marker1_unpaired"] == 0
+    assert ("recorded velocities" if velocity else "finite differences") in meas.notes[0]
+    assert (got.samples >= (STILL - 0.1) * RATE_J).all()  # the joint samples at rest
+    fit = kp.calibrate(session.robot, meas, params="full")
+    diff = np.abs(fit.fit.x - session.csv_fit.fit.x).max()
+    print(fmt, "max parameter difference bag vs CSV", diff)
+    assert diff < 1e-9
+    # and the spread of the samples is the tracker's noise
+    assert 0.5 * NOISE[0] * np.sqrt(3) < np.median(got.position_spread[1]) < 1.5 * NOISE[0] * np.sqrt(3)
+    assert 0.5 * NOISE[1] * np.sqrt(3) < np.median(got.orientation_spread[1]) < 1.5 * NOISE[1] * np.sqrt(3)
+
+
+def test_a_bare_mcap_file_and_a_point_topic(tmp_path, session):
+    path = _recording(tmp_path, session, "mcap", kind="point")
+    bare = next(path.glob("*.mcap"))
+    a = from_bag(path, session.robot, measure="/tracker/tool_point:1=tool0")
+    b = from_bag(bare, session.robot, measure={"/tracker/tool_point": (1, "tool0")})
+    assert a.markers[0].rotation is None and a.markers[0].position.shape == (N_POSES, 3)
+    np.testing.assert_array_equal(a.markers[0].position, b.markers[0].position)
+    want = np.array([np.mean([p for p, _ in r], axis=0) for r in session.rest])
+    np.testing.assert_allclose(a.markers[0].position, want, atol=1e-12)
+
+
+# ------------------------------------------------------------------ messy recordings
+
+def test_out_of_order_stamps_are_sorted(tmp_path, session):
+    plain = read_bag(_recording(tmp_path, session, "mcap", name="a"), session.robot,
+                     measure=["/tracker/tool_pose:1=tool0"])
+    swapped = read_bag(_recording(tmp_path, session, "mcap", name="b", swap=True),
+                       session.robot, measure=["/tracker/tool_pose:1=tool0"])
+    n = plain.counts["joint_messages"]
+    assert swapped.counts["joint_messages_out_of_order"] == len(range(5, n, 10))
+    assert plain.counts["joint_messages_out_of_order"] == 0
+    assert any("stamped before an earlier one: sorted" in n for n in swapped.measurements.notes)
+    np.testing.assert_array_equal(swapped.measurements.q, plain.measurements.q)
+    np.testing.assert_array_equal(swapped.measurements.markers[0].position,
+                                  plain.measurements.markers[0].position)
+
+
+def test_a_joint_missing_from_some_messages_is_dropped_and_counted(tmp_path, session):
+    path = _recording(tmp_path, session, "sqlite3", drop_joint="elbow_joint")
+    got = read_bag(path, session.robot, measure=["/tracker/tool_pose:1=tool0"])
+    n = got.counts["joint_messages"]
+    lacking = len(range(3, n, 7))
+    assert got.counts["joint_messages_incomplete"] == lacking
+    assert got.counts["joint_samples"] == n - lacking
+    assert any(f"{lacking} of {n} message(s) lack a joint reading (elbow_joint ({lacking}))"
+               in x for x in got.measurements.notes), got.measurements.notes
+    np.testing.assert_allclose(got.measurements.q, session.Q, atol=1e-12)
+
+
+def test_foreign_joints_are_ignored_with_a_note(tmp_path, session):
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    msgs = _messages(ts, session, names=session.joints)
+    for _, typ, _, m in msgs:  # a gripper joint in the same messages
+        if typ.endswith("JointState"):
+            m.name.append("gripper_finger_joint")
+            m.position = np.r_[m.position, 0.02]
+    got = from_bag(write_recording(tmp_path / "g", "mcap", msgs), session.robot,
+                   measure=["/tracker/tool_pose:1=tool0"])
+    assert any("gripper_finger_joint are not the robot's readings: ignored" in n
+               for n in got.notes)
+    assert got.joint_names == session.joints
+
+
+def test_a_missing_topic_names_it_and_the_topics_present(tmp_path, session):
+    path = _recording(tmp_path, session, "mcap")
+    with pytest.raises(MeasurementError) as e:
+        from_bag(path, session.robot, measure=["/camera/tool_pose:1=tool0"])
+    msg = str(e.value)
+    assert "topic /camera/tool_pose (marker 1) is not in the recording" in msg
+    assert "/joint_states (sensor_msgs/msg/JointState)" in msg
+    assert "/tracker/tool_pose (geometry_msgs/msg/PoseStamped)" in msg
+    with pytest.raises(MeasurementError, match="topic /js .joint states. is not in"):
+        from_bag(path, session.robot, "/js", measure=["/tracker/tool_pose:1=tool0"])
+    with pytest.raises(MeasurementError, match="carries sensor_msgs/msg/JointState; expected "
+                       "geometry_msgs/msg/PoseStamped"):
+        from_bag(path, session.robot, measure=["/joint_states:1=tool0"])
+
+
+def test_a_tf_edge_that_is_not_there_lists_the_edges(tmp_path, session):
+    path = _recording(tmp_path, session, "ros1", kind="tf")
+    with pytest.raises(MeasurementError, match="no transform between world and tool_marker "
+                       "on /tf; the edges there: tool_marker>tracker, world>odom"):
+        from_bag(path, session.robot, measure=["/tf:world>tool_marker:1=tool0"])
+    with pytest.raises(MeasurementError, match="is a TF topic: name the two frames"):
+        from_bag(path, session.robot, measure=["/tf:1=tool0"])
+
+
+def test_a_moving_robot_with_no_still_stretch(tmp_path, session, ur10):
+    s = Session(tmp_path, ur10, moving_only=True)
+    path = _recording(tmp_path, s, "mcap")
+    with pytest.raises(MeasurementError) as e:
+        from_bag(path, ur10, measure=["/tracker/tool_pose:1=tool0"])
+    assert "the robot never stands still on /joint_states" in str(e.value)
+    assert "the longest still run lasts" in str(e.value)
+    assert main(["bag2csv", "ur10", str(path), "--measure", "/tracker/tool_pose:1=tool0",
+                 "-o", str(tmp_path / "p.csv")]) == 2
+    assert not (tmp_path / "p.csv").exists()
+
+
+@pytest.mark.parametrize("spec, match", [
+    ("/tracker/tool_pose", "expected TOPIC:K=LINK"),
+    ("/tf:world", "an unquoted > is the shell's"),
+    ("/tf:world>:1=tool0", "two different frame names"),
+    ("/tracker/tool_pose:x=tool0", "expected TOPIC:K=LINK"),
+])
+def test_bad_marker_sources(spec, match):
+    with pytest.raises(MeasurementError, match=match):
+        MarkerSource.parse(spec)
+
+
+def test_damaged_and_wrong_inputs_are_one_error(tmp_path, session):
+    bad = tmp_path / "junk.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + b"\0" * 64)
+    with pytest.raises(MeasurementError, match="junk.mcap: cannot be read as a ROS recording"):
+        from_bag(bad, session.robot, measure=["/t:1=tool0"])
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(MeasurementError, match="without metadata.yaml"):
+        from_bag(tmp_path / "folder", session.robot, measure=["/t:1=tool0"])
+    with pytest.raises(MeasurementError, match="unknown recording format '.txt'"):
+        (tmp_path / "x.txt").write_text("x")
+        from_bag(tmp_path / "x.txt", session.robot, measure=["/t:1=tool0"])
+
+
+# ------------------------------------------------------------------ the command line
+
+def test_cli_calibrate_from_a_bag_and_bag2csv(tmp_path, session, capsys):
+    path = _recording(tmp_path, session, "ros1", kind="pose")
+    spec = "/tracker/tool_pose:1=tool0"
+    assert main(["calibrate", "ur10", "--bag", str(path), "--joints", "/joint_states",
+                 "--measure", spec, "--params", "full", "--quiet",
+                 "--json", str(tmp_path / "bag.json")]) == 0
+    out = capsys.readouterr().out
+    assert f"read {path} (ROS 1 bag)" in out
+    csv = tmp_path / "poses.csv"
+    assert main(["bag2csv", "ur10", str(path), "--measure", spec, "-o", str(csv)]) == 0
+    header = csv.read_text().splitlines()[0].split(",")
+    assert header[-5:] == ["time_s", "samples", "spread_q_rad", "spread_pos1_m",
+                           "spread_rot1_rad"]
+    assert main(["calibrate", "ur10", str(csv), "--marker", "1=tool0", "--params", "full",
+                 "--quiet", "--json", str(tmp_path / "csv.json")]) == 0
+    a, b = (json.loads((tmp_path / f).read_text()) for f in ("bag.json", "csv.json"))
+    pa = {p["name"]: p["value"] for p in a["parameters"]}
+    pb = {p["name"]: p["value"] for p in b["parameters"]}
+    assert pa.keys() == pb.keys()
+    assert max(abs(pa[k] - pb[k]) for k in pa) < 1e-9
+    want = {p["name"]: p["value"] for p in session.csv_fit.parameters()}
+    assert max(abs(pa[k] - want[k]) for k in pa) < 1e-9
+    # the output never replaces the recording; a bad option is one error line
+    assert main(["bag2csv", "ur10", str(path), "--measure", spec, "-o", str(path),
+                 "--overwrite"]) == 2
+    assert main(["calibrate", "ur10", str(csv), "--bag", str(path), "--measure", spec]) == 2
+    err = capsys.readouterr().err
+    assert err.count("kincal: error:") == 2
+    assert "give a CSV or --bag, not both" in err
