@@ -391,3 +391,46 @@ def test_cli_calibrate_from_a_bag_and_bag2csv(tmp_path, session, capsys):
     err = capsys.readouterr().err
     assert err.count("kincal: error:") == 2
     assert "give a CSV or --bag, not both" in err
+
+
+def test_a_folder_recording_on_the_command_line(tmp_path, session, capsys):
+    path = _recording(tmp_path, session, "sqlite3", kind="pose")
+    csv = tmp_path / "f.csv"
+    assert main(["bag2csv", "ur10", str(path), "--measure", "/tracker/tool_pose:1=tool0",
+                 "-o", str(csv)]) == 0
+    meas = read_csv(csv, {1: LINK}, session.joints)
+    assert meas.ordered and len(meas) == N_POSES
+    np.testing.assert_allclose(meas.q, session.Q, atol=1e-12)
+    capsys.readouterr()
+    assert main(["calibrate", "ur10", "--bag", str(path), "--measure", "/camera/pose:1=tool0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("kincal: error: ") and "/camera/pose" in err[0]
+
+
+def test_a_tracker_on_another_clock_pairs_nothing(tmp_path, session):
+    ts = _store(False)
+    msgs = _messages(ts, session)
+    for _, typ, _, m in msgs:
+        if typ.endswith("PoseStamped"):
+            m.header.stamp.sec += 100
+    with pytest.raises(MeasurementError, match="none of its .* samples lies in a still stretch"):
+        from_bag(write_recording(tmp_path / "c", "mcap", msgs), session.robot,
+                 measure=["/tracker/tool_pose:1=tool0"])
+
+
+def test_a_nonstandard_type_definition_is_refused_and_never_registered(tmp_path, session):
+    import sys
+    ts = _store(False)
+    path = tmp_path / "h"
+    with Writer2(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        msgdef, _ = ts.generate_msgdef("sensor_msgs/msg/JointState", ros_version=2)
+        c = w.add_connection("/joint_states", "sensor_msgs/msg/JointState",
+                             msgdef=msgdef, rihs01="RIHS01_" + "0" * 64)
+        for _, typ, log, m in _messages(ts, session)[:5]:
+            w.write(c, log, ts.serialize_cdr(m, typ))
+    sys.modules.pop("rosbags.usertypes", None)
+    with pytest.raises(MeasurementError, match="definition differs from the standard one"):
+        from_bag(path, session.robot, measure=["/joint_states:1=tool0"])
+    ok = _recording(tmp_path, session, "mcap")
+    from_bag(ok, session.robot, measure=["/tracker/tool_pose:1=tool0"])
+    assert "rosbags.usertypes" not in sys.modules  # no definition of the file registered
