@@ -13,8 +13,10 @@ import json
 import numpy as np
 import pinocchio as pin
 import pytest
+from oracle import perturbed_urdf, write_pose_csv
 from rosbags.rosbag1 import Writer as Writer1
-from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 from scipy.spatial.transform import Rotation
 
@@ -23,7 +25,6 @@ from kincal_pin.cli import main
 from kincal_pin.errors import MeasurementError
 from kincal_pin.measurements import from_bag, read_bag, read_csv
 from kincal_pin.measurements.bag import MarkerSource
-from oracle import perturbed_urdf, write_pose_csv
 
 LINK = "tool0"
 STILL, MOVE = 1.0, 0.6      # [s] at rest at each pose, moving between poses
@@ -37,8 +38,10 @@ M = pin.SE3(pin.exp3(np.array([0.1, 0.3, -0.2])), np.array([0.03, -0.02, 0.05]))
 class Session:
     """A simulated calibration session: joint states and tracker samples in time."""
 
-    def __init__(self, tmp_path, ur10, seed=3, moving_only=False):
+    def __init__(self, tmp_path, ur10, seed=3, moving_only=False, n_poses=None, rate_j=RATE_J,
+                 q_noise=0.0):
         rng = np.random.default_rng(seed)
+        n = n_poses or N_POSES
         self.joints = ur10.joint_names
         truth = tmp_path / "true.urdf"
         truth.write_text(perturbed_urdf(ur10.urdf_xml, rng))
@@ -47,17 +50,17 @@ class Session:
         fid = model.getFrameId(LINK)
         lo, hi = ur10.joint_limits()
         lo, hi = np.maximum(lo, -3.0), np.minimum(hi, 3.0)
-        self.Q = rng.uniform(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), (N_POSES, len(lo)))
+        self.Q = rng.uniform(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), (n, len(lo)))
         still = 0.0 if moving_only else STILL
         period = still + MOVE
-        T = N_POSES * period
+        T = n * period
 
         def q_at(t):
             """Configuration [rad] and joint velocity [rad/s] at time t [s]."""
-            i = min(int(t // period), N_POSES - 1)
+            i = min(int(t // period), n - 1)
             s = t - i * period
-            a, b = self.Q[i], self.Q[(i + 1) % N_POSES]
-            if not moving_only and (s < still or i == N_POSES - 1):
+            a, b = self.Q[i], self.Q[(i + 1) % n]
+            if not moving_only and (s < still or i == n - 1):
                 return a.copy(), np.zeros_like(a)
             u = (s - still) / MOVE
             return (a + (b - a) * (1 - np.cos(np.pi * u)) / 2,
@@ -71,17 +74,20 @@ class Session:
 
         t0 = 1_700_000_000.0  # epoch seconds, as a robot's clock gives
         self.t0 = t0
-        tj = np.arange(0.0, T, 1 / RATE_J)
-        self.js = [(t0 + t, *q_at(t)) for t in tj]
+        tj = np.arange(0.0, T, 1 / rate_j)
+        self.js = []
+        for t in tj:  # the encoders' noise on the positions (velocities: the controller's)
+            q, v = q_at(t)
+            self.js.append((t0 + t, q + rng.normal(0, q_noise, len(q)), v))
         # tracker samples: at rest away from the stretch's edges, and while moving
-        self.tracker, self.rest = [], [[] for _ in range(N_POSES)]
-        for i in range(N_POSES):
+        self.tracker, self.rest = [], [[] for _ in range(n)]
+        for i in range(n):
             start = i * period
             for t in np.arange(start + 0.1, start + still - 0.1, 1 / RATE_M):
                 p, R = measure(self.Q[i])
                 self.tracker.append((t0 + t, p, R))
                 self.rest[i].append((p, R))
-            if i < N_POSES - 1:
+            if i < n - 1:
                 for t in np.arange(start + still + 0.1, start + period - 0.1, 1 / RATE_M):
                     self.tracker.append((t0 + t, *measure(q_at(t)[0])))
 
@@ -98,13 +104,24 @@ class Session:
 
 def _time(ts, t):
     sec = int(np.floor(t))
-    return ts.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=int(round((t - sec) * 1e9)))
+    return ts.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=round((t - sec) * 1e9))
 
 
 def _header(ts, t, frame):
     H = ts.types["std_msgs/msg/Header"]
     kw = {"seq": 0} if "seq" in H.__dataclass_fields__ else {}
     return H(stamp=_time(ts, t), frame_id=frame, **kw)
+
+
+def _transform(ts, t, parent, child, p, R):
+    """A TransformStamped: the pose (p [m], R) of ``child`` in ``parent`` at t [s]."""
+    T = ts.types
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return T["geometry_msgs/msg/TransformStamped"](
+        header=_header(ts, t, parent), child_frame_id=child,
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=p[0], y=p[1], z=p[2]),
+            rotation=T["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)))
 
 
 def _messages(ts, s, kind="pose", velocity=False, drop_joint=None, swap=False, names=None):
@@ -134,8 +151,7 @@ def _messages(ts, s, kind="pose", velocity=False, drop_joint=None, swap=False, n
         out.append(("/joint_states", "sensor_msgs/msg/JointState", int(t * 1e9), msg))
     for t, p, R in s.tracker:
         x, y, z, w = Rotation.from_matrix(R).as_quat()
-        Pt, Qt, V3 = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"], \
-            T["geometry_msgs/msg/Vector3"]
+        Pt, Qt = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
         log = int((t + 0.003) * 1e9)  # the tracker's latency: logged after its stamp
         if kind == "pose":
             msg = T["geometry_msgs/msg/PoseStamped"](
@@ -147,23 +163,15 @@ def _messages(ts, s, kind="pose", velocity=False, drop_joint=None, swap=False, n
             msg = T["geometry_msgs/msg/PointStamped"](header=_header(ts, t, "tracker"),
                                                       point=Pt(x=p[0], y=p[1], z=p[2]))
             out.append(("/tracker/tool_point", "geometry_msgs/msg/PointStamped", log, msg))
-        else:
-            def tf(parent, child, p, R):
-                x, y, z, w = Rotation.from_matrix(R).as_quat()
-                return T["geometry_msgs/msg/TransformStamped"](
-                    header=_header(ts, t, parent), child_frame_id=child,
-                    transform=T["geometry_msgs/msg/Transform"](
-                        translation=V3(x=p[0], y=p[1], z=p[2]),
-                        rotation=Qt(x=x, y=y, z=z, w=w)))
-            if kind == "transform":
-                out.append(("/tracker/tool_tf", "geometry_msgs/msg/TransformStamped", log,
-                            tf("tracker", "tool_marker", p, R)))
-            else:  # the marker's edge recorded child -> parent, beside another edge
-                inv = pin.SE3(R, p).inverse()
-                msg = T["tf2_msgs/msg/TFMessage"](transforms=[
-                    tf("world", "odom", np.zeros(3), np.eye(3)),
-                    tf("/tool_marker", "tracker", inv.translation, inv.rotation)])
-                out.append(("/tf", "tf2_msgs/msg/TFMessage", log, msg))
+        elif kind == "transform":
+            out.append(("/tracker/tool_tf", "geometry_msgs/msg/TransformStamped", log,
+                        _transform(ts, t, "tracker", "tool_marker", p, R)))
+        else:  # the marker's edge recorded child -> parent, beside another edge
+            inv = pin.SE3(R, p).inverse()
+            msg = T["tf2_msgs/msg/TFMessage"](transforms=[
+                _transform(ts, t, "world", "odom", np.zeros(3), np.eye(3)),
+                _transform(ts, t, "/tool_marker", "tracker", inv.translation, inv.rotation)])
+            out.append(("/tf", "tf2_msgs/msg/TFMessage", log, msg))
     out.sort(key=lambda m: m[2])
     return out
 
@@ -243,8 +251,9 @@ def test_recording_calibrates_as_the_csv_of_the_same_poses(tmp_path, session, fm
     print(fmt, "max parameter difference bag vs CSV", diff)
     assert diff < 1e-9
     # and the spread of the samples is the tracker's noise
-    assert 0.5 * NOISE[0] * np.sqrt(3) < np.median(got.position_spread[1]) < 1.5 * NOISE[0] * np.sqrt(3)
-    assert 0.5 * NOISE[1] * np.sqrt(3) < np.median(got.orientation_spread[1]) < 1.5 * NOISE[1] * np.sqrt(3)
+    rms = np.sqrt(3) * np.array(NOISE)  # RMS of the norm of 3-D Gaussian noise
+    assert 0.5 * rms[0] < np.median(got.position_spread[1]) < 1.5 * rms[0]
+    assert 0.5 * rms[1] < np.median(got.orientation_spread[1]) < 1.5 * rms[1]
 
 
 def test_a_bare_mcap_file_and_a_point_topic(tmp_path, session):
@@ -434,3 +443,23 @@ def test_a_nonstandard_type_definition_is_refused_and_never_registered(tmp_path,
     ok = _recording(tmp_path, session, "mcap")
     from_bag(ok, session.robot, measure=["/tracker/tool_pose:1=tool0"])
     assert "rosbags.usertypes" not in sys.modules  # no definition of the file registered
+
+
+def test_noisy_encoders_at_a_high_rate_still_stand_still(tmp_path, ur10):
+    """Differences over +-window/10, not neighbour to neighbour: 1e-5 rad of encoder noise at
+    500 Hz would read as motion between neighbours."""
+    from kincal_pin.measurements.still import joint_speed
+    s = Session(tmp_path, ur10, n_poses=4, rate_j=500.0, q_noise=1e-5)
+    got = read_bag(_recording(tmp_path, s, "mcap"), ur10,
+                   measure=["/tracker/tool_pose:1=tool0"])
+    assert got.counts["still_stretches"] == 4 and got.counts["short_stretches"] == 0
+    np.testing.assert_allclose(got.measurements.q, s.Q, atol=5e-6)  # 1e-5 / sqrt(~450)
+    assert np.median(got.joint_spread) == pytest.approx(1e-5, rel=0.2)
+    t = np.array([j[0] for j in s.js]) - s.t0
+    q = np.array([j[1] for j in s.js])
+    rest = t < STILL - 0.1  # the first pose, at rest
+    neighbours = joint_speed(t[rest], q[rest], span=0.0)
+    spanned = joint_speed(t[rest], q[rest], span=0.05)
+    print("speed at rest [rad/s]: neighbours median", np.median(neighbours), "max",
+          neighbours.max(), "; over +-0.05 s median", np.median(spanned), "max", spanned.max())
+    assert neighbours.max() > 0.01 > 10 * spanned.max()

@@ -60,7 +60,7 @@ class MarkerSource:
     SYNTAX = "TOPIC:K=LINK or 'TOPIC:PARENT>CHILD:K=LINK' (quoted: a shell reads > itself)"
 
     @classmethod
-    def parse(cls, text: str) -> "MarkerSource":
+    def parse(cls, text: str) -> MarkerSource:
         """``TOPIC:K=LINK`` (``/tracker/tool_pose:1=tool0``) or ``TOPIC:PARENT>CHILD:K=LINK``
         (``/tf:world>tool_marker:1=tool0``)."""
         if not isinstance(text, str):
@@ -186,7 +186,7 @@ def _damaged(src: str, what: str = "cannot be read as a ROS recording"):
         yield
     except KincalError:
         raise
-    except Exception as exc:  # rosbags raises many kinds on a damaged file: all are input errors
+    except Exception as exc:  # noqa: BLE001 (rosbags raises many kinds on a damaged file)
         raise MeasurementError(f"{what} ({type(exc).__name__}: {exc})", source=src) from None
 
 
@@ -504,9 +504,10 @@ def read_bag(path, robot, joints_topic: str = "/joint_states", measure=(),
         t, q, v, names = _joint_stream(rec, joints_topic, list(robot.kinematics.reading_names),
                                        notes, counts)
         streams = [(m, *_marker_stream(rec, m, notes, counts)) for m in sources]
-    speed = joint_speed(t, q, v)
+    speed = joint_speed(t, q, v, span=opts.window / 10)
     stretches, short = still_stretches(t, speed, opts.velocity, opts.window)
-    how = "the recorded velocities" if v is not None else "finite differences of the positions"
+    how = "the recorded velocities" if v is not None else \
+        f"finite differences of the positions over +-{opts.window / 10:g} s"
     counts.update(joint_samples=len(t), still_stretches=len(stretches), short_stretches=short)
     if not stretches:
         runs, _ = still_stretches(t, speed, opts.velocity, 0.0)

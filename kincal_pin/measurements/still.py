@@ -5,7 +5,7 @@ moves from pose to pose; a calibration needs poses. Here (pure numpy, no ROS typ
 
 - a joint sample is *still* when every joint's speed there is at most ``velocity``
   [rad/s; m/s for a prismatic joint]: the recorded velocity when the recording has one for
-  every joint, else central finite differences of the positions over the time stamps;
+  every joint, else central finite differences of the positions over +-``window`` / 10;
 - a *still stretch* is a maximal run of still samples lasting at least ``window`` [s];
   shorter runs are dropped (counted);
 - a marker sample is *paired* when a joint sample's stamp differs from its own by at most
@@ -48,17 +48,24 @@ class StillOptions:
                 raise InvalidArgument(f"{name} {v!r}: a finite number > 0 is needed")
 
 
-def joint_speed(t: np.ndarray, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
+def joint_speed(t: np.ndarray, q: np.ndarray, v: np.ndarray | None = None,
+                span: float = 0.05) -> np.ndarray:
     """(N,) largest joint speed at each sample [rad/s, m/s]: ``|v|`` when given, else central
-    finite differences of ``q`` (N, J) over the stamps ``t`` (N,) [s] (one-sided at the ends;
-    stamps strictly increasing)."""
+    finite differences of ``q`` (N, J) over the stamps ``t`` (N,) [s] (strictly increasing)
+    between the samples ``span`` [s] before and after (the neighbours where the samples are
+    further apart; one-sided at the ends). Over a span rather than neighbour to neighbour,
+    the encoders' noise does not grow with the rate: 1e-5 rad of noise at 500 Hz, a UR10 at
+    rest for 0.9 s, reads median 5.7e-3 and largest 1.4e-2 rad/s neighbour to neighbour (over
+    the default 0.01 threshold), 2.3e-4 and 5.5e-4 rad/s over +-0.05 s
+    (tests/test_bag.py::test_noisy_encoders_at_a_high_rate_still_stand_still, -s)."""
     if v is not None:
         return np.abs(v).max(axis=1)
     n = len(t)
     if n < 2:
         return np.full(n, np.inf)
-    lo = np.r_[0, np.arange(n - 2), n - 2]
-    hi = np.r_[1, np.arange(2, n), n - 1]
+    i = np.arange(n)
+    lo = np.minimum(np.searchsorted(t, t - span, side="left"), np.maximum(i - 1, 0))
+    hi = np.maximum(np.searchsorted(t, t + span, side="right") - 1, np.minimum(i + 1, n - 1))
     dq = np.abs(q[hi] - q[lo]).max(axis=1)
     return dq / (t[hi] - t[lo])
 
