@@ -176,6 +176,8 @@ def _add_bag_args(p, calibrate: bool):
     if calibrate:
         g.add_argument("--bag", metavar="REC", help="read the poses from a ROS recording "
                        "instead of a CSV (with --joints and --measure)")
+        g.add_argument("--validate-bag", metavar="REC", help="held-out recording for the report "
+                       "(the same topics)")
     g.add_argument("--joints", default="/joint_states", metavar="TOPIC",
                    help="the sensor_msgs/JointState topic (default /joint_states)")
     g.add_argument("--measure", action="append", metavar="TOPIC:K=LINK",
@@ -191,10 +193,10 @@ def _add_bag_args(p, calibrate: bool):
                    help="shortest still stretch that becomes a pose [s] (default 0.5)")
 
 
-def _read_bag(args, robot):
-    """The poses of ``args``' recording (``read_bag``)."""
+def _read_bag(args, robot, path=None):
+    """The poses of ``args``' recording, or of ``path`` with its options (``read_bag``)."""
     from .measurements import read_bag
-    return read_bag(args.bag, robot, args.joints, args.measure, tolerance=args.tolerance,
+    return read_bag(path or args.bag, robot, args.joints, args.measure, tolerance=args.tolerance,
                     still_velocity=args.still_velocity, still_window=args.still_window)
 
 
@@ -222,6 +224,9 @@ def cmd_calibrate(args) -> int:
     if (args.data is None) == (args.bag is None):
         raise KincalError("give a CSV or --bag, not both" if args.data else
                           "give the measurements: DATA.csv, or --bag REC with --measure")
+    if args.validate_bag and (args.bag is None or args.validate):
+        raise KincalError("--validate-bag is the held-out recording of a --bag calibration "
+                          "(and not with --validate)")
     if args.bag is not None:
         if args.marker:
             raise KincalError("--marker is for a CSV; with --bag each marker's link is in its "
@@ -237,12 +242,15 @@ def cmd_calibrate(args) -> int:
     robot = _load(args)
     for link in markers.values():
         robot.check_chain(link)
-    bag = _bag_inputs(args.bag) if args.bag else []
+    bag = [*(_bag_inputs(args.bag) if args.bag else []),
+           *(_bag_inputs(args.validate_bag) if args.validate_bag else [])]
     inputs = [*robot.input_files, args.data, args.validate, *bag]
     check_outputs({"--export-urdf": args.export_urdf, "--json": args.json}, inputs, args.overwrite)
     meas = _read_bag(args, robot).measurements if args.bag else \
         read_csv(args.data, markers, robot.joint_names)
     val = read_csv(args.validate, markers, robot.joint_names) if args.validate else None
+    if args.validate_bag:
+        val = _read_bag(args, robot, args.validate_bag).measurements
     for m in (meas, val):
         if m is not None:
             m.payload_kg = args.payload_kg

@@ -411,6 +411,11 @@ def test_a_folder_recording_on_the_command_line(tmp_path, session, capsys):
     assert meas.ordered and len(meas) == N_POSES
     np.testing.assert_allclose(meas.q, session.Q, atol=1e-12)
     capsys.readouterr()
+    assert main(["calibrate", "ur10", "--bag", str(path), "--validate-bag", str(path),
+                 "--measure", "/tracker/tool_pose:1=tool0", "--params", "full", "--quiet",
+                 "--json", str(tmp_path / "v.json")]) == 0
+    assert json.loads((tmp_path / "v.json").read_text())["n_validation_poses"] == N_POSES
+    capsys.readouterr()
     assert main(["calibrate", "ur10", "--bag", str(path), "--measure", "/camera/pose:1=tool0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("kincal: error: ") and "/camera/pose" in err[0]
