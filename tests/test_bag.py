@@ -369,6 +369,22 @@ def test_damaged_and_wrong_inputs_are_one_error(tmp_path, session):
         from_bag(tmp_path / "x.txt", session.robot, measure=["/t:1=tool0"])
 
 
+
+@pytest.mark.parametrize("fmt", ["ros1", "sqlite3", "mcap"])
+def test_truncated_and_flipped_recordings_are_one_error(tmp_path, session, fmt):
+    rec = _recording(tmp_path, session, fmt)
+    f = rec if fmt == "ros1" else next(p for p in rec.iterdir() if p.suffix in (".db3", ".mcap"))
+    raw = f.read_bytes()
+    flipped = bytearray(raw)
+    flipped[len(raw) // 2::97] = bytes(b ^ 0x5A for b in flipped[len(raw) // 2::97])
+    for name, data in (("cut", raw[: len(raw) * 2 // 3]), ("flipped", bytes(flipped))):
+        bad = tmp_path / f"{name}{f.suffix}"
+        bad.write_bytes(data)
+        with pytest.raises(MeasurementError, match=f"{bad.name}: cannot be read as a ROS "
+                           "recording"):
+            from_bag(bad, session.robot, measure=["/tracker/tool_pose:1=tool0"])
+
+
 # ------------------------------------------------------------------ the command line
 
 def test_cli_calibrate_from_a_bag_and_bag2csv(tmp_path, session, capsys):
