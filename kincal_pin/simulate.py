@@ -230,3 +230,139 @@ def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | No
     return Simulation(meas, truth, params, pin.SE3.Identity(),
                       {marker: pin.SE3(np.eye(3), tool)}, (noise, 0.0), x[:prob.n_geometric],
                       targets)
+
+
+def truth_dict(sim: Simulation) -> dict:
+    """The truth of a simulation as ``kincal simulate --truth`` writes it (JSON-ready)."""
+    from .result import se3_dict
+    return {"params": sim.params, "errors": sim.truth, "base_in_sensor": se3_dict(sim.base),
+            "marker_on_link": {str(k): se3_dict(v) for k, v in sim.markers.items()},
+            "noise": {"position_m": sim.noise[0], "orientation_rad": sim.noise[1]}}
+
+
+def load_truth(path, robot: Robot, markers: dict[int, str]) -> Simulation:
+    """The truth a ``kincal simulate --truth`` file holds (params, errors, base in the sensor
+    frame, marker placements), checked against ``robot`` and ``markers`` {k: link}: an error
+    the model of ``robot`` does not have, a marker without placement, a malformed entry each
+    raise one InvalidArgument naming the file and the key. The measurements are empty."""
+    import json
+
+    from .io.files import InputFileError, read_input_bytes
+    src = str(path)
+    try:
+        d = json.loads(read_input_bytes(path, "truth file", 10**8).decode("utf-8"))
+    except InputFileError as exc:
+        raise InvalidArgument(str(exc)) from None
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise InvalidArgument(f"{src}: not a truth file (JSON of kincal simulate --truth): "
+                              f"{type(exc).__name__}") from None
+
+    def need(obj, key, kind, where):
+        if not isinstance(obj, dict) or key not in obj or not isinstance(obj[key], kind):
+            raise InvalidArgument(f"{src}: key {where!r}: missing or not a {kind.__name__}")
+        return obj[key]
+
+    def se3(v, where):
+        H = np.asarray(need(v, "matrix", list, where + ".matrix"), dtype=object)
+        try:
+            H = np.array(H.tolist(), float)
+        except (TypeError, ValueError):
+            H = None
+        if H is None or H.shape != (4, 4) or not np.all(np.isfinite(H)) or \
+                not np.allclose(H[:3, :3] @ H[:3, :3].T, np.eye(3), atol=1e-6) or \
+                abs(np.linalg.det(H[:3, :3]) - 1) > 1e-6:
+            raise InvalidArgument(f"{src}: key {where + '.matrix'!r}: not a 4x4 rigid transform")
+        R, _ = np.linalg.qr(H[:3, :3])  # re-orthonormalised (JSON rounds)
+        R = R @ np.diag(np.sign(np.diag(R)))
+        return pin.SE3(H[:3, :3] if np.allclose(R, H[:3, :3], atol=1e-12) else R, H[:3, 3])
+
+    params = need(d, "params", str, "params")
+    errors = need(d, "errors", dict, "errors")
+    for k, v in errors.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            raise InvalidArgument(f"{src}: key 'errors.{k}': not a finite number")
+    base = se3(need(d, "base_in_sensor", dict, "base_in_sensor"), "base_in_sensor")
+    mk = need(d, "marker_on_link", dict, "marker_on_link")
+    placements = {}
+    for k in markers:
+        placements[k] = se3(need(mk, str(k), dict, f"marker_on_link.{k}"), f"marker_on_link.{k}")
+    noise = d.get("noise") or {}
+    sim = Simulation(Measurements.placeholder(robot.reading_names,  # (no values: the frames)
+                                              np.zeros((1, len(robot.reading_names))),
+                                              markers, source=src),
+                     {k: float(v) for k, v in errors.items()}, params, base, placements,
+                     (float(noise.get("position_m", 0.0)), float(noise.get("orientation_rad", 0.0))),
+                     np.array([float(v) for v in errors.values()]))
+    from .parameters import models
+    if params not in models.names(geometric=True):
+        raise InvalidArgument(f"{src}: key 'params': {params!r} is not an error model "
+                              f"({', '.join(models.names(geometric=True))})")
+    return sim
+
+
+def simulate_attained(robot: Robot, commands: np.ndarray, truth: Simulation,
+                      pose: list | None = None, repeats: int = 5,
+                      repeatability: tuple[float, float] = (np.deg2rad(0.002), 5e-6),
+                      noise: tuple[float, float] | None = None, orientation: bool = True,
+                      marker: int | None = None, seed: int = 0):
+    """The confirmatory experiment, simulated: the true robot (``truth``: the injected errors
+    of ``truth.params``, its base in the sensor frame and marker placement) moved to each
+    row of ``commands`` (N, J) [rad, m] (the joint readings: actuator strokes of a
+    closed-loop robot) ``repeats`` times, and its tool (marker) pose measured each time.
+
+    The model of a repeat: each joint reaches its command within N(0, sigma) (joint-level
+    repeatability; ``repeatability`` = (sigma of a revolute joint [rad], of a prismatic one
+    [m]), independent per joint and repeat), then the marker pose is measured with
+    Gaussian noise (``noise`` = (position [m] per axis, orientation [rad] per axis of a
+    rotation vector); default the truth's own noise). A closed-loop robot's loops close at
+    the reached strokes (``robot.kinematics``).
+
+    Returns:
+        a ``verification.PoseTable``: per row the pose id (``pose``, default 1..N), the
+        repeat's number, the measured position [m] and roll-pitch-yaw [rad] in the sensor
+        frame, and the commands [rad, m] (as commanded, not as reached).
+    """
+    from .verification.attained import PoseTable
+    from .measurements.dataset import matrices_to_rpy
+    commands = np.asarray(commands, float)
+    names = robot.reading_names
+    if commands.ndim != 2 or commands.shape[1] != len(names):
+        raise InvalidArgument(f"simulate_attained: commands of shape {commands.shape} for the "
+                              f"{len(names)} readings {', '.join(names)}")
+    if not (isinstance(repeats, (int, np.integer)) and repeats >= 1):
+        raise InvalidArgument(f"repeats={repeats!r}: a whole number >= 1")
+    pose = [str(i + 1) for i in range(len(commands))] if pose is None else [str(p) for p in pose]
+    if len(pose) != len(commands):
+        raise InvalidArgument(f"simulate_attained: {len(pose)} pose ids for {len(commands)} rows")
+    marker = min(truth.markers) if marker is None else marker
+    frame = next((m.frame for m in truth.measurements.markers if m.index == marker), None)
+    if frame is None:
+        raise InvalidArgument(f"simulate_attained: marker {marker} is not in the truth "
+                              f"(markers {sorted(truth.markers)})")
+    noise = truth.noise if noise is None else noise
+    rng = np.random.default_rng(seed)
+    prismatic = np.array([robot.is_prismatic(robot.joint_id(n)) for n in names])
+    sigma = np.where(prismatic, repeatability[1], repeatability[0])
+    q_cmd = np.repeat(commands, repeats, axis=0)
+    q = q_cmd + rng.normal(size=q_cmd.shape) * sigma
+    dummy = Measurements.placeholder(names, q, {marker: frame}, orientation=orientation,
+                                     source="simulation")
+    prob = build_problem(robot, dummy, truth.params, base=truth.base,
+                         markers={marker: truth.markers[marker]})
+    x = np.zeros(prob.n)
+    geometric = prob.names[:prob.n_geometric]
+    unknown = sorted(set(truth.truth) - set(geometric))
+    if unknown:
+        raise InvalidArgument(f"simulate_attained: {unknown[0]!r} is not a parameter of the "
+                              f"{truth.params!r} model of {robot.name}")
+    for i, nm in enumerate(geometric):
+        x[i] = truth.truth.get(nm, 0.0)
+    pred = prob.predict(x)
+    p = pred.p[marker] + rng.normal(0, noise[0], size=pred.p[marker].shape)
+    rpy = None
+    if orientation:
+        R = pred.R[marker] @ np.array([pin.exp3(w) for w in rng.normal(0, noise[1], (len(q), 3))])
+        rpy = matrices_to_rpy(R)
+    ids = [pid for pid in pose for _ in range(repeats)]
+    return PoseTable("simulation", ids, p, rpy, None, None, list(names), q_cmd,
+                     np.tile(np.arange(1, repeats + 1), len(commands)))
