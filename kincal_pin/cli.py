@@ -244,10 +244,43 @@ def _simulate(robot, args, markers, seed, n, sim_truth=None):
 
 
 def _truth_json(sim) -> dict:
-    from .result import se3_dict
-    return {"params": sim.params, "errors": sim.truth, "base_in_sensor": se3_dict(sim.base),
-            "marker_on_link": {str(k): se3_dict(v) for k, v in sim.markers.items()},
-            "noise": {"position_m": sim.noise[0], "orientation_rad": sim.noise[1]}}
+    from .simulate import truth_dict
+    return truth_dict(sim)
+
+
+def _simulate_attained(args, robot, markers) -> int:
+    """``kincal simulate --commands``: the true robot of a truth file moved to joint commands,
+    repeats measured (the confirmatory experiment's attained poses)."""
+    from .io.files import check_outputs
+    from .simulate import load_truth, simulate_attained
+    from .verification import read_commands, write_pose_table
+    for opt, given in (("--truth", args.truth), ("--validation-output", args.validation_output)):
+        if given:
+            raise KincalError(f"{opt}: not with --commands (the truth is read from "
+                              "--from-truth; the attained poses go to -o)")
+    if not args.from_truth:
+        raise KincalError("--commands needs --from-truth TRUTH.json: the true robot "
+                          "(written by kincal simulate --truth)")
+    _regular_inputs(("--commands", args.commands, "CSV file"),
+                    ("--from-truth", args.from_truth, "truth file"))
+    inputs = [*robot.input_files, args.commands, args.from_truth]
+    check_outputs({"-o": args.output}, inputs, args.overwrite)
+    truth = load_truth(args.from_truth, robot, markers)
+    ids, q = read_commands(args.commands, robot.reading_names, robot.name)
+    for what in robot.beyond_limits(robot.reading_names, q.min(axis=0)) + \
+            robot.beyond_limits(robot.reading_names, q.max(axis=0)):
+        print(f"warning: --commands: {what}", file=sys.stderr)
+    table = simulate_attained(robot, q, truth, ids, repeats=args.repeats,
+                              repeatability=(np.deg2rad(args.repeatability_deg),
+                                             args.repeatability_mm * 1e-3),
+                              noise=(args.noise_mm * 1e-3, np.deg2rad(args.noise_deg)),
+                              orientation=not args.position_only, seed=args.seed)
+    out = write_pose_table(table, args.output, overwrite=args.overwrite, protect=inputs)
+    print(f"wrote {out} ({len(ids)} poses x {args.repeats} repeats, marker {min(markers)} on "
+          f"{markers[min(markers)]}; repeatability {args.repeatability_deg:g} deg / "
+          f"{args.repeatability_mm:g} mm per joint, noise {args.noise_mm:g} mm / "
+          f"{args.noise_deg:g} deg)")
+    return 0
 
 
 def cmd_simulate(args) -> int:
@@ -259,6 +292,15 @@ def cmd_simulate(args) -> int:
 
     markers = _markers(args.marker)
     robot = _load(args)
+    if args.commands:
+        if not markers:
+            entry = REGISTRY.get(args.robot)
+            markers = {1: entry.markers[0] if entry and entry.markers
+                       else robot.model.frames[-1].name}
+        return _simulate_attained(args, robot, markers)
+    if args.from_truth:
+        raise KincalError("--from-truth: only with --commands (the attained poses of a "
+                          "true robot at given joint commands)")
     inputs = robot.input_files
     check_outputs({"-o": args.output, "--validation-output": args.validation_output,
                    "--truth": args.truth}, inputs, args.overwrite)
@@ -432,6 +474,32 @@ def cmd_report(args) -> int:
     for p in write_report(d, args.output, markdown=args.markdown, overwrite=args.overwrite,
                           protect=[args.result]):
         print(f"wrote {p}")
+    return 0
+
+
+def cmd_verify(args) -> int:
+    """Accuracy as commanded against attained (ISO 9283), before and after compensation."""
+    from .io.files import check_outputs
+    from .result_schema import load_result
+    from .verification import read_pose_table, verify
+    from .verification.report import output_plan, render_text, write_reports
+    from .verification.verify import result_robot
+
+    _regular_inputs(("", args.attained, "CSV file"), ("--targets", args.targets, "CSV file"),
+                    ("--before", args.before, "CSV file"))
+    inputs = [args.result, args.attained, args.targets, args.before]
+    outputs = args.output or []
+    check_outputs(output_plan(outputs), inputs, args.overwrite)  # before any work
+    d = load_result(args.result)
+    robot, names = result_robot(d)
+    targets = read_pose_table(args.targets, "targets", names, robot)
+    attained = read_pose_table(args.attained, "attained", names, robot)
+    before = read_pose_table(args.before, "attained", names, robot) if args.before else None
+    v = verify(d, targets, attained, before, frame=args.frame, source=args.result)
+    written = write_reports(v, outputs, args.overwrite, protect=inputs)
+    print(render_text(v), end="")
+    for w in written:
+        print(f"wrote {w}")
     return 0
 
 
@@ -618,8 +686,48 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--noise-mm", type=NONNEGATIVE, default=0.05, help="position noise std [mm]")
     s.add_argument("--noise-deg", type=NONNEGATIVE, default=0.01, help="orientation noise std [deg]")
     s.add_argument("--seed", type=_seed, default=0)
+    s.add_argument("--commands", metavar="COMMANDS.csv",
+                   help="the confirmatory experiment: move the true robot of --from-truth to "
+                   "these joint commands (one row per target, a 'pose' column and one column "
+                   "per joint reading [rad, m]: actuator strokes of a closed-loop robot) and "
+                   "write the attained tool poses, --repeats per pose, to -o")
+    s.add_argument("--from-truth", metavar="TRUTH.json",
+                   help="the true robot (a --truth file of an earlier kincal simulate)")
+    s.add_argument("--repeats", type=_count("poses"), default=5,
+                   help="measurements per commanded pose (default 5, as seed 004)")
+    s.add_argument("--repeatability-deg", type=NONNEGATIVE, default=0.002,
+                   help="std of a revolute joint's reached value about its command [deg] "
+                   "(default 0.002)")
+    s.add_argument("--repeatability-mm", type=NONNEGATIVE, default=0.005,
+                   help="std of a prismatic joint's (an actuator stroke's) [mm] (default 0.005)")
     s.add_argument("--overwrite", action="store_true")
     s.set_defaults(func=cmd_simulate)
+
+    ve = sub.add_parser("verify", help="accuracy as commanded against attained (ISO 9283)",
+                        description="The confirmatory experiment's figures: the targets "
+                        "(commanded tool poses) against the attained poses measured after "
+                        "commanding them, per pose and per axis: mean error, its 3 sigma, "
+                        "ISO 9283's AP (accuracy) and RP (repeatability), before (nominal "
+                        "commands) and after (compensated), as seed 004's Tables III and IV. "
+                        "CSV columns: pose, x_m, y_m, z_m (or _mm), optionally roll, pitch, "
+                        "yaw _rad or _deg; attained rows may carry 'commands' (nominal or "
+                        "compensated) and the joint commands.")
+    ve.add_argument("result", metavar="RESULT.json", help="the calibration result")
+    ve.add_argument("attained", metavar="ATTAINED.csv",
+                    help="the attained poses (of the compensated commands, or of both with a "
+                    "'commands' column)")
+    ve.add_argument("--targets", required=True, metavar="TARGETS.csv",
+                    help="the commanded tool poses, one row per pose id")
+    ve.add_argument("--before", metavar="ATTAINED_NOMINAL.csv",
+                    help="the attained poses of the nominal commands")
+    ve.add_argument("--frame", default="sensor", choices=["sensor", "base"],
+                    help="where the targets are given: sensor (as measured, default) or base "
+                    "(the robot's base frame: attained poses mapped by the result's base)")
+    ve.add_argument("-o", "--output", action="append", metavar="REPORT",
+                    help="write the report; the format by suffix: .txt, .html, .md (plots "
+                    "beside it), .json (repeatable)")
+    ve.add_argument("--overwrite", action="store_true")
+    ve.set_defaults(func=cmd_verify)
 
     d = sub.add_parser("demo", help="simulate + calibrate + report + export on a bundled robot")
     d.add_argument("--robot", default="ur10")

@@ -272,9 +272,8 @@ def load_truth(path, robot: Robot, markers: dict[int, str]) -> Simulation:
                 not np.allclose(H[:3, :3] @ H[:3, :3].T, np.eye(3), atol=1e-6) or \
                 abs(np.linalg.det(H[:3, :3]) - 1) > 1e-6:
             raise InvalidArgument(f"{src}: key {where + '.matrix'!r}: not a 4x4 rigid transform")
-        R, _ = np.linalg.qr(H[:3, :3])  # re-orthonormalised (JSON rounds)
-        R = R @ np.diag(np.sign(np.diag(R)))
-        return pin.SE3(H[:3, :3] if np.allclose(R, H[:3, :3], atol=1e-12) else R, H[:3, 3])
+        U, _, Vt = np.linalg.svd(H[:3, :3])  # the nearest rotation (JSON rounds)
+        return pin.SE3(U @ Vt, H[:3, 3])
 
     params = need(d, "params", str, "params")
     errors = need(d, "errors", dict, "errors")
@@ -365,4 +364,4 @@ def simulate_attained(robot: Robot, commands: np.ndarray, truth: Simulation,
         rpy = matrices_to_rpy(R)
     ids = [pid for pid in pose for _ in range(repeats)]
     return PoseTable("simulation", ids, p, rpy, None, None, list(names), q_cmd,
-                     np.tile(np.arange(1, repeats + 1), len(commands)))
+                     np.tile(np.arange(1, repeats + 1), len(commands)), robot=robot.name)

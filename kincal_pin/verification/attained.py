@@ -14,7 +14,9 @@ The CSV contract (the header is the first line that is not blank nor a ``#`` com
   repeat's number (kept, not used); the joint commands, one column per joint named as the
   robot's readings [rad, m] (a joint column of another robot is an error);
 - any other column is ignored, with a note; one that looks like a pose column without a
-  unit (``x``, ``roll``, ``x_cm``) is an error.
+  unit (``x``, ``roll``, ``x_cm``) is an error;
+- a comment ``# robot: NAME`` before the header says whose poses they are (``kincal
+  simulate`` writes it); another robot than the result's is an error.
 
 Every error names the file, the row (the file's line number) and the column.
 """
@@ -65,6 +67,8 @@ class PoseTable:
     q: np.ndarray | None = None
     repeat: np.ndarray | None = None
     notes: list = field(default_factory=list)
+    #: the robot the poses are of (a ``# robot: NAME`` comment before the header), or None
+    robot: str | None = None
 
     def __len__(self) -> int:
         return len(self.pose)
@@ -78,11 +82,13 @@ class PoseTable:
         return PoseTable(self.source, [self.pose[i] for i in idx], self.position[idx],
                          pick(self.rpy), pick(self.rows),
                          None if self.commands is None else [self.commands[i] for i in idx],
-                         self.joint_names, pick(self.q), pick(self.repeat), list(self.notes))
+                         self.joint_names, pick(self.q), pick(self.repeat), list(self.notes),
+                         self.robot)
 
 
-def _lines(path: Path, what: str) -> tuple[list[str], list[int]]:
-    """(lines, 1-based line numbers) of the non-blank lines, comments before the header out."""
+def _lines(path: Path, what: str) -> tuple[list[str], list[int], dict]:
+    """(lines, 1-based line numbers) of the non-blank lines, comments before the header out,
+    and the ``# key: value`` comments {key: (value, line)} (``# robot: ur10``)."""
     from ..io.files import InputFileError, read_input_bytes
     src = str(path)
     try:
@@ -95,7 +101,7 @@ def _lines(path: Path, what: str) -> tuple[list[str], list[int]]:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise MeasurementError(f"not a UTF-8 text file (byte {exc.start})", source=src) from None
-    lines, numbers, header_seen = [], [], False
+    lines, numbers, header_seen, keys = [], [], False, {}
     for i, ln in enumerate(text.splitlines(), start=1):
         if not ln.strip().strip(",").strip():
             continue
@@ -103,6 +109,9 @@ def _lines(path: Path, what: str) -> tuple[list[str], list[int]]:
             if header_seen:
                 raise MeasurementError("a line starting with '#': comment lines are allowed "
                                        "only before the header", source=src, row=i)
+            key, sep, value = ln.lstrip()[1:].partition(":")
+            if sep and key.strip():
+                keys[key.strip().lower()] = (value.strip(), i)
             continue
         header_seen = True
         lines.append(ln)
@@ -111,7 +120,7 @@ def _lines(path: Path, what: str) -> tuple[list[str], list[int]]:
         raise MeasurementError("empty file", source=src)
     if len(lines) < 2:
         raise MeasurementError("header only, no data rows", source=src, row=numbers[0])
-    return lines, numbers
+    return lines, numbers, keys
 
 
 def _number(cell: str, src: str, row: int, column: str) -> float:
@@ -141,7 +150,11 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
     src = str(path)
     if path.is_dir():
         raise MeasurementError("is a folder, not a CSV file", source=src)
-    lines, numbers = _lines(path, f"{what} CSV file")
+    lines, numbers, keys = _lines(path, f"{what} CSV file")
+    if "robot" in keys and robot != "the robot" and keys["robot"][0] != robot:
+        raise MeasurementError(f"'# robot: {keys['robot'][0]}': these poses are of another "
+                               f"robot than {robot}, the result's", source=src,
+                               row=keys["robot"][1])
     try:
         header = [h.strip() for h in next(csv.reader([lines[0]]))]
         body = list(csv.reader(lines[1:]))
@@ -255,7 +268,8 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
                                    row=numbers[i + 1], column=header[cols[j]])
     notes = [f"{src}: ignored column(s): {', '.join(ignored)}"] if ignored else []
     return PoseTable(src, ids, P, R, np.array(numbers[1:]), commands,
-                     list(reading_names) if joint_col else None, Q, repeat, notes)
+                     list(reading_names) if joint_col else None, Q, repeat, notes,
+                     keys["robot"][0] if "robot" in keys else None)
 
 
 def write_pose_table(table: PoseTable, path: str | os.PathLike, overwrite: bool = False,
@@ -279,6 +293,8 @@ def write_pose_table(table: PoseTable, path: str | os.PathLike, overwrite: bool 
         cols.append(table.q)
     values = np.hstack(cols)
     buf = io.StringIO()
+    if table.robot:
+        buf.write(f"# robot: {table.robot}\n")
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
     word = {"before": "nominal", "after": "compensated"}
@@ -300,7 +316,10 @@ def read_commands(path: str | os.PathLike, reading_names: list[str],
     from ..measurements.csv_io import read_joint_csv
     path = Path(path)
     src = str(path)
-    lines, numbers = _lines(path, "commands CSV file")
+    lines, numbers, keys = _lines(path, "commands CSV file")
+    if "robot" in keys and robot != "the robot" and keys["robot"][0] != robot:
+        raise MeasurementError(f"'# robot: {keys['robot'][0]}': commands of another robot "
+                               f"than {robot}", source=src, row=keys["robot"][1])
     header = [h.strip() for h in next(csv.reader([lines[0]]))]
     for h in header:
         if "joint" in h.lower() and h not in reading_names:

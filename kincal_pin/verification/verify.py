@@ -64,7 +64,7 @@ def _to_base(table: PoseTable, B: pin.SE3) -> PoseTable:
     if table.rpy is not None:
         rpy = matrices_to_rpy(Binv.rotation[None] @ rpy_to_matrices(table.rpy))
     return PoseTable(table.source, table.pose, P, rpy, table.rows, table.commands,
-                     table.joint_names, table.q, table.repeat, table.notes)
+                     table.joint_names, table.q, table.repeat, table.notes, table.robot)
 
 
 def _groups(targets: PoseTable, attained: PoseTable, label: str) -> list:
@@ -124,7 +124,10 @@ def verify(result: dict, targets: PoseTable, attained: PoseTable,
     elif before is not None:
         sets["before"] = before
         notes += list(before.notes)
-    for tab in sets.values():
+    for tab in (targets, *sets.values()):
+        if tab.robot is not None and tab.robot != robot:
+            raise MeasurementError(f"these poses are of {tab.robot}, the result {source} of "
+                                   f"{robot}", source=tab.source)
         if tab.joint_names is not None and list(tab.joint_names) != names:
             raise MeasurementError(f"its joint commands are not those of {robot}, the robot "
                                    f"of {source}", source=tab.source)
