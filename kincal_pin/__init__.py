@@ -11,12 +11,14 @@ from .measurements import Measurements, from_arrays, read_csv, write_csv
 from .problem import CANDIDATES, Problem, Sigmas, build_problem
 from .result import CalibrationResult
 from .robot import Robot, load_robot
-from .simulate import Simulation, simulate, simulate_contact
+from .simulate import Simulation, simulate, simulate_attained, simulate_contact
+from .verification import Verification, verify
 
 __version__ = "0.1.0"
 __all__ = [
     "CANDIDATES", "CalibrationResult", "KincalError", "MeasurementError", "Measurements",
     "ModelError", "NotEnoughData", "Problem", "Robot", "RobotLoadError", "Sigmas", "Simulation",
-    "UnknownFrame", "UnknownJoint", "UnknownRobot", "build_problem", "calibrate", "from_arrays",
-    "load_robot", "read_csv", "simulate", "simulate_contact", "write_csv",
+    "UnknownFrame", "UnknownJoint", "UnknownRobot", "Verification", "build_problem", "calibrate",
+    "from_arrays", "load_robot", "read_csv", "simulate", "simulate_attained", "simulate_contact",
+    "verify", "write_csv",
 ]

@@ -481,21 +481,16 @@ def cmd_verify(args) -> int:
     """Accuracy as commanded against attained (ISO 9283), before and after compensation."""
     from .io.files import check_outputs
     from .result_schema import load_result
-    from .verification import read_pose_table, verify
+    from .verification import verify
     from .verification.report import output_plan, render_text, write_reports
-    from .verification.verify import result_robot
 
     _regular_inputs(("", args.attained, "CSV file"), ("--targets", args.targets, "CSV file"),
                     ("--before", args.before, "CSV file"))
     inputs = [args.result, args.attained, args.targets, args.before]
     outputs = args.output or []
     check_outputs(output_plan(outputs), inputs, args.overwrite)  # before any work
-    d = load_result(args.result)
-    robot, names = result_robot(d)
-    targets = read_pose_table(args.targets, "targets", names, robot)
-    attained = read_pose_table(args.attained, "attained", names, robot)
-    before = read_pose_table(args.before, "attained", names, robot) if args.before else None
-    v = verify(d, targets, attained, before, frame=args.frame, source=args.result)
+    v = verify(load_result(args.result), args.targets, args.attained, args.before,
+               frame=args.frame, source=args.result)
     written = write_reports(v, outputs, args.overwrite, protect=inputs)
     print(render_text(v), end="")
     for w in written:

@@ -160,7 +160,7 @@ BAD = {
     "bad commands": (lambda a: a.replace("A,nominal,103", "A,nominel,103"),
                      "a.csv, row 8, column 'commands': 'nominel'"),
     "another robot": (lambda a: "# robot: docking_pus\n" + a,
-                      "a.csv, row 1: '# robot: docking_pus': these poses are of another robot"),
+                      "a.csv, row 1: '# robot: docking_pus': these poses are of another robot than ur10"),
     "another robot's joints": (lambda a: a.replace("pose,commands", "pose,slider_joint_1,commands")
                                .replace("compensated,", "1,compensated,").replace("nominal,", "1,nominal,"),
                                "'slider_joint_1'"),

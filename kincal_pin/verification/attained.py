@@ -123,6 +123,13 @@ def _lines(path: Path, what: str) -> tuple[list[str], list[int], dict]:
     return lines, numbers, keys
 
 
+def _same_robot(keys: dict, robot: str, src: str, what: str) -> None:
+    """Refuse a file whose ``# robot: NAME`` comment names another robot than ``robot``."""
+    if "robot" in keys and robot != "the robot" and keys["robot"][0] != robot:
+        raise MeasurementError(f"'# robot: {keys['robot'][0]}': {what} of another robot "
+                               f"than {robot}", source=src, row=keys["robot"][1])
+
+
 def _number(cell: str, src: str, row: int, column: str) -> float:
     try:
         v = float(cell)
@@ -151,10 +158,7 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
     if path.is_dir():
         raise MeasurementError("is a folder, not a CSV file", source=src)
     lines, numbers, keys = _lines(path, f"{what} CSV file")
-    if "robot" in keys and robot != "the robot" and keys["robot"][0] != robot:
-        raise MeasurementError(f"'# robot: {keys['robot'][0]}': these poses are of another "
-                               f"robot than {robot}, the result's", source=src,
-                               row=keys["robot"][1])
+    _same_robot(keys, robot, src, "these poses are")
     try:
         header = [h.strip() for h in next(csv.reader([lines[0]]))]
         body = list(csv.reader(lines[1:]))
@@ -317,9 +321,7 @@ def read_commands(path: str | os.PathLike, reading_names: list[str],
     path = Path(path)
     src = str(path)
     lines, numbers, keys = _lines(path, "commands CSV file")
-    if "robot" in keys and robot != "the robot" and keys["robot"][0] != robot:
-        raise MeasurementError(f"'# robot: {keys['robot'][0]}': commands of another robot "
-                               f"than {robot}", source=src, row=keys["robot"][1])
+    _same_robot(keys, robot, src, "these commands are")
     header = [h.strip() for h in next(csv.reader([lines[0]]))]
     for h in header:
         if "joint" in h.lower() and h not in reading_names:

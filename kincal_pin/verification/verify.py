@@ -90,16 +90,16 @@ def _groups(targets: PoseTable, attained: PoseTable, label: str) -> list:
     return [np.array(g) for g in groups]
 
 
-def verify(result: dict, targets: PoseTable, attained: PoseTable,
-           before: PoseTable | None = None, frame: str = "sensor",
+def verify(result, targets, attained, before=None, frame: str = "sensor",
            source: str = "result") -> Verification:
     """Figures of the attained poses against the commanded targets.
 
     Args:
-        result: the calibration result (dict of ``CalibrationResult.to_dict`` or a result
-            file): its robot (the attained rows' joint commands must be its joints) and its
-            base in the sensor frame (``frame="base"``).
-        targets: the commanded tool poses. attained: the measured ones; with a ``commands``
+        result: the calibration result (a ``CalibrationResult``, its ``to_dict()``, or the
+            path of a result file): its robot (the attained rows' joint commands must be its
+            joints) and its base in the sensor frame (``frame="base"``).
+        targets: the commanded tool poses (a ``PoseTable`` or the path of a targets CSV).
+            attained: the measured ones (a table or a CSV's path); with a ``commands``
             column, its nominal rows are the "before" and its compensated rows the "after".
         before: the attained poses of the nominal commands, in a file of their own.
         frame: where the targets are given: "sensor" (as measured) or "base" (the robot's
@@ -107,7 +107,17 @@ def verify(result: dict, targets: PoseTable, attained: PoseTable,
     """
     if frame not in FRAMES:
         raise InvalidArgument(f"frame={frame!r}: one of {', '.join(FRAMES)}")
+    if hasattr(result, "to_dict"):
+        result = result.to_dict()
+    elif not isinstance(result, dict):
+        from ..result_schema import load_result
+        source, result = str(result), load_result(result)
     robot, names = result_robot(result)
+    from .attained import read_pose_table
+    targets, attained, before = (
+        t if t is None or isinstance(t, PoseTable) else
+        read_pose_table(t, what, names, robot)
+        for t, what in ((targets, "targets"), (attained, "attained"), (before, "attained")))
     notes = list(targets.notes) + list(attained.notes)
     sets = {"after": attained}
     if attained.commands is not None:
