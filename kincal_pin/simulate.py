@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .errors import InvalidArgument
+from .errors import InvalidArgument, KincalError
 from .measurements.dataset import MarkerData, Measurements
 from .problem import build_problem
 from .robot import Robot
@@ -339,6 +339,12 @@ def simulate_attained(robot: Robot, commands: np.ndarray, truth: Simulation,
         raise InvalidArgument(f"simulate_attained: marker {marker} is not in the truth "
                               f"(markers {sorted(truth.markers)})")
     noise = truth.noise if noise is None else noise
+    _, reached = robot.kinematics.close(commands)  # (a tree reaches every command)
+    if not reached.all():
+        i = int(np.flatnonzero(~reached)[0])
+        raise InvalidArgument(f"simulate_attained: pose {pose[i]!r}: the robot's loops do not "
+                              f"close at its commands {np.round(commands[i], 6).tolist()}: "
+                              "not a pose it can reach")
     rng = np.random.default_rng(seed)
     prismatic = np.array([robot.is_prismatic(robot.joint_id(n)) for n in names])
     sigma = np.where(prismatic, repeatability[1], repeatability[0])
@@ -356,7 +362,22 @@ def simulate_attained(robot: Robot, commands: np.ndarray, truth: Simulation,
                               f"{truth.params!r} model of {robot.name}")
     for i, nm in enumerate(geometric):
         x[i] = truth.truth.get(nm, 0.0)
-    pred = prob.predict(x)
+    try:
+        pred = prob.predict(x)
+    except KincalError as exc:  # the true robot's loops, at a command and its spread
+        def fails(i):
+            sub = build_problem(robot, dummy.subset(np.arange(i * repeats, (i + 1) * repeats)),
+                                truth.params, base=truth.base,
+                                markers={marker: truth.markers[marker]})
+            try:
+                sub.predict(x)
+            except KincalError:
+                return True
+            return False
+        bad = next((pose[i] for i in range(len(pose)) if fails(i)), "?")
+        detail = str(exc).split(": ", 1)[0]
+        raise InvalidArgument(f"simulate_attained: pose {bad!r}: the true robot does not "
+                              f"reach its commands ({detail})") from None
     p = pred.p[marker] + rng.normal(0, noise[0], size=pred.p[marker].shape)
     rpy = None
     if orientation:

@@ -393,6 +393,13 @@ def test_simulate_commands_cli_docking_pus(tmp_path, capsys):
                  "--from-truth", str(tmp_path / "truth.json"), "-o", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "'shoulder_pan_joint'" in err[0] and "cu.csv" in err[0], err
+    # strokes the legs cannot reach: refused by the pose's id
+    _write(tmp_path / "far.csv", ["pose", *robot.reading_names],
+           [["near", *q[0]], ["far", 5, 5, 5, 0, 0, 0]])
+    assert main(["simulate", "docking_pus", "--commands", str(tmp_path / "far.csv"),
+                 "--from-truth", str(tmp_path / "truth.json"), "-o", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("kincal: error: ") and "pose 'far'" in err[-1], err
     assert not bad.exists()
 
 

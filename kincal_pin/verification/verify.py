@@ -132,6 +132,10 @@ def verify(result, targets, attained, before=None, frame: str = "sensor",
             raise MeasurementError("no row of compensated commands ('commands' is 'nominal' in "
                                    "every row)", source=attained.source, column="commands")
     elif before is not None:
+        if before.commands is not None:
+            raise MeasurementError("has a 'commands' column: the --before file holds the "
+                                   "nominal commands' measurements only", source=before.source,
+                                   column="commands")
         sets["before"] = before
         notes += list(before.notes)
     for tab in (targets, *sets.values()):
