@@ -425,3 +425,31 @@ def test_targets_in_the_base_frame():
         assert p.mean_error_rot == pytest.approx([0, 0, 0], abs=1e-12)
     w = verify(d, targets, att, frame="sensor")  # the same poses taken as sensor-frame ones
     assert w.after.poses[0].ap_p > 0.1
+
+
+def test_targets_as_kincal_compensate_reads_them(tmp_path):
+    """A targets file without a pose column names its targets by their rows (as
+    compensate's commands do, in their ``row`` column); a quaternion is an orientation."""
+    from kincal_pin.verification import read_commands, read_pose_table, verify
+    robot = kp.load_robot("ur10")
+    R = Rotation.from_euler("ZYX", [0.3, -0.2, 0.1])  # yaw, pitch, roll
+    x, y, z, w = R.as_quat()
+    t = _write(tmp_path / "t.csv", ["name", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz"],
+               [["a", 0.5, 0, 0.2, w, x, y, z], ["b", 0.4, 0.1, 0.3, 1, 0, 0, 0]])
+    targets = read_pose_table(t, "targets")
+    assert targets.pose == ["2", "3"]
+    assert targets.rpy[0] == pytest.approx([0.1, -0.2, 0.3], abs=1e-12)
+    c = _write(tmp_path / "c.csv", ["row", *robot.reading_names, "residual_position_m"],
+               [[2, *np.zeros(6), 0], [3, *np.ones(6), 0]])
+    assert read_commands(c, robot.reading_names, "ur10")[0] == ["2", "3"]
+    a = _write(tmp_path / "a.csv", ["pose", "x_mm", "y_mm", "z_mm", "roll_rad", "pitch_rad",
+                                    "yaw_rad"],
+               [[2, 500.2, 0, 200, 0.1, -0.2, 0.3], [2, 500.4, 0, 200, 0.1, -0.2, 0.3],
+                [3, 400, 100, 300, 0, 0, 0], [3, 400, 100, 300, 0, 0, 0]])
+    d = {"robot": {"name": "ur10"}, "data": {"train": {"joint_names": robot.reading_names}}}
+    v = verify(d, targets, a)
+    assert v.after.poses[0].mean_error == pytest.approx([3e-4, 0, 0], abs=1e-12)
+    assert v.after.poses[0].mean_error_rot == pytest.approx([0, 0, 0], abs=1e-9)
+    (tmp_path / "t2.csv").write_text("x_m,y_m,z_m,qw,qx,qy,qz\n0,0,0,1,0,0,0.1\n")
+    with pytest.raises(kp.MeasurementError, match="row 2, column 'qw': the quaternion's norm"):
+        read_pose_table(tmp_path / "t2.csv", "targets")

@@ -3,12 +3,14 @@ after commanding them (the confirmatory experiment's data).
 
 The CSV contract (the header is the first line that is not blank nor a ``#`` comment):
 
-- ``pose``: the pose's id (any text; a target's id is unique, attained rows repeat it);
+- ``pose``: the pose's id (any text; a target's id is unique, attained rows repeat it); a
+  targets file without it (``kincal compensate``'s) names each target by its row (the
+  file's line), as compensate's commands do (their ``row`` column);
 - the position: ``x_m, y_m, z_m`` [m] or ``x_mm, y_mm, z_mm`` [mm], or the measurement
   contract's ``x1, y1, z1`` [m] (one marker);
 - the orientation, optional: ``roll_rad, pitch_rad, yaw_rad`` [rad] or ``roll_deg,
   pitch_deg, yaw_deg`` [deg], R = Rz(yaw) Ry(pitch) Rx(roll), or ``phix1, phiy1, phiz1``
-  [rad], the same angles;
+  [rad], the same angles; or a unit quaternion ``qw, qx, qy, qz`` (Hamilton, scalar first);
 - attained rows only: ``commands`` (``nominal`` or ``compensated``; also ``before`` /
   ``after``): which commands reached the row, when one file holds both; ``repeat``: the
   repeat's number (kept, not used); the joint commands, one column per joint named as the
@@ -42,6 +44,9 @@ _MARKER_ORIENTATION = re.compile(r"^phi(x|y|z)([0-9]+)$")
 _UNITLESS = re.compile(r"^(x|y|z|roll|pitch|yaw|rx|ry|rz)(_.*)?$", re.IGNORECASE)
 _SCALE = {"m": 1.0, "mm": 1e-3, "rad": 1.0, "deg": np.pi / 180}
 _ANGLE = {"roll": 0, "pitch": 1, "yaw": 2, "x": 0, "y": 1, "z": 2}
+_QUATERNION = ("qw", "qx", "qy", "qz")
+#: a quaternion's norm may differ from 1 by this much (rounding of printed values)
+QUATERNION_NORM_TOLERANCE = 1e-6
 COMMANDS = {"nominal": "before", "before": "before", "compensated": "after", "after": "after"}
 
 
@@ -123,6 +128,21 @@ def _lines(path: Path, what: str) -> tuple[list[str], list[int], dict]:
     return lines, numbers, keys
 
 
+def _quaternion_rpy(wxyz, src: str, row: int) -> np.ndarray:
+    """Roll, pitch, yaw [rad] of a unit quaternion (Hamilton, scalar first)."""
+    import pinocchio as pin
+
+    from ..measurements.dataset import matrices_to_rpy
+    w, x, y, z = wxyz
+    norm = float(np.sqrt(w * w + x * x + y * y + z * z))
+    if abs(norm - 1) > QUATERNION_NORM_TOLERANCE:
+        raise MeasurementError(f"the quaternion's norm is {norm:.9g}, not 1 (within "
+                               f"{QUATERNION_NORM_TOLERANCE:g})", source=src, row=row,
+                               column="qw")
+    R = pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()
+    return matrices_to_rpy(R[None])[0]
+
+
 def _same_robot(keys: dict, robot: str, src: str, what: str) -> None:
     """Refuse a file whose ``# robot: NAME`` comment names another robot than ``robot``."""
     if "robot" in keys and robot != "the robot" and keys["robot"][0] != robot:
@@ -167,7 +187,7 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
     hrow = numbers[0]
     seen: dict = {}
     pos_col, rpy_col, joint_col, ignored = {}, {}, {}, []
-    special = {}
+    special, quat_col = {}, {}
     reading_names = list(reading_names or [])
     for c, h in enumerate(header):
         if h in seen:
@@ -178,6 +198,8 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
         m_mp, m_mo = _MARKER_POSITION.match(h), _MARKER_ORIENTATION.match(h)
         if h in ("pose", "commands", "repeat"):
             special[h] = c
+        elif h in _QUATERNION:
+            quat_col[h] = c
         elif m_p or m_mp:
             axis = (m_p or m_mp).group(1)
             unit = m_p.group(2) if m_p else "m"
@@ -204,9 +226,12 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
                                    row=hrow, column=h)
         else:
             ignored.append(h or f"(unnamed column {c + 1})")
-    if "pose" not in special:
+    if "pose" not in special and what != "targets":
         raise MeasurementError("no 'pose' column: each row needs the id of its pose",
                                source=src, row=hrow)
+    if quat_col and (rpy_col or len(quat_col) != 4):
+        raise MeasurementError("an orientation is roll, pitch, yaw or the quaternion qw, qx, "
+                               "qy, qz (all four), not both", source=src, row=hrow)
     missing = [a for a in "xyz" if a not in pos_col]
     if missing:
         raise MeasurementError(f"no column for {missing[0]} (x_m, y_m, z_m [m] or x_mm, y_mm, "
@@ -224,7 +249,7 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
                                f"joint of {robot} or none", source=src, row=hrow)
     n = len(body)
     ids, P = [], np.empty((n, 3))
-    R = np.empty((n, 3)) if rpy_col else None
+    R = np.empty((n, 3)) if rpy_col or quat_col else None
     Q = np.empty((n, len(joint_col))) if joint_col else None
     commands = [] if "commands" in special else None
     repeat = np.empty(n, int) if "repeat" in special else None
@@ -234,7 +259,9 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
         if len(cells) != len(header):
             raise MeasurementError(f"{len(cells)} cells for {len(header)} header columns",
                                    source=src, row=row)
-        pid = cells[special["pose"]].strip()
+        # without a pose column (a targets file, as kincal compensate reads it), a target's
+        # id is its row (what compensate's commands name it by)
+        pid = cells[special["pose"]].strip() if "pose" in special else str(row)
         if not pid:
             raise MeasurementError("an empty pose id", source=src, row=row, column="pose")
         if what == "targets" and pid in first_row:
@@ -247,6 +274,9 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
             P[i, "xyz".index(a)] = _number(cells[c], src, row, header[c]) * s
         for a, (c, s) in rpy_col.items():
             R[i, a] = _number(cells[c], src, row, header[c]) * s
+        if quat_col:
+            R[i] = _quaternion_rpy([_number(cells[quat_col[k]], src, row, k)
+                                    for k in _QUATERNION], src, row)
         for j, nm in enumerate(reading_names if joint_col else ()):
             Q[i, j] = _number(cells[joint_col[nm]], src, row, nm)
         if commands is not None:
@@ -315,8 +345,9 @@ def write_pose_table(table: PoseTable, path: str | os.PathLike, overwrite: bool 
 def read_commands(path: str | os.PathLike, reading_names: list[str],
                   robot: str = "the robot") -> tuple[list, np.ndarray]:
     """(pose ids, (N, J) joint commands [rad, m]) from a commands CSV: one row per target,
-    a ``pose`` column (optional: the row's number 1..N without it) and one column per joint
-    reading; other columns are ignored."""
+    its id in a ``pose`` column, or in ``row`` (``kincal compensate``'s commands: the
+    target's row in its file), else the row's number 1..N; one column per joint reading;
+    other columns are ignored."""
     from ..measurements.csv_io import read_joint_csv
     path = Path(path)
     src = str(path)
@@ -328,18 +359,19 @@ def read_commands(path: str | os.PathLike, reading_names: list[str],
             raise UnknownJoint(h, reading_names, where=f"{src}, column {h!r} (a joint of "
                                f"another robot? the commands are for {robot})")
     q = read_joint_csv(path, reading_names)
-    if "pose" not in header:
+    key = "pose" if "pose" in header else "row" if "row" in header else None
+    if key is None:
         return [str(i + 1) for i in range(len(q))], q
-    c = header.index("pose")
+    c = header.index(key)
     ids, first = [], {}
     for ln, row in zip(lines[1:], numbers[1:]):
         cells = next(csv.reader([ln]))
         pid = cells[c].strip() if c < len(cells) else ""
         if not pid:
-            raise MeasurementError("an empty pose id", source=src, row=row, column="pose")
+            raise MeasurementError("an empty pose id", source=src, row=row, column=key)
         if pid in first:
             raise MeasurementError(f"pose {pid!r} appears twice (rows {first[pid]} and {row})",
-                                   source=src, row=row, column="pose")
+                                   source=src, row=row, column=key)
         first[pid] = row
         ids.append(pid)
     return ids, q
