@@ -15,6 +15,8 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 import kincal_pin as kp
@@ -58,6 +60,26 @@ def test_pose_figures_by_hand():
     assert f.three_sigma_rot == pytest.approx([0, 0, 0.03], abs=1e-13)
     with pytest.raises(ValueError, match="RP needs"):
         pose_figures("q", cmd, att[:1])
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 7))
+def test_figures_do_not_depend_on_the_frame(seed, n):
+    """AP_p, RP_l and the orientation errors' sizes are the same in any frame: the pose and
+    its repeats moved by one rigid transform G change none of them (the rotation errors turn
+    with G: log3(G R_j (G R_c)^T) = G log3(R_j R_c^T))."""
+    rng = np.random.default_rng(seed)
+    cmd = rng.normal(size=3)
+    att = cmd + rng.normal(0, 1e-3, (n, 3)) + rng.normal(0, 1e-3, 3)
+    Rc = pin.exp3(rng.normal(size=3))
+    Ra = np.array([pin.exp3(rng.normal(0, 1e-3, 3)) @ Rc for _ in range(n)])
+    G = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3))
+    f = pose_figures("p", cmd, att, Rc, Ra)
+    g = pose_figures("p", G.act(cmd), att @ G.rotation.T + G.translation, G.rotation @ Rc,
+                     G.rotation[None] @ Ra)
+    assert g.ap_p == pytest.approx(f.ap_p, rel=1e-9, abs=1e-15)
+    assert g.rp_l == pytest.approx(f.rp_l, rel=1e-9, abs=1e-15)
+    assert g.mean_error_rot == pytest.approx(G.rotation @ f.mean_error_rot, abs=1e-12)
 
 
 def test_table_iii_pooled_and_improvement_by_hand():

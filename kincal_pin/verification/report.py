@@ -104,9 +104,8 @@ def render_markdown(v: Verification, plot_paths: dict, base: Path) -> str:
     return "\n".join(L) + "\n"
 
 
-def render_html(v: Verification, figures: dict) -> str:
-    from ..view.plots import png_bytes
-
+def render_html(v: Verification, pngs: dict) -> str:
+    """The page, the plots ({name: PNG bytes}) embedded."""
     def tab(head, rows):
         h = "".join(f"<th>{html.escape(x)}</th>" for x in head)
         body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
@@ -118,8 +117,8 @@ def render_html(v: Verification, figures: dict) -> str:
     for k, a in _sets(v):
         parts += [f"<h2>Table IV ({LABEL[k]})</h2>", tab(*table_iv(a))]
     parts += [f'<figure><img alt="{n}" src="data:image/png;base64,'
-              f'{base64.b64encode(png_bytes(f)).decode()}"/><figcaption>{n}</figcaption></figure>'
-              for n, f in figures.items()]
+              f'{base64.b64encode(png).decode()}"/><figcaption>{n}</figcaption></figure>'
+              for n, png in pngs.items()]
     if v.notes:
         parts.append("<ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in v.notes) + "</ul>")
     style = ("body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}"
@@ -210,8 +209,8 @@ def write_reports(v: Verification, outputs: list, overwrite: bool = False,
     check_outputs(plan, protect, overwrite)
     if not outputs:
         return []
-    figures = {name: draw(v) for name, draw in PLOTS.items()}
-    pngs = {name: png_bytes(f) for name, f in figures.items()}
+    drawn = any(FORMATS[Path(o).suffix.lower()] in ("html", "markdown") for o in outputs)
+    pngs = {name: png_bytes(draw(v)) for name, draw in PLOTS.items()} if drawn else {}
     texts, files = {}, {}
     for o in outputs:
         p = Path(o)
@@ -221,7 +220,7 @@ def write_reports(v: Verification, outputs: list, overwrite: bool = False,
         elif fmt == "json":
             texts[p] = json.dumps(v.to_dict(), indent=1) + "\n"
         elif fmt == "html":
-            texts[p] = render_html(v, figures)
+            texts[p] = render_html(v, pngs)
         else:
             paths = {n: p.parent / f"{p.stem}_plots" / f"{n}.png" for n in PLOTS}
             files.update({path: pngs[n] for n, path in paths.items()})
