@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeasurementError, UnknownJoint
+from ..measurements.csv_io import _NONFINITE, _NUMBER  # the measurement CSV's number rules
 
 MAGNITUDE_BOUND = 1e6  # [m, rad]: as the measurement CSV (measurements.dataset)
 _POSITION = re.compile(r"^(x|y|z)_(m|mm)$")
@@ -151,16 +152,16 @@ def _same_robot(keys: dict, robot: str, src: str, what: str) -> None:
 
 
 def _number(cell: str, src: str, row: int, column: str) -> float:
-    try:
-        v = float(cell)
-    except ValueError:
-        what = "an empty cell" if not cell.strip() else repr(cell)
-        raise MeasurementError(f"{what} is not a number", source=src, row=row,
-                               column=column) from None
-    if not np.isfinite(v):
+    """A cell's number: plain ASCII digits (Python's float would also take ``1_000`` and
+    other scripts' digits), finite."""
+    if _NONFINITE.match(cell):
         raise MeasurementError(f"{cell!r} is not a finite number", source=src, row=row,
                                column=column)
-    return v
+    if not _NUMBER.match(cell):
+        what = "an empty cell" if not cell.strip() else repr(cell)
+        raise MeasurementError(f"{what} is not a number", source=src, row=row,
+                               column=column)
+    return float(cell)
 
 
 def read_pose_table(path: str | os.PathLike, what: str = "targets",
@@ -292,9 +293,9 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
                 raise MeasurementError(f"{v!r}: a repeat's number is a whole number",
                                        source=src, row=row, column="repeat")
             repeat[i] = int(v)
-    for arr, cols in ((P, [c for c, _ in pos_col.values()]),
-                      (R, [c for c, _ in rpy_col.values()]),
-                      (Q, list(joint_col.values()))):
+    for arr, cols in ((P, [pos_col[a][0] for a in "xyz"]),
+                      (R, [rpy_col[a][0] for a in range(3)] if rpy_col else []),
+                      (Q, [joint_col[nm] for nm in reading_names] if joint_col else [])):
         if arr is not None and arr.size and np.abs(arr).max() > MAGNITUDE_BOUND:
             i, j = np.argwhere(np.abs(arr) > MAGNITUDE_BOUND)[0]
             raise MeasurementError(f"{arr[i, j]:.6g} is beyond any physical value (|value| <= "
