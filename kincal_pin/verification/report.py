@@ -130,50 +130,55 @@ def render_html(v: Verification, pngs: dict) -> str:
 
 
 def axis_bars(v: Verification):
-    """Per axis the mean error with its ± 3σ bar, before and after (one panel per unit)."""
+    """Per axis the mean error with its ± 3σ bar: one row of panels per set of commands
+    (before, after: each on its own scale, as seed 004's Figs. 6 and 7), one panel per unit."""
     from ..view.plots import COLORS, figure
     groups = [[a for a in POSITION_AXES if a in v.after.axes],
               [a for a in ORIENTATION_AXES if a in v.after.axes]]
     groups = [g for g in groups if g]
-    fig = figure(figsize=(5 * len(groups), 3.6))
-    axs = fig.subplots(1, len(groups), squeeze=False)[0]
-    for ax, axes in zip(axs, groups):
-        s, u = _scale(axes[0])
-        x = np.arange(len(axes))
-        for off, (k, acc) in zip((-0.15, 0.15) if v.before is not None else (0.0,),
-                                 [(k, a) for k, a in _sets(v)]):
-            m = [s * acc.axes[a].mean for a in axes]
-            e = [s * acc.axes[a].three_sigma for a in axes]
-            ax.errorbar(x + off, m, yerr=e, fmt="o", capsize=4, label=LABEL[k],
+    sets = _sets(v)
+    fig = figure(figsize=(4.5 * len(groups), 2.8 * len(sets) + 0.6))
+    axs = fig.subplots(len(sets), len(groups), squeeze=False)
+    for row, (k, acc) in zip(axs, sets):
+        for ax, axes in zip(row, groups):
+            s, u = _scale(axes[0])
+            x = np.arange(len(axes))
+            ax.errorbar(x, [s * acc.axes[a].mean for a in axes],
+                        yerr=[s * acc.axes[a].three_sigma for a in axes], fmt="o", capsize=5,
                         color=COLORS["nominal" if k == "before" else "calibrated"])
-        ax.axhline(0, color="k", lw=0.5)
-        ax.set_xticks(x, axes)
-        ax.set_ylabel(f"error [{u}]: mean ± 3σ")
-        ax.grid(alpha=0.3)
-        ax.legend()
+            ax.axhline(0, color="k", lw=0.5)
+            ax.set_xticks(x, axes)
+            ax.set_xlim(-0.5, len(axes) - 0.5)
+            ax.set_ylabel(f"mean ± 3σ [{u}]")
+            ax.set_title(LABEL[k], fontsize="medium")
+            ax.grid(alpha=0.3)
     fig.suptitle(f"error per axis, commanded against attained ({v.robot})")
     fig.tight_layout()
     return fig
 
 
 def pose_bars(v: Verification):
-    """AP_p and RP_l per pose, before and after."""
+    """AP_p and RP_l per pose, before and after (a log scale where they differ tenfold)."""
     from ..view.plots import COLORS, figure
-    fig = figure(figsize=(max(6, 0.5 * len(v.after.poses) + 3), 3.6))
+    fig = figure(figsize=(max(9, 0.6 * len(v.after.poses) + 4), 3.8))
     axs = fig.subplots(1, 2)
     x = np.arange(len(v.after.poses))
-    w = 0.4 if v.before is not None else 0.8
+    sets = _sets(v)
+    w = 0.8 / len(sets)
     for ax, what in zip(axs, ("ap_p", "rp_l")):
-        for i, (k, acc) in enumerate(_sets(v)):
-            off = (i - (len(_sets(v)) - 1) / 2) * w
-            ax.bar(x + off, [1e3 * getattr(p, what) for p in acc.poses], w, label=LABEL[k],
+        values = []
+        for i, (k, acc) in enumerate(sets):
+            vals = [1e3 * getattr(p, what) for p in acc.poses]
+            values += vals
+            ax.bar(x + (i - (len(sets) - 1) / 2) * w, vals, w, label=LABEL[k],
                    color=COLORS["nominal" if k == "before" else "calibrated"])
         ax.set_xticks(x, [p.pose for p in v.after.poses], rotation=90 if len(x) > 20 else 0)
         ax.set_xlabel("pose")
         ax.set_ylabel(("AP_p" if what == "ap_p" else "RP_l") + " [mm]")
-        ax.set_yscale("log")
+        if min(values) > 0 and max(values) > 10 * min(values):
+            ax.set_yscale("log")
         ax.grid(alpha=0.3)
-        ax.legend()
+    axs[0].legend(fontsize="small", loc="upper left", bbox_to_anchor=(0, -0.18), ncol=2)
     fig.suptitle("ISO 9283 accuracy (AP_p) and repeatability (RP_l) per pose")
     fig.tight_layout()
     return fig
