@@ -262,35 +262,42 @@ def load_truth(path, robot: Robot, markers: dict[int, str]) -> Simulation:
             raise InvalidArgument(f"{src}: key {where!r}: missing or not a {kind.__name__}")
         return obj[key]
 
+    def number(v, where):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            raise InvalidArgument(f"{src}: key {where!r}: not a finite number")
+        return float(v)
+
     def se3(v, where):
-        H = np.asarray(need(v, "matrix", list, where + ".matrix"), dtype=object)
-        try:
-            H = np.array(H.tolist(), float)
-        except (TypeError, ValueError):
-            H = None
-        if H is None or H.shape != (4, 4) or not np.all(np.isfinite(H)) or \
-                not np.allclose(H[:3, :3] @ H[:3, :3].T, np.eye(3), atol=1e-6) or \
-                abs(np.linalg.det(H[:3, :3]) - 1) > 1e-6:
-            raise InvalidArgument(f"{src}: key {where + '.matrix'!r}: not a 4x4 rigid transform")
+        rows = need(v, "matrix", list, where + ".matrix")
+        if len(rows) != 4 or not all(isinstance(r, list) and len(r) == 4 for r in rows):
+            raise InvalidArgument(f"{src}: key {where + '.matrix'!r}: not a 4x4 matrix")
+        H = np.array([[number(x, where + ".matrix") for x in r] for r in rows])
+        if not np.allclose(H[:3, :3] @ H[:3, :3].T, np.eye(3), atol=1e-6) or \
+                abs(np.linalg.det(H[:3, :3]) - 1) > 1e-6 or \
+                not np.allclose(H[3], [0, 0, 0, 1]):
+            raise InvalidArgument(f"{src}: key {where + '.matrix'!r}: not a rigid transform")
         U, _, Vt = np.linalg.svd(H[:3, :3])  # the nearest rotation (JSON rounds)
         return pin.SE3(U @ Vt, H[:3, 3])
 
     params = need(d, "params", str, "params")
     errors = need(d, "errors", dict, "errors")
     for k, v in errors.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-            raise InvalidArgument(f"{src}: key 'errors.{k}': not a finite number")
+        number(v, f"errors.{k}")
     base = se3(need(d, "base_in_sensor", dict, "base_in_sensor"), "base_in_sensor")
     mk = need(d, "marker_on_link", dict, "marker_on_link")
     placements = {}
     for k in markers:
         placements[k] = se3(need(mk, str(k), dict, f"marker_on_link.{k}"), f"marker_on_link.{k}")
     noise = d.get("noise") or {}
+    if not isinstance(noise, dict):
+        raise InvalidArgument(f"{src}: key 'noise': not an object")
+    noise = {k: number(noise.get(k, 0.0), f"noise.{k}")
+             for k in ("position_m", "orientation_rad")}
     sim = Simulation(Measurements.placeholder(robot.reading_names,  # (no values: the frames)
                                               np.zeros((1, len(robot.reading_names))),
                                               markers, source=src),
                      {k: float(v) for k, v in errors.items()}, params, base, placements,
-                     (float(noise.get("position_m", 0.0)), float(noise.get("orientation_rad", 0.0))),
+                     (noise["position_m"], noise["orientation_rad"]),
                      np.array([float(v) for v in errors.values()]))
     from .parameters import models
     if params not in models.names(geometric=True):

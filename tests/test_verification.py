@@ -419,6 +419,15 @@ def test_simulate_commands_cli_docking_pus(tmp_path, capsys):
                  "--from-truth", str(tmp_path / "truth.json"), "-o", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "'shoulder_pan_joint'" in err[0] and "cu.csv" in err[0], err
+    # a truth file with a bad entry
+    d = json.loads((tmp_path / "truth.json").read_text())
+    d["base_in_sensor"]["matrix"][0][0] = "1"
+    (tmp_path / "bad_truth.json").write_text(json.dumps(d))
+    assert main(["simulate", "docking_pus", "--commands", str(tmp_path / "c.csv"),
+                 "--from-truth", str(tmp_path / "bad_truth.json"), "-o", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"kincal: error: {tmp_path / 'bad_truth.json'}: key 'base_in_sensor.matrix':"
+                   " not a finite number"], err
     # strokes the legs cannot reach: refused by the pose's id
     _write(tmp_path / "far.csv", ["pose", *robot.reading_names],
            [["near", *q[0]], ["far", 5, 5, 5, 0, 0, 0]])
