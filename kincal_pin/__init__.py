@@ -5,6 +5,7 @@ solve the problem, and use the result (report, JSON, corrected URDF).
 """
 
 from .calibrate import calibrate
+from .compensation import Compensation, IKOptions, Targets, compensate, map_program
 from .errors import (KincalError, MeasurementError, ModelError, NotEnoughData, RobotLoadError,
                      UnknownFrame, UnknownJoint, UnknownRobot)
 from .measurements import Measurements, from_arrays, read_csv, write_csv
@@ -15,8 +16,9 @@ from .simulate import Simulation, simulate, simulate_contact
 
 __version__ = "0.1.0"
 __all__ = [
-    "CANDIDATES", "CalibrationResult", "KincalError", "MeasurementError", "Measurements",
-    "ModelError", "NotEnoughData", "Problem", "Robot", "RobotLoadError", "Sigmas", "Simulation",
-    "UnknownFrame", "UnknownJoint", "UnknownRobot", "build_problem", "calibrate", "from_arrays",
-    "load_robot", "read_csv", "simulate", "simulate_contact", "write_csv",
+    "CANDIDATES", "CalibrationResult", "Compensation", "IKOptions", "KincalError",
+    "MeasurementError", "Measurements", "ModelError", "NotEnoughData", "Problem", "Robot",
+    "RobotLoadError", "Sigmas", "Simulation", "Targets", "UnknownFrame", "UnknownJoint",
+    "UnknownRobot", "build_problem", "calibrate", "compensate", "from_arrays", "load_robot",
+    "map_program", "read_csv", "simulate", "simulate_contact", "write_csv",
 ]

@@ -37,7 +37,7 @@ class _Parser(argparse.ArgumentParser):
 #: (``-n 1000000000``) into an error at once instead of hours of work or gigabytes of memory.
 #: ``KINCAL_LIMITS=off`` in the environment lifts them all, deliberately.
 LIMITS = {"poses": 10**6, "samples": 10**6, "candidates": 10**6, "population": 10**4,
-          "generations": 10**5, "folds": 1000, "workers": 4 * (os.cpu_count() or 1)}
+          "generations": 10**5, "iterations": 10**5, "folds": 1000, "workers": 4 * (os.cpu_count() or 1)}
 LIMITS_ENV = "KINCAL_LIMITS"
 LIMITS_HELP = (f"Counts are bounded (poses and -n {LIMITS['poses']:.0e}, --samples "
                f"{LIMITS['samples']:.0e}, --candidates {LIMITS['candidates']:.0e}, --population "
@@ -466,10 +466,16 @@ def cmd_plan(args) -> int:
     if not markers:
         raise KincalError("give the link of each marker: --marker 1=LINK")
     _regular_inputs(("--candidates-csv", args.candidates_csv, "CSV file"),
-                    ("--srdf", args.srdf, "SRDF file"))
+                    ("--srdf", args.srdf, "SRDF file"), ("--targets", args.targets, "CSV file"))
     robot = _load(args)
     cand = None
     inputs = list(robot.input_files)
+    at = None
+    if args.targets:
+        from .compensation import read_targets, solve_targets
+        tg = read_targets(args.targets, robot.reading_names)
+        at = solve_targets(robot, markers[min(markers)], tg)
+        inputs.append(args.targets)
     if args.candidates_csv:
         from .measurements.csv_io import read_joint_csv
         cand = read_joint_csv(args.candidates_csv, robot.reading_names)
@@ -487,10 +493,12 @@ def cmd_plan(args) -> int:
     from .planning import check_volume
     check_volume(box, cone, names=(f"--box {args.box!r}", f"--cone {args.cone!r}"))
     p = plan(robot, args.n, markers, params=args.params, candidates=args.candidates,
-             criterion=args.criterion, noise=(args.noise_mm * 1e-3, np.deg2rad(args.noise_deg)),
+             criterion=args.criterion or ("I" if at is not None else "D"),
+             noise=(args.noise_mm * 1e-3, np.deg2rad(args.noise_deg)),
              orientation=not args.position_only, candidate_q=cand,
              min_distance=args.min_distance, seed=args.seed, verbose=not args.quiet,
-             collisions=not args.no_collisions, srdf=args.srdf, box=box, cone=cone)
+             collisions=not args.no_collisions, srdf=args.srdf, box=box, cone=cone,
+             predict_at=at)
     print(p.summary())
     print("predicted held-out position RMS [mm] against the number of poses:")
     for row in p.curve:
@@ -501,6 +509,42 @@ def cmd_plan(args) -> int:
         print(f"wrote {w}")
     if args.curve:
         print(f"wrote {p.plot_curve(args.curve, overwrite=args.overwrite, protect=inputs)}")
+    return 0
+
+
+def cmd_compensate(args) -> int:
+    """Compensated commands for targets (or a taught program) from a calibration result."""
+    from .compensation import (IKOptions, compensate, map_program, read_program,
+                               read_targets)
+    from .compensation.model import CalibratedTool
+    from .io.files import atomic_write_text, check_outputs
+
+    if (args.targets is None) == (args.program is None):
+        raise KincalError("give a targets CSV or --program TAUGHT.csv (one of them)")
+    if args.program and args.output_kind != "joints":
+        raise KincalError("--program maps joint waypoints to joint waypoints: "
+                          "--output-kind corrected-targets applies to targets")
+    _regular_inputs(("", args.result, "result file"), ("", args.targets, "targets CSV"),
+                    ("--program", args.program, "program CSV"))
+    robot = _load(args) if args.robot else None
+    tool = CalibratedTool.of(args.result, args.marker_index, package_dirs=args.package_dir or ())
+    inputs = list(tool.robot.input_files) + [args.result, args.targets or args.program]
+    check_outputs({"-o": args.output}, inputs, args.overwrite)
+    opts = IKOptions(max_iterations=args.max_iterations)
+    seed = None if args.seed_config is None else _floats(
+        args.seed_config, len(tool.robot.reading_names), "--seed-config")
+    if args.program:
+        W, rows = read_program(args.program, tool.robot.reading_names)
+        c = map_program(tool, W, rows, frame=args.frame, options=opts, robot=robot,
+                        source=args.program, predicted=not args.no_predicted)
+    else:
+        targets = read_targets(args.targets, tool.robot.reading_names)
+        c = compensate(tool, targets, frame=args.frame, seed=seed, path=args.path,
+                       options=opts, robot=robot, predicted=not args.no_predicted)
+    text = c.csv(args.output_kind)
+    print(c.summary())
+    print(f"wrote {atomic_write_text(args.output, text, overwrite=args.overwrite, protect=inputs)}"
+          f" ({args.output_kind}: {len(c)} rows)")
     return 0
 
 
@@ -700,7 +744,13 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K")
     pl.add_argument("-o", "--output", required=True, metavar="OUT.csv")
     pl.add_argument("--params", default="full", choices=models.names(geometric=True))
-    pl.add_argument("--criterion", default="D", choices=["D", "A", "I", "E", "O1", "O4"])
+    pl.add_argument("--criterion", default=None, choices=["D", "A", "I", "E", "O1", "O4"],
+                    help="optimality criterion (default D; I with --targets)")
+    pl.add_argument("--targets", metavar="TARGETS.csv",
+                    help="the targets the robot will be commanded to (compensate's targets "
+                    "CSV, the first marker's frame in the robot base frame): the plan "
+                    "minimises the predicted error there (I-optimality over their nominal "
+                    "solutions instead of the whole workspace)")
     pl.add_argument("--candidates", type=_count("candidates"), default=5000,
                     help="candidates sampled within the limits (default 5000)")
     pl.add_argument("--candidates-csv", metavar="Q.csv", help="candidate configurations instead "
@@ -724,6 +774,53 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--quiet", action="store_true")
     pl.add_argument("--overwrite", action="store_true")
     pl.set_defaults(func=cmd_plan)
+
+    cp = sub.add_parser(
+        "compensate", help="joint commands that put the calibrated robot's tool on targets",
+        description="For each target of the tool (a calibration's marker frame) the readings "
+        "at which the calibrated model reaches it: inverse kinematics (damped least squares on "
+        "Pinocchio's frame Jacobians, or a PUS platform's closed form) started from the "
+        "nominal model's solution, on the branch of each target's seed (its joint columns, "
+        "--seed-config, or the previous target with --path), within the joint limits. "
+        "TARGETS.csv: x_m,y_m,z_m [m], optionally roll_deg,pitch_deg,yaw_deg (R = Rz(yaw) "
+        "Ry(pitch) Rx(roll)) or qw,qx,qy,qz, optionally one column per joint (the seed). "
+        "Writes OUT.csv: per target its row, the readings [rad, m] (or, with --output-kind "
+        "corrected-targets, the nominal model's tool pose at them: what to send a controller "
+        "that knows only its nominal model), the residual, the iterations and the predicted "
+        "standard error from the calibration's covariance. --program maps a program taught on "
+        "the nominal model (joint waypoints) to the waypoints that put the tool where the "
+        "nominal model believed it was. A target that cannot be reached, or only beyond the "
+        "joint limits, is refused by its row; nothing is written then.")
+    cp.add_argument("result", metavar="RESULT.json")
+    cp.add_argument("targets", metavar="TARGETS.csv", nargs="?")
+    cp.add_argument("-o", "--output", required=True, metavar="OUT.csv")
+    cp.add_argument("--program", metavar="TAUGHT.csv",
+                    help="joint waypoints taught on the nominal model, instead of targets")
+    cp.add_argument("--frame", default="sensor", choices=["sensor", "base"],
+                    help="the targets' frame: the sensor's (the calibration's measurements; "
+                    "default) or the robot base frame")
+    cp.add_argument("--output-kind", default="joints", choices=["joints", "corrected-targets"])
+    cp.add_argument("--marker", dest="marker_index", type=_whole, default=None, metavar="K",
+                    help="the tool: the calibration's marker K (default: the first position "
+                    "marker)")
+    cp.add_argument("--seed-config", metavar="Q1,Q2,...",
+                    help="readings [rad, m] to start from where the targets give no seed "
+                    "columns (default: the reference configuration)")
+    cp.add_argument("--path", action="store_true",
+                    help="the targets are a path: each starts from the previous solution")
+    cp.add_argument("--max-iterations", type=_count("iterations"), default=100,
+                    help="inverse kinematics iterations per solve (default 100)")
+    cp.add_argument("--robot", metavar="ROBOT",
+                    help="the robot you mean: a result of another robot or description is "
+                    "refused")
+    cp.add_argument("--package-dir", action="append", metavar="DIR",
+                    help="folder to resolve $(find pkg) and package:// against (repeatable)")
+    cp.add_argument("--xacro-arg", action="append", metavar="NAME=VALUE",
+                    help="xacro argument of --robot (repeatable)")
+    cp.add_argument("--no-predicted", action="store_true",
+                    help="skip the predicted accuracy (covariance propagation)")
+    cp.add_argument("--overwrite", action="store_true")
+    cp.set_defaults(func=cmd_compensate)
 
     for counted in (c, s, d, se, pl):
         counted.epilog = LIMITS_HELP

@@ -389,7 +389,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
          exchange_passes: int = 3, workspace: int = 500, evaluate=None,
          collisions: bool = True, srdf=None, box=None, cone=None,
          verbose: bool = False, contacts: dict | None = None,
-         targets: dict | None = None) -> Plan:
+         targets: dict | None = None, predict_at: np.ndarray | None = None) -> Plan:
     """Choose ``n`` configurations to measure (see the module docstring).
 
     Args:
@@ -415,6 +415,10 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
             plane (unit normal, offset [m]), point or pivot (default: fitted to the
             candidates' nominal tool points, which serves a rough plan only). Rows, weights
             and predictions follow the problem's row layout.
+        predict_at: (M, J) readings [rad, m] where the accuracy matters (e.g. the nominal
+            solutions of the targets to be commanded, ``compensation``): the I criterion's
+            moment matrix W and the predicted RMS are taken over them instead of over the
+            sampled workspace (I-optimality over the given configurations).
     """
     check_volume(box, cone)
     if criterion not in CRITERIA:
@@ -506,8 +510,22 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     M = eps * np.eye(p)
     order_kind = criterion if criterion in ("A", "I") else "D"
     work_idx = rng.choice(len(cand), min(workspace, len(cand)), replace=False)
-    Jw2 = Jc[work_idx].reshape(-1, p)
-    W = Jw2.T @ Jw2 / len(work_idx)  # workspace moment matrix of the prediction rows
+    J_at = None
+    if predict_at is not None:
+        notes.append(f"accuracy predicted at the {len(predict_at)} given configurations "
+                     "(the targets), not over the workspace")
+        at = np.atleast_2d(np.asarray(predict_at, float))
+        if at.shape[1] != len(names) or not np.all(np.isfinite(at)):
+            raise InvalidArgument(f"predict_at: (M, {len(names)}) finite readings, one column "
+                                  f"per {kin.reading_label.removesuffix('s')} {names}")
+        J_at = np.ascontiguousarray(_pose_jacobians(
+            robot, at, markers, params, orientation, sig, base, marker_placements, names,
+            contacts, targets)[0][:, :, free])
+        Jw2 = J_at.reshape(-1, p)
+        W = Jw2.T @ Jw2 / len(J_at)  # moment matrix of the rows at the given configurations
+    else:
+        Jw2 = Jc[work_idx].reshape(-1, p)
+        W = Jw2.T @ Jw2 / len(work_idx)  # workspace moment matrix of the prediction rows
 
     def exact_best(M, pool):
         vals = [_criterion(criterion, M + Jc[i].T @ Jc[i], (len(chosen) + 1) * k_rows, W)
@@ -573,13 +591,14 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     unit = np.array([prob.parameters[j].unit for j in free])
     work_idx = np.setdiff1d(work_idx, chosen_arr)
-    pred = _predict(Jc[work_idx], cov, noise, layout)
+    J_work = Jc[work_idx] if J_at is None else J_at
+    pred = _predict(J_work, cov, noise, layout)
     # the position rows of the workspace, weighted units: sigma_p^2 trace(Wp cov) + 3 sigma_p^2
     # is the predicted held-out position RMS squared (_predict)
     rows = np.concatenate([np.arange(k_rows)[c] for b, c in layout.pose_row_blocks()
                            if b.sigma == "position"])
-    Jp = Jc[work_idx][:, rows].reshape(-1, p)
-    lb, _ = design_bound(Jc, Jp.T @ Jp / len(work_idx), n)
+    Jp = J_work[:, rows].reshape(-1, p)
+    lb, _ = design_bound(Jc, Jp.T @ Jp / len(J_work), n)
     bound = {"position_m": float(noise[0] * np.sqrt(lb + 3))}
     curve = []
     lo_n = max(1, p // k_rows + 1)
@@ -597,7 +616,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
             except np.linalg.LinAlgError:
                 cm = None
             row[f"{key}_position_rms_m"] = (None if cm is None else
-                                            _predict(Jc[work_idx], cm, noise, layout)["position_m"])
+                                            _predict(J_work, cm, noise, layout)["position_m"])
         curve.append(row)
     d = np.linalg.norm(cand[chosen_arr][:, None] - cand[chosen_arr][None], axis=2)
     closest = float(np.min(d[np.triu_indices(n, 1)])) if n > 1 else 0.0

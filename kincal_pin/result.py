@@ -155,7 +155,9 @@ class CalibrationResult:
             "kincal_pin_version": __import__("kincal_pin").__version__,
             "robot": {"name": self.robot.name, "source": self.robot.source,
                       "urdf_path": str(self.robot.urdf_path) if self.robot.urdf_path else None,
-                      "joints": self.robot.joint_names, "load": self.robot.load_args},
+                      "joints": self.robot.joint_names, "load": self.robot.load_args,
+                      # the description's text (compensation refuses a result of another)
+                      "description_sha256": self.robot.description_sha256()},
             "params": self.params,
             "residual": self.fit.problem.residual_kind,
             "n_train_poses": self.n_train,

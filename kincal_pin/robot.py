@@ -90,6 +90,13 @@ class Robot:
         values (nominal assembly)."""
         return self.kinematics.reference_configuration()
 
+    def description_sha256(self) -> str:
+        """sha256 of the description's text (the URDF after xacro; an MJCF model: its name):
+        what a result records, so that a result of another description is recognized."""
+        import hashlib
+        text = self.urdf_xml if self.urdf_xml is not None else f"mjcf:{self.name}"
+        return hashlib.sha256(text.encode()).hexdigest()
+
     def closed_loop(self):
         """Loop-closure kinematics (``kincal_pin.loops.ClosedLoop``), closed at the reference
         (closed-loop robots)."""

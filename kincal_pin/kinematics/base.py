@@ -13,6 +13,22 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 
+class Chain(ABC):
+    """One frame's pose in the readings on one model (``Kinematics.chain``).
+
+    Attributes:
+        n: the number of readings (``Kinematics.actuated``).
+    """
+
+    n: int
+
+    @abstractmethod
+    def poses(self, readings: np.ndarray):
+        """(H (N, 4, 4) placements in the robot base frame, J (N, 6, n) local-twist
+        Jacobians in the readings [m or rad per rad or m], ok (N,) bool: where the pose
+        exists (a closed-loop robot's loops close)) at readings (N, n)."""
+
+
 class Kinematics(ABC):
     """One robot's kinematics (``Robot.kinematics``).
 
@@ -111,6 +127,20 @@ class Kinematics(ABC):
 
     def ik_link(self) -> str | None:
         """The link whose pose a closed-form inverse kinematics inverts, or None."""
+        return None
+
+    # ------------------------------------------------------------------ one frame, commanded
+    @abstractmethod
+    def chain(self, model, dv: np.ndarray, frame_id: int) -> "Chain":
+        """The pose of one frame as a function of the readings on ``model`` (this robot's
+        structure, e.g. a calibrated copy, with the tangent joint offsets ``dv`` added to the
+        readings): a ``Chain`` whose ``poses`` gives placements and Jacobians in the readings
+        (compensation's inverse kinematics)."""
+
+    def closed_form_inverse(self, model, dv: np.ndarray, frame_id: int):
+        """A function (R (N,3,3), p (N,3)) -> readings (N, n) [rad, m] inverting the pose of
+        ``frame_id`` (robot base frame) in closed form on ``model``, or None where there is
+        none (a tree; loops without a closed form)."""
         return None
 
     def require_serial(self, what: str) -> None:

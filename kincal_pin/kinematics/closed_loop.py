@@ -11,7 +11,7 @@ import pinocchio as pin
 from ..errors import InvalidArgument, KincalError, LoopDefinitionError, LoopNotClosed
 from ..loops.closure import ClosedLoop, add_loop_frames
 from ..loops.pus import PUSGeometry
-from .base import Kinematics
+from .base import Chain, Kinematics
 
 
 
@@ -116,6 +116,26 @@ class ClosedLoopKinematics(Kinematics):
             robot.cache["ik_link"] = link
         return robot.cache["ik_link"]
 
+    def chain(self, model, dv, frame_id) -> "ClosedChain":
+        return ClosedChain(self, model, dv, frame_id)
+
+    def closed_form_inverse(self, model, dv, frame_id):
+        """The PUS legs' closed form (seed 004 eq. 5, ``loops.pus``) on ``model``'s geometry
+        when ``frame_id`` is the platform they carry: rail strokes minus the calibrated zero
+        offsets ``dv``, in reading order; None otherwise."""
+        from ..loops.pus import PUSLegs
+        link = self.ik_link()
+        if link is None or model.frames[frame_id].name != link:
+            return None
+        cl = ClosedLoop(model, self.spec, self.reference_configuration())
+        geo = PUSGeometry.from_model(cl.model, PUSLegs.of(cl, link))
+        order = [geo.legs.index(n) for n in self.actuated]
+        offsets = np.asarray(dv, float)[cl.actuated_v]
+
+        def inverse(R, p):
+            return geo.inverse(p, R)[:, order] - offsets
+        return inverse
+
     def require_serial(self, what: str) -> None:
         raise InvalidArgument(f"{what}: serial robots")
 
@@ -191,6 +211,36 @@ class ClosedLoopKinematics(Kinematics):
     def closed_configurations(self, prob, x):
         self.link_poses(prob, np.asarray(x, float), None, False)
         return prob._closed_cache.copy()
+
+
+class ClosedChain(Chain):
+    """A closed-loop robot's frame at actuated readings: the loops closed on ``model`` from
+    the reference assembly at each pose (``ClosedLoop.solve``: on the reference branch), the
+    Jacobian through the implicit function theorem (``ClosedLoop.frame_jacobian``)."""
+
+    def __init__(self, kin, model, dv, frame_id):
+        self.cl = ClosedLoop(model, kin.spec, kin.reference_configuration())
+        self.cl.q_reference = self.cl.solve(self.cl.q[self.cl.actuated_q])
+        self.fid, self.n = int(frame_id), len(kin.actuated)
+        self.offsets = np.asarray(dv, float)[self.cl.actuated_v]
+        self.data = self.cl.model.createData()
+
+    def poses(self, readings):
+        A = np.atleast_2d(np.asarray(readings, float))
+        n, cl = len(A), self.cl
+        H, J = np.tile(np.eye(4), (n, 1, 1)), np.zeros((n, 6, self.n))
+        ok = np.ones(n, bool)
+        for i, a in enumerate(A):
+            cl.q = cl.q_reference.copy()
+            try:
+                q = cl.solve(a + self.offsets)
+            except LoopNotClosed:
+                ok[i] = False
+                continue
+            J[i] = cl.frame_jacobian(self.fid, q)
+            pin.framesForwardKinematics(cl.model, self.data, q)
+            H[i] = self.data.oMf[self.fid].homogeneous
+        return H, J, ok
 
 
 # ---------------------------------------------------------------------------- sampling

@@ -8,7 +8,7 @@ import pinocchio as pin
 
 from .. import lie
 from ..errors import ModelError
-from .base import Kinematics
+from .base import Chain, Kinematics
 
 
 # the batched helpers of the leaf module ``lie``, under the names this code uses
@@ -65,6 +65,9 @@ class SerialKinematics(Kinematics):
     def error_blocks(self, model, meas) -> list:
         return model.serial_blocks(self.robot, meas)
 
+    def chain(self, model, dv, frame_id) -> "SerialChain":
+        return SerialChain(self.robot, model, dv, frame_id)
+
     def at(self, readings=None):
         model = self.robot.model
         return model, (pin.neutral(model) if readings is None
@@ -88,6 +91,44 @@ class SerialKinematics(Kinematics):
     def closed_configurations(self, prob, x):
         model, dv = prob.model_at(x)
         return prob._configs(model, dv, prob.qs, prob.split(np.asarray(x, float))[0])
+
+
+class SerialChain(Chain):
+    """A tree's frame at readings: Pinocchio's frame Jacobian (LOCAL) per pose, its columns
+    of the readings' joints (three Pinocchio calls per pose: ~2.5 us on UR10;
+    ``computeFrameJacobian`` alone would not place the frame, as it leaves ``oMi`` alone)."""
+
+    def __init__(self, robot, model, dv, frame_id):
+        self.model, self.data, self.fid = model, model.createData(), int(frame_id)
+        self.dv = np.asarray(dv, float)
+        self.flat = model.nq == model.nv
+        self.cols = np.array([model.joints[robot.joint_id(n)].idx_v for n in robot.joint_names])
+        self.n = len(self.cols)
+        self._q0 = pin.neutral(model)
+
+    def poses(self, readings):
+        A = np.atleast_2d(np.asarray(readings, float))
+        n = len(A)
+        H, J = np.empty((n, 4, 4)), np.empty((n, 6, self.n))
+        model, data, fid, cols = self.model, self.data, self.fid, self.cols
+        jj, upd, get = pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian
+        L, oMf = pin.LOCAL, data.oMf
+        if self.flat:
+            Q = np.tile(self._q0 + self.dv, (n, 1))
+            Q[:, cols] += A
+        else:
+            Q = [pin.integrate(model, self._q0, self._v(a)) for a in A]
+        for i, q in enumerate(Q):
+            jj(model, data, q)
+            upd(model, data, fid)
+            J[i] = get(model, data, fid, L)[:, cols]
+            H[i] = oMf[fid].homogeneous
+        return H, J, np.ones(n, bool)
+
+    def _v(self, a):
+        v = self.dv.copy()
+        v[self.cols] += a
+        return v
 
 
 def _link_poses(prob, x, qs, jacobian):

@@ -398,34 +398,57 @@ def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = Fal
     return atomic_write_text(path, buf.getvalue(), overwrite=overwrite, protect=protect)
 
 
-def read_joint_csv(path, joint_names: list[str]) -> np.ndarray:
-    """(N, J) joint values [rad, m] from a CSV of joint columns (e.g. candidate
-    configurations for planning), one column per joint in ``joint_names``' order."""
+def read_table(path, what: str = "CSV file") -> tuple[list[str], list[str], np.ndarray]:
+    """(header, data lines, their line numbers) of a small CSV (comments before the header,
+    blank lines skipped; the file checked as every input is). For files of joint values,
+    targets or programs; the measurement reader (``read_csv``) has its own vectorized path."""
     path = Path(path)
     src = str(path)
+    if path.is_dir():
+        raise MeasurementError("is a folder, not a CSV file", source=src)
     try:
-        text = _read_input(path, "CSV file").decode("utf-8-sig")
+        text = _read_input(path, what).decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise MeasurementError(f"cannot read: {exc}", source=src) from None
+        raise MeasurementError(f"not a UTF-8 text file (byte {exc.start})", source=src) from None
+    if "\0" in text:
+        raise MeasurementError("not a text file (NUL bytes)", source=src)
     lines = text.splitlines()
     keep = [i for i, ln in enumerate(lines) if ln.strip().strip(",").strip()]
     while keep and lines[keep[0]].lstrip().startswith("#"):  # comments before the header
         keep.pop(0)
     if len(keep) < 2:
         raise MeasurementError("needs a header and at least one row", source=src)
+    _check_quotes(src, [lines[keep[0]]], [keep[0] + 1], None)
     header = [h.strip() for h in _cells(lines[keep[0]])]
-    missing = [n for n in joint_names if n not in header]
-    if missing:
-        raise MeasurementError(f"missing joint column(s) {', '.join(missing)}", source=src)
-    cols = [header.index(n) for n in joint_names]
     body = [lines[i] for i in keep[1:]]
     linenos = np.array(keep[1:]) + 1
     _check_quotes(src, body, linenos, header)
+    return header, body, linenos
+
+
+def table_numbers(src: str, header, body, linenos, cols) -> np.ndarray:
+    """(N, len(cols)) finite numbers of physical magnitude from the columns ``cols`` (their
+    indices in ``header``) of ``read_table``'s lines; the first bad cell named by row and
+    column (a row of another length than the header too)."""
     try:
-        q = np.loadtxt(body, delimiter=",", usecols=cols, ndmin=2, comments=None)
+        if any(len(_cells(ln)) != len(header) for ln in body):
+            raise ValueError
+        q = np.loadtxt(body, delimiter=",", usecols=cols, ndmin=2, comments=None,
+                       quotechar='"')
         if not np.all(np.isfinite(q)):
             raise ValueError
     except ValueError:
         raise _locate_bad_cell(src, body, linenos, header, cols) from None
     _check_magnitude(src, q, linenos, header, cols)
     return q
+
+
+def read_joint_csv(path, joint_names: list[str]) -> np.ndarray:
+    """(N, J) joint values [rad, m] from a CSV of joint columns (e.g. candidate
+    configurations for planning), one column per joint in ``joint_names``' order."""
+    src = str(path)
+    header, body, linenos = read_table(path)
+    missing = [n for n in joint_names if n not in header]
+    if missing:
+        raise MeasurementError(f"missing joint column(s) {', '.join(missing)}", source=src)
+    return table_numbers(src, header, body, linenos, [header.index(n) for n in joint_names])
