@@ -420,6 +420,17 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
             moment matrix W and the predicted RMS are taken over them instead of over the
             sampled workspace (I-optimality over the given configurations).
     """
+    from .calibrate import _blas_limit
+    with _blas_limit(1):  # small products: a threaded BLAS on a loaded machine was 13x slower
+        return _plan(robot, n, markers, params, candidates, criterion, noise, orientation,
+                     candidate_q, min_distance, seed, base, marker_placements, exchange_passes,
+                     workspace, evaluate, collisions, srdf, box, cone, verbose, contacts,
+                     targets, predict_at)
+
+
+def _plan(robot, n, markers, params, candidates, criterion, noise, orientation, candidate_q,
+          min_distance, seed, base, marker_placements, exchange_passes, workspace, evaluate,
+          collisions, srdf, box, cone, verbose, contacts, targets, predict_at) -> Plan:
     check_volume(box, cone)
     if criterion not in CRITERIA:
         raise InvalidArgument(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)}")

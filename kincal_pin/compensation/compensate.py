@@ -288,6 +288,14 @@ def compensate(result, targets, frame: str = "sensor", seed=None, path: bool = F
     Raises:
         TargetError: naming the first row that is unreachable or beyond the joint limits.
     """
+    from ..calibrate import _blas_limit
+    with _blas_limit(1):  # batched 6x6 products: a threaded BLAS only adds overhead
+        return _compensate(result, targets, frame, seed, path, marker, options, robot,
+                           predicted, package_dirs, nominal_q)
+
+
+def _compensate(result, targets, frame, seed, path, marker, options, robot, predicted,
+                package_dirs, nominal_q) -> Compensation:
     if frame not in FRAMES:
         raise InvalidArgument(f"frame={frame!r}: one of {', '.join(FRAMES)}")
     tool = _tool(result, marker, robot, package_dirs)

@@ -126,9 +126,13 @@ class CalibratedTool:
         model, dv = cal.problem.model_at(cal.x)
         Bc, Mc = cal.problem._frame_placements(cal.x)
         Bn, Mn = nom.problem._frame_placements(nom.x)
+        from ..parameters import models
+        # a closed form holds where the error model keeps its structure (PUS legs: rail, U
+        # joint centre, link, S joint; ``Model.ik``): else the loops are closed numerically
         self.calibrated = ToolSide("calibrated", model, dv, Bc, Mc[marker],
                                    kin.chain(model, dv, self.fid),
-                                   kin.closed_form_inverse(model, dv, self.fid))
+                                   kin.closed_form_inverse(model, dv, self.fid)
+                                   if models.get(self.params).ik else None)
         nmodel = robot.model
         ndv = np.zeros(nmodel.nv)
         self.nominal = ToolSide("nominal", nmodel, ndv, Bn, Mn[marker],
