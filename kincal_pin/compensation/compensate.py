@@ -32,6 +32,8 @@ from .model import CalibratedTool, ResultMismatch, ToolChain, description_hash
 from .targets import Targets, csv_text, orientation_columns, orientation_values, read_targets
 
 FRAMES = ("sensor", "base")
+#: targets of a path solved at once from the last solution of the block before (``path``)
+PATH_BLOCK = 16
 OUTPUT_KINDS = ("joints", "corrected-targets")
 
 
@@ -185,16 +187,32 @@ def _solve_side(side, p, R, seeds, options, path: bool):
     if not path:
         s = solve_ik(chain, p, R, seeds, options)
         return s.q, s.iterations, s.position_error, s.angle_error, s.reached, s.closed
+    # along a path: blocks of PATH_BLOCK targets solved at once from the last solution of
+    # the block before; a block whose commands jump (a joint moves more than ``max_step``
+    # between two targets, or a target not reached) is solved again target by target, each
+    # from the previous solution
     n = len(p)
     out = [np.empty_like(seeds), np.zeros(n, int), np.zeros(n), np.zeros(n),
            np.zeros(n, bool), np.zeros(n, bool)]
     seed = seeds[0]
-    for i in range(n):
-        s = solve_ik(chain, p[i:i + 1], None if R is None else R[i:i + 1], seed[None], options)
+    for b0 in range(0, n, PATH_BLOCK):
+        sl = slice(b0, min(n, b0 + PATH_BLOCK))
+        k = sl.stop - sl.start
+        s = solve_ik(chain, p[sl], None if R is None else R[sl], np.tile(seed, (k, 1)), options)
+        steps = np.abs(np.diff(np.vstack([seed, s.q]), axis=0)).max(axis=1)
+        if not s.reached.all() or steps.max() > options.max_step:
+            for i in range(sl.start, sl.stop):
+                one = solve_ik(chain, p[i:i + 1], None if R is None else R[i:i + 1],
+                               seed[None], options)
+                for arr, v in zip(out, (one.q, one.iterations, one.position_error,
+                                        one.angle_error, one.reached, one.closed)):
+                    arr[i] = v[0]
+                seed = one.q[0]
+            continue
         for arr, v in zip(out, (s.q, s.iterations, s.position_error, s.angle_error,
                                 s.reached, s.closed)):
-            arr[i] = v[0]
-        seed = s.q[0]
+            arr[sl] = v
+        seed = s.q[-1]
     return tuple(out)
 
 
@@ -275,8 +293,10 @@ def compensate(result, targets, frame: str = "sensor", seed=None, path: bool = F
             (the robot base frame).
         seed: (n,) readings [rad, m] to start every target from when the targets give no
             seeds (default: the robot's reference configuration).
-        path: solve the targets in order, each from the previous solution (the first from
-            its seed): a path's commands stay on one branch.
+        path: the targets are a path: solved in order from the previous solution (the
+            first from its seed), in blocks of ``PATH_BLOCK`` from the block before's last
+            solution, a block whose commands jump by more than ``options.max_step`` in a
+            joint solved again target by target: a path's commands stay on one branch.
         marker: the tool's marker index (default: the first position marker).
         options: ``IKOptions`` (tolerances, iteration limits).
         robot: the robot you mean: a result of another robot or description is refused
@@ -338,6 +358,17 @@ def _compensate(result, targets, frame, seed, path, marker, options, robot, pred
                        "geometry; residual from the loops closed at the strokes")
     else:
         q, its, perr, aerr, reached, closed = out
+        retry = np.flatnonzero(~reached)
+        if retry.size and nominal_q is None:
+            # near a singularity the nominal solution may lie far along the singular
+            # direction (a wrist's two joints trading): those start again from their seeds
+            again = _solve_side(side, p[retry], None if R is None else R[retry],
+                                seeds[retry], options, False)
+            better = again[4] | (again[2] < perr[retry])
+            for arr, v in zip((q, its, perr, aerr, reached, closed), again):
+                arr[retry[better]] = v[better]
+            notes.append(f"{int(better.sum())} target(s) solved from their seeds instead of "
+                         "the nominal solution (not reached from there)")
         methods.append(options.describe())
     q = _wrap_into_limits(rb, q)
     qn = _wrap_into_limits(rb, qn)

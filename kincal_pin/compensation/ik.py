@@ -12,7 +12,7 @@ function theorem) and one batched 6x6 solve for all of them. The step of target 
 (position [m], orientation as the rotation vector in the frame's own axes [rad] times
 ``w = IKOptions.length`` [m/rad]; position-only targets keep the first three rows), the step
 shortened to ``max_step`` [rad or m] in its largest component (so the iterate stays on the
-seed's branch), kept where it lowers |e|^2 (lambda_i / 3) and refused where it does not
+seed's branch), kept where it lowers |e|^2 (lambda_i / 10) and refused where it does not
 (lambda_i x 4): Gauss-Newton near the solution (quadratic convergence), gradient steps
 far from it.
 
@@ -144,7 +144,7 @@ def solve_ik(chain, p_target: np.ndarray, R_target: np.ndarray | None, seeds: np
         good, bad = act[better], act[~better]
         q[good], e[good], Je[good], cost[good] = trial[better], et[better], Jet[better], ct[better]
         dp[good], da[good] = dpt[better], dat[better]
-        lam[good] /= 3.0
+        lam[good] /= 10.0
         lam[bad] *= 4.0
         # a target whose damping has grown past any use is stuck (a local minimum)
         stuck = bad[lam[bad] > 1e8 * np.maximum(scale[bad], 1e-12)]
