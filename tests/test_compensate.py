@@ -455,3 +455,27 @@ def test_docking_pus_closed_form_strokes():
     print(f"docking_pus physical, closed form: max per axis {e_p * 1e3:.4f} mm, "
           f"{np.rad2deg(e_o):.4f} deg")
     assert e_p < 0.25e-3 and e_o < np.deg2rad(0.02)
+
+
+def test_hybrid5dof_through_its_loops():
+    """hybrid5dof (5 readings, loops closed numerically; seed 002's physical parameters
+    perturbed by their tolerances, 40 poses): position targets reached through its loops;
+    a 6-D pose it cannot reach with 5 readings is refused by its row, with the reason."""
+    robot = kp.load_robot("hybrid5dof")
+    noise = (20e-6, np.deg2rad(0.005))
+    sim = kp.simulate(robot, 40, {1: "tool"}, params="physical", noise=noise, seed=0)
+    res = kp.calibrate(robot, sim.measurements, params="physical")
+    at = robot.kinematics.sample(4, np.random.default_rng(3))
+
+    def tool(q):
+        return kp.simulate(robot, len(q), {1: "tool"}, params="physical", errors=sim.truth,
+                           base=sim.base, marker_placements=sim.markers, noise=(1e-15, 1e-15),
+                           q=q).measurements.markers[0]
+    tg = tool(at)
+    comp = kp.compensate(res, kp.Targets(tg.position, None, at + 0.05))
+    e = np.abs(tool(comp.q).position - tg.position).max()
+    before = np.abs(tool(comp.nominal_q).position - tg.position).max()
+    print(f"hybrid5dof: max per axis {e * 1e3:.4f} mm, nominal {before * 1e3:.3f} mm")
+    assert e < 0.05e-3 and before > 10 * e
+    with pytest.raises(kp.KincalError, match="row 1: unreachable.*5 readings do not reach"):
+        kp.compensate(res, kp.Targets(tg.position[:1], tg.rotation[:1], at[:1] + 0.05))

@@ -244,10 +244,13 @@ def _refuse(targets, robot, q, reached, closed, perr, aerr, options, what):
             raise TargetError(f"unreachable on the {what} model: its loops do not close near "
                               "this target", source=targets.source, row=targets.row_of(i))
         if not reached[i]:
+            few = len(robot.reading_names)
+            hint = (f"; {few} readings do not reach every 6-D pose: give positions, or poses "
+                    "on the robot's own manifold" if targets.R is not None and few < 6 else "")
             raise TargetError(
                 f"unreachable on the {what} model: the tool stays {perr[i]:.3g} m / "
                 f"{np.rad2deg(aerr[i]):.3g} deg from the target after the inverse kinematics "
-                f"({options.describe()})", source=targets.source, row=targets.row_of(i))
+                f"({options.describe()}){hint}", source=targets.source, row=targets.row_of(i))
         beyond = robot.beyond_limits(robot.reading_names, q[i])
         if beyond:
             raise TargetError(f"beyond the joint limits: the {what} solution nearest the seed "

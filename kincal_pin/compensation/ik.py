@@ -144,7 +144,8 @@ def solve_ik(chain, p_target: np.ndarray, R_target: np.ndarray | None, seeds: np
         good, bad = act[better], act[~better]
         q[good], e[good], Je[good], cost[good] = trial[better], et[better], Jet[better], ct[better]
         dp[good], da[good] = dpt[better], dat[better]
-        lam[good] /= 10.0
+        # (never below 1e-12 of the scale: a redundant target's J^T J is singular)
+        lam[good] = np.maximum(lam[good] / 10.0, 1e-12 * np.maximum(scale[good], 1e-12))
         lam[bad] *= 4.0
         # a target whose damping has grown past any use is stuck (a local minimum)
         stuck = bad[lam[bad] > 1e8 * np.maximum(scale[bad], 1e-12)]
