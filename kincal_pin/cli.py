@@ -805,7 +805,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "marker)")
     cp.add_argument("--seed-config", metavar="Q1,Q2,...",
                     help="readings [rad, m] to start from where the targets give no seed "
-                    "columns (default: the reference configuration)")
+                    "columns (default: the reference configuration; write "
+                    "--seed-config=-0.1,... when the first is negative)")
     cp.add_argument("--path", action="store_true",
                     help="the targets are a path: each starts from the previous solution")
     cp.add_argument("--max-iterations", type=_count("iterations"), default=100,

@@ -195,6 +195,21 @@ def test_path_and_position_targets(ur10_case):
     assert comp.position_error.max() < 1e-9
     cp = kp.compensate(str(tmp / "r.json"), kp.Targets(P), seed=qa, path=True)
     assert cp.position_error.max() < 1e-9
+    # the same targets written in the robot base frame (through the calibrated base frame of
+    # the result file, read by json) give the same commands
+    d = json.loads((tmp / "r.json").read_text())
+    Bi = pin.SE3(np.array(d["base_in_sensor"]["matrix"])).inverse()
+    cb = kp.compensate(str(tmp / "r.json"), kp.Targets(P @ Bi.rotation.T + Bi.translation,
+                                                       Bi.rotation @ R), seed=qa, path=True,
+                       frame="base")
+    np.testing.assert_allclose(cb.q, comp.q, atol=1e-8)
+    # the CLI: --path from --seed-config
+    _write_targets(tmp / "path.csv", P, R)
+    assert main(["compensate", str(tmp / "r.json"), str(tmp / "path.csv"), "-o",
+                 str(tmp / "path_cmd.csv"), "--path",
+                 "--seed-config=" + ",".join(map(repr, map(float, qa)))]) == 0
+    _, qc = _read_commands(tmp / "path_cmd.csv", c["joints"])
+    np.testing.assert_allclose(qc, comp.q, atol=1e-8)
 
 
 def _run_err(args, capsys):
