@@ -505,8 +505,8 @@ def cmd_plan(args) -> int:
 
 
 def _se3(v) -> "object":
-    import pinocchio as pin
-    return pin.SE3(pin.rpy.rpyToMatrix(*v[3:6]), np.array(v[:3]))
+    from .rotations import rpy_se3
+    return rpy_se3(v[:3], v[3:6])
 
 
 def _floats(text: str, count, option: str) -> list[float]:

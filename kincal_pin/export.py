@@ -20,6 +20,7 @@ from lxml import etree
 
 from .errors import ExportError
 from .io.files import atomic_write_text
+from .rotations import matrix_to_rpy
 
 
 def _fmt(v) -> str:
@@ -72,7 +73,7 @@ def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,
             origin = etree.Element("origin")
             j.insert(0, origin)
         origin.set("xyz", _fmt(M.translation))
-        origin.set("rpy", _fmt(pin.rpy.matrixToRpy(M.rotation)))
+        origin.set("rpy", _fmt(matrix_to_rpy(M.rotation)))
     _write_loop_frames(root, model)  # (a description without loops has none to write)
     if add_frames:
         links = {e.get("name") for e in root.findall("link")}
@@ -140,7 +141,7 @@ def _write_loop_frames(root, model: pin.Model) -> None:
             body = model.frames[model.getFrameId(fr.get("link"), pin.FrameType.BODY)]
             M = body.placement.inverse() * model.frames[model.getFrameId(name)].placement
             fr.set("xyz", _fmt(M.translation))
-            fr.set("rpy", _fmt(pin.rpy.matrixToRpy(M.rotation)))
+            fr.set("rpy", _fmt(matrix_to_rpy(M.rotation)))
 
 
 def _rewrite_mesh_paths(root, robot, out: Path, notes: list) -> None:
@@ -172,4 +173,4 @@ def _add_fixed(root, name: str, parent: str, M: pin.SE3) -> None:
     j = etree.SubElement(root, "joint", name=f"{name}_joint", type="fixed")
     etree.SubElement(j, "parent", link=parent)
     etree.SubElement(j, "child", link=name)
-    etree.SubElement(j, "origin", xyz=_fmt(M.translation), rpy=_fmt(pin.rpy.matrixToRpy(M.rotation)))
+    etree.SubElement(j, "origin", xyz=_fmt(M.translation), rpy=_fmt(matrix_to_rpy(M.rotation)))

@@ -13,6 +13,7 @@ from .fit import Fit
 from .io.files import atomic_write_text
 from .parameters.base import display
 from .problem import Sigmas
+from .rotations import matrix_to_rpy
 from .robot import Robot
 from .selection import Selection
 
@@ -30,11 +31,10 @@ class ModelMetrics:
 
 def measurements_dict(meas) -> dict:
     """Measurements as JSON-ready lists (joint readings [rad], positions [m], rpy [rad])."""
-    from .measurements.dataset import matrices_to_rpy
     def marker(m):
         d = {"index": m.index, "frame": m.frame,
              "position_m": None if m.position is None else m.position.tolist(),
-             "rpy_rad": None if m.rotation is None else matrices_to_rpy(m.rotation).tolist()}
+             "rpy_rad": None if m.rotation is None else matrix_to_rpy(m.rotation).tolist()}
         if m.contact is not None:  # a tool-point marker: its kind, targets and distances
             d.update(contact=m.contact, target=m.target.tolist(),
                      distance_m=None if m.distance is None else m.distance.tolist())
@@ -74,7 +74,7 @@ def se3_from_dict(d: dict) -> pin.SE3:
 
 def se3_dict(M: pin.SE3) -> dict:
     return {"matrix": M.homogeneous.tolist(), "xyz_m": M.translation.tolist(),
-            "rpy_rad": pin.rpy.matrixToRpy(M.rotation).tolist()}
+            "rpy_rad": matrix_to_rpy(M.rotation).tolist()}
 
 
 @dataclass
@@ -300,10 +300,10 @@ class CalibrationResult:
                 L.append(f"  {p['name']:32s} {p['value'] * scale:+10.4f}{err} {unit}")
         B = self.base
         L += ["", "base in sensor frame: xyz [m] " + np.array2string(B.translation, precision=5)
-              + ", rpy [rad] " + np.array2string(pin.rpy.matrixToRpy(B.rotation), precision=5)]
+              + ", rpy [rad] " + np.array2string(matrix_to_rpy(B.rotation), precision=5)]
         for k, M in self.markers.items():
             L.append(f"marker {k} on its link: xyz [m] " + np.array2string(M.translation, precision=5)
-                     + ", rpy [rad] " + np.array2string(pin.rpy.matrixToRpy(M.rotation), precision=5))
+                     + ", rpy [rad] " + np.array2string(matrix_to_rpy(M.rotation), precision=5))
         corr = self.fit.correlations()
         if corr:
             L += ["", f"strongly correlated pairs (|rho| >= 0.95): {len(corr)}"]

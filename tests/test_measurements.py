@@ -232,9 +232,9 @@ def test_rpy_convention_against_hand_built_matrices(tmp_path, ur10):
 
 def test_arrays_api_refuses_matrices_that_are_not_rotations():
     """Rotations scaled by 2 were accepted (issue 19): refused, naming the marker and row."""
-    from kincal_pin.measurements.dataset import rpy_to_matrices
+    from kincal_pin.rotations import rpy_to_matrix
     q = np.zeros((5, 6))
-    R = rpy_to_matrices(np.random.default_rng(0).uniform(-1, 1, (5, 3)))
+    R = rpy_to_matrix(np.random.default_rng(0).uniform(-1, 1, (5, 3)))
     ok = from_arrays(JOINTS, q, {2: {"frame": "tool0", "position": np.zeros((5, 3)), "rotation": R}})
     assert np.allclose(ok.markers[0].rotation, R)
     for bad, what in ((2 * R, "det 8"), (R @ np.diag([1, 1, -1]), "det -1"),

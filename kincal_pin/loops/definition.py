@@ -46,6 +46,7 @@ from lxml import etree
 
 from ..errors import LoopDefinitionError
 from ..geometry import MAX_ANGLE_RAD, MAX_LENGTH_M
+from ..rotations import rpy_se3
 
 NS = "https://kincal-pin.org/loops"
 KINDS = {"planar": 2, "point": 3, "rigid": 6}
@@ -235,7 +236,7 @@ def parse_loops(root: etree._Element, source: str, links: set[str],
                 el_name = f"<kincal:loop name={name!r}> frame on {link!r}"
                 xyz = _floats(f.get("xyz"), 3, "xyz", source, f.sourceline, MAX_LENGTH_M, el_name)
                 rpy = _floats(f.get("rpy"), 3, "rpy", source, f.sourceline, MAX_ANGLE_RAD, el_name)
-                sides.append(LoopFrame(link, pin.SE3(pin.rpy.rpyToMatrix(*rpy), xyz)))
+                sides.append(LoopFrame(link, rpy_se3(xyz, rpy)))
             if sides[0].link == sides[1].link:
                 raise LoopDefinitionError(source, f"<kincal:loop name={name!r}>: both frames on "
                                           f"link {sides[0].link!r}: nothing to close", line=line)

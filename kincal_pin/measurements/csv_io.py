@@ -30,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeasurementError, UnknownJoint
-from .dataset import MAGNITUDE_BOUND, MarkerData, Measurements, matrices_to_rpy, rpy_to_matrices
+from ..rotations import matrix_to_rpy, rpy_to_matrix
+from .dataset import MAGNITUDE_BOUND, MarkerData, Measurements
 
 #: column names that mark the rows as a time series (acquisition order)
 TIME_COLUMNS = ("t", "time", "timestamp", "stamp", "time_s")
@@ -342,7 +343,7 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
             if big > np.pi + 1e-6:
                 notes.append(f"marker {k}: orientation columns reach {big:.1f}, beyond pi: they "
                              "look like degrees; roll-pitch-yaw is expected in radians")
-            rot = rpy_to_matrices(rpy)
+            rot = rpy_to_matrix(rpy)
         mdata.append(MarkerData(k, markers[k], pos, rot))
     if upper:
         notes.append(f"{case_note}; rename them to use them")
@@ -388,7 +389,7 @@ def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = Fal
             cols.append(m.position)
         if m.rotation is not None:
             header += [f"phix{m.index}", f"phiy{m.index}", f"phiz{m.index}"]
-            cols.append(matrices_to_rpy(m.rotation))
+            cols.append(matrix_to_rpy(m.rotation))
     header += meas.joint_names
     cols.append(meas.q)
     table = np.hstack(cols)

@@ -15,6 +15,7 @@ import pinocchio as pin
 
 from ..errors import MeasurementError, ModelError, UnknownJoint
 from ..robot import Robot
+from ..rotations import rpy_to_matrix
 
 
 #: the largest magnitude a joint reading or a measured coordinate may have [m, rad]: far
@@ -387,32 +388,6 @@ def _mimic_advice(robot: Robot, missing: list[str], given: list[str]) -> str:
     return ("; " + "; ".join(said)) if said else ""
 
 
-def rpy_to_matrices(rpy: np.ndarray) -> np.ndarray:
-    """(N, 3) roll-pitch-yaw [rad] to (N, 3, 3), R = Rz(yaw) Ry(pitch) Rx(roll) (vectorized)."""
-    rpy = np.asarray(rpy, float).reshape(-1, 3)
-    cr, cp, cy = np.cos(rpy).T
-    sr, sp, sy = np.sin(rpy).T
-    R = np.empty((len(rpy), 3, 3))
-    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
-    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
-    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = -sp, cp * sr, cp * cr
-    return R
-
-
-def matrices_to_rpy(R: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotations to (N, 3) roll-pitch-yaw [rad] (pitch in [-pi/2, pi/2]); the
-    inverse of ``rpy_to_matrices``. Pinocchio's ``matrixToRpy`` where the pitch is +-90 deg."""
-    R = np.asarray(R, float).reshape(-1, 3, 3)
-    out = np.empty((len(R), 3))
-    out[:, 1] = np.arctan2(-R[:, 2, 0], np.hypot(R[:, 0, 0], R[:, 1, 0]))
-    out[:, 2] = np.arctan2(R[:, 1, 0], R[:, 0, 0])
-    out[:, 0] = np.arctan2(R[:, 2, 1], R[:, 2, 2])
-    lock = np.hypot(R[:, 0, 0], R[:, 1, 0]) < 1e-9
-    for i in np.flatnonzero(lock):
-        out[i] = pin.rpy.matrixToRpy(R[i])
-    return out
-
-
 #: largest |R^T R - I| entry and |det R - 1| accepted in a measured rotation matrix: a matrix
 #: printed with 6 decimals passes (its entries' rounding gives ~1e-6), a scaled or sheared
 #: one does not
@@ -528,7 +503,7 @@ def from_arrays(joint_names, q, markers: dict) -> Measurements:
             rot = _array(rot, (3, 3), f"marker {k} rotation", finite=True)
             check_rotations(rot, f"marker {k} rotation")
         elif spec.get("rpy") is not None:
-            rot = rpy_to_matrices(_array(spec["rpy"], (3,), f"marker {k} rpy", finite=True))
+            rot = rpy_to_matrix(_array(spec["rpy"], (3,), f"marker {k} rpy", finite=True))
         pos = spec.get("position")
         if pos is not None:
             pos = _array(pos, (3,), f"marker {k} position")

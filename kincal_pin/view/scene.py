@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from ..rotations import rpy_se3
 from .data import ModelState, ResultData
 
 CAL_COLOR = 0x4a78c2
@@ -155,7 +156,7 @@ def _visual_meshes(robot):
             xyz = [float(v) for v in (o.get("xyz", "0 0 0") if o is not None else "0 0 0").split()]
             rpy = [float(v) for v in (o.get("rpy", "0 0 0") if o is not None else "0 0 0").split()]
             scale = [float(v) for v in mesh.get("scale", "1 1 1").split()]
-            M = frame.placement * pin.SE3(pin.rpy.rpyToMatrix(*rpy), np.array(xyz))
+            M = frame.placement * rpy_se3(xyz, rpy)
             out.append((frame.parentJoint, M.homogeneous @ np.diag([*scale, 1.0]), loader.from_file(str(path))))
     return out or None
 
