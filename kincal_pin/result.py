@@ -147,11 +147,11 @@ class CalibrationResult:
 
     # ------------------------------------------------------------------ output
     def to_dict(self) -> dict:
+        """The result file's content (``kincal_pin.result_schema.ResultFile``), JSON-ready."""
         ida = self.fit.identifiability
         sol = self.fit.solution
-        from .result_schema import SCHEMA_VERSION
+        from .result_schema import dump_result
         d = {
-            "schema_version": SCHEMA_VERSION,
             "kincal_pin_version": __import__("kincal_pin").__version__,
             "robot": {"name": self.robot.name, "source": self.robot.source,
                       "urdf_path": str(self.robot.urdf_path) if self.robot.urdf_path else None,
@@ -218,7 +218,7 @@ class CalibrationResult:
                               "shrunk_prior": (None if self.selection.shrunk_prior is None else
                                                {"length_m": self.selection.shrunk_prior[0],
                                                 "angle_rad": self.selection.shrunk_prior[1]})}
-        return d
+        return dump_result(d)
 
     def input_files(self) -> list:
         """Every file this result was made from (robot description and includes, CSVs):

@@ -1,10 +1,16 @@
-"""The result file's schema: version, keys, types, shapes; checked whenever a file is read.
+"""The result file's schema, as pydantic models: one source for writing, reading and the
+published JSON Schema (``docs/result.schema.json``, generated from :class:`ResultFile`).
 
-A result file is input too (``kincal view``, ``kincal report``): someone may have edited or
-truncated it. :func:`load_result` reads it and checks every key that the viewer and the
-report use, and the shapes that tie them together (joint readings N x J, positions N x 3,
-per-pose figures N), so that a bad file ends in one error naming the key, e.g.
-``result.json: key 'data.train.markers[0].position_m': expected 23 rows of 3 numbers``.
+``CalibrationResult.to_dict`` builds its dict through :func:`dump_result` (so a file we write
+is one we read back); :func:`load_result` reads a file through the same models. A result file
+is input too (``kincal view``, ``kincal report``): someone may have edited or truncated it.
+The models check every key that the viewer and the report use, and the shapes that tie them
+together (joint readings N x J, positions N x 3, per-pose figures N), so that a bad file ends
+in one error naming the key, e.g. ``result.json: not a valid kincal result file: key
+'data.train.markers[0].position_m': expected 23 rows of 3 numbers``.
+
+Files written before a key was recorded (``residual``, ``uncertainty``, ``payload_kg``,
+``targets``, ``diagnostics``, ``selection.tie``) read with that key's default.
 """
 
 from __future__ import annotations
@@ -13,6 +19,11 @@ import json
 import math
 import os
 from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import (AfterValidator, AllowInfNan, BaseModel, ConfigDict, Field, Strict,
+                      ValidationError, model_validator)
+from pydantic_core import PydanticCustomError
 
 from .errors import KincalError
 
@@ -23,280 +34,520 @@ SCHEMA_VERSION = 1
 #: poses, so this is about 240 000 poses; json.loads holds 2.5 times the file's size
 MAX_RESULT_BYTES = 256 * 10**6
 
-
-class ResultFileError(KincalError):
-    """A result file that is missing, not JSON, of another version, or malformed."""
-
-
-class _Bad(Exception):
-    pass
-
-
 #: the largest magnitude a result file's parameter values, translations, joint readings and
 #: measured coordinates may have [m, rad, or the parameter's unit]: far beyond any robot or
 #: calibration, and below where the rebuilt model breaks down (as ``dataset.MAGNITUDE_BOUND``)
 MAGNITUDE_BOUND = 1e6
 
+#: largest |R^T R - I| entry of a placement's rotation part
+_ORTHONORMAL_TOLERANCE = 1e-6
 
-def _num(v, key, positive=False, bounded=False):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise _Bad(f"key {key!r}: expected a finite number, got {v!r:.60}")
-    if bounded and abs(v) > MAGNITUDE_BOUND:
-        raise _Bad(f"key {key!r}: {v:.6g} is beyond any physical value (|value| <= "
-                   f"{MAGNITUDE_BOUND:g} [m, rad])")
-    if positive and v <= 0:
-        raise _Bad(f"key {key!r}: expected a positive number, got {v!r}")
+
+class ResultFileError(KincalError):
+    """A result file that is missing, not JSON, of another version, or malformed."""
+
+
+def _bad(message: str, at: str = "") -> PydanticCustomError:
+    """A check's failure: ``message``, at the sub-key ``at`` (".x", "[3]") of where it ran."""
+    return PydanticCustomError("kincal", "{message}", {"message": message, "at": at})
+
+
+def _beyond(v: float) -> str:
+    return (f"{v:.6g} is beyond any physical value (|value| <= {MAGNITUDE_BOUND:g} "
+            "[m, rad])")
+
+
+# ----------------------------------------------------------------------------- field types
+
+#: a finite number (JSON's ints included, true/false not)
+Number = Annotated[float, Strict(), AllowInfNan(False)]
+Integer = Annotated[int, Strict()]
+Flag = Annotated[bool, Strict()]
+Text = Annotated[str, Strict()]
+
+
+def _positive(v: float) -> float:
+    if v <= 0:
+        raise _bad(f"expected a positive number, got {v!r}")
     return v
 
 
-def _type(v, t, key, what):
-    if not isinstance(v, t) or (t is int and isinstance(v, bool)):
-        raise _Bad(f"key {key!r}: expected {what}, got {type(v).__name__}")
+def _mass(v: float) -> float:
+    if v < 0:
+        raise _bad(f"expected a mass >= 0 [kg], got {v!r}")
     return v
 
 
-def _get(d, k, key):
+def _bounded_row(row: list) -> list:
+    for v in row:
+        if abs(v) > MAGNITUDE_BOUND:
+            raise _bad(_beyond(v))
+    return row
+
+
+Positive = Annotated[Number, AfterValidator(_positive)]
+#: one row of a matrix of measured or read values [m, rad], each within MAGNITUDE_BOUND
+BoundedRow = Annotated[list[Number], AfterValidator(_bounded_row)]
+
+
+class _Model(BaseModel):
+    # keys a later version adds are kept, not refused (tests/test_result_schema.py checks
+    # that the writer writes no key the models do not declare)
+    model_config = ConfigDict(extra="allow")
+
+
+def _rows(rows: list, n: int | None, cols: int, key: str) -> None:
+    """``rows`` is ``n`` (any, if None) rows of ``cols`` numbers, else fail naming ``key``."""
+    if n is not None and len(rows) != n:
+        raise _bad(f"expected {n} rows of {cols} numbers", key)
+    for i, r in enumerate(rows):
+        if len(r) != cols:
+            raise _bad(f"row {i} is not {cols} numbers", key)
+
+
+# ----------------------------------------------------------------------------- the robot
+
+class LoadArguments(_Model):
+    """How to load the robot again (``Robot.load_args``)."""
+    source: Text
+    package_dirs: list[Text] = []
+    xacro_args: dict[str, Text] = {}
+
+
+class RobotInfo(_Model):
+    name: Text
+    source: Text
+    urdf_path: Text | None = None
+    joints: list[Text] = []
+    load: LoadArguments
+
+
+class MarkerInfo(_Model):
+    index: Integer
+    link: Text
+    orientation: Flag
+
+
+class Sigmas(_Model):
+    """The weights used: noise of a position [m] and an orientation [rad]."""
+    position_m: Positive
+    orientation_rad: Positive
+    estimated_from_residuals: Flag
+
+
+class Dropped(_Model):
+    name: Text
+    reason: Text
+    combined_with: list[tuple[Text, Number]]
+
+
+class Identifiability(_Model):
+    n_requested: Integer
+    rank: Integer
+    condition_number: Number
+    dropped: list[Dropped]
+    #: per tool-point kind, what its rows cannot see
+    blind_spots: dict[str, Text] = {}
+
+
+class Uncertainty(_Model):
+    ok: Flag
+    problem: Text
+
+
+class Parameter(_Model):
+    """One requested parameter: value and standard error [its unit]."""
+    name: Text
+    value: Number
+    std: Number | None = None
+    unit: Text
+    group: Text
+    identifiable: Flag
+
+    @model_validator(mode="after")
+    def _physical(self):
+        if abs(self.value) > MAGNITUDE_BOUND:
+            raise _bad(f"{self.value:.6g} is no physical correction of {self.name!r} "
+                       f"(|value| <= {MAGNITUDE_BOUND:g} [m, rad])", ".value")
+        return self
+
+
+class Placement(_Model):
+    """A rigid placement: the 4 x 4 homogeneous matrix [m], with its xyz [m] and rpy [rad]."""
+    matrix: list[list[Number]]
+    xyz_m: list[Number]
+    rpy_rad: list[Number]
+
+    @model_validator(mode="after")
+    def _rigid(self):
+        H = self.matrix
+        _rows(H, 4, 4, ".matrix")
+        for i in range(3):
+            for j in range(3):
+                dot = sum(H[k][i] * H[k][j] for k in range(3))
+                if abs(dot - (i == j)) > _ORTHONORMAL_TOLERANCE:
+                    raise _bad("the rotation part is not orthonormal", ".matrix")
+        if any(abs(a - b) > 1e-9 for a, b in zip(H[3], (0, 0, 0, 1))):
+            raise _bad("last row must be 0 0 0 1", ".matrix")
+        for i in range(3):
+            if abs(H[i][3]) > MAGNITUDE_BOUND:
+                raise _bad(_beyond(H[i][3]), f".matrix[{i}]")
+        for key in ("xyz_m", "rpy_rad"):
+            if len(getattr(self, key)) != 3:
+                raise _bad("expected a list of 3 numbers", f".{key}")
+        return self
+
+
+def _targets(targets: dict) -> dict:
+    for name, v in targets.items():
+        if len(v) not in (3, 4):
+            raise _bad("expected 3 (a point) or 4 (a plane) numbers", f".{name}")
+    return targets
+
+
+#: the tool-point kinds' targets (a plane: unit normal and offset [m]; a point [m])
+Targets = Annotated[dict[str, list[Number]], AfterValidator(_targets)]
+
+
+class FramesOnly(_Model):
+    """The frames-only fit (nominal geometry): the fair "before"."""
+    base_in_sensor: Placement
+    marker_on_link: dict[str, Placement]
+    targets: Targets = {}
+
+
+# ----------------------------------------------------------------------------- measurements
+
+class MeasuredMarker(_Model):
+    """One marker's measurements: positions [m] and rpy [rad] (N x 3 each, or null), or a
+    tool-point marker's contact kind, targets and distances [m] (N each)."""
+    index: Integer
+    frame: Text
+    position_m: list[BoundedRow] | None = None
+    rpy_rad: list[BoundedRow] | None = None
+    contact: Literal["plane", "point", "distance"] | None = None
+    target: list[Number] | None = None
+    distance_m: list[Number] | None = None
+
+    def check(self, n: int) -> None:
+        """The shapes for ``n`` poses."""
+        if self.contact is not None:
+            if self.target is None:
+                raise _bad("expected a list of numbers", ".target")
+            if len(self.target) != n:
+                raise _bad(f"expected a list of {n} numbers", ".target")
+            if self.contact == "distance" and self.distance_m is None:
+                raise _bad("expected a list of numbers", ".distance_m")
+            if self.distance_m is not None and len(self.distance_m) != n:
+                raise _bad(f"expected a list of {n} numbers", ".distance_m")
+            return
+        for key in ("position_m", "rpy_rad"):
+            if key not in self.model_fields_set:
+                raise PydanticCustomError("missing", "Field required", {"at": f".{key}"})
+            if getattr(self, key) is not None:
+                _rows(getattr(self, key), n, 3, f".{key}")
+        if self.position_m is None and self.rpy_rad is None:
+            raise _bad("neither position_m nor rpy_rad")
+
+
+class MeasurementData(_Model):
+    """Joint readings [rad or m] (N x J) and the markers' measurements of one split."""
+    source: Text = "result file"
+    joint_names: list[Text]
+    q_rad: list[BoundedRow]
+    #: the payload [kg] at the first marker's frame (files before it was recorded: none)
+    payload_kg: Annotated[Number, AfterValidator(_mass)] = 0.0
+    markers: list[MeasuredMarker]
+
+    @model_validator(mode="after")
+    def _shapes(self):
+        if not self.q_rad:
+            raise _bad("expected a non-empty list of rows", ".q_rad")
+        _rows(self.q_rad, None, len(self.joint_names), ".q_rad")
+        if not self.markers:
+            raise _bad("no marker", ".markers")
+        for i, mk in enumerate(self.markers):
+            try:
+                mk.check(len(self.q_rad))
+            except PydanticCustomError as exc:
+                ctx = exc.context or {}
+                raise PydanticCustomError(exc.type, exc.message_template,
+                                          {**ctx, "at": f".markers[{i}]{ctx.get('at', '')}"})
+        return self
+
+    @property
+    def n(self) -> int:
+        return len(self.q_rad)
+
+
+class Data(_Model):
+    train: MeasurementData
+    validation: MeasurementData | None = None
+
+
+# ----------------------------------------------------------------------------- solver, metrics
+
+class Solver(_Model):
+    converged: Flag
+    message: Text
+    nfev: Integer
+    cost: Number
+    #: the cost at each Jacobian evaluation
+    history: list[Number]
+    #: residual degrees of freedom
+    dof: Integer | None = None
+    #: the whole calibration: residual evaluations (every fit, fold and metric)
+    total_residual_evaluations: Integer | None = None
+    #: the whole calibration's wall time [s]
+    total_wall_time_s: Number | None = None
+
+
+class Stats(_Model):
+    """Of the absolute error: root mean square, mean, max, standard deviation [m or rad]."""
+    rms: Number
+    mean: Number
+    max: Number
+    std: Number
+
+
+class PositionFigures(_Model):
+    norm: Stats
+    x: Stats
+    y: Stats
+    z: Stats
+
+
+class OrientationFigures(_Model):
+    norm: Stats
+    rx: Stats
+    ry: Stats
+    rz: Stats
+
+
+class Figures(_Model):
+    """ISO-9283-style figures of one model on one split (markers pooled)."""
+    n_poses: Integer | None = None
+    position_m: PositionFigures | None = Field(...)
+    orientation_rad: OrientationFigures | None = Field(...)
+
+
+class PerPose(_Model):
+    """The error norm per pose [m] and the angle per pose [rad] (N each, or null)."""
+    position_m: list[Number] | None = Field(...)
+    orientation_rad: list[Number] | None = Field(...)
+
+
+class ModelFigures(_Model):
+    train: Figures | None = Field(...)
+    validation: Figures | None = None
+    train_per_pose: PerPose
+    validation_per_pose: PerPose | None = None
+
+
+class Metrics(_Model):
+    """The figures of the nominal, frames-only and calibrated models."""
+    nominal: ModelFigures
+    frames: ModelFigures
+    calibrated: ModelFigures
+
+
+# ----------------------------------------------------------------------------- model selection
+
+class Candidate(_Model):
+    """One candidate error model's cross-validation score (noise sigmas) and figures."""
+    kind: Text
+    score: Number | None = Field(...)
+    score_se: Number | None = None
+    n_parameters: Integer | None = None
+    n_identifiable: Integer | None = None
+    n_effective: Number | None = None
+    position_rms_m: Number | None = None
+    orientation_rms_rad: Number | None = None
+    note: Text = ""
+
+    @model_validator(mode="after")
+    def _scored(self):
+        if self.score is not None:
+            for key in ("position_rms_m", "n_parameters", "n_identifiable", "n_effective",
+                        "score_se"):
+                if getattr(self, key) is None:
+                    raise PydanticCustomError("missing", "Field required", {"at": f".{key}"})
+        return self
+
+
+class ScoreUnits(_Model):
+    position_m: Number
+    orientation_rad: Number
+
+
+class ShrunkPrior(_Model):
+    length_m: Number
+    angle_rad: Number
+
+
+class Selection(_Model):
+    scheme: Text
+    chosen: Text
+    candidates: list[Candidate]
+    tie: list[Text] = []
+    rule: Text | None = None
+    one_se_choice: Text | None = None
+    score_units: ScoreUnits | None = None
+    shrunk_prior: ShrunkPrior | None = None
+
+
+class Diagnostic(_Model):
+    code: Text | None = None
+    message: Text
+
+
+# ----------------------------------------------------------------------------- the file
+
+class ResultFile(_Model):
+    """A kincal_pin result file (``CalibrationResult.to_json``), version 1. SI units; keys
+    say ``_m``, ``_rad``, ``_kg``, ``_s``."""
+    schema_version: Literal[1]
+    kincal_pin_version: Text | None = None
+    robot: RobotInfo
+    #: the error model (``kincal_pin.parameters.models``)
+    params: Text
+    residual: Literal["pose", "ik"] = "pose"
+    n_train_poses: Integer
+    n_validation_poses: Integer
+    markers: list[MarkerInfo]
+    sigmas: Sigmas
+    identifiability: Identifiability
+    uncertainty: Uncertainty | None = None
+    parameters: list[Parameter]
+    correlations: list[tuple[Text, Text, Number]]
+    base_in_sensor: Placement
+    marker_on_link: dict[str, Placement]
+    targets: Targets = {}
+    frames_only: FramesOnly
+    data: Data
+    solver: Solver
+    metrics: Metrics
+    selection: Selection | None = None
+    notes: list[Text]
+    diagnostics: list[Diagnostic] = []
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        from .parameters import models
+        if self.params not in models.MODELS:
+            raise _bad(f"{self.params!r} is not one of {', '.join(models.names())}", "params")
+        unreliable = self.uncertainty is not None and not self.uncertainty.ok
+        for i, p in enumerate(self.parameters):
+            if p.identifiable and p.std is None and not unreliable:
+                raise _bad("expected a finite number, got None", f"parameters[{i}].std")
+        indices = sorted(str(m.index) for m in self.markers)
+        for name, table in (("marker_on_link", self.marker_on_link),
+                            ("frames_only.marker_on_link", self.frames_only.marker_on_link)):
+            if sorted(table) != indices:
+                raise _bad(f"markers {sorted(table)} do not match the markers {indices}", name)
+        sizes = {"train": self.data.train.n}
+        if self.data.validation is not None:
+            sizes["validation"] = self.data.validation.n
+        for split in sizes:
+            got = sorted(str(m.index) for m in getattr(self.data, split).markers)
+            if got != indices:
+                raise _bad(f"markers {got} do not match the markers {indices}",
+                           f"data.{split}.markers")
+        for model in ("nominal", "frames", "calibrated"):
+            m = getattr(self.metrics, model)
+            for split in sizes:
+                pp = getattr(m, f"{split}_per_pose")
+                for key in ("position_m", "orientation_rad"):
+                    v = None if pp is None else getattr(pp, key)
+                    if v is not None and len(v) != sizes[split]:
+                        raise _bad(f"expected a list of {sizes[split]} numbers",
+                                   f"metrics.{model}.{split}_per_pose.{key}")
+        return self
+
+
+# ----------------------------------------------------------------------------- reading, writing
+
+_EXPECTED = {"float_type": "expected a number", "finite_number": "expected a finite number",
+             "int_type": "expected an integer", "bool_type": "expected true/false",
+             "string_type": "expected a string", "list_type": "expected a list",
+             "tuple_type": "expected a list", "dict_type": "expected an object",
+             "model_type": "expected an object", "model_attributes_type": "expected an object"}
+
+
+def _path(loc, at: str = "") -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    if at and not at.startswith((".", "[")) and out:
+        at = "." + at
+    return (out + at).lstrip(".")
+
+
+def _describe(error: dict) -> str:
+    """One line for pydantic's first error: the key's path and what is wrong with it."""
+    ctx = error.get("ctx") or {}
+    key = _path(error["loc"], ctx.get("at", ""))
+    kind = error["type"]
+    if kind == "missing":
+        return f"key {key!r} missing"
+    if kind == "kincal":
+        return f"key {key!r}: {ctx['message']}" if key else ctx["message"]
+    value = error.get("input")
+    if kind in _EXPECTED:
+        got = (f"{value!r:.60}" if kind == "finite_number" or not isinstance(value, (dict, list))
+               else type(value).__name__)
+        return f"key {key!r}: {_EXPECTED[kind]}, got {got}"
+    if kind in ("too_short", "too_long") and "tuple" not in str(ctx):
+        return f"key {key!r}: {error['msg'][0].lower()}{error['msg'][1:]}"
+    return f"key {key!r}: {error['msg']}"
+
+
+def parse_result(d, source: str = "result") -> ResultFile:
+    """The result file's models from its dict; raise ResultFileError naming ``source`` and
+    the first bad key."""
+    def fail(why: str):
+        return ResultFileError(f"{source}: not a valid kincal result file: {why}")
     if not isinstance(d, dict):
-        raise _Bad(f"key {key!r}: expected an object")
-    if k not in d:
-        full = f"{key}.{k}" if key else k
-        raise _Bad(f"key {full!r} missing")
-    return d[k]
-
-
-def _matrix(v, key, rows, cols, bounded=False):
-    if not isinstance(v, list) or (rows is not None and len(v) != rows):
-        raise _Bad(f"key {key!r}: expected {rows if rows is not None else 'N'} rows of {cols} numbers")
-    for i, r in enumerate(v):
-        if not isinstance(r, list) or len(r) != cols:
-            raise _Bad(f"key {key!r}: row {i} is not {cols} numbers")
-        for x in r:
-            _num(x, f"{key}[{i}]", bounded=bounded)
-    return v
-
-
-def _vector(v, key, n, optional=False):
-    if v is None and optional:
-        return v
-    if not isinstance(v, list) or (n is not None and len(v) != n):
-        raise _Bad(f"key {key!r}: expected a list of {n} numbers")
-    for i, x in enumerate(v):
-        _num(x, f"{key}[{i}]")
-    return v
-
-
-def _se3(v, key):
-    H = _matrix(_get(v, "matrix", key), f"{key}.matrix", 4, 4)
-    R = [r[:3] for r in H[:3]]
-    for i in range(3):
-        for j in range(3):
-            dot = sum(R[k][i] * R[k][j] for k in range(3))
-            if abs(dot - (i == j)) > 1e-6:
-                raise _Bad(f"key {key + '.matrix'!r}: the rotation part is not orthonormal")
-    if any(abs(a - b) > 1e-9 for a, b in zip(H[3], (0, 0, 0, 1))):
-        raise _Bad(f"key {key + '.matrix'!r}: last row must be 0 0 0 1")
-    for i in range(3):
-        _num(H[i][3], f"{key}.matrix[{i}]", bounded=True)
-
-
-def _measurements(m, key) -> int:
-    names = _type(_get(m, "joint_names", key), list, f"{key}.joint_names", "a list of joint names")
-    for i, n in enumerate(names):
-        _type(n, str, f"{key}.joint_names[{i}]", "a string")
-    q = _get(m, "q_rad", key)
-    if not isinstance(q, list) or not q:
-        raise _Bad(f"key {key + '.q_rad'!r}: expected a non-empty list of rows")
-    n = len(q)
-    _matrix(q, f"{key}.q_rad", n, len(names), bounded=True)
-    payload = m.get("payload_kg", 0.0)
-    if (isinstance(payload, bool) or not isinstance(payload, (int, float))
-            or not math.isfinite(payload) or payload < 0):
-        raise _Bad(f"key {key + '.payload_kg'!r}: expected a mass >= 0 [kg], got {payload!r}")
-    markers = _type(_get(m, "markers", key), list, f"{key}.markers", "a list")
-    if not markers:
-        raise _Bad(f"key {key + '.markers'!r}: no marker")
-    for i, mk in enumerate(markers):
-        k = f"{key}.markers[{i}]"
-        _type(_get(mk, "index", k), int, f"{k}.index", "an integer")
-        _type(_get(mk, "frame", k), str, f"{k}.frame", "a link name")
-        if mk.get("contact") is not None:  # a tool-point marker (plane, point, distance)
-            if mk["contact"] not in ("plane", "point", "distance"):
-                raise _Bad(f"key {k + '.contact'!r}: {mk['contact']!r} is not plane, point or "
-                           "distance")
-            _vector(_get(mk, "target", k), f"{k}.target", n)
-            _vector(mk.get("distance_m"), f"{k}.distance_m", n,
-                    optional=mk["contact"] != "distance")
-            continue
-        if _get(mk, "position_m", k) is not None:
-            _matrix(mk["position_m"], f"{k}.position_m", n, 3, bounded=True)
-        if _get(mk, "rpy_rad", k) is not None:
-            _matrix(mk["rpy_rad"], f"{k}.rpy_rad", n, 3, bounded=True)
-        if mk["position_m"] is None and mk["rpy_rad"] is None:
-            raise _Bad(f"key {k!r}: neither position_m nor rpy_rad")
-    return n
-
-
-def _stats(v, key):
-    for s in ("rms", "mean", "max", "std"):
-        _num(_get(v, s, key), f"{key}.{s}")
-
-
-def _metrics(v, key, n):
-    if v is None:
-        return
-    p = _get(v, "position_m", key)
-    for a in ("norm", "x", "y", "z") if p is not None else ():
-        _stats(_get(p, a, f"{key}.position_m"), f"{key}.position_m.{a}")
-    o = _get(v, "orientation_rad", key)
-    if o is not None:
-        for a in ("norm", "rx", "ry", "rz"):
-            _stats(_get(o, a, f"{key}.orientation_rad"), f"{key}.orientation_rad.{a}")
-
-
-def validate(d) -> None:
-    """Raise _Bad naming the first key that is missing or malformed."""
-    if not isinstance(d, dict):
-        raise _Bad("the top level is not a JSON object")
-    ver = _get(d, "schema_version", "")
-    if ver != SCHEMA_VERSION:
-        raise _Bad(f"schema_version {ver!r}; this kincal_pin reads version {SCHEMA_VERSION}")
-    r = _get(d, "robot", "")
-    for k in ("name", "source"):
-        _type(_get(r, k, "robot"), str, f"robot.{k}", "a string")
-    load = _get(r, "load", "robot")
-    _type(load, dict, "robot.load", "an object")
-    _type(_get(load, "source", "robot.load"), str, "robot.load.source", "a string")
-    for i, p in enumerate(_type(load.get("package_dirs", []), list, "robot.load.package_dirs", "a list")):
-        _type(p, str, f"robot.load.package_dirs[{i}]", "a string")
-    for k, v in _type(load.get("xacro_args", {}), dict, "robot.load.xacro_args", "an object").items():
-        _type(v, str, f"robot.load.xacro_args.{k}", "a string")
-    from .parameters import models
-    if _get(d, "params", "") not in models.MODELS:
-        raise _Bad(f"key 'params': {d['params']!r} is not one of {', '.join(models.names())}")
-    if d.get("residual", "pose") not in ("pose", "ik"):
-        raise _Bad(f"key 'residual': {d['residual']!r} is not pose or ik")
-    for k in ("n_train_poses", "n_validation_poses"):
-        _type(_get(d, k, ""), int, k, "an integer")
-    for where in (d, d.get("frames_only") or {}):
-        for name, v in _type(where.get("targets", {}), dict, "targets", "an object").items():
-            if len(_vector(v, f"targets.{name}", None)) not in (3, 4):
-                raise _Bad(f"key 'targets.{name}': expected 3 (a point) or 4 (a plane) numbers")
-    for i, m in enumerate(_type(_get(d, "markers", ""), list, "markers", "a list")):
-        _type(_get(m, "index", f"markers[{i}]"), int, f"markers[{i}].index", "an integer")
-        _type(_get(m, "link", f"markers[{i}]"), str, f"markers[{i}].link", "a string")
-        _type(_get(m, "orientation", f"markers[{i}]"), bool, f"markers[{i}].orientation", "true/false")
-    s = _get(d, "sigmas", "")
-    _num(_get(s, "position_m", "sigmas"), "sigmas.position_m", positive=True)
-    _num(_get(s, "orientation_rad", "sigmas"), "sigmas.orientation_rad", positive=True)
-    _type(_get(s, "estimated_from_residuals", "sigmas"), bool, "sigmas.estimated_from_residuals", "true/false")
-    ida = _get(d, "identifiability", "")
-    for k in ("n_requested", "rank"):
-        _type(_get(ida, k, "identifiability"), int, f"identifiability.{k}", "an integer")
-    _num(_get(ida, "condition_number", "identifiability"), "identifiability.condition_number")
-    for i, x in enumerate(_type(_get(ida, "dropped", "identifiability"), list, "identifiability.dropped", "a list")):
-        k = f"identifiability.dropped[{i}]"
-        _type(_get(x, "name", k), str, f"{k}.name", "a string")
-        _type(_get(x, "reason", k), str, f"{k}.reason", "a string")
-        for j, c in enumerate(_type(_get(x, "combined_with", k), list, f"{k}.combined_with", "a list")):
-            if not (isinstance(c, list) and len(c) == 2 and isinstance(c[0], str)):
-                raise _Bad(f"key '{k}.combined_with[{j}]': expected [name, coefficient]")
-            _num(c[1], f"{k}.combined_with[{j}]")
-    unc = d.get("uncertainty")  # (absent in results written before it was checked)
-    if unc is not None:
-        _type(unc, dict, "uncertainty", "an object")
-        _type(_get(unc, "ok", "uncertainty"), bool, "uncertainty.ok", "true/false")
-        _type(_get(unc, "problem", "uncertainty"), str, "uncertainty.problem", "a string")
-    unreliable = unc is not None and not unc["ok"]
-    for i, p in enumerate(_type(_get(d, "parameters", ""), list, "parameters", "a list")):
-        k = f"parameters[{i}]"
-        for f in ("name", "unit", "group"):
-            _type(_get(p, f, k), str, f"{k}.{f}", "a string")
-        if abs(_num(_get(p, "value", k), f"{k}.value")) > MAGNITUDE_BOUND:
-            raise _Bad(f"key '{k}.value': {p['value']:.6g} is no physical correction of "
-                       f"{p.get('name')!r} (|value| <= {MAGNITUDE_BOUND:g} [m, rad])")
-        _type(_get(p, "identifiable", k), bool, f"{k}.identifiable", "true/false")
-        if p["identifiable"] and not (p.get("std") is None and unreliable):
-            _num(_get(p, "std", k), f"{k}.std")
-    for i, c in enumerate(_type(_get(d, "correlations", ""), list, "correlations", "a list")):
-        if not (isinstance(c, list) and len(c) == 3 and all(isinstance(x, str) for x in c[:2])):
-            raise _Bad(f"key 'correlations[{i}]': expected [name, name, coefficient]")
-        _num(c[2], f"correlations[{i}]")
-    _se3(_get(d, "base_in_sensor", ""), "base_in_sensor")
-    mk = _type(_get(d, "marker_on_link", ""), dict, "marker_on_link", "an object")
-    fo = _get(d, "frames_only", "")
-    _se3(_get(fo, "base_in_sensor", "frames_only"), "frames_only.base_in_sensor")
-    fo_mk = _type(_get(fo, "marker_on_link", "frames_only"), dict, "frames_only.marker_on_link", "an object")
-    indices = {str(m["index"]) for m in d["markers"]}
-    for name, table in (("marker_on_link", mk), ("frames_only.marker_on_link", fo_mk)):
-        if set(table) != indices:
-            raise _Bad(f"key {name!r}: markers {sorted(table)} do not match the markers "
-                       f"{sorted(indices)}")
-        for k, v in table.items():
-            _se3(v, f"{name}.{k}")
-    data = _get(d, "data", "")
-    sizes = {"train": _measurements(_get(data, "train", "data"), "data.train")}
-    if data.get("validation") is not None:
-        sizes["validation"] = _measurements(data["validation"], "data.validation")
-    for split in sizes:
-        got = {str(m["index"]) for m in data[split]["markers"]}
-        if got != indices:
-            raise _Bad(f"key 'data.{split}.markers': markers {sorted(got)} do not match the "
-                       f"markers {sorted(indices)}")
-    sol = _get(d, "solver", "")
-    _type(_get(sol, "converged", "solver"), bool, "solver.converged", "true/false")
-    _type(_get(sol, "message", "solver"), str, "solver.message", "a string")
-    _type(_get(sol, "nfev", "solver"), int, "solver.nfev", "an integer")
-    _num(_get(sol, "cost", "solver"), "solver.cost")
-    _vector(_get(sol, "history", "solver"), "solver.history", None)
-    met = _get(d, "metrics", "")
-    for model in ("nominal", "frames", "calibrated"):
-        m = _get(met, model, "metrics")
-        for split, n in (("train", sizes["train"]), ("validation", sizes.get("validation"))):
-            key = f"metrics.{model}"
-            v = m.get(split) if isinstance(m, dict) else None
-            if split == "train" or v is not None:
-                _metrics(_get(m, split, key), f"{key}.{split}", n)
-            pp = m.get(f"{split}_per_pose") if isinstance(m, dict) else None
-            if split == "train" or pp is not None:
-                pp = _get(m, f"{split}_per_pose", key)
-                _vector(_get(pp, "position_m", f"{key}.{split}_per_pose"),
-                        f"{key}.{split}_per_pose.position_m", n, optional=True)
-                _vector(_get(pp, "orientation_rad", f"{key}.{split}_per_pose"),
-                        f"{key}.{split}_per_pose.orientation_rad", n, optional=True)
-    sel = d.get("selection")
-    if sel is not None:
-        _type(_get(sel, "scheme", "selection"), str, "selection.scheme", "a string")
-        _type(_get(sel, "chosen", "selection"), str, "selection.chosen", "a string")
-        for i, t in enumerate(_type(sel.get("tie", []), list, "selection.tie", "a list")):
-            _type(t, str, f"selection.tie[{i}]", "a model name")
-        for i, c in enumerate(_type(_get(sel, "candidates", "selection"), list, "selection.candidates", "a list")):
-            k = f"selection.candidates[{i}]"
-            _type(_get(c, "kind", k), str, f"{k}.kind", "a string")
-            if _get(c, "score", k) is not None:
-                _num(c["score"], f"{k}.score")
-                _num(_get(c, "position_rms_m", k), f"{k}.position_rms_m")
-                _type(_get(c, "n_parameters", k), int, f"{k}.n_parameters", "an integer")
-                _type(_get(c, "n_identifiable", k), int, f"{k}.n_identifiable", "an integer")
-                _num(_get(c, "n_effective", k), f"{k}.n_effective")
-                _num(_get(c, "score_se", k), f"{k}.score_se")
-                if c.get("orientation_rms_rad") is not None:
-                    _num(c["orientation_rms_rad"], f"{k}.orientation_rms_rad")
-            else:
-                _type(c.get("note", ""), str, f"{k}.note", "a string")
-    for i, n in enumerate(_type(_get(d, "notes", ""), list, "notes", "a list")):
-        _type(n, str, f"notes[{i}]", "a string")
-    for i, n in enumerate(_type(d.get("diagnostics", []), list, "diagnostics", "a list")):
-        _type(n, dict, f"diagnostics[{i}]", "an object")
-        _type(_get(n, "message", f"diagnostics[{i}]"), str, f"diagnostics[{i}].message", "a string")
+        raise fail("the top level is not a JSON object")
+    if "schema_version" not in d:
+        raise fail("key 'schema_version' missing")
+    if d["schema_version"] != SCHEMA_VERSION or isinstance(d["schema_version"], bool):
+        raise fail(f"schema_version {d['schema_version']!r:.40}; this kincal_pin reads "
+                   f"version {SCHEMA_VERSION}")
+    try:
+        return ResultFile.model_validate(d)
+    except ValidationError as exc:
+        raise fail(_describe(exc.errors(include_url=False)[0])) from None
 
 
 def check_result(d, source: str = "result") -> dict:
-    """Validate a result dict; raise ResultFileError naming ``source`` and the bad key."""
-    try:
-        validate(d)
-    except _Bad as exc:
-        raise ResultFileError(f"{source}: not a valid kincal result file: {exc}") from None
+    """Validate a result dict; raise ResultFileError naming ``source`` and the bad key.
+    Returns ``d`` as it was (the keys of an older file as written)."""
+    parse_result(d, source)
     return d
+
+
+def validate(d) -> None:
+    """Raise ResultFileError naming the first key that is missing or malformed."""
+    parse_result(d)
+
+
+def dump_result(fields: dict) -> dict:
+    """The JSON-ready dict of a result file from its fields, through the models (what is
+    written is what ``load_result`` reads); a writer's mistake ends in ResultFileError."""
+    return parse_result({"schema_version": SCHEMA_VERSION, **fields},
+                        "the result being written").model_dump(mode="json")
+
+
+def json_schema() -> dict:
+    """The result file's JSON Schema (draft 2020-12), as published in docs/result.schema.json."""
+    schema = ResultFile.model_json_schema()
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "$id": "https://kincal-pin.org/result.schema.json", **schema}
+
+
+def json_schema_text() -> str:
+    return json.dumps(json_schema(), indent=1, sort_keys=True) + "\n"
 
 
 def load_result(path: str | os.PathLike) -> dict:
@@ -325,3 +576,8 @@ def load_result(path: str | os.PathLike) -> dict:
         raise ResultFileError(f"{path}: not JSON: {exc.msg} at line {exc.lineno}, column "
                               f"{exc.colno}") from None
     return check_result(d, str(path))
+
+
+__all__ = ["MAGNITUDE_BOUND", "MAX_RESULT_BYTES", "ResultFile", "ResultFileError",
+           "SCHEMA_VERSION", "check_result", "dump_result", "json_schema", "load_result",
+           "parse_result"]
