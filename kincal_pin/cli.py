@@ -185,7 +185,12 @@ def cmd_calibrate(args) -> int:
     for link in markers.values():
         robot.check_chain(link)
     inputs = [*robot.input_files, args.data, args.validate]
-    check_outputs({"--export-urdf": args.export_urdf, "--json": args.json}, inputs, args.overwrite)
+    check_outputs({"--export-urdf": args.export_urdf, "--export-yaml": args.export_yaml,
+                   "--export-xacro": args.export_xacro, "--json": args.json}, inputs,
+                  args.overwrite)
+    if args.export_xacro:  # before the work: a robot without a xacro has none to correct
+        from .export.xacro_source import source_xacro
+        source_xacro(robot)
     meas = read_csv(args.data, markers, robot.joint_names)
     val = read_csv(args.validate, markers, robot.joint_names) if args.validate else None
     for m in (meas, val):
@@ -224,6 +229,14 @@ def cmd_calibrate(args) -> int:
         exported = res.export_urdf(args.export_urdf, overwrite=args.overwrite)
         print(f"wrote {exported.path}")
         for note in exported.notes:  # the export's own (a marker moved to its link)
+            print(f"note: {note}", file=sys.stderr)
+    if args.export_yaml:
+        print(f"wrote {res.export_origins_yaml(args.export_yaml, overwrite=args.overwrite)}")
+    if args.export_xacro:
+        exported = res.export_xacro(args.export_xacro, overwrite=args.overwrite)
+        print(f"wrote {exported.path} ({len(exported.written)} joint origin(s) written back, "
+              f"{len(exported.not_written)} could not be)")
+        for note in exported.notes:  # which could not, and why
             print(f"note: {note}", file=sys.stderr)
     return 0
 
@@ -591,6 +604,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--marker-pose", action="append", metavar="K=X,Y,Z[,R,P,Y]",
                    help="known placement of marker K on its link [m, rad] (repeatable)")
     c.add_argument("--export-urdf", metavar="OUT.urdf", help="write the corrected URDF")
+    c.add_argument("--export-yaml", metavar="OUT.yaml",
+                   help="write the corrected joint origins (x y z [m], roll pitch yaw [rad], "
+                        "and the delta) as YAML, for a xacro that reads its origins from a file")
+    c.add_argument("--export-xacro", metavar="OUT.urdf.xacro",
+                   help="write the robot's xacro with the corrections written back into the "
+                        "origins and properties they came from (a note names those that "
+                        "cannot be)")
     c.add_argument("--json", metavar="OUT.json", help="write everything as JSON")
     c.add_argument("--overwrite", action="store_true", help="replace existing output files")
     c.add_argument("--quiet", action="store_true", help="no progress messages")

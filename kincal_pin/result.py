@@ -240,6 +240,20 @@ class CalibrationResult:
         from .export import export_urdf
         return export_urdf(self, path, overwrite=overwrite, **kw)
 
+    def export_origins_yaml(self, path: str | os.PathLike, overwrite: bool = False, **kw):
+        """Write the corrected joint origins (x y z [m], roll pitch yaw [rad], and the delta
+        from the nominal) as YAML, for a xacro that reads its origins from a file (see
+        ``kincal_pin.export.origins_yaml``); returns the path. The result is not changed."""
+        from .export import export_origins_yaml
+        return export_origins_yaml(self, path, overwrite=overwrite, **kw)
+
+    def export_xacro(self, path: str | os.PathLike, overwrite: bool = False, **kw):
+        """Write the robot's xacro with the corrections written back into the origins and
+        properties they came from; returns the path, ``.written``, ``.not_written`` (joint ->
+        reason) and ``.notes`` (see ``kincal_pin.export.xacro_source``)."""
+        from .export import export_xacro
+        return export_xacro(self, path, overwrite=overwrite, **kw)
+
     def report(self) -> str:
         """A readable text report."""
         ida = self.fit.identifiability
