@@ -50,3 +50,19 @@ def finite_difference_jacobian(prob, x, eps=1e-7):
         xm[i] -= eps
         J[:, i] = (prob.residuals(xp, False)[0] - prob.residuals(xm, False)[0]) / (2 * eps)
     return J
+
+
+def rx(a):
+    """The rotation by ``a`` [rad] about x, written out."""
+    return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+
+
+def ry(a):
+    """The rotation by ``a`` [rad] about y, written out."""
+    return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+
+def rz(a):
+    """The rotation by ``a`` [rad] about z, written out."""
+    return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+

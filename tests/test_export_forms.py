@@ -180,7 +180,7 @@ def test_what_cannot_be_written_back_is_named_and_left_whole(tmp_path):
     assert "property 'a2' is used 2 times" in out.not_written["j3"]
     assert "pitch is '${pi/2 - 1.4}': an expression" in out.not_written["j5"]
     note = next(n for n in out.notes if "could not be written back" in n)
-    assert "j3 (" in note and "j5 (" in note
+    assert "j3 (xyz x is '${a2}'" in note and "j5 (rpy pitch" in note
     assert {"j2", "j4"} <= set(out.written)
     got = _origins(kp.load_robot(out.path).urdf_xml)
     corrected = _origins(open(res.export_urdf(tmp_path / "cal.urdf")).read())

@@ -209,16 +209,8 @@ def test_write_csv_quotes_names_that_need_it_and_reads_back(tmp_path):
 
 
 def test_rpy_convention_against_hand_built_matrices(tmp_path, ur10):
-    """phix, phiy, phiz [rad] mean R = Rz(phiz) Ry(phiy) Rx(phix), built here by hand."""
-    def rx(a):
-        return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
-
-    def ry(a):
-        return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-
-    def rz(a):
-        return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
-
+    """phix, phiy, phiz [rad] mean R = Rz(phiz) Ry(phiy) Rx(phix), built by hand."""
+    from oracle import rx, ry, rz
     rpy = np.array([[0.3, -0.7, 2.1], [-2.5, 0.2, -0.4], [1.0, 1.2, 3.0]])
     h = ["x1", "y1", "z1", "phix1", "phiy1", "phiz1"] + JOINTS
     rows = [[0.1, 0.2, 0.3, *r, *([0.1] * 6)] for r in rpy]

@@ -6,22 +6,11 @@ import numpy as np
 import pinocchio as pin
 
 from kincal_pin.rotations import matrix_to_rpy, rpy_se3, rpy_to_matrix
-
-
-def _rx(a):
-    return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
-
-
-def _ry(a):
-    return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-
-
-def _rz(a):
-    return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+from oracle import rx, ry, rz
 
 
 def _hand(r, p, y):
-    return _rz(y) @ _ry(p) @ _rx(r)
+    return rz(y) @ ry(p) @ rx(r)
 
 
 def _angles(n, seed=0):
@@ -40,9 +29,9 @@ def test_rpy_to_matrix_is_fixed_axis_xyz_batched_and_single():
     assert rpy_to_matrix(rpy[0]).shape == (3, 3)
     assert np.allclose(rpy_to_matrix(rpy[:10].reshape(2, 5, 3)).reshape(10, 3, 3), R[:10])
     # each angle about its own axis alone
-    assert np.allclose(rpy_to_matrix([0.4, 0, 0]), _rx(0.4))
-    assert np.allclose(rpy_to_matrix([0, 0.4, 0]), _ry(0.4))
-    assert np.allclose(rpy_to_matrix([0, 0, 0.4]), _rz(0.4))
+    assert np.allclose(rpy_to_matrix([0.4, 0, 0]), rx(0.4))
+    assert np.allclose(rpy_to_matrix([0, 0.4, 0]), ry(0.4))
+    assert np.allclose(rpy_to_matrix([0, 0, 0.4]), rz(0.4))
 
 
 def test_matrix_to_rpy_inverts_and_stays_in_range():

@@ -5,7 +5,9 @@ write these same placements."""
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -13,6 +15,18 @@ from lxml import etree
 
 from ..errors import ExportError
 from ..rotations import matrix_to_rpy, rpy_se3
+
+
+class WrittenFile:
+    """A mixin for what an export returns: usable as the path it wrote (``os.fspath``,
+    ``str``)."""
+    path: Path
+
+    def __fspath__(self) -> str:
+        return os.fspath(self.path)
+
+    def __str__(self) -> str:
+        return str(self.path)
 
 
 @dataclass(frozen=True)

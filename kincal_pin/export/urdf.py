@@ -20,22 +20,16 @@ from lxml import etree
 
 from ..io.files import atomic_write_text
 from ..rotations import matrix_to_rpy
-from .corrections import add_fixed, corrections, fmt
+from .corrections import WrittenFile, add_fixed, corrections, fmt
 
 
 @dataclass(frozen=True)
-class ExportedURDF:
+class ExportedURDF(WrittenFile):
     """What ``export_urdf`` wrote: the file and the notes of the export (a marker moved to
     the link that carries it or not exported, mesh paths kept as written). The result it was
     made from is left as it was. Usable as the path (``os.fspath``, ``str``)."""
     path: Path
     notes: tuple[str, ...] = ()
-
-    def __fspath__(self) -> str:
-        return os.fspath(self.path)
-
-    def __str__(self) -> str:
-        return str(self.path)
 
 
 def export_urdf(result, path: str | os.PathLike, overwrite: bool = False,

@@ -32,7 +32,7 @@ from lxml import etree
 
 from ..errors import ExportError
 from ..io.files import atomic_write_text
-from .corrections import add_fixed, corrections, fmt
+from .corrections import WrittenFile, add_fixed, corrections, fmt
 
 #: a component that moved by less than this [m, rad] is unchanged (round-off of the model
 #: rebuilt from the calibrated parameters is ~1e-15)
@@ -47,19 +47,13 @@ _NAME = re.compile(r"[A-Za-z_]\w*")
 
 
 @dataclass(frozen=True)
-class ExportedXacro:
+class ExportedXacro(WrittenFile):
     """What ``export_xacro`` wrote: the file, the joints written back, those that could not
     be (name -> reason), and the export's notes. Usable as the path."""
     path: Path
     written: tuple[str, ...]
     not_written: dict
     notes: tuple[str, ...] = ()
-
-    def __fspath__(self) -> str:
-        return os.fspath(self.path)
-
-    def __str__(self) -> str:
-        return str(self.path)
 
 
 def _is_xacro(el, local: str) -> bool:
@@ -276,9 +270,13 @@ def export_xacro(result, path: str | os.PathLike, overwrite: bool = False,
             el.tail = "\n  "
         root[-1].tail = "\n"
     if not_written:
+        by_reason: dict[str, list] = {}
+        for n, r in not_written.items():
+            by_reason.setdefault(r, []).append(n)
         notes.append(f"corrected xacro: {len(not_written)} joint origin(s) could not be written "
                      "back and are left as they were (the corrected URDF and the origins YAML "
-                     "have them): " + "; ".join(f"{n} ({r})" for n, r in not_written.items()))
+                     "have them): " + "; ".join(f"{', '.join(names)} ({r})"
+                                                for r, names in by_reason.items()))
     loops = _loop_frames_changed(result)
     if loops:
         notes.append(f"corrected xacro: {loops} loop frame(s) (<kincal:frame>) corrected by the "
