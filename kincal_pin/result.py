@@ -167,7 +167,9 @@ class CalibrationResult:
                        "estimated_from_residuals": self.sigmas.estimated},
             "identifiability": {
                 "n_requested": len(ida.names), "rank": ida.rank,
-                "condition_number": ida.condition_number,
+                # (null: infinite, no identifiable parameter; JSON has no infinity)
+                "condition_number": (ida.condition_number
+                                     if np.isfinite(ida.condition_number) else None),
                 "dropped": [{"name": x.name, "reason": x.reason,
                              "combined_with": [[n, c] for n, c in x.combined_with]}
                             for x in ida.dropped],

@@ -144,7 +144,9 @@ class Dropped(_Model):
 class Identifiability(_Model):
     n_requested: Integer
     rank: Integer
-    condition_number: Number
+    #: of the column-normalized Jacobian of the identifiable parameters; null if there is
+    #: none (infinite)
+    condition_number: Number | None = Field(...)
     dropped: list[Dropped]
     #: per tool-point kind, what its rows cannot see
     blind_spots: dict[str, Text] = {}
@@ -497,8 +499,6 @@ def _describe(error: dict) -> str:
         got = (f"{value!r:.60}" if kind == "finite_number" or not isinstance(value, (dict, list))
                else type(value).__name__)
         return f"key {key!r}: {_EXPECTED[kind]}, got {got}"
-    if kind in ("too_short", "too_long") and "tuple" not in str(ctx):
-        return f"key {key!r}: {error['msg'][0].lower()}{error['msg'][1:]}"
     return f"key {key!r}: {error['msg']}"
 
 

@@ -6,12 +6,16 @@ committed file equals what this writes: run it after changing a model.
     .venv/bin/python scripts/result_schema.py
 """
 
+import sys
 from pathlib import Path
 
-from kincal_pin.io.files import atomic_write_text
-from kincal_pin.result_schema import json_schema_text
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the models of this source tree, not an installed copy
 
-OUT = Path(__file__).resolve().parents[1] / "docs" / "result.schema.json"
+from kincal_pin.io.files import atomic_write_text  # noqa: E402
+from kincal_pin.result_schema import json_schema_text  # noqa: E402
+
+OUT = ROOT / "docs" / "result.schema.json"
 
 if __name__ == "__main__":
     print(f"wrote {atomic_write_text(OUT, json_schema_text(), overwrite=True)}")

@@ -107,6 +107,8 @@ def _edit(d, path, value=None, delete=False):
      "key 'sigmas.estimated_from_residuals': expected true/false, got 1"),
     (("identifiability", "condition_number"), float("inf"), False,
      "key 'identifiability.condition_number': expected a finite number, got inf"),
+    (("identifiability", "condition_number"), None, True,
+     "key 'identifiability.condition_number' missing"),
     (("selection", "candidates", 0, "kind"), 3, False,
      "key 'selection.candidates[0].kind': expected a string, got 3"),
     (("marker_on_link", "1", "matrix", 0, 0), 2.0, False,
@@ -145,3 +147,13 @@ def test_writing_goes_through_the_models(written):
     assert again == written
     assert isinstance(written["n_train_poses"], int) and written["n_train_poses"] == 30
     assert np.asarray(written["data"]["train"]["q_rad"]).shape == (30, 3)
+
+
+def test_no_identifiable_parameter_is_a_null_condition_number(written, tmp_path):
+    """An infinite condition number (nothing identifiable) is written as null, which JSON
+    can hold, and the report says what it means."""
+    from kincal_pin.view.report import render_html, render_markdown
+    d = _edit(written, ("identifiability", "condition_number"), None)
+    check_result(d)
+    assert "condition number infinite (no identifiable parameter)" in render_html(d, {})
+    assert "condition number infinite" in render_markdown(d, {}, tmp_path)

@@ -18,6 +18,12 @@ MODELS = ("nominal", "frames", "calibrated")
 STATS = ("rms", "mean", "max", "std")
 
 
+
+def _condition(ida: dict) -> str:
+    """The condition number as the report prints it (null: no identifiable parameter)."""
+    c = ida["condition_number"]
+    return "infinite (no identifiable parameter)" if c is None else f"{c:.3g}"
+
 def _mm(v):
     return f"{1e3 * v:.4f}"
 
@@ -114,7 +120,7 @@ def render_html(d: dict, figures: dict | None = None) -> str:
     parts.append(_section("Identifiability", (
         f"<p>model <b>{d['params']}</b>: {ida['n_requested']} parameters requested, "
         f"<span data-key='identifiability.rank' data-value='{ida['rank']}'>{ida['rank']}</span> "
-        f"identifiable, condition number {ida['condition_number']:.3g}.</p>"
+        f"identifiable, condition number {_condition(ida)}.</p>"
         + (f"<p>not identifiable (fixed at nominal, their effect carried by others):</p><ul>{drops}</ul>"
            if drops else ""))))
     rows = []
@@ -180,7 +186,7 @@ def render_markdown(d: dict, plot_paths: dict, base: Path) -> str:
     L = [f"# Calibration report: {d['robot']['name']}", "",
          f"{d['n_train_poses']} training poses, {d['n_validation_poses']} validation poses; model "
          f"**{d['params']}**: {ida['n_requested']} parameters requested, {ida['rank']} identifiable, "
-         f"condition number {ida['condition_number']:.3g}.", ""]
+         f"condition number {_condition(ida)}.", ""]
     if d.get("diagnostics"):
         L += ["## Diagnostics: check before using this result", ""]
         L += [f"- **{x.get('code', '')}**: {x['message']}" for x in d["diagnostics"]] + [""]
