@@ -225,3 +225,18 @@ def test_cli_exports_and_refuses_a_robot_without_xacro(literal, tmp_path, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not loaded from a xacro file" in err[0]
     assert not (tmp_path / "r.json").exists()  # refused before any work
+
+
+def test_the_corrected_xacro_expands_no_entity(tmp_path):
+    """The source is read as text: an entity naming a file outside the robot's folders is
+    not expanded into the corrected xacro (nor is the description refused for it)."""
+    secret = tmp_path / "secret.txt"
+    secret.write_text("TOP-SECRET-42")
+    path = _arm(tmp_path / "robot", shared=False)
+    text = path.read_text().replace(
+        '<?xml version="1.0"?>',
+        f'<?xml version="1.0"?>\n<!DOCTYPE robot [<!ENTITY s SYSTEM "file://{secret}">]>')
+    path.write_text(text.replace("<!-- a comment that stays -->", "<vendor_note>&s;</vendor_note>"))
+    robot, res = _calibrated(path)
+    out = res.export_xacro(tmp_path / "robot" / "cal.urdf.xacro")
+    assert "TOP-SECRET-42" not in out.path.read_text()

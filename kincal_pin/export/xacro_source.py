@@ -113,8 +113,10 @@ class _Source:
         self.path = source_xacro(robot)
         files = [self.path] + [Path(f) for f in robot.input_files[1:]
                                if str(f).endswith(_SUFFIXES)]
-        parser = etree.XMLParser(remove_blank_text=False, remove_comments=False)
-        self.tree = etree.parse(str(self.path), parser)
+        try:  # (read again: it may have changed since it was loaded)
+            self.tree = etree.parse(str(self.path), _parser())
+        except (etree.XMLSyntaxError, OSError) as exc:
+            raise ExportError(f"{self.path}: cannot read it again to correct it: {exc}") from None
         self.joints: dict[str, list] = {}
         self.properties: dict[str, list] = {}
         self.elsewhere: set[str] = set()  # joints named literally in an included file
@@ -162,9 +164,16 @@ class _Source:
         return els[0], ""
 
 
+def _parser() -> etree.XMLParser:
+    """The description is untrusted: no entity expanded, no DTD or network read (the file's
+    own text only, as the loader's xacro reads it)."""
+    return etree.XMLParser(remove_blank_text=False, remove_comments=False,
+                           resolve_entities=False, load_dtd=False, no_network=True)
+
+
 def _parse(path: Path):
     try:
-        return etree.parse(str(path)).getroot()
+        return etree.parse(str(path), _parser()).getroot()
     except (etree.XMLSyntaxError, OSError):
         return None
 
