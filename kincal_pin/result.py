@@ -13,6 +13,7 @@ from .fit import Fit
 from .io.files import atomic_write_text
 from .parameters.base import display
 from .problem import Sigmas
+from .rotations import matrix_to_rpy
 from .robot import Robot
 from .selection import Selection
 
@@ -30,11 +31,10 @@ class ModelMetrics:
 
 def measurements_dict(meas) -> dict:
     """Measurements as JSON-ready lists (joint readings [rad], positions [m], rpy [rad])."""
-    from .measurements.dataset import matrices_to_rpy
     def marker(m):
         d = {"index": m.index, "frame": m.frame,
              "position_m": None if m.position is None else m.position.tolist(),
-             "rpy_rad": None if m.rotation is None else matrices_to_rpy(m.rotation).tolist()}
+             "rpy_rad": None if m.rotation is None else matrix_to_rpy(m.rotation).tolist()}
         if m.contact is not None:  # a tool-point marker: its kind, targets and distances
             d.update(contact=m.contact, target=m.target.tolist(),
                      distance_m=None if m.distance is None else m.distance.tolist())
@@ -74,7 +74,7 @@ def se3_from_dict(d: dict) -> pin.SE3:
 
 def se3_dict(M: pin.SE3) -> dict:
     return {"matrix": M.homogeneous.tolist(), "xyz_m": M.translation.tolist(),
-            "rpy_rad": pin.rpy.matrixToRpy(M.rotation).tolist()}
+            "rpy_rad": matrix_to_rpy(M.rotation).tolist()}
 
 
 @dataclass
@@ -147,11 +147,11 @@ class CalibrationResult:
 
     # ------------------------------------------------------------------ output
     def to_dict(self) -> dict:
+        """The result file's content (``kincal_pin.result_schema.ResultFile``), JSON-ready."""
         ida = self.fit.identifiability
         sol = self.fit.solution
-        from .result_schema import SCHEMA_VERSION
+        from .result_schema import dump_result
         d = {
-            "schema_version": SCHEMA_VERSION,
             "kincal_pin_version": __import__("kincal_pin").__version__,
             "robot": {"name": self.robot.name, "source": self.robot.source,
                       "urdf_path": str(self.robot.urdf_path) if self.robot.urdf_path else None,
@@ -169,7 +169,9 @@ class CalibrationResult:
                        "estimated_from_residuals": self.sigmas.estimated},
             "identifiability": {
                 "n_requested": len(ida.names), "rank": ida.rank,
-                "condition_number": ida.condition_number,
+                # (null: infinite, no identifiable parameter; JSON has no infinity)
+                "condition_number": (ida.condition_number
+                                     if np.isfinite(ida.condition_number) else None),
                 "dropped": [{"name": x.name, "reason": x.reason,
                              "combined_with": [[n, c] for n, c in x.combined_with]}
                             for x in ida.dropped],
@@ -220,7 +222,7 @@ class CalibrationResult:
                               "shrunk_prior": (None if self.selection.shrunk_prior is None else
                                                {"length_m": self.selection.shrunk_prior[0],
                                                 "angle_rad": self.selection.shrunk_prior[1]})}
-        return d
+        return dump_result(d)
 
     def input_files(self) -> list:
         """Every file this result was made from (robot description and includes, CSVs):
@@ -241,6 +243,20 @@ class CalibrationResult:
         ``.notes`` (see ``kincal_pin.export.export_urdf``). The result is not changed."""
         from .export import export_urdf
         return export_urdf(self, path, overwrite=overwrite, **kw)
+
+    def export_origins_yaml(self, path: str | os.PathLike, overwrite: bool = False, **kw):
+        """Write the corrected joint origins (x y z [m], roll pitch yaw [rad], and the delta
+        from the nominal) as YAML, for a xacro that reads its origins from a file (see
+        ``kincal_pin.export.origins_yaml``); returns the path. The result is not changed."""
+        from .export import export_origins_yaml
+        return export_origins_yaml(self, path, overwrite=overwrite, **kw)
+
+    def export_xacro(self, path: str | os.PathLike, overwrite: bool = False, **kw):
+        """Write the robot's xacro with the corrections written back into the origins and
+        properties they came from; returns the path, ``.written``, ``.not_written`` (joint ->
+        reason) and ``.notes`` (see ``kincal_pin.export.xacro_source``)."""
+        from .export import export_xacro
+        return export_xacro(self, path, overwrite=overwrite, **kw)
 
     def report(self) -> str:
         """A readable text report."""
@@ -302,10 +318,10 @@ class CalibrationResult:
                 L.append(f"  {p['name']:32s} {p['value'] * scale:+10.4f}{err} {unit}")
         B = self.base
         L += ["", "base in sensor frame: xyz [m] " + np.array2string(B.translation, precision=5)
-              + ", rpy [rad] " + np.array2string(pin.rpy.matrixToRpy(B.rotation), precision=5)]
+              + ", rpy [rad] " + np.array2string(matrix_to_rpy(B.rotation), precision=5)]
         for k, M in self.markers.items():
             L.append(f"marker {k} on its link: xyz [m] " + np.array2string(M.translation, precision=5)
-                     + ", rpy [rad] " + np.array2string(pin.rpy.matrixToRpy(M.rotation), precision=5))
+                     + ", rpy [rad] " + np.array2string(matrix_to_rpy(M.rotation), precision=5))
         corr = self.fit.correlations()
         if corr:
             L += ["", f"strongly correlated pairs (|rho| >= 0.95): {len(corr)}"]

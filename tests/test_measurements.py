@@ -209,16 +209,8 @@ def test_write_csv_quotes_names_that_need_it_and_reads_back(tmp_path):
 
 
 def test_rpy_convention_against_hand_built_matrices(tmp_path, ur10):
-    """phix, phiy, phiz [rad] mean R = Rz(phiz) Ry(phiy) Rx(phix), built here by hand."""
-    def rx(a):
-        return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
-
-    def ry(a):
-        return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-
-    def rz(a):
-        return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
-
+    """phix, phiy, phiz [rad] mean R = Rz(phiz) Ry(phiy) Rx(phix), built by hand."""
+    from oracle import rx, ry, rz
     rpy = np.array([[0.3, -0.7, 2.1], [-2.5, 0.2, -0.4], [1.0, 1.2, 3.0]])
     h = ["x1", "y1", "z1", "phix1", "phiy1", "phiz1"] + JOINTS
     rows = [[0.1, 0.2, 0.3, *r, *([0.1] * 6)] for r in rpy]
@@ -232,9 +224,9 @@ def test_rpy_convention_against_hand_built_matrices(tmp_path, ur10):
 
 def test_arrays_api_refuses_matrices_that_are_not_rotations():
     """Rotations scaled by 2 were accepted (issue 19): refused, naming the marker and row."""
-    from kincal_pin.measurements.dataset import rpy_to_matrices
+    from kincal_pin.rotations import rpy_to_matrix
     q = np.zeros((5, 6))
-    R = rpy_to_matrices(np.random.default_rng(0).uniform(-1, 1, (5, 3)))
+    R = rpy_to_matrix(np.random.default_rng(0).uniform(-1, 1, (5, 3)))
     ok = from_arrays(JOINTS, q, {2: {"frame": "tool0", "position": np.zeros((5, 3)), "rotation": R}})
     assert np.allclose(ok.markers[0].rotation, R)
     for bad, what in ((2 * R, "det 8"), (R @ np.diag([1, 1, -1]), "det -1"),
