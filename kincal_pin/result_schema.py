@@ -120,6 +120,9 @@ class RobotInfo(_Model):
     urdf_path: Text | None = None
     joints: list[Text] = []
     load: LoadArguments
+    #: SHA-256 of the description the result was computed on (``Robot.description_sha256``):
+    #: what ``compensate`` checks a robot against; absent in files of older versions
+    description_sha256: Text | None = None
 
 
 class MarkerInfo(_Model):

@@ -329,7 +329,7 @@ def simulate_attained(robot: Robot, commands: np.ndarray, truth: Simulation,
         frame, and the commands [rad, m] (as commanded, not as reached).
     """
     from .verification.attained import PoseTable
-    from .measurements.dataset import matrices_to_rpy
+    from .rotations import matrix_to_rpy
     commands = np.asarray(commands, float)
     names = robot.reading_names
     if commands.ndim != 2 or commands.shape[1] != len(names):
@@ -389,7 +389,7 @@ def simulate_attained(robot: Robot, commands: np.ndarray, truth: Simulation,
     rpy = None
     if orientation:
         R = pred.R[marker] @ np.array([pin.exp3(w) for w in rng.normal(0, noise[1], (len(q), 3))])
-        rpy = matrices_to_rpy(R)
+        rpy = matrix_to_rpy(R)
     ids = [pid for pid in pose for _ in range(repeats)]
     return PoseTable("simulation", ids, p, rpy, None, None, list(names), q_cmd,
                      np.tile(np.arange(1, repeats + 1), len(commands)), robot=robot.name)

@@ -28,6 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import MeasurementError, UnknownJoint
+from ..rotations import matrix_to_rpy, rpy_to_matrix
 from ..measurements.csv_io import read_table, table_numbers
 
 POSITION = ("x_m", "y_m", "z_m")
@@ -151,7 +152,7 @@ def read_targets(path, joint_names) -> Targets:
         R = np.array([pin.Quaternion(w, x, y, z).toRotationMatrix() for w, x, y, z in qv])
     elif kind is not None:
         a = v[:, 3:6] if kind == "rpy_rad" else np.deg2rad(v[:, 3:6])
-        R = np.array([pin.rpy.rpyToMatrix(*r) for r in a])
+        R = rpy_to_matrix(a)
     seeds = v[:, 3 + len(ocols):] if seed_cols else None
     return Targets(p, R, seeds, linenos, src, kind)
 
@@ -182,7 +183,7 @@ def orientation_values(R: np.ndarray, kind: str | None) -> np.ndarray:
             q = pin.Quaternion(Ri)
             out.append([q.w, q.x, q.y, q.z] if q.w >= 0 else [-q.w, -q.x, -q.y, -q.z])
         return np.array(out)
-    rpy = np.array([pin.rpy.matrixToRpy(Ri) for Ri in R])
+    rpy = matrix_to_rpy(np.asarray(R).reshape(-1, 3, 3))
     return rpy if kind == "rpy_rad" else np.rad2deg(rpy)
 
 

@@ -133,7 +133,7 @@ def _quaternion_rpy(wxyz, src: str, row: int) -> np.ndarray:
     """Roll, pitch, yaw [rad] of a unit quaternion (Hamilton, scalar first)."""
     import pinocchio as pin
 
-    from ..measurements.dataset import matrices_to_rpy
+    from ..rotations import matrix_to_rpy
     w, x, y, z = wxyz
     norm = float(np.sqrt(w * w + x * x + y * y + z * z))
     if abs(norm - 1) > QUATERNION_NORM_TOLERANCE:
@@ -141,7 +141,7 @@ def _quaternion_rpy(wxyz, src: str, row: int) -> np.ndarray:
                                f"{QUATERNION_NORM_TOLERANCE:g})", source=src, row=row,
                                column="qw")
     R = pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()
-    return matrices_to_rpy(R[None])[0]
+    return matrix_to_rpy(R[None])[0]
 
 
 def _same_robot(keys: dict, robot: str, src: str, what: str) -> None:

@@ -77,8 +77,8 @@ class PoseFigures:
     @property
     def commanded_rpy(self) -> np.ndarray | None:
         """The commanded roll, pitch, yaw [rad], R = Rz(yaw) Ry(pitch) Rx(roll)."""
-        from ..measurements.dataset import matrices_to_rpy
-        return None if self.commanded_R is None else matrices_to_rpy(self.commanded_R[None])[0]
+        from ..rotations import matrix_to_rpy
+        return None if self.commanded_R is None else matrix_to_rpy(self.commanded_R[None])[0]
 
 
 def pose_figures(pose: str, commanded: np.ndarray, attained: np.ndarray,

@@ -57,12 +57,12 @@ def result_robot(d: dict) -> tuple[str, list]:
 
 def _to_base(table: PoseTable, B: pin.SE3) -> PoseTable:
     """``table``'s poses (sensor frame) in the robot base frame, B the base in the sensor."""
-    from ..measurements.dataset import matrices_to_rpy, rpy_to_matrices
+    from ..rotations import matrix_to_rpy, rpy_to_matrix
     Binv = B.inverse()
     P = table.position @ Binv.rotation.T + Binv.translation
     rpy = None
     if table.rpy is not None:
-        rpy = matrices_to_rpy(Binv.rotation[None] @ rpy_to_matrices(table.rpy))
+        rpy = matrix_to_rpy(Binv.rotation[None] @ rpy_to_matrix(table.rpy))
     return PoseTable(table.source, table.pose, P, rpy, table.rows, table.commands,
                      table.joint_names, table.q, table.repeat, table.notes, table.robot)
 
@@ -153,14 +153,14 @@ def verify(result, targets, attained, before=None, frame: str = "sensor",
     if targets.rpy is not None and not use_rpy:
         notes.append("the targets have orientations but the attained poses do not: "
                      "positions only")
-    from ..measurements.dataset import rpy_to_matrices
+    from ..rotations import rpy_to_matrix
     figs = {}
     for k, tab in sets.items():
         label = "nominal commands" if k == "before" else "compensated commands"
         groups = _groups(targets, tab, label)
         figs[k] = accuracy(targets.pose, targets.position,
-                           rpy_to_matrices(targets.rpy) if use_rpy else None,
-                           groups, tab.position, rpy_to_matrices(tab.rpy) if use_rpy else None)
+                           rpy_to_matrix(targets.rpy) if use_rpy else None,
+                           groups, tab.position, rpy_to_matrix(tab.rpy) if use_rpy else None)
     b = figs.get("before")
     return Verification(robot, frame, figs["after"], b,
                         improvement(b, figs["after"]) if b is not None else {},
