@@ -26,37 +26,88 @@ def _mdh(alpha, a, theta, d):
                      [st * sa, ct * sa, ca, ca * d], [0, 0, 0, 1]])
 
 
-def test_seed003_truth_is_table_7_and_least_squares_wins_on_its_own_cost():
+def test_seed003_the_papers_12_parameter_model_its_jacobian_and_its_rank():
+    """PaperArm against hand-built modified-DH products and central differences; the rank of
+    its 36 x 12 Jacobian on 12 points, from the differences alone: 9 at nominal."""
+    from oracle import finite_difference_jacobian
     s3 = _script("seed003")
-    model = pin.buildModelFromXML(s3.truth_urdf())
-    data = model.createData()
-    q = np.array([0.3, -1.1, 0.7])
-    pin.framesForwardKinematics(model, data, q)
-    T = np.eye(4)
-    for k, (alpha, a, d) in enumerate(s3.TRUTH):
-        T = T @ _mdh(alpha * s3.DEG, a, q[k] if k < 3 else 0.0, d)
-    assert np.allclose(data.oMf[model.getFrameId("tip")].homogeneous, T, atol=1e-12)
-    out = s3.run(0, population=12, generations=8)
-    for k in ("pso", "ga", "qpso", "sapso"):
-        assert out["lm"]["cost"] <= out[k]["cost"] * (1 + 1e-9)
-        assert out[k]["train"].sum() < out["nominal"]["train"].sum()
-    text = s3.table([out], 12, 8)
-    assert "does not hold in simulation" in text and "paper x / y / z" in text
-    assert out["lm"]["rank"] < 12  # fewer than the paper's 12 are identifiable from positions
+    rng = np.random.default_rng(4)
+    q = rng.uniform(-2.5, 2.5, (12, 3))
+    x = s3.truth_of(0) - s3.NOMINAL
+    prob = s3.PaperArm(q, np.zeros((12, 3)))
+    p = s3.NOMINAL + x
+    for i in (0, 7):
+        T = np.eye(4)
+        for k in range(4):  # rows (alpha_{k}, a_{k}, theta_{k+1}, d_{k+1}) by hand
+            T = T @ _mdh(p[4 + k], p[k], q[i, k] if k < 3 else 0.0, p[8 + k])
+        assert np.allclose(prob.positions(x)[i], T[:3, 3], atol=1e-12)
+    for at in (x, rng.normal(0, 0.02, 12)):
+        J = prob.residuals(at)[1]
+        assert np.allclose(J, finite_difference_jacobian(prob, at), atol=1e-7)
+    assert np.linalg.matrix_rank(finite_difference_jacobian(prob, np.zeros(12)), tol=1e-6) == 9
+    assert s3.rank_of(prob.residuals(np.zeros(12))[1])[0] == 9
+    assert s3.rank_of(prob.residuals(x)[1])[0] == 11  # d3, alpha3, de: two tip coordinates
 
 
-def test_seed004_separation_and_one_shot_both_calibrate():
+def test_seed003_run_least_squares_reaches_the_floor_and_the_verdicts_follow_the_figures(tmp_path):
+    s3 = _script("seed003")
+    out = s3.run(0, population=10, budget=0.03)
+    assert out["lm"]["train"].sum() <= out["floor"]["train"].sum() * (1 + 1e-6)
+    assert out["lm"]["train"].sum() < 0.1 * out["nominal"]["train"].sum()
+    assert out["kincal_dh_base_known"][0] > 3 * out["lm"]["train"].sum()  # no a0, alpha0
+    assert out["rank_nominal"] == 9 and len(out["pso"]["history"]) == 12
+    f = s3.summary([out, out])
+    holds = {c: h for c, h, _, _ in s3.verdicts(f)}
+    ls = next(c for c in holds if c.startswith("with the base row"))
+    beat = next(c for c in holds if c.startswith("the four intelligent"))
+    sapso = next(c for c in holds if c.startswith("SA-PSO"))
+    rank = next(c for c in holds if c.startswith("12 parameters"))
+    assert holds[ls] and not holds[beat] and not holds[sapso] and not holds[rank]
+    # figures that violate each verdict flip it
+    g = {**f, "sum": {**f["sum"], "lm": (9e-3, 0.0), "pso": (3e-3, 0), "ga": (3e-3, 0),
+                      "qpso": (3e-3, 0), "sapso": (2e-3, 0)}, "rank_nominal": [12, 12]}
+    flipped = {c: h for c, h, _, _ in s3.verdicts(g)}
+    assert not flipped[ls] and flipped[beat] and flipped[sapso] and flipped[rank]
+    text, figs = s3.report([out, out], 10, 0.03, True)
+    path = _script("common").write_report(tmp_path, "seed003", text, figs)
+    body = path.read_text()
+    assert "### Table 9 (QPSO, SA-PSO)" in body and "| a0 (cm) | -51 |" in body
+    assert (tmp_path / "seed003_fitness.png").stat().st_size > 1000
+    for line in body.splitlines():
+        if line.startswith("- **"):
+            assert "criterion:" in line and "measured:" in line, line
+
+
+def test_seed004_the_papers_group_2_iteration_and_the_verdicts_follow_the_figures(tmp_path):
     s4 = _script("seed004")
     r = s4.run(0)
-    for k in ("separated", "one-shot"):
-        improvement = 1 - r[k][:3] / r["before"][:3]
+    for k in s4.FITS:
+        improvement = 1 - r[k][1, :3] / r["before"][1, :3]
         assert np.all(improvement > 0.9), (k, improvement)
-        assert np.all(r[k] < 3 * r["floor"])
-    # Table IV: the commanded poses reached by the true robot under the calibrated IK
-    assert np.abs(r["table_iv"]["separated"][:, :3]).max() < 0.25e-3
-    assert np.abs(r["table_iv"]["before"][:, :3]).max() > 1e-3
-    pos, par = s4.verdict_ratio([r])
-    assert pos > 0 and par > 0
+        assert np.all(r[k][1] < 3 * r["floor"][1])
+    # eqs. 20-26 and LM on the actuator residual: the same estimator to a few per cent
+    assert abs(r["paper"][1, :3].mean() / r["sep_none"][1, :3].mean() - 1) < 0.1
+    assert all(len(v) <= 5 and v[-1] < 1e-9 and v[0] > 1e-4 for v in r["steps"].values())
+    allruns = {s4.SETTINGS[0][0]: [r, r], s4.SETTINGS[1][0]: [r, r]}
+    f = s4.summary(allruns)
+    sep, imp, band, steps = [c for c, _, _, _ in s4.verdicts(f)]
+    holds = {c: h for c, h, _, _ in s4.verdicts(f)}
+    assert holds[steps] and holds[band]
+    # figures that violate each verdict flip it
+    worse = {k: {n: np.full(2, 1.2) for n in v} for k, v in f["ratio"].items()}
+    better = {k: {n: np.full(2, 0.8) for n in v} for k, v in f["ratio"].items()}
+    flip = lambda **kw: {c: h for c, h, _, _ in s4.verdicts({**f, **kw})}
+    assert flip(ratio=worse)[sep] is False and flip(ratio=better)[sep] is True
+    assert flip(time=np.array([0.5, 1.5]))[steps] is False
+    assert flip(steps_at_5=2e-6)[steps] is False
+    assert flip(improved=np.full((2, 6), 95.0))[imp] is True
+    assert flip(improved=np.full((2, 6), 80.0))[imp] is False
+    assert flip(after_max=np.full((2, 6), 4e-4))[band] is False
+    text, figs = s4.report(allruns)
+    path = _script("common").write_report(tmp_path, "seed004", text, figs)
+    body = path.read_text()
+    assert "-0.5492 ± 2.5218 mm" in body and "96.60%" in body  # Table III, the paper's values
+    assert (tmp_path / "seed004_fig8.png").stat().st_size > 1000
 
 
 def test_seed002_main_arm_models_and_their_verdicts():
@@ -96,18 +147,6 @@ def test_seed002_quick_study_writes_its_report_and_every_verdict_points_the_meas
     assert (tmp_path / "seed002_main.png").stat().st_size > 1000
     assert (tmp_path / "seed002_wrist.png").stat().st_size > 1000
     assert not list(tmp_path.glob(".*partial*"))
-
-
-def test_seed003_and_seed004_quick_runs_write_their_reports(tmp_path, capsys):
-    for name in ("seed003", "seed004"):
-        assert _script(name).main(["--quick", "--out", str(tmp_path)]) == 0
-        text = (tmp_path / f"{name}.md").read_text()
-        assert "## Verdicts" in text and (tmp_path / f"{name}.png").stat().st_size > 1000
-        for line in text.splitlines():
-            if line.startswith("- **"):  # every claim carries one of the three outcomes
-                assert any(o in line for o in ("*holds in simulation*", "*does not hold in simulation*",
-                                               "*cannot be tested without the real robot*")), line
-    assert "separation converges better" in (tmp_path / "seed004.md").read_text()
 
 
 def test_normal_equations_lm_stops_at_the_optimum_without_a_crawl_of_rejections():

@@ -116,3 +116,50 @@ def test_local_methods_by_name_reach_the_same_optimum(ur10):
         kp.calibrate(ur10, sim.measurements, params="full", solver="minpack", loss="huber")
     with pytest.raises(InvalidArgument, match="dogbox"):
         kp.calibrate(ur10, sim.measurements, params="full", solver="newton")
+
+
+class _Offset:
+    """residuals x - c: the optimum c, cost 0.5 |x - c|^2 (a stand-in problem)."""
+
+    def __init__(self, c):
+        self.c = np.asarray(c, float)
+
+    def residuals(self, x, jacobian=False):
+        return np.asarray(x, float) - self.c, None
+
+
+@pytest.mark.parametrize("method", ["ga", "pso"])
+def test_pymoo_ga_and_pso_start_from_the_starting_point_like_seed_003(method):
+    """Seed 003 starts every method from the nominal values: the start is one individual of
+    the first population, so one generation from a start at the optimum keeps cost 0; with
+    pymoo's own sampling (include_start=False) it does not."""
+    from kincal_pin.solvers.global_opt import solve_global
+    c = np.array([0.3, -0.2, 0.1, 0.05])
+    free = np.ones(4, bool)
+    lo, hi = -np.ones(4), np.ones(4)
+    kept = solve_global(_Offset(c), c.copy(), free, method, lo, hi, population=6, generations=1, seed=3)
+    lost = solve_global(_Offset(c), c.copy(), free, method, lo, hi, population=6, generations=1, seed=3,
+                        include_start=False)
+    assert kept.cost == 0.0 and np.array_equal(kept.x, c)
+    assert lost.cost > 1e-4
+
+
+def test_pymoo_pso_has_seed_003s_settings_and_takes_pymoos_back(monkeypatch):
+    """No mutation of the best particle, velocity limited to the whole range (pymoo's 20 %
+    clamp off); algorithm_options restores pymoo's defaults."""
+    import pymoo.algorithms.soo.nonconvex.pso as mod
+    from kincal_pin.solvers.global_opt import solve_global
+    made = []
+    orig = mod.PSO.__init__
+
+    def spy(self, *a, **kw):
+        made.append(kw)
+        orig(self, *a, **kw)
+
+    monkeypatch.setattr(mod.PSO, "__init__", spy)
+    for opts in (None, {"pertube_best": True, "max_velocity_rate": 0.2}):
+        solve_global(_Offset(np.zeros(2)), np.zeros(2), np.ones(2, bool), "pso", -np.ones(2),
+                     np.ones(2), population=4, generations=2, algorithm_options=opts)
+    assert made[0]["pertube_best"] is False and made[0]["max_velocity_rate"] == 1.0
+    assert made[0]["adaptive"] is False and made[0]["c1"] == made[0]["c2"] == 2.0
+    assert made[1]["pertube_best"] is True and made[1]["max_velocity_rate"] == 0.2

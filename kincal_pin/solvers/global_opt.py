@@ -9,7 +9,16 @@ population is evaluated in one call of ``population_costs``.
 - ``"ga"``: pymoo's genetic algorithm (simulated binary crossover, polynomial mutation,
   tournament selection) — seed 002 and seed 003 §4.3.
 - ``"pso"``: pymoo's particle swarm with seed 003 §4.2's settings: c1 = c2 = 2 and the inertia
-  decreasing linearly from 1 to 0.5 over the run (eq. 9), not pymoo's adaptive one.
+  decreasing linearly from 1 to 0.5 over the run (eq. 9), not pymoo's adaptive one; without
+  pymoo's extras that seed 003 does not have (the polynomial mutation of the best particle
+  each generation, ``pertube_best``; the velocity clamped to 20 % of the range,
+  ``max_velocity_rate``): the velocity is limited to the whole range, as in ``swarm``.
+- GA and PSO start, like ``swarm``, with the starting point ``x0`` (the nominal model) as one
+  individual of the first population (seed 003: "the nominal values of the parameters were
+  also used as the initial value"), the others uniform within the bounds;
+  ``include_start=False`` leaves pymoo's own sampling (Latin hypercube for PSO, uniform for
+  GA). ``algorithm_options`` overrides the constructor's arguments (e.g. pymoo's defaults
+  ``{"pertube_best": True, "max_velocity_rate": 0.2}``, to measure what they change).
 - ``"de"``: SciPy's differential evolution (best1bin), a baseline.
 - ``"qpso"`` and ``"sapso"``: seed 003 §4.4 and §4.5, which no library has, written here on
   one swarm core (eqs. 7–9): QPSO adds, each iteration, the offspring of the quadratic
@@ -53,9 +62,11 @@ def population_costs(problem, x0: np.ndarray, idx: np.ndarray, Z: np.ndarray) ->
 
 def solve_global(problem, x0: np.ndarray, free: np.ndarray, method: str, lower: np.ndarray,
                  upper: np.ndarray, population: int = 40, generations: int = 100, seed: int = 0,
-                 progress=None) -> SolveResult:
+                 progress=None, include_start: bool = True,
+                 algorithm_options: dict | None = None) -> SolveResult:
     """Minimize the problem's cost over the ``free`` parameters within [lower, upper]
-    (full-length vectors; only the free entries are used) by ``method``."""
+    (full-length vectors; only the free entries are used) by ``method``; ``include_start``
+    and ``algorithm_options``: pymoo's GA and PSO (module docstring)."""
     if method not in GLOBAL_SOLVERS:
         from ..errors import InvalidArgument
         raise InvalidArgument(f"unknown solver {method!r}; choose one of {', '.join(SOLVERS)}")
@@ -79,7 +90,9 @@ def solve_global(problem, x0: np.ndarray, free: np.ndarray, method: str, lower: 
 
     rng = np.random.default_rng(seed)
     if method in ("ga", "pso"):
-        z = _pymoo(method, costs, lo, hi, population, generations, seed, report)
+        start = np.clip(x0[idx], lo, hi) if include_start else None
+        z = _pymoo(method, costs, lo, hi, population, generations, seed, report, start,
+                   dict(algorithm_options or {}))
     elif method == "de":
         z = _de(costs, lo, hi, population, generations, seed, report)
     else:
@@ -93,7 +106,8 @@ def solve_global(problem, x0: np.ndarray, free: np.ndarray, method: str, lower: 
                        f"{method}: {generations} generations of {population}", history)
 
 
-def _pymoo(method, costs, lo, hi, population, generations, seed, report):
+def _pymoo(method, costs, lo, hi, population, generations, seed, report, start=None,
+           options=None):
     from pymoo.core.callback import Callback
     from pymoo.core.problem import Problem as MooProblem
     from pymoo.optimize import minimize
@@ -113,12 +127,19 @@ def _pymoo(method, costs, lo, hi, population, generations, seed, report):
                 algorithm.w = 0.5 + 0.5 * (generations - gen) / generations
             report(gen, float(algorithm.opt.get("F").min()))
 
+    kw = {}
+    if start is not None:  # the start as the first individual, the rest uniform in the box
+        X = np.random.default_rng(seed).uniform(lo, hi, (population, len(lo)))
+        X[0] = start
+        kw["sampling"] = X
     if method == "ga":
         from pymoo.algorithms.soo.nonconvex.ga import GA
-        algo = GA(pop_size=population, eliminate_duplicates=True)
+        algo = GA(pop_size=population, eliminate_duplicates=True, **{**kw, **(options or {})})
     else:
         from pymoo.algorithms.soo.nonconvex.pso import PSO
-        algo = PSO(pop_size=population, w=1.0, c1=2.0, c2=2.0, adaptive=False)
+        kw.update(pertube_best=False, max_velocity_rate=1.0)
+        algo = PSO(pop_size=population, w=1.0, c1=2.0, c2=2.0, adaptive=False,
+                   **{**kw, **(options or {})})
     res = minimize(P(), algo, ("n_gen", generations), seed=seed, callback=Track(), verbose=False)
     return np.asarray(res.X, float).reshape(-1)
 

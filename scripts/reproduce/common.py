@@ -21,6 +21,13 @@ def verdict(claim: str, outcome: str, why: str) -> str:
     return f"- **{claim}** — *{outcome}*: {why}"
 
 
+def judged(claim: str, holds: bool | None, criterion: str, measured: str) -> str:
+    """A verdict computed from figures: the outcome from ``holds`` (None: untestable), the
+    criterion it was decided by written beside the measured figures."""
+    outcome = UNTESTABLE if holds is None else HOLDS if holds else FAILS
+    return verdict(claim, outcome, f"criterion: {criterion}; measured: {measured}")
+
+
 def table(header: list[str], rows: list[list]) -> str:
     """A Markdown table; floats as they are given (format them before)."""
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]

@@ -34,7 +34,7 @@ from kincal_pin.loops.pus import PUSGeometry
 from kincal_pin.solvers.lm import solve
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import FAILS, HOLDS, UNTESTABLE, bars, parser, publish, table, verdict  # noqa: E402
+from common import FAILS, HOLDS, UNTESTABLE, judged, parser, publish, table, verdict  # noqa: E402
 
 DEG = np.pi / 180
 TRACKER = (10e-6, 0.008 * DEG)
@@ -96,24 +96,44 @@ def group1_line_fits(robot, truth_x, prob, rng, noise):
     return out
 
 
-def separated(robot, train, truth_x, rng, noise):
-    prob = problem(robot, train.measurements, noise, "ik")
-    prob.ik_whiten = False  # eqs. 20-26: each chain's own actuator equations
+def leg_weights(prob) -> np.ndarray:
+    """(N, 6, 6) diagonal weights of the actuator residuals: each leg's row divided by its
+    own noise (the pose noise propagated through the IK, the diagonal of the covariance
+    ``problem._ik_weights`` whitens by), so that a leg's rows still see no other leg."""
+    W = prob._ik_weights()
+    C = np.linalg.inv(np.transpose(W, (0, 2, 1)) @ W)
+    return np.einsum("ni,ij->nij", 1 / np.sqrt(np.einsum("nii->ni", C)), np.eye(C.shape[1]))
+
+
+def weighted(prob, weighting: str):
+    """``prob`` with its actuator residuals unweighted ("none"), divided per leg by their
+    noise ("leg") or whitened by the full per-pose covariance ("gls", kincal's default)."""
+    if weighting == "none":
+        prob.ik_whiten = False
+    elif weighting == "leg":
+        prob._ik_w = (leg_weights(prob),)
+    return prob
+
+
+def separated(robot, train, k, noise, weighting="none"):
+    """Group 2 chain by chain by LM on the actuator residual with ``weighting``, the rails
+    ``k`` ({name: value}) fixed (Group 1): the parameters, the time of Group 2 [s], the
+    evaluations per chain."""
+    prob = weighted(problem(robot, train.measurements, noise, "ik"), weighting)
     names = prob.names
     x = np.zeros(prob.n)
+    for n, v in k.items():
+        x[names.index(n)] = v
     t = time.perf_counter()
-    for k, v in group1_line_fits(robot, truth_x, prob, rng, noise).items():
-        x[names.index(k)] = v
 
-    def chain(i):  # 7 unknowns; its rows (one leg's actuator, unwhitened) see no other chain's
+    def chain(i):  # 7 unknowns; its rows (one leg's actuator) see no other chain's
         free = np.zeros(prob.n, bool)
         cols = [names.index(f"leg_{i}.{p}") for p in GROUP2]
         free[cols] = True
         sol = solve(prob, x, free)
         return cols, sol.x[cols], sol.nfev
 
-    # the six chains are independent problems, solved from the same Group 1 estimate (a map:
-    # the same figures as a parallel run; at ~10 ms a chain, a process pool would cost more)
+    # the six chains are independent problems, solved from the same Group 1 estimate
     out = list(map(chain, range(1, 7)))
     x = x.copy()
     for cols, v, _ in out:
@@ -121,8 +141,70 @@ def separated(robot, train, truth_x, rng, noise):
     return x, time.perf_counter() - t, [nfev for _, _, nfev in out]
 
 
-def one_shot(robot, train, noise, residual="ik"):
-    prob = problem(robot, train.measurements, noise, residual)
+def theta_of(prob, x, i):
+    """Chain i's Theta = (m' [platform frame], g [base frame], L) [m] and its k at ``x``
+    (the geometry kincal's model gives: ``PUSGeometry``)."""
+    geo = PUSGeometry.from_model(prob.model_at(x)[0], prob._ik["legs"])
+    li = geo.legs.index(f"slider_{i}")
+    return np.concatenate([geo.m[li], geo.g[li], [geo.L[li]]]), geo.k[li], li
+
+
+def paper_group2(robot, train, x1, noise, tol=1e-9, max_steps=20):
+    """Group 2 as the paper solves it (eqs. 20-26): per chain, from the nominal values (k
+    fixed at Group 1's), Theta += (Phi^T Phi)^-1 Phi^T f/2 with f = |chi|^2 - L^2 and the
+    rows eta = [-R^T chi, chi, L], until |Delta Theta| < ``tol`` [m]. Returns the kincal
+    parameters it implies, the time of the six solves [s] and per chain |Delta Theta| per
+    step. Theta -> kincal's parameters: Theta is affine in them (translations of the loop
+    frames and of the rail's placement), so a few Newton steps on the central-difference
+    map reach it to round-off (not timed: the paper's solve ends at Theta)."""
+    prob = problem(robot, train.measurements, noise, "ik")
+    names = prob.names
+    R, p, _ = prob._ik_platform_poses(x1)
+    model, dv = prob.model_at(x1)
+    act_q, act_v = prob._ik["actuated_q"], prob._ik["actuated_v"]
+    geo = PUSGeometry.from_model(model, prob._ik["legs"])
+    order = [robot.loops.actuated.index(n) for n in geo.legs]
+    read = (prob.qs[:, act_q] + dv[act_v])[:, order]
+    starts = {i: theta_of(prob, x1, i) for i in range(1, 7)}
+    steps, solved = {}, {}
+    t = time.perf_counter()
+    for i in range(1, 7):
+        th, k, li = starts[i]
+        th, q, norms = th.copy(), read[:, li], []
+        for _ in range(max_steps):
+            m, g, L = th[:3], th[3:6], th[6]
+            chi0 = p + np.einsum("nij,j->ni", R, m) - g
+            sgn = np.sign(np.mean(chi0 @ k))  # the rail's sense in the IK's |GM . k|
+            chi = chi0 - (sgn * q)[:, None] * k
+            f = np.sum(chi ** 2, axis=1) - L ** 2
+            Phi = np.hstack([-np.einsum("nij,ni->nj", R, chi), chi, np.full((len(q), 1), L)])
+            d = np.linalg.solve(Phi.T @ Phi, Phi.T @ (f / 2))   # eq. 26
+            th = th + d
+            norms.append(float(np.linalg.norm(d)))
+            if norms[-1] < tol:
+                break
+        steps[i], solved[i] = norms, th
+    dt = time.perf_counter() - t
+    x = x1.copy()
+    for i in range(1, 7):
+        cols = [names.index(f"leg_{i}.{c}") for c in GROUP2]
+        for _ in range(4):
+            base = theta_of(prob, x, i)[0]
+            A = np.empty((7, 7))
+            for j, c in enumerate(cols):
+                xp, xm = x.copy(), x.copy()
+                xp[c] += 1e-6
+                xm[c] -= 1e-6
+                A[:, j] = (theta_of(prob, xp, i)[0] - theta_of(prob, xm, i)[0]) / 2e-6
+            x[cols] += np.linalg.solve(A, solved[i] - base)
+        miss = np.abs(theta_of(prob, x, i)[0] - solved[i]).max()
+        if miss > 1e-9:
+            raise RuntimeError(f"chain {i}: Theta -> parameters missed by {miss:.2g} m")
+    return x, dt, steps
+
+
+def one_shot(robot, train, noise, weighting="gls"):
+    prob = weighted(problem(robot, train.measurements, noise, "ik"), weighting)
     free = np.array([not n.endswith(".q0") for n in prob.names[:prob.n_geometric]]
                     + [False] * (prob.n - prob.n_geometric))
     t = time.perf_counter()
@@ -170,8 +252,19 @@ def table_iv(robot, prob, truth_x, x, noise, rng):
 
 
 def index(e):
-    """Table III's accuracy index per axis: |mean| + 3 std."""
-    return np.abs(e.mean(0)) + 3 * e.std(0)
+    """Table III's accuracy index per axis (N, 6) -> (2, 6): the mean error and three
+    standard deviations ("mean error with three times of standard deviation")."""
+    return np.stack([e.mean(0), 3 * e.std(0)])
+
+
+#: the identifications compared: (label, how), "how" a key of ``run``'s fits
+FITS = {"paper": "separated, eqs. 20-26 (the paper's; unweighted)",
+        "sep_none": "separated, LM on the actuator residual, unweighted",
+        "one_none": "one-shot, LM on the actuator residual, unweighted",
+        "sep_leg": "separated, weighted per leg",
+        "one_leg": "one-shot, weighted per leg",
+        "one_gls": "one-shot, GLS (full per-pose covariance; the previous report's)",
+        "sep_ktrue": "separated, k at the truth, unweighted"}
 
 
 def run(seed, scale=1.0, noise_scale=1.0):
@@ -181,117 +274,278 @@ def run(seed, scale=1.0, noise_scale=1.0):
     truth_x = np.zeros(prob.n)
     for k, v in truth.items():
         truth_x[prob.names.index(k)] = v
-    xs, ts, its = separated(robot, train, truth_x, rng, noise)
-    xo, to, no, ok = one_shot(robot, train, noise)
-    res = {"before": index(pose_errors(robot, held.measurements, np.zeros(prob.n), noise)),
-           "separated": index(pose_errors(robot, held.measurements, xs, noise)),
-           "one-shot": index(pose_errors(robot, held.measurements, xo, noise)),
-           "floor": index(pose_errors(robot, held.measurements, truth_x, noise)),
-           "time": {"separated": ts, "one-shot": to}, "evals": {"separated": int(max(its)), "one-shot": no},
-           "param_error": {"separated": np.abs(xs - truth_x)[:prob.n_geometric].max(),
-                           "one-shot": np.abs(xo - truth_x)[:prob.n_geometric].max()}}
+    xs = {}
+    t = time.perf_counter()
+    k = group1_line_fits(robot, truth_x, prob, rng, noise)
+    t1 = time.perf_counter() - t
+    x1 = np.zeros(prob.n)
+    for n, v in k.items():
+        x1[prob.names.index(n)] = v
+    xs["paper"], t2, steps = paper_group2(robot, train, x1, noise)
+    times, evals = {"paper": t1 + t2}, {"paper": max(len(v) for v in steps.values())}
+    k_true = {n: truth_x[prob.names.index(n)] for n in k}
+    for key, kk, w in (("sep_none", k, "none"), ("sep_leg", k, "leg"), ("sep_ktrue", k_true, "none")):
+        xs[key], times[key], ev = separated(robot, train, kk, noise, w)
+        evals[key] = max(ev)
+    for w in ("none", "leg", "gls"):
+        xs[f"one_{w}"], times[f"one_{w}"], evals[f"one_{w}"], _ = one_shot(robot, train, noise, w)
+    pe = lambda x: index(pose_errors(robot, held.measurements, x, noise))
+    res = {"before": pe(np.zeros(prob.n)), "floor": pe(truth_x), "time": times, "evals": evals,
+           "steps": steps, "group1_time": t1, "group2_time": t2,
+           "maxabs": {k: np.abs(pose_errors(robot, held.measurements, x, noise)).max(0)
+                      for k, x in (("before", np.zeros(prob.n)), ("paper", xs["paper"]))}}
+    ng = prob.n_geometric
+    for key, x in xs.items():
+        res[key] = pe(x)
+        res.setdefault("param_error", {})[key] = np.abs(x - truth_x)[:ng].max()
     try:
         res["table_iv"] = {"before": table_iv(robot, prob, truth_x, np.zeros(prob.n), noise, rng),
-                           "separated": table_iv(robot, prob, truth_x, xs, noise, rng)}
+                           "separated": table_iv(robot, prob, truth_x, xs["paper"], noise, rng)}
     except kp.KincalError as exc:
         res["table_iv_error"] = str(exc)
     return res
 
 
-def verdict_ratio(runs):
-    """(separated / one-shot) medians: mean position index, largest parameter error."""
-    pos = np.median([r["separated"][:3].mean() / r["one-shot"][:3].mean() for r in runs])
-    par = np.median([r["param_error"]["separated"] / r["param_error"]["one-shot"] for r in runs])
-    return float(pos), float(par)
+def ratios(runs, a, b):
+    """Per draw, ``a`` / ``b``: the held-out 3-sigma position index (mean over x, y, z) and
+    the largest parameter error."""
+    pos = np.array([r[a][1, :3].mean() / r[b][1, :3].mean() for r in runs])
+    par = np.array([r["param_error"][a] / r["param_error"][b] for r in runs])
+    return pos, par
+
+
+def ci(v) -> str:
+    """mean and its 95 % interval over the draws (t quantile; one draw: the mean alone)."""
+    from scipy.stats import t
+    v = np.asarray(v, float)
+    if len(v) < 2:
+        return f"{v.mean():.3f}"
+    h = t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))
+    return f"{v.mean():.3f} [{v.mean() - h:.3f}, {v.mean() + h:.3f}]"
 
 
 def fmt(v):
     return " ".join(f"{1e3 * a:.4f}" for a in v[:3]) + " mm | " + " ".join(f"{np.rad2deg(a):.4f}" for a in v[3:]) + " deg"
 
 
-def section(runs, label) -> str:
-    """Table III's indices for one setting, ours (no paper values: Table III is an image)."""
-    med = lambda k: np.median([r[k] for r in runs], axis=0)
-    b = med("before")
+#: Table III of the paper: per axis (mean, 3 sigma) before and after [mm, deg], improved by [%]
+PAPER_III = {"before": [(-0.5492, 2.5218), (-0.2489, 3.5589), (-0.2347, 6.2213),
+                        (-0.0108, 0.5010), (-0.0038, 0.2942), (0.0295, 0.3071)],
+             "after": [(0.0336, 0.0859), (-0.0173, 0.3809), (0.0258, 0.3868),
+                       (0.0081, 0.0229), (-0.0046, 0.0211), (0.0054, 0.0298)],
+             "improved": [96.60, 89.30, 93.78, 95.43, 92.82, 90.30]}
+AXES = ["Δp_x", "Δp_y", "Δp_z", "Δα", "Δβ", "Δγ"]
+SETTINGS = (("Table I errors, paper's noise", 1.0, 1.0), ("3x errors, 5x noise", 3.0, 5.0))
+#: like-with-like pairs of the separation verdict, and the reference ones
+PAIRS = {"unweighted": ("sep_none", "one_none"), "weighted per leg": ("sep_leg", "one_leg")}
+REFERENCE = {"the paper's eqs. 20-26 / one-shot unweighted": ("paper", "one_none"),
+             "separated unweighted / one-shot GLS (the previous report's pair)": ("sep_none", "one_gls"),
+             "separated, k at the truth / k from the line fits (both unweighted)": ("sep_ktrue", "sep_none")}
+
+
+def unit(i, v):
+    """An axis value in the table's unit: mm for positions, deg for orientations."""
+    return 1e3 * v if i < 3 else np.rad2deg(v)
+
+
+def summary(allruns: dict) -> dict:
+    """The figures the verdicts read, from the runs of each setting."""
+    f = {"n": {k: len(v) for k, v in allruns.items()}, "ratio": {}, "settings": list(allruns)}
+    for label, runs in allruns.items():
+        f["ratio"][label] = {name: ratios(runs, a, b)[0] for name, (a, b) in {**PAIRS, **REFERENCE}.items()}
+    runs = allruns[SETTINGS[0][0]]
+    f["improved"] = np.array([[100 * (1 - r["paper"][1, i] / r["before"][1, i]) for i in range(6)] for r in runs])
+    f["improved_floor"] = np.array([[100 * (1 - r["floor"][1, i] / r["before"][1, i]) for i in range(6)]
+                                    for r in runs])
+    f["after_max"] = np.array([r["maxabs"]["paper"] for r in runs])
+    f["steps_at_5"] = max((v[4] if len(v) > 4 else 0.0) for r in runs for v in r["steps"].values())
+    f["max_steps"] = max(len(v) for r in runs for v in r["steps"].values())
+    f["time"] = np.array([r["time"]["paper"] for r in runs])
+    return f
+
+
+def verdicts(f: dict) -> list:
+    """(claim, holds, criterion, measured) from ``summary``'s figures."""
+    large = SETTINGS[1][0]
+    rat = f["ratio"][large]
+    imp = f["improved"].mean(0)
+    amax = f["after_max"].mean(0)
+    return [
+        ("separation converges better than identifying all parameters at once, under large "
+         "errors and noise", bool(all(rat[k].mean() < 1 for k in PAIRS)),
+         "in the 3x errors / 5x noise setting, the mean over the draws of separated / one-shot "
+         "(held-out 3-sigma position index) below 1 with like weighting, both unweighted and "
+         "both weighted per leg",
+         "; ".join(f"{k}: {ci(rat[k])}" for k in PAIRS) + "; one-shot GLS (not like with like): "
+         + ci(rat[list(REFERENCE)[1]])),
+        ("calibration improves the accuracy by up to 90 % (Table III: 89.30-96.60 % per axis)",
+         bool(np.all(imp >= min(PAPER_III["improved"]))),
+         "our mean cut of the 3-sigma index (Table III's 'improved by') at least the paper's "
+         "smallest, 89.30 %, on every axis (Table I errors, the paper's eqs. 20-26)",
+         " / ".join(f"{v:.1f}" for v in imp) + " % (with the truth itself, the tracker's noise "
+         "alone: " + " / ".join(f"{v:.1f}" for v in f["improved_floor"].mean(0)) + " %)"),
+        ("after calibration the pose errors are within ±0.3 mm and ±0.035 deg (Figs. 6-7)",
+         bool(np.all(amax[:3] <= 0.3e-3) and np.all(amax[3:] <= np.deg2rad(0.035))),
+         "the largest |error| over the 100 held-out poses, mean over the draws, within 0.3 mm "
+         "per position axis and 0.035 deg per orientation axis",
+         " / ".join(f"{1e3 * v:.3f}" for v in amax[:3]) + " mm, "
+         + " / ".join(f"{np.rad2deg(v):.4f}" for v in amax[3:]) + " deg"),
+        ("|ΔΘ_i| approaches zero within five steps, the whole solving process under 1 s (Fig. 8)",
+         bool(f["steps_at_5"] < 1e-6 and f["time"].mean() < 1.0),
+         "every chain's |ΔΘ| at step 5 (or its last step, if it stopped before) below 1 um in "
+         "every draw, and the mean time of Group 1's line fits plus Group 2's six solves "
+         "(eqs. 20-26, numpy on this shared 2-core machine) below 1 s",
+         f"largest |ΔΘ| at step 5 {f['steps_at_5']:.2g} m, at most {f['max_steps']} steps "
+         f"(the last one below 1e-9 m); time {1e3 * f['time'].mean():.1f} ms mean, "
+         f"{1e3 * f['time'].max():.1f} ms largest"),
+    ]
+
+
+def table_iii(runs) -> str:
+    """Table III in the paper's format: mean ± 3 sigma per axis, before and after, improved
+    by; the paper's beside ours (means over the draws)."""
     rows = []
-    for k in ("before", "separated", "one-shot", "floor"):
-        v = med(k)
-        imp = "" if k in ("before", "floor") else " / ".join(f"{100 * (1 - a / c):.1f}" for a, c in zip(v, b))
-        t = ev = perr = ""
-        if k in ("separated", "one-shot"):
-            t = f"{np.median([r['time'][k] for r in runs]):.3f}"
-            ev = f"{int(np.median([r['evals'][k] for r in runs]))}"
-            perr = f"{1e3 * np.median([r['param_error'][k] for r in runs]):.3f}"
-        rows.append([k, " / ".join(f"{1e3 * a:.4f}" for a in v[:3]),
-                     " / ".join(f"{np.rad2deg(a):.4f}" for a in v[3:]), imp, perr, ev, t])
-    return (f"### {label}\n\nAccuracy index |mean| + 3 std per axis on 100 held-out poses, "
-            f"median of {len(runs)} seeds.\n\n"
-            + table(["", "x / y / z [mm]", "rx / ry / rz [deg]", "improvement % (per axis)",
-                     "largest parameter error [mm or mrad]",
-                     "evaluations (separated: per chain, largest)",
-                     "time [s]"], rows))
+    for i, ax in enumerate(AXES):
+        u = "mm" if i < 3 else "°"
+        b = np.array([r["before"][:, i] for r in runs])
+        a = np.array([r["paper"][:, i] for r in runs])
+        imp = 100 * (1 - a[:, 1] / b[:, 1])
+        pb, pa = PAPER_III["before"][i], PAPER_III["after"][i]
+        rows.append([ax, f"{pb[0]:.4f} ± {pb[1]:.4f} {u}", f"{pa[0]:.4f} ± {pa[1]:.4f} {u}",
+                     f"{PAPER_III['improved'][i]:.2f}%",
+                     f"{unit(i, b[:, 0].mean()):.4f} ± {unit(i, b[:, 1].mean()):.4f} {u}",
+                     f"{unit(i, a[:, 0].mean()):.4f} ± {unit(i, a[:, 1].mean()):.4f} {u}",
+                     f"{ci(imp)} %"])
+    return table(["coordinates", "paper before", "paper after", "paper improved by",
+                  "ours before", "ours after", "ours improved by [95 % interval]"], rows)
 
 
-def main(argv=None) -> int:
-    ap = parser(__doc__, 5, "one seed per setting")
-    a = ap.parse_args(argv)
-    if a.quick:
-        a.seeds = 1
-    from functools import partial
+def comparison(runs, label) -> str:
+    """Every identification of one setting: 3-sigma indices, parameter error, steps, time."""
+    rows = []
+    for k in ("before", *FITS, "floor"):
+        v = np.mean([r[k][1] for r in runs], axis=0)
+        pos = [r[k][1, :3].mean() * 1e3 for r in runs]
+        ev = t = perr = ""
+        if k in FITS:
+            perr = f"{1e3 * np.mean([r['param_error'][k] for r in runs]):.3f}"
+            ev = f"{max(r['evals'][k] for r in runs)}"
+            t = f"{np.mean([r['time'][k] for r in runs]):.3f}"
+        name = FITS[k] if k in FITS else {"before": "before calibration", "floor": "the truth (noise floor)"}[k]
+        rows.append([name,
+                     " / ".join(f"{1e3 * a:.4f}" for a in v[:3]),
+                     " / ".join(f"{np.rad2deg(a):.4f}" for a in v[3:]), ci(pos), perr, ev, t])
+    return (f"### {label}\n\n3-sigma index per axis on 100 held-out poses, mean over "
+            f"{len(runs)} truth draws.\n\n"
+            + table(["identification", "3σ x / y / z [mm]", "3σ rx / ry / rz [deg]",
+                     "mean 3σ position [mm], 95 % interval", "largest parameter error, mean [mm or mrad]",
+                     "steps / evaluations, largest (per chain when separated)", "time [s], mean"], rows))
 
-    from kincal_pin.parallel import run_tasks
-    parts, ratios, allruns = [], {}, {}
-    for label, sc, ns in (("Table I errors, paper's noise", 1.0, 1.0), ("3x errors, 5x noise", 3.0, 5.0)):
-        runs = run_tasks(partial(run, scale=sc, noise_scale=ns), range(a.seeds),
-                         scheduler=None if a.scheduler == "local" else a.scheduler)
-        ratios[label], allruns[label] = verdict_ratio(runs), runs
-        print(f"[seed004] {label} done", file=sys.stderr)
-        parts.append(section(runs, label))
-    runs = allruns["Table I errors, paper's noise"]
+
+def figures(allruns) -> dict:
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+    runs = allruns[SETTINGS[0][0]]
+    fig = Figure(figsize=(9, 3.3))
+    axs = fig.subplots(1, 2)
+    for ax, sl, unit_label in ((axs[0], slice(0, 3), "mm"), (axs[1], slice(3, 6), "deg")):
+        idx = range(sl.start, sl.stop)
+        x = np.arange(3)
+        for off, key, col, lab in ((-0.3, "before", "#999999", "ours before"), (-0.1, "paper", "#3b7dd8", "ours after"),
+                                   (0.1, None, "#bbbbbb", "paper before"), (0.3, None, "#d8893b", "paper after")):
+            if key is not None:
+                vals = np.array([[unit(i, r[key][1, i]) for i in idx] for r in runs])
+                ax.bar(x + off, vals.mean(0), 0.2, yerr=vals.std(0, ddof=1) if len(runs) > 1 else None,
+                       color=col, label=lab)
+            else:
+                which = "before" if "before" in lab else "after"
+                ax.bar(x + off, [PAPER_III[which][i][1] for i in idx], 0.2, color=col, label=lab)
+        ax.set_yscale("log")
+        ax.set_xticks(x, AXES[sl])
+        ax.set_ylabel(f"3σ index [{unit_label}]")
+    axs[0].legend(fontsize=7)
+    fig.suptitle("seed 004, Table III: 3σ index before / after calibration (ours: ± std over draws)")
+    f8 = Figure(figsize=(5.5, 3.5))
+    ax = f8.subplots()
+    for r in runs[1:]:
+        for v in r["steps"].values():
+            ax.semilogy(np.arange(1, len(v) + 1), v, color="#cccccc", lw=0.6)
+    for i, v in runs[0]["steps"].items():
+        ax.semilogy(np.arange(1, len(v) + 1), v, marker="o", label=f"chain {i}")
+    ax.axhline(1e-6, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("iteration step")
+    ax.set_ylabel("|ΔΘ_i| [m]")
+    ax.set_title("seed 004, Fig. 8: convergence of eqs. 20-26 (draw 0; grey: the others)")
+    ax.legend(fontsize=7)
+    return {"seed004.png": fig, "seed004_fig8.png": f8}
+
+
+def report(allruns, quick=False) -> tuple[str, dict]:
+    f = summary(allruns)
+    runs = allruns[SETTINGS[0][0]]
     tiv = [r["table_iv"] for r in runs if "table_iv" in r]
     worst = np.max([np.abs(t["separated"]).max(0) for t in tiv], axis=0) if tiv else None
     before = np.max([np.abs(t["before"]).max(0) for t in tiv], axis=0) if tiv else None
-    med = lambda k: np.median([r[k] for r in runs], axis=0)
-    imp = 1 - med("separated")[:3].mean() / med("before")[:3].mean()
-    pos, par = ratios["3x errors, 5x noise"]
-    V = [verdict("separation converges better than the identification of all 60 parameters at "
-                 "once, under large errors and noise", HOLDS if pos < 1 and par < 1 else FAILS,
-                 "separated / one-shot: held-out position index "
-                 + ", ".join(f"{ratios[k][0]:.2f}" for k in ratios) + " (Table I errors; 3x errors "
-                 "and 5x noise), largest parameter error " + ", ".join(f"{ratios[k][1]:.2f}" for k in ratios)
-                 + ". With the frames known, one-shot Gauss-Newton on the 60 parameters converges "
-                 "from nominal as well; the line fits' error in k propagates into Group 2"),
-         verdict("calibration improves positioning accuracy by up to 90 %", HOLDS if imp > 0.85 else FAILS,
-                 f"separated: {100 * imp:.1f} % on the mean position index, "
-                 f"{100 * (1 - med('separated')[3:].mean() / med('before')[3:].mean()):.1f} % in orientation"),
-         verdict("Table IV: the 13 docking poses within 0.25 mm and 0.02 deg", UNTESTABLE if worst is None
-                 else HOLDS if worst[:3].max() < 0.25e-3 and worst[3:].max() < np.deg2rad(0.02) else FAILS,
-                 "no Table IV run" if worst is None else
-                 f"largest |error| over seeds, before {fmt(before)}; after {fmt(worst)}"),
-         verdict("the iteration converges within five steps, in under 1 s", HOLDS
-                 if max(r["evals"]["separated"] for r in runs) <= 6 else FAILS,
-                 f"separated: at most {max(r['evals']['separated'] for r in runs)} evaluations "
-                 f"(Gauss-Newton/LM steps + 1) per chain over the seeds, median "
-                 f"{np.median([r['time']['separated'] for r in runs]):.3f} s in all")]
+    V = [judged(*v) for v in verdicts(f)]
+    V.insert(3, verdict("Table IV: the 13 docking poses within 0.25 mm and 0.02 deg", UNTESTABLE if worst is None
+                        else HOLDS if worst[:3].max() < 0.25e-3 and worst[3:].max() < np.deg2rad(0.02) else FAILS,
+                        "no Table IV run" if worst is None else
+                        f"largest |error| over seeds, before {fmt(before)}; after {fmt(worst)}"))
+    rat_rows = []
+    for name in {**PAIRS, **REFERENCE}:
+        rat_rows.append([name] + [ci(f["ratio"][s][name]) for s in f["settings"]])
     text = "\n\n".join([
         "# Seed 004 reproduced in simulation: the 3-3-PUS docking simulator, parameter separation",
-        "Generated by `python scripts/reproduce/seed004.py`" + (" --quick" if a.quick else "")
-        + ". The truth: robots/docking_pus's 60 declared parameters uniform within Table I; laser "
-        "tracker 10 um / 0.008 deg, linear encoders 5 um (section 4); 49 training poses in the "
-        "workspace; the frames known. Separation: Group 1 (the rail directions k) by line fits, "
-        "Group 2 (m', g, L per chain) by per-chain iterative linearized least squares on the IK "
-        "residual. One shot: the 60 at once from the same poses. Table III of the paper is an "
-        "image without its numbers in our copy; its text gives 'up to 90 %' and errors within "
-        "+-0.3 mm / +-0.035 deg after calibration.",
-        "## Table III: accuracy indices", *parts,
+        "Generated by `python scripts/reproduce/seed004.py" + (" --quick" if quick else "") + "`. "
+        "The truth of each draw: robots/docking_pus's declared parameters uniform within Table I "
+        "(m' ±3 mm, g ±6 mm, k ±0.005, L ±3 mm; the rails' zeros exact, as the paper's model has "
+        "none); laser tracker 10 um / 0.008 deg, linear encoders 5 um (section 4); 49 training "
+        "poses in the workspace, 100 held out; the frames known (the paper converts every "
+        "measurement into O). Separation: Group 1, the rail directions k, by line fits of a "
+        "tracker target at 11 slider positions; Group 2 (m', g, L: 7 per chain) by the paper's "
+        "eqs. 20-26 from nominal, unweighted, until |ΔΘ| < 1e-9 m. The same Group 2 by LM on "
+        "kincal's actuator residual, and the one-shot fits (k too, the other parameters from the "
+        "same 49 poses), with the weighting stated in each row. '3x errors, 5x noise': the "
+        "setting where the paper says separation converges better.",
+        "## Table III: accuracy indices (mean ± 3σ per axis), Table I errors",
+        "The paper's index and its 'improved by' (the cut of the 3σ index: 1 - 3σ_after / "
+        "3σ_before; the paper's 96.60 % = 1 - 0.0859 / 2.5218). Ours: the paper's eqs. 20-26 "
+        f"on 100 held-out poses, means over {f['n'][SETTINGS[0][0]]} truth draws.",
+        table_iii(runs), "![Table III](seed004.png)",
+        "## Separation against one-shot, like with like",
+        "Separated / one-shot, per draw, of the held-out 3σ position index (mean over x, y, z): "
+        "mean [95 % interval]. In the actuator residual with the poses measured each leg's rows "
+        "depend on its own parameters only, so unweighted or weighted per leg the one-shot fit is "
+        "six chain fits with k free; GLS whitens each pose's six rows together by the pose "
+        "noise they share, which no chain-by-chain fit can do.",
+        table(["pair", *f["settings"]], rat_rows),
+        *[comparison(allruns[s], s) for s in f["settings"]],
+        "## Fig. 8: |ΔΘ_i| per iteration step", "![Fig. 8](seed004_fig8.png)",
+        "The paper: 'converges quickly in the first three iteration steps and eventually "
+        "approaches zero within five steps', 'less than 1 s' in MATLAB on an Intel Core i3 M350.",
         "## Table IV: the 13 commanded docking poses, reached by the true robot under the calibrated IK",
         ("largest |error| over seeds: before " + fmt(before) + "; after " + fmt(worst)
          + " (paper: < 0.25 mm, < 0.02 deg)") if worst is not None else "not run",
-        "![seed 004](seed004.png)", "## Verdicts", "\n".join(V)]) + "\n"
-    keys = ["before", "separated", "one-shot", "floor"]
-    fig = bars("seed 004: mean position index, Table I errors", keys,
-               [1e3 * med(k)[:3].mean() for k in keys], [None] * 4, "mm")
-    publish(a.out, "seed004", text, {"seed004.png": fig})
+        "## Verdicts", "\n".join(V)]) + "\n"
+    return text, figures(allruns)
+
+
+def main(argv=None) -> int:
+    ap = parser(__doc__, 10, "two truth draws per setting")
+    a = ap.parse_args(argv)
+    if a.quick:
+        a.seeds = 2
+    from functools import partial
+
+    from kincal_pin.parallel import run_tasks
+    allruns = {}
+    for label, sc, ns in SETTINGS:
+        allruns[label] = run_tasks(partial(run, scale=sc, noise_scale=ns), range(a.seeds),
+                                   scheduler=None if a.scheduler == "local" else a.scheduler)
+        print(f"[seed004] {label} done", file=sys.stderr)
+    text, figs = report(allruns, a.quick)
+    publish(a.out, "seed004", text, figs)
     return 0
 
 
