@@ -90,7 +90,7 @@ def test_seed004_the_papers_group_2_iteration_and_the_verdicts_follow_the_figure
     assert all(len(v) <= 5 and v[-1] < 1e-9 and v[0] > 1e-4 for v in r["steps"].values())
     allruns = {s4.SETTINGS[0][0]: [r, r], s4.SETTINGS[1][0]: [r, r]}
     f = s4.summary(allruns)
-    sep, imp, band, steps = [c for c, _, _, _ in s4.verdicts(f)]
+    sep, imp, imp_rot, band, steps = [c for c, _, _, _ in s4.verdicts(f)]
     holds = {c: h for c, h, _, _ in s4.verdicts(f)}
     assert holds[steps] and holds[band]
     # figures that violate each verdict flip it
@@ -102,6 +102,8 @@ def test_seed004_the_papers_group_2_iteration_and_the_verdicts_follow_the_figure
     assert flip(steps_at_5=2e-6)[steps] is False
     assert flip(improved=np.full((2, 6), 95.0))[imp] is True
     assert flip(improved=np.full((2, 6), 80.0))[imp] is False
+    assert flip(improved=np.full((2, 6), 95.0))[imp_rot] is True
+    assert flip(improved=np.array([[95.0] * 5 + [85.0]] * 2))[imp_rot] is False
     assert flip(after_max=np.full((2, 6), 4e-4))[band] is False
     text, figs = s4.report(allruns)
     path = _script("common").write_report(tmp_path, "seed004", text, figs)

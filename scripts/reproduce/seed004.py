@@ -4,19 +4,23 @@ parameters identified by the paper's parameter separation and, beside it, in one
 
 Separation (section 3): Group 1, the six rail directions k_i, from line fits of a target on
 each slider moved along its rail (a 3-D tracker point per position); Group 2, m'_i, g_i and
-L_i (7 per chain, 42), chain by chain by iterative linearized least squares on the
-inverse-kinematics error model (eqs. 20-26; ours: Gauss-Newton/LM on the actuator-space
-residual of the closed-form IK, k_i fixed at Group 1's values), from 49 measured platform
-poses. One shot: the 60 together from the same 49 poses. The frames are known (the paper
-converts every measurement into O). The truth: the declared parameters of
-robots/docking_pus drawn uniform within Table I (m' +-3 mm, g +-6 mm, k +-0.005, L +-3 mm; the
-rails' zeros exact, as the paper's model has none); the laser tracker 10 um / 0.008 deg,
-the linear encoders 5 um (section 4). "Large": 3x the errors and 5x the noise, where the
-paper says separation converges better. Figures: per axis mean +- 3 std of the pose errors
-on 100 held-out poses (Table III's indices), and Table IV's 13 commanded poses reached by
-the true robot under the calibrated controller's IK (each measured 5 times).
+L_i (7 per chain, 42), chain by chain by the paper's iteration (eqs. 20-26: Gauss-Newton on
+f = |p + R m' - g - q k|^2 - L^2, unweighted, from nominal, k fixed at Group 1's values),
+from 49 measured platform poses; its steps |Delta Theta_i| are Fig. 8, its time the "under
+1 s" claim. Beside it, to compare separation with one-shot identification like with like:
+Group 2 by LM on kincal's actuator residual and the one-shot fit (k too) on the same residual,
+both unweighted and both weighted per leg (each leg's rows by its own propagated noise), and
+the one-shot GLS fit (the full per-pose covariance) the previous report compared with. The
+frames are known (the paper converts every measurement into O). The truth of each draw: the
+declared parameters of robots/docking_pus uniform within Table I (m' +-3 mm, g +-6 mm, k
++-0.005, L +-3 mm; the rails' zeros exact, as the paper's model has none); the laser tracker
+10 um / 0.008 deg, the linear encoders 5 um (section 4). "Large": 3x the errors and 5x the
+noise, where the paper says separation converges better. Figures: Table III's index (mean
++- 3 std per axis of the pose errors on 100 held-out poses) and its "improved by" (the cut
+of the 3-sigma index), beside the paper's numbers; Table IV's 13 commanded poses reached by
+the true robot under the calibrated controller's IK (issue 22's).
 
-    python scripts/reproduce/seed004.py [--quick] [--out docs/reproductions] [--seeds 5] [--scheduler serial|local|tcp://host:8786]
+    python scripts/reproduce/seed004.py [--quick] [--out docs/reproductions] [--seeds 10] [--scheduler serial|local|tcp://host:8786]
 """
 
 from __future__ import annotations
@@ -378,12 +382,19 @@ def verdicts(f: dict) -> list:
          "both weighted per leg",
          "; ".join(f"{k}: {ci(rat[k])}" for k in PAIRS) + "; one-shot GLS (not like with like): "
          + ci(rat[list(REFERENCE)[1]])),
-        ("calibration improves the accuracy by up to 90 % (Table III: 89.30-96.60 % per axis)",
-         bool(np.all(imp >= min(PAPER_III["improved"]))),
+        ("calibration improves the positioning accuracy by up to 90 % (Table III: 89.30-96.60 % "
+         "on x, y, z)", bool(np.all(imp[:3] >= min(PAPER_III["improved"][:3]))),
          "our mean cut of the 3-sigma index (Table III's 'improved by') at least the paper's "
-         "smallest, 89.30 %, on every axis (Table I errors, the paper's eqs. 20-26)",
-         " / ".join(f"{v:.1f}" for v in imp) + " % (with the truth itself, the tracker's noise "
-         "alone: " + " / ".join(f"{v:.1f}" for v in f["improved_floor"].mean(0)) + " %)"),
+         "smallest, 89.30 %, on each position axis (Table I errors, the paper's eqs. 20-26)",
+         " / ".join(f"{v:.1f}" for v in imp[:3]) + " %"),
+        ("Table III's orientation improvements, 90.30-95.43 %",
+         bool(np.all(imp[3:] >= min(PAPER_III["improved"][3:]))),
+         "our mean cut of the 3-sigma index at least the paper's smallest, 90.30 %, on each "
+         "orientation axis",
+         " / ".join(f"{v:.1f}" for v in imp[3:]) + " %; with the truth itself, the tracker's "
+         "0.008 deg alone: " + " / ".join(f"{v:.1f}" for v in f["improved_floor"].mean(0)[3:])
+         + " %: after calibration the orientation index is the tracker's noise, and our errors "
+         "before are smaller than the paper's (Table III)"),
         ("after calibration the pose errors are within ±0.3 mm and ±0.035 deg (Figs. 6-7)",
          bool(np.all(amax[:3] <= 0.3e-3) and np.all(amax[3:] <= np.deg2rad(0.035))),
          "the largest |error| over the 100 held-out poses, mean over the draws, within 0.3 mm "
@@ -445,6 +456,7 @@ def comparison(runs, label) -> str:
 def figures(allruns) -> dict:
     import matplotlib
     matplotlib.use("Agg")
+    import matplotlib.ticker
     from matplotlib.figure import Figure
     runs = allruns[SETTINGS[0][0]]
     fig = Figure(figsize=(9, 3.3))
@@ -464,7 +476,8 @@ def figures(allruns) -> dict:
         ax.set_yscale("log")
         ax.set_xticks(x, AXES[sl])
         ax.set_ylabel(f"3σ index [{unit_label}]")
-    axs[0].legend(fontsize=7)
+    handles, labels = axs[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, bbox_to_anchor=(0.5, -0.06))
     fig.suptitle("seed 004, Table III: 3σ index before / after calibration (ours: ± std over draws)")
     f8 = Figure(figsize=(5.5, 3.5))
     ax = f8.subplots()
@@ -475,6 +488,7 @@ def figures(allruns) -> dict:
         ax.semilogy(np.arange(1, len(v) + 1), v, marker="o", label=f"chain {i}")
     ax.axhline(1e-6, color="k", ls=":", lw=0.8)
     ax.set_xlabel("iteration step")
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     ax.set_ylabel("|ΔΘ_i| [m]")
     ax.set_title("seed 004, Fig. 8: convergence of eqs. 20-26 (draw 0; grey: the others)")
     ax.legend(fontsize=7)
@@ -488,7 +502,7 @@ def report(allruns, quick=False) -> tuple[str, dict]:
     worst = np.max([np.abs(t["separated"]).max(0) for t in tiv], axis=0) if tiv else None
     before = np.max([np.abs(t["before"]).max(0) for t in tiv], axis=0) if tiv else None
     V = [judged(*v) for v in verdicts(f)]
-    V.insert(3, verdict("Table IV: the 13 docking poses within 0.25 mm and 0.02 deg", UNTESTABLE if worst is None
+    V.insert(4, verdict("Table IV: the 13 docking poses within 0.25 mm and 0.02 deg", UNTESTABLE if worst is None
                         else HOLDS if worst[:3].max() < 0.25e-3 and worst[3:].max() < np.deg2rad(0.02) else FAILS,
                         "no Table IV run" if worst is None else
                         f"largest |error| over seeds, before {fmt(before)}; after {fmt(worst)}"))
@@ -525,6 +539,7 @@ def report(allruns, quick=False) -> tuple[str, dict]:
         "The paper: 'converges quickly in the first three iteration steps and eventually "
         "approaches zero within five steps', 'less than 1 s' in MATLAB on an Intel Core i3 M350.",
         "## Table IV: the 13 commanded docking poses, reached by the true robot under the calibrated IK",
+        "(The confirmatory experiment is issue 22's; shown here as the previous report computed it.)",
         ("largest |error| over seeds: before " + fmt(before) + "; after " + fmt(worst)
          + " (paper: < 0.25 mm, < 0.02 deg)") if worst is not None else "not run",
         "## Verdicts", "\n".join(V)]) + "\n"
