@@ -62,7 +62,8 @@ PAPER = {"nominal": ([2.14e-3, 10.6e-3, 7.7e-3], 0.0204), "lm": ([1.7e-3, 0.884e
          "pso": ([1.1e-3, 0.673e-3, 1.1e-3], 0.0028), "ga": ([1.2e-3, 0.725e-3, 1.3e-3], 0.0033),
          "qpso": ([1.1e-3, 0.69e-3, 1.1e-3], 0.0029), "sapso": ([1.1e-3, 0.74e-3, 0.85e-3], 0.0027)}
 LABEL = {"nominal": "nominal", "lm": "LS (TRF)", "lm_minpack": "LS, MINPACK LM",
-         "floor": "LS from the truth (floor)", "pso": "PSO", "ga": "GA", "qpso": "QPSO",
+         "floor": "LS from the truth (floor)", "nominal_a3_14": "nominal, a3 = 14 cm (Table 7)",
+         "lm_a3_14": "LS (TRF) from a3 = 14 cm", "pso": "PSO", "ga": "GA", "qpso": "QPSO",
          "sapso": "SA-PSO", "pso_pymoo": "PSO, pymoo defaults", "ga_random": "GA, random start"}
 GLOBAL = ("pso", "ga", "qpso", "sapso")
 ENCODER = 0.351 * DEG
@@ -217,7 +218,10 @@ def run(seed: int, population: int = 40, budget: float = 1.0) -> dict:
     out["rank_truth"], out["cond_truth"] = rank_of(train.residuals(truth - NOMINAL)[1])
     fun, jac = (lambda x: train.residuals(x, False)[0]), (lambda x: train.residuals(x)[1])
     runs = {}
-    for key, method, start in (("lm", "trf", x0), ("lm_minpack", "lm", x0), ("floor", "trf", truth - NOMINAL)):
+    a3_14 = np.where(np.array(NAMES) == "a3", -0.01, 0.0)  # Table 7's nominal a3, 14 cm
+    out["nominal_a3_14"] = {"train": rms_xyz(train, a3_14), "held": rms_xyz(held, a3_14)}
+    for key, method, start in (("lm", "trf", x0), ("lm_minpack", "lm", x0), ("floor", "trf", truth - NOMINAL),
+                               ("lm_a3_14", "trf", a3_14)):
         t = time.perf_counter()
         ls = least_squares(fun, start, jac=jac, method=method)
         runs[key] = (ls.x, time.perf_counter() - t, int(ls.njev), None)
@@ -245,7 +249,8 @@ def run(seed: int, population: int = 40, budget: float = 1.0) -> dict:
 def summary(runs: list) -> dict:
     """The figures the verdicts read: per method mean / std of the sum of the axis RMS on the
     12 points [m], the improvement (eq. 6, on the sums) [%], the ranks."""
-    keys = ["nominal", "lm", *GLOBAL, "pso_pymoo", "ga_random", "lm_minpack", "floor"]
+    keys = ["nominal", "lm", *GLOBAL, "pso_pymoo", "ga_random", "lm_minpack", "floor",
+            "nominal_a3_14", "lm_a3_14"]
     s = {k: np.array([r[k]["train"].sum() for r in runs]) for k in keys}
     return {"sum": {k: (float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0) for k, v in s.items()},
             "improvement": {k: float(np.mean(100 * (1 - s[k] / s["nominal"]))) for k in keys},
@@ -302,7 +307,7 @@ def param_table(runs, keys) -> str:
     rows = []
     for i, n in enumerate(NAMES):
         unit = "deg" if IS_ANGLE[i] else "cm"
-        row = [f"{n} ({unit})", f"{nom[i]:g}", fmt_pm(T[:, i], IS_ANGLE[i])]
+        row = [f"{n} ({unit})", f"{nom[i] + 0.0:g}", fmt_pm(T[:, i], IS_ANGLE[i])]
         for k in keys:
             row += [f"{PAPER_PARAMS[k][i]:g}", fmt_pm(P[k][:, i], IS_ANGLE[i])]
         rows.append(row)
@@ -325,7 +330,8 @@ def param_table(runs, keys) -> str:
 def report(runs, population, budget, quick) -> tuple[str, dict]:
     f = summary(runs)
     rows = []
-    for key in ("nominal", "lm", *GLOBAL, "floor", "lm_minpack", "pso_pymoo", "ga_random"):
+    for key in ("nominal", "lm", *GLOBAL, "floor", "lm_minpack", "pso_pymoo", "ga_random",
+                "nominal_a3_14", "lm_a3_14"):
         xyz = np.mean([r[key]["train"] for r in runs], axis=0)
         held = np.array([r[key]["held"].sum() for r in runs])
         pp, ps = PAPER.get(key, (None, None))
@@ -403,6 +409,8 @@ def report(runs, population, budget, quick) -> tuple[str, dict]:
         "first step sends alpha3 far away; the trust-region method does not.",
         "Model (LS only, mean sum RMS over the draws [mm]):",
         table_md(["model", "train sum", "held-out sum"], dev_rows),
+        "The nominal a3: Table 1's 0.15 m, which we start from, or Table 7's 14 cm: the rows "
+        "'nominal, a3 = 14 cm' and 'LS (TRF) from a3 = 14 cm' of the RMS table.",
         "pymoo's PSO with its own defaults (the best particle mutated each generation, velocity "
         "clamped to 20 % of the range, Latin-hypercube start without the nominal particle) and "
         "the GA without the nominal individual are the last two rows of the RMS table; ours "
