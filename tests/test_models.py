@@ -149,12 +149,13 @@ def test_implausible_corrections_are_not_converged(ur10, tmp_path, capsys):
 
 
 def test_a_training_cost_above_the_frames_only_fit_is_not_converged(ur10):
-    """A global optimizer's own answer after one generation of four, without LM: worse than
-    the nominal geometry with the fitted frames, which is this problem at x = 0."""
+    """A global optimizer's own answer after one generation of four, without LM and without
+    the start among its individuals (pymoo's own sampling): worse than the nominal geometry
+    with the fitted frames, which is this problem at x = 0."""
     sim = kp.simulate(ur10, 30, {1: "tool0"}, seed=4)
     res = kp.calibrate(ur10, sim.measurements, params="full", solver="ga",
                        solver_options={"population": 4, "generations": 1, "refine": False,
-                                       "seed": 1})
+                                       "seed": 1, "include_start": False})
     assert not res.converged
     msg = res.fit.solution.message
     assert msg.startswith("not converged: ") and "ends above the frames-only fit's" in msg
