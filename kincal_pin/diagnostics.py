@@ -229,12 +229,18 @@ def _rigid(P: np.ndarray, Q: np.ndarray):
     return R, cq - R @ cp
 
 
-def _align(nominal, calibrated):
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (n, 3) arrays (without np.cross's per-call overhead)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+
+def _align(nominal, calibrated, iterations: int = 20):
     """(R, t) moving the calibrated axis lines onto the nominal ones: least squares of each
     nominal joint origin's distance from its calibrated line and of ``AXIS_LEVER`` times the
-    directions' cross product (zero for an exact rigid move), from Kabsch's alignment of the
-    joint origins and a point ``AXIS_LEVER`` along each axis."""
-    from scipy.optimize import least_squares
+    directions' cross product (zero for an exact rigid move), by Gauss-Newton (forward
+    differences in the 6 alignment coordinates) from Kabsch's alignment of the joint origins
+    and a point ``AXIS_LEVER`` along each axis."""
     p0, d0, pr = (np.array([a[i] for a in nominal]) for i in range(3))
     p1, d1 = (np.array([a[i] for a in calibrated]) for i in range(2))
     R0, t0 = _rigid(np.vstack([p1, p1 + AXIS_LEVER * d1]), np.vstack([p0, p0 + AXIS_LEVER * d0]))
@@ -243,9 +249,22 @@ def _align(nominal, calibrated):
     def misfit(z):
         R = pin.exp3(z[:3]) @ R0
         d = d1 @ R.T
-        line = np.cross(p0 - (p1 @ R.T + t0 + z[3:]), d)[revolute]
-        return np.concatenate([line.ravel(), AXIS_LEVER * np.cross(d0, d).ravel()])
-    z = least_squares(misfit, np.zeros(6), method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+        line = _cross(p0 - (p1 @ R.T + t0 + z[3:]), d)[revolute]
+        return np.concatenate([line.ravel(), AXIS_LEVER * _cross(d0, d).ravel()])
+
+    z, h = np.zeros(6), 1e-7
+    r = misfit(z)
+    for _ in range(iterations):
+        J = np.column_stack([(misfit(z + h * e) - r) / h for e in np.eye(6)])
+        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        z_new = z + step
+        r_new = misfit(z_new)
+        gain = r @ r - r_new @ r_new
+        if gain <= 0:
+            break
+        z, r = z_new, r_new
+        if gain <= 1e-12 * (r @ r) + 1e-30:  # converged (quadratically, from Kabsch's start)
+            break
     return pin.exp3(z[:3]) @ R0, t0 + z[3:]
 
 
@@ -274,8 +293,8 @@ def axis_effects(fit) -> list[tuple[str, float, float]]:
     out = []
     for j, (p0, d0, prismatic), (p1, d1, _) in zip(joints, nominal, calibrated):
         p1, d1 = R @ p1 + t, R @ d1
-        angle = float(np.arctan2(np.linalg.norm(np.cross(d0, d1)), abs(float(d0 @ d1))))
-        dist = 0.0 if prismatic else float(np.linalg.norm(np.cross(p0 - p1, d1)))
+        angle = float(np.arctan2(np.linalg.norm(_cross(d0[None], d1[None])), abs(float(d0 @ d1))))
+        dist = 0.0 if prismatic else float(np.linalg.norm(_cross((p0 - p1)[None], d1[None])))
         out.append((prob.robot.model.names[j], angle, dist))
     return out
 
