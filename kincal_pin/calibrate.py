@@ -107,7 +107,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
               known_base: pin.SE3 | None = None, known_markers: dict | None = None,
               cv_order: str = "auto", residual: str = "auto", solver: str = "lm",
               solver_options: dict | None = None, rule: str = "1%",
-              blas_threads: int | None = 1) -> CalibrationResult:
+              blas_threads: int | None = 1, only=None, exclude=None) -> CalibrationResult:
     """Identify the robot's geometric errors from measurements.
 
     Args:
@@ -116,7 +116,13 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         params: "auto" (cross-validated choice among the models of the registry,
             ``parameters/models.py``, that auto considers), or one of their names
             (``kincal_pin.CANDIDATES``): frames, offsets, physical, full, dh, mdh, compliant,
-            "shrunk" (full with a Gaussian prior toward nominal, ``prior``).
+            "shrunk" (full with a Gaussian prior toward nominal, ``prior``); or parameter
+            names / globs separated by commas ("joint2.tx,joint3.*"): those parameters of
+            the simplest model that has them all (``parameters.subset.model_for``), the
+            others held at nominal.
+        only, exclude: globs (a comma-separated string or a sequence) of the chosen model's
+            geometric parameters to estimate / to hold at nominal (ablations; not with
+            params="auto"); a glob matching no parameter is an error listing the names.
         validation: held-out measurements for the report (never used to fit).
         sigmas: measurement noise (position [m], orientation [rad]) used as weights; default
             estimated from the residuals (two passes), starting from (1 mm, 0.01 rad).
@@ -162,7 +168,7 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
         params=params, sigmas=sigmas, loss=loss, folds=folds, base=base, markers=markers,
         verbose=verbose, plausible=plausible, prior=prior, known_base=known_base,
         known_markers=known_markers, cv_order=cv_order, residual=residual, solver=solver,
-        solver_options=solver_options, rule=rule)
+        solver_options=solver_options, rule=rule, only=only or (), exclude=exclude or ())
     with _blas_limit(blas_threads):  # the whole job with a limited BLAS pool
         return run(robot, measurements, validation, opts)
 
@@ -245,8 +251,35 @@ def _read(robot, measurements, validation, opts: CalibrationOptions) -> _Job:
         _check_enough(validation, "validation", minimum=1)
     say = _progress_printer(opts.verbose)
     say(f"{len(measurements)} poses, {measurements.equations_per_pose} equations per pose")
+    opts, subset_notes = _resolve_subset(robot, measurements, opts)
+    known = tuple(sorted(opts.known))
+    if known:  # what the report's frames rows mean: registered, not fitted
+        subset_notes += (f"registered frames (known, fixed, not estimated): "
+                         f"{', '.join(known)}",)
     return _Job(robot, measurements, validation, opts, say,
-                tuple(robot.notes) + tuple(measurements.notes))
+                tuple(robot.notes) + tuple(measurements.notes) + subset_notes)
+
+
+def _resolve_subset(robot, meas, opts: CalibrationOptions) -> tuple:
+    """``params`` given as names / globs: the model that has them, those as ``only``; the
+    subset checked against the model's names (an error before any work) and a note of the
+    parameters held at nominal."""
+    from .parameters.subset import is_pattern_list, model_for, split_patterns
+    if is_pattern_list(opts.params):
+        if opts.only:
+            raise ModelError(f"params {opts.params!r} names the parameters already: give "
+                             "only= with a model name (params='full', only=...)")
+        opts = dataclasses.replace(opts, params=model_for(robot, meas, opts.params),
+                                   only=split_patterns(opts.params))
+    subset = opts.subset
+    if subset is None:
+        return opts, ()
+    names = [p.name for b in models.get(opts.params).blocks(robot, meas) for p in b.parameters]
+    held = [n for n, h in zip(names, subset.held(names, opts.params)) if h]
+    shown = ", ".join(held[:20]) + (f", ... ({len(held)} in all)" if len(held) > 20 else "")
+    return opts, (f"parameter subset ({subset.describe()}): {len(names) - len(held)} of the "
+                  f"{len(names)} {opts.params} parameters estimated, {len(held)} held at "
+                  f"nominal" + (f": {shown}" if held else ""),)
 
 
 def _frames(job: _Job) -> _Start:
@@ -258,7 +291,7 @@ def _frames(job: _Job) -> _Start:
         base = b0 if base is None else base
         markers = {**m0, **markers}
     o = FitOptions(robot, meas, opts.sigmas or Sigmas(), base=base, markers=markers,
-                   known=opts.known, loss=opts.loss)
+                   known=opts.known, loss=opts.loss, subset=opts.subset)
     nominal = build_problem(robot, meas, FRAMES, o.sigmas, base=base, markers=markers,
                             known=opts.known)
     if not opts.user_sigmas:

@@ -163,6 +163,16 @@ def _regular_inputs(*items) -> None:
                 raise InputFileError(exc.path, exc.reason, option) from None
 
 
+def _params_value(text):
+    """--params: auto, a model of the registry, or parameter names / globs."""
+    from .parameters.subset import is_pattern_list
+    if text == "auto" or text in models.MODELS or is_pattern_list(text):
+        return text
+    raise argparse.ArgumentTypeError(
+        f"{text!r}: choose auto, {', '.join(models.names())}, or parameter names / globs "
+        "separated by commas (e.g. 'joint2.tx,joint3.*')")
+
+
 def _add_robot_args(p):
     p.add_argument("robot", metavar="ROBOT", help="URDF/xacro file, robots/ name or example-robot-data name")
     p.add_argument("--package-dir", action="append", metavar="DIR",
@@ -180,11 +190,12 @@ def cmd_calibrate(args) -> int:
     markers = _markers(args.marker)
     if not markers:
         raise KincalError("give the link of each marker: --marker 1=LINK")
-    _regular_inputs(("", args.data, "CSV file"), ("--validate", args.validate, "CSV file"))
+    _regular_inputs(("", args.data, "CSV file"), ("--validate", args.validate, "CSV file"),
+                    ("--known-frames", args.known_frames, "frames file"))
     robot = _load(args)
     for link in markers.values():
         robot.check_chain(link)
-    inputs = [*robot.input_files, args.data, args.validate]
+    inputs = [*robot.input_files, args.data, args.validate, args.known_frames]
     check_outputs({"--export-urdf": args.export_urdf, "--json": args.json}, inputs, args.overwrite)
     meas = read_csv(args.data, markers, robot.joint_names)
     val = read_csv(args.validate, markers, robot.joint_names) if args.validate else None
@@ -199,6 +210,30 @@ def cmd_calibrate(args) -> int:
         if args.sigma_position is None or args.sigma_orientation is None:
             print("note: only one sigma given; the other is its default (1 mm / 0.573 deg)",
                   file=sys.stderr)
+    known_base, known_markers = _known_frames(args, markers)
+    res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
+                    known_base=known_base, known_markers=known_markers, cv_order=args.cv_order,
+                    residual=args.residual, solver=args.solver, rule=args.rule,
+                    solver_options={"population": args.population, "generations": args.generations,
+                                    "seed": args.seed, "refine": not args.no_refine},
+                    folds=args.folds, verbose=not args.quiet,
+                    plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)),
+                    prior=(args.prior_mm * 1e-3, np.deg2rad(args.prior_deg)),
+                    only=args.only, exclude=args.exclude)
+    print(res.report())
+    if args.json:
+        print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite)}")
+    if args.export_urdf:
+        exported = res.export_urdf(args.export_urdf, overwrite=args.overwrite)
+        print(f"wrote {exported.path}")
+        for note in exported.notes:  # the export's own (a marker moved to its link)
+            print(f"note: {note}", file=sys.stderr)
+    return 0
+
+
+def _known_frames(args, markers: dict) -> tuple:
+    """(known base or None, {k: known marker placement} or None) from ``--base``,
+    ``--marker-pose`` and ``--known-frames`` (a frame given twice is an error)."""
     known_base = known_markers = None
     if args.base:
         known_base = _se3(_floats(args.base, 6, "--base"))
@@ -209,23 +244,45 @@ def cmd_calibrate(args) -> int:
                               f"marker K given with --marker ({sorted(markers)})")
         v = _floats(rest, (3, 6), "--marker-pose")
         known_markers = {**(known_markers or {}), int(k): _se3(v + [0.0] * (6 - len(v)))}
-    res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
-                    known_base=known_base, known_markers=known_markers, cv_order=args.cv_order,
-                    residual=args.residual, solver=args.solver, rule=args.rule,
-                    solver_options={"population": args.population, "generations": args.generations,
-                                    "seed": args.seed, "refine": not args.no_refine},
-                    folds=args.folds, verbose=not args.quiet,
-                    plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)),
-                    prior=(args.prior_mm * 1e-3, np.deg2rad(args.prior_deg)))
-    print(res.report())
-    if args.json:
-        print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite)}")
-    if args.export_urdf:
-        exported = res.export_urdf(args.export_urdf, overwrite=args.overwrite)
-        print(f"wrote {exported.path}")
-        for note in exported.notes:  # the export's own (a marker moved to its link)
-            print(f"note: {note}", file=sys.stderr)
-    return 0
+    if args.known_frames:
+        from .io.frames_file import read_frames
+        frames = read_frames(args.known_frames)
+        if frames.base is not None:
+            if known_base is not None:
+                raise KincalError(f"--known-frames {args.known_frames}: it gives the base, and "
+                                  "so does --base: give it once")
+            known_base = frames.base
+        for k, M in frames.markers.items():
+            if k not in markers:
+                raise KincalError(f"--known-frames {args.known_frames}: marker {k} is not one "
+                                  f"given with --marker ({sorted(markers)})")
+            if k in (known_markers or {}):
+                raise KincalError(f"--known-frames {args.known_frames}: marker {k} is also "
+                                  "given by --marker-pose: give it once")
+            known_markers = {**(known_markers or {}), k: M}
+    return known_base, known_markers
+
+
+def _add_subset_args(c) -> None:
+    """calibrate's parameter subsets (ablations): --only, --exclude."""
+    c.add_argument("--only", metavar="GLOBS",
+                   help="estimate only the model's parameters matching these names / globs, "
+                   "comma-separated (e.g. 'joint[1-3].*'); the others held at nominal")
+    c.add_argument("--exclude", metavar="GLOBS",
+                   help="hold the parameters matching these names / globs at nominal (e.g. "
+                   "'*.rz'); a glob matching no parameter is an error listing the names")
+
+
+def _add_known_frames_args(c) -> None:
+    """calibrate's registered frames: --base, --marker-pose, --known-frames."""
+    c.add_argument("--base", metavar="X,Y,Z,ROLL,PITCH,YAW",
+                   help="known robot base in the sensor frame [m, rad]: fixed, not estimated")
+    c.add_argument("--marker-pose", action="append", metavar="K=X,Y,Z[,R,P,Y]",
+                   help="known placement of marker K on its link [m, rad] (repeatable)")
+    c.add_argument("--known-frames", metavar="FRAMES.yaml",
+                   help="registered frames, fixed, not estimated: a YAML file with base "
+                   "and/or markers (xyz_m, rpy_rad or rpy_deg, or matrix), or a result / "
+                   "truth JSON (see README: registered frames)")
 
 
 def _simulate(robot, args, markers, seed, n, sim_truth=None):
@@ -542,10 +599,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("data", metavar="DATA.csv")
     c.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K (repeatable)")
     c.add_argument("--validate", metavar="VAL.csv", help="held-out measurements for the report")
-    c.add_argument("--params", default="auto", choices=["auto", *models.names()],
-                   help="error model; auto = cross-validated choice (default); "
+    c.add_argument("--params", default="auto", type=_params_value, metavar="MODEL|NAMES",
+                   help="error model: auto = cross-validated choice (default); "
                    + "; ".join(f"{n} = {models.get(n).description}" for n in models.names()
-                               if models.get(n).description))
+                               if models.get(n).description)
+                   + "; or parameter names / globs, comma-separated ('joint2.tx,joint3.*'): "
+                   "those of the simplest model that has them, the others held at nominal")
+    _add_subset_args(c)
     c.add_argument("--payload-kg", type=NONNEGATIVE, default=0.0, metavar="KG",
                    help="mass carried at the origin of the (first) marker's link while "
                    "measuring [kg]: the compliance model adds its weight to the gravity "
@@ -586,10 +646,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="length corrections beyond this are flagged as implausible [mm] (default 20)")
     c.add_argument("--plausible-deg", type=POSITIVE, default=2.0, metavar="DEG",
                    help="angle corrections beyond this are flagged as implausible [deg] (default 2)")
-    c.add_argument("--base", metavar="X,Y,Z,ROLL,PITCH,YAW",
-                   help="known robot base in the sensor frame [m, rad]: fixed, not estimated")
-    c.add_argument("--marker-pose", action="append", metavar="K=X,Y,Z[,R,P,Y]",
-                   help="known placement of marker K on its link [m, rad] (repeatable)")
+    _add_known_frames_args(c)
     c.add_argument("--export-urdf", metavar="OUT.urdf", help="write the corrected URDF")
     c.add_argument("--json", metavar="OUT.json", help="write everything as JSON")
     c.add_argument("--overwrite", action="store_true", help="replace existing output files")

@@ -255,7 +255,7 @@ def _analysis(prob: Problem, cache: dict, rtol: float) -> Identifiability:
     """Identifiability at the starting point; with known frames, of the other parameters
     only (they keep what the frames absorbed), the known frames' columns zero in K."""
     J = _nominal_jacobian(prob, cache)
-    fixed = prob.known_mask
+    fixed = prob.fixed_mask
     if not fixed.any():
         return analyze(J, prob.names, [p.group for p in prob.parameters], rtol=rtol)
     keep = np.flatnonzero(~fixed)
@@ -274,7 +274,7 @@ def _analysis(prob: Problem, cache: dict, rtol: float) -> Identifiability:
 def _same_references(a: Problem, b: Problem) -> bool:
     """Whether two problems are the same model on the same poses about the same frames."""
     return (a.meas is b.meas and a.kind == b.kind and a.residual_kind == b.residual_kind
-            and np.array_equal(a.known_mask, b.known_mask)
+            and np.array_equal(a.fixed_mask, b.fixed_mask)
             and a.base.reference.isApprox(b.base.reference, 0.0)
             and a.markers.keys() == b.markers.keys()
             and all(a.markers[k].reference.isApprox(b.markers[k].reference, 0.0)
@@ -285,7 +285,8 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
         base: pin.SE3 | None = None, markers: dict | None = None, loss: str = "linear",
         rtol: float = 1e-6, start: Fit | None = None, prior=None,
         known: frozenset | set = frozenset(), residual: str = "pose", solver: str = "lm",
-        solver_options: dict | None = None, first_weights: bool = False) -> Fit:
+        solver_options: dict | None = None, first_weights: bool = False,
+        subset=None) -> Fit:
     """Build, analyze and solve one candidate model on ``meas``.
 
     ``start``: a previous fit of the same model and data (e.g. with other weights) whose
@@ -294,10 +295,11 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     optimizer (``solvers.global_opt``: ga, pso, qpso, sapso, de) with ``solver_options``
     (population, generations, seed, spread, refine, progress). ``first_weights``: with
     estimated sigmas and no ``start``, weight the solve by ``linearized_sigmas`` instead.
+    ``subset``: a ``parameters.subset.ParameterSubset`` (the others held at nominal).
     """
     kw = {} if prior is None else {"prior": prior}
     prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers,
-                         known=known, residual=residual, **kw)
+                         known=known, residual=residual, subset=subset, **kw)
     x0 = np.zeros(prob.n)
     same = start is not None and start.problem.names == prob.names
     at0: dict = {}

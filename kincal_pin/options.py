@@ -21,6 +21,7 @@ from .diagnostics import PLAUSIBLE
 from .errors import InvalidArgument, ModelError
 from .measurements.dataset import Measurements
 from .parameters import models
+from .parameters.subset import ParameterSubset, is_pattern_list
 from .problem import Sigmas
 from .robot import Robot
 
@@ -46,7 +47,8 @@ class FitOptions:
 
     ``base``/``markers``: reference frames (None: closed-form estimates); ``known``: the
     frames among them that are fixed; ``prior``: the widths (length [m], angle [rad]) of a
-    model with ``prior_widths`` (None: ``models.PRIOR``); ``residual``: "pose" or "ik"."""
+    model with ``prior_widths`` (None: ``models.PRIOR``); ``residual``: "pose" or "ik";
+    ``subset``: the geometric parameters estimated (``ParameterSubset``; None: all)."""
 
     robot: Robot
     measurements: Measurements
@@ -57,6 +59,7 @@ class FitOptions:
     loss: str = "linear"
     prior: tuple | None = None
     residual: str = "pose"
+    subset: ParameterSubset | None = None
 
     def __post_init__(self):
         if self.markers is not None:
@@ -77,7 +80,7 @@ class FitOptions:
                 "sigmas": self.sigmas, "base": self.base,
                 "markers": None if self.markers is None else dict(self.markers),
                 "loss": self.loss, "prior": self.prior, "known": self.known,
-                "residual": self.residual}
+                "residual": self.residual, "subset": self.subset}
 
 
 @dataclass(frozen=True)
@@ -101,6 +104,9 @@ class CalibrationOptions:
     solver: str = "lm"
     solver_options: Mapping = field(default_factory=lambda: _EMPTY)
     rule: str = "1%"
+    #: globs of the geometric parameters estimated / held at nominal (ablations)
+    only: tuple = ()
+    exclude: tuple = ()
 
     def __post_init__(self):
         from .solvers.global_opt import SOLVERS
@@ -117,9 +123,22 @@ class CalibrationOptions:
         if self.residual == "ik" and self.params == "auto":
             raise ModelError("residual='ik' fits one model: choose params frames, offsets or "
                              "physical (the model choice of params='auto' is in pose space)")
-        if self.params != "auto" and self.params not in models.MODELS:
-            raise ModelError(f"unknown params {self.params!r}; choose auto or one of "
-                             + ", ".join(models.names()))
+        if self.params != "auto" and self.params not in models.MODELS \
+                and not is_pattern_list(self.params):
+            raise ModelError(f"unknown params {self.params!r}; choose auto, one of "
+                             + ", ".join(models.names()) + ", or parameter names / globs "
+                             "separated by commas (e.g. 'joint2.tx,joint3.*')")
+        object.__setattr__(self, "only", ParameterSubset(self.only).only)
+        object.__setattr__(self, "exclude", ParameterSubset(exclude=self.exclude).exclude)
+        if self.subset and self.params == "auto":
+            raise ModelError("a parameter subset (only / exclude) is of one model: choose "
+                             "params (e.g. full), not auto")
+
+    @property
+    def subset(self) -> ParameterSubset | None:
+        """The estimated geometric parameters (None: every one of the model)."""
+        s = ParameterSubset(self.only, self.exclude)
+        return s if s else None
 
     @property
     def user_sigmas(self) -> bool:

@@ -116,6 +116,9 @@ class Problem:
         self._static = None  # link poses of a model without geometric blocks (constant)
         self._closed_cache = None  # closed configurations of the last evaluation (loops)
         self._prior_idx, self._prior_w = np.zeros(0, int), np.zeros(0)
+        #: True for the geometric parameters held at nominal by a parameter subset
+        #: (``build_problem(subset=)``: ablations), never estimated
+        self.held = np.zeros(self.n, bool)
         self._data = None  # (structure, pin.Data) reused by every evaluation (_work_data)
         self._wmodel = None  # the perturbed model of the last evaluation (_perturbed_work_model)
         self._q_rows = None  # the readings as a list of rows (reading_rows)
@@ -138,6 +141,12 @@ class Problem:
         for blk, sl in zip(blocks, self._slices[nb:]):
             out[sl] = blk.known
         return out
+
+    @property
+    def fixed_mask(self) -> np.ndarray:
+        """True for every parameter never estimated: the known frames' and those a
+        parameter subset holds at nominal."""
+        return self.known_mask | self.held
 
     def __len__(self) -> int:
         return self.n
@@ -517,7 +526,7 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
                   sigmas: Sigmas | None = None, base: pin.SE3 | None = None,
                   markers: dict | None = None, prior: tuple[float, float] = PRIOR,
                   known: frozenset | set = frozenset(), residual: str = "pose",
-                  targets: dict | None = None) -> Problem:
+                  targets: dict | None = None, subset=None) -> Problem:
     """An inspectable problem for the error model ``params``.
 
     ``shrunk`` is the full model with a Gaussian prior on every geometric parameter,
@@ -539,6 +548,9 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
             plane's (unit normal, offset), a point's or a pivot's coordinates, robot base
             frame), e.g. ``Problem.target_values`` of the fit whose poses these are not
             (validation); default: closed form (``frames_init.tool_starts``).
+        subset: a ``parameters.subset.ParameterSubset``: the model's geometric parameters
+            outside it are held at nominal (``Problem.held``); ignored by a model without
+            geometric parameters (frames).
     """
     from .solvers.frames_init import initial_frames, tool_starts
 
@@ -570,6 +582,8 @@ def build_problem(robot: Robot, meas: Measurements, params: str = "full",
           for m in meas.markers}
     prob = Problem(robot, meas, blocks, fb, mb, sigmas, params, residual, ik=ik,
                    targets=tb)
+    if subset and prob.n_geometric:
+        prob.held[:prob.n_geometric] = subset.held(prob.names[:prob.n_geometric], params)
     model = models.get(params)
     if model.prior is not None:
         # (shrunk: every geometric parameter toward nominal by ``prior``; compliant: the
