@@ -285,6 +285,88 @@ def _add_known_frames_args(c) -> None:
                    "truth JSON (see README: registered frames)")
 
 
+def cmd_separate(args) -> int:
+    """Seed 004's two-group identification of a platform on PUS legs."""
+    from .io.files import check_outputs
+    from .measurements import read_csv
+    from .separation import check_robot, read_rails, separate
+
+    _regular_inputs(("", args.data, "CSV file"), ("--rails", args.rails, "CSV file"),
+                    ("--validate", args.validate, "CSV file"),
+                    ("--known-frames", args.known_frames, "frames file"))
+    robot = _load(args)
+    link = check_robot(robot)  # before reading any data: a robot without PUS legs is refused
+    markers = _markers(args.marker) or {1: link}
+    inputs = [*robot.input_files, args.data, args.rails, args.validate, args.known_frames]
+    check_outputs({"--export-urdf": args.export_urdf, "--json": args.json}, inputs, args.overwrite)
+    known_base, known_markers = _known_frames(args, markers)
+    sig = None
+    if args.sigma_position is not None or args.sigma_orientation is not None:
+        if args.sigma_position is None or args.sigma_orientation is None:
+            raise KincalError("give both --sigma-position [m] and --sigma-orientation [deg] "
+                              "(the pose noise) or neither")
+        from .problem import Sigmas
+        sig = Sigmas(args.sigma_position, np.deg2rad(args.sigma_orientation), estimated=False)
+    meas = read_csv(args.data, markers, robot.joint_names)
+    val = read_csv(args.validate, markers, robot.joint_names) if args.validate else None
+    rails = read_rails(args.rails, list(robot.reading_names))
+    k = meas.markers[0].index
+    sep = separate(robot, meas, rails, params=args.params, weighting=args.weighting,
+                   sigmas=sig, known_base=known_base,
+                   known_marker=(known_markers or {}).get(k), validation=val,
+                   compare=args.compare, only=args.only, exclude=args.exclude)
+    print(sep.report())
+    if args.json:
+        print(f"\nwrote {sep.to_json(args.json, overwrite=args.overwrite)}")
+    if args.export_urdf:
+        exported = sep.export_urdf(args.export_urdf, overwrite=args.overwrite)
+        print(f"wrote {exported.path}")
+        for note in exported.notes:
+            print(f"note: {note}", file=sys.stderr)
+    return 0
+
+
+def _add_separate_parser(sub) -> None:
+    """``kincal separate``: its own subparser (seed 004's parameter separation)."""
+    from .separation import RAIL_COLUMNS, WEIGHTINGS
+    sp = sub.add_parser(
+        "separate", help="two-group identification of a platform on PUS legs (seed 004)",
+        description="Seed 004's parameter separation. Group 1, the rail directions, from line "
+        "fits of a target on each slider (RAILS.csv: per rail joint J the columns "
+        + ", ".join(c.format("J") for c in RAIL_COLUMNS) + " [m], sensor frame, one row per "
+        "slider position); Group 2, every other parameter, by iterative linearized least "
+        "squares on the actuator-space residual of the closed-form inverse kinematics from "
+        "the platform poses of DATA.csv (x1, y1, z1 [m], phix1, phiy1, phiz1 [rad] and the "
+        "rail readings [m]). The frames are registered, not estimated: --base / "
+        "--known-frames (default identity: the data in the base frame).")
+    _add_robot_args(sp)
+    sp.add_argument("data", metavar="DATA.csv")
+    sp.add_argument("--rails", required=True, metavar="RAILS.csv",
+                    help="the line-fit points of each rail's slider")
+    sp.add_argument("--marker", action="append", metavar="K=LINK",
+                    help="the platform marker (default 1=the platform link)")
+    sp.add_argument("--validate", metavar="VAL.csv", help="held-out poses for the figures")
+    sp.add_argument("--params", default="physical", choices=models.names(ik=True),
+                    help="error model with the legs' PUS geometry (default physical: the "
+                    "robot's declared parameters)")
+    sp.add_argument("--weighting", default="unweighted", choices=list(WEIGHTINGS),
+                    help="Group 2's residuals: unweighted (each leg's own actuator equations "
+                    "[m], chain by chain; default, the paper's) or weighted (whitened by the "
+                    "pose noise --sigma-position/--sigma-orientation: the legs of a pose "
+                    "coupled, Group 2 as one problem)")
+    sp.add_argument("--compare", action="store_true",
+                    help="also identify every parameter in one shot, same poses, same weighting")
+    sp.add_argument("--sigma-position", type=POSITIVE, metavar="M", help="pose noise, position [m]")
+    sp.add_argument("--sigma-orientation", type=POSITIVE, metavar="DEG",
+                    help="pose noise, orientation [deg]")
+    _add_subset_args(sp)
+    _add_known_frames_args(sp)
+    sp.add_argument("--export-urdf", metavar="OUT.urdf", help="write the corrected URDF")
+    sp.add_argument("--json", metavar="OUT.json", help="write the result as JSON")
+    sp.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    sp.set_defaults(func=cmd_separate)
+
+
 def _simulate(robot, args, markers, seed, n, sim_truth=None):
     from .simulate import simulate
     kw = {}
@@ -784,6 +866,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     for counted in (c, s, d, se, pl):
         counted.epilog = LIMITS_HELP
+    _add_separate_parser(sub)
     r = sub.add_parser("robots", help="list the robots of robots/")
     r.set_defaults(func=cmd_robots)
     return ap

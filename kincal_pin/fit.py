@@ -325,6 +325,13 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     else:
         sol = _solve_global(prob, x0, ida.free, solver, loss, dict(solver_options or {}),
                             condition=ida.condition_number)
+    return finished(prob, ida, sol, rtol)
+
+
+def finished(prob: Problem, ida: Identifiability, sol: SolveResult, rtol: float = 1e-6) -> Fit:
+    """The Fit of a solution ``sol`` of ``prob`` over the free parameters of ``ida``: the
+    covariance of those (scaled by the reduced chi-square), the degrees of freedom and the
+    effective parameter count (any solver's answer: ``fit``, ``separation``)."""
     J = sol.jacobian
     if J is None:
         _, J = prob.residuals(sol.x, jacobian=True)
@@ -339,3 +346,9 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     n_eff = float(np.trace(H_inv @ (Jm.T @ Jm))) if prob.n_residuals > len(Jm) else float(idx.size)
     return Fit(prob, ida, sol, cov, dof, n_eff, rtol,
                covariance_problem=check_covariance(cov[np.ix_(idx, idx)]))
+
+
+def identifiability(prob: Problem, rtol: float = 1e-6) -> Identifiability:
+    """The base set of ``prob``'s parameters that are not fixed (``Problem.fixed_mask``: known
+    frames, a subset's held parameters), at the starting point."""
+    return _analysis(prob, {}, rtol)

@@ -262,8 +262,10 @@ class CalibrationResult:
             L += [self.selection.table(), ""]
         L += [f"model: {self.params}"]
         if self.fit.problem.residual_kind == "ik":
+            weights = ("whitened by the pose noise" if self.fit.problem.ik_whiten else
+                       "unweighted, each leg's own equations")
             L.append("residuals: actuator-space (closed-form inverse kinematics of each measured "
-                     "pose minus the readings [m], whitened by the pose noise); metrics below "
+                     f"pose minus the readings [m], {weights}); metrics below "
                      "in pose space, loops closed")
         L += ["identifiability: " + ida.summary().replace("\n", "\n  ")]
         from .measurements.kinds import KINDS

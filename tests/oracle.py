@@ -10,12 +10,13 @@ from scipy.spatial.transform import Rotation
 
 
 def perturbed_urdf(text: str, rng, mm: float = 1.0, deg: float = 0.1,
-                   loop_frames: bool = False) -> str:
+                   loop_frames: bool = False, joints=None) -> str:
     """``text`` with every joint origin moved by N(0, mm [mm]) and turned by N(0, deg [deg])
     per component (roll-pitch-yaw added); with ``loop_frames`` every ``<kincal:frame>`` of
-    the loops too (coupler lengths, S joint positions); everything else kept."""
+    the loops too (coupler lengths, S joint positions); ``joints``: a predicate on the joint
+    names, only those perturbed (default every joint); everything else kept."""
     root = etree.fromstring(text.encode())
-    origins = list(root.findall("joint"))
+    origins = [j for j in root.findall("joint") if joints is None or joints(j.get("name"))]
     if loop_frames:
         origins += list(root.iter("{https://kincal-pin.org/loops}frame"))
     for j in origins:

@@ -398,9 +398,10 @@ def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = Fal
     return atomic_write_text(path, buf.getvalue(), overwrite=overwrite, protect=protect)
 
 
-def read_joint_csv(path, joint_names: list[str]) -> np.ndarray:
+def read_joint_csv(path, joint_names: list[str], what: str = "joint") -> np.ndarray:
     """(N, J) joint values [rad, m] from a CSV of joint columns (e.g. candidate
-    configurations for planning), one column per joint in ``joint_names``' order."""
+    configurations for planning), one column per joint in ``joint_names``' order; ``what``
+    names the columns in the messages (any numeric columns: "rail", "sensed joint")."""
     path = Path(path)
     src = str(path)
     try:
@@ -416,7 +417,7 @@ def read_joint_csv(path, joint_names: list[str]) -> np.ndarray:
     header = [h.strip() for h in _cells(lines[keep[0]])]
     missing = [n for n in joint_names if n not in header]
     if missing:
-        raise MeasurementError(f"missing joint column(s) {', '.join(missing)}", source=src)
+        raise MeasurementError(f"missing {what} column(s) {', '.join(missing)}", source=src)
     cols = [header.index(n) for n in joint_names]
     body = [lines[i] for i in keep[1:]]
     linenos = np.array(keep[1:]) + 1

@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from scipy.optimize import least_squares
 
 import kincal_pin as kp
 from kincal_pin.loops.pus import PUSGeometry
+from kincal_pin.separation import Rails, separate
 from kincal_pin.solvers.lm import solve
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -45,7 +45,6 @@ TABLE_IV = [[10, 0, 130, 13, -14, 14], [10, 130, 0, -13, 14, -14], [10, -91, -91
             [-80, 0, 130, 13, -14, 14], [-80, 130, 0, -13, 14, -14], [-80, -91, -91, 13, -14, 14],
             [-80, 0, 0, 30, 0, 0], [-160, 0, 90, 13, -6, 6], [-160, 90, 0, -13, 6, -6],
             [-160, 64, 64, 13, -6, 6]]
-GROUP2 = ("m_x", "m_y", "m_z", "g_x", "g_y", "g_z", "L")
 
 
 def simulate(robot, seed, scale=1.0, noise_scale=1.0):
@@ -72,11 +71,10 @@ def problem(robot, meas, noise, residual):
                             residual=residual)
 
 
-def group1_line_fits(robot, truth_x, prob, rng, noise):
-    """k_a, k_b of each rail from a tracker target on its slider at 11 positions (+-0.3 m)."""
+def rail_points(robot, truth_x, prob, rng, noise):
+    """A tracker target on each slider of the true robot at 11 positions (+-0.3 m) [m]."""
     model, _ = prob.model_at(truth_x)
     data = model.createData()
-    nominal = robot.model
     out = {}
     for i in range(1, 7):
         fid = model.getFrameId(f"slider_{i}_link", pin.FrameType.BODY)
@@ -87,38 +85,18 @@ def group1_line_fits(robot, truth_x, prob, rng, noise):
             q[model.joints[j].idx_q] = s
             pin.framesForwardKinematics(model, data, q)
             pts.append(data.oMf[fid].translation + rng.normal(0, noise[0], 3))
-        pts = np.array(pts)
-        d = np.linalg.svd(pts - pts.mean(0))[2][0]
-        R0 = nominal.jointPlacements[j].rotation
-        d = d if (R0[:, 0] @ d) > 0 else -d
-        fitres = least_squares(lambda a: R0 @ pin.exp3(np.array([0.0, a[0], a[1]]))[:, 0] - d, [0.0, 0.0])
-        out[f"leg_{i}.k_a"], out[f"leg_{i}.k_b"] = fitres.x
-    return out
+        out[f"slider_{i}"] = np.array(pts)
+    return Rails(out, source="simulation")
 
 
 def separated(robot, train, truth_x, rng, noise):
+    """The package's separation (``kincal_pin.separation.separate``, ``kincal separate``):
+    Group 1 by line fits, Group 2 chain by chain, unweighted; the rails' zeros held."""
     prob = problem(robot, train.measurements, noise, "ik")
-    prob.ik_whiten = False  # eqs. 20-26: each chain's own actuator equations
-    names = prob.names
-    x = np.zeros(prob.n)
-    t = time.perf_counter()
-    for k, v in group1_line_fits(robot, truth_x, prob, rng, noise).items():
-        x[names.index(k)] = v
-
-    def chain(i):  # 7 unknowns; its rows (one leg's actuator, unwhitened) see no other chain's
-        free = np.zeros(prob.n, bool)
-        cols = [names.index(f"leg_{i}.{p}") for p in GROUP2]
-        free[cols] = True
-        sol = solve(prob, x, free)
-        return cols, sol.x[cols], sol.nfev
-
-    # the six chains are independent problems, solved from the same Group 1 estimate (a map:
-    # the same figures as a parallel run; at ~10 ms a chain, a process pool would cost more)
-    out = list(map(chain, range(1, 7)))
-    x = x.copy()
-    for cols, v, _ in out:
-        x[cols] = v
-    return x, time.perf_counter() - t, [nfev for _, _, nfev in out]
+    sep = separate(robot, train.measurements, rail_points(robot, truth_x, prob, rng, noise),
+                   weighting="unweighted", sigmas=noise, exclude="*.q0")
+    return (sep.result.fit.x, sep.seconds["group1"] + sep.seconds["group2"],
+            [c.nfev for c in sep.chains])
 
 
 def one_shot(robot, train, noise, residual="ik"):
