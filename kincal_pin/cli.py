@@ -187,9 +187,12 @@ def cmd_calibrate(args) -> int:
 
     from .io.files import check_outputs
 
+    if args.joint_space is not None:  # seed 002 eq. 39: joint angles, no markers
+        return _calibrate_joint_space(args)
     markers = _markers(args.marker)
     if not markers:
-        raise KincalError("give the link of each marker: --marker 1=LINK")
+        raise KincalError("give the link of each marker: --marker 1=LINK (or, for joint "
+                          "angles measured by a sensor, --joint-space PREDICTED)")
     _regular_inputs(("", args.data, "CSV file"), ("--validate", args.validate, "CSV file"),
                     ("--known-frames", args.known_frames, "frames file"))
     robot = _load(args)
@@ -261,6 +264,49 @@ def _known_frames(args, markers: dict) -> tuple:
                                   "given by --marker-pose: give it once")
             known_markers = {**(known_markers or {}), k: M}
     return known_base, known_markers
+
+
+def _calibrate_joint_space(args) -> int:
+    """``kincal calibrate --joint-space``: seed 002 eq. 39 from measured joint angles."""
+    from .io.files import check_outputs
+    from .joint_space_calibration import calibrate_joint_space, read_joint_space_csv
+    for option in ("marker", "base", "marker_pose", "known_frames"):
+        if getattr(args, option):
+            raise KincalError(f"--{option.replace('_', '-')}: joint-space identification has "
+                              "no markers or frames (the CSV gives joint values)")
+    _regular_inputs(("", args.data, "CSV file"), ("--validate", args.validate, "CSV file"))
+    robot = _load(args)
+    predicted = [p.strip() for p in args.joint_space.split(",") if p.strip()]
+    inputs = [*robot.input_files, args.data, args.validate]
+    check_outputs({"--json": args.json}, inputs, args.overwrite)
+    if args.export_urdf:
+        raise KincalError("--export-urdf: not for a joint-space identification yet (its "
+                          "parameters are in the --json result)")
+    data = read_joint_space_csv(args.data, robot)
+    val = read_joint_space_csv(args.validate, robot) if args.validate else None
+    sigma = args.sigma_reading if args.sigma_reading is not None else np.deg2rad(0.01)
+    res = calibrate_joint_space(robot, data, predicted, params=args.params, sigma=sigma,
+                                poly=args.poly, validation=val, only=args.only,
+                                exclude=args.exclude)
+    print(res.report())
+    if args.json:
+        print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite, protect=inputs[-2:])}")
+    return 0
+
+
+def _add_joint_space_args(c) -> None:
+    """calibrate's joint-space identification (seed 002 eq. 39): --joint-space, --poly."""
+    c.add_argument("--joint-space", metavar="J1,J2", help="identify in joint space from "
+                   "measured joint angles: DATA.csv has the readings of every actuated joint and "
+                   "the sensed joints' values (columns named as the joints [rad, m]); the loops "
+                   "predict these readings (as many as sensed joints) with the others imposed; "
+                   "no --marker (see README: joint-space identification)")
+    c.add_argument("--poly", type=int, choices=[0, 1, 2, 3], default=None,
+                   help="--joint-space: a polynomial reading error of this degree per predicted "
+                   "joint (seed 002's zero calibration 0, 1st and 2nd order fits)")
+    c.add_argument("--sigma-reading", type=POSITIVE, metavar="RAD",
+                   help="--joint-space: noise of a predicted reading [rad or m] (default 0.01 "
+                   "deg; only the standard errors' scale)")
 
 
 def _add_subset_args(c) -> None:
@@ -688,6 +734,7 @@ def build_parser() -> argparse.ArgumentParser:
                    + "; or parameter names / globs, comma-separated ('joint2.tx,joint3.*'): "
                    "those of the simplest model that has them, the others held at nominal")
     _add_subset_args(c)
+    _add_joint_space_args(c)
     c.add_argument("--payload-kg", type=NONNEGATIVE, default=0.0, metavar="KG",
                    help="mass carried at the origin of the (first) marker's link while "
                    "measuring [kg]: the compliance model adds its weight to the gravity "

@@ -398,10 +398,8 @@ def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = Fal
     return atomic_write_text(path, buf.getvalue(), overwrite=overwrite, protect=protect)
 
 
-def read_joint_csv(path, joint_names: list[str], what: str = "joint") -> np.ndarray:
-    """(N, J) joint values [rad, m] from a CSV of joint columns (e.g. candidate
-    configurations for planning), one column per joint in ``joint_names``' order; ``what``
-    names the columns in the messages (any numeric columns: "rail", "sensed joint")."""
+def _joint_csv_lines(path):
+    """(lines, indices of the non-blank lines from the header on, header cells) of a CSV."""
     path = Path(path)
     src = str(path)
     try:
@@ -414,7 +412,20 @@ def read_joint_csv(path, joint_names: list[str], what: str = "joint") -> np.ndar
         keep.pop(0)
     if len(keep) < 2:
         raise MeasurementError("needs a header and at least one row", source=src)
-    header = [h.strip() for h in _cells(lines[keep[0]])]
+    return lines, keep, [h.strip() for h in _cells(lines[keep[0]])]
+
+
+def csv_header(path) -> list[str]:
+    """The column names of a CSV (after its comment lines), checked as ``read_joint_csv``."""
+    return _joint_csv_lines(path)[2]
+
+
+def read_joint_csv(path, joint_names: list[str], what: str = "joint") -> np.ndarray:
+    """(N, J) joint values [rad, m] from a CSV of joint columns (e.g. candidate
+    configurations for planning), one column per joint in ``joint_names``' order; ``what``
+    names the columns in the messages (any numeric columns: "rail", "sensed joint")."""
+    src = str(path)
+    lines, keep, header = _joint_csv_lines(path)
     missing = [n for n in joint_names if n not in header]
     if missing:
         raise MeasurementError(f"missing {what} column(s) {', '.join(missing)}", source=src)
