@@ -223,6 +223,12 @@ def cmd_calibrate(args) -> int:
                     plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)),
                     prior=(args.prior_mm * 1e-3, np.deg2rad(args.prior_deg)),
                     only=args.only, exclude=args.exclude)
+    return _print_and_write(res, args)
+
+
+def _print_and_write(res, args) -> int:
+    """The report on stdout, then --json and --export-urdf (a result of calibrate or of
+    separate)."""
     print(res.report())
     if args.json:
         print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite)}")
@@ -361,15 +367,7 @@ def cmd_separate(args) -> int:
                    sigmas=sig, known_base=known_base,
                    known_marker=(known_markers or {}).get(k), validation=val,
                    compare=args.compare, only=args.only, exclude=args.exclude)
-    print(sep.report())
-    if args.json:
-        print(f"\nwrote {sep.to_json(args.json, overwrite=args.overwrite)}")
-    if args.export_urdf:
-        exported = sep.export_urdf(args.export_urdf, overwrite=args.overwrite)
-        print(f"wrote {exported.path}")
-        for note in exported.notes:
-            print(f"note: {note}", file=sys.stderr)
-    return 0
+    return _print_and_write(sep, args)
 
 
 def _add_separate_parser(sub) -> None:
