@@ -163,14 +163,16 @@ def _regular_inputs(*items) -> None:
                 raise InputFileError(exc.path, exc.reason, option) from None
 
 
-def _params_value(text):
-    """--params: auto, a model of the registry, or parameter names / globs."""
-    from .parameters.subset import is_pattern_list
-    if text == "auto" or text in models.MODELS or is_pattern_list(text):
-        return text
-    raise argparse.ArgumentTypeError(
-        f"{text!r}: choose auto, {', '.join(models.names())}, or parameter names / globs "
-        "separated by commas (e.g. 'joint2.tx,joint3.*')")
+class _ParamsChoices:
+    """calibrate's --params choices: auto and the registry's models (read when asked, so a
+    registered model is offered), and also accepted: parameter names / globs."""
+
+    def __iter__(self):
+        return iter(("auto", *models.names()))
+
+    def __contains__(self, text) -> bool:
+        from .parameters.subset import is_pattern_list
+        return text == "auto" or text in models.MODELS or is_pattern_list(text)
 
 
 def _add_robot_args(p):
@@ -725,7 +727,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("data", metavar="DATA.csv")
     c.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K (repeatable)")
     c.add_argument("--validate", metavar="VAL.csv", help="held-out measurements for the report")
-    c.add_argument("--params", default="auto", type=_params_value, metavar="MODEL|NAMES",
+    c.add_argument("--params", default="auto", choices=_ParamsChoices(), metavar="MODEL|NAMES",
                    help="error model: auto = cross-validated choice (default); "
                    + "; ".join(f"{n} = {models.get(n).description}" for n in models.names()
                                if models.get(n).description)

@@ -125,8 +125,8 @@ class CalibrationOptions:
                              "physical (the model choice of params='auto' is in pose space)")
         if self.params != "auto" and self.params not in models.MODELS \
                 and not is_pattern_list(self.params):
-            raise ModelError(f"unknown params {self.params!r}; choose auto, one of "
-                             + ", ".join(models.names()) + ", or parameter names / globs "
+            raise ModelError(f"unknown params {self.params!r}; choose auto or one of "
+                             + ", ".join(models.names()) + "; or parameter names / globs "
                              "separated by commas (e.g. 'joint2.tx,joint3.*')")
         object.__setattr__(self, "only", ParameterSubset(self.only).only)
         object.__setattr__(self, "exclude", ParameterSubset(exclude=self.exclude).exclude)

@@ -111,13 +111,15 @@ def line_fit(rail: str, points: np.ndarray, base: pin.SE3, nominal: np.ndarray,
 
 
 # ---------------------------------------------------------------------------- the rails
-def rail_directions(prob: Problem, x: np.ndarray, jacobian: bool = True):
+def rail_directions(prob: Problem, x: np.ndarray, jacobian: bool = True, legs=None):
     """Unit rail directions k (n_legs, 3) in the base frame at ``x`` and their Jacobian
-    (n_legs, 3, n) w.r.t. the problem's parameters (zero beyond the geometric ones), legs in
-    ``PUSGeometry.legs`` order; ``prob`` a residual="ik" problem."""
+    (n_legs, 3, n) w.r.t. the problem's parameters (zero beyond the geometric ones), and the
+    legs' rail joints in that order; ``legs`` the PUS legs (``loops.pus.PUSLegs``; default
+    those of a residual="ik" problem)."""
     from .loops.pus import PUSGeometry
     model, _ = prob.model_at(x)
-    geo = PUSGeometry.from_model(model, prob._ik["legs"], derivatives=jacobian)
+    legs = prob._ik["legs"] if legs is None else legs
+    geo = PUSGeometry.from_model(model, legs, derivatives=jacobian)
     if not jacobian:
         return geo.k, None, list(geo.legs)
     D = np.zeros(geo.k.shape + (prob.n,))

@@ -159,21 +159,20 @@ def test_separate_refuses_a_robot_without_pus_legs_and_bad_rails(dock, tmp_path,
 
 
 def test_rail_direction_jacobian_matches_finite_differences():
+    from kincal_pin.loops.pus import PUSLegs
     from kincal_pin.separation import rail_directions
     robot = kp.load_robot("docking_pus")
+    legs = PUSLegs.of(robot.closed_loop(), "platform")
     sim = kp.simulate(robot, 3, {1: "platform"}, params="physical", seed=1)
-    for params in ("physical", "full"):
-        prob = kp.build_problem(robot, sim.measurements, params, residual="ik" if params ==
-                                "physical" else "pose")
-        if params == "full":  # (rail_directions reads the legs of an "ik" problem)
-            prob._ik = kp.build_problem(robot, sim.measurements, "physical", residual="ik")._ik
+    for params in ("physical", "full"):  # the declared k_a, k_b; every joint placement
+        prob = kp.build_problem(robot, sim.measurements, params)
         x = np.random.default_rng(2).normal(0, 1e-3, prob.n)
-        _, D, _ = rail_directions(prob, x)
+        _, D, _ = rail_directions(prob, x, legs=legs)
         fd = np.zeros_like(D)
         for i in range(prob.n):
             e = np.zeros(prob.n)
             e[i] = 1e-7
-            fd[..., i] = (rail_directions(prob, x + e, False)[0]
-                          - rail_directions(prob, x - e, False)[0]) / 2e-7
+            fd[..., i] = (rail_directions(prob, x + e, False, legs)[0]
+                          - rail_directions(prob, x - e, False, legs)[0]) / 2e-7
         assert np.abs(D - fd).max() <= 1e-6 * max(np.abs(fd).max(), 1.0), params
         assert np.abs(fd).max() > 0.5  # the rails do turn with some parameters
