@@ -191,12 +191,13 @@ def test_the_verdict_rule(ur10):
 
 
 def test_calibrate_keeps_its_keywords():
-    """The pipeline behind it changed; the public signature did not."""
+    """The pipeline behind it changed; the public signature did not (issue 21 added the
+    parameter subset's two keywords at the end: every former call means the same)."""
     import inspect
     assert list(inspect.signature(kp.calibrate).parameters) == [
         "robot", "measurements", "params", "validation", "sigmas", "loss", "folds", "base",
         "markers", "verbose", "plausible", "prior", "known_base", "known_markers", "cv_order",
-        "residual", "solver", "solver_options", "rule", "blas_threads"]
+        "residual", "solver", "solver_options", "rule", "blas_threads", "only", "exclude"]
 
 
 def test_the_readme_documents_every_registered_model():
