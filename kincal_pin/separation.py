@@ -35,13 +35,13 @@ import dataclasses
 import json
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
 import pinocchio as pin
 
-from .errors import InvalidArgument, KincalError, MeasurementError, ModelError
+from .errors import InvalidArgument, MeasurementError, ModelError
 from .measurements.dataset import Measurements
 from .parameters.models import FRAMES
 from .parameters.subset import ParameterSubset
