@@ -163,6 +163,18 @@ def _regular_inputs(*items) -> None:
                 raise InputFileError(exc.path, exc.reason, option) from None
 
 
+class _ParamsChoices:
+    """calibrate's --params choices: auto and the registry's models (read when asked, so a
+    registered model is offered), and also accepted: parameter names / globs."""
+
+    def __iter__(self):
+        return iter(("auto", *models.names()))
+
+    def __contains__(self, text) -> bool:
+        from .parameters.subset import is_pattern_list
+        return text == "auto" or text in models.MODELS or is_pattern_list(text)
+
+
 def _add_robot_args(p):
     p.add_argument("robot", metavar="ROBOT", help="URDF/xacro file, robots/ name or example-robot-data name")
     p.add_argument("--package-dir", action="append", metavar="DIR",
@@ -221,6 +233,8 @@ def cmd_calibrate(args) -> int:
 
     from .io.files import check_outputs
 
+    if args.joint_space is not None:  # seed 002 eq. 39: joint angles, no markers
+        return _calibrate_joint_space(args)
     if (args.data is None) == (args.bag is None):
         raise KincalError("give a CSV or --bag, not both" if args.data else
                           "give the measurements: DATA.csv, or --bag REC with --measure")
@@ -237,14 +251,16 @@ def cmd_calibrate(args) -> int:
             raise KincalError("--measure is for --bag; a CSV's markers are --marker K=LINK")
         markers = _markers(args.marker)
     if not markers:
-        raise KincalError("give the link of each marker: --marker 1=LINK")
-    _regular_inputs(("", args.data, "CSV file"), ("--validate", args.validate, "CSV file"))
+        raise KincalError("give the link of each marker: --marker 1=LINK (or, for joint "
+                          "angles measured by a sensor, --joint-space PREDICTED)")
+    _regular_inputs(("", args.data, "CSV file"), ("--validate", args.validate, "CSV file"),
+                    ("--known-frames", args.known_frames, "frames file"))
     robot = _load(args)
     for link in markers.values():
         robot.check_chain(link)
     bag = [*(_bag_inputs(args.bag) if args.bag else []),
            *(_bag_inputs(args.validate_bag) if args.validate_bag else [])]
-    inputs = [*robot.input_files, args.data, args.validate, *bag]
+    inputs = [*robot.input_files, args.data, args.validate, args.known_frames, *bag]
     check_outputs({"--export-urdf": args.export_urdf, "--export-yaml": args.export_yaml,
                    "--export-xacro": args.export_xacro, "--json": args.json}, inputs,
                   args.overwrite)
@@ -267,6 +283,44 @@ def cmd_calibrate(args) -> int:
         if args.sigma_position is None or args.sigma_orientation is None:
             print("note: only one sigma given; the other is its default (1 mm / 0.573 deg)",
                   file=sys.stderr)
+    known_base, known_markers = _known_frames(args, markers)
+    res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
+                    known_base=known_base, known_markers=known_markers, cv_order=args.cv_order,
+                    residual=args.residual, solver=args.solver, rule=args.rule,
+                    solver_options={"population": args.population, "generations": args.generations,
+                                    "seed": args.seed, "refine": not args.no_refine},
+                    folds=args.folds, verbose=not args.quiet,
+                    plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)),
+                    prior=(args.prior_mm * 1e-3, np.deg2rad(args.prior_deg)),
+                    only=args.only, exclude=args.exclude)
+    return _print_and_write(res, args)
+
+
+def _print_and_write(res, args) -> int:
+    """The report on stdout, then --json and --export-urdf (a result of calibrate or of
+    separate)."""
+    print(res.report())
+    if args.json:
+        print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite)}")
+    if args.export_urdf:
+        exported = res.export_urdf(args.export_urdf, overwrite=args.overwrite)
+        print(f"wrote {exported.path}")
+        for note in exported.notes:  # the export's own (a marker moved to its link)
+            print(f"note: {note}", file=sys.stderr)
+    if getattr(args, "export_yaml", None):
+        print(f"wrote {res.export_origins_yaml(args.export_yaml, overwrite=args.overwrite)}")
+    if getattr(args, "export_xacro", None):
+        exported = res.export_xacro(args.export_xacro, overwrite=args.overwrite)
+        print(f"wrote {exported.path} ({len(exported.written)} joint origin(s) written back, "
+              f"{len(exported.not_written)} could not be)")
+        for note in exported.notes:  # which could not, and why
+            print(f"note: {note}", file=sys.stderr)
+    return 0
+
+
+def _known_frames(args, markers: dict) -> tuple:
+    """(known base or None, {k: known marker placement} or None) from ``--base``,
+    ``--marker-pose`` and ``--known-frames`` (a frame given twice is an error)."""
     known_base = known_markers = None
     if args.base:
         known_base = _se3(_floats(args.base, 6, "--base"))
@@ -277,30 +331,50 @@ def cmd_calibrate(args) -> int:
                               f"marker K given with --marker ({sorted(markers)})")
         v = _floats(rest, (3, 6), "--marker-pose")
         known_markers = {**(known_markers or {}), int(k): _se3(v + [0.0] * (6 - len(v)))}
-    res = calibrate(robot, meas, params=args.params, validation=val, sigmas=sig, loss=args.loss,
-                    known_base=known_base, known_markers=known_markers, cv_order=args.cv_order,
-                    residual=args.residual, solver=args.solver, rule=args.rule,
-                    solver_options={"population": args.population, "generations": args.generations,
-                                    "seed": args.seed, "refine": not args.no_refine},
-                    folds=args.folds, verbose=not args.quiet,
-                    plausible=(args.plausible_mm * 1e-3, np.deg2rad(args.plausible_deg)),
-                    prior=(args.prior_mm * 1e-3, np.deg2rad(args.prior_deg)))
+    if args.known_frames:
+        from .io.frames_file import read_frames
+        frames = read_frames(args.known_frames)
+        if frames.base is not None:
+            if known_base is not None:
+                raise KincalError(f"--known-frames {args.known_frames}: it gives the base, and "
+                                  "so does --base: give it once")
+            known_base = frames.base
+        for k, M in frames.markers.items():
+            if k not in markers:
+                raise KincalError(f"--known-frames {args.known_frames}: marker {k} is not one "
+                                  f"given with --marker ({sorted(markers)})")
+            if k in (known_markers or {}):
+                raise KincalError(f"--known-frames {args.known_frames}: marker {k} is also "
+                                  "given by --marker-pose: give it once")
+            known_markers = {**(known_markers or {}), k: M}
+    return known_base, known_markers
+
+
+def _calibrate_joint_space(args) -> int:
+    """``kincal calibrate --joint-space``: seed 002 eq. 39 from measured joint angles."""
+    from .io.files import check_outputs
+    from .joint_space_calibration import calibrate_joint_space, read_joint_space_csv
+    for option in ("marker", "base", "marker_pose", "known_frames"):
+        if getattr(args, option):
+            raise KincalError(f"--{option.replace('_', '-')}: joint-space identification has "
+                              "no markers or frames (the CSV gives joint values)")
+    _regular_inputs(("", args.data, "CSV file"), ("--validate", args.validate, "CSV file"))
+    robot = _load(args)
+    predicted = [p.strip() for p in args.joint_space.split(",") if p.strip()]
+    inputs = [*robot.input_files, args.data, args.validate]
+    check_outputs({"--json": args.json}, inputs, args.overwrite)
+    if args.export_urdf:
+        raise KincalError("--export-urdf: not for a joint-space identification yet (its "
+                          "parameters are in the --json result)")
+    data = read_joint_space_csv(args.data, robot)
+    val = read_joint_space_csv(args.validate, robot) if args.validate else None
+    sigma = args.sigma_reading if args.sigma_reading is not None else np.deg2rad(0.01)
+    res = calibrate_joint_space(robot, data, predicted, params=args.params, sigma=sigma,
+                                poly=args.poly, validation=val, only=args.only,
+                                exclude=args.exclude)
     print(res.report())
     if args.json:
-        print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite)}")
-    if args.export_urdf:
-        exported = res.export_urdf(args.export_urdf, overwrite=args.overwrite)
-        print(f"wrote {exported.path}")
-        for note in exported.notes:  # the export's own (a marker moved to its link)
-            print(f"note: {note}", file=sys.stderr)
-    if args.export_yaml:
-        print(f"wrote {res.export_origins_yaml(args.export_yaml, overwrite=args.overwrite)}")
-    if args.export_xacro:
-        exported = res.export_xacro(args.export_xacro, overwrite=args.overwrite)
-        print(f"wrote {exported.path} ({len(exported.written)} joint origin(s) written back, "
-              f"{len(exported.not_written)} could not be)")
-        for note in exported.notes:  # which could not, and why
-            print(f"note: {note}", file=sys.stderr)
+        print(f"\nwrote {res.to_json(args.json, overwrite=args.overwrite, protect=inputs[-2:])}")
     return 0
 
 
@@ -320,6 +394,117 @@ def cmd_bag2csv(args) -> int:
                     protect=_bag_inputs(args.bag), extra=poses.columns())
     print(f"wrote {out} ({len(poses.measurements)} poses)")
     return 0
+
+
+def _add_joint_space_args(c) -> None:
+    """calibrate's joint-space identification (seed 002 eq. 39): --joint-space, --poly."""
+    c.add_argument("--joint-space", metavar="J1,J2", help="identify in joint space from "
+                   "measured joint angles: DATA.csv has the readings of every actuated joint and "
+                   "the sensed joints' values (columns named as the joints [rad, m]); the loops "
+                   "predict these readings (as many as sensed joints) with the others imposed; "
+                   "no --marker (see README: joint-space identification)")
+    c.add_argument("--poly", type=int, choices=[0, 1, 2, 3], default=None,
+                   help="--joint-space: a polynomial reading error of this degree per predicted "
+                   "joint (seed 002's zero calibration 0, 1st and 2nd order fits)")
+    c.add_argument("--sigma-reading", type=POSITIVE, metavar="RAD",
+                   help="--joint-space: noise of a predicted reading [rad or m] (default 0.01 "
+                   "deg; only the standard errors' scale)")
+
+
+def _add_subset_args(c) -> None:
+    """calibrate's parameter subsets (ablations): --only, --exclude."""
+    c.add_argument("--only", metavar="GLOBS",
+                   help="estimate only the model's parameters matching these names / globs, "
+                   "comma-separated (e.g. 'joint[1-3].*'); the others held at nominal")
+    c.add_argument("--exclude", metavar="GLOBS",
+                   help="hold the parameters matching these names / globs at nominal (e.g. "
+                   "'*.rz'); a glob matching no parameter is an error listing the names")
+
+
+def _add_known_frames_args(c) -> None:
+    """calibrate's registered frames: --base, --marker-pose, --known-frames."""
+    c.add_argument("--base", metavar="X,Y,Z,ROLL,PITCH,YAW",
+                   help="known robot base in the sensor frame [m, rad]: fixed, not estimated")
+    c.add_argument("--marker-pose", action="append", metavar="K=X,Y,Z[,R,P,Y]",
+                   help="known placement of marker K on its link [m, rad] (repeatable)")
+    c.add_argument("--known-frames", metavar="FRAMES.yaml",
+                   help="registered frames, fixed, not estimated: a YAML file with base "
+                   "and/or markers (xyz_m, rpy_rad or rpy_deg, or matrix), or a result / "
+                   "truth JSON (see README: registered frames)")
+
+
+def cmd_separate(args) -> int:
+    """Seed 004's two-group identification of a platform on PUS legs."""
+    from .io.files import check_outputs
+    from .measurements import read_csv
+    from .separation import check_robot, read_rails, separate
+
+    _regular_inputs(("", args.data, "CSV file"), ("--rails", args.rails, "CSV file"),
+                    ("--validate", args.validate, "CSV file"),
+                    ("--known-frames", args.known_frames, "frames file"))
+    robot = _load(args)
+    link = check_robot(robot)  # before reading any data: a robot without PUS legs is refused
+    markers = _markers(args.marker) or {1: link}
+    inputs = [*robot.input_files, args.data, args.rails, args.validate, args.known_frames]
+    check_outputs({"--export-urdf": args.export_urdf, "--json": args.json}, inputs, args.overwrite)
+    known_base, known_markers = _known_frames(args, markers)
+    sig = None
+    if args.sigma_position is not None or args.sigma_orientation is not None:
+        if args.sigma_position is None or args.sigma_orientation is None:
+            raise KincalError("give both --sigma-position [m] and --sigma-orientation [deg] "
+                              "(the pose noise) or neither")
+        from .problem import Sigmas
+        sig = Sigmas(args.sigma_position, np.deg2rad(args.sigma_orientation), estimated=False)
+    meas = read_csv(args.data, markers, robot.joint_names)
+    val = read_csv(args.validate, markers, robot.joint_names) if args.validate else None
+    rails = read_rails(args.rails, list(robot.reading_names))
+    k = meas.markers[0].index
+    sep = separate(robot, meas, rails, params=args.params, weighting=args.weighting,
+                   sigmas=sig, known_base=known_base,
+                   known_marker=(known_markers or {}).get(k), validation=val,
+                   compare=args.compare, only=args.only, exclude=args.exclude)
+    return _print_and_write(sep, args)
+
+
+def _add_separate_parser(sub) -> None:
+    """``kincal separate``: its own subparser (seed 004's parameter separation)."""
+    from .separation import RAIL_COLUMNS, WEIGHTINGS
+    sp = sub.add_parser(
+        "separate", help="two-group identification of a platform on PUS legs (seed 004)",
+        description="Seed 004's parameter separation. Group 1, the rail directions, from line "
+        "fits of a target on each slider (RAILS.csv: per rail joint J the columns "
+        + ", ".join(c.format("J") for c in RAIL_COLUMNS) + " [m], sensor frame, one row per "
+        "slider position); Group 2, every other parameter, by iterative linearized least "
+        "squares on the actuator-space residual of the closed-form inverse kinematics from "
+        "the platform poses of DATA.csv (x1, y1, z1 [m], phix1, phiy1, phiz1 [rad] and the "
+        "rail readings [m]). The frames are registered, not estimated: --base / "
+        "--known-frames (default identity: the data in the base frame).")
+    _add_robot_args(sp)
+    sp.add_argument("data", metavar="DATA.csv")
+    sp.add_argument("--rails", required=True, metavar="RAILS.csv",
+                    help="the line-fit points of each rail's slider")
+    sp.add_argument("--marker", action="append", metavar="K=LINK",
+                    help="the platform marker (default 1=the platform link)")
+    sp.add_argument("--validate", metavar="VAL.csv", help="held-out poses for the figures")
+    sp.add_argument("--params", default="physical", choices=models.names(ik=True),
+                    help="error model with the legs' PUS geometry (default physical: the "
+                    "robot's declared parameters)")
+    sp.add_argument("--weighting", default="unweighted", choices=list(WEIGHTINGS),
+                    help="Group 2's residuals: unweighted (each leg's own actuator equations "
+                    "[m], chain by chain; default, the paper's) or weighted (whitened by the "
+                    "pose noise --sigma-position/--sigma-orientation: the legs of a pose "
+                    "coupled, Group 2 as one problem)")
+    sp.add_argument("--compare", action="store_true",
+                    help="also identify every parameter in one shot, same poses, same weighting")
+    sp.add_argument("--sigma-position", type=POSITIVE, metavar="M", help="pose noise, position [m]")
+    sp.add_argument("--sigma-orientation", type=POSITIVE, metavar="DEG",
+                    help="pose noise, orientation [deg]")
+    _add_subset_args(sp)
+    _add_known_frames_args(sp)
+    sp.add_argument("--export-urdf", metavar="OUT.urdf", help="write the corrected URDF")
+    sp.add_argument("--json", metavar="OUT.json", help="write the result as JSON")
+    sp.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    sp.set_defaults(func=cmd_separate)
 
 
 def _simulate(robot, args, markers, seed, n, sim_truth=None):
@@ -744,10 +929,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the measurement CSV (or --bag REC)")
     c.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K (repeatable)")
     c.add_argument("--validate", metavar="VAL.csv", help="held-out measurements for the report")
-    c.add_argument("--params", default="auto", choices=["auto", *models.names()],
-                   help="error model; auto = cross-validated choice (default); "
+    c.add_argument("--params", default="auto", choices=_ParamsChoices(), metavar="MODEL|NAMES",
+                   help="error model: auto = cross-validated choice (default); "
                    + "; ".join(f"{n} = {models.get(n).description}" for n in models.names()
-                               if models.get(n).description))
+                               if models.get(n).description)
+                   + "; or parameter names / globs, comma-separated ('joint2.tx,joint3.*'): "
+                   "those of the simplest model that has them, the others held at nominal")
+    _add_subset_args(c)
+    _add_joint_space_args(c)
     c.add_argument("--payload-kg", type=NONNEGATIVE, default=0.0, metavar="KG",
                    help="mass carried at the origin of the (first) marker's link while "
                    "measuring [kg]: the compliance model adds its weight to the gravity "
@@ -788,10 +977,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="length corrections beyond this are flagged as implausible [mm] (default 20)")
     c.add_argument("--plausible-deg", type=POSITIVE, default=2.0, metavar="DEG",
                    help="angle corrections beyond this are flagged as implausible [deg] (default 2)")
-    c.add_argument("--base", metavar="X,Y,Z,ROLL,PITCH,YAW",
-                   help="known robot base in the sensor frame [m, rad]: fixed, not estimated")
-    c.add_argument("--marker-pose", action="append", metavar="K=X,Y,Z[,R,P,Y]",
-                   help="known placement of marker K on its link [m, rad] (repeatable)")
+    _add_known_frames_args(c)
     c.add_argument("--export-urdf", metavar="OUT.urdf", help="write the corrected URDF")
     c.add_argument("--export-yaml", metavar="OUT.yaml",
                    help="write the corrected joint origins (x y z [m], roll pitch yaw [rad], "
@@ -1044,6 +1230,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     for counted in (c, s, d, se, pl):
         counted.epilog = LIMITS_HELP
+    _add_separate_parser(sub)
     r = sub.add_parser("robots", help="list the robots of robots/")
     r.set_defaults(func=cmd_robots)
     return ap

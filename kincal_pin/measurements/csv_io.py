@@ -450,12 +450,18 @@ def table_numbers(src: str, header, body, linenos, cols) -> np.ndarray:
     return q
 
 
-def read_joint_csv(path, joint_names: list[str]) -> np.ndarray:
+def csv_header(path) -> list[str]:
+    """The column names of a CSV (after its comment lines), checked as ``read_joint_csv``."""
+    return read_table(path)[0]
+
+
+def read_joint_csv(path, joint_names: list[str], what: str = "joint") -> np.ndarray:
     """(N, J) joint values [rad, m] from a CSV of joint columns (e.g. candidate
-    configurations for planning), one column per joint in ``joint_names``' order."""
+    configurations for planning), one column per joint in ``joint_names``' order; ``what``
+    names the columns in the messages (any numeric columns: "rail", "sensed joint")."""
     src = str(path)
     header, body, linenos = read_table(path)
     missing = [n for n in joint_names if n not in header]
     if missing:
-        raise MeasurementError(f"missing joint column(s) {', '.join(missing)}", source=src)
+        raise MeasurementError(f"missing {what} column(s) {', '.join(missing)}", source=src)
     return table_numbers(src, header, body, linenos, [header.index(n) for n in joint_names])
