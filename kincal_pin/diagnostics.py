@@ -268,7 +268,7 @@ def _align(nominal, calibrated, iterations: int = 20):
     return pin.exp3(z[:3]) @ R0, t0 + z[3:]
 
 
-def axis_effects(fit) -> list[tuple[str, float, float]]:
+def axis_effects(fit, align: bool = True) -> list[tuple[str, float, float]]:
     """(joint name, angle [rad], distance [m]) by which each joint axis of the calibrated
     model lies off the nominal one, at the reference configuration: the angle between the
     axes' directions and the distance of the nominal joint origin from the calibrated axis
@@ -278,7 +278,8 @@ def axis_effects(fit) -> list[tuple[str, float, float]]:
     axis within 0.4 deg / 4 mm of the nominal one, as the full model's corrections of the
     same data do. With the base estimated, the calibrated axes are first moved by the rigid
     transform that best aligns them with the nominal ones (the robot's placement in the
-    world is the base frame's part, not the geometry's; ``_align``)."""
+    world is the base frame's part, not the geometry's; ``_align``); ``align=False``: as
+    they are, in the robot's base frame."""
     prob = fit.problem
     kin = prob.robot.kinematics
     joints = kin.shape_joints(sorted(set(prob.frame_ids.values())))
@@ -288,7 +289,7 @@ def axis_effects(fit) -> list[tuple[str, float, float]]:
     nominal = _axis_lines(prob, np.zeros_like(fit.x), joints, q_ref)
     calibrated = _axis_lines(prob, fit.x, joints, q_ref)
     R, t = np.eye(3), np.zeros(3)
-    if not getattr(prob.base, "known", False) and len(joints) > 1:
+    if align and not getattr(prob.base, "known", False) and len(joints) > 1:
         R, t = _align(nominal, calibrated)
     out = []
     for j, (p0, d0, prismatic), (p1, d1, _) in zip(joints, nominal, calibrated):
@@ -319,11 +320,18 @@ def implausible(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[s
         if abs(value) > (plausible[0] if p.unit == "m" else plausible[1]):
             big.append((p.name, value, p.unit))
     if chain:
-        for name, angle, dist in axis_effects(fit):
-            if angle > plausible[1]:
-                big.append((f"{name} axis", angle, "rad"))
-            if dist > plausible[0]:
-                big.append((f"{name} axis", dist, "m"))
+        def beyond(effects):
+            out = []
+            for name, angle, dist in effects:
+                if angle > plausible[1]:
+                    out.append((f"{name} axis", angle, "rad"))
+                if dist > plausible[0]:
+                    out.append((f"{name} axis", dist, "m"))
+            return out
+        # within the range as they are, the axes need no alignment (the common case: the
+        # alignment costs ~3x the comparison); beyond it, the base frame's share is removed
+        far = beyond(axis_effects(fit, align=False))
+        big += beyond(axis_effects(fit)) if far else []
     return sorted(big, key=lambda b: -abs(b[1]) / (plausible[0] if b[2] == "m" else plausible[1]))
 
 
