@@ -686,7 +686,11 @@ def cmd_compensate(args) -> int:
     robot = _load(args) if args.robot else None
     tool = CalibratedTool.of(args.result, args.marker_index, package_dirs=args.package_dir or ())
     inputs = list(tool.robot.input_files) + [args.result, args.targets or args.program]
-    check_outputs({"-o": args.output}, inputs, args.overwrite)
+    if args.nominal_output and args.program:
+        raise KincalError("--nominal-output: the nominal commands of targets (a taught "
+                          "program's are its own waypoints)")
+    check_outputs({"-o": args.output, "--nominal-output": args.nominal_output}, inputs,
+                  args.overwrite)
     opts = IKOptions(max_iterations=args.max_iterations)
     seed = None if args.seed_config is None else _floats(
         args.seed_config, len(tool.robot.reading_names), "--seed-config")
@@ -698,10 +702,13 @@ def cmd_compensate(args) -> int:
         targets = read_targets(args.targets, tool.robot.reading_names)
         c = compensate(tool, targets, frame=args.frame, seed=seed, path=args.path,
                        options=opts, robot=robot, predicted=not args.no_predicted)
-    text = c.csv(args.output_kind)
+    texts = {args.output: (args.output_kind, c.csv(args.output_kind))}
+    if args.nominal_output:
+        texts[args.nominal_output] = ("nominal-joints", c.csv("nominal-joints"))
     print(c.summary())
-    print(f"wrote {atomic_write_text(args.output, text, overwrite=args.overwrite, protect=inputs)}"
-          f" ({args.output_kind}: {len(c)} rows)")
+    for path, (kind, text) in texts.items():  # every text rendered before the first write
+        print(f"wrote {atomic_write_text(path, text, overwrite=args.overwrite, protect=inputs)}"
+              f" ({kind}: {len(c)} rows)")
     return 0
 
 
@@ -1018,7 +1025,15 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--frame", default="sensor", choices=["sensor", "base"],
                     help="the targets' frame: the sensor's (the calibration's measurements; "
                     "default) or the robot base frame")
-    cp.add_argument("--output-kind", default="joints", choices=["joints", "corrected-targets"])
+    cp.add_argument("--output-kind", default="joints",
+                    choices=["joints", "corrected-targets", "nominal-joints"],
+                    help="joints: the compensated commands (default); corrected-targets: the "
+                    "targets to send a controller that knows only its nominal model; "
+                    "nominal-joints: the nominal model's commands (uncompensated: the "
+                    "'before' of kincal verify)")
+    cp.add_argument("--nominal-output", metavar="NOMINAL.csv",
+                    help="also write the nominal model's commands (as --output-kind "
+                    "nominal-joints), to measure the accuracy before compensation")
     cp.add_argument("--marker", dest="marker_index", type=_whole, default=None, metavar="K",
                     help="the tool: the calibration's marker K (default: the first position "
                     "marker)")

@@ -34,7 +34,7 @@ from .targets import Targets, csv_text, orientation_columns, orientation_values,
 FRAMES = ("sensor", "base")
 #: targets of a path solved at once from the last solution of the block before (``path``)
 PATH_BLOCK = 16
-OUTPUT_KINDS = ("joints", "corrected-targets")
+OUTPUT_KINDS = ("joints", "corrected-targets", "nominal-joints")
 
 
 class TargetError(MeasurementError):
@@ -88,27 +88,39 @@ class Compensation:
         return H[:, :3, 3].copy(), H[:, :3, :3].copy()
 
     def csv(self, kind: str = "joints") -> str:
-        """The commands as CSV text: ``joints`` (the target's row, one column per reading
-        [rad, m], residuals, iterations, predicted standard errors) or
-        ``corrected-targets`` (the row, x_m, y_m, z_m and the orientation as the targets
-        gave it, the predicted standard errors)."""
+        """The commands as CSV text, one row per target, led by its ``pose`` id (the
+        targets' ``pose`` column, else its row) and its ``row`` in the targets file:
+
+        - ``joints``: one column per reading [rad, m], residuals, iterations, predicted
+          standard errors (the compensated commands: ``kincal simulate --commands``,
+          ``kincal verify``'s "after");
+        - ``corrected-targets``: x_m, y_m, z_m and the orientation as the targets gave it,
+          the predicted standard errors (for a controller that inverts its nominal model);
+        - ``nominal-joints``: the nominal model's solution, one column per reading [rad, m]
+          and its iterations (the uncompensated commands: ``kincal verify``'s "before")."""
         if kind not in OUTPUT_KINDS:
             raise InvalidArgument(f"output kind {kind!r}: one of {', '.join(OUTPUT_KINDS)}")
         names = self.tool.robot.reading_names
         pred = ["predicted_position_se_m", "predicted_angle_se_deg"]
         pa = np.rad2deg(self.predicted_angle)
+        lead = [[self.targets.id_of(i), int(self.targets.row_of(i))] for i in range(len(self))]
         if kind == "joints":
-            header = (["row"] + names + ["residual_position_m", "residual_angle_deg",
-                                         "iterations"] + pred)
-            rows = [[int(self.targets.row_of(i)), *self.q[i], self.position_error[i],
+            header = (["pose", "row"] + names + ["residual_position_m", "residual_angle_deg",
+                                                 "iterations"] + pred)
+            rows = [[*lead[i], *self.q[i], self.position_error[i],
                      np.rad2deg(self.angle_error[i]), int(self.iterations[i]),
                      self.predicted_position[i], pa[i]] for i in range(len(self))]
+            return csv_text(header, rows)
+        if kind == "nominal-joints":
+            header = ["pose", "row"] + names + ["iterations"]
+            rows = [[*lead[i], *self.nominal_q[i], int(self.nominal_iterations[i])]
+                    for i in range(len(self))]
             return csv_text(header, rows)
         p, R = self.corrected_targets()
         kind_o = self.targets.orientation if self.targets.R is not None else None
         ov = orientation_values(R, kind_o)
-        header = ["row", "x_m", "y_m", "z_m", *orientation_columns(kind_o)] + pred
-        rows = [[int(self.targets.row_of(i)), *p[i], *ov[i], self.predicted_position[i], pa[i]]
+        header = ["pose", "row", "x_m", "y_m", "z_m", *orientation_columns(kind_o)] + pred
+        rows = [[*lead[i], *p[i], *ov[i], self.predicted_position[i], pa[i]]
                 for i in range(len(self))]
         return csv_text(header, rows)
 

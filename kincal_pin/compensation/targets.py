@@ -4,6 +4,9 @@ The targets CSV (one target per row; lines starting with ``#`` before the header
 comments; other columns, e.g. a name, are ignored):
 
 - ``x_m, y_m, z_m``: the tool frame's position [m] (required);
+- ``pose``, optional: the target's id (any text, unique), carried to the commands (their
+  ``pose`` column) and so to ``kincal simulate --commands`` and ``kincal verify``; without
+  it a target's id is its row;
 - orientation, optional, one of
   ``roll_deg, pitch_deg, yaw_deg`` (or ``roll_rad, pitch_rad, yaw_rad``): R = Rz(yaw)
   Ry(pitch) Rx(roll), URDF's rpy (fixed axes x, y, z); or ``qw, qx, qy, qz``: a unit
@@ -49,6 +52,7 @@ class Targets:
         source: the file, or "arrays".
         orientation: how the orientation was written ("rpy_deg", "rpy_rad", "quaternion",
             None), so corrected targets are written the same way.
+        ids: (N,) the targets' ids (the ``pose`` column), or None: their rows.
     """
 
     p: np.ndarray
@@ -57,6 +61,7 @@ class Targets:
     rows: np.ndarray | None = None
     source: str = "arrays"
     orientation: str | None = None
+    ids: list | None = None
 
     def __post_init__(self):
         self.p = np.atleast_2d(np.asarray(self.p, float))
@@ -86,6 +91,10 @@ class Targets:
 
     def __len__(self) -> int:
         return len(self.p)
+
+    def id_of(self, i: int) -> str:
+        """Target i's id: its ``pose`` cell, else its row."""
+        return str(self.ids[i]) if self.ids is not None else str(self.row_of(i))
 
     def row_of(self, i: int) -> int:
         return int(self.rows[i]) if self.rows is not None else i + 1
@@ -154,7 +163,27 @@ def read_targets(path, joint_names) -> Targets:
         a = v[:, 3:6] if kind == "rpy_rad" else np.deg2rad(v[:, 3:6])
         R = rpy_to_matrix(a)
     seeds = v[:, 3 + len(ocols):] if seed_cols else None
-    return Targets(p, R, seeds, linenos, src, kind)
+    return Targets(p, R, seeds, linenos, src, kind, _ids(src, header, body, linenos))
+
+
+def _ids(src, header, body, linenos) -> list | None:
+    """The ``pose`` column's ids (non-empty, unique), or None without that column."""
+    if "pose" not in header:
+        return None
+    c = header.index("pose")
+    ids, first = [], {}
+    for line, row in zip(body, linenos):
+        cells = next(csv.reader([line]))
+        pid = cells[c].strip() if c < len(cells) else ""
+        if not pid:
+            raise MeasurementError("an empty pose id", source=src, row=int(row), column="pose")
+        if pid in first:
+            raise MeasurementError(f"pose {pid!r} appears twice (rows {first[pid]} and {row}); "
+                                   "a target's id is unique", source=src, row=int(row),
+                                   column="pose")
+        first[pid] = int(row)
+        ids.append(pid)
+    return ids
 
 
 def read_program(path, joint_names) -> tuple[np.ndarray, np.ndarray]:
