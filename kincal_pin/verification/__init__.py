@@ -7,8 +7,9 @@ writes the text, Markdown, HTML and JSON reports with their plots.
 """
 
 from .attained import PoseTable, read_commands, read_pose_table, write_pose_table
+from .experiment import Experiment, confirmatory_experiment
 from .iso9283 import Accuracy, PoseFigures, accuracy, improvement, pose_figures
 from .verify import Verification, verify
 
-__all__ = ["Accuracy", "PoseFigures", "PoseTable", "Verification", "accuracy", "improvement",
+__all__ = ["Accuracy", "Experiment", "confirmatory_experiment", "PoseFigures", "PoseTable", "Verification", "accuracy", "improvement",
            "pose_figures", "read_commands", "read_pose_table", "verify", "write_pose_table"]
