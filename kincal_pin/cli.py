@@ -592,6 +592,36 @@ def cmd_verify(args) -> int:
     return 0
 
 
+def cmd_experiment(args) -> int:
+    """The confirmatory experiment, simulated: calibration, compensation, attained, verify."""
+    from .io.files import check_outputs
+    from .verification import confirmatory_experiment
+    from .verification.report import output_plan, render_text, write_reports
+
+    robot = _load(args)
+    outputs = args.output or []
+    inputs = list(robot.input_files)
+    check_outputs(output_plan(outputs), inputs, args.overwrite)  # before any work
+    tol = None
+    if args.tolerance_mm is not None or args.tolerance_deg is not None:
+        from .parameters.base import DEFAULT_TOLERANCE
+        tol = (DEFAULT_TOLERANCE[0] if args.tolerance_mm is None else args.tolerance_mm * 1e-3,
+               DEFAULT_TOLERANCE[1] if args.tolerance_deg is None
+               else np.deg2rad(args.tolerance_deg))
+    e = confirmatory_experiment(
+        robot, args.n, args.targets, link=args.marker, params=args.params,
+        calibrate_params=args.calibrate_params, tolerance=tol, draw=args.draw,
+        noise=(args.noise_mm * 1e-3, np.deg2rad(args.noise_deg)), repeats=args.repeats,
+        repeatability=(np.deg2rad(args.repeatability_deg), args.repeatability_mm * 1e-3),
+        target_orientation=False if args.position_only else None, seed=args.seed)
+    written = write_reports(e.verification, outputs, args.overwrite, protect=inputs)
+    print(render_text(e.verification), end="")
+    print(e.summary())
+    for w in written:
+        print(f"wrote {w}")
+    return 0
+
+
 def cmd_sensitivity(args) -> int:
     """One-at-a-time Monte Carlo sensitivity of a marker to each parameter (seed 002 eq. 37)."""
     import json
@@ -891,6 +921,48 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--overwrite", action="store_true")
     ve.set_defaults(func=cmd_verify)
 
+    ex = sub.add_parser("experiment", help="the confirmatory experiment, simulated end to end",
+                        description="A true robot (injected errors, a random base and "
+                        "marker), calibrated on -n measured poses; --targets new tool poses of "
+                        "the true robot compensated on the calibrated model (and solved on the "
+                        "nominal one); the true robot moved to both sets of commands, each "
+                        "reached --repeats times and measured with noise; the figures as "
+                        "kincal verify's (ISO 9283 AP/RP, seed 004's Tables III and IV), with "
+                        "the floor the calibration's covariance and the noise predict.")
+    _add_robot_args(ex)
+    ex.add_argument("-n", type=_count("poses"), default=60,
+                    help="calibration poses (default 60)")
+    ex.add_argument("--targets", type=_count("poses"), default=100,
+                    help="new targets commanded (default 100)")
+    ex.add_argument("--marker", metavar="LINK", help="the tool's link (default: the robot's "
+                    "registered marker, else the last frame)")
+    ex.add_argument("--params", default="full", choices=models.names(geometric=True),
+                    help="error model of the injected errors (default full)")
+    ex.add_argument("--calibrate-params", default=None, choices=models.names(geometric=True),
+                    help="the model identified (default --params)")
+    ex.add_argument("--tolerance-mm", type=NONNEGATIVE, default=None,
+                    help="size of length errors [mm] (as kincal simulate)")
+    ex.add_argument("--tolerance-deg", type=NONNEGATIVE, default=None,
+                    help="size of angle errors [deg] (as kincal simulate)")
+    ex.add_argument("--draw", default="normal", choices=["normal", "uniform"])
+    ex.add_argument("--noise-mm", type=NONNEGATIVE, default=0.05, help="position noise std [mm]")
+    ex.add_argument("--noise-deg", type=NONNEGATIVE, default=0.01,
+                    help="orientation noise std [deg]")
+    ex.add_argument("--repeats", type=_count("poses"), default=5,
+                    help="measurements per commanded pose (default 5, as seed 004)")
+    ex.add_argument("--repeatability-deg", type=NONNEGATIVE, default=0.002,
+                    help="std of a revolute joint's reached value about its command [deg]")
+    ex.add_argument("--repeatability-mm", type=NONNEGATIVE, default=0.005,
+                    help="std of a prismatic joint's [mm]")
+    ex.add_argument("--position-only", action="store_true",
+                    help="command positions only (default: poses with 6 readings or more)")
+    ex.add_argument("--seed", type=_seed, default=0)
+    ex.add_argument("-o", "--output", action="append", metavar="REPORT",
+                    help="write the report; the format by suffix: .txt, .html, .md (plots "
+                    "beside it), .json (repeatable)")
+    ex.add_argument("--overwrite", action="store_true")
+    ex.set_defaults(func=cmd_experiment)
+
     d = sub.add_parser("demo", help="simulate + calibrate + report + export on a bundled robot")
     d.add_argument("--robot", default="ur10")
     d.add_argument("--link", default="tool0", help="marker link (default tool0)")
@@ -1057,7 +1129,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--overwrite", action="store_true")
     cp.set_defaults(func=cmd_compensate)
 
-    for counted in (c, s, d, se, pl):
+    for counted in (c, s, ex, d, se, pl):
         counted.epilog = LIMITS_HELP
     r = sub.add_parser("robots", help="list the robots of robots/")
     r.set_defaults(func=cmd_robots)

@@ -188,3 +188,77 @@ def test_experiment_function_agrees(chain):
     assert bp >= 10 * ap
     assert e.floor["position_m"] / 1.2 <= ap <= 1.2 * e.floor["position_m"]
     assert e.floor["angle_rad"] / 1.2 <= aa <= 1.2 * e.floor["angle_rad"]
+
+
+def test_seed004_confirmatory_reproduction_quick(tmp_path):
+    """scripts/reproduce/seed004_confirm.py --quick: Tables III and IV beside the paper's,
+    the Table IV verdict computed from the measured errors against its criterion."""
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "scripts" / "reproduce" / "seed004_confirm.py"
+    spec = importlib.util.spec_from_file_location("seed004_confirm", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--quick", "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "seed004_confirm.md").read_text()
+    assert "+0.2338" in text and "96.60 %" in text  # the paper's Table IV and III beside ours
+    line = next(ln for ln in text.splitlines() if ln.startswith("- **Table IV"))
+    worst = [float(v) for v in line.split("1 seed(s): [")[1].split("]")[0]
+             .replace("|", ",").split(",")]
+    holds = max(worst[:3]) < 0.25 and max(worst[3:]) < 0.02
+    assert ("*holds in simulation*" if holds else "*does not hold in simulation*") in line
+    assert max(worst[:3]) < 0.25  # the positions, far inside the paper's bound
+
+
+def _one_error(capsys, *needles):
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("kincal: error: "), err
+    for n in needles:
+        assert n in err[0], err
+    return err[0]
+
+
+def test_bad_inputs_along_the_chain(chain, tmp_path, capsys):
+    """Each ends in one error line naming the file and row; neither output is written."""
+    f = chain["f"]
+    out, nom = tmp_path / "c.csv", tmp_path / "n.csv"
+    lines = open(f["targets.csv"]).read().splitlines()
+    cases = {
+        # a target id twice: compensate's commands could not be paired with the attained rows
+        "dup.csv": [lines[0], lines[1], lines[2].replace("T1,", "T0,", 1)],
+        "empty_id.csv": [lines[0], lines[1], "," + lines[2].split(",", 1)[1]],
+        "bad_cell.csv": [lines[0], lines[1], lines[2].replace(",", ",abc,", 1).replace(
+            "T1,abc,", "T1,abc", 1)],
+        # 3 m away: unreachable on either model
+        "far.csv": [lines[0], lines[1], "T9," + ",".join(
+            ["3.0", "3.0", "3.0"] + lines[2].split(",")[4:])],
+    }
+    rows = {"dup.csv": "row 3", "empty_id.csv": "row 3", "bad_cell.csv": "row 3",
+            "far.csv": "row 3"}
+    for name, text in cases.items():
+        (tmp_path / name).write_text("\n".join(text) + "\n")
+        assert main(["compensate", f["result.json"], str(tmp_path / name), "-o", str(out),
+                     "--nominal-output", str(nom)]) == 2, name
+        _one_error(capsys, f"{tmp_path / name}, {rows[name]}")
+        assert not out.exists() and not nom.exists(), name
+    # the nominal output over an input: refused before any work
+    assert main(["compensate", f["result.json"], f["targets.csv"], "-o", str(out),
+                 "--nominal-output", f["targets.csv"]]) == 2
+    _one_error(capsys, "--nominal-output")
+    assert not out.exists()
+    # commands of another robot (hybrid5dof's motors) for the UR10's true robot
+    (tmp_path / "other.csv").write_text("pose,motor_1_joint,x\nA,0.1,0\n")
+    att = tmp_path / "att.csv"
+    assert main(["simulate", "ur10", "--commands", str(tmp_path / "other.csv"), "--from-truth",
+                 f["truth.json"], "-o", str(att)]) == 2
+    _one_error(capsys, "other.csv", "'motor_1_joint'")
+    # attained rows of targets that are not these (line 8: the robot comment, the header,
+    # T0's five repeats, then T1's first): verify names the row
+    assert main(["verify", f["result.json"], f["after.csv"], "--targets",
+                 str(tmp_path / "far.csv"), "-o", str(tmp_path / "r.json")]) == 2
+    _one_error(capsys, "after.csv, row 8", "pose 'T1' is not a target")
+    assert not att.exists() and not (tmp_path / "r.json").exists()
+    # kincal experiment: a report of an unknown format, refused before any work
+    assert main(["experiment", "ur10", "-n", "12", "--targets", "2", "-o",
+                 str(tmp_path / "r.docx")]) == 2
+    _one_error(capsys, "r.docx")

@@ -50,7 +50,7 @@ def test_wheel_has_every_module_and_every_robot_file():
 def test_installed_cli_runs_every_subcommand_help_and_loads_robots(tmp_path):
     exe = Path(sys.executable).with_name("kincal")
     assert exe.exists()
-    for sub in ("calibrate", "simulate", "view", "report", "demo", "robots"):
+    for sub in ("calibrate", "simulate", "view", "report", "demo", "robots", "experiment"):
         r = subprocess.run([str(exe), sub, "--help"], capture_output=True, text=True, cwd=tmp_path)
         assert r.returncode == 0, (sub, r.stderr)
     code = ("import kincal_pin as kp, kincal_pin.loops.closure, kincal_pin.view.scene, "
