@@ -360,6 +360,11 @@ def _simulate_attained(args, robot, markers) -> int:
     inputs = [*robot.input_files, args.commands, args.from_truth]
     check_outputs({"-o": args.output}, inputs, args.overwrite)
     truth = load_truth(args.from_truth, robot, markers)
+    # the instrument of the calibration measures the attained poses unless told otherwise
+    if args.noise_mm is None:
+        args.noise_mm = truth.noise[0] * 1e3
+    if args.noise_deg is None:
+        args.noise_deg = float(np.rad2deg(truth.noise[1]))
     ids, q = read_commands(args.commands, robot.reading_names, robot.name)
     for what in robot.beyond_limits(robot.reading_names, q.min(axis=0)) + \
             robot.beyond_limits(robot.reading_names, q.max(axis=0)):
@@ -395,6 +400,8 @@ def cmd_simulate(args) -> int:
     if args.from_truth:
         raise KincalError("--from-truth: only with --commands (the attained poses of a "
                           "true robot at given joint commands)")
+    args.noise_mm = 0.05 if args.noise_mm is None else args.noise_mm
+    args.noise_deg = 0.01 if args.noise_deg is None else args.noise_deg
     inputs = robot.input_files
     check_outputs({"-o": args.output, "--validation-output": args.validation_output,
                    "--truth": args.truth}, inputs, args.overwrite)
@@ -875,8 +882,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the same for angle errors [deg] (default: declared, else 0.1 deg)")
     s.add_argument("--draw", default="normal", choices=["normal", "uniform"],
                    help="distribution of the injected errors (default normal)")
-    s.add_argument("--noise-mm", type=NONNEGATIVE, default=0.05, help="position noise std [mm]")
-    s.add_argument("--noise-deg", type=NONNEGATIVE, default=0.01, help="orientation noise std [deg]")
+    s.add_argument("--noise-mm", type=NONNEGATIVE, default=None,
+                   help="position noise std [mm] (default 0.05; with --commands the truth "
+                   "file's)")
+    s.add_argument("--noise-deg", type=NONNEGATIVE, default=None,
+                   help="orientation noise std [deg] (default 0.01; with --commands the truth "
+                   "file's)")
     s.add_argument("--seed", type=_seed, default=0)
     s.add_argument("--commands", metavar="COMMANDS.csv",
                    help="the confirmatory experiment: move the true robot of --from-truth to "

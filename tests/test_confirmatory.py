@@ -239,7 +239,9 @@ def test_bad_inputs_along_the_chain(chain, tmp_path, capsys):
         (tmp_path / name).write_text("\n".join(text) + "\n")
         assert main(["compensate", f["result.json"], str(tmp_path / name), "-o", str(out),
                      "--nominal-output", str(nom)]) == 2, name
-        _one_error(capsys, f"{tmp_path / name}, {rows[name]}")
+        e = _one_error(capsys, f"{tmp_path / name}, {rows[name]}")
+        if name == "far.csv":
+            assert "unreachable" in e and "(target 'T9')" in e, e
         assert not out.exists() and not nom.exists(), name
     # the nominal output over an input: refused before any work
     assert main(["compensate", f["result.json"], f["targets.csv"], "-o", str(out),
@@ -262,3 +264,21 @@ def test_bad_inputs_along_the_chain(chain, tmp_path, capsys):
     assert main(["experiment", "ur10", "-n", "12", "--targets", "2", "-o",
                  str(tmp_path / "r.docx")]) == 2
     _one_error(capsys, "r.docx")
+
+
+def test_attained_poses_measured_with_the_truth_files_noise(chain, tmp_path):
+    """simulate --commands measures with the truth file's noise unless told: a noiseless
+    truth gives identical repeats (joints exact), --noise-mm brings the spread back."""
+    f = chain["f"]
+    assert main(["simulate", "ur10", "-n", "3", "--marker", "1=tool0", "--noise-mm", "0",
+                 "--noise-deg", "0", "-o", str(tmp_path / "m.csv"), "--truth",
+                 str(tmp_path / "t.json")]) == 0
+    spread = {}
+    for extra in ([], ["--noise-mm", "0.05"]):
+        out = tmp_path / f"a{len(extra)}.csv"
+        assert main(["simulate", "ur10", "--commands", f["q.csv"], "--from-truth",
+                     str(tmp_path / "t.json"), "--repeats", "2", "--repeatability-deg", "0",
+                     "-o", str(out), *extra]) == 0
+        P = np.array([[float(r[k]) for k in ("x_m", "y_m", "z_m")] for r in _rows(out)])
+        spread[len(extra)] = np.abs(P[::2] - P[1::2]).max()
+    assert spread[0] == 0.0 and spread[2] > 1e-5

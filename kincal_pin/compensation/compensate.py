@@ -186,8 +186,7 @@ def _closed_form(side, p, R, targets: Targets):
             try:
                 side.inverse(Rl[i:i + 1], pl[i:i + 1])
             except LoopNotClosed as exc:
-                raise TargetError(f"unreachable: {exc}", source=targets.source,
-                                  row=targets.row_of(i)) from None
+                raise _target_error(targets, i, f"unreachable: {exc}") from None
         raise
 
 
@@ -249,25 +248,32 @@ def _wrap_into_limits(robot, q: np.ndarray) -> np.ndarray:
     return q
 
 
+def _target_error(targets: Targets, i: int, message: str) -> TargetError:
+    """The refusal of target i, by its row (and its id when the targets have a ``pose``
+    column)."""
+    if targets.ids is not None:
+        message += f" (target {targets.id_of(i)!r})"
+    return TargetError(message, source=targets.source, row=targets.row_of(i))
+
+
 def _refuse(targets, robot, q, reached, closed, perr, aerr, options, what):
     """TargetError for the first row not reached or beyond the limits."""
     for i in range(len(q)):
         if not closed[i]:
-            raise TargetError(f"unreachable on the {what} model: its loops do not close near "
-                              "this target", source=targets.source, row=targets.row_of(i))
+            raise _target_error(targets, i, f"unreachable on the {what} model: its loops do "
+                                "not close near this target")
         if not reached[i]:
             few = len(robot.reading_names)
             hint = (f"; {few} readings do not reach every 6-D pose: give positions, or poses "
                     "on the robot's own manifold" if targets.R is not None and few < 6 else "")
-            raise TargetError(
-                f"unreachable on the {what} model: the tool stays {perr[i]:.3g} m / "
+            raise _target_error(
+                targets, i, f"unreachable on the {what} model: the tool stays {perr[i]:.3g} m / "
                 f"{np.rad2deg(aerr[i]):.3g} deg from the target after the inverse kinematics "
-                f"({options.describe()}){hint}", source=targets.source, row=targets.row_of(i))
+                f"({options.describe()}){hint}")
         beyond = robot.beyond_limits(robot.reading_names, q[i])
         if beyond:
-            raise TargetError(f"beyond the joint limits: the {what} solution nearest the seed "
-                              f"needs {'; '.join(beyond)}", source=targets.source,
-                              row=targets.row_of(i))
+            raise _target_error(targets, i, f"beyond the joint limits: the {what} solution "
+                                f"nearest the seed needs {'; '.join(beyond)}")
 
 
 def _seeds(tool, targets: Targets, seed):
