@@ -545,6 +545,11 @@ def _simulate_attained(args, robot, markers) -> int:
     inputs = [*robot.input_files, args.commands, args.from_truth]
     check_outputs({"-o": args.output}, inputs, args.overwrite)
     truth = load_truth(args.from_truth, robot, markers)
+    # the instrument of the calibration measures the attained poses unless told otherwise
+    if args.noise_mm is None:
+        args.noise_mm = truth.noise[0] * 1e3
+    if args.noise_deg is None:
+        args.noise_deg = float(np.rad2deg(truth.noise[1]))
     ids, q = read_commands(args.commands, robot.reading_names, robot.name)
     for what in robot.beyond_limits(robot.reading_names, q.min(axis=0)) + \
             robot.beyond_limits(robot.reading_names, q.max(axis=0)):
@@ -580,6 +585,8 @@ def cmd_simulate(args) -> int:
     if args.from_truth:
         raise KincalError("--from-truth: only with --commands (the attained poses of a "
                           "true robot at given joint commands)")
+    args.noise_mm = 0.05 if args.noise_mm is None else args.noise_mm
+    args.noise_deg = 0.01 if args.noise_deg is None else args.noise_deg
     inputs = robot.input_files
     check_outputs({"-o": args.output, "--validation-output": args.validation_output,
                    "--truth": args.truth}, inputs, args.overwrite)
@@ -777,6 +784,36 @@ def cmd_verify(args) -> int:
     return 0
 
 
+def cmd_experiment(args) -> int:
+    """The confirmatory experiment, simulated: calibration, compensation, attained, verify."""
+    from .io.files import check_outputs
+    from .verification import confirmatory_experiment
+    from .verification.report import output_plan, render_text, write_reports
+
+    robot = _load(args)
+    outputs = args.output or []
+    inputs = list(robot.input_files)
+    check_outputs(output_plan(outputs), inputs, args.overwrite)  # before any work
+    tol = None
+    if args.tolerance_mm is not None or args.tolerance_deg is not None:
+        from .parameters.base import DEFAULT_TOLERANCE
+        tol = (DEFAULT_TOLERANCE[0] if args.tolerance_mm is None else args.tolerance_mm * 1e-3,
+               DEFAULT_TOLERANCE[1] if args.tolerance_deg is None
+               else np.deg2rad(args.tolerance_deg))
+    e = confirmatory_experiment(
+        robot, args.n, args.targets, link=args.marker, params=args.params,
+        calibrate_params=args.calibrate_params, tolerance=tol, draw=args.draw,
+        noise=(args.noise_mm * 1e-3, np.deg2rad(args.noise_deg)), repeats=args.repeats,
+        repeatability=(np.deg2rad(args.repeatability_deg), args.repeatability_mm * 1e-3),
+        target_orientation=False if args.position_only else None, seed=args.seed)
+    written = write_reports(e.verification, outputs, args.overwrite, protect=inputs)
+    print(render_text(e.verification), end="")
+    print(e.summary())
+    for w in written:
+        print(f"wrote {w}")
+    return 0
+
+
 def cmd_sensitivity(args) -> int:
     """One-at-a-time Monte Carlo sensitivity of a marker to each parameter (seed 002 eq. 37)."""
     import json
@@ -871,7 +908,11 @@ def cmd_compensate(args) -> int:
     robot = _load(args) if args.robot else None
     tool = CalibratedTool.of(args.result, args.marker_index, package_dirs=args.package_dir or ())
     inputs = list(tool.robot.input_files) + [args.result, args.targets or args.program]
-    check_outputs({"-o": args.output}, inputs, args.overwrite)
+    if args.nominal_output and args.program:
+        raise KincalError("--nominal-output: the nominal commands of targets (a taught "
+                          "program's are its own waypoints)")
+    check_outputs({"-o": args.output, "--nominal-output": args.nominal_output}, inputs,
+                  args.overwrite)
     opts = IKOptions(max_iterations=args.max_iterations)
     seed = None if args.seed_config is None else _floats(
         args.seed_config, len(tool.robot.reading_names), "--seed-config")
@@ -883,10 +924,13 @@ def cmd_compensate(args) -> int:
         targets = read_targets(args.targets, tool.robot.reading_names)
         c = compensate(tool, targets, frame=args.frame, seed=seed, path=args.path,
                        options=opts, robot=robot, predicted=not args.no_predicted)
-    text = c.csv(args.output_kind)
+    texts = {args.output: (args.output_kind, c.csv(args.output_kind))}
+    if args.nominal_output:
+        texts[args.nominal_output] = ("nominal-joints", c.csv("nominal-joints"))
     print(c.summary())
-    print(f"wrote {atomic_write_text(args.output, text, overwrite=args.overwrite, protect=inputs)}"
-          f" ({args.output_kind}: {len(c)} rows)")
+    for path, (kind, text) in texts.items():  # every text rendered before the first write
+        print(f"wrote {atomic_write_text(path, text, overwrite=args.overwrite, protect=inputs)}"
+              f" ({kind}: {len(c)} rows)")
     return 0
 
 
@@ -1024,8 +1068,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the same for angle errors [deg] (default: declared, else 0.1 deg)")
     s.add_argument("--draw", default="normal", choices=["normal", "uniform"],
                    help="distribution of the injected errors (default normal)")
-    s.add_argument("--noise-mm", type=NONNEGATIVE, default=0.05, help="position noise std [mm]")
-    s.add_argument("--noise-deg", type=NONNEGATIVE, default=0.01, help="orientation noise std [deg]")
+    s.add_argument("--noise-mm", type=NONNEGATIVE, default=None,
+                   help="position noise std [mm] (default 0.05; with --commands the truth "
+                   "file's)")
+    s.add_argument("--noise-deg", type=NONNEGATIVE, default=None,
+                   help="orientation noise std [deg] (default 0.01; with --commands the truth "
+                   "file's)")
     s.add_argument("--seed", type=_seed, default=0)
     s.add_argument("--commands", metavar="COMMANDS.csv",
                    help="the confirmatory experiment: move the true robot of --from-truth to "
@@ -1069,6 +1117,48 @@ def build_parser() -> argparse.ArgumentParser:
                     "beside it), .json (repeatable)")
     ve.add_argument("--overwrite", action="store_true")
     ve.set_defaults(func=cmd_verify)
+
+    ex = sub.add_parser("experiment", help="the confirmatory experiment, simulated end to end",
+                        description="A true robot (injected errors, a random base and "
+                        "marker), calibrated on -n measured poses; --targets new tool poses of "
+                        "the true robot compensated on the calibrated model (and solved on the "
+                        "nominal one); the true robot moved to both sets of commands, each "
+                        "reached --repeats times and measured with noise; the figures as "
+                        "kincal verify's (ISO 9283 AP/RP, seed 004's Tables III and IV), with "
+                        "the floor the calibration's covariance and the noise predict.")
+    _add_robot_args(ex)
+    ex.add_argument("-n", type=_count("poses"), default=60,
+                    help="calibration poses (default 60)")
+    ex.add_argument("--targets", type=_count("poses"), default=100,
+                    help="new targets commanded (default 100)")
+    ex.add_argument("--marker", metavar="LINK", help="the tool's link (default: the robot's "
+                    "registered marker, else the last frame)")
+    ex.add_argument("--params", default="full", choices=models.names(geometric=True),
+                    help="error model of the injected errors (default full)")
+    ex.add_argument("--calibrate-params", default=None, choices=models.names(geometric=True),
+                    help="the model identified (default --params)")
+    ex.add_argument("--tolerance-mm", type=NONNEGATIVE, default=None,
+                    help="size of length errors [mm] (as kincal simulate)")
+    ex.add_argument("--tolerance-deg", type=NONNEGATIVE, default=None,
+                    help="size of angle errors [deg] (as kincal simulate)")
+    ex.add_argument("--draw", default="normal", choices=["normal", "uniform"])
+    ex.add_argument("--noise-mm", type=NONNEGATIVE, default=0.05, help="position noise std [mm]")
+    ex.add_argument("--noise-deg", type=NONNEGATIVE, default=0.01,
+                    help="orientation noise std [deg]")
+    ex.add_argument("--repeats", type=_count("poses"), default=5,
+                    help="measurements per commanded pose (default 5, as seed 004)")
+    ex.add_argument("--repeatability-deg", type=NONNEGATIVE, default=0.002,
+                    help="std of a revolute joint's reached value about its command [deg]")
+    ex.add_argument("--repeatability-mm", type=NONNEGATIVE, default=0.005,
+                    help="std of a prismatic joint's [mm]")
+    ex.add_argument("--position-only", action="store_true",
+                    help="command positions only (default: poses with 6 readings or more)")
+    ex.add_argument("--seed", type=_seed, default=0)
+    ex.add_argument("-o", "--output", action="append", metavar="REPORT",
+                    help="write the report; the format by suffix: .txt, .html, .md (plots "
+                    "beside it), .json (repeatable)")
+    ex.add_argument("--overwrite", action="store_true")
+    ex.set_defaults(func=cmd_experiment)
 
     d = sub.add_parser("demo", help="simulate + calibrate + report + export on a bundled robot")
     d.add_argument("--robot", default="ur10")
@@ -1204,7 +1294,15 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--frame", default="sensor", choices=["sensor", "base"],
                     help="the targets' frame: the sensor's (the calibration's measurements; "
                     "default) or the robot base frame")
-    cp.add_argument("--output-kind", default="joints", choices=["joints", "corrected-targets"])
+    cp.add_argument("--output-kind", default="joints",
+                    choices=["joints", "corrected-targets", "nominal-joints"],
+                    help="joints: the compensated commands (default); corrected-targets: the "
+                    "targets to send a controller that knows only its nominal model; "
+                    "nominal-joints: the nominal model's commands (uncompensated: the "
+                    "'before' of kincal verify)")
+    cp.add_argument("--nominal-output", metavar="NOMINAL.csv",
+                    help="also write the nominal model's commands (as --output-kind "
+                    "nominal-joints), to measure the accuracy before compensation")
     cp.add_argument("--marker", dest="marker_index", type=_whole, default=None, metavar="K",
                     help="the tool: the calibration's marker K (default: the first position "
                     "marker)")
@@ -1228,7 +1326,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--overwrite", action="store_true")
     cp.set_defaults(func=cmd_compensate)
 
-    for counted in (c, s, d, se, pl):
+    for counted in (c, s, ex, d, se, pl):
         counted.epilog = LIMITS_HELP
     _add_separate_parser(sub)
     r = sub.add_parser("robots", help="list the robots of robots/")

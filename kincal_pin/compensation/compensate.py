@@ -34,7 +34,7 @@ from .targets import Targets, csv_text, orientation_columns, orientation_values,
 FRAMES = ("sensor", "base")
 #: targets of a path solved at once from the last solution of the block before (``path``)
 PATH_BLOCK = 16
-OUTPUT_KINDS = ("joints", "corrected-targets")
+OUTPUT_KINDS = ("joints", "corrected-targets", "nominal-joints")
 
 
 class TargetError(MeasurementError):
@@ -88,27 +88,39 @@ class Compensation:
         return H[:, :3, 3].copy(), H[:, :3, :3].copy()
 
     def csv(self, kind: str = "joints") -> str:
-        """The commands as CSV text: ``joints`` (the target's row, one column per reading
-        [rad, m], residuals, iterations, predicted standard errors) or
-        ``corrected-targets`` (the row, x_m, y_m, z_m and the orientation as the targets
-        gave it, the predicted standard errors)."""
+        """The commands as CSV text, one row per target, led by its ``pose`` id (the
+        targets' ``pose`` column, else its row) and its ``row`` in the targets file:
+
+        - ``joints``: one column per reading [rad, m], residuals, iterations, predicted
+          standard errors (the compensated commands: ``kincal simulate --commands``,
+          ``kincal verify``'s "after");
+        - ``corrected-targets``: x_m, y_m, z_m and the orientation as the targets gave it,
+          the predicted standard errors (for a controller that inverts its nominal model);
+        - ``nominal-joints``: the nominal model's solution, one column per reading [rad, m]
+          and its iterations (the uncompensated commands: ``kincal verify``'s "before")."""
         if kind not in OUTPUT_KINDS:
             raise InvalidArgument(f"output kind {kind!r}: one of {', '.join(OUTPUT_KINDS)}")
         names = self.tool.robot.reading_names
         pred = ["predicted_position_se_m", "predicted_angle_se_deg"]
         pa = np.rad2deg(self.predicted_angle)
+        lead = [[self.targets.id_of(i), int(self.targets.row_of(i))] for i in range(len(self))]
         if kind == "joints":
-            header = (["row"] + names + ["residual_position_m", "residual_angle_deg",
-                                         "iterations"] + pred)
-            rows = [[int(self.targets.row_of(i)), *self.q[i], self.position_error[i],
+            header = (["pose", "row"] + names + ["residual_position_m", "residual_angle_deg",
+                                                 "iterations"] + pred)
+            rows = [[*lead[i], *self.q[i], self.position_error[i],
                      np.rad2deg(self.angle_error[i]), int(self.iterations[i]),
                      self.predicted_position[i], pa[i]] for i in range(len(self))]
+            return csv_text(header, rows)
+        if kind == "nominal-joints":
+            header = ["pose", "row"] + names + ["iterations"]
+            rows = [[*lead[i], *self.nominal_q[i], int(self.nominal_iterations[i])]
+                    for i in range(len(self))]
             return csv_text(header, rows)
         p, R = self.corrected_targets()
         kind_o = self.targets.orientation if self.targets.R is not None else None
         ov = orientation_values(R, kind_o)
-        header = ["row", "x_m", "y_m", "z_m", *orientation_columns(kind_o)] + pred
-        rows = [[int(self.targets.row_of(i)), *p[i], *ov[i], self.predicted_position[i], pa[i]]
+        header = ["pose", "row", "x_m", "y_m", "z_m", *orientation_columns(kind_o)] + pred
+        rows = [[*lead[i], *p[i], *ov[i], self.predicted_position[i], pa[i]]
                 for i in range(len(self))]
         return csv_text(header, rows)
 
@@ -174,8 +186,7 @@ def _closed_form(side, p, R, targets: Targets):
             try:
                 side.inverse(Rl[i:i + 1], pl[i:i + 1])
             except LoopNotClosed as exc:
-                raise TargetError(f"unreachable: {exc}", source=targets.source,
-                                  row=targets.row_of(i)) from None
+                raise _target_error(targets, i, f"unreachable: {exc}") from None
         raise
 
 
@@ -237,25 +248,32 @@ def _wrap_into_limits(robot, q: np.ndarray) -> np.ndarray:
     return q
 
 
+def _target_error(targets: Targets, i: int, message: str) -> TargetError:
+    """The refusal of target i, by its row (and its id when the targets have a ``pose``
+    column)."""
+    if targets.ids is not None:
+        message += f" (target {targets.id_of(i)!r})"
+    return TargetError(message, source=targets.source, row=targets.row_of(i))
+
+
 def _refuse(targets, robot, q, reached, closed, perr, aerr, options, what):
     """TargetError for the first row not reached or beyond the limits."""
     for i in range(len(q)):
         if not closed[i]:
-            raise TargetError(f"unreachable on the {what} model: its loops do not close near "
-                              "this target", source=targets.source, row=targets.row_of(i))
+            raise _target_error(targets, i, f"unreachable on the {what} model: its loops do "
+                                "not close near this target")
         if not reached[i]:
             few = len(robot.reading_names)
             hint = (f"; {few} readings do not reach every 6-D pose: give positions, or poses "
                     "on the robot's own manifold" if targets.R is not None and few < 6 else "")
-            raise TargetError(
-                f"unreachable on the {what} model: the tool stays {perr[i]:.3g} m / "
+            raise _target_error(
+                targets, i, f"unreachable on the {what} model: the tool stays {perr[i]:.3g} m / "
                 f"{np.rad2deg(aerr[i]):.3g} deg from the target after the inverse kinematics "
-                f"({options.describe()}){hint}", source=targets.source, row=targets.row_of(i))
+                f"({options.describe()}){hint}")
         beyond = robot.beyond_limits(robot.reading_names, q[i])
         if beyond:
-            raise TargetError(f"beyond the joint limits: the {what} solution nearest the seed "
-                              f"needs {'; '.join(beyond)}", source=targets.source,
-                              row=targets.row_of(i))
+            raise _target_error(targets, i, f"beyond the joint limits: the {what} solution "
+                                f"nearest the seed needs {'; '.join(beyond)}")
 
 
 def _seeds(tool, targets: Targets, seed):
