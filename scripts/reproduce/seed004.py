@@ -539,7 +539,11 @@ def report(allruns, quick=False) -> tuple[str, dict]:
         "The paper: 'converges quickly in the first three iteration steps and eventually "
         "approaches zero within five steps', 'less than 1 s' in MATLAB on an Intel Core i3 M350.",
         "## Table IV: the 13 commanded docking poses, reached by the true robot under the calibrated IK",
-        "(The confirmatory experiment is issue 22's; shown here as the previous report computed it.)",
+        "Here with the paper's own pipeline: the separated estimate (eqs. 20-26) commanded "
+        "through the PUS closed form, each pose measured 5 times. The whole confirmatory "
+        "experiment with kincal's calibration, `kp.compensate` and the ISO 9283 figures of "
+        "`kp.verify` (Tables III and IV beside the paper's, per pose) is "
+        "[seed004_confirm.md](seed004_confirm.md) (`scripts/reproduce/seed004_confirm.py`).",
         ("largest |error| over seeds: before " + fmt(before) + "; after " + fmt(worst)
          + " (paper: < 0.25 mm, < 0.02 deg)") if worst is not None else "not run",
         "## Verdicts", "\n".join(V)]) + "\n"
