@@ -2,7 +2,14 @@
 
 The public API fits on one screen: load a robot, read or simulate measurements, build or
 solve the problem, and use the result (report, JSON, corrected URDF).
+
+Messages go through the standard ``logging`` module, on the ``kincal_pin`` logger (one child
+per module); the package adds only a ``NullHandler``, so nothing shows unless the
+application configures logging (the ``kincal`` command does). Progress bars: see
+``kincal_pin.progress``.
 """
+
+import logging as _logging
 
 from .calibrate import calibrate
 from .errors import (KincalError, MeasurementError, ModelError, NotEnoughData, RobotLoadError,
@@ -13,7 +20,9 @@ from .result import CalibrationResult
 from .robot import Robot, load_robot
 from .simulate import Simulation, simulate, simulate_contact
 
-__version__ = "0.1.0"
+__version__ = "0.1.0"  # the one version string: pyproject.toml reads it (dynamic version)
+_logging.getLogger(__name__).addHandler(_logging.NullHandler())
+
 __all__ = [
     "CANDIDATES", "CalibrationResult", "KincalError", "MeasurementError", "Measurements",
     "ModelError", "NotEnoughData", "Problem", "Robot", "RobotLoadError", "Sigmas", "Simulation",

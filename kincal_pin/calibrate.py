@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
-import sys
+import logging
 import time
 import warnings
 from dataclasses import dataclass
@@ -26,21 +26,14 @@ from .parameters import models
 from .parameters.models import FRAMES
 from .problem import Sigmas, build_problem
 from .result import CalibrationResult, ModelMetrics
+from .progress import stage_messages
 from .robot import Robot, load_robot
 from .selection import Selection, choose, same_span_as
 from .solvers.frames_init import initial_frames
 
 
 _EMPTY = MappingProxyType({})
-
-
-def _progress_printer(enabled: bool):
-    t0 = time.perf_counter()
-
-    def say(msg: str) -> None:
-        if enabled:
-            print(f"[kincal {time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
-    return say
+log = logging.getLogger(__name__)
 
 
 def _usable_candidates(robot: Robot, meas: Measurements) -> tuple[list[str], tuple]:
@@ -125,7 +118,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             30 poses, 5-fold beyond.
         base, markers: known sensor-to-base and marker placements to start from (default:
             closed-form estimates).
-        verbose: print progress to stderr.
+        verbose: progress messages at INFO level on the ``kincal_pin.calibrate`` logger (else
+            DEBUG); ``logging.basicConfig(level=logging.INFO)`` shows them.
         plausible: corrections beyond (length [m], angle [rad]) are flagged in the
             diagnostics (``result.diagnostics``) and make the fit not converged; default
             (20 mm, 2 deg).
@@ -243,7 +237,7 @@ def _read(robot, measurements, validation, opts: CalibrationOptions) -> _Job:
     _check_enough(measurements, "training")
     if validation is not None:
         _check_enough(validation, "validation", minimum=1)
-    say = _progress_printer(opts.verbose)
+    say = stage_messages(log, "kincal", opts.verbose)
     say(f"{len(measurements)} poses, {measurements.equations_per_pose} equations per pose")
     return _Job(robot, measurements, validation, opts, say,
                 tuple(robot.notes) + tuple(measurements.notes))

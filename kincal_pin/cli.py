@@ -444,9 +444,8 @@ def cmd_sensitivity(args) -> int:
     robot = _load(args)
     check_outputs({"--png": args.png, "--json": args.json}, list(robot.input_files),
                   args.overwrite)
-    say = None if args.quiet else (lambda m: print(f"[sensitivity] {m}", file=sys.stderr))
     s = sensitivity(robot, args.marker, params=args.params, samples=args.samples,
-                    keep=args.keep, seed=args.seed, progress=say,
+                    keep=args.keep, seed=args.seed, verbose=not args.quiet,
                     scheduler=None if args.scheduler == "local" else args.scheduler,
                     workers=args.workers)
     print(s.table())
@@ -679,10 +678,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="reduced set: effect at least this share of the largest (default 0.1)")
     se.add_argument("--seed", type=_seed, default=0)
     se.add_argument("--scheduler", default="serial", type=_scheduler, metavar="ADDRESS",
-                    help="serial (this process, default), local (a Dask cluster of processes on "
-                    "this machine, on 127.0.0.1) or an existing Dask scheduler's address "
-                    "(tcp://host:8786); the result is the same")
-    se.add_argument("--workers", type=_count("workers"), help="local cluster's workers (default: cores)")
+                    help="serial (this process, default), local (a pool of processes on this "
+                    "machine) or an existing Dask scheduler's address (tcp://host:8786, needs "
+                    "pip install 'kincal_pin[dask]'); the result is the same")
+    se.add_argument("--workers", type=_count("workers"), help="local pool's processes (default: cores)")
     se.add_argument("--png", metavar="OUT.png", help="bar chart of the ranking")
     se.add_argument("--json", metavar="OUT.json")
     se.add_argument("--overwrite", action="store_true")
@@ -752,7 +751,9 @@ def main(argv=None) -> int:
             warnings.simplefilter("always", RobotWarning)
             warnings.showwarning = lambda m, c, f, l, file=None, line=None: print(
                 f"warning: {m}", file=sys.stderr)
-            return args.func(args)
+            from .console import showing
+            with showing():  # the library's messages and progress bars, for this command
+                return args.func(args)
     except KincalError as exc:
         print(f"kincal: error: {_one_line(exc)}", file=sys.stderr)
         return 2

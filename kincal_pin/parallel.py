@@ -1,26 +1,39 @@
-"""Work that outgrows one core: independent tasks on Dask (``dask.distributed``).
+"""Work that outgrows one core: independent tasks in a pool of processes, or on Dask.
 
-``run_tasks(fn, items)`` maps a picklable function over items: on a local cluster of
-processes on this machine by default (one single-threaded worker per core; scheduler,
-workers and dashboard bound to 127.0.0.1, the dashboard on a free port), on an existing cluster with
-``scheduler="tcp://host:8786"``, or in this process with ``scheduler="serial"``. Tasks carry
-their own seeds, so the results do not depend on where or in which order they run.
+``run_tasks(fn, items)`` maps a picklable function over items: in a pool of processes on
+this machine by default (``concurrent.futures``, one process per core, started by
+``spawn``: nothing of this process but the arguments is copied), on an existing Dask cluster
+with ``scheduler="tcp://host:8786"`` (``pip install kincal_pin[dask]``), or in this process
+with ``scheduler="serial"``. Tasks carry their own seeds, so the results do not depend on
+where or in which order they run.
+
+*(changed, issue 23)* The local default was a Dask LocalCluster; a pool of processes does
+the same for one machine without a scheduler, nannies or open ports, and starts far sooner
+(40 trivial tasks: ``benchmarks/bench_parallel.py --trivial``). Dask is an extra, needed only
+for a scheduler's address.
 
 What the tasks share (``shared``: e.g. the robot and the problem they all use) is one
 object, passed as the first argument of every call: as it is in this process, or sent once to
-each Dask worker (scattered, broadcast), where its tasks find the same copy. Robots travel by
-their ``load_robot`` arguments (``load_robot_of``), not pickled.
+each worker (the pool's initializer; Dask: scattered, broadcast), where its tasks find the
+same copy. Robots travel by their ``load_robot`` arguments (``load_robot_of``), not pickled.
 """
 
 from __future__ import annotations
 
+import contextvars
 import os
 import re
+
+from .progress import bar
 
 #: seconds to wait for an existing scheduler before giving up (Dask's own default is 30 s)
 CONNECT_TIMEOUT = 5.0
 _ADDRESS = re.compile(r"tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?):([0-9]{1,5})",
                       re.ASCII)
+#: the shared object in a worker of the local pool: set by the pool's initializer in each
+#: worker process (which runs its tasks in the thread that ran the initializer, so they see
+#: it); never set in the calling process
+_SHARED: contextvars.ContextVar = contextvars.ContextVar("kincal_pool_shared")
 
 
 def check_address(scheduler: str | None) -> str | None:
@@ -59,44 +72,91 @@ def load_robot_of(load_args: dict):
                       **load_args.get("xacro_args", {}))
 
 
-def run_tasks(fn, items, scheduler: str | None = None, workers: int | None = None,
-              progress=None, shared=None) -> list:
-    """[fn(item) for item in items], or [fn(shared, item) ...] when ``shared`` is given, in
-    parallel on Dask (see the module docstring)."""
-    items = list(items)
-    call = fn if shared is None else (lambda item: fn(shared, item))
-    if check_address(scheduler) == "local":
-        scheduler = None
+def _receive(shared) -> None:
+    """The local pool's initializer: keep ``shared`` for this worker's tasks."""
+    _SHARED.set(shared)
 
-    def tell(k):
-        if progress is not None and (k % max(1, len(items) // 10) == 0 or k == len(items)):
-            progress(f"{k} of {len(items)} tasks done")
-    if scheduler == "serial" or len(items) <= 1:
-        out = []
-        for k, item in enumerate(items, 1):
-            out.append(call(item))
-            tell(k)
-        return out
-    from dask.distributed import Client, LocalCluster, as_completed
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                               processes=True, host="127.0.0.1",
-                               dashboard_address="127.0.0.1:0")  # None still takes :8787
-        client = Client(cluster)
+
+def _call_shared(fn, item):
+    """``fn(shared, item)`` in a worker of the local pool."""
+    return fn(_SHARED.get(), item)
+
+
+def _dask_client(scheduler: str):
+    try:
+        import dask.distributed  # noqa: F401
+    except ImportError:
+        from .errors import KincalError
+        raise KincalError(f"scheduler {scheduler}: Dask is not installed; install the extra "
+                          "with pip install 'kincal_pin[dask]', or use serial or local (a "
+                          "pool of processes on this machine)") from None
+    return connect(scheduler)
+
+
+def run_tasks(fn, items, scheduler: str | None = None, workers: int | None = None,
+              progress=None, shared=None, desc: str = "tasks") -> list:
+    """[fn(item) for item in items], or [fn(shared, item) ...] when ``shared`` is given, in
+    parallel (see the module docstring): ``scheduler`` None or "local" (a pool of
+    ``workers`` processes, default one per core), "serial", or a Dask scheduler's address.
+    ``progress(message)`` is told of every tenth of the tasks done; a bar named ``desc``
+    (``kincal_pin.progress``) counts them."""
+    items = list(items)
+    scheduler = check_address(scheduler)
+    if scheduler not in (None, "local", "serial"):
+        client = _dask_client(scheduler)  # before any work: a wrong address fails at once
     else:
-        client = connect(scheduler)
+        client = None
+
+    with bar(desc, total=len(items), unit="task") as shown:
+        def tell(k):
+            shown.update(1)
+            if progress is not None and (k % max(1, len(items) // 10) == 0 or k == len(items)):
+                progress(f"{k} of {len(items)} tasks done")
+        if client is not None:
+            return _on_dask(client, fn, items, shared, tell)
+        if scheduler == "serial" or len(items) <= 1:
+            out = []
+            for k, item in enumerate(items, 1):
+                out.append(fn(item) if shared is None else fn(shared, item))
+                tell(k)
+            return out
+        return _in_pool(fn, items, shared, workers, tell)
+
+
+def _in_pool(fn, items, shared, workers, tell) -> list:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    n = max(1, min(workers or os.cpu_count() or 1, len(items)))
+    init = {} if shared is None else {"initializer": _receive, "initargs": (shared,)}
+    out: list = [None] * len(items)
+    # spawn: a fresh interpreter per worker, never a fork of this (threaded) process
+    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"), **init) as pool:
+        if shared is None:
+            futures = {pool.submit(fn, item): k for k, item in enumerate(items)}
+        else:
+            futures = {pool.submit(_call_shared, fn, item): k for k, item in enumerate(items)}
+        try:
+            for k, done in enumerate(as_completed(futures), 1):
+                out[futures[done]] = done.result()
+                tell(k)
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+    return out
+
+
+def _on_dask(client, fn, items, shared, tell) -> list:
+    from dask.distributed import as_completed
     try:
         if shared is None:
             futures = client.map(fn, items, pure=False)
         else:  # one copy per worker, which all its tasks receive
             one = client.scatter(shared, broadcast=True, hash=False)
             futures = client.map(fn, [one] * len(items), items, pure=False)
-        if progress is not None:
-            for k, _ in enumerate(as_completed(futures), 1):
-                tell(k)
+        for k, _ in enumerate(as_completed(futures), 1):
+            tell(k)
         return client.gather(futures)
     finally:
         client.close()
-        if cluster is not None:
-            cluster.close()

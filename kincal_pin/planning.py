@@ -27,9 +27,8 @@ does not contain.
 from __future__ import annotations
 
 import json
+import logging
 import os
-import sys
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +38,11 @@ from .errors import InvalidArgument
 from .identifiability import analyze
 from .measurements.dataset import Measurements
 from .problem import Sigmas, build_problem
+from .progress import stage_messages
+from .progress import steps as progress_steps
 from .robot import Robot
+
+log = logging.getLogger(__name__)
 
 CRITERIA = ("D", "A", "I", "E", "O1", "O4")
 #: closed-loop candidates whose loops come closer to a singularity than this (smallest
@@ -410,6 +413,8 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
             geometry; ``srdf`` adds its disabled pairs).
         box, cone: the sensor's working volume in the robot base frame (``inside_volume``):
             candidates whose markers fall outside are rejected.
+        verbose: progress messages at INFO level on the ``kincal_pin.planning`` logger (else
+            DEBUG).
         contacts: {k: "plane" | "point" | "distance"}: marker k is a tool point against a
             target instead of a sensor marker; ``targets`` {name: reference} the expected
             plane (unit normal, offset [m]), point or pivot (default: fitted to the
@@ -421,12 +426,8 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
         raise InvalidArgument(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)}")
     for link in markers.values():  # an unknown link is named before any sampling
         robot.frame_id(link)
-    t0 = time.perf_counter()
     names = robot.reading_names
-
-    def say(msg):
-        if verbose:
-            print(f"[plan {time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+    say = stage_messages(log, "plan", verbose)
 
     rng = np.random.default_rng(seed)
     rejected, notes = {}, []
@@ -536,7 +537,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
         for i in chosen:
             M = M + Jc[i].T @ Jc[i]
         exchange_passes = 0
-    for _ in range(steps):
+    for _ in progress_steps(range(steps), f"greedy {criterion}-optimal poses", unit="pose"):
         if not available.any():
             raise InvalidArgument(f"only {len(chosen)} candidates are at least {min_distance} rad "
                                   "apart; lower min_distance or add candidates")
@@ -548,7 +549,7 @@ def plan(robot: Robot, n: int, markers: dict, params: str = "full", candidates: 
     value = _criterion(criterion, M, n * k_rows, W)
     for pass_ in range(exchange_passes):
         improved = False
-        for slot in range(n):
+        for slot in progress_steps(range(n), f"exchange pass {pass_ + 1}", unit="pose"):
             out = chosen[slot]
             M_out = M - Jc[out].T @ Jc[out]
             mask = np.ones(len(cand), bool)

@@ -21,6 +21,7 @@ from .options import FitOptions, known_frames
 from .parameters import models
 from .parameters.models import FRAMES, PRIOR
 from .problem import Sigmas, build_problem
+from .progress import steps
 from .robot import Robot
 
 #: widths tried for the shrunk model's prior, as multiples of its base prior (the default
@@ -266,7 +267,7 @@ def choose(options: FitOptions, candidates, k: int | None = None, progress=None,
             sc.orientation_rms_rad = float(np.sqrt(np.mean(np.concatenate(sq_o))))
         return sc
 
-    for kind in candidates:
+    for kind in steps(candidates, "cross-validation", unit="model", label=str):
         if kind in same_span:
             twin_kind, n_params = same_span[kind]
             twin = next((x for x in sel.scores if x.kind == twin_kind), None)

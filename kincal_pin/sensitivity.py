@@ -17,6 +17,7 @@ configuration. One task per parameter, in this process or on Dask (``scheduler``
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,7 +25,10 @@ import numpy as np
 from .measurements.dataset import Measurements
 from .measurements.pose import orientation_residual
 from .problem import build_problem
+from .progress import stage_messages
 from .robot import Robot
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -93,7 +97,8 @@ class Sensitivity:
 
 def sensitivity(robot: Robot, marker: str, params: str | None = None, samples: int = 1000,
                 levels: int = 10, keep: float = 0.1, seed: int = 0, progress=None,
-                scheduler: str | None = "serial", workers: int | None = None) -> Sensitivity:
+                scheduler: str | None = "serial", workers: int | None = None,
+                verbose: bool = False) -> Sensitivity:
     """One-at-a-time Monte Carlo sensitivity (see the module docstring).
 
     Args:
@@ -101,9 +106,11 @@ def sensitivity(robot: Robot, marker: str, params: str | None = None, samples: i
         params: the error model whose parameters are studied (default: the robot's declared
             physical parameters where it declares them, else "full").
         samples: draws per parameter (seed 002: M = 1000).
-        scheduler: "serial" (this process, default), None (a local Dask cluster of
-            processes, ``workers`` of them) or a Dask scheduler's address: one task per
+        scheduler: "serial" (this process, default), None or "local" (a pool of processes
+            on this machine, ``workers`` of them) or a Dask scheduler's address: one task per
             parameter, each with its own seed, so the result is the same everywhere.
+        verbose: "k of n tasks done" at INFO level on the ``kincal_pin.sensitivity`` logger
+            (else DEBUG); ``progress(message)``, if given, is told the same.
     """
     robot.frame_id(marker)  # an unknown link is named before any work
     if params is None:
@@ -117,8 +124,14 @@ def sensitivity(robot: Robot, marker: str, params: str | None = None, samples: i
     tol = prob.tolerances()
     from .parallel import run_tasks
     tasks = [(i, float(tol[i])) for i in range(ng)]
-    out = run_tasks(_one_parameter, tasks, scheduler=scheduler, workers=workers, progress=progress,
-                    shared=study)
+    log_say = stage_messages(log, "sensitivity", verbose, timed=False)
+
+    def say(message):
+        log_say(message)
+        if progress is not None:
+            progress(message)
+    out = run_tasks(_one_parameter, tasks, scheduler=scheduler, workers=workers, progress=say,
+                    shared=study, desc="Monte Carlo sensitivity")
     pos, ori = np.array([o[0] for o in out]), np.array([o[1] for o in out])
     order = np.argsort(-pos, kind="stable")
     reduced = [prob.names[i] for i in order if pos[i] >= keep * pos.max()]

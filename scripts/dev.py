@@ -4,6 +4,11 @@
     python3 scripts/dev.py demo    # venv + install, then simulate, calibrate, report, export
     python3 scripts/dev.py test    # venv + install, then the test suite (pytest)
 
+The dependencies are installed at the exact versions the tests were run with
+(``constraints.txt``, from ``scripts/check_versions.py --freeze``); the other ends of the
+ranges in ``pyproject.toml`` are tested by ``scripts/check_versions.py --lowest`` and
+``--highest``.
+
 What gets tested is what a user gets: each run builds the wheel from a clean copy of the
 source tree (no in-tree ``build/`` can leak into it), installs it non-editable into the
 virtual environment ``.venv/`` at the top of the repository, and runs the tests against the
@@ -28,28 +33,32 @@ VENV = ROOT / ".venv"
 BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 PY = BIN / ("python.exe" if os.name == "nt" else "python")
 STAMP = VENV / ".kincal-installed"
+#: the exact versions of every dependency the tests ran with
+CONSTRAINTS = ROOT / "constraints.txt"
 #: never copied into the build: local environments, earlier builds, outputs
-IGNORED = (".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache",
+IGNORED = (".git", ".venv", ".venv-*", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache",
            ".hypothesis", "demo_output", "out")
 
 
-def pip(*args: str) -> None:
-    subprocess.run([str(PY), "-m", "pip", "--disable-pip-version-check", "--quiet", *args],
+def pip(*args: str, py: Path = PY) -> None:
+    subprocess.run([str(py), "-m", "pip", "--disable-pip-version-check", "--quiet", *args],
                    check=True)
 
 
-def build_wheel(dest: Path) -> Path:
-    """The wheel of a clean copy of the source tree, written into ``dest``."""
+def build_wheel(dest: Path, py: Path = PY) -> Path:
+    """The wheel of a clean copy of the source tree, written into ``dest`` (by the
+    interpreter ``py``, which has setuptools)."""
     with tempfile.TemporaryDirectory(prefix="kincal-build-") as tmp:
         src = Path(tmp) / "src"
         shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(*IGNORED))
-        pip("wheel", "--no-deps", "--no-build-isolation", "-w", str(dest), str(src))
+        pip("wheel", "--no-deps", "--no-build-isolation", "-w", str(dest), str(src), py=py)
     wheels = sorted(dest.glob("kincal_pin-*.whl"), key=lambda p: p.stat().st_mtime)
     return wheels[-1]
 
 
 def ensure_env() -> None:
-    digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
+    digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()
+                            + CONSTRAINTS.read_bytes()).hexdigest()
     fresh = not PY.exists()
     if fresh:
         print(f"[setup] creating {VENV}", flush=True)
@@ -66,7 +75,7 @@ def ensure_env() -> None:
         print("[setup] installing kincal_pin and its dependencies (first run takes a minute)",
               flush=True)
         pip("install", "--force-reinstall", "--no-deps", str(wheel))
-        pip("install", f"{wheel}[test]")
+        pip("install", "-c", str(CONSTRAINTS), f"{wheel}[test]")
         STAMP.write_text(digest)
     else:
         pip("install", "--force-reinstall", "--no-deps", str(wheel))

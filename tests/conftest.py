@@ -37,3 +37,26 @@ def panda():
 @pytest.fixture(scope="session")
 def cmm():
     return kp.load_robot("cmm3dof")
+
+
+@pytest.fixture(autouse=True)
+def _exported_urdfs_agree_with_a_second_parser(monkeypatch):
+    """Every URDF a test exports (``kincal_pin.export.export_urdf``, which the result's
+    ``export_urdf`` and the CLI call) must load in yourdfpy, a second, independent parser, with
+    the link placements plain Pinocchio gives at random configurations (``oracle``)."""
+    from kincal_pin import export
+    from oracle import second_parser_mismatch
+
+    written = []
+    real = export.export_urdf
+
+    def recording(*args, **kw):
+        out = real(*args, **kw)
+        written.append(Path(out.path))
+        return out
+    monkeypatch.setattr(export, "export_urdf", recording)
+    yield
+    for path in written:
+        if path.exists():  # (a test may remove what it wrote)
+            worst = second_parser_mismatch(path)
+            assert worst < 1e-9, f"{path}: yourdfpy and Pinocchio differ by {worst:.3g}"

@@ -50,3 +50,48 @@ def finite_difference_jacobian(prob, x, eps=1e-7):
         xm[i] -= eps
         J[:, i] = (prob.residuals(xp, False)[0] - prob.residuals(xm, False)[0]) / (2 * eps)
     return J
+
+
+def second_parser_mismatch(path, pinocchio_path=None, n: int = 5, seed: int = 0) -> float:
+    """The largest difference between the link placements yourdfpy computes from the URDF
+    ``path`` and those plain Pinocchio computes from ``pinocchio_path`` (default: the same
+    file), over every link, at ``n`` random configurations within the joint limits (+-3 rad
+    or m where there are none): homogeneous-matrix entries [m and unitless]. yourdfpy is a
+    second URDF parser with forward kinematics of its own (trimesh's transforms), sharing
+    nothing with Pinocchio or kincal_pin; mimic joints follow their leader in both."""
+    import pinocchio as pin
+    import yourdfpy
+
+    model = pin.buildModelFromUrdf(str(pinocchio_path or path))
+    data = model.createData()
+    urdf = yourdfpy.URDF.load(str(path), load_meshes=False, build_collision_scene_graph=False,
+                              load_collision_meshes=False)
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for _ in range(n):
+        cfg, q = {}, pin.neutral(model)
+        for name in urdf.actuated_joint_names:
+            j = urdf.joint_map[name]
+            lim = j.limit
+            bounded = (j.type != "continuous" and lim is not None and lim.lower is not None
+                       and lim.upper is not None and lim.upper > lim.lower)
+            cfg[name] = float(rng.uniform(lim.lower, lim.upper) if bounded else rng.uniform(-3, 3))
+        values = dict(cfg)
+        for j in urdf.robot.joints:
+            if j.mimic is not None:
+                values[j.name] = j.mimic.multiplier * values[j.mimic.joint] + j.mimic.offset
+        for name, v in values.items():
+            jm = model.joints[model.getJointId(name)]
+            if jm.nq == 1:
+                q[jm.idx_q] = v
+            elif jm.nq == 2:  # continuous: (cos, sin)
+                q[jm.idx_q:jm.idx_q + 2] = np.cos(v), np.sin(v)
+            else:
+                raise ValueError(f"{path}: joint {name!r} with {jm.nq} configuration variables")
+        urdf.update_cfg(cfg)
+        pin.framesForwardKinematics(model, data, q)
+        for link in urdf.link_map:
+            T = urdf.get_transform(link, urdf.base_link)
+            M = data.oMf[model.getFrameId(link, pin.FrameType.BODY)].homogeneous
+            worst = max(worst, float(np.abs(T - M).max()))
+    return worst

@@ -90,3 +90,14 @@ def test_calibration_against_a_perturbed_urdf(tmp_path, name, capsys):
         want = (B * dt.oMf[true.getFrameId(link)] * M).translation
         err.append(np.linalg.norm(got - want))
     assert np.sqrt(np.mean(np.square(err))) < 0.5 * floor_p
+
+
+def test_the_second_parser_check_sees_a_tenth_of_a_millimetre(tmp_path, ur10):
+    """The export check's comparator (yourdfpy against Pinocchio): the same file agrees to
+    rounding; Pinocchio on a copy with the joint origins moved ~0.1 mm disagrees."""
+    from oracle import second_parser_mismatch
+    nominal, moved = tmp_path / "ur10.urdf", tmp_path / "moved.urdf"
+    nominal.write_text(ur10.urdf_xml)
+    moved.write_text(perturbed_urdf(ur10.urdf_xml, np.random.default_rng(4), mm=0.1, deg=0.0))
+    assert second_parser_mismatch(nominal) < 1e-12
+    assert second_parser_mismatch(nominal, pinocchio_path=moved) > 5e-5

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pinocchio as pin
+import pytest
 
 import kincal_pin as kp
 from kincal_pin.cli import main
@@ -52,25 +53,32 @@ def test_sensitivity_of_hybrid5dof_ranks_its_table_2(tmp_path):
     assert all(p["max_position_error_m"] > 0 for p in d["parameters"])
 
 
-def test_sensitivity_on_a_local_dask_cluster_equals_the_serial_run():
+def test_sensitivity_in_the_local_pool_and_on_a_dask_scheduler_equals_the_serial_run():
+    """The local default (a pool of processes) and an existing Dask scheduler by its address
+    (here a small cluster on 127.0.0.1) give the serial run's numbers exactly."""
+    from dask.distributed import LocalCluster
     robot = kp.load_robot("cmm3dof")
-    serial = sensitivity(robot, "tip", params="dh", samples=60, levels=6, seed=3)
-    dask = sensitivity(robot, "tip", params="dh", samples=60, levels=6, seed=3,
-                       scheduler=None, workers=2)
-    assert np.array_equal(serial.position, dask.position)
-    assert np.array_equal(serial.orientation, dask.orientation)
-    assert serial.reduced == dask.reduced
+    kw = dict(params="dh", samples=60, levels=6, seed=3)
+    serial = sensitivity(robot, "tip", **kw)
+    pooled = sensitivity(robot, "tip", scheduler="local", workers=2, **kw)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp://",
+                      host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster:
+        dask = sensitivity(robot, "tip", scheduler=cluster.scheduler_address, **kw)
+    for other in (pooled, dask):
+        assert np.array_equal(serial.position, other.position)
+        assert np.array_equal(serial.orientation, other.orientation)
+        assert serial.reduced == other.reduced
 
 
-def test_closed_loop_sensitivity_on_dask_is_identical_too():
+def test_closed_loop_sensitivity_in_the_pool_is_identical_too():
     """Each task closes its loops from the nominal closure, whatever ran before it on its
     worker: bit-identical to the serial run."""
     robot = kp.load_robot("hybrid5dof")
     kw = dict(samples=8, levels=2, seed=5)
     serial = sensitivity(robot, "tool", **kw)
-    dask = sensitivity(robot, "tool", scheduler=None, workers=2, **kw)
-    assert np.array_equal(serial.position, dask.position)
-    assert np.array_equal(serial.orientation, dask.orientation)
+    pooled = sensitivity(robot, "tool", scheduler=None, workers=2, **kw)
+    assert np.array_equal(serial.position, pooled.position)
+    assert np.array_equal(serial.orientation, pooled.orientation)
 
 
 def test_sensitivity_defaults_and_bad_links(capsys):
@@ -82,17 +90,39 @@ def test_sensitivity_defaults_and_bad_links(capsys):
     assert "nosuch" in err and err.count("kincal: error:") == 1
 
 
-def test_the_local_dask_cluster_listens_on_loopback_only():
-    """The workers of run_tasks' local cluster listen on 127.0.0.1 only (their nannies,
-    their servers)."""
-    from kincal_pin.parallel import run_tasks
+def _listening(_):
+    """The addresses this process listens on, and its process id."""
+    import os
 
-    def listening(_):
-        import psutil
-        return sorted({s.laddr.ip for s in psutil.Process().net_connections(kind="inet")
-                       if s.status == "LISTEN"})
-    seen = run_tasks(listening, [0, 1], scheduler=None, workers=2)
-    assert all(ips == ["127.0.0.1"] for ips in seen), seen
+    import psutil
+    return os.getpid(), sorted({s.laddr.ip for s in psutil.Process().net_connections(kind="inet")
+                                if s.status == "LISTEN"})
+
+
+def test_the_local_pool_runs_in_other_processes_and_opens_no_port():
+    """The local default is a pool of worker processes (not this one) that listen nowhere:
+    no scheduler, no nannies, no dashboard."""
+    import os
+
+    from kincal_pin.parallel import run_tasks
+    seen = run_tasks(_listening, range(4), scheduler="local", workers=2)
+    assert all(ips == [] for _, ips in seen), seen
+    assert os.getpid() not in {pid for pid, _ in seen} and len({pid for pid, _ in seen}) <= 2
+
+
+def test_a_scheduler_address_without_the_dask_extra_is_one_clear_error(monkeypatch):
+    """Dask is an extra: a tcp:// scheduler without it says how to install it, before any
+    work; serial and local need no Dask at all."""
+    import sys
+
+    from kincal_pin.errors import KincalError
+    from kincal_pin.parallel import run_tasks
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import fails as if missing
+    monkeypatch.setitem(sys.modules, "dask", None)
+    with pytest.raises(KincalError, match=r"Dask is not installed; install the extra with "
+                                          r"pip install 'kincal_pin\[dask\]'"):
+        run_tasks(abs, [-1, -2], scheduler="tcp://127.0.0.1:8786")
+    assert run_tasks(abs, [-1, -2, -3], scheduler="local", workers=2) == [1, 2, 3]
 
 
 def test_serial_tasks_report_progress_like_the_cluster():

@@ -26,6 +26,7 @@ import time
 
 import numpy as np
 
+from ..progress import bar
 from .lm import SolveResult
 
 GLOBAL_SOLVERS = ("ga", "pso", "qpso", "sapso", "de")
@@ -71,20 +72,26 @@ def solve_global(problem, x0: np.ndarray, free: np.ndarray, method: str, lower: 
         n_eval[0] += len(Z)
         return population_costs(problem, x0, idx, Z)
 
+    done = [0]  # generations shown on the bar
+
     def report(gen, best):
         history.append(float(best))
+        shown.update(max(0, min(gen, generations) - done[0]))
+        done[0] = max(done[0], min(gen, generations))
+        shown.set_postfix_str(f"best cost {best:.4g}", refresh=False)
         if progress is not None and (gen % 10 == 0 or gen == generations):
             progress(f"{method}: generation {gen}/{generations}, best cost {best:.6g} "
                      f"({n_eval[0]} evaluations, {time.perf_counter() - t0:.1f} s)")
 
     rng = np.random.default_rng(seed)
-    if method in ("ga", "pso"):
-        z = _pymoo(method, costs, lo, hi, population, generations, seed, report)
-    elif method == "de":
-        z = _de(costs, lo, hi, population, generations, seed, report)
-    else:
-        z = swarm(costs, lo, hi, population, generations, rng, report,
-                  crossover=method == "qpso", annealing=method == "sapso")
+    with bar(f"{method} generations", total=generations, unit="gen") as shown:
+        if method in ("ga", "pso"):
+            z = _pymoo(method, costs, lo, hi, population, generations, seed, report)
+        elif method == "de":
+            z = _de(costs, lo, hi, population, generations, seed, report)
+        else:
+            z = swarm(costs, lo, hi, population, generations, rng, report,
+                      crossover=method == "qpso", annealing=method == "sapso")
     x = x0.copy()
     x[idx] = z
     best = costs(z[None])[0]
