@@ -20,7 +20,7 @@ from .result import CalibrationResult
 from .robot import Robot, load_robot
 from .simulate import Simulation, simulate, simulate_contact
 
-__version__ = "0.1.0"  # the one version string: pyproject.toml reads it (dynamic version)
+__version__ = "0.2.0.dev0"  # the one version string: pyproject.toml reads it (dynamic version)
 _logging.getLogger(__name__).addHandler(_logging.NullHandler())
 
 __all__ = [

@@ -8,9 +8,9 @@
 ``--lowest`` and ``--highest`` create a virtual environment of their own (``.venv-lowest``,
 ``.venv-highest`` at the top of the repository, reused when the requirements are the same),
 install there the wheel of a clean copy of the source tree with its dependencies and the
-test extra (lowest: each requirement's lower bound pinned, ``name==X`` for ``name>=X``, and
-the packages they need at whatever version pip resolves for them; highest: the newest release
-within each range, ``--upgrade``), print the versions of the direct dependencies, and run
+test extra (lowest: each dependency's lower bound pinned, ``name==X`` for ``name>=X``, and
+what they need, and the test tools, at whatever version pip resolves for them; highest: the
+newest release within each range, ``--upgrade``), print the versions of the direct dependencies, and run
 pytest against the installed package. Without pytest arguments, the whole suite.
 
 ``--freeze`` writes ``constraints.txt``: the exact version of every package that
@@ -38,10 +38,10 @@ ROOT = dev.ROOT
 _REQ = re.compile(r"^\s*([A-Za-z0-9_.-]+)(\[[^\]]*\])?\s*(.*?)\s*(;.*)?$")
 
 
-def requirements() -> list[str]:
+def requirements() -> tuple[list[str], list[str]]:
     """The dependencies and the test extra of pyproject.toml, as written."""
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    return list(project["dependencies"]) + list(project["optional-dependencies"]["test"])
+    return list(project["dependencies"]), list(project["optional-dependencies"]["test"])
 
 
 def lowest(reqs: list[str]) -> list[str]:
@@ -62,8 +62,8 @@ def _name(req: str) -> str:
 def run(which: str, pytest_args: list[str]) -> int:
     env_dir = ROOT / f".venv-{which}"
     py = env_dir / "bin" / "python"
-    reqs = requirements()
-    wanted = lowest(reqs) if which == "lowest" else reqs
+    reqs, test = requirements()
+    wanted = (lowest(reqs) if which == "lowest" else reqs) + test
     stamp = env_dir / ".kincal-requirements"
     digest = hashlib.sha256("\n".join(wanted).encode()).hexdigest()
     if not py.exists():

@@ -60,3 +60,18 @@ def _exported_urdfs_agree_with_a_second_parser(monkeypatch):
         if path.exists():  # (a test may remove what it wrote)
             worst = second_parser_mismatch(path)
             assert worst < 1e-9, f"{path}: yourdfpy and Pinocchio differ by {worst:.3g}"
+
+
+#: a test over this many seconds of its own (call) time belongs under the ``slow`` marker
+SLOW_S = 30.0
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Name the tests that ran over SLOW_S without the ``slow`` marker (pyproject.toml
+    registers it; CI runs every test, ``-m 'not slow'`` leaves them out)."""
+    over = [r for r in terminalreporter.stats.get("passed", []) + terminalreporter.stats.get(
+            "failed", []) if r.when == "call" and r.duration > SLOW_S and "slow" not in r.keywords]
+    if over:
+        terminalreporter.write_line(
+            f"tests over {SLOW_S:g} s without the slow marker: " + ", ".join(
+                f"{r.nodeid} ({r.duration:.0f} s)" for r in over), yellow=True)

@@ -60,3 +60,46 @@ def test_installed_cli_runs_every_subcommand_help_and_loads_robots(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "site-packages" in r.stdout
+
+
+@needs_install
+def test_one_version_string_and_a_changelog_that_names_it():
+    """The wheel's version is kincal_pin.__version__ (pyproject reads it); the CHANGELOG keeps
+    an Unreleased section on top and dated releases below, newest first, none newer than it."""
+    import re
+
+    from packaging.version import Version
+    assert metadata.version("kincal_pin") == kincal_pin.__version__
+    text = (ROOT / "CHANGELOG.md").read_text()
+    heads = re.findall(r"^## \[([^\]]+)\](?: - (\d{4}-\d{2}-\d{2}))?$", text, re.M)
+    assert heads[0] == ("Unreleased", "")
+    released = [(Version(v), d) for v, d in heads[1:]]
+    assert released and all(d for _, d in released)
+    assert [v for v, _ in released] == sorted((v for v, _ in released), reverse=True)
+    assert released[0][0] < Version(kincal_pin.__version__)
+
+
+def test_the_dependencies_are_ranges_and_the_constraints_pin_each_one():
+    """Every dependency has a lower bound (an upper bound only with a comment saying why);
+    constraints.txt pins every one of them, and the dask extra, to an exact version within
+    its range."""
+    import tomllib
+
+    from packaging.requirements import Requirement
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    pins = {}
+    for line in (ROOT / "constraints.txt").read_text().splitlines():
+        if line and not line.startswith("#"):
+            name, _, version = line.partition("==")
+            pins[name.lower().replace("_", "-")] = version
+    lines = (ROOT / "pyproject.toml").read_text().splitlines()
+    for text in project["dependencies"] + project["optional-dependencies"]["dask"]:
+        req = Requirement(text)
+        ops = {s.operator for s in req.specifier}
+        assert ">=" in ops and "==" not in ops, text
+        if "<" in ops:  # the reason is on the comment lines just above
+            at = next(i for i, x in enumerate(lines) if f'"{text}"' in x)
+            assert lines[at - 1].strip().startswith("#") and "Upper bound" in " ".join(
+                lines[at - 3:at]), text
+        name = req.name.lower().replace("_", "-")
+        assert name in pins and req.specifier.contains(pins[name]), (text, pins.get(name))
