@@ -237,6 +237,8 @@ def _inverse_normal(H: np.ndarray) -> np.ndarray:
     definite by construction, 30 us at 30 parameters), the pseudo-inverse where it is not
     (116 us)."""
     from scipy.linalg import LinAlgError, cho_factor, cho_solve
+    if not len(H):  # nothing identifiable (every frame known): SciPy < 1.14 refuses 0 x 0
+        return np.zeros((0, 0))
     try:
         return cho_solve(cho_factor(H, check_finite=False), np.eye(len(H)), check_finite=False)
     except (LinAlgError, ValueError):
