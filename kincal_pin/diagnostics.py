@@ -153,7 +153,7 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
     med = float(np.median(pose_err)) if pos else 0.0
     mad = _robust_sigma(pose_err) if pos else 0.0
     scale = max(mad, 1e-12)
-    bad = np.flatnonzero(pose_err > med + 5 * scale) if len(pose_err) >= 10 else []
+    bad = np.flatnonzero(pose_err > med + 5 * scale) if len(pose_err) >= 10 else np.zeros(0, int)
     if len(bad):
         rows = ", ".join(str(int(meas.rows[i])) for i in bad[:10])
         out.append(Diagnostic(

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Iterable
+import os
+from collections.abc import Iterable
 
 
 class KincalError(Exception):
@@ -17,7 +18,7 @@ class RobotLoadError(KincalError):
         line: line number in the file, where known.
     """
 
-    def __init__(self, source: str, message: str, line: int | None = None):
+    def __init__(self, source: str | os.PathLike[str], message: str, line: int | None = None):
         self.source = str(source)
         self.line = line
         where = self.source if line is None else f"{self.source}:{line}"

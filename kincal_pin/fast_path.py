@@ -72,7 +72,11 @@ class MarkerRows:
     def __init__(self, prob, x, kinematic: bool, jacobian: bool, cols: dict):
         self.n, self.x, self.kinematic, self.jacobian = len(prob.qs), x, kinematic, jacobian
         self.sigmas, self.cols = prob.sigmas, cols
-        self.world, self.sensor, self.Ml, self.Jk, self.Tg = {}, {}, {}, {}, {}
+        self.world: dict = {}
+        self.sensor: dict = {}
+        self.Ml: dict = {}
+        self.Jk: dict = {}
+        self.Tg: dict = {}
 
     def put(self, Jr: np.ndarray, k: int, A, part: str) -> None:
         """``Jr`` (N, rows, n) = ``A Ml_k[part]`` on marker k's columns, zero elsewhere, with
@@ -247,7 +251,8 @@ class PoseRows:
         self.prob = prob
         #: the marker frames (``MarkerFrames``) or None where they do not apply; made with
         #: the first Jacobian (a model copy and its Data: 450 us on TALOS)
-        self._frames, self._use_frames = None, marker_frames
+        self._frames: MarkerFrames | None = None
+        self._use_frames = marker_frames
         self._markers = {m.index: m for m in prob.meas.markers}
         self._cols = {way: {m.index: Columns(prob, m.index, tool_kind(m) is None, way)
                             for m in prob.meas.markers} for way in (True, False)}

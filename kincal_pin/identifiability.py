@@ -125,7 +125,8 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6,
         # factored by blocks of rows (the R of stacked R factors is the R of J)
         step = max(20 * n, 65536)
         parts = [np.linalg.qr(J[i:i + step], mode="r") for i in range(0, J.shape[0], step)]
-        J = np.linalg.qr(np.vstack(parts), mode="r") if len(parts) > 1 else parts[0]
+        # numpy's stub types every mode as QRResult; mode="r" returns the R array
+        J = np.linalg.qr(np.vstack(parts), mode="r") if len(parts) > 1 else parts[0]  # type: ignore[assignment]
     norms = np.linalg.norm(J, axis=0)
     scale = norms.max() if n else 1.0
     dead = norms <= 1e-10 * scale
@@ -213,5 +214,5 @@ def _prune(R: np.ndarray, unique: float) -> set:
         near = np.flatnonzero(v >= 0.5 * v.max())
         out.add(alive.pop(int(near[-1])))
         if alive:
-            Ra = np.linalg.qr(R[:, alive], mode="r")
+            Ra = np.linalg.qr(R[:, alive], mode="r")  # type: ignore[assignment]  # an array (numpy's stub: QRResult)
     return out

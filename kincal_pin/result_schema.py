@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -488,7 +489,7 @@ def _path(loc, at: str = "") -> str:
     return (out + at).lstrip(".")
 
 
-def _describe(error: dict) -> str:
+def _describe(error: Mapping[str, Any]) -> str:
     """One line for pydantic's first error: the key's path and what is wrong with it."""
     ctx = error.get("ctx") or {}
     key = _path(error["loc"], ctx.get("at", ""))

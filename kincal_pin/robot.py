@@ -11,7 +11,8 @@ import io
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -22,6 +23,10 @@ from .errors import (KincalError, ModelError, RobotLoadError, UnknownFrame, Unkn
 from .geometry import MAX_ANGLE_RAD, MAX_LENGTH_M, is_prismatic  # noqa: F401 (public here too)
 from .io.paths import ResourceRoots
 from .registry import REGISTRY, robot_path
+
+if TYPE_CHECKING:
+    from .kinematics.base import Kinematics
+    from .loops.definition import LoopSpec
 
 _XACRO_SUFFIXES = (".xacro", ".urdf.xacro")
 
@@ -61,7 +66,8 @@ class Robot:
 
     name: str
     model: pin.Model
-    urdf_xml: str
+    #: None for an MJCF model (no URDF export)
+    urdf_xml: str | None
     source: str
     urdf_path: Path | None = None
     package_dirs: list[Path] = field(default_factory=list)
@@ -69,7 +75,7 @@ class Robot:
     #: the arguments of ``load_robot`` that rebuild this robot (saved in result files)
     load_args: dict = field(default_factory=dict)
     #: loop definitions (``kincal:`` elements of the description), empty for a tree
-    loops: object = None
+    loops: LoopSpec | None = None
     #: the folders the description may read from (meshes, includes): its own and the given ones
     resources: ResourceRoots = field(default_factory=ResourceRoots)
     #: every file the load read (description, xacro includes, loop sidecar): never an output
@@ -79,7 +85,7 @@ class Robot:
 
     #: the robot's kinematics (``kincal_pin.kinematics``): serial or closed-loop, built by
     #: the loader; everything else asks it instead of asking whether there are loops
-    kinematics: object = field(default=None, repr=False, compare=False)
+    kinematics: Kinematics = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         from .kinematics import kinematics_of
@@ -332,19 +338,20 @@ def _check_size(source: str, what: str, n: int, line=None) -> None:
                              f"links and slows quadratically with the count); {lift}", line=line)
 
 
-def _check_depth(source: str, parent_of: dict, line=None) -> None:
+def _check_depth(source: str, parent_of: dict[str, tuple[str, ...]], line=None) -> None:
     """Refuse a chain deeper than the stack allows Pinocchio's recursive parser to walk."""
     limit = _max_depth()
     depth: dict[str, int] = {}
     for start in parent_of:
-        path, link = [], start
+        path: list[str] = []
+        link = start
         while link in parent_of and link not in depth and len(path) <= len(parent_of):
             path.append(link)
             link = parent_of[link][0]
         base = depth.get(link, 0)
         for k, lk in enumerate(reversed(path)):
             depth[lk] = base + k + 1
-    deepest = max(depth, key=depth.get, default=None)
+    deepest = max(depth, key=depth.__getitem__, default=None)
     if deepest is not None and depth[deepest] > limit:
         raise RobotLoadError(source, f"a chain {depth[deepest]} joints deep (to link "
                              f"{deepest!r}), deeper than {limit}: Pinocchio's URDF parser "
@@ -375,7 +382,8 @@ def _parse_urdf(text: str, source: str) -> etree._Element:
     _check_size(source, "joints", len(root.findall("joint")), line=root.sourceline)
     links = {e.get("name") for e in link_elements}
     seen_joints: dict[str, int] = {}
-    parent_of: dict[str, tuple[str, int]] = {}
+    #: child link -> (joint, its line, parent link)
+    parent_of: dict[str, tuple[str, int, str]] = {}
     for j in root.findall("joint"):
         name = j.get("name")
         if not name:
@@ -527,7 +535,7 @@ def _pinocchio(source, what: str, label: str, build):
         try:
             out = build()
         except Exception as exc:
-            failed = exc
+            failed: Exception | None = exc
         else:
             failed = None
     if failed is not None:

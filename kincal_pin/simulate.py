@@ -105,10 +105,10 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
         raise InvalidArgument(f"draw={draw!r}: normal or uniform")
     if errors is None:
         tol = prob.tolerances(tolerance, declared=tolerance is None)
-        for i, p in enumerate(prob.parameters[:prob.n_geometric]):
+        for i, par in enumerate(prob.parameters[:prob.n_geometric]):
             t = tol[i]
             x[i] = rng.normal(0, t) if draw == "normal" else rng.uniform(-t, t)
-            if p.group == "compliance":  # a joint yields, it does not stiffen: c >= 0
+            if par.group == "compliance":  # a joint yields, it does not stiffen: c >= 0
                 x[i] = abs(x[i])
     else:
         unknown = set(errors) - set(prob.names[:prob.n_geometric])
@@ -147,6 +147,7 @@ def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | No
     (a plane: signed distance = noise; a point: tool point = point + noise (3)); for a
     distance, as drawn, with the measured distance = true distance + noise. ``noise`` [m].
     """
+    from .measurements.kind import ToolPointKind
     from .measurements.kinds import KINDS, TOOL_KINDS
     if kind not in TOOL_KINDS:
         raise InvalidArgument(f"kind={kind!r}: one of {', '.join(TOOL_KINDS)}")
@@ -195,7 +196,9 @@ def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | No
     else:  # a pivot 0.3-0.6 m from a tool point
         truth_t = [c + rng.normal(size=3) * 0.25 for c in seeds]
     ids = np.arange(n_poses) % n_targets
-    qs, dist, tries = [], [], 0
+    qs: list[np.ndarray] = []
+    dist: list[float] = []
+    tries = 0
     while len(qs) < n_poses and tries < 50 * n_poses:
         tries += 1
         qr = robot.kinematics.sample(1, rng)[0]
@@ -225,6 +228,7 @@ def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | No
                    distance=np.array(dist) if kind == "distance" else None)
     meas = Measurements(names, np.array(qs), [m], source="simulation")
     k = KINDS[kind]
+    assert isinstance(k, ToolPointKind)  # kind is checked above: plane, point or distance
     targets = {k.target_name(marker, j): np.asarray(v, float) for j, v in enumerate(truth_t)}
     truth = {nm: float(v) for nm, v in zip(prob.names[:prob.n_geometric], x)}
     return Simulation(meas, truth, params, pin.SE3.Identity(),

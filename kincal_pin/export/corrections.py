@@ -74,6 +74,7 @@ def nearest_rpy(R: np.ndarray, reference) -> np.ndarray:
         c = ref + (c - ref + np.pi) % (2 * np.pi) - np.pi
         if best is None or np.abs(c - ref).sum() < np.abs(best - ref).sum() - 1e-15:
             best = c
+    assert best is not None  # two candidates
     return best
 
 

@@ -109,7 +109,7 @@ class _Source:
     """The description's files, read as XML (never evaluated): the joints and properties of
     the main file outside macros, and how often each name is used in any expression."""
 
-    def __init__(self, robot):
+    def __init__(self, robot) -> None:
         self.path = source_xacro(robot)
         files = [self.path] + [Path(f) for f in robot.input_files[1:]
                                if str(f).endswith(_SUFFIXES)]
@@ -122,7 +122,7 @@ class _Source:
         self.elsewhere: set[str] = set()  # joints named literally in an included file
         self.uses: Counter = Counter()
         self.definitions: Counter = Counter()
-        self.relative_files = []
+        self.relative_files: list[str] = []
         for k, f in enumerate(files):
             root = self.tree.getroot() if k == 0 else _parse(f)
             if root is None:
@@ -150,7 +150,7 @@ class _Source:
         if re.search(r"load_yaml\(\s*['\"](?!/)", text):
             self.relative_files.append("a load_yaml file")
 
-    def writable_property(self, name: str) -> tuple[object, str]:
+    def writable_property(self, name: str) -> tuple[etree._Element | None, str]:
         """The property element ``name`` if its value may be replaced, else the reason."""
         els = self.properties.get(name, [])
         if self.definitions[name] != 1 or len(els) != 1:
@@ -191,7 +191,9 @@ def _plan(src: _Source, jo) -> tuple[list, str]:
     origin = els[0].find("origin")
     new = {"xyz": jo.corrected.translation, "rpy": jo.corrected_rpy()}
     old = {"xyz": jo.nominal.translation, "rpy": jo.nominal_rpy}
-    writes, why = [], []
+    #: (element or "origin", attribute, component or None, value)
+    writes: list[tuple[object, str, int | None, float]] = []
+    why: list[str] = []
     for attr in ("xyz", "rpy"):
         changed = [i for i in range(3) if abs(new[attr][i] - old[attr][i]) > CHANGED]
         if not changed:
@@ -280,8 +282,8 @@ def export_xacro(result, path: str | os.PathLike, overwrite: bool = False,
         root[-1].tail = "\n"
     if not_written:
         by_reason: dict[str, list] = {}
-        for n, r in not_written.items():
-            by_reason.setdefault(r, []).append(n)
+        for joint, r in not_written.items():
+            by_reason.setdefault(r, []).append(joint)
         notes.append(f"corrected xacro: {len(not_written)} joint origin(s) could not be written "
                      "back and are left as they were (the corrected URDF and the origins YAML "
                      "have them): " + "; ".join(f"{', '.join(names)} ({r})"

@@ -496,8 +496,8 @@ class _Interpreter:
             raise UnsafeExpression(f"name {n!r} is not plain data ({type(v).__name__})")
         raise NameError(f"name {n!r} is not defined")
 
-    def _function(self, node) -> tuple[str, Callable]:
-        """The function a call names literally: ``f`` or ``ns.f``."""
+    def _function(self, node) -> tuple[str, Callable | None]:
+        """The function a call names literally: ``f`` or ``ns.f`` (None: ``map``, ``filter``)."""
         if type(node) is ast.Name:
             n = node.id
             if self._bound(n)[0]:
@@ -743,7 +743,7 @@ class _Interpreter:
                 kwargs[kw.arg] = self.ev(kw.value)
         return args, kwargs
 
-    def comprehension(self, node):
+    def comprehension(self, node) -> Any:
         results: list = []
 
         def loop(gens):

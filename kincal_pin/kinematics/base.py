@@ -106,7 +106,7 @@ class Kinematics(ABC):
         frames ``frame_ids`` see it: a tree's chains from the root to the marker links
         (``diagnostics.axis_effects`` compares them before and after a calibration)."""
         model = self.robot.model
-        out = set()
+        out: set[int] = set()
         for f in frame_ids:
             out.update(j for j in model.supports[model.frames[f].parentJoint]
                        if j > 0 and model.joints[j].nv == 1)

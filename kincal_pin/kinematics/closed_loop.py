@@ -70,10 +70,12 @@ class ClosedLoopKinematics(Kinematics):
 
     def close(self, readings: np.ndarray):
         cl = self.closed_loop()
+        q_reference = cl.q_reference
+        assert q_reference is not None  # closed by closed_loop()
         closed, ok = np.empty((len(readings), cl.model.nq)), np.ones(len(readings), bool)
         for i, a in enumerate(readings):
             try:
-                cl.q = cl.q_reference.copy()
+                cl.q = q_reference.copy()
                 closed[i] = cl.solve(a)
             except LoopNotClosed:
                 ok[i] = False
@@ -271,7 +273,7 @@ def sample_closed(robot, n: int, rng: np.random.Generator, margin: float = 0.05,
     span = hi - lo
     alo, ahi = lo + margin * span, hi - margin * span
     s_ref = cl.closeness_to_singularity(cl.q_reference)
-    out = []
+    out: list[np.ndarray] = []
     refused = {} if refused is None else refused
     for reason in ("unreachable", "near-singular", "passive limits"):
         refused.setdefault(reason, 0)

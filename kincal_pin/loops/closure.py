@@ -12,6 +12,8 @@ warm-started from the last solution. Derivatives follow from the implicit functi
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dgesv
@@ -142,11 +144,11 @@ class ClosedLoop:
         self._rows = tuple(rows)
         self.q = pin.neutral(m) if q_reference is None else np.asarray(q_reference, float).copy()
         #: the reference assembly (closed by the first solve): where a failed walk restarts
-        self.q_reference = None
+        self.q_reference: np.ndarray | None = None
         #: (q, closure Jacobian at q) of the last closure (to round-off): a walk that starts
         #: where the last one ended (forward kinematics along a trajectory) takes its first
         #: predictor from it instead of evaluating the closure again
-        self._last_closed = None
+        self._last_closed: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ residual
     def residual(self, q: np.ndarray, jacobian: bool = True):
@@ -162,16 +164,16 @@ class ClosedLoop:
             cm.calc(m, d, cd)
             if kind == "point":
                 r[i:j] = cd.constraint_position_error
-                if jacobian:
+                if J is not None:
                     J[i:j] = cm.jacobian(m, d, cd)
             elif kind == "planar":
                 r[i:j] = cd.constraint_position_error[:2]
-                if jacobian:
+                if J is not None:
                     J[i:j] = cm.jacobian(m, d, cd)[:2]
             else:
                 e = cd.constraint_position_error
                 r[i:j] = e
-                if jacobian:
+                if J is not None:
                     M = pin.exp6(e)  # aMb
                     J[i:j] = pin.Jlog6(M) @ M.inverse().action @ cm.jacobian(m, d, cd)
         return r, J
@@ -211,7 +213,7 @@ class ClosedLoop:
         starts = [self.q if q_guess is None else np.asarray(q_guess, float)]
         if self.q_reference is not None:
             starts.append(self.q_reference)
-        err = None
+        err: LoopNotClosed | None = None
         for start in starts:
             try:
                 q = self._walk(start.copy(), q_act)
@@ -222,6 +224,7 @@ class ClosedLoop:
             if self._last_closed is not None and self._last_closed[0] is q:
                 self._last_closed = (self.q, self._last_closed[1])  # the same pose, wrapped
             return self.q
+        assert err is not None  # starts is never empty: every walk failed
         raise err
 
     def _walk(self, q: np.ndarray, q_act: np.ndarray) -> np.ndarray:
@@ -285,7 +288,8 @@ class ClosedLoop:
         q[self._revolute_q] = np.arctan2(np.sin(q[self._revolute_q]), np.cos(q[self._revolute_q]))
         return q
 
-    def close(self, q: np.ndarray, free_v: np.ndarray, where: str = "") -> np.ndarray:
+    def close(self, q: np.ndarray, free_v: np.ndarray,
+              where: str | Callable[[], str] = "") -> np.ndarray:
         """Close the loops moving only the velocity indices ``free_v`` (damped Gauss-Newton).
 
         With ``free_v`` the passive joints this is forward kinematics; with the actuated

@@ -423,12 +423,14 @@ def loops_from_yaml(path, links: set[str], joints: dict[str, str]) -> LoopSpec:
         raise LoopDefinitionError(src, "expected a mapping with closed_loop, type, name_mot")
     # a key left empty (None) is an empty list; any other non-list (closed_loop: 0.0, a
     # string) is refused, not read as "no loops"
-    pairs, types, mots = ([] if d.get(k) is None else d.get(k)
-                          for k in ("closed_loop", "type", "name_mot"))
-    for key, val in (("closed_loop", pairs), ("type", types), ("name_mot", mots)):
+    lists: dict[str, list] = {}
+    for key in ("closed_loop", "type", "name_mot"):
+        val = [] if d.get(key) is None else d.get(key)
         if not isinstance(val, list):
             raise LoopDefinitionError(src, f"{key}: expected a list, got {type(val).__name__} "
                                       f"{val!r:.60}")
+        lists[key] = val
+    pairs, types, mots = lists["closed_loop"], lists["type"], lists["name_mot"]
     for key in ("joint_name", "joint_type"):
         if d.get(key) is not None and not isinstance(d.get(key), list):
             raise LoopDefinitionError(src, f"{key}: expected a list, got "

@@ -117,7 +117,7 @@ class JointSpaceProblem:
         self.n_measurement_residuals = self.n_residuals = n * len(self.predicted)
         self._pred_i = [self.actuated.index(p) for p in self.predicted]
         self._kept_i = [self.actuated.index(k) for k in kept]
-        self._warm = None
+        self._warm: np.ndarray | None = None
         self.nominal = model
 
     @property
@@ -189,7 +189,7 @@ class JointSpaceProblem:
                 Q[i] = cl.solve(targets[i])
             except LoopNotClosed as exc:
                 raise LoopNotClosed(exc.loops, exc.residual, f"{self.source} pose {i}: {exc}") from None
-            if jacobian:
+            if D is not None:
                 dqp = cl.passive_parameter_jacobian(Q[i])[0][rows]
                 D[i, :, :prefix] = dqp[:, :prefix]
                 for k, a in enumerate(self._kept_i):

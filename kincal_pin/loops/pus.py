@@ -16,12 +16,16 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from ..errors import KincalError, LoopNotClosed
 from ..measurements.pose import skew
+
+if TYPE_CHECKING:
+    from .closure import GeometryLayout
 
 
 @dataclass
@@ -32,7 +36,7 @@ class PUSLegs:
     legs: list
     names: list
     platform: int
-    layout: object
+    layout: GeometryLayout
 
     @classmethod
     def of(cls, cl, platform: str = "platform") -> "PUSLegs":
@@ -88,6 +92,8 @@ class PUSGeometry:
     @functools.cached_property
     def _dgmk(self) -> np.ndarray:
         """dg, dm, dk, dL stacked per leg (6, 10, n_theta), made once."""
+        assert self.dg is not None and self.dm is not None and self.dk is not None \
+            and self.dL is not None, "made by from_model(..., derivatives=True)"
         return np.concatenate([self.dg, self.dm, self.dk, self.dL[:, None, :]], axis=1)
 
     @classmethod

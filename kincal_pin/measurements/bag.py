@@ -21,9 +21,11 @@ refused. Every failure of a damaged file is one ``MeasurementError`` naming the 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -140,7 +142,7 @@ def marker_sources(measure) -> list[MarkerSource]:
     out = [m if isinstance(m, MarkerSource) else MarkerSource.parse(m) for m in measure or []]
     if not out:
         raise MeasurementError(f"no marker source: give one per marker, {MarkerSource.SYNTAX}")
-    seen = {}
+    seen: dict[int, str] = {}
     for m in out:
         if m.index in seen:
             raise MeasurementError(f"marker {m.index} given twice ({seen[m.index]} and {m}); "
@@ -197,14 +199,15 @@ class _Recording:
         from rosbags.typesys import Stores, get_typestore
         self.src = str(path)
         self.ros1 = path.suffix == ".bag"
+        opener: Callable[[Path], Any]
         if self.ros1:
-            from rosbags.rosbag1 import Reader
+            from rosbags.rosbag1 import Reader as opener
         else:
-            from rosbags.rosbag2 import Reader
+            from rosbags.rosbag2 import Reader as opener
         with _damaged(self.src):
-            self.reader = stack.enter_context(Reader(path))
+            self.reader = stack.enter_context(opener(path))
             self.store = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_HUMBLE)
-            self.topics = {}
+            self.topics: dict[str, list] = {}
             for c in self.reader.connections:
                 self.topics.setdefault(c.topic, []).append(c)
 
@@ -306,12 +309,15 @@ def _joint_stream(rec: _Recording, topic: str, names: list[str], notes: list, co
     """(stamps [s], positions (N, J), velocities (N, J) or None, the joint names kept)."""
     conns = rec.connections(topic, (JOINT_STATE,), "joint states")
     cols: dict[tuple, np.ndarray] = {}
-    rows, vel, t, zero, bad = [], [], [], 0, 0
+    rows: list[np.ndarray] = []
+    vel: list[np.ndarray | None] = []
+    stamps: list[float] = []
+    zero = bad = 0
     seen, foreign = set(), set()
     want = {n: i for i, n in enumerate(names)}
     for log_ns, msg in rec.messages(conns):
         key = tuple(msg.name)
-        pos, v = np.asarray(msg.position, float), np.asarray(msg.velocity, float)
+        pos, speed = np.asarray(msg.position, float), np.asarray(msg.velocity, float)
         if len(pos) != len(key) or len(set(key)) != len(key):
             bad += 1
             continue
@@ -323,10 +329,10 @@ def _joint_stream(rec: _Recording, topic: str, names: list[str], notes: list, co
         row = np.where(idx >= 0, pos[np.maximum(idx, 0)], np.nan) if len(key) else \
             np.full(len(names), np.nan)
         rows.append(row)
-        vel.append(np.where(idx >= 0, v[np.maximum(idx, 0)], np.nan)
-                   if len(v) == len(key) and len(key) else None)
+        vel.append(np.where(idx >= 0, speed[np.maximum(idx, 0)], np.nan)
+                   if len(speed) == len(key) and len(key) else None)
         s, z = _stamp(msg.header, log_ns)
-        t.append(s)
+        stamps.append(s)
         zero += z
     counts["joint_messages"] = len(rows) + bad
     if not rows:
@@ -338,7 +344,7 @@ def _joint_stream(rec: _Recording, topic: str, names: list[str], notes: list, co
                                f"{', '.join(names)})", source=rec.src)
     k = [want[n] for n in kept]
     q = np.array(rows)[:, k]
-    t = np.array(t)
+    t = np.array(stamps)
     if foreign:
         notes.append(f"{topic}: joint(s) {', '.join(sorted(foreign))} are not the robot's "
                      "readings: ignored")
@@ -355,7 +361,7 @@ def _joint_stream(rec: _Recording, topic: str, names: list[str], notes: list, co
         notes.append(f"{topic}: {int(lacks.sum())} of {len(q)} message(s) lack a joint "
                      f"reading ({per or 'non-finite values'}): dropped")
     counts["joint_messages_incomplete"] = int(lacks.sum())
-    v = None
+    v: np.ndarray | None = None
     if all(x is not None for x in vel):
         v = np.array(vel)[:, k]
     keep = ~lacks
@@ -399,7 +405,12 @@ def _marker_stream(rec: _Recording, src: MarkerSource, notes: list, counts: dict
                                    f"{src.topic}:PARENT>CHILD:{src.index}={src.link}",
                                    source=rec.src)
         conns = rec.connections(src.topic, types, f"marker {src.index}")
-    t, P, R, frames, zero, bad, edges = [], [], [], set(), 0, 0, set()
+    stamps: list[float] = []
+    P: list[np.ndarray] = []
+    R: list[np.ndarray | None] = []
+    frames: set[str] = set()
+    edges: set[str] = set()
+    zero = bad = 0
 
     def add(stamped, log_ns, p, rot, inverse=False):
         nonlocal zero, bad
@@ -418,7 +429,7 @@ def _marker_stream(rec: _Recording, src: MarkerSource, notes: list, counts: dict
             p = -rot @ p
         s, z = _stamp(stamped.header, log_ns)
         zero += z
-        t.append(s)
+        stamps.append(s)
         P.append(p)
         R.append(rot)
         frames.add(stamped.header.frame_id.lstrip("/") if not inverse
@@ -441,12 +452,12 @@ def _marker_stream(rec: _Recording, src: MarkerSource, notes: list, counts: dict
                 elif (a, b) == (src.child, src.parent):
                     add(tr, log_ns, tr.transform.translation, tr.transform.rotation, inverse=True)
     name = f"marker {src.index} ({src})"
-    counts[f"marker{src.index}_samples"] = len(t) + bad
-    if not t and src.parent is not None:
+    counts[f"marker{src.index}_samples"] = len(stamps) + bad
+    if not stamps and src.parent is not None:
         raise MeasurementError(f"{name}: no transform between {src.parent} and {src.child} on "
                                f"{src.topic}; the edges there: {', '.join(sorted(edges)) or 'none'}",
                                source=rec.src)
-    if not t:
+    if not stamps:
         raise MeasurementError(f"{name}: no usable sample on {src.topic}", source=rec.src)
     if len(frames) > 1:
         raise MeasurementError(f"{name}: measured in several frames ({', '.join(sorted(frames))}); "
@@ -457,15 +468,15 @@ def _marker_stream(rec: _Recording, src: MarkerSource, notes: list, counts: dict
     if zero:
         notes.append(f"{name}: {zero} sample(s) with a zero header stamp: their recording time "
                      "used")
-    t = np.array(t)
+    t = np.array(stamps)
     order, late = _order(t)
     if late:
         notes.append(f"{name}: {late} sample(s) stamped before an earlier one: sorted by header "
                      "stamp")
     counts[f"marker{src.index}_out_of_order"] = late
-    P = np.array(P)[order]
+    Ps = np.array(P)[order]
     Rs = None if R[0] is None else np.array(R)[order]
-    return t[order], P, Rs
+    return t[order], Ps, Rs
 
 
 def read_bag(path, robot, joints_topic: str = "/joint_states", measure=(),
@@ -498,7 +509,8 @@ def read_bag(path, robot, joints_topic: str = "/joint_states", measure=(),
     for m in sources:
         robot.check_chain(m.link)
     _check_input(path)
-    notes, counts = [], {}
+    notes: list[str] = []
+    counts: dict[str, int] = {}
     with ExitStack() as stack:
         rec = _Recording(path, stack)
         t, q, v, names = _joint_stream(rec, joints_topic, list(robot.kinematics.reading_names),
@@ -521,15 +533,15 @@ def read_bag(path, robot, joints_topic: str = "/joint_states", measure=(),
     # per marker: the stretch of each sample; a pose needs a sample of every marker
     member = {}
     for m, tm, _, _ in streams:
-        s, unpaired, moving = pair(t, stretches, tm, opts.tolerance)
-        member[m.index] = s
+        stretch_of, unpaired, moving = pair(t, stretches, tm, opts.tolerance)
+        member[m.index] = stretch_of
         counts[f"marker{m.index}_unpaired"] = unpaired
         counts[f"marker{m.index}_moving"] = moving
-        notes.append(f"marker {m.index} ({m}): {len(tm)} sample(s), {int((s >= 0).sum())} in "
+        notes.append(f"marker {m.index} ({m}): {len(tm)} sample(s), {int((stretch_of >= 0).sum())} in "
                      f"still stretches, {moving} taken while the robot moved or settled "
                      f"(dropped), {unpaired} with no joint state within {opts.tolerance:g} s "
                      "(unpaired, dropped)")
-        if (s < 0).all():
+        if (stretch_of < 0).all():
             raise MeasurementError(
                 f"marker {m.index} ({m}): none of its {len(tm)} samples lies in a still "
                 f"stretch of {joints_topic} within {opts.tolerance:g} s of a joint state "

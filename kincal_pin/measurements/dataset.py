@@ -247,7 +247,7 @@ class Measurements:
                         None if m.target is None else m.target[idx],
                         None if m.distance is None else m.distance[idx])
              for m in self.markers],
-            source=self.source, rows=self.rows[idx], notes=list(self.notes), ordered=self.ordered,
+            source=self.source, rows=None if self.rows is None else self.rows[idx], notes=list(self.notes), ordered=self.ordered,
             payload_kg=self.payload_kg)
 
     def bind(self, robot: Robot) -> np.ndarray:
@@ -407,7 +407,8 @@ def _array(value, shape_tail: tuple, what: str, finite: bool = False) -> np.ndar
     if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail:
         want = "(N, " + ", ".join(map(str, shape_tail)) + ")"
         raise MeasurementError(f"{what}: shape {a.shape}, expected {want}", source="arrays")
-    bad = np.flatnonzero(~np.isfinite(a.reshape(len(a), -1)).all(axis=1)) if finite else ()
+    bad = np.flatnonzero(~np.isfinite(a.reshape(len(a), -1)).all(axis=1)) if finite else \
+        np.zeros(0, int)
     if len(bad):
         raise MeasurementError(f"{what}: row index {int(bad[0])} holds a value that is not a "
                                "finite number", source="arrays")

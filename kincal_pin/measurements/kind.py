@@ -47,6 +47,11 @@ class ResidualKind:
     #: it needs the sensor-to-base frame (the rows are in the sensor's frame)
     uses_sensor: bool = True
 
+    def fill(self, prob, ctx, m, blk, r, J) -> None:
+        """The rows of ``blk`` (marker ``m``) in ``r`` and ``J`` (``fast_path.PoseRows``): each
+        kind of marker rows fills its own (the ik and joint-space rows are not made there)."""
+        raise NotImplementedError
+
     def __repr__(self) -> str:
         return f"<residual kind {self.name}: {self.rows_per_pose} rows per pose [{self.unit}]>"
 

@@ -58,6 +58,7 @@ class RowLayout:
         from .kinds import KINDS, marker_kinds
         n, blocks, start = len(meas), [], 0
         if residual == "ik":
+            assert n_actuated is not None, "an ik layout needs n_actuated"
             kind = KINDS["ik"]
             k = meas.markers[0].index
             return cls([RowBlock(k, "ik", 0, n * n_actuated, n_actuated, kind.unit, kind.sigma)], n)

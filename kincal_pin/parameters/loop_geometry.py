@@ -78,7 +78,8 @@ class LoopGeometryErrors(ErrorModel):
     def for_offsets(cls, model: pin.Model, spec) -> "LoopGeometryErrors":
         """The actuated joints' reading offsets alone."""
         lay = GeometryLayout(model.njoints, len(spec.loops), len(spec.actuated))
-        cols, params = [], []
+        cols: list[int] = []
+        params: list[Parameter] = []
         cls._add_offsets(model, spec, lay, cols, params)
         return cls(model, spec, _selection(lay.n, cols), params, "offsets")
 

@@ -96,12 +96,13 @@ def position_frames(R, t, s, base: pin.SE3 | None = None):
     p_lin = np.array([sum(Rb[:, j] @ W[j, k] for j in range(3)) / 3 for k in range(3)])
     starts = [(umeyama(np.einsum("nij,j->ni", R, p_lin) + t, s), p_lin),
               (umeyama(t, s), np.zeros(3))]
-    best = None
+    best: tuple[float, pin.SE3, np.ndarray] | None = None
     for B0, p0 in starts:
         B, p = _alternate(B0, p0, R, t, s)
         c = _position_cost(B, p, R, t, s)
         if best is None or c < best[0]:
             best = (c, B, p)
+    assert best is not None  # two starts
     return best[1], best[2]
 
 
@@ -143,14 +144,17 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
             markers[m.index] = pin.SE3(np.eye(3), tools[m.index][0])
             continue
         if m.kind == "orientation":  # rotations only: R_meas = B_R R_link M_R
+            assert m.rotation is not None  # an orientation marker
             if B is None:
                 X, Z = hand_eye(R, t, m.rotation, np.zeros((len(R), 3)))
                 B = pin.SE3(Z.rotation.T, np.zeros(3))
                 markers[m.index] = pin.SE3(X.rotation, np.zeros(3))
             else:
-                Rm = project_so3(sum(Ri.T @ B.rotation.T @ Rc for Ri, Rc in zip(R, m.rotation)))
+                Rm = project_so3(sum((Ri.T @ B.rotation.T @ Rc for Ri, Rc in zip(R, m.rotation)),
+                                     np.zeros((3, 3))))
                 markers[m.index] = pin.SE3(Rm, np.zeros(3))
         elif m.has_orientation:
+            assert m.rotation is not None and m.position is not None  # a pose marker
             if B is None:
                 X, Z = hand_eye(R, t, m.rotation, m.position)
                 B = Z.inverse()
@@ -159,7 +163,7 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
                 Binv = B.inverse()
                 Xs = [pin.SE3(Ri, ti).inverse() * Binv * pin.SE3(Rc, tc)
                       for Ri, ti, Rc, tc in zip(R, t, m.rotation, m.position)]
-                Rm = project_so3(sum(x.rotation for x in Xs))
+                Rm = project_so3(sum((x.rotation for x in Xs), np.zeros((3, 3))))
                 markers[m.index] = pin.SE3(Rm, np.mean([x.translation for x in Xs], 0))
         else:
             B, p = position_frames(R, t, m.position, B)
@@ -186,7 +190,9 @@ def tool_starts(robot: Robot, meas: Measurements, link: dict | None = None) -> d
             R, t = _nominal_link_poses(robot, meas, f)
         else:
             R, t = link[f]
-        tk, refs = tool_kind(m).initial(m, R, t)
+        kind = tool_kind(m)
+        assert kind is not None  # one of tools
+        tk, refs = kind.initial(m, R, t)
         out[m.index] = (tk, refs)
     meas.cache[key] = (robot.model, out)
     return out

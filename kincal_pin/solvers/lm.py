@@ -45,7 +45,7 @@ def _settled(history: list, dof: int, J: np.ndarray | None = None,
     if not (len(history) > SETTLED_STEPS and history[-SETTLED_STEPS - 1] - history[-1]
             < SETTLED_COST * max(2 * history[-1] / dof, 1e-12)):
         return False
-    return J is None or gn_decrement(J, r) < SETTLED_COST * max(2 * history[-1] / dof, 1e-12)
+    return J is None or r is None or gn_decrement(J, r) < SETTLED_COST * max(2 * history[-1] / dof, 1e-12)
 
 
 def gn_decrement(J: np.ndarray, r: np.ndarray) -> float:
@@ -138,8 +138,8 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     free = np.asarray(free, bool)
     idx = np.flatnonzero(free)
     history: list[float] = []
-    cache = {}
-    settled = {}
+    cache: dict[bytes, tuple] = {}
+    settled: dict[str, np.ndarray] = {}
     # past DOGLEG_CONDITION the settle rule asks the Gauss-Newton model too (``_settled``)
     ill = condition > DOGLEG_CONDITION
 

@@ -5,7 +5,10 @@ Figs. 7d / 9d: measured positions coloured by error), and the solver's convergen
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -126,14 +129,14 @@ def convergence(d: dict):
 def _figure_plan(d: dict) -> dict:
     """{name: function drawing it} for every plot the result supports."""
     splits = [s for s in ("train", "validation") if d["metrics"]["calibrated"].get(s)]
-    plan = {}
+    plan: dict[str, Callable[[], Any]] = {}
     for s in splits:
-        plan[f"per_pose_{s}"] = lambda s=s: per_pose(d, s)
-        plan[f"boxes_{s}"] = lambda s=s: boxes(d, s)
-        plan[f"histograms_{s}"] = lambda s=s: histograms(d, s)
+        plan[f"per_pose_{s}"] = partial(per_pose, d, s)
+        plan[f"boxes_{s}"] = partial(boxes, d, s)
+        plan[f"histograms_{s}"] = partial(histograms, d, s)
         if d["data"][s]["markers"][0]["position_m"] is not None:  # not an attitude sensor
-            plan[f"spatial_map_{s}"] = lambda s=s: spatial_map(d, s)
-    plan["convergence"] = lambda: convergence(d)
+            plan[f"spatial_map_{s}"] = partial(spatial_map, d, s)
+    plan["convergence"] = partial(convergence, d)
     return plan
 
 

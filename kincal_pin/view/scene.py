@@ -217,7 +217,7 @@ class SceneBuilder:
         # calibrated rows measure (the prediction minus its error vector)
         ec = (cal.problem.errors(cal.x) if any(m.contact is not None for m in meas.markers)
               else {})
-        measured = np.vstack([m.position if m.has_position else
+        measured = np.vstack([m.position if m.position is not None else
                               pc.p[m.index] - ec[m.index][0] if m.contact is not None else
                               pc.p[m.index]
                               for m in meas.markers]) @ D.rotation.T + D.translation
@@ -238,9 +238,9 @@ class SceneBuilder:
                     ("nominal", pred_n, res_n, sn, np.tile([0.94, 0.54, 0.14], (len(pred_n), 1)))):
                 seg = np.empty((2 * len(pred), 3))
                 seg[0::2], seg[1::2] = pred, pred + s * res
-                col = np.repeat(colors, 2, axis=0)
+                seg_colors = np.repeat(colors, 2, axis=0)
                 vis["kincal"]["residuals"][name].set_object(g.LineSegments(
-                    g.PointsGeometry(seg.T, color=col.T), g.LineBasicMaterial(vertexColors=True, linewidth=2)))
+                    g.PointsGeometry(seg.T, color=seg_colors.T), g.LineBasicMaterial(vertexColors=True, linewidth=2)))
         # one animation frame per pose: both robots move through the measured poses
         anim = ma.Animation(default_framerate=2)
         for i in range(len(poses["calibrated"])):

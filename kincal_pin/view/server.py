@@ -92,7 +92,7 @@ def serve(host: str, parent: int) -> None:
     _die_with_parent(parent)
     signal.signal(signal.SIGTERM, lambda *_: os._exit(0))
     listen = tornado.web.Application.listen
-    tornado.web.Application.listen = functools.partialmethod(listen, address=host)
+    setattr(tornado.web.Application, "listen", functools.partialmethod(listen, address=host))
     bridge = ZMQWebSocketBridge(host=host)
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)
@@ -108,9 +108,11 @@ def start(host: str = "127.0.0.1"):
            "--parent", str(os.getpid())]
     errfile = tempfile.TemporaryFile()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=errfile)
-    urls = {}
+    out = proc.stdout
+    assert out is not None  # stdout=PIPE
+    urls: dict[str, str] = {}
     while len(urls) < 2:
-        line = proc.stdout.readline().decode(errors="replace").strip()
+        line = out.readline().decode(errors="replace").strip()
         if not line and proc.poll() is not None:
             errfile.seek(0)
             err = errfile.read().decode(errors="replace").strip().splitlines()
@@ -120,7 +122,7 @@ def start(host: str = "127.0.0.1"):
         if sep and key in ("zmq_url", "web_url"):
             urls[key] = value
     # keep reading what it prints, so that a full pipe never blocks it
-    threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()
+    threading.Thread(target=lambda: [None for _ in out], daemon=True).start()
 
     def cleanup():
         if proc.poll() is None:
