@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from functools import partial
 
 import numpy as np
 import pinocchio as pin
@@ -32,7 +33,6 @@ from kincal_pin.calibrate import calibrate
 from kincal_pin.fit import fit
 from kincal_pin.problem import Sigmas, build_problem
 from kincal_pin.simulate import simulate
-
 
 #: seconds of untimed Jacobian and floor calls before each size is timed
 WARM_UP_S = 2.0
@@ -62,28 +62,28 @@ def _main():
     fid = robot.frame_id("tool0")
     print(f"{'poses':>6s} {'calibrate':>10s} {'one fit':>9s} {'jacobian':>9s} {'floor':>8s} "
           f"{'(reg only)':>10s} {'jac/floor':>9s} {'(CPU)':>9s}   [ms]")
+    reg, fk, L = pin.computeFrameKinematicRegressor, pin.forwardKinematics, pin.LOCAL
     for n in (100, 1000):
         sim = simulate(robot, n, {1: "tool0"}, seed=0)
         rep = 15 if n == 100 else 5
         calibrate(robot, sim.measurements, params="full")  # warm-up
-        t_cal = median_ms(lambda: calibrate(robot, sim.measurements, params="full"), rep)
+        t_cal = median_ms(partial(calibrate, robot, sim.measurements, params="full"), rep)
         sig = Sigmas(50e-6, np.deg2rad(0.01), estimated=False)
-        t_fit = median_ms(lambda: fit(robot, sim.measurements, "full", sig), rep)
+        t_fit = median_ms(partial(fit, robot, sim.measurements, "full", sig), rep)
         prob = build_problem(robot, sim.measurements, "full", sig, base=sim.base,
                              markers=sim.markers)
         x = np.random.default_rng(0).normal(0, 1e-4, prob.n)
         qs = prob.qs
-        reg, fk, L = pin.computeFrameKinematicRegressor, pin.forwardKinematics, pin.LOCAL
+        # (the timed functions are called within this iteration: the defaults only bind
+        # this iteration's values explicitly)
+        jacobian = partial(prob.residuals, x, jacobian=True)
 
-        def jacobian():
-            prob.residuals(x, jacobian=True)
-
-        def floor():
+        def floor(qs=qs):
             for q in qs:
                 fk(model, data, q)
                 reg(model, data, fid, L)
 
-        def reg_only():
+        def reg_only(qs=qs):
             for _ in qs:
                 reg(model, data, fid, L)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import sys
 import time
+from functools import partial
 
 import numpy as np
 import pinocchio as pin
@@ -95,7 +96,7 @@ def calibration(n_poses=100, repeat=3):
         for res in residuals:
             out = {}
 
-            def run():
+            def run(out=out, robot=robot, sim=sim, res=res):  # (called in this iteration)
                 out["r"] = kp.calibrate(robot, sim.measurements, params="physical", residual=res)
             t = _median_time(run, repeat)
             r = out["r"]
@@ -107,7 +108,7 @@ def calibration(n_poses=100, repeat=3):
                 prob = kp.build_problem(robot, sim.measurements, "physical", residual=res)
                 x = np.zeros(prob.n)
                 prob.residuals(x)  # warm (ik: its weights)
-                per[res] = _median_time(lambda: prob.residuals(x), 5 * repeat) / n_poses
+                per[res] = _median_time(partial(prob.residuals, x), 5 * repeat) / n_poses
             rows.append(per)
     per = rows[0]
     print(f"  docking_pus residual + Jacobian per pose: closure {1e6 * per['pose']:.1f} us, "

@@ -13,6 +13,7 @@ import multiprocessing as mp
 import statistics
 import sys
 import time
+from functools import partial
 
 from threadpoolctl import threadpool_info
 
@@ -41,10 +42,8 @@ def main(sizes):
           f"{'loaded, 1 thread':>17s}")
     for n in sizes:
         sim = kp.simulate(robot, n, {1: "tool0"}, seed=0)
-        job = lambda: kp.calibrate(robot, sim.measurements, params="full", blas_threads=None)
-
-        def one_thread():
-            kp.calibrate(robot, sim.measurements, params="full")  # blas_threads=1
+        job = partial(kp.calibrate, robot, sim.measurements, params="full", blas_threads=None)
+        one_thread = partial(kp.calibrate, robot, sim.measurements, params="full")  # 1 thread
         row = [median_s(job), median_s(one_thread)]
         busy = [mp.Process(target=_busy, daemon=True) for _ in range(2)]
         for p in busy:

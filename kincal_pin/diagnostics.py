@@ -291,7 +291,7 @@ def axis_effects(fit) -> list[tuple[str, float, float]]:
     if not getattr(prob.base, "known", False) and len(joints) > 1:
         R, t = _align(nominal, calibrated)
     out = []
-    for j, (p0, d0, prismatic), (p1, d1, _) in zip(joints, nominal, calibrated):
+    for j, (p0, d0, prismatic), (p1, d1, _) in zip(joints, nominal, calibrated, strict=True):
         p1, d1 = R @ p1 + t, R @ d1
         angle = float(np.arctan2(np.linalg.norm(_cross(d0[None], d1[None])), abs(float(d0 @ d1))))
         dist = 0.0 if prismatic else float(np.linalg.norm(_cross((p0 - p1)[None], d1[None])))
@@ -403,7 +403,7 @@ def _no_length_scale(fit) -> list[Diagnostic]:
     if not kinds or not kinds <= {"plane", "point"}:
         return []
     lengths = [p.name for p, free in zip(prob.parameters[:prob.n_geometric],
-                                         fit.identifiability.free) if free and p.unit == "m"]
+                                         fit.identifiability.free, strict=False) if free and p.unit == "m"]
     tools = [prob.markers[m.index] for m in prob.meas.markers]
     if not lengths or all(b.known for b in tools):
         return []

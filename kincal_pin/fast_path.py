@@ -38,7 +38,6 @@ from . import lie
 from .measurements.kinds import KINDS, tool_kind
 from .parameters.joint_placement import JointPlacementErrors
 
-
 regressor_root = lie.regressor_root  # (where the pose rows read it)
 
 
@@ -159,7 +158,7 @@ class MarkerFrames:
     (the full model on a serial chain from the universe: see the module)."""
 
     @classmethod
-    def for_problem(cls, prob) -> "MarkerFrames | None":
+    def for_problem(cls, prob) -> MarkerFrames | None:
         """This kinematics for ``prob`` if its case is the one above, else None."""
         if prob.robot.kinematics.closed or prob.residual_kind != "pose":
             return None
@@ -262,7 +261,7 @@ class PoseRows:
                        for blk in prob.layout]
 
     @property
-    def frames(self) -> "MarkerFrames | None":
+    def frames(self) -> MarkerFrames | None:
         if self._use_frames:
             self._frames, self._use_frames = MarkerFrames.for_problem(self.prob), False
         return self._frames

@@ -16,14 +16,21 @@ Files written before a key was recorded (``residual``, ``uncertainty``, ``payloa
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import (AfterValidator, AllowInfNan, BaseModel, ConfigDict, Field, Strict,
-                      ValidationError, model_validator)
+from pydantic import (
+    AfterValidator,
+    AllowInfNan,
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+    model_validator,
+)
 from pydantic_core import PydanticCustomError
 
 from .errors import KincalError
@@ -193,7 +200,7 @@ class Placement(_Model):
                 dot = sum(H[k][i] * H[k][j] for k in range(3))
                 if abs(dot - (i == j)) > _ORTHONORMAL_TOLERANCE:
                     raise _bad("the rotation part is not orthonormal", ".matrix")
-        if any(abs(a - b) > 1e-9 for a, b in zip(H[3], (0, 0, 0, 1))):
+        if any(abs(a - b) > 1e-9 for a, b in zip(H[3], (0, 0, 0, 1), strict=False)):
             raise _bad("last row must be 0 0 0 1", ".matrix")
         for i in range(3):
             if abs(H[i][3]) > MAGNITUDE_BOUND:
@@ -278,7 +285,8 @@ class MeasurementData(_Model):
             except PydanticCustomError as exc:
                 ctx = exc.context or {}
                 raise PydanticCustomError(exc.type, exc.message_template,
-                                          {**ctx, "at": f".markers[{i}]{ctx.get('at', '')}"})
+                                          {**ctx, "at": f".markers[{i}]{ctx.get('at', '')}"}) \
+                    from None
         return self
 
     @property

@@ -9,17 +9,23 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 from lxml import etree
 
-from .errors import (KincalError, ModelError, RobotLoadError, UnknownFrame, UnknownJoint,
-                     UnknownRobot)
+from .errors import (
+    KincalError,
+    ModelError,
+    RobotLoadError,
+    UnknownFrame,
+    UnknownJoint,
+    UnknownRobot,
+)
 from .geometry import MAX_ANGLE_RAD, MAX_LENGTH_M, is_prismatic  # noqa: F401 (public here too)
 from .io.paths import ResourceRoots
 from .registry import REGISTRY, robot_path
@@ -199,7 +205,7 @@ class Robot:
         """``name = value beyond [lower, upper]`` for each joint value outside its URDF limits
         (joints without finite limits, continuous ones, are never beyond)."""
         out = []
-        for name, v in zip(names, values):
+        for name, v in zip(names, values, strict=False):
             jm = self.model.joints[self.joint_id(name)]
             if jm.nq != 1:
                 continue
@@ -684,8 +690,8 @@ def _load_file(path: Path, dirs: list[Path], xacro_args: dict) -> Robot:
 
 
 def _load_erd(name: str, dirs: list[Path]) -> Robot:
-    from example_robot_data.robots_loader import ROBOTS
     import example_robot_data
+    from example_robot_data.robots_loader import ROBOTS
 
     loader = ROBOTS[name]
     sub = os.path.join(loader.path, loader.urdf_subpath, loader.urdf_filename)

@@ -128,7 +128,7 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
             R = np.array([Ri @ pin.exp3(rng.normal(0, noise[1], 3)) for Ri in pred.R[k]])
         ms.append(MarkerData(k, f, p, R))
     meas = Measurements(names, q, ms, source="simulation")
-    truth = {n: float(v) for n, v in zip(prob.names[:prob.n_geometric], x)}
+    truth = {n: float(v) for n, v in zip(prob.names[:prob.n_geometric], x, strict=False)}
     sim = Simulation(meas, truth, params, base, marker_placements, tuple(noise), x)
     return sim
 
@@ -230,7 +230,7 @@ def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | No
     k = KINDS[kind]
     assert isinstance(k, ToolPointKind)  # kind is checked above: plane, point or distance
     targets = {k.target_name(marker, j): np.asarray(v, float) for j, v in enumerate(truth_t)}
-    truth = {nm: float(v) for nm, v in zip(prob.names[:prob.n_geometric], x)}
+    truth = {nm: float(v) for nm, v in zip(prob.names[:prob.n_geometric], x, strict=False)}
     return Simulation(meas, truth, params, pin.SE3.Identity(),
                       {marker: pin.SE3(np.eye(3), tool)}, (noise, 0.0), x[:prob.n_geometric],
                       targets)
@@ -332,8 +332,8 @@ def simulate_attained(robot: Robot, commands: np.ndarray, truth: Simulation,
         repeat's number, the measured position [m] and roll-pitch-yaw [rad] in the sensor
         frame, and the commands [rad, m] (as commanded, not as reached).
     """
-    from .verification.attained import PoseTable
     from .rotations import matrix_to_rpy
+    from .verification.attained import PoseTable
     commands = np.asarray(commands, float)
     names = robot.reading_names
     if commands.ndim != 2 or commands.shape[1] != len(names):

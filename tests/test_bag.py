@@ -13,7 +13,6 @@ import json
 import numpy as np
 import pinocchio as pin
 import pytest
-from oracle import perturbed_urdf, write_pose_csv
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
@@ -25,6 +24,8 @@ from kincal_pin.cli import main
 from kincal_pin.errors import MeasurementError
 from kincal_pin.measurements import from_bag, read_bag, read_csv
 from kincal_pin.measurements.bag import MarkerSource
+
+from oracle import perturbed_urdf, write_pose_csv
 
 LINK = "tool0"
 STILL, MOVE = 1.0, 0.6      # [s] at rest at each pose, moving between poses

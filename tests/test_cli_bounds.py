@@ -213,11 +213,11 @@ def test_a_count_beyond_its_limit_is_refused_naming_the_limit(capsys, name, argv
 def test_the_limits_are_far_above_the_defaults_and_kincal_limits_off_lifts_them(monkeypatch):
     assert LIMITS["poses"] == LIMITS["samples"] == 10**6 and LIMITS["population"] == 10**4
     assert LIMITS["generations"] == 10**5
-    for name, argv, option, limit in OVER:
+    for _name, argv, _option, _limit in OVER:
         with pytest.raises(SystemExit):
             build_parser().parse_args(argv)
     monkeypatch.setenv("KINCAL_LIMITS", "off")
-    for name, argv, option, limit in OVER:
+    for _name, argv, _option, _limit in OVER:
         build_parser().parse_args(argv)  # no error
 
 

@@ -29,7 +29,7 @@ def _true_vector(prob, sim):
     xt[:prob.n_geometric] = sim.x_true[:prob.n_geometric]
     nb = len(prob.blocks)
     xt[prob._slices[nb]] = pin.log6(prob.base.reference.inverse() * sim.base).vector
-    for m, sl in zip(prob.meas.markers, prob._slices[nb + 1:]):
+    for m, sl in zip(prob.meas.markers, prob._slices[nb + 1:], strict=False):
         d = pin.log6(prob.markers[m.index].reference.inverse() * sim.markers[m.index]).vector
         xt[sl] = d[:sl.stop - sl.start]
     return xt
@@ -280,6 +280,7 @@ def test_closed_loop_calibration_against_a_perturbed_urdf(tmp_path):
     plain Pinocchio forward kinematics; the nominal robot is calibrated from the CSV with
     every joint placement, loop frame and actuator zero (full)."""
     import pinocchio as pin
+
     from oracle import perturbed_urdf, write_pose_csv
     nominal = kp.load_robot("hybrid5dof")
     rng = np.random.default_rng(8)

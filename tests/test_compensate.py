@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 
 import kincal_pin as kp
 from kincal_pin.cli import main
+
 from oracle import finite_difference_jacobian, perturbed_urdf, write_pose_csv
 
 NOISE = (50e-6, np.deg2rad(0.01))
@@ -115,7 +116,7 @@ def test_ur10_commands_reach_the_floor(ur10_case, capsys):
     # the true robot moved to the commands, measured with the calibration's noise
     Pa, Ra = arm.tool(q, c["rng"])
     e_p = np.linalg.norm(Pa - c["Pt"], axis=1)
-    e_o = np.array([np.linalg.norm(pin.log3(a.T @ b)) for a, b in zip(c["Rt"], Ra)])
+    e_o = np.array([np.linalg.norm(pin.log3(a.T @ b)) for a, b in zip(c["Rt"], Ra, strict=True)])
     floor_p = np.sqrt(np.mean(se_p ** 2) + 3 * NOISE[0] ** 2)
     floor_o = np.sqrt(np.mean(se_o ** 2) + 3 * NOISE[1] ** 2)
     after_p, after_o = np.sqrt(np.mean(e_p ** 2)), np.sqrt(np.mean(e_o ** 2))
@@ -221,7 +222,7 @@ def _run_err(args, capsys):
 
 def test_bad_targets_are_refused_by_row(ur10_case, capsys, tmp_path):
     c = ur10_case
-    tmp, arm, joints = c["tmp"], c["arm"], c["joints"]
+    tmp, joints = c["tmp"], c["joints"]
     r = str(tmp / "r.json")
     out = tmp_path / "cmd.csv"
     P, R = c["Pt"][:5].copy(), c["Rt"][:5]
@@ -356,7 +357,7 @@ def test_covariance_from_the_file_is_the_fits(ur10_case):
     tool = CalibratedTool.of(str(c["tmp"] / "r.json"))
     std = np.sqrt(np.diag(tool.covariance))
     stored = {p["name"]: p["std"] for p in d["parameters"]}
-    for n, s in zip(tool.problem.names, std):
+    for n, s in zip(tool.problem.names, std, strict=False):
         if stored[n] is not None:
             assert abs(s - stored[n]) <= 0.03 * stored[n], n
     S = tool.sensitivity(c["qt"][:3])
@@ -438,7 +439,7 @@ def test_docking_pus_compensation(tmp_path):
     comp = kp.compensate(res, kp.Targets(Pt, Rt))
     Pa, Ra = tool(comp.q, False)
     e_p = np.abs(Pa - Pt).max()
-    e_o = max(np.abs(pin.log3(x.T @ y)).max() for x, y in zip(Rt, Ra))
+    e_o = max(np.abs(pin.log3(x.T @ y)).max() for x, y in zip(Rt, Ra, strict=True))
     Pn, _ = tool(comp.nominal_q, False)
     print(f"docking_pus full: max per axis {e_p * 1e3:.4f} mm, {np.rad2deg(e_o):.4f} deg; "
           f"nominal {np.abs(Pn - Pt).max() * 1e3:.3f} mm")
@@ -466,7 +467,7 @@ def test_docking_pus_closed_form_strokes():
                       base=sim.base, marker_placements=sim.markers, noise=(1e-15, 1e-15),
                       q=comp.q).measurements.markers[0]
     e_p = np.abs(att.position - m.position).max()
-    e_o = max(np.abs(pin.log3(x.T @ y)).max() for x, y in zip(m.rotation, att.rotation))
+    e_o = max(np.abs(pin.log3(x.T @ y)).max() for x, y in zip(m.rotation, att.rotation, strict=True))
     print(f"docking_pus physical, closed form: max per axis {e_p * 1e3:.4f} mm, "
           f"{np.rad2deg(e_o):.4f} deg")
     assert e_p < 0.25e-3 and e_o < np.deg2rad(0.02)

@@ -19,7 +19,7 @@ def _compliant_prediction(robot, sim, scale):
                             markers=sim.markers)
     x = np.zeros(prob.n)
     c = np.array([scale * (k + 1) for k in range(len(robot.joint_names))])
-    for n, v in zip(robot.joint_names, c):
+    for n, v in zip(robot.joint_names, c, strict=False):
         x[prob.names.index(f"{n}.compliance")] = v
     return prob.predict(x), c
 
@@ -78,7 +78,9 @@ def test_simulated_compliance_is_recovered_and_auto_chooses_it():
     full = kp.calibrate(robot, sim.measurements, params="full", validation=val.measurements)
     res = kp.calibrate(robot, sim.measurements, params="auto", validation=val.measurements)
     floor = NOISE[0] * np.sqrt(3)
-    v = lambda r: r.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
+
+    def v(r):
+        return r.metrics["calibrated"].validation["position_m"]["norm"]["rms"]
     print(f"compliant truth: full {1e3 * v(full):.4f} mm, {res.params} {1e3 * v(res):.4f} mm")
     assert res.params == "compliant"
     assert v(res) < 1.3 * floor < 0.2 * v(full)

@@ -11,8 +11,9 @@ from kincal_pin.calibrate import calibrate
 from kincal_pin.fit import estimate_sigmas
 from kincal_pin.measurements import read_csv, write_csv
 from kincal_pin.measurements.kinds import KINDS, MARKER_KINDS
-from kincal_pin.problem import Sigmas, build_problem
+from kincal_pin.problem import build_problem
 from kincal_pin.simulate import simulate, simulate_contact
+
 from oracle import finite_difference_jacobian
 
 TOOL = ("plane", "point", "distance")

@@ -158,7 +158,7 @@ def test_origins_yaml_read_by_a_xacro_gives_the_corrected_kinematics(literal):
     nominal = {"kinematics": {}}
     for n, M in _origins(robot.urdf_xml).items():
         v = [*M.translation, *pin.rpy.matrixToRpy(M.rotation)]
-        nominal["kinematics"][n] = dict(zip(("x", "y", "z", "roll", "pitch", "yaw"), map(float, v)))
+        nominal["kinematics"][n] = dict(zip(("x", "y", "z", "roll", "pitch", "yaw"), map(float, v), strict=True))
     (folder / "robot" / "nominal.yaml").write_text(yaml.safe_dump(nominal))
     rng = np.random.default_rng(1)
     assert _link_poses_agree(kp.load_robot(reader).model, robot.model, lambda q: q, rng) < 1e-12

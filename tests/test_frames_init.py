@@ -5,8 +5,8 @@ import pinocchio as pin
 import pytest
 
 from kincal_pin.calibrate import calibrate
-from kincal_pin.solvers.frames_init import hand_eye, initial_frames, umeyama
 from kincal_pin.simulate import simulate
+from kincal_pin.solvers.frames_init import hand_eye, initial_frames, umeyama
 
 
 def test_umeyama_exact():

@@ -72,7 +72,7 @@ def test_standard_errors_match_the_spread_of_repeated_calibrations(ur10):
     ratio = xs.std(axis=0, ddof=1) / first.fit.std[free]
     assert 0.75 < np.median(ratio) < 1.3, np.median(ratio)
     (a, b, rho), = first.fit.correlations(0.0)[:1]
-    names = [n for n, f in zip(first.fit.problem.names, free) if f]
+    names = [n for n, f in zip(first.fit.problem.names, free, strict=False) if f]
     emp = np.corrcoef(xs[:, names.index(a)], xs[:, names.index(b)])[0, 1]
     assert abs(emp - rho) < 0.2, (a, b, rho, emp)
 

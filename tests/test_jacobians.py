@@ -7,6 +7,7 @@ import kincal_pin as kp
 from kincal_pin.errors import ModelError
 from kincal_pin.problem import CANDIDATES, build_problem
 from kincal_pin.simulate import simulate
+
 from oracle import finite_difference_jacobian
 
 CASES = [("ur10", "tool0"), ("panda", "panda_hand"), ("cmm3dof", "tip")]
@@ -44,13 +45,14 @@ def test_two_markers_on_different_links(ur10):
 
 def test_batched_log3_jlog3_match_pinocchio():
     import pinocchio as pin
+
     from kincal_pin.lie import log3_batch, log3_jlog3_batch
 
     rng = np.random.default_rng(0)
     axes = rng.normal(size=(40, 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     angles = np.concatenate([[0.0, 1e-9, 1e-5, 1e-3], rng.uniform(0, np.pi, 32), [np.pi - 1e-4, np.pi - 1e-2, 3.0, 1.0]])
-    R = np.array([pin.exp3(a * w) for a, w in zip(angles, axes)])
+    R = np.array([pin.exp3(a * w) for a, w in zip(angles, axes, strict=True)])
     w = log3_batch(R)
     assert np.allclose(w, [pin.log3(r) for r in R], atol=1e-9)
     assert np.allclose(log3_jlog3_batch(R)[1], [pin.Jlog3(r) for r in R], atol=1e-7)
@@ -61,6 +63,7 @@ def test_one_pass_log3_jlog3_matches_pinocchio_at_every_angle():
     Pinocchio's log3 / Jlog3, at the identity, around the small-angle switch (1e-4 rad), and
     near and at a half turn (handed to Pinocchio)."""
     import pinocchio as pin
+
     from kincal_pin.lie import log3_jlog3_batch
 
     rng = np.random.default_rng(1)
@@ -69,7 +72,7 @@ def test_one_pass_log3_jlog3_matches_pinocchio_at_every_angle():
                              [np.pi - 2e-3, np.pi - 1e-3, np.pi - 1e-6, np.pi]])
     axes = rng.normal(size=(len(angles), 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
-    R = np.array([pin.exp3(a * w) for a, w in zip(angles, axes)])
+    R = np.array([pin.exp3(a * w) for a, w in zip(angles, axes, strict=True)])
     w, J = log3_jlog3_batch(R)
     # (at a half turn the axis' sign is arbitrary: compare the rotations there)
     assert np.allclose([pin.exp3(v) for v in w], R, atol=1e-9)
@@ -100,7 +103,7 @@ def test_evaluations_reperturb_the_work_model_from_the_nominal_one():
                               base=sim.base, markers=sim.markers)
         assert np.array_equal(fresh.residuals(x1)[0], r1), kind
     after = [ur10.model.jointPlacements[j].homogeneous for j in range(ur10.model.njoints)]
-    assert all(np.array_equal(a, b) for a, b in zip(before, after))
+    assert all(np.array_equal(a, b) for a, b in zip(before, after, strict=True))
 
 
 def test_errors_read_from_the_last_residuals_equal_a_fresh_prediction():
@@ -121,7 +124,7 @@ def test_errors_read_from_the_last_residuals_equal_a_fresh_prediction():
         prob._errors = prob._last_residuals = None
         again = prob.errors(x)  # by predict()
         for k in read:
-            for a, b in zip(read[k], again[k]):
+            for a, b in zip(read[k], again[k], strict=True):
                 assert (a is None) == (b is None)
                 if a is not None:
                     assert np.abs(a - b).max() < 1e-15
@@ -176,6 +179,7 @@ def test_marker_frames_equal_the_link_poses_way_and_plain_pinocchio(request, rob
     too, and the residuals are the measured poses minus plain Pinocchio's frame placements
     of the perturbed model composed by hand with the base and marker placements."""
     import pinocchio as pin
+
     from kincal_pin.fast_path import MarkerFrames, PoseRows
 
     robot = request.getfixturevalue({"ur10": "ur10", "panda": "panda", "cmm3dof": "cmm"}[robot_name])

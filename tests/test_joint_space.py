@@ -94,7 +94,7 @@ def test_joint_space_calibration_recovers_a_perturbed_wrist(nominal):
     after = np.sqrt(np.mean(p.residuals(sol.x, False)[0] ** 2))
     assert before > 8 and 0.7 < after < 1.5, (before, after)  # down to the noise
     # the couplers the data separate come back (the third stage merges with the second)
-    x = dict(zip(p.names, sol.x))
+    x = dict(zip(p.names, sol.x, strict=True))
     assert abs(x["wrist_a_stage1.l_t"] - 1e-4) < 1e-5
     assert abs(x["wrist_b_stage2.l_t"] + 1.2e-4) < 1e-5
     # held out: the calibrated model predicts other poses' readings from noise-free

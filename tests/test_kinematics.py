@@ -131,7 +131,7 @@ def test_the_problem_asks_the_kinematics(ur10, hybrid):
         x = _x(prob, 6, 1e-4)
         a, b = prob.link_poses(x, jacobian=True), robot.kinematics.link_poses(prob, x,
                                                                              jacobian=True)
-        for d1, d2 in zip(a, b):
+        for d1, d2 in zip(a, b, strict=True):
             assert all(np.allclose(d1[k], d2[k]) for k in d1)
 
 

@@ -53,8 +53,8 @@ def test_seed002_eq7_is_first_order():
     gaps = []
     for scale in (1.0, 0.5, 0.25):
         dl = scale * np.array([4e-4, -3e-4, -5e-4, 3e-4])
-        l = np.array([0.1, 0.05, 0.1, 0.05]) + dl
-        robot = _chain(1, l1_1=l[0], l2_1=l[1], l3_1=l[2], l4_1=l[3])
+        lengths = np.array([0.1, 0.05, 0.1, 0.05]) + dl
+        robot = _chain(1, l1_1=lengths[0], l2_1=lengths[1], l3_1=lengths[2], l4_1=lengths[3])
         q = robot.closed_loop().solve([phi])
         actual = _joint(robot, None, q, "output_1") - phi
         predicted = first_order_error(phi, 0.05, *dl)
@@ -294,7 +294,7 @@ def test_loop_parser_fuzz_never_crashes(tmp_path, pieces):
 def test_mjcf_equality_connect_loops():
     path = Path(__file__).parent / "data" / "fourbar.mjcf.xml"
     robot = kp.load_robot(path)
-    assert robot.loops.actuated == ["motor"] and [l.kind for l in robot.loops.loops] == ["point"]
+    assert robot.loops.actuated == ["motor"] and [lp.kind for lp in robot.loops.loops] == ["point"]
     robot.loops.reference.update({"motor": 1.0, "cj": -1.0, "oj": 1.0})
     cl = robot.closed_loop()
     assert np.allclose(cl.solve([0.7]), [0.7, -0.7, 0.7], atol=1e-12)

@@ -215,7 +215,7 @@ def test_rpy_convention_against_hand_built_matrices(tmp_path, ur10):
     h = ["x1", "y1", "z1", "phix1", "phiy1", "phiz1"] + JOINTS
     rows = [[0.1, 0.2, 0.3, *r, *([0.1] * 6)] for r in rpy]
     m = read_csv(_csv(tmp_path, h, rows), {1: "tool0"}, ur10.joint_names)
-    for R, (a, b, c) in zip(m.markers[0].rotation, rpy):
+    for R, (a, b, c) in zip(m.markers[0].rotation, rpy, strict=True):
         assert np.allclose(R, rz(c) @ ry(b) @ rx(a), atol=1e-14)
     # and the writer writes the same convention back
     back = read_csv(write_csv(m, tmp_path / "back.csv"), {1: "tool0"}, ur10.joint_names)

@@ -10,6 +10,7 @@ import pytest
 
 import kincal_pin as kp
 from kincal_pin.cli import main
+
 from oracle import perturbed_urdf, write_pose_csv
 
 RPRR = """<robot name="rprr">

@@ -90,6 +90,7 @@ def test_plan_cli_writes_joint_csv_and_prediction(tmp_path, capsys):
 
 def test_self_collisions_and_sensor_volume_are_respected(ur10, tmp_path):
     import pinocchio as pin
+
     from kincal_pin.planning import collision_checker, inside_volume
     from kincal_pin.simulate import sample_configurations
     cand = sample_configurations(ur10, 800, np.random.default_rng(0))

@@ -12,7 +12,7 @@ README = (ROOT / "README.md").read_text()
 def test_readme_opens_with_the_two_commands_and_ci_runs_the_test_one():
     block = re.search(r"```bash\n(.*?)```", README, re.S).group(1).strip().splitlines()
     assert README.lstrip().startswith("# kincal_pin\n\n```bash")
-    assert [l.split("#")[0].strip() for l in block] == ["python3 scripts/dev.py demo",
+    assert [line.split("#")[0].strip() for line in block] == ["python3 scripts/dev.py demo",
                                                         "python3 scripts/dev.py test"]
     assert "python3 scripts/dev.py test" in (ROOT / ".ci" / "run").read_text()
 

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 from conftest import REAL_DATA
+
 from kincal_pin.cli import main
 
 CSV = REAL_DATA / "ur10_camera" / "calibration.csv"

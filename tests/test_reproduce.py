@@ -5,7 +5,6 @@ import importlib.util
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
 import kincal_pin as kp
 
@@ -96,7 +95,9 @@ def test_seed004_the_papers_group_2_iteration_and_the_verdicts_follow_the_figure
     # figures that violate each verdict flip it
     worse = {k: {n: np.full(2, 1.2) for n in v} for k, v in f["ratio"].items()}
     better = {k: {n: np.full(2, 0.8) for n in v} for k, v in f["ratio"].items()}
-    flip = lambda **kw: {c: h for c, h, _, _ in s4.verdicts({**f, **kw})}
+
+    def flip(**kw):
+        return {c: h for c, h, _, _ in s4.verdicts({**f, **kw})}
     assert flip(ratio=worse)[sep] is False and flip(ratio=better)[sep] is True
     assert flip(time=np.array([0.5, 1.5]))[steps] is False
     assert flip(steps_at_5=2e-6)[steps] is False

@@ -14,9 +14,14 @@ from pydantic import BaseModel
 
 import kincal_pin as kp
 from kincal_pin.cli import main
+from kincal_pin.result_schema import (
+    ResultFile,
+    ResultFileError,
+    check_result,
+    json_schema_text,
+    load_result,
+)
 from kincal_pin.view.data import ResultData
-from kincal_pin.result_schema import (ResultFile, ResultFileError, check_result,
-                                      json_schema_text, load_result)
 
 SCHEMA = Path(__file__).resolve().parents[1] / "docs" / "result.schema.json"
 

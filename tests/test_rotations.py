@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 
 from kincal_pin.rotations import matrix_to_rpy, rpy_se3, rpy_to_matrix
+
 from oracle import rx, ry, rz
 
 
@@ -23,7 +24,7 @@ def test_rpy_to_matrix_is_fixed_axis_xyz_batched_and_single():
     rpy = _angles(200)
     R = rpy_to_matrix(rpy)
     assert R.shape == (200, 3, 3)
-    for a, M in zip(rpy, R):
+    for a, M in zip(rpy, R, strict=True):
         assert np.allclose(M, _hand(*a), atol=1e-14)
     # one angle triple gives one matrix; a (2, 5, 3) block gives (2, 5, 3, 3)
     assert rpy_to_matrix(rpy[0]).shape == (3, 3)

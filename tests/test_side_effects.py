@@ -136,13 +136,14 @@ def test_two_calibrations_in_two_threads_count_their_own_evaluations(ur10, cmm):
 
 
 def test_two_sensitivity_studies_in_two_threads_share_no_cache(ur10, cmm):
-    from kincal_pin import parallel, sensitivity as module
+    from kincal_pin import parallel
+    from kincal_pin import sensitivity as module
     from kincal_pin.sensitivity import sensitivity
     jobs = (lambda: sensitivity(ur10, "tool0", params="offsets", samples=40, levels=4, seed=1),
             lambda: sensitivity(cmm, "tip", params="dh", samples=40, levels=4, seed=2))
     alone = [j() for j in jobs]
     both = _in_threads(*jobs)
-    for s, t in zip(alone, both):
+    for s, t in zip(alone, both, strict=True):
         assert np.array_equal(s.position, t.position) and s.reduced == t.reduced
     assert not hasattr(module, "_PROBLEMS") and not hasattr(parallel, "_ROBOTS")
 

@@ -148,6 +148,7 @@ def test_pymoo_pso_has_seed_003s_settings_and_takes_pymoos_back(monkeypatch):
     """No mutation of the best particle, velocity limited to the whole range (pymoo's 20 %
     clamp off); algorithm_options restores pymoo's defaults."""
     import pymoo.algorithms.soo.nonconvex.pso as mod
+
     from kincal_pin.solvers.global_opt import solve_global
     made = []
     orig = mod.PSO.__init__

@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 import kincal_pin as kp
 from kincal_pin.cli import main
 from kincal_pin.verification import accuracy, improvement, pose_figures
+
 from oracle import perturbed_urdf
 
 
@@ -320,14 +321,14 @@ def test_end_to_end_against_plain_pinocchio(tmp_path, capsys):
     f0 = nom.getFrameId("tool0")
     ft = nom.addFrame(pin.Frame("tool", nom.frames[f0].parentJoint, f0,
                                 nom.frames[f0].placement * Mn, pin.FrameType.OP_FRAME))
-    q_before = [_tool_ik(nom, ft, Bn.inverse() * T, q) for T, q in zip(targets, qt)]
+    q_before = [_tool_ik(nom, ft, Bn.inverse() * T, q) for T, q in zip(targets, qt, strict=False)]
     # compensated commands: the calibrated URDF's sensor and marker frames
     cal = pin.buildModelFromUrdf(str(tmp_path / "cal.urdf"))
     cdata = cal.createData()
     pin.framesForwardKinematics(cal, cdata, pin.neutral(cal))
     S = cdata.oMf[cal.getFrameId("kincal_sensor")]
     q_after = [_tool_ik(cal, cal.getFrameId("kincal_marker1"), S * T, q)
-               for T, q in zip(targets, q_before)]
+               for T, q in zip(targets, q_before, strict=False)]
 
     _write(tmp_path / "targets.csv", ["pose", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad",
                                       "yaw_rad"],
@@ -358,8 +359,8 @@ def test_end_to_end_against_plain_pinocchio(tmp_path, capsys):
         P, R = arrays[which]
         bary = P.mean(axis=1)
         ap = bary - Pc
-        l = np.linalg.norm(P - bary[:, None], axis=2)
-        rp = l.mean(axis=1) + 3 * l.std(axis=1, ddof=1)
+        dist = np.linalg.norm(P - bary[:, None], axis=2)
+        rp = dist.mean(axis=1) + 3 * dist.std(axis=1, ddof=1)
         rv = np.array([[Rotation.from_matrix(R[i, j] @ Rc[i].T).as_rotvec() for j in range(5)]
                        for i in range(8)])
         got = rep[which]["poses"]

@@ -153,10 +153,12 @@ def main(argv=None) -> int:
         splits = [(split_csv(src, [j for j in range(n) if j != i], work / f"loo_train_{i}.csv"),
                    split_csv(src, [i], work / f"loo_val_{i}.csv")) for i in range(n)]
         ours = [case.ours(tr, va) for tr, va in splits]
-        res = [(o, case.theirs(tr, va, n - 1)) for o, (tr, va) in zip(ours, splits)]
-        agg = lambda side: {
-            "validation_position_rms_m": float(np.sqrt(np.mean([r[side]["validation_position_rms_m"] ** 2 for r in res]))),
-            "seconds": statistics.median(r[side]["seconds"] for r in res)}
+        res = [(o, case.theirs(tr, va, n - 1)) for o, (tr, va) in zip(ours, splits, strict=True)]
+
+        def agg(side):
+            rms = [r[side]["validation_position_rms_m"] for r in res]
+            return {"validation_position_rms_m": float(np.sqrt(np.mean(np.square(rms)))),
+                    "seconds": statistics.median(r[side]["seconds"] for r in res)}
         row(f"UR10 camera, real ({n}, leave-one-out)", agg(0), agg(1), f"times: median of {n} fits")
         # TALOS left arm, real: the last third by time held out
         if not a.skip_talos:
@@ -185,10 +187,11 @@ def main(argv=None) -> int:
                 kp.write_csv(sim.measurements, tr)
                 kp.write_csv(val.measurements, va)
                 res.append(case.both(tr, va, n))
-            med = lambda side, k: statistics.median(r[side][k] for r in res)
-            agg = lambda side: {k: med(side, k) for k in ("validation_position_rms_m", "seconds")}
+            def medians(side, res=res):  # (called in this iteration)
+                return {k: statistics.median(r[side][k] for r in res)
+                        for k in ("validation_position_rms_m", "seconds")}
             bad = [sum(failed(r[side]) for r in res) for side in (0, 1)]
-            row(f"UR10 simulated ({n} + 200 held out)", agg(0), agg(1),
+            row(f"UR10 simulated ({n} + 200 held out)", medians(0), medians(1),
                 f"medians of {len(res)} seeds; diverged: kincal {bad[0]}, FIGAROH {bad[1]}")
     return 0
 

@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import os
 
-import numpy as np
-import pinocchio as pin
 import yaml
 
 from ..io.files import atomic_write_text
@@ -28,7 +26,7 @@ _KEYS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
 def _entry(xyz, rpy) -> dict:
-    return {k: float(v) for k, v in zip(_KEYS, [*xyz, *rpy])}
+    return {k: float(v) for k, v in zip(_KEYS, [*xyz, *rpy], strict=True)}
 
 
 def origins_dict(result, add_frames: bool = True) -> dict:

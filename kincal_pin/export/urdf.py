@@ -76,7 +76,7 @@ def _write_loop_frames(root, model: pin.Model) -> None:
     from ..loops.definition import NS
     for el in root.iter(f"{{{NS}}}loop"):
         frames = [c for c in el if isinstance(c.tag, str) and c.tag == f"{{{NS}}}frame"]
-        for side, fr in zip("ab", frames):
+        for side, fr in zip("ab", frames, strict=False):
             name = loop_frame_name(el.get("name"), side)
             if not model.existFrame(name) or not model.existFrame(fr.get("link"), pin.FrameType.BODY):
                 continue

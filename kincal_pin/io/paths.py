@@ -17,9 +17,9 @@ with the reason, and never opened.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 
 def _real(p: Path) -> Path:
@@ -51,7 +51,7 @@ class ResourceRoots:
     roots: list[Path] = field(default_factory=list)
 
     @classmethod
-    def for_file(cls, path: Path | None, package_dirs: Sequence[os.PathLike] = ()) -> "ResourceRoots":
+    def for_file(cls, path: Path | None, package_dirs: Sequence[os.PathLike] = ()) -> ResourceRoots:
         roots: list[Path] = []
         base = None
         if path is not None:

@@ -72,7 +72,7 @@ class Limits:
     max_depth: int = 100
 
     @classmethod
-    def from_environment(cls) -> "Limits":
+    def from_environment(cls) -> Limits:
         """The defaults, with ``KINCAL_XACRO_STEPS`` / ``KINCAL_XACRO_SECONDS`` lifting the
         work and time budgets deliberately (a description that truly needs more)."""
         kw: dict = {}
@@ -548,7 +548,7 @@ class _Interpreter:
             return val
         if t is ast.Compare:
             left = self.ev(node.left)
-            for op, comp in zip(node.ops, node.comparators):
+            for op, comp in zip(node.ops, node.comparators, strict=True):
                 right = self.ev(comp)
                 if not _CMPOPS[type(op)](left, right):
                     return False
@@ -569,7 +569,7 @@ class _Interpreter:
             return self.sizes.check({ast.Tuple: tuple, ast.List: list, ast.Set: set}[t](items))
         if t is ast.Dict:
             out = {}
-            for k, v in zip(node.keys, node.values):
+            for k, v in zip(node.keys, node.values, strict=True):
                 if k is None:
                     d = self.ev(v)
                     if type(d) is not dict:
@@ -778,7 +778,7 @@ class _Interpreter:
             vals = list(self._iterable(value))
             if len(vals) != len(target.elts):
                 raise UnsafeExpression("cannot unpack")
-            for t, v in zip(target.elts, vals):
+            for t, v in zip(target.elts, vals, strict=True):
                 self.bind(t, v)
         else:
             raise UnsafeExpression(f"{type(target).__name__} is not allowed as a loop target")

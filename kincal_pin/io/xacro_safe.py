@@ -23,8 +23,8 @@ import glob
 import os
 import re
 import stat
-from pathlib import Path
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 from .paths import ResourceRoots
 from .safe_eval import Budget, Limits, UnsafeExpression, default_scope, evaluate

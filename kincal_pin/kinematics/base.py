@@ -142,7 +142,7 @@ class Kinematics(ABC):
 
     # ------------------------------------------------------------------ one frame, commanded
     @abstractmethod
-    def chain(self, model, dv: np.ndarray, frame_id: int) -> "Chain":
+    def chain(self, model, dv: np.ndarray, frame_id: int) -> Chain:
         """The pose of one frame as a function of the readings on ``model`` (this robot's
         structure, e.g. a calibrated copy, with the tangent joint offsets ``dv`` added to the
         readings): a ``Chain`` whose ``poses`` gives placements and Jacobians in the readings
@@ -154,7 +154,7 @@ class Kinematics(ABC):
         none (a tree; loops without a closed form)."""
         return None
 
-    def require_serial(self, what: str) -> None:
+    def require_serial(self, what: str) -> None:  # noqa: B027 (a hook: trees pass)
         """Raise InvalidArgument where ``what`` works on trees only."""
 
     # ------------------------------------------------------------------ display

@@ -14,7 +14,6 @@ from ..loops.pus import PUSGeometry
 from .base import Chain, Kinematics
 
 
-
 class ClosedLoopKinematics(Kinematics):
     """A closed-loop robot's kinematics: the readings are its actuated joints."""
 
@@ -118,7 +117,7 @@ class ClosedLoopKinematics(Kinematics):
             robot.cache["ik_link"] = link
         return robot.cache["ik_link"]
 
-    def chain(self, model, dv, frame_id) -> "ClosedChain":
+    def chain(self, model, dv, frame_id) -> ClosedChain:
         return ClosedChain(self, model, dv, frame_id)
 
     def closed_form_inverse(self, model, dv, frame_id):
@@ -149,7 +148,7 @@ class ClosedLoopKinematics(Kinematics):
 
     def closures(self) -> list:
         cl = self.closed_loop()
-        return [(lp.name, fa, fb) for (lp, _, _), (fa, fb) in zip(cl.constraints, cl.loop_frames)]
+        return [(lp.name, fa, fb) for (lp, _, _), (fa, fb) in zip(cl.constraints, cl.loop_frames, strict=True)]
 
     def closure_residual(self, q) -> float:
         return float(max(self.closed_loop().loop_residuals(q).values()))
@@ -176,7 +175,7 @@ class ClosedLoopKinematics(Kinematics):
         cl = ClosedLoop(model, self.spec, self.reference_configuration())
         cl.q_reference = cl.solve(cl.q[cl.actuated_q])
         geo, _, _ = prob.split(x)
-        for b, xb in zip(prob.blocks, geo):
+        for b, xb in zip(prob.blocks, geo, strict=True):
             b.prepare(model, xb)
         n, frames = len(prob.qs), prob._uniq_frames
         Q = np.empty((n, model.nq))

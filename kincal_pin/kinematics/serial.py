@@ -10,7 +10,6 @@ from .. import lie
 from ..errors import ModelError
 from .base import Chain, Kinematics
 
-
 # the batched helpers of the leaf module ``lie``, under the names this code uses
 _rmul, _regressor_root, _pose_from_regressor = lie.rmul, lie.regressor_root, lie.pose_from_regressor
 
@@ -65,7 +64,7 @@ class SerialKinematics(Kinematics):
     def error_blocks(self, model, meas) -> list:
         return model.serial_blocks(self.robot, meas)
 
-    def chain(self, model, dv, frame_id) -> "SerialChain":
+    def chain(self, model, dv, frame_id) -> SerialChain:
         return SerialChain(self.robot, model, dv, frame_id)
 
     def at(self, readings=None):
@@ -139,7 +138,7 @@ def _link_poses(prob, x, qs, jacobian):
     qs = prob._configs(model, dv, prob.qs, geo) if qs is None else prob._configs(model, dv, qs)
     n = len(qs)
     blocks = prob.blocks if jacobian else []
-    for b, xb in zip(blocks, geo):
+    for b, xb in zip(blocks, geo, strict=False):
         b.prepare(model, xb)
     plan = _link_plan(prob, model, data, jacobian)
     frames, fk, ufp, from_reg = plan["frames"], plan["fk"], plan["ufp"], plan["from_reg"]

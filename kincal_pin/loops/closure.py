@@ -21,7 +21,6 @@ from scipy.linalg.lapack import dgesv
 from ..errors import LoopDefinitionError, LoopNotClosed
 from .definition import LoopSpec
 
-
 #: closure residual [m, rad] below which one simplified-Newton step (the Jacobian kept)
 #: finishes the closure: from 1e-8 it lands at ~1e-16, below ``ClosedLoop.tol`` (1e-12);
 #: when it does not, the damped Gauss-Newton iteration goes on. Saves one Jacobian and one
@@ -113,7 +112,7 @@ class ClosedLoop:
         m = self.model
         self.loop_frames = add_loop_frames(m, spec)
         self.constraints = []
-        for lp, ids in zip(spec.loops, self.loop_frames):
+        for lp, ids in zip(spec.loops, self.loop_frames, strict=True):
             fa, fb = m.frames[ids[0]], m.frames[ids[1]]
             C = pin.FrameAnchorConstraintModel if lp.kind == "rigid" else pin.PointAnchorConstraintModel
             cm = C(m, fa.parentJoint, fa.placement, fb.parentJoint, fb.placement)
@@ -381,7 +380,8 @@ class ClosedLoop:
         if J is None:  # else the caller's residual(q) has the kinematics of q in self.data
             _, J = self.residual(q)
         nj, out, i = self.n_joint_columns, np.zeros((self.n_rows, self.n_geometry)), 0
-        for k, ((lp, cm, cd), (fa, fb)) in enumerate(zip(self.constraints, self.loop_frames)):
+        for k, ((lp, _, _), (fa, fb)) in enumerate(zip(self.constraints, self.loop_frames,
+                                                       strict=True)):
             Ra = np.zeros((6, self.n_geometry))
             Rb = np.zeros((6, self.n_geometry))
             Ra[:, :nj] = pin.computeFrameKinematicRegressor(m, d, fa, pin.LOCAL)

@@ -134,7 +134,7 @@ class LoopSpec:
     #: the description's named physical parameters (``<kincal:parameter>``)
     parameters: list = field(default_factory=list)
     #: the task workspace of a link (``<kincal:workspace>``), where simulations sample poses
-    workspace: "Workspace | None" = None
+    workspace: Workspace | None = None
 
     def __bool__(self) -> bool:
         return bool(self.loops)
@@ -449,7 +449,7 @@ def loops_from_yaml(path, links: set[str], joints: dict[str, str]) -> LoopSpec:
                                   "universal models) are not supported: write them as revolute "
                                   "chains in the URDF")
     spec = LoopSpec(source=src)
-    for k, (pair, t) in enumerate(zip(pairs, types)):
+    for k, (pair, t) in enumerate(zip(pairs, types, strict=True)):
         if not isinstance(t, str) or t not in YAML_TYPES:
             raise LoopDefinitionError(src, f"closed_loop {k}: type {t!r} is not one of 6d, 3d")
         if not isinstance(pair, (list, tuple)) or len(pair) != 2:

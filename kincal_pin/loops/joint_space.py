@@ -82,7 +82,7 @@ class JointSpaceProblem:
         self.measured = np.column_stack([np.asarray(measured[k], float) for k in measured])
         if self.measured.shape[0] != n:
             raise InvalidArgument(f"measured joints: {self.measured.shape[0]} values for {n} poses")
-        for name, column in zip(self.measured_names, self.measured.T):
+        for name, column in zip(self.measured_names, self.measured.T, strict=True):
             if not np.all(np.isfinite(column)):
                 raise InvalidArgument(f"measured joint {name!r}: non-finite value at pose "
                                       f"{int(np.flatnonzero(~np.isfinite(column))[0])}")

@@ -39,13 +39,13 @@ class PUSLegs:
     layout: GeometryLayout
 
     @classmethod
-    def of(cls, cl, platform: str = "platform") -> "PUSLegs":
+    def of(cls, cl, platform: str = "platform") -> PUSLegs:
         model = cl.model
         pf = model.getFrameId(platform, pin.FrameType.BODY)
         legs, names = [], []
         data = model.createData()
         pin.computeJointJacobians(model, data, pin.neutral(model))
-        for kk, ((lp, _, _), (fa, fb)) in enumerate(zip(cl.constraints, cl.loop_frames)):
+        for kk, ((lp, _, _), (fa, fb)) in enumerate(zip(cl.constraints, cl.loop_frames, strict=True)):
             if lp.kind != "point":
                 continue
             j = model.frames[fa].parentJoint
@@ -98,7 +98,7 @@ class PUSGeometry:
 
     @classmethod
     def from_closed_loop(cls, cl, platform: str = "platform",
-                         derivatives: bool = False) -> "PUSGeometry":
+                         derivatives: bool = False) -> PUSGeometry:
         """g, k, m, L of every point loop of ``cl`` (one actuated rail each) at the model's
         initial configuration, and with ``derivatives`` their first-order change per
         elementary geometric error (joint placements, loop frames: ``cl.layout``), from the
@@ -106,8 +106,8 @@ class PUSGeometry:
         return cls.from_model(cl.model, PUSLegs.of(cl, platform), derivatives)
 
     @classmethod
-    def from_model(cls, model: pin.Model, legs: "PUSLegs", derivatives: bool = False,
-                   data: pin.Data | None = None) -> "PUSGeometry":
+    def from_model(cls, model: pin.Model, legs: PUSLegs, derivatives: bool = False,
+                   data: pin.Data | None = None) -> PUSGeometry:
         """The same from any model with the legs' structure (e.g. a perturbed copy);
         ``data``: a Data of a model of that structure to work in (made when None)."""
         data = model.createData() if data is None else data

@@ -58,7 +58,9 @@ class RUSWrist:
         # the '+' root of eq. 33, (K2 + sq) / (K1 + K3) = (K3 - K1) / (K2 - sq), is q = 0 at home
         q_nom = 2 * np.arctan2(K3 - K1, K2 - sq)  # eq. 35 through 2 atan, any quadrant
         q_oth = 2 * np.arctan2(K2 - sq, K1 + K3)  # the '-' root: q = pi when K1 + K3 = 0
-        wrap = lambda x: (x + np.pi) % (2 * np.pi) - np.pi
+
+        def wrap(x):
+            return (x + np.pi) % (2 * np.pi) - np.pi
         q_nom, q_oth = wrap(q_nom), wrap(q_oth)
         if isinstance(branch, str):
             return q_nom if branch == "nominal" else q_oth
@@ -74,7 +76,7 @@ class RUSWrist:
         return self._solve(K11, K12, K13, b1), self._solve(K21, K22, K23, b2)
 
     @classmethod
-    def from_closed_loop(cls, closed) -> "RUSWrist":
+    def from_closed_loop(cls, closed) -> RUSWrist:
         """Dimensions read from a loop model with joints wrist_{a,b}_crank / _u1 and the
         central universal joint wrist_beta (the hybrid5dof naming)."""
         import pinocchio as pin

@@ -357,7 +357,7 @@ def _joint_stream(rec: _Recording, topic: str, names: list[str], notes: list, co
     missing = np.isnan(q)
     lacks = missing.any(axis=1) | ~np.isfinite(q).all(axis=1)
     if lacks.any():
-        per = ", ".join(f"{n} ({int(c)})" for n, c in zip(kept, missing.sum(axis=0)) if c)
+        per = ", ".join(f"{n} ({int(c)})" for n, c in zip(kept, missing.sum(axis=0), strict=True) if c)
         notes.append(f"{topic}: {int(lacks.sum())} of {len(q)} message(s) lack a joint "
                      f"reading ({per or 'non-finite values'}): dropped")
     counts["joint_messages_incomplete"] = int(lacks.sum())
@@ -564,7 +564,7 @@ def read_bag(path, robot, joints_topic: str = "/joint_states", measure=(),
     times, nsamp, jspread = (np.empty(len(poses)) for _ in range(3))
     pos_sp, rot_sp = {}, {}
     markers = []
-    for m, tm, P, R in streams:
+    for m, _, P, R in streams:
         pos = np.empty((len(poses), 3))
         rot = None if R is None else np.empty((len(poses), 3, 3))
         ps, rs = np.empty(len(poses)), np.empty(len(poses))

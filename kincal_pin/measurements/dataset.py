@@ -11,12 +11,10 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 
 from ..errors import MeasurementError, ModelError, UnknownJoint
 from ..robot import Robot
 from ..rotations import rpy_to_matrix
-
 
 #: the largest magnitude a joint reading or a measured coordinate may have [m, rad]: far
 #: beyond any robot or sensor; larger values are refused where they are read
@@ -111,7 +109,7 @@ class Measurements:
         if not (np.isfinite(self.payload_kg) and self.payload_kg >= 0):
             raise MeasurementError(f"payload {self.payload_kg!r} kg: a mass >= 0 is needed",
                                    source=self.source)
-        for name, col in zip(self.joint_names, self.q.T):
+        for name, col in zip(self.joint_names, self.q.T, strict=True):
             self._finite(col, name)
         for m in self.markers:
             if m.contact is not None:
@@ -125,7 +123,7 @@ class Measurements:
                 if len(m.position) != n:
                     raise MeasurementError(f"marker {m.index}: {len(m.position)} positions for "
                                            f"{n} joint rows", source=self.source)
-                for a, col in zip("xyz", m.position.T):
+                for a, col in zip("xyz", m.position.T, strict=True):
                     self._finite(col, f"{a}{m.index}")
             if m.rotation is not None:
                 m.rotation = np.asarray(m.rotation, dtype=float).reshape(-1, 3, 3)
@@ -204,7 +202,7 @@ class Measurements:
     @classmethod
     def placeholder(cls, joint_names, q, markers: dict, position: bool = True,
                     orientation: bool = True, source: str = "arrays",
-                    contacts: dict | None = None) -> "Measurements":
+                    contacts: dict | None = None) -> Measurements:
         """Configurations ``q`` with markers {k: link} whose measured values are zeros and
         identities: the structure a problem needs to predict, plan or simulate, before any
         value is measured. ``contacts``: {k: "plane" | "point" | "distance"} for tool-point
@@ -222,7 +220,7 @@ class Measurements:
         return cls(list(joint_names), np.asarray(q, float),
                    [marker(k, f) for k, f in sorted(markers.items())], source=source)
 
-    def subset(self, idx) -> "Measurements":
+    def subset(self, idx) -> Measurements:
         """The poses at ``idx`` (integer indices, negative from the end, or a boolean mask of
         one entry per pose)."""
         idx = np.asarray(idx)

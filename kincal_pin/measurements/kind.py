@@ -73,7 +73,7 @@ class TargetBlock:
 
     @property
     def parameters(self) -> list[Parameter]:
-        return [Parameter(f"{self.name}.{a}", u, "frames") for a, u in zip(self.axes, self.units)]
+        return [Parameter(f"{self.name}.{a}", u, "frames") for a, u in zip(self.axes, self.units, strict=True)]
 
     def __len__(self) -> int:
         return len(self.axes)
@@ -151,7 +151,7 @@ class ToolPointKind(ResidualKind):
             return
         Jr = J[blk.rows].reshape(n, kk, prob.n)
         ctx.put(Jr, k, (Dp / s) @ Rw, "lin")
-        for (tb, _), D in zip(tg, Dt):
+        for (tb, _), D in zip(tg, Dt, strict=True):
             Jr[:, :, prob.target_cols[tb.name]] = D / s
 
     def errors(self, m, p: np.ndarray, targets: list) -> np.ndarray:

@@ -52,7 +52,7 @@ class RowLayout:
         self.rows_per_pose = sum(b.per_pose for b in self.blocks)
 
     @classmethod
-    def of(cls, meas, residual: str = "pose", n_actuated: int | None = None) -> "RowLayout":
+    def of(cls, meas, residual: str = "pose", n_actuated: int | None = None) -> RowLayout:
         """The layout of ``meas`` for the residual kind of the problem: "pose" (each marker's
         own kinds, ``kinds.marker_kinds``) or "ik" (one block of actuator rows)."""
         from .kinds import KINDS, marker_kinds

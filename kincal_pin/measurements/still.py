@@ -76,7 +76,7 @@ def still_stretches(t: np.ndarray, speed: np.ndarray, velocity: float,
     than ``window`` [s], dropped)."""
     still = speed <= velocity
     edges = np.flatnonzero(np.diff(np.r_[0, still.astype(np.int8), 0]))
-    runs = list(zip(edges[::2], edges[1::2]))
+    runs = list(zip(edges[::2], edges[1::2], strict=True))
     kept = [(int(a), int(b)) for a, b in runs if t[b - 1] - t[a] >= window]
     return kept, len(runs) - len(kept)
 

@@ -8,11 +8,11 @@ the registry of named models (``params=``) built from these blocks.
 """
 
 from .base import ErrorModel, Parameter
+from .compliance import JointCompliance
 from .dh import DHErrors, convert_to_dh
 from .frames import FrameBlock
 from .joint_offsets import JointOffsets
 from .joint_placement import JointPlacementErrors
-from .compliance import JointCompliance
 from .loop_geometry import LoopGeometryErrors
 
 __all__ = ["ErrorModel", "Parameter", "DHErrors", "convert_to_dh", "FrameBlock", "JointOffsets",

@@ -88,7 +88,7 @@ class ErrorModel(ABC):
     #: True when ``record`` itself updates ``data.oMf[frame_id]`` (saves a call per pose)
     updates_frame: bool = False
 
-    def prepare(self, model: pin.Model, x: np.ndarray) -> None:
+    def prepare(self, model: pin.Model, x: np.ndarray) -> None:  # noqa: B027 (optional hook)
         """Cache what ``record``/``finish`` need at values ``x`` (once per evaluation)."""
 
     @abstractmethod

@@ -39,7 +39,7 @@ _UNITS = {"theta": "rad", "d": "m", "a": "m", "alpha": "rad", "beta": "rad"}
 def dh_transform(values: np.ndarray, names: tuple[str, ...]) -> pin.SE3:
     """Product of exp6 of the generators, in the order of ``names``."""
     M = pin.SE3.Identity()
-    for v, n in zip(values, names):
+    for v, n in zip(values, names, strict=False):
         M = M * pin.exp6(_GEN[n] * v)
     return M
 
@@ -91,26 +91,26 @@ def convert_to_dh(model: pin.Model, joint_ids: list[int], end_point: np.ndarray)
     n = len(joint_ids)
     for i in range(n):
         Gp = G[-1]
-        O, X, Z = Gp.translation, Gp.rotation[:, 0], Gp.rotation[:, 2]
+        Og, X, Z = Gp.translation, Gp.rotation[:, 0], Gp.rotation[:, 2]
         if i + 1 < n:
             p, w = axes[i + 1]
         else:
             p, w = np.asarray(end_point, float), Z
         c = np.cross(Z, w)
         if np.linalg.norm(c) > 1e-9:  # skew or intersecting: closest points
-            r = p - O
+            r = p - Og
             A = np.array([[Z @ Z, -(Z @ w)], [Z @ w, -(w @ w)]])
             t1, t2 = np.linalg.solve(A, np.array([r @ Z, r @ w]))
-            F1, F2 = O + t1 * Z, p + t2 * w
+            F1, F2 = Og + t1 * Z, p + t2 * w
             gap = F2 - F1
             Xn = _unit(gap) if np.linalg.norm(gap) > 1e-9 else _unit(c)
-        else:  # parallel: the normal through O (d = 0)
-            r = p - O
+        else:  # parallel: the normal through the origin Og (d = 0)
+            r = p - Og
             v = r - (r @ Z) * Z
-            F1, F2 = O.copy(), O + v
+            F1, F2 = Og.copy(), Og + v
             Xn = _unit(v) if np.linalg.norm(v) > 1e-9 else X
         theta = np.arctan2(np.cross(X, Xn) @ Z, X @ Xn)
-        d = (F1 - O) @ Z
+        d = (F1 - Og) @ Z
         a = (F2 - F1) @ Xn
         alpha = np.arctan2(np.cross(Z, w) @ Xn, Z @ w)
         vals = np.array([theta, d, a, alpha])

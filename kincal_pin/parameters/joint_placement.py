@@ -19,7 +19,7 @@ class JointPlacementErrors(ErrorModel):
     def __init__(self, model: pin.Model, joint_ids: list[int]):
         self.joint_ids = list(joint_ids)
         params = [Parameter(f"{model.names[j]}.{a}", u, "placement")
-                  for j in self.joint_ids for a, u in zip(AXES, AXIS_UNITS)]
+                  for j in self.joint_ids for a, u in zip(AXES, AXIS_UNITS, strict=True)]
         super().__init__(params)
         self._nominal = [model.jointPlacements[j].copy() for j in self.joint_ids]
         cols = np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in self.joint_ids])
@@ -29,7 +29,7 @@ class JointPlacementErrors(ErrorModel):
 
     def apply(self, model, x):
         placements, exp6 = model.jointPlacements, pin.exp6
-        for k, (j, M0) in enumerate(zip(self.joint_ids, self._nominal)):
+        for k, (j, M0) in enumerate(zip(self.joint_ids, self._nominal, strict=True)):
             placements[j] = M0 * exp6(x[6 * k:6 * k + 6])
 
     #: the regressor call updates data.oMf[frame] itself

@@ -44,7 +44,7 @@ class LoopGeometryErrors(ErrorModel):
         self._frames = []  # (frame id, columns, nominal placement)
         ids = add_loop_frames(model, spec)  # the robot's model has them: their ids
         for k, pair in enumerate(ids):
-            for side, fid in zip("ab", pair):
+            for side, fid in zip("ab", pair, strict=True):
                 cols = lay.loop_frame_columns(k, side)
                 if touched[cols].any():
                     self._frames.append((loop_frame_name(spec.loops[k].name, side), cols,
@@ -56,7 +56,7 @@ class LoopGeometryErrors(ErrorModel):
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def for_full(cls, model: pin.Model, spec) -> "LoopGeometryErrors":
+    def for_full(cls, model: pin.Model, spec) -> LoopGeometryErrors:
         """Every one-dof joint's placement, every loop frame, every actuated joint's zero."""
         lay = GeometryLayout(model.njoints, len(spec.loops), len(spec.actuated))
         cols, params = [], []
@@ -64,18 +64,18 @@ class LoopGeometryErrors(ErrorModel):
             if model.joints[j].nv == 1:
                 cols += list(range(lay.joint_columns(j).start, lay.joint_columns(j).stop))
                 params += [Parameter(f"{model.names[j]}.{a}", u, "placement")
-                           for a, u in zip(AXES, AXIS_UNITS)]
+                           for a, u in zip(AXES, AXIS_UNITS, strict=True)]
         for k, lp in enumerate(spec.loops):
             for side in "ab":
                 c = lay.loop_frame_columns(k, side)
                 cols += list(range(c.start, c.stop))
                 params += [Parameter(f"{lp.name}.{side}.{a}", u, "loop frame")
-                           for a, u in zip(AXES, AXIS_UNITS)]
+                           for a, u in zip(AXES, AXIS_UNITS, strict=True)]
         cls._add_offsets(model, spec, lay, cols, params)
         return cls(model, spec, _selection(lay.n, cols), params, "full")
 
     @classmethod
-    def for_offsets(cls, model: pin.Model, spec) -> "LoopGeometryErrors":
+    def for_offsets(cls, model: pin.Model, spec) -> LoopGeometryErrors:
         """The actuated joints' reading offsets alone."""
         lay = GeometryLayout(model.njoints, len(spec.loops), len(spec.actuated))
         cols: list[int] = []
@@ -92,14 +92,14 @@ class LoopGeometryErrors(ErrorModel):
                                     else "rad", "offset"))
 
     @classmethod
-    def for_physical(cls, model: pin.Model, spec) -> "LoopGeometryErrors":
+    def for_physical(cls, model: pin.Model, spec) -> LoopGeometryErrors:
         """The robot's declared physical parameters (``<kincal:parameter>``)."""
         if not spec.parameters:
             raise ModelError(f"{spec.source}: the description declares no physical parameters "
                              "(<kincal:parameter> elements); use params='full'")
         lay = GeometryLayout(model.njoints, len(spec.loops), len(spec.actuated))
         loops = {lp.name: k for k, lp in enumerate(spec.loops)}
-        frames = dict(zip([lp.name for lp in spec.loops], add_loop_frames(model, spec)))
+        frames = dict(zip([lp.name for lp in spec.loops], add_loop_frames(model, spec), strict=True))
         S = np.zeros((lay.n, len(spec.parameters)))
         for c, p in enumerate(spec.parameters):
             for t in p.terms:

@@ -13,8 +13,8 @@ Adding a model is one entry in ``MODELS`` (``register``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import pinocchio as pin

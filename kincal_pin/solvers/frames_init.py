@@ -150,7 +150,7 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
                 B = pin.SE3(Z.rotation.T, np.zeros(3))
                 markers[m.index] = pin.SE3(X.rotation, np.zeros(3))
             else:
-                Rm = project_so3(sum((Ri.T @ B.rotation.T @ Rc for Ri, Rc in zip(R, m.rotation)),
+                Rm = project_so3(sum((Ri.T @ B.rotation.T @ Rc for Ri, Rc in zip(R, m.rotation, strict=True)),
                                      np.zeros((3, 3))))
                 markers[m.index] = pin.SE3(Rm, np.zeros(3))
         elif m.has_orientation:
@@ -162,7 +162,7 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
             else:  # base known: X_i = A_i^-1 B^-1 C_i, averaged
                 Binv = B.inverse()
                 Xs = [pin.SE3(Ri, ti).inverse() * Binv * pin.SE3(Rc, tc)
-                      for Ri, ti, Rc, tc in zip(R, t, m.rotation, m.position)]
+                      for Ri, ti, Rc, tc in zip(R, t, m.rotation, m.position, strict=True)]
                 Rm = project_so3(sum((x.rotation for x in Xs), np.zeros((3, 3))))
                 markers[m.index] = pin.SE3(Rm, np.mean([x.translation for x in Xs], 0))
         else:

@@ -111,14 +111,14 @@ class ResultData:
                 "grant: give the ones you trust with --package-dir)", exc.line) from None
 
     @classmethod
-    def from_json(cls, path: str | os.PathLike, package_dirs=()) -> "ResultData":
+    def from_json(cls, path: str | os.PathLike, package_dirs=()) -> ResultData:
         """Rebuild from a result file; its robot may read only inside its own folders and
         ``package_dirs`` (see ``_load``)."""
         from ..result_schema import load_result
         return cls(load_result(path), source=str(path), package_dirs=package_dirs)
 
     @classmethod
-    def from_result(cls, result) -> "ResultData":
+    def from_result(cls, result) -> ResultData:
         return cls(result.to_dict(), robot=result.robot)
 
     def errors(self, split: str = "train", model: str = "calibrated") -> dict:

@@ -46,7 +46,7 @@ def per_pose(d: dict, split: str = "train"):
     qs = _quantities(d, split)
     fig = figure(figsize=(9, 3.2 * len(qs)))
     axes = fig.subplots(len(qs), 1, squeeze=False)
-    for ax, (kind, label) in zip(axes[:, 0], qs):
+    for ax, (kind, label) in zip(axes[:, 0], qs, strict=True):
         for m, v in _per_pose(d, split, kind).items():
             ax.plot(np.arange(1, len(v) + 1), v, "o-", ms=3, lw=1, color=COLORS[m], label=m)
         ax.set_xlabel("pose")
@@ -65,7 +65,7 @@ def _panels(d: dict, split: str, title: str, height: float, draw):
     qs = _quantities(d, split)
     fig = figure(figsize=(4.5 * len(qs), height))
     axes = fig.subplots(1, len(qs), squeeze=False)
-    for ax, (kind, label) in zip(axes[0], qs):
+    for ax, (kind, label) in zip(axes[0], qs, strict=True):
         draw(ax, _per_pose(d, split, kind), label)
     fig.suptitle(f"{title} ({split})")
     fig.tight_layout()

@@ -92,7 +92,8 @@ def serve(host: str, parent: int) -> None:
     _die_with_parent(parent)
     signal.signal(signal.SIGTERM, lambda *_: os._exit(0))
     listen = tornado.web.Application.listen
-    setattr(tornado.web.Application, "listen", functools.partialmethod(listen, address=host))
+    # every server the bridge starts listens on host only (mypy refuses a method assigned)
+    setattr(tornado.web.Application, "listen", functools.partialmethod(listen, address=host))  # noqa: B010
     bridge = ZMQWebSocketBridge(host=host)
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)
