@@ -10,8 +10,8 @@ Prints, for 100 and 1000 poses, side by side in one run:
   Jacobian and floor timed in alternation), by wall time and by the process's CPU time
   (which, under load, leaves out the waits for a CPU: a 3 ms Jacobian is preempted mid-way
   by the busy processes far more often than a 1 ms floor).
-Times are the median of repeated runs [ms], with one BLAS thread as calibrate() uses. Targets (issue 2): <= 50 ms for 100 poses,
-<= 0.5 s for 1000, Jacobian within 3x of the floor.
+Times are the median of repeated runs [ms], with one BLAS thread as calibrate() uses.
+Targets (issue 2): <= 50 ms for 100 poses, <= 0.5 s for 1000, Jacobian within 3x of the floor.
 The allocator setting is on, as the ``kincal`` command has it (``allocator.keep_freed_memory``;
 a library user opts in): ``KINCAL_MALLOPT=0`` times the library's default instead.
 

@@ -95,7 +95,8 @@ def main() -> None:
         r = run("read", big, a.rows_read)
         rows.append(("read CSV", r["rows"], r["read_s"], r["peak_rss_MB"], "≤ 5 s, ≤ 1024 MB"))
         r = run("frames", big, a.rows_frames)
-        rows.append(("calibrate --params frames", r["rows"], r["calibrate_s"], r["peak_rss_MB"], "≤ 60 s"))
+        rows.append(("calibrate --params frames", r["rows"], r["calibrate_s"], r["peak_rss_MB"],
+                     "≤ 60 s"))
         r = run("full", small, a.rows_full)
         rows.append(("calibrate --params full", r["rows"], r["calibrate_s"], r["peak_rss_MB"],
                      "≤ 60 s, ≤ 2048 MB"))

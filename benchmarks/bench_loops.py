@@ -68,9 +68,11 @@ def main(n):
     wrist.inverse(g, b)
     t_rus = time.perf_counter() - t
     print(f"docking_pus, {n} poses")
-    print(f"  closed-loop FK (warm-started):        {1e6 * t_fk / n:8.1f} us/pose   ({t_fk:.2f} s in all)")
+    print(f"  closed-loop FK (warm-started):        {1e6 * t_fk / n:8.1f} us/pose   ({t_fk:.2f} s "
+          f"in all)")
     print(f"  closed-form IK, one pose per call:    {1e6 * t_ik_one:8.2f} us/pose")
-    print(f"  closed-form IK, vectorized:           {1e6 * t_ik_vec / n:8.3f} us/pose   ({1e3 * t_ik_vec:.1f} ms in all)")
+    print(f"  closed-form IK, vectorized:           {1e6 * t_ik_vec / n:8.3f} us/pose   "
+          f"({1e3 * t_ik_vec:.1f} ms in all)")
     print(f"  FK(IK(pose)) position error (sample): {worst:.2e} m")
     print(f"RUS wrist closed-form IK, vectorized:   {1e6 * t_rus / n:8.3f} us/pose")
 
@@ -100,8 +102,10 @@ def calibration(n_poses=100, repeat=3):
                 out["r"] = kp.calibrate(robot, sim.measurements, params="physical", residual=res)
             t = _median_time(run, repeat)
             r = out["r"]
-            print(f"  {name:12s} {res:5s} residuals: {t:7.3f} s  ({r.totals['residual_evaluations']} "
-                  f"evaluations, train RMS {1e3 * r.metrics['calibrated'].train['position_m']['norm']['rms']:.4f} mm)")
+            print(f"  {name:12s} {res:5s} residuals: {t:7.3f} s  "
+                  f"({r.totals['residual_evaluations']} "
+                  f"evaluations, train RMS "
+                  f"{1e3 * r.metrics['calibrated'].train['position_m']['norm']['rms']:.4f} mm)")
         if name == "docking_pus":
             per = {}
             for res in ("pose", "ik"):

@@ -26,7 +26,8 @@ def main(samples: int) -> None:
     t = time.perf_counter()
     dask = sensitivity(robot, "tool", samples=samples, scheduler=None)
     td = time.perf_counter() - t
-    same = np.array_equal(serial.position, dask.position) and np.array_equal(serial.orientation, dask.orientation)
+    same = np.array_equal(serial.position, dask.position) and np.array_equal(serial.orientation,
+                                                                             dask.orientation)
     print(f"hybrid5dof sensitivity, 36 parameters x {samples} draws ({os.cpu_count()} cores)")
     print(f"  serial:             {ts:7.2f} s")
     print(f"  local Dask cluster: {td:7.2f} s (cluster start included): speed-up {ts / td:.2f}x")

@@ -36,7 +36,8 @@ def predicted():
             r30 = next(r for r in p.curve if r["n"] == 30)
             r60 = next(r for r in p.curve if r["n"] == 60)
             print(f"{name:6s} {crit:>4s} {dt:8.2f} {1e3 * r30['planned_position_rms_m']:10.4f} "
-                  f"{1e3 * r30['random_position_rms_m']:10.4f} {1e3 * r60['random_position_rms_m']:10.4f} "
+                  f"{1e3 * r30['random_position_rms_m']:10.4f} "
+                  f"{1e3 * r60['random_position_rms_m']:10.4f} "
                   f"{1e3 * p.bound['position_m']:9.4f}")
 
 

@@ -36,7 +36,8 @@ def median_s(fn, repeat=3):
 
 def main(sizes):
     robot = kp.load_robot("ur10")
-    blas = [(i["internal_api"], i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]
+    blas = [(i["internal_api"],
+             i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]
     print(f"BLAS: {blas}")
     print(f"{'poses':>7s} {'idle, pool':>10s} {'idle, 1 thread':>15s} {'loaded, pool':>13s} "
           f"{'loaded, 1 thread':>17s}")

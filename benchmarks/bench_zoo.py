@@ -12,10 +12,11 @@ robots of robots/), each error model and each sensor set-up:
   other poses); the **noise floor** is the true model on the same validation data (the RMS
   of the noise drawn), so the ratio held-out / floor is 1.00 for a perfect calibration.
 
-Models: auto (the default: the cross-validated choice), full, dh, mdh, offsets, shrunk. Set-ups: one pose marker (position + orientation),
-three position markers. Printed per case: held-out position RMS [mm], its floor, the ratio
-(and the orientation ratio for pose markers), the solver's verdict, whether a correction is
-beyond the plausible range, residual evaluations, time. Models that cannot represent the
+Models: auto (the default: the cross-validated choice), full, dh, mdh, offsets, shrunk.
+Set-ups: one pose marker (position + orientation), three position markers. Printed per case:
+held-out position RMS [mm], its floor, the ratio (and the orientation ratio for pose markers),
+the solver's verdict, whether a correction is beyond the plausible range, residual
+evaluations, time. Models that cannot represent the
 truth (offsets, dh on a robot whose placements DH cannot express) are expected above 1.10:
 the table says which model spans the truth.
 
@@ -207,12 +208,14 @@ def run(case: Case, robots: dict) -> dict:
            "ratio": held / floor, "ratio_o": None,
            "converged": res.fit.solution.converged, "message": res.fit.solution.message,
            "implausible": any(d.code == "implausible_correction" for d in res.diagnostics),
-           "evaluations": res.totals.get("residual_evaluations"), "final_nfev": res.fit.solution.nfev,
+           "evaluations": res.totals.get("residual_evaluations"),
+           "final_nfev": res.fit.solution.nfev,
            "wall_s": wall, "condition": res.fit.identifiability.condition_number,
            "rank": res.fit.identifiability.rank,
            # a correctly specified least-squares fit of p parameters to m residuals predicts
            # new data with mean square sigma^2 (1 + p / m): the ratio a perfect solver expects
-           "expected": float(np.sqrt(1 + res.fit.identifiability.rank / res.fit.problem.n_residuals))}
+           "expected": float(np.sqrt(1 + res.fit.identifiability.rank
+                                     / res.fit.problem.n_residuals))}
     if orientation and cal.get("orientation_rad"):
         floor_o = _rms_norm(noise_va[1][1])
         row["ratio_o"] = cal["orientation_rad"]["norm"]["rms"] / floor_o
@@ -221,7 +224,8 @@ def run(case: Case, robots: dict) -> dict:
 
 def table(rows) -> str:
     head = (f"{'robot':14s} {'dof':>3s} {'model':14s} {'setup':5s} {'held mm':>8s} {'floor':>7s} "
-            f"{'ratio':>6s} {'rat.o':>6s} {'expect':>6s} {'rank':>4s} {'cond':>8s} {'conv':>4s} {'impl':>4s} {'evals':>6s} "
+            f"{'ratio':>6s} {'rat.o':>6s} {'expect':>6s} {'rank':>4s} {'cond':>8s} {'conv':>4s} "
+            f"{'impl':>4s} {'evals':>6s} "
             f"{'final':>5s} {'time s':>7s}")
     out = [head, "-" * len(head)]
     for r in rows:
@@ -270,7 +274,8 @@ def main(argv=None) -> int:
     if held:
         worst = max(held, key=lambda r: max(r["ratio"], r["ratio_o"] or 0))
         print(f"models that span the truth: {len(held)} cases, worst ratio "
-              f"{max(worst['ratio'], worst['ratio_o'] or 0):.3f} ({worst['robot']} {worst['model']} "
+              f"{max(worst['ratio'], worst['ratio_o'] or 0):.3f} ({worst['robot']} "
+              f"{worst['model']} "
               f"{worst['setup']}); {sum(r['converged'] for r in held)} converged, "
               f"{sum(r['implausible'] for r in held)} with implausible corrections")
     if errors:

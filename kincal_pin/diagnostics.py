@@ -341,7 +341,8 @@ def large_values(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[
 def _shown(big: list, most: int = 4) -> str:
     def one(n, v, u):
         if n.endswith(" axis"):
-            return f"{n} moved {v * 1e3:.1f} mm" if u == "m" else f"{n} turned {np.rad2deg(v):.2f} deg"
+            return (f"{n} moved {v * 1e3:.1f} mm" if u == "m" else
+                    f"{n} turned {np.rad2deg(v):.2f} deg")
         return f"{n} {v * 1e3:+.1f} mm" if u == "m" else f"{n} {np.rad2deg(v):+.2f} deg"
     return ", ".join(one(*b) for b in big[:most])
 
@@ -403,7 +404,8 @@ def _no_length_scale(fit) -> list[Diagnostic]:
     if not kinds or not kinds <= {"plane", "point"}:
         return []
     lengths = [p.name for p, free in zip(prob.parameters[:prob.n_geometric],
-                                         fit.identifiability.free, strict=False) if free and p.unit == "m"]
+                                         fit.identifiability.free,
+                                         strict=False) if free and p.unit == "m"]
     tools = [prob.markers[m.index] for m in prob.meas.markers]
     if not lengths or all(b.known for b in tools):
         return []

@@ -19,7 +19,8 @@ Two ways to get the marker poses and ``Ml`` (``MarkerRows``), one set of rows:
   number of markers of any kinds, each on a link of its own): each marker is a frame of a
   work model of its own (placement: the link frame's times ``M_k``, set per evaluation), so
   the one frame kinematic regressor per pose and marker is already the marker's local twist
-  per joint-placement error ``G`` (N, 6, 6 n_joints). The root joint's block of ``G`` is ``Ad(Y)``, ``Y = oMm^-1 M_0``
+  per joint-placement error ``G`` (N, 6, 6 n_joints). The root joint's block of ``G`` is
+  ``Ad(Y)``, ``Y = oMm^-1 M_0``
   (``M_0`` the root joint's placement), so it gives the marker's pose ``oMm = M_0 Y^-1`` and
   the sensor frame's columns: ``B exp6(V dz) oMm = B oMm exp6(Ad(oMm^-1) V dz)``,
   ``Ad(oMm^-1) = Ad(Y) Ad(M_0^-1)``; ``Ml = [G blockdiag(Jexp6(xi_j)) | Ad(Y) Ad(M_0^-1) V | Jk]``.

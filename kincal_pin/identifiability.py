@@ -113,9 +113,10 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6,
 
     Columns are taken in priority order (``GROUP_PRIORITY``, then the model's own order):
     a parameter is kept when at least ``rtol`` of its normalized column lies outside the span
-    of the parameters kept before it (Gram-Schmidt over the kept columns). Among equivalent parameters the first one
-    is therefore kept, deterministically: e.g. a base-frame parameter rather than the first
-    joint's placement, the earlier joint rather than the later. Then parameters sharing all but
+    of the parameters kept before it (Gram-Schmidt over the kept columns). Among equivalent
+    parameters the first one is therefore kept, deterministically: e.g. a base-frame parameter
+    rather than the first joint's placement, the earlier joint rather than the later. Then
+    parameters sharing all but
     ``unique`` of their effect with the others are dropped (module docstring, test 2).
     """
     n = J.shape[1]
@@ -126,7 +127,8 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6,
         step = max(20 * n, 65536)
         parts = [np.linalg.qr(J[i:i + step], mode="r") for i in range(0, J.shape[0], step)]
         # numpy's stub types every mode as QRResult; mode="r" returns the R array
-        J = np.linalg.qr(np.vstack(parts), mode="r") if len(parts) > 1 else parts[0]  # type: ignore[assignment]
+        J = np.linalg.qr(np.vstack(parts),
+                         mode="r") if len(parts) > 1 else parts[0]  # type: ignore[assignment]
     norms = np.linalg.norm(J, axis=0)
     scale = norms.max() if n else 1.0
     dead = norms <= 1e-10 * scale
@@ -214,5 +216,6 @@ def _prune(R: np.ndarray, unique: float) -> set:
         near = np.flatnonzero(v >= 0.5 * v.max())
         out.add(alive.pop(int(near[-1])))
         if alive:
-            Ra = np.linalg.qr(R[:, alive], mode="r")  # type: ignore[assignment]  # an array (numpy's stub: QRResult)
+            Ra = np.linalg.qr(R[:, alive],
+                              mode="r")  # type: ignore[assignment]  # an array (numpy's stub: QRResult)
     return out

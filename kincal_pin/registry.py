@@ -31,12 +31,14 @@ class RobotEntry:
 REGISTRY: dict[str, RobotEntry] = dict(sorted({
     "hybrid5dof": RobotEntry(
         xacro="hybrid5dof/hybrid5dof.urdf.xacro",
-        description="5-DOF serial-parallel hybrid arm (seed 002): parallelogram-driven elbow, RUS wrist on three-stage parallelogram drives",
+        description="5-DOF serial-parallel hybrid arm (seed 002): parallelogram-driven elbow, "
+                    "RUS wrist on three-stage parallelogram drives",
         markers=("tool",),
     ),
     "docking_pus": RobotEntry(
         xacro="docking_pus/docking_pus.urdf.xacro",
-        description="3-3-PUS 6-DOF docking simulator (seed 004): six rails, S joints on a 900 mm circle",
+        description="3-3-PUS 6-DOF docking simulator (seed 004): six rails, S joints on a "
+                    "900 mm circle",
         markers=("platform",),
     ),
     "cmm3dof": RobotEntry(

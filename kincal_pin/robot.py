@@ -192,7 +192,8 @@ class Robot:
             if jm.nv != 1:
                 continue
             if jm.nq == 1:
-                a, b = self.model.lowerPositionLimit[jm.idx_q], self.model.upperPositionLimit[jm.idx_q]
+                a = self.model.lowerPositionLimit[jm.idx_q]
+                b = self.model.upperPositionLimit[jm.idx_q]
             else:
                 a, b = -np.pi, np.pi
             if not np.isfinite(a) or not np.isfinite(b) or b - a > 1e6:
@@ -595,7 +596,8 @@ def load_robot(source: str | os.PathLike, package_dirs: Sequence[str | os.PathLi
     """
     robot = _load_robot(source, package_dirs, xacro_args)
     src = Path(str(source))
-    sidecar = Path(loops) if loops is not None else (src.parent / "robot.yaml" if src.is_file() else None)
+    sidecar = Path(loops) if loops is not None else \
+        (src.parent / "robot.yaml" if src.is_file() else None)
     if robot.urdf_xml is not None and not robot.loops and sidecar is not None and sidecar.is_file():
         from .loops.definition import loops_from_yaml
         root = etree.fromstring(robot.urdf_xml.encode())
@@ -648,9 +650,12 @@ def _load_mjcf(path: Path) -> Robot:
     world = root.find("worldbody")
     bodies = [] if world is None else world.findall("body")
     if len(bodies) != 1:
-        raise RobotLoadError(path, f"Pinocchio parses only the first <body> under <worldbody>; this "
-                             f"file has {len(bodies)} ({', '.join(b.get('name', '?') for b in bodies)}): "
-                             "wrap the mechanism in one root body", line=None if world is None else world.sourceline)
+        raise RobotLoadError(path,
+                             f"Pinocchio parses only the first <body> under <worldbody>; this "
+                             f"file has {len(bodies)} "
+                             f"({', '.join(b.get('name', '?') for b in bodies)}): "
+                             "wrap the mechanism in one root body",
+                             line=None if world is None else world.sourceline)
     _check_size(str(path), "bodies", sum(1 for _ in root.iter("body")))
     (model, points, frames), _ = _pinocchio(
         path, "read the MJCF", "", lambda: pin.buildModelAndConstraintsFromMJCF(str(path)))

@@ -113,7 +113,8 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
     else:
         unknown = set(errors) - set(prob.names[:prob.n_geometric])
         if unknown:
-            raise KeyError(f"unknown parameter(s) {sorted(unknown)}; valid: {prob.names[:prob.n_geometric]}")
+            raise KeyError(f"unknown parameter(s) {sorted(unknown)}; "
+                           f"valid: {prob.names[:prob.n_geometric]}")
         for i, n in enumerate(prob.names[:prob.n_geometric]):
             x[i] = errors.get(n, 0.0)
     pred = prob.predict(x)

@@ -19,7 +19,7 @@ TWO = """<robot name="two">
     <axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
   <joint name="joint2" type="revolute"><parent link="l1"/><child link="tip"/>
     <origin xyz="0.3 0 0"/><axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
-</robot>"""
+</robot>"""  # noqa: E501 (description text: one element a line)
 
 
 def _variant(old, new):
@@ -30,24 +30,34 @@ def _variant(old, new):
 URDFS = {
     "malformed.urdf": TWO[:-20],
     "unknown_link.urdf": _variant('<child link="tip"/>', '<child link="tipp"/>'),
-    "no_limits.urdf": _variant('<limit lower="-2" upper="2" effort="1" velocity="1"/></joint>\n  <joint',
+    "no_limits.urdf": _variant('<limit lower="-2" upper="2" effort="1" velocity="1"/></joint>\n  '
+                               '<joint',
                                '</joint>\n  <joint'),
-    "reversed.urdf": _variant('<origin xyz="0.3 0 0"/><axis xyz="0 1 0"/><limit lower="-2" upper="2"',
-                              '<origin xyz="0.3 0 0"/><axis xyz="0 1 0"/><limit lower="2" upper="-2"'),
+    "reversed.urdf": _variant('<origin xyz="0.3 0 0"/><axis xyz="0 1 0"/><limit lower="-2" '
+                              'upper="2"',
+                              '<origin xyz="0.3 0 0"/><axis xyz="0 1 0"/><limit lower="2" '
+                              'upper="-2"'),
     "zero_axis.urdf": _variant('<axis xyz="0 1 0"/>', '<axis xyz="0 0 0"/>'),
-    "two_parents.urdf": _variant('<parent link="l1"/><child link="tip"/>', '<parent link="l1"/><child link="l1"/>'),
+    "two_parents.urdf": _variant('<parent link="l1"/><child link="tip"/>',
+                                 '<parent link="l1"/><child link="l1"/>'),
     "dup_joint.urdf": _variant('name="joint2"', 'name="joint1"'),
     "bad_origin.urdf": _variant('xyz="0.3 0 0"', 'xyz="0.3 0"'),
     "not_robot.urdf": "<model/>",
-    "floating.urdf": _variant('type="revolute"><parent link="l1"/>', 'type="floating"><parent link="l1"/>'),
+    "floating.urdf": _variant('type="revolute"><parent link="l1"/>',
+                              'type="floating"><parent link="l1"/>'),
     "binary.urdf": "\x00\x01\x02",
     "mesh_dir.urdf": _variant('<link name="l1"/>', '<link name="l1"><visual><geometry><mesh '
                               'filename="meshdir"/></geometry></visual></link>'),
 }
 XACROS = {
-    "eval.urdf.xacro": '<robot name="e" xmlns:xacro="http://www.ros.org/wiki/xacro"><link name="$(eval __import__(\'os\').getcwd())"/></robot>',
-    "include_out.urdf.xacro": '<robot name="e" xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:include filename="../outside.xacro"/><link name="a"/></robot>',
-    "find.urdf.xacro": '<robot name="e" xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:include filename="$(find nopkg)/a.xacro"/></robot>',
+    "eval.urdf.xacro": '<robot name="e" xmlns:xacro="http://www.ros.org/wiki/xacro"><link '
+                       'name="$(eval __import__(\'os\').getcwd())"/></robot>',
+    "include_out.urdf.xacro": '<robot name="e" '
+                              'xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:include '
+                              'filename="../outside.xacro"/><link name="a"/></robot>',
+    "find.urdf.xacro": '<robot name="e" '
+                       'xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:include '
+                       'filename="$(find nopkg)/a.xacro"/></robot>',
 }
 YAMLS = {
     "yaml_notlist": "closed_loop: 5\ntype: [6d]\nname_mot: [joint1]\n",
@@ -143,11 +153,13 @@ CAL = ["calibrate", "{d}/robot/cmm3dof.urdf.xacro", "{d}/data.csv", "--marker", 
 
 
 def _cal_data(name):
-    return ["calibrate", "cmm3dof", f"{{d}}/{name}", "--marker", "1=tip", "--quiet", "--params", "frames"]
+    return ["calibrate", "cmm3dof", f"{{d}}/{name}", "--marker", "1=tip", "--quiet", "--params",
+            "frames"]
 
 
 def _cal_robot(name, marker="tip"):
-    return ["calibrate", f"{{d}}/robot/{name}", "{d}/data.csv", "--marker", f"1={marker}", "--quiet"]
+    return ["calibrate", f"{{d}}/robot/{name}", "{d}/data.csv", "--marker", f"1={marker}",
+            "--quiet"]
 
 
 CASES = [
@@ -166,10 +178,12 @@ CASES = [
     ("csv marker without link", _cal_data("extra_marker.csv"), "marker 2 has columns but no link"),
     ("csv link without columns", _cal_data("data.csv")[:-2] + ["--marker", "2=tip"],
      "marker 2 was given a link but the file has no x2"),
-    ("csv partial orientation", _cal_data("partial_phi.csv"), "orientation needs phix1, phiy1, phiz1"),
+    ("csv partial orientation", _cal_data("partial_phi.csv"),
+     "orientation needs phix1, phiy1, phiz1"),
     ("csv two rows", _cal_data("two_rows.csv"), "2 measurement rows"),
     ("csv one row", _cal_data("one_row.csv"), "1 measurement rows"),
-    ("csv empty cell", _cal_data("empty_cell.csv"), "row 7, column 'z1': an empty cell is not a number"),
+    ("csv empty cell", _cal_data("empty_cell.csv"),
+     "row 7, column 'z1': an empty cell is not a number"),
     ("csv latin-1", _cal_data("latin1.csv"), "latin1.csv: not a UTF-8 text file"),
     ("csv binary", _cal_data("binary.csv"), "binary.csv: not"),
     ("csv missing", _cal_data("nope.csv"), "nope.csv: cannot read"),
@@ -179,7 +193,8 @@ CASES = [
     ("urdf malformed", _cal_robot("malformed.urdf"), "malformed.urdf"),
     ("urdf unknown link", _cal_robot("unknown_link.urdf"), "'tipp' is not a <link>"),
     ("urdf no limits", _cal_robot("no_limits.urdf"), "revolute joint 'joint1' needs <limit"),
-    ("urdf reversed limits", _cal_robot("reversed.urdf"), "joint 'joint2': <limit lower=2 upper=-2> is reversed"),
+    ("urdf reversed limits", _cal_robot("reversed.urdf"),
+     "joint 'joint2': <limit lower=2 upper=-2> is reversed"),
     ("urdf zero axis", _cal_robot("zero_axis.urdf"), "joint 'joint2': <axis xyz='0 0 0'> is zero"),
     ("urdf two parents", _cal_robot("two_parents.urdf"), "link 'l1' is the child of two joints"),
     ("urdf duplicate joint", _cal_robot("dup_joint.urdf"), "joint 'joint1' defined twice"),
@@ -193,7 +208,8 @@ CASES = [
     ("xacro misspelled arg", CAL + ["--xacro-arg", "a4=0.2"], "xacro argument(s) a4 not declared"),
     ("mesh is a folder", ["view", "{d}/robot/mesh_dir.urdf", "--actuated", "0.1", "--static",
                           "{t}/s.html"], "1 value(s) for the 2 joints"),
-    ("robot unknown name", ["calibrate", "ur99", "{d}/data.csv", "--marker", "1=tip"], "ur99: unknown robot"),
+    ("robot unknown name", ["calibrate", "ur99", "{d}/data.csv", "--marker", "1=tip"],
+     "ur99: unknown robot"),
     ("robot missing file", _cal_robot("nope.urdf"), "nope.urdf: file not found"),
     ("unknown marker link", CAL[:4] + ["1=tipp"] + CAL[5:], "unknown link or frame 'tipp'"),
     ("negative payload", CAL + ["--payload-kg", "-2"], "--payload-kg: '-2': must be >= 0"),
@@ -204,14 +220,20 @@ CASES = [
     *[(f"result {n}", ["report", f"{{d}}/{n}", "-o", "{t}/r.html"], f"{n}: ")
       for n in ("nope.json", "notjson.json", "bin.json", "empty.json")],
     ("result version", ["report", "{d}/version.json", "-o", "{t}/r.html"], "schema_version 99"),
-    ("result parameters type", ["report", "{d}/params_type.json", "-o", "{t}/r.html"], "key 'parameters'"),
-    ("result rotation", ["report", "{d}/rotation.json", "-o", "{t}/r.html"], "key 'base_in_sensor.matrix'"),
-    ("result q ragged", ["report", "{d}/q_ragged.json", "-o", "{t}/r.html"], "key 'data.train.q_rad'"),
+    ("result parameters type", ["report", "{d}/params_type.json", "-o", "{t}/r.html"],
+     "key 'parameters'"),
+    ("result rotation", ["report", "{d}/rotation.json", "-o", "{t}/r.html"],
+     "key 'base_in_sensor.matrix'"),
+    ("result q ragged", ["report", "{d}/q_ragged.json", "-o", "{t}/r.html"],
+     "key 'data.train.q_rad'"),
     ("result sigma", ["report", "{d}/sigma.json", "-o", "{t}/r.html"], "key 'sigmas.position_m'"),
-    ("result metrics", ["report", "{d}/metrics.json", "-o", "{t}/r.html"], "metrics.calibrated.train.position_m.norm"),
+    ("result metrics", ["report", "{d}/metrics.json", "-o", "{t}/r.html"],
+     "metrics.calibrated.train.position_m.norm"),
     ("result markers", ["report", "{d}/markers.json", "-o", "{t}/r.html"], "key 'marker_on_link'"),
-    ("result per pose", ["report", "{d}/per_pose.json", "-o", "{t}/r.html"], "nominal.train_per_pose.position_m"),
-    ("result parameter name", ["view", "{d}/param_name.json", "--static", "{t}/s.html"], "'joint9.offset' is not a parameter"),
+    ("result per pose", ["report", "{d}/per_pose.json", "-o", "{t}/r.html"],
+     "nominal.train_per_pose.position_m"),
+    ("result parameter name", ["view", "{d}/param_name.json", "--static", "{t}/s.html"],
+     "'joint9.offset' is not a parameter"),
     # --- arguments
     ("arg marker syntax", CAL[:4] + ["1tip"] + CAL[5:], "expected K=LINK"),
     ("arg marker repeated", CAL + ["--marker", "1=link3"], "marker 1 was already given"),
@@ -220,12 +242,16 @@ CASES = [
     ("arg sigma negative", CAL + ["--sigma-position", "-1e-3"], "--sigma-position"),
     ("arg sigma nan", CAL + ["--sigma-orientation", "nan"], "--sigma-orientation"),
     ("arg simulate n 0", ["simulate", "cmm3dof", "-n", "0", "-o", "{t}/s.csv"], "argument -n"),
-    ("arg pose out of range", ["view", "{d}/result.json", "--pose", "999", "--static", "{t}/s.html"], "--pose 999"),
-    ("arg split without validation", ["view", "{d}/result.json", "--split", "validation", "--static", "{t}/s.html"],
+    ("arg pose out of range",
+     ["view", "{d}/result.json", "--pose", "999", "--static", "{t}/s.html"], "--pose 999"),
+    ("arg split without validation",
+     ["view", "{d}/result.json", "--split", "validation", "--static", "{t}/s.html"],
      "no 'validation' data"),
-    ("arg actuated not numbers", ["view", "hybrid5dof", "--actuated", "a,b", "--static", "{t}/s.html"],
+    ("arg actuated not numbers",
+     ["view", "hybrid5dof", "--actuated", "a,b", "--static", "{t}/s.html"],
      "--actuated 'a,b'"),
-    ("arg actuated count", ["view", "hybrid5dof", "--actuated", "0.1,0.2", "--static", "{t}/s.html"],
+    ("arg actuated count",
+     ["view", "hybrid5dof", "--actuated", "0.1,0.2", "--static", "{t}/s.html"],
      "2 value(s) for the 5 actuated joints"),
     ("arg params", CAL[:-1] + ["bogus"], "--params"),
     ("arg command", ["calibrat"], "invalid choice"),
@@ -240,28 +266,37 @@ CASES = [
     ("plan too many", ["plan", "cmm3dof", "--marker", "1=tip", "-o", "{t}/p.csv", "-n", "50",
                        "--candidates", "20"], "cannot plan 50 poses from 20 candidates"),
     ("plan candidates csv", ["plan", "cmm3dof", "--marker", "1=tip", "-o", "{t}/p.csv",
-                             "--candidates-csv", "{d}/unknown_joint.csv"], "missing joint column(s) joint3"),
-    ("plan too few poses", ["plan", "hybrid5dof", "--marker", "1=tool", "-o", "{t}/p.csv", "-n", "3",
+                             "--candidates-csv", "{d}/unknown_joint.csv"],
+     "missing joint column(s) joint3"),
+    ("plan too few poses",
+     ["plan", "hybrid5dof", "--marker", "1=tool", "-o", "{t}/p.csv", "-n", "3",
                             "--candidates", "30"], "3 poses give 18 equations"),
-    ("closed-loop other robot's data", ["calibrate", "hybrid5dof", "{d}/data.csv", "--marker", "1=tool",
+    ("closed-loop other robot's data",
+     ["calibrate", "hybrid5dof", "{d}/data.csv", "--marker", "1=tool",
                                         "--params", "full"], "unknown joint 'joint1'"),
     ("plan over input", ["plan", "cmm3dof", "--marker", "1=tip", "-o", "{d}/data_copy.csv",
                          "--candidates-csv", "{d}/data_copy.csv", "--overwrite"], "is an input"),
     # --- outputs that would destroy an input or are not files
-    ("out json over csv", CAL + ["--json", "{d}/data.csv", "--overwrite"], "is an input of this run"),
+    ("out json over csv", CAL + ["--json", "{d}/data.csv", "--overwrite"],
+     "is an input of this run"),
     ("out urdf over csv", CAL + ["--export-urdf", "{d}/data.csv", "--overwrite"], "is an input"),
-    ("out urdf over xacro", CAL + ["--export-urdf", "{d}/robot/cmm3dof.urdf.xacro", "--overwrite"], "is an input"),
+    ("out urdf over xacro", CAL + ["--export-urdf", "{d}/robot/cmm3dof.urdf.xacro", "--overwrite"],
+     "is an input"),
     ("out simulate over robot", ["simulate", "{d}/robot/two.urdf", "--marker", "1=tip", "-o",
                                  "{d}/robot/two.urdf", "--overwrite"], "is an input"),
-    ("out same twice", ["simulate", "cmm3dof", "-o", "{t}/x.csv", "--validation-output", "{t}/x.csv"],
+    ("out same twice",
+     ["simulate", "cmm3dof", "-o", "{t}/x.csv", "--validation-output", "{t}/x.csv"],
      "given as both -o and --validation-output"),
     ("out device", CAL + ["--json", "/dev/null", "--overwrite"], "not a regular file"),
     ("out folder", CAL + ["--json", "{t}"], "is a folder"),
     ("out exists", CAL + ["--json", "{d}/data_copy.csv"], "exists"),
-    ("out report over result", ["report", "{d}/result.json", "-o", "{d}/result.json", "--overwrite"], "is an input"),
-    ("out static over result", ["view", "{d}/result.json", "--static", "{d}/result.json", "--overwrite"], "is an input"),
+    ("out report over result",
+     ["report", "{d}/result.json", "-o", "{d}/result.json", "--overwrite"], "is an input"),
+    ("out static over result",
+     ["view", "{d}/result.json", "--static", "{d}/result.json", "--overwrite"], "is an input"),
     ("out parent is a file", CAL + ["--json", "{d}/data_copy.csv/out.json"], "is not a folder"),
-    ("out markdown same as html", ["report", "{d}/result.json", "-o", "{t}/r.html", "--markdown", "{t}/r.html"],
+    ("out markdown same as html",
+     ["report", "{d}/result.json", "-o", "{t}/r.html", "--markdown", "{t}/r.html"],
      "given as both"),
 ]
 
@@ -293,10 +328,12 @@ def test_bad_input_ends_in_one_error_line(d, tmp_path, capsys, name, argv, culpr
 def test_a_mesh_that_is_a_folder_is_skipped_with_a_note(d, tmp_path):
     robot = kp.load_robot(d / "robot" / "mesh_dir.urdf")
     assert any("1 mesh file(s) not found" in n for n in robot.notes)
-    assert main(["view", str(d / "robot" / "mesh_dir.urdf"), "--static", str(tmp_path / "s.html")]) == 0
+    assert main(["view", str(d / "robot" / "mesh_dir.urdf"), "--static",
+                 str(tmp_path / "s.html")]) == 0
 
 
-@pytest.mark.parametrize("sig", [(-1e-3, 1e-2), (float("nan"), 1e-2), (1e-3, 0.0), (float("inf"), 1)])
+@pytest.mark.parametrize("sig",
+                         [(-1e-3, 1e-2), (float("nan"), 1e-2), (1e-3, 0.0), (float("inf"), 1)])
 def test_api_rejects_bad_sigmas_with_a_kincal_error(sig):
     robot = kp.load_robot("cmm3dof")
     sim = kp.simulate(robot, 12, {1: "tip"}, orientation=False, seed=0)
@@ -308,7 +345,8 @@ def test_closed_loop_data_carry_actuated_joints_only(tmp_path, capsys):
     """A passive-joint column is an error that says so; a missing actuated one too."""
     r = kp.load_robot("hybrid5dof")
     q = np.zeros((5, len(r.joint_names)))
-    meas = kp.measurements.from_arrays(r.joint_names, q, {1: {"frame": "tool", "position": np.zeros((5, 3))}})
+    meas = kp.measurements.from_arrays(r.joint_names, q,
+                                       {1: {"frame": "tool", "position": np.zeros((5, 3))}})
     with pytest.raises(kp.MeasurementError, match="are passive joints of the closed-loop robot"):
         meas.bind(r)
     meas = kp.measurements.from_arrays(["theta1", "theta2"], np.zeros((5, 2)),
@@ -346,16 +384,20 @@ def _special_inputs(d, t):
          f"{t}/pipe.csv: is a named pipe (FIFO), not a CSV file"),
         ("csv /dev/zero", _cal_data("x")[:2] + ["/dev/zero"] + _cal_data("x")[3:],
          "/dev/zero: is a character device, not a CSV file"),
-        ("validate fifo", CAL + ["--validate", f"{t}/pipe.csv"], f"--validate {t}/pipe.csv: is a named pipe"),
+        ("validate fifo", CAL + ["--validate", f"{t}/pipe.csv"],
+         f"--validate {t}/pipe.csv: is a named pipe"),
         ("candidates fifo", plan + ["--candidates-csv", f"{t}/pipe.csv"],
          f"--candidates-csv {t}/pipe.csv: is a named pipe"),
-        ("srdf fifo", plan + ["--srdf", f"{t}/pipe.srdf"], f"--srdf {t}/pipe.srdf: is a named pipe"),
-        ("srdf /dev/zero", plan + ["--srdf", "/dev/zero"], "--srdf /dev/zero: is a character device"),
+        ("srdf fifo", plan + ["--srdf", f"{t}/pipe.srdf"],
+         f"--srdf {t}/pipe.srdf: is a named pipe"),
+        ("srdf /dev/zero", plan + ["--srdf", "/dev/zero"],
+         "--srdf /dev/zero: is a character device"),
         ("result fifo view", ["view", f"{t}/pipe.json", "--static", f"{t}/s.html"],
          f"{t}/pipe.json: is a named pipe (FIFO), not a result file"),
         ("result fifo report", ["report", f"{t}/pipe.json", "-o", f"{t}/r.html"],
          f"{t}/pipe.json: is a named pipe (FIFO), not a result file"),
-        ("result folder report", ["report", f"{t}/folder.json", "-o", f"{t}/r.html"], "is a folder"),
+        ("result folder report", ["report", f"{t}/folder.json", "-o", f"{t}/r.html"],
+         "is a folder"),
         ("robot fifo", ["simulate", f"{t}/pipe.urdf", "-o", f"{t}/s.csv"],
          f"{t}/pipe.urdf: is a named pipe (FIFO), not a robot file"),
         ("robot /dev/zero view", ["view", "/dev/zero", "--static", f"{t}/s.html"],
@@ -412,7 +454,8 @@ def test_result_file_over_the_size_limit_is_refused_before_reading(d, monkeypatc
     from kincal_pin import result_schema
     size = (d / "result.json").stat().st_size
     monkeypatch.setattr(result_schema, "MAX_RESULT_BYTES", size - 1)
-    with pytest.raises(result_schema.ResultFileError, match="over the limit of .*result_schema.MAX_RESULT_BYTES"):
+    with pytest.raises(result_schema.ResultFileError,
+                       match="over the limit of .*result_schema.MAX_RESULT_BYTES"):
         result_schema.load_result(d / "result.json")
     monkeypatch.setattr(result_schema, "MAX_RESULT_BYTES", size)
     assert result_schema.load_result(d / "result.json")["params"] == "offsets"

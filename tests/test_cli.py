@@ -35,7 +35,8 @@ def test_a_bad_option_is_one_error_line_without_the_usage_block(capsys):
 def test_simulate_then_calibrate(tmp_path, capsys):
     train, val, truth = tmp_path / "t.csv", tmp_path / "v.csv", tmp_path / "truth.json"
     assert main(["simulate", "ur10", "-n", "60", "--marker", "1=tool0", "-o", str(train),
-                 "--validation-output", str(val), "--n-validation", "40", "--truth", str(truth)]) == 0
+                 "--validation-output", str(val), "--n-validation", "40", "--truth",
+                 str(truth)]) == 0
     out_urdf, out_json = tmp_path / "cal.urdf", tmp_path / "res.json"
     assert main(["calibrate", "ur10", str(train), "--marker", "1=tool0", "--validate", str(val),
                  "--params", "full", "--export-urdf", str(out_urdf), "--json", str(out_json),
@@ -64,7 +65,8 @@ def test_bad_input_exits_2_with_message(tmp_path, capsys):
 
 
 def test_console_script_installed():
-    r = subprocess.run([sys.executable, "-P", "-m", "kincal_pin.cli", "robots"], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-P", "-m", "kincal_pin.cli", "robots"],
+                       capture_output=True, text=True)
     assert r.returncode == 0 and "cmm3dof" in r.stdout
 
 

@@ -243,7 +243,8 @@ def test_absurd_parameter_values_are_refused_by_view_and_report(d, tmp_path, cap
     ("huge_base.json", "key 'base_in_sensor.matrix[0]': 1e+300 is beyond any physical value"),
     ("huge_position.json", "key 'data.train.markers[0].position_m[2]': -1e+300 is beyond"),
 ])
-def test_absurd_translations_and_data_are_refused_by_view_and_report(d, tmp_path, capsys, name, key):
+def test_absurd_translations_and_data_are_refused_by_view_and_report(d, tmp_path, capsys, name,
+                                                                     key):
     """They gave overflow warnings and a scene or report of nonsense (exit 0)."""
     for argv in (["view", str(d / name), "--static", str(tmp_path / "s.html")],
                  ["report", str(d / name), "-o", str(tmp_path / "r.html")]):

@@ -183,7 +183,8 @@ def test_ik_residual_jacobian_matches_finite_differences():
     for c in range(prob.n):
         dx = np.zeros(prob.n)
         dx[c] = eps
-        fd = (prob.residuals(x + dx, jacobian=False)[0] - prob.residuals(x - dx, jacobian=False)[0]) / (2 * eps)
+        fd = (prob.residuals(x + dx, jacobian=False)[0]
+              - prob.residuals(x - dx, jacobian=False)[0]) / (2 * eps)
         assert np.abs(J[:, c] - fd).max() <= 1e-5 * max(np.abs(fd).max(), 1e-3), prob.names[c]
 
 
@@ -217,7 +218,8 @@ def test_closed_loop_jacobian_matches_finite_differences(params):
     for c in cols:
         dx = np.zeros(prob.n)
         dx[c] = eps
-        fd = (prob.residuals(x + dx, jacobian=False)[0] - prob.residuals(x - dx, jacobian=False)[0]) / (2 * eps)
+        fd = (prob.residuals(x + dx, jacobian=False)[0]
+              - prob.residuals(x - dx, jacobian=False)[0]) / (2 * eps)
         scale = max(np.abs(fd).max(), 1e-3)
         assert np.abs(J[:, c] - fd).max() < 1e-5 * scale + 1e-6, prob.names[c]
 
@@ -309,7 +311,8 @@ def test_closed_loop_calibration_against_a_perturbed_urdf(tmp_path):
     d = json.loads(out.read_text())
     v, fr = d["metrics"]["calibrated"]["validation"], d["metrics"]["frames"]["validation"]
     floor = NOISE[0] * np.sqrt(3)
-    print("perturbed-URDF oracle: validation", 1e3 * v["position_m"]["norm"]["rms"], "mm; frames-only",
+    print("perturbed-URDF oracle: validation", 1e3 * v["position_m"]["norm"]["rms"],
+          "mm; frames-only",
           1e3 * fr["position_m"]["norm"]["rms"], "mm; floor", 1e3 * floor)
     assert fr["position_m"]["norm"]["rms"] > 3 * floor
     assert v["position_m"]["norm"]["rms"] < 1.6 * floor

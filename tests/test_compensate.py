@@ -39,7 +39,8 @@ class TrueArm:
             pin.framesForwardKinematics(self.model, self.data, qi)
             T = B * self.data.oMf[self.fid] * M
             P.append(T.translation + (0 if rng is None else rng.normal(0, NOISE[0], 3)))
-            R.append(T.rotation @ (np.eye(3) if rng is None else pin.exp3(rng.normal(0, NOISE[1], 3))))
+            R.append(T.rotation @ (np.eye(3) if rng is None else pin.exp3(rng.normal(0, NOISE[1],
+                                                                                     3))))
         return np.array(P), np.array(R)
 
 
@@ -467,7 +468,8 @@ def test_docking_pus_closed_form_strokes():
                       base=sim.base, marker_placements=sim.markers, noise=(1e-15, 1e-15),
                       q=comp.q).measurements.markers[0]
     e_p = np.abs(att.position - m.position).max()
-    e_o = max(np.abs(pin.log3(x.T @ y)).max() for x, y in zip(m.rotation, att.rotation, strict=True))
+    e_o = max(np.abs(pin.log3(x.T @ y)).max() for x,
+              y in zip(m.rotation, att.rotation, strict=True))
     print(f"docking_pus physical, closed form: max per axis {e_p * 1e3:.4f} mm, "
           f"{np.rad2deg(e_o):.4f} deg")
     assert e_p < 0.25e-3 and e_o < np.deg2rad(0.02)

@@ -108,7 +108,8 @@ def test_compliances_are_recovered_within_two_standard_errors():
         z += [(p["value"] - sim.truth[p["name"]]) / p["std"] for p in res.parameters()
               if p["group"] == "compliance" and p["identifiable"]]
     z = np.abs(np.array(z))
-    print(f"\n{len(z)} compliances: {100 * np.mean(z < 2):.1f} % within 2 SE, {100 * np.mean(z < 1):.1f} % within 1")
+    print(f"\n{len(z)} compliances: {100 * np.mean(z < 2):.1f} % within 2 SE, "
+          f"{100 * np.mean(z < 1):.1f} % within 1")
     assert len(z) >= 40 and np.mean(z < 2) >= 0.9, np.round(z, 2)
     assert np.mean(z < 1) > 0.5  # and not covered by inflated errors alone
 

@@ -18,7 +18,8 @@ def _dh_fk(block, q, beta=False):
     return G
 
 
-@pytest.mark.parametrize("name,link", [("ur10", "tool0"), ("panda", "panda_hand"), ("cmm3dof", "tip")])
+@pytest.mark.parametrize("name,link",
+                         [("ur10", "tool0"), ("panda", "panda_hand"), ("cmm3dof", "tip")])
 def test_dh_table_reproduces_pinocchio(request, name, link):
     robot = request.getfixturevalue({"ur10": "ur10", "panda": "panda", "cmm3dof": "cmm"}[name])
     sim = simulate(robot, 3, {1: link}, seed=0)

@@ -30,8 +30,10 @@ def test_outlier_rows_are_named_and_a_robust_loss_is_advised(ur10):
     text = res.report()
     assert "--loss huber" in text
     rows = next(d.message for d in res.diagnostics if d.code == "outlier_poses")
-    assert all(f" {r}" in rows or f"({r}" in rows for r in ("2", "12", "22"))  # CSV rows of poses 0, 10, 20
-    hub = kp.calibrate(ur10, sim.measurements, params="full", validation=val.measurements, loss="huber")
+    assert all(f" {r}" in rows or f"({r}" in rows for r in ("2", "12",
+                                                            "22"))  # CSV rows of poses 0, 10, 20
+    hub = kp.calibrate(ur10, sim.measurements, params="full", validation=val.measurements,
+                       loss="huber")
     v = lambda r: r.metrics["calibrated"].validation["position_m"]["norm"]["rms"]  # noqa: E731
     assert v(hub) < 0.5 * v(res)
     # the model choice scores held-out poses with the same robust loss: outliers among them
@@ -44,7 +46,8 @@ def test_pure_noise_is_flagged_implausible(ur10):
     rng = np.random.default_rng(0)
     lo, hi = ur10.joint_limits()
     q = rng.uniform(lo, hi, (60, 6))
-    meas = from_arrays(ur10.joint_names, q, {1: {"frame": "tool0", "position": rng.uniform(-1, 1, (60, 3))}})
+    meas = from_arrays(ur10.joint_names, q,
+                       {1: {"frame": "tool0", "position": rng.uniform(-1, 1, (60, 3))}})
     res = kp.calibrate(ur10, meas, params="full")
     assert "implausible_correction" in _codes(res)
     assert "check the robot model" in res.report()
@@ -69,7 +72,8 @@ def test_given_noise_far_below_the_residuals_is_flagged(ur10):
 
 def test_calibrated_worse_than_frames_on_validation_is_flagged(ur10):
     sim = kp.simulate(ur10, 20, {1: "tool0"}, errors={}, noise=(1e-3, np.deg2rad(0.1)), seed=1)
-    val = kp.simulate(ur10, 100, {1: "tool0"}, errors={}, base=sim.base, marker_placements=sim.markers,
+    val = kp.simulate(ur10, 100, {1: "tool0"}, errors={}, base=sim.base,
+                      marker_placements=sim.markers,
                       noise=(1e-3, np.deg2rad(0.1)), seed=2)
     res = kp.calibrate(ur10, sim.measurements, params="full", validation=val.measurements)
     assert "worse_than_frames" in _codes(res)
@@ -81,7 +85,8 @@ def test_calibrated_worse_than_frames_on_validation_is_flagged(ur10):
 
 def test_plausible_range_is_settable(ur10):
     sim = kp.simulate(ur10, 60, {1: "tool0"}, seed=4, tolerance=(3e-3, np.deg2rad(0.3)))
-    assert "implausible_correction" not in _codes(kp.calibrate(ur10, sim.measurements, params="full"))
+    assert "implausible_correction" not in _codes(kp.calibrate(ur10, sim.measurements,
+                                                               params="full"))
     tight = kp.calibrate(ur10, sim.measurements, params="full", plausible=(1e-4, 1e-4))
     assert "implausible_correction" in _codes(tight)
 

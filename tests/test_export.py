@@ -71,7 +71,7 @@ def test_unknown_elements_comments_and_meshes_survive(tmp_path):
     <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
   <joint name="j3" type="continuous"><parent link="l2"/><child link="tip"/><origin xyz="0.35 0 0"/>
     <axis xyz="0 0 -1"/></joint>
-</robot>""")
+</robot>""")  # noqa: E501 (description text: one element a line)
     robot = kp.load_robot(src)
     sim = simulate(robot, 40, {1: "tip"}, orientation=True, seed=0)
     res = calibrate(robot, sim.measurements, params="full")
@@ -124,7 +124,8 @@ def test_export_to_another_folder_keeps_relative_meshes_found(tmp_path):
     (src / "meshes" / "l1.stl").write_text("solid x\nendsolid x\n")
     text = kp.load_robot("cmm3dof").urdf_xml.replace(
         '<link name="link1"/>',
-        '<link name="link1"><visual><geometry><mesh filename="meshes/l1.stl"/></geometry></visual></link>', 1)
+        '<link name="link1"><visual><geometry><mesh '
+        'filename="meshes/l1.stl"/></geometry></visual></link>', 1)
     assert "meshes/l1.stl" in text
     (src / "r.urdf").write_text(text)
     robot = kp.load_robot(src / "r.urdf")

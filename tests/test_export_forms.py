@@ -43,7 +43,7 @@ ARM = """<?xml version="1.0"?>
   <joint name="tip_joint" type="fixed"><parent link="l5"/><child link="tip"/>
     <origin xyz="TIPX 0 0.05"/></joint>
 </robot>
-"""
+"""  # noqa: E501 (description text: one element a line)
 
 
 def _arm(folder, shared: bool):
@@ -135,11 +135,13 @@ def test_corrected_xacro_has_the_corrected_urdfs_kinematics(literal):
     rng = np.random.default_rng(0)
     assert _link_poses_agree(plain, reloaded.model, lambda q: q, rng) < 1e-9
     model, dv = res.calibrated_model()
-    assert _link_poses_agree(reloaded.model, model, lambda q: pin.integrate(model, q, dv), rng) < 1e-9
+    assert _link_poses_agree(reloaded.model, model, lambda q: pin.integrate(model, q, dv),
+                             rng) < 1e-9
     # a real correction: the nominal arm differs
     assert _link_poses_agree(robot.model, reloaded.model, lambda q: q, rng) > 1e-4
     # the markers and the sensor frame are in it too
-    assert reloaded.model.existFrame("kincal_marker1") and reloaded.model.existFrame("kincal_sensor")
+    assert reloaded.model.existFrame("kincal_marker1")
+    assert reloaded.model.existFrame("kincal_sensor")
 
 
 def test_origins_yaml_read_by_a_xacro_gives_the_corrected_kinematics(literal):
@@ -158,7 +160,8 @@ def test_origins_yaml_read_by_a_xacro_gives_the_corrected_kinematics(literal):
     nominal = {"kinematics": {}}
     for n, M in _origins(robot.urdf_xml).items():
         v = [*M.translation, *pin.rpy.matrixToRpy(M.rotation)]
-        nominal["kinematics"][n] = dict(zip(("x", "y", "z", "roll", "pitch", "yaw"), map(float, v), strict=True))
+        nominal["kinematics"][n] = dict(zip(("x", "y", "z", "roll", "pitch", "yaw"), map(float, v),
+                                            strict=True))
     (folder / "robot" / "nominal.yaml").write_text(yaml.safe_dump(nominal))
     rng = np.random.default_rng(1)
     assert _link_poses_agree(kp.load_robot(reader).model, robot.model, lambda q: q, rng) < 1e-12
@@ -199,7 +202,8 @@ def test_bundled_cmm3dof_joints_come_from_a_macro(cmm, tmp_path):
     assert out.written == () and set(out.not_written) == {"joint1", "joint2", "joint3", "tip_joint"}
     assert all("made by a macro" in r for r in out.not_written.values())
     reloaded = kp.load_robot(out.path)  # the nominal arm, with the marker and sensor frames
-    assert _link_poses_agree(cmm.model, reloaded.model, lambda q: q, np.random.default_rng(2)) < 1e-12
+    assert _link_poses_agree(cmm.model, reloaded.model, lambda q: q,
+                             np.random.default_rng(2)) < 1e-12
     assert reloaded.model.existFrame("kincal_sensor")
 
 
@@ -209,10 +213,12 @@ def test_cli_exports_and_refuses_a_robot_without_xacro(literal, tmp_path, capsys
     write_csv(simulate(robot, 30, {1: "tip"}, seed=5).measurements, data)
     src = robot.input_files[0]
     argv = ["calibrate", str(src), str(data), "--marker", "1=tip", "--params", "full", "--quiet",
-            "--export-yaml", str(tmp_path / "o.yaml"), "--export-xacro", str(tmp_path / "o.urdf.xacro")]
+            "--export-yaml", str(tmp_path / "o.yaml"), "--export-xacro",
+            str(tmp_path / "o.urdf.xacro")]
     assert main(argv) == 0
     out = capsys.readouterr().out
-    assert f"wrote {tmp_path / 'o.yaml'}" in out and "joint origin(s) written back, 0 could not be" in out
+    assert f"wrote {tmp_path / 'o.yaml'}" in out
+    assert "joint origin(s) written back, 0 could not be" in out
     assert yaml.safe_load((tmp_path / "o.yaml").read_text())["model"] == "full"
     assert main(argv[:-4] + ["--export-xacro", str(src), "--overwrite"]) == 2
     assert "is an input" in capsys.readouterr().err
@@ -221,7 +227,8 @@ def test_cli_exports_and_refuses_a_robot_without_xacro(literal, tmp_path, capsys
     with pytest.raises(KincalError, match="not loaded from a xacro file"):
         dataclasses.replace(res, robot=kp.load_robot(urdf)).export_xacro(tmp_path / "x.urdf.xacro")
     assert main(["calibrate", str(urdf), str(data), "--marker", "1=tip", "--quiet",
-                 "--export-xacro", str(tmp_path / "y.urdf.xacro"), "--json", str(tmp_path / "r.json")]) == 2
+                 "--export-xacro", str(tmp_path / "y.urdf.xacro"), "--json",
+                 str(tmp_path / "r.json")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not loaded from a xacro file" in err[0]
     assert not (tmp_path / "r.json").exists()  # refused before any work

@@ -24,7 +24,8 @@ def test_redundant_full_model_with_position_data(ur10):
     assert "not identifiable: shoulder_pan_joint.tz: combined with base.tz" in text
     assert res.converged
     rows = {p["name"]: p for p in res.parameters()}
-    assert rows["shoulder_pan_joint.tz"]["identifiable"] is False and rows["shoulder_pan_joint.tz"]["std"] is None
+    tz = rows["shoulder_pan_joint.tz"]
+    assert tz["identifiable"] is False and tz["std"] is None
     assert res.metrics["calibrated"].train["position_m"]["norm"]["rms"] < 1e-4
 
 

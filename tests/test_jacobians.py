@@ -21,7 +21,8 @@ _fd = finite_difference_jacobian
 # physical: the declared parameters of closed-loop robots (test_closed_loop_calibration)
 @pytest.mark.parametrize("kind", [c for c in CANDIDATES if c != "physical"])
 def test_residual_jacobian_matches_finite_differences(request, robot_name, link, orientation, kind):
-    robot = request.getfixturevalue({"ur10": "ur10", "panda": "panda", "cmm3dof": "cmm"}[robot_name])
+    robot = request.getfixturevalue({"ur10": "ur10", "panda": "panda",
+                                     "cmm3dof": "cmm"}[robot_name])
     sim = simulate(robot, 6, {1: link}, orientation=orientation, seed=1)
     if kind == "compliant" and robot_name == "cmm3dof":  # its URDF has no inertias
         with pytest.raises(ModelError, match="needs link inertias"):
@@ -51,7 +52,8 @@ def test_batched_log3_jlog3_match_pinocchio():
     rng = np.random.default_rng(0)
     axes = rng.normal(size=(40, 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
-    angles = np.concatenate([[0.0, 1e-9, 1e-5, 1e-3], rng.uniform(0, np.pi, 32), [np.pi - 1e-4, np.pi - 1e-2, 3.0, 1.0]])
+    angles = np.concatenate([[0.0, 1e-9, 1e-5, 1e-3], rng.uniform(0, np.pi, 32),
+                             [np.pi - 1e-4, np.pi - 1e-2, 3.0, 1.0]])
     R = np.array([pin.exp3(a * w) for a, w in zip(angles, axes, strict=True)])
     w = log3_batch(R)
     assert np.allclose(w, [pin.log3(r) for r in R], atol=1e-9)
@@ -182,7 +184,8 @@ def test_marker_frames_equal_the_link_poses_way_and_plain_pinocchio(request, rob
 
     from kincal_pin.fast_path import MarkerFrames, PoseRows
 
-    robot = request.getfixturevalue({"ur10": "ur10", "panda": "panda", "cmm3dof": "cmm"}[robot_name])
+    robot = request.getfixturevalue({"ur10": "ur10", "panda": "panda",
+                                     "cmm3dof": "cmm"}[robot_name])
     sim = simulate(robot, 7, {1: link}, orientation=sensor != "position",
                    position=sensor != "orientation", seed=4)
     prob = build_problem(robot, sim.measurements, kind)

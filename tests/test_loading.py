@@ -122,11 +122,13 @@ def test_xacro_errors_name_file_and_culprit(tmp_path, body, pattern):
 
 
 @pytest.mark.parametrize("edit,pattern", [
-    (('<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>\n  <joint name="j2"', '</joint>\n  <joint name="j2"'),
+    (('<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>\n  <joint name="j2"',
+      '</joint>\n  <joint name="j2"'),
      r"bad.urdf:6: revolute joint 'j1' needs <limit lower upper>"),
     (('type="revolute"><parent link="l1"', 'type="hinge"><parent link="l1"'),
      r"bad.urdf:9: joint 'j2' has unknown type 'hinge'"),
-    (('xyz="0.5 0 0"', 'xyz="0.5 0"'), r"bad.urdf:10: joint 'j2': <origin xyz='0.5 0'> needs three numbers"),
+    (('xyz="0.5 0 0"', 'xyz="0.5 0"'),
+     r"bad.urdf:10: joint 'j2': <origin xyz='0.5 0'> needs three numbers"),
     (('<robot name="two">', '<robt name="two">'), r"bad.urdf:\d+: malformed XML"),
 ])
 def test_urdf_errors_name_file_line_and_joint(tmp_path, edit, pattern):

@@ -164,7 +164,7 @@ BASE = """<?xml version="1.0"?>
   <joint name="oj" type="revolute"><parent link="ground"/><child link="out"/><origin xyz="0.1 0 0"/>
     <axis xyz="0 0 1"/><limit lower="-6" upper="6" effort="1" velocity="1"/></joint>
   LOOPS
-</robot>"""
+</robot>"""  # noqa: E501 (description text: one element a line)
 GOOD = """<kincal:actuated joints="motor"/>
   <kincal:reference joint="motor" value="1"/><kincal:reference joint="cj" value="-1"/>
   <kincal:reference joint="oj" value="1"/>
@@ -186,11 +186,16 @@ def test_good_definition_closes(tmp_path):
 
 
 @pytest.mark.parametrize("edit,pattern", [
-    (('link="out" xyz', 'link="outt" xyz'), r"fb.urdf:\d+: <kincal:loop name='L'>: frame link 'outt' is not a link"),
-    (('type="planar"', 'type="hinge"'), r"fb.urdf:\d+: <kincal:loop name='L'>: type 'hinge' is not one of planar, point, rigid"),
-    (('<kincal:actuated joints="motor"/>', ''), r"fb.urdf:\d+: the robot has loops but no <kincal:actuated"),
-    (('joints="motor"', 'joints="motr"'), r"fb.urdf:\d+: <kincal:actuated>: joint 'motr' is not a joint"),
-    (('<kincal:frame link="out" xyz="0.05 0 0"/>', ''), r"needs exactly two <kincal:frame>, found 1"),
+    (('link="out" xyz', 'link="outt" xyz'),
+     r"fb.urdf:\d+: <kincal:loop name='L'>: frame link 'outt' is not a link"),
+    (('type="planar"', 'type="hinge"'),
+     r"fb.urdf:\d+: <kincal:loop name='L'>: type 'hinge' is not one of planar, point, rigid"),
+    (('<kincal:actuated joints="motor"/>', ''),
+     r"fb.urdf:\d+: the robot has loops but no <kincal:actuated"),
+    (('joints="motor"', 'joints="motr"'),
+     r"fb.urdf:\d+: <kincal:actuated>: joint 'motr' is not a joint"),
+    (('<kincal:frame link="out" xyz="0.05 0 0"/>', ''),
+     r"needs exactly two <kincal:frame>, found 1"),
     (('xyz="0.1 0 0"/>\n', 'xyz="0.1 0"/>\n'), r"xyz='0.1 0': needs 3 finite numbers"),
     (('<kincal:actuated', '<kincal:actuatd'), r"unknown element <kincal:actuatd>"),
 ])
@@ -202,7 +207,8 @@ def test_malformed_definitions_name_element_and_line(tmp_path, edit, pattern):
     assert e.value.line is not None
 
 
-PARAM = '<kincal:parameter name="L.l_t" loop="L" side="a" component="tx" tolerance="0.1" unit="mm"/>'
+PARAM = ('<kincal:parameter name="L.l_t" loop="L" side="a" component="tx" tolerance="0.1" '
+         'unit="mm"/>')
 
 
 @pytest.mark.parametrize("param,pattern", [
@@ -231,8 +237,10 @@ def test_declared_parameters_move_what_they_say(tmp_path):
     axes; an offset term shifts the reading."""
     from kincal_pin.parameters import LoopGeometryErrors
     robot = _load(tmp_path, GOOD + PARAM + (
-        '<kincal:parameter name="m.z" joint="oj" component="tz" in="parent" tolerance="1" unit="mm"/>'
-        '<kincal:parameter name="m.q0" joint="motor" component="offset" tolerance="0.5" unit="deg"/>'))
+        '<kincal:parameter name="m.z" joint="oj" component="tz" in="parent" tolerance="1" '
+        'unit="mm"/>'
+        '<kincal:parameter name="m.q0" joint="motor" component="offset" tolerance="0.5" '
+        'unit="deg"/>'))
     blk = LoopGeometryErrors.for_physical(robot.model, robot.loops)
     assert [p.name for p in blk.parameters] == ["L.l_t", "m.z", "m.q0"]
     assert np.allclose(blk.tolerances, [1e-4, 1e-3, np.deg2rad(0.5)])
@@ -253,9 +261,12 @@ def test_overconstraining_loop_is_refused(tmp_path):
     """A 6-D weld on a planar four-bar closes at the reference (the frames are aligned there)
     but gives 6 equations for 2 passive joints: refused, naming the loop and its line."""
     text = GOOD.replace('type="planar"', 'type="rigid"').replace(
-        '<kincal:frame link="coupler" xyz="0.1 0 0"/>', '<kincal:frame link="coupler" xyz="0.1 0 0" rpy="0 0 1"/>')
+        '<kincal:frame link="coupler" xyz="0.1 0 0"/>', '<kincal:frame link="coupler" xyz="0.1 0 '
+                                                        '0" rpy="0 0 1"/>')
     robot = _load(tmp_path, text)
-    with pytest.raises(LoopDefinitionError, match=r"fb.urdf:\d+: loops \(L\) over-constrain the tree: 6 closure equations"):
+    with pytest.raises(LoopDefinitionError,
+                       match=r"fb.urdf:\d+: loops \(L\) over-constrain the tree: 6 closure "
+                             r"equations"):
         robot.closed_loop()
 
 
@@ -264,25 +275,29 @@ def test_closure_residual_jacobian_against_finite_differences(tmp_path, kind):
     """Jacobians of the closure residuals built on Pinocchio's constraint models (the
     rigid one through Jlog6) at an open configuration, every kind."""
     text = GOOD.replace('type="planar"', f'type="{kind}"').replace(
-        '<kincal:frame link="coupler" xyz="0.1 0 0"/>', '<kincal:frame link="coupler" xyz="0.1 0.01 0.02" rpy="0.3 -0.2 1"/>')
+        '<kincal:frame link="coupler" xyz="0.1 0 0"/>', '<kincal:frame link="coupler" xyz="0.1 '
+                                                        '0.01 0.02" rpy="0.3 -0.2 1"/>')
     robot = _load(tmp_path, text)
     from kincal_pin.loops.closure import ClosedLoop
     cl = ClosedLoop(robot.model, robot.loops)
     q = np.array([0.7, -0.4, 1.3])
     r, J = cl.residual(q)
     eps = 1e-7
-    Jfd = np.column_stack([(cl.residual(q + eps * e, False)[0] - cl.residual(q - eps * e, False)[0]) / (2 * eps)
+    Jfd = np.column_stack([(cl.residual(q + eps * e, False)[0] - cl.residual(q - eps * e,
+                                                                             False)[0]) / (2 * eps)
                            for e in np.eye(3)])
     assert np.abs(r).max() > 1e-3  # open: a real test of the derivative, not of zero
     assert np.abs(J - Jfd).max() < 1e-7
 
 
-@settings(max_examples=150, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=150, deadline=2000,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.sampled_from([
     "<kincal:loop", " name=\"L\"", " type=\"point\"", " type=\"planar\"", " type=\"x\"", ">",
     "</kincal:loop>", "<kincal:frame link=\"out\"", " link=\"crank\"", " xyz=\"1 2 3\"",
     " xyz=\"nan 0 0\"", " rpy=\"0 0\"", "/>", "<kincal:actuated joints=\"motor\"/>",
-    "<kincal:actuated joints=\"\"/>", "<kincal:reference joint=\"cj\" value=\"q\"/>", "<", "&", "\"",
+    "<kincal:actuated joints=\"\"/>", "<kincal:reference joint=\"cj\" value=\"q\"/>", "<", "&",
+    "\"",
 ]), max_size=14))
 def test_loop_parser_fuzz_never_crashes(tmp_path, pieces):
     try:
@@ -304,20 +319,25 @@ def test_mjcf_equality_connect_loops():
 def test_mjcf_with_several_root_bodies_is_refused(tmp_path):
     p = tmp_path / "two.xml"
     p.write_text('<mujoco><worldbody><body name="a"/><body name="b"/></worldbody></mujoco>')
-    with pytest.raises(RobotLoadError, match=r"only the first <body> under <worldbody>; this file has 2 \(a, b\)"):
+    with pytest.raises(RobotLoadError,
+                       match=r"only the first <body> under <worldbody>; this file has 2 \(a, b\)"):
         kp.load_robot(p)
 
 
 def test_gepetto_yaml_sidecar(tmp_path):
-    urdf = BASE.replace("LOOPS", "").replace('<link name="out"/>', '<link name="out"/><link name="pa"/><link name="pb"/>')
-    urdf = urdf.replace("</robot>", """<joint name="fa" type="fixed"><parent link="coupler"/><child link="pa"/><origin xyz="0.1 0 0"/></joint>
-  <joint name="fb" type="fixed"><parent link="out"/><child link="pb"/><origin xyz="0.05 0 0"/></joint></robot>""")
+    urdf = BASE.replace("LOOPS", "").replace('<link name="out"/>',
+                                             '<link name="out"/><link name="pa"/><link name="pb"/>')
+    urdf = urdf.replace("</robot>",
+                        """<joint name="fa" type="fixed"><parent link="coupler"/><child link="pa"/><origin xyz="0.1 0 0"/></joint>
+  <joint name="fb" type="fixed"><parent link="out"/><child link="pb"/><origin xyz="0.05 0 0"/></joint></robot>""")  # noqa: E501 (description text)
     (tmp_path / "fb.urdf").write_text(urdf)
-    (tmp_path / "robot.yaml").write_text("closed_loop: [['pa', 'pb']]\ntype: ['3d']\nname_mot: ['mot']\n")
+    (tmp_path / "robot.yaml").write_text("closed_loop: [['pa', 'pb']]\ntype: ['3d']\nname_mot: "
+                                         "['mot']\n")
     robot = kp.load_robot(tmp_path / "fb.urdf")
     assert robot.loops.actuated == ["motor"] and robot.loops.loops[0].kind == "point"
     assert any("robot.yaml" in n for n in robot.notes)
-    (tmp_path / "robot.yaml").write_text("closed_loop: [['pa', 'pz']]\ntype: ['3d']\nname_mot: ['mot']\n")
+    (tmp_path / "robot.yaml").write_text("closed_loop: [['pa', 'pz']]\ntype: ['3d']\nname_mot: "
+                                         "['mot']\n")
     with pytest.raises(LoopDefinitionError, match="robot.yaml.*'pz' is not a link"):
         kp.load_robot(tmp_path / "fb.urdf")
 

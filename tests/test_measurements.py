@@ -13,7 +13,8 @@ JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_j
 
 def _csv(tmp_path, header, rows, name="m.csv"):
     p = tmp_path / name
-    p.write_text(",".join(header) + "\n" + "\n".join(",".join(str(c) for c in r) for r in rows) + "\n")
+    p.write_text(",".join(header) + "\n"
+                 + "\n".join(",".join(str(c) for c in r) for r in rows) + "\n")
     return p
 
 
@@ -37,7 +38,8 @@ def test_roundtrip_figaroh_layout(tmp_path, ur10):
 
 def test_real_data_reads(ur10):
     from conftest import REAL_DATA
-    m = read_csv(REAL_DATA / "ur10_camera" / "calibration.csv", {1: "wrist_3_link"}, ur10.joint_names)
+    m = read_csv(REAL_DATA / "ur10_camera" / "calibration.csv", {1: "wrist_3_link"},
+                 ur10.joint_names)
     assert len(m) == 23 and m.markers[0].has_orientation
 
 
@@ -50,21 +52,23 @@ def test_unknown_joint_column_lists_robot_joints(tmp_path, ur10):
     h = HEADER[:3] + ["elbow_jointt"] + HEADER[4:]
     with pytest.raises(UnknownJoint) as e:
         read_csv(_csv(tmp_path, h, _good_rows()), {1: "tool0"}, ur10.joint_names)
-    assert "elbow_jointt" in str(e.value) and "m.csv" in str(e.value) and "wrist_3_joint" in str(e.value)
+    assert all(s in str(e.value) for s in ("elbow_jointt", "m.csv", "wrist_3_joint"))
 
 
 def test_missing_joint_column_listed(tmp_path, ur10):
     h = [c for c in HEADER if c != "wrist_2_joint"]
     rows = [r[:7] + r[8:] for r in _good_rows()]
     m = read_csv(_csv(tmp_path, h, rows), {1: "tool0"}, ur10.joint_names)
-    with pytest.raises(MeasurementError, match="missing joint column.*wrist_2_joint.*robot's joints"):
+    with pytest.raises(MeasurementError,
+                       match="missing joint column.*wrist_2_joint.*robot's joints"):
         m.bind(ur10)
 
 
 def test_non_numeric_cell_names_row_and_column(tmp_path, ur10):
     rows = _good_rows()
     rows[1][4] = "1,2".replace(",", ";")
-    with pytest.raises(MeasurementError, match=r"m.csv, row 3, column 'shoulder_lift_joint': '1;2' is not a number"):
+    with pytest.raises(MeasurementError,
+                       match=r"m.csv, row 3, column 'shoulder_lift_joint': '1;2' is not a number"):
         read_csv(_csv(tmp_path, HEADER, rows), {1: "tool0"}, ur10.joint_names)
 
 
@@ -72,7 +76,8 @@ def test_non_numeric_cell_names_row_and_column(tmp_path, ur10):
 def test_nan_inf_cell_names_row_and_column(tmp_path, ur10, bad):
     rows = _good_rows()
     rows[2][1] = bad
-    with pytest.raises(MeasurementError, match=rf"row 4, column 'y1': '{bad}' is not a finite number"):
+    with pytest.raises(MeasurementError,
+                       match=rf"row 4, column 'y1': '{bad}' is not a finite number"):
         read_csv(_csv(tmp_path, HEADER, rows), {1: "tool0"}, ur10.joint_names)
 
 
@@ -130,7 +135,8 @@ def test_arrays_api_checks_in_constructor():
 
 
 def test_arrays_unknown_frame_at_bind(ur10):
-    m = from_arrays(JOINTS, np.zeros((4, 6)), {1: {"frame": "flange9", "position": np.zeros((4, 3))}})
+    m = from_arrays(JOINTS, np.zeros((4, 6)),
+                    {1: {"frame": "flange9", "position": np.zeros((4, 3))}})
     with pytest.raises(Exception, match="flange9"):
         m.bind(ur10)
 
@@ -163,7 +169,8 @@ def test_cells_must_be_plain_ascii_numbers(tmp_path, ur10, cell):
     cells[5] = f'"{cell}"' if "," in cell else cell
     lines[2] = ",".join(cells)
     p.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    with pytest.raises(MeasurementError, match=r"m.csv, row 3, column 'elbow_joint': .*not a number"):
+    with pytest.raises(MeasurementError,
+                       match=r"m.csv, row 3, column 'elbow_joint': .*not a number"):
         read_csv(p, {1: "tool0"}, ur10.joint_names)
 
 
@@ -201,11 +208,13 @@ def test_orientation_in_degrees_warns(tmp_path, ur10):
 def test_write_csv_quotes_names_that_need_it_and_reads_back(tmp_path):
     names = ["joint, one", 'joint "two"']
     q = np.array([[0.1, -0.2], [0.3, 0.4], [0.5, 0.6]])
-    m = from_arrays(names, q, {1: {"frame": "tool0", "position": np.arange(9.0).reshape(3, 3) / 10}})
+    m = from_arrays(names, q,
+                    {1: {"frame": "tool0", "position": np.arange(9.0).reshape(3, 3) / 10}})
     p = write_csv(m, tmp_path / "w.csv")
     assert p.read_text().splitlines()[0] == 'x1,y1,z1,"joint, one","joint ""two"""'
     back = read_csv(p, {1: "tool0"}, names)
-    assert np.array_equal(back.q, q) and np.array_equal(back.markers[0].position, m.markers[0].position)
+    assert np.array_equal(back.q, q) and np.array_equal(back.markers[0].position,
+                                                        m.markers[0].position)
 
 
 def test_rpy_convention_against_hand_built_matrices(tmp_path, ur10):
@@ -227,7 +236,8 @@ def test_arrays_api_refuses_matrices_that_are_not_rotations():
     from kincal_pin.rotations import rpy_to_matrix
     q = np.zeros((5, 6))
     R = rpy_to_matrix(np.random.default_rng(0).uniform(-1, 1, (5, 3)))
-    ok = from_arrays(JOINTS, q, {2: {"frame": "tool0", "position": np.zeros((5, 3)), "rotation": R}})
+    ok = from_arrays(JOINTS, q,
+                     {2: {"frame": "tool0", "position": np.zeros((5, 3)), "rotation": R}})
     assert np.allclose(ok.markers[0].rotation, R)
     for bad, what in ((2 * R, "det 8"), (R @ np.diag([1, 1, -1]), "det -1"),
                       (R + 1e-3, "|R^T R - I|")):
@@ -235,7 +245,8 @@ def test_arrays_api_refuses_matrices_that_are_not_rotations():
         B[3] = bad[3]
         with pytest.raises(MeasurementError, match=r"marker 2 rotation: the matrix at row index 3 "
                                                    r"is not a rotation") as e:
-            from_arrays(JOINTS, q, {2: {"frame": "tool0", "position": np.zeros((5, 3)), "rotation": B}})
+            from_arrays(JOINTS, q,
+                        {2: {"frame": "tool0", "position": np.zeros((5, 3)), "rotation": B}})
         assert what in str(e.value)
     # 6 printed decimals pass
     from_arrays(JOINTS, q, {2: {"frame": "tool0", "rotation": np.round(R, 6)}})
@@ -263,11 +274,13 @@ def test_arrays_api_checks_every_input(kw, match):
     if "positions" in kw:
         del spec["position"]
     with pytest.raises(MeasurementError, match=match):
-        from_arrays(kw.get("names", JOINTS), kw.get("q", np.zeros((5, 6))), {kw.get("key", 1): spec})
+        from_arrays(kw.get("names", JOINTS), kw.get("q", np.zeros((5, 6))),
+                    {kw.get("key", 1): spec})
 
 
 def test_arrays_api_one_joint_and_subset_indices():
-    m = from_arrays(["j"], np.linspace(0, 1, 5), {1: {"frame": "tip", "position": np.zeros((5, 3))}})
+    m = from_arrays(["j"], np.linspace(0, 1, 5),
+                    {1: {"frame": "tip", "position": np.zeros((5, 3))}})
     assert m.q.shape == (5, 1)
     assert len(m.subset([0, -1])) == 2 and len(m.subset(np.arange(5) > 2)) == 2
     assert len(m.subset([])) == 0
@@ -301,7 +314,8 @@ def test_missing_column_of_a_mimic_joint_says_mimic(tmp_path):
     for given, text in ((["j1", "j2"], "joint j3 mimics j2 in the URDF (multiplier -1, offset 0.1)"
                                        ", but kincal_pin reads every joint from its own column"),
                         (["j1", "j3"], "joint j2 is mimicked by j3 in the URDF")):
-        m = from_arrays(given, np.zeros((4, 2)), {1: {"frame": "tip", "position": np.zeros((4, 3))}})
+        m = from_arrays(given, np.zeros((4, 2)),
+                        {1: {"frame": "tip", "position": np.zeros((4, 3))}})
         with pytest.raises(MeasurementError, match="missing joint column") as e:
             m.bind(robot)
         assert text in str(e.value)

@@ -23,7 +23,7 @@ RPRR = """<robot name="rprr">
     <axis xyz="0 0 1"/><limit lower="-2.5" upper="2.5" effort="1" velocity="1"/></joint>
   <joint name="j4" type="revolute"><parent link="l3"/><child link="tool"/><origin xyz="0.15 0 0" rpy="0 -1.5707963 0"/>
     <axis xyz="0 0 1"/><limit lower="-2.5" upper="2.5" effort="1" velocity="1"/></joint>
-</robot>"""
+</robot>"""  # noqa: E501 (description text: one element a line)
 
 
 def _measure(urdf_path, joints, link, q, B, M, noise, rng):

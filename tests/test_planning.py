@@ -112,7 +112,8 @@ def test_self_collisions_and_sensor_volume_are_respected(ur10, tmp_path):
     for q in p.q:
         pin.framesForwardKinematics(ur10.model, d, q)
         pts.append(d.oMf[fid].translation.copy())
-    assert inside_volume(np.array(pts), box=box).all() and p.rejected["outside the sensor's volume"] > 0
+    assert inside_volume(np.array(pts),
+                         box=box).all() and p.rejected["outside the sensor's volume"] > 0
     cone = ((2.5, 0, 0.5), (-1, 0, 0), np.deg2rad(25), 3.5)
     p = plan(ur10, 10, {1: "tool0"}, candidate_q=cand, cone=cone)
     assert p.rejected["outside the sensor's volume"] > 0

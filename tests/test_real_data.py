@@ -26,7 +26,8 @@ def test_real_ur10_camera_cli(tmp_path, capsys):
     assert chosen["position_rms_m"] < cands["frames"]["position_rms_m"]
     train = d["metrics"]["calibrated"]["train"]
     print("\nLOO held-out:", {k: (round(1e3 * c["position_rms_m"], 3),
-                                  round(np.rad2deg(c["orientation_rms_rad"]), 4)) for k, c in cands.items()},
+                                  round(np.rad2deg(c["orientation_rms_rad"]), 4)) for k,
+                              c in cands.items()},
           "chosen", sel["chosen"], "train", 1e3 * train["position_m"]["norm"]["rms"],
           np.rad2deg(train["orientation_rad"]["norm"]["rms"]))
     # full and mdh have the same span (mdh not cross-validated again); the shrunk model, its

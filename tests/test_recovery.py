@@ -20,7 +20,8 @@ SEEDS = (0, 1, 2)
 def _base_truth(robot, sim, res):
     """The values the base parameters take for the truth: fit the same base set to
     noise-free data of the true robot (exact, nonlinear definition of base parameters)."""
-    clean = simulate(robot, len(sim.measurements), {m.index: m.frame for m in sim.measurements.markers},
+    clean = simulate(robot, len(sim.measurements),
+                     {m.index: m.frame for m in sim.measurements.markers},
                      errors=sim.truth, base=sim.base, marker_placements=sim.markers,
                      q=sim.measurements.q, noise=(0.0, 0.0),
                      orientation=sim.measurements.markers[0].has_orientation)
@@ -52,12 +53,15 @@ def test_recovery_pose_measurements(request, name, link):
         res, floor, got, z = _run(robot, link, True, seed)
         assert res.converged
         ratios_p.append(got["position_m"]["norm"]["rms"] / floor["position_m"]["norm"]["rms"])
-        ratios_o.append(got["orientation_rad"]["norm"]["rms"] / floor["orientation_rad"]["norm"]["rms"])
+        ratios_o.append(got["orientation_rad"]["norm"]["rms"]
+                        / floor["orientation_rad"]["norm"]["rms"])
         zs.append(z)
         # the frames-only "before" is far from the floor: the test is not trivially met
-        assert res.metrics["frames"].validation["position_m"]["norm"]["rms"] > 5 * floor["position_m"]["norm"]["rms"]
+        before = res.metrics["frames"].validation["position_m"]["norm"]["rms"]
+        assert before > 5 * floor["position_m"]["norm"]["rms"]
     z = np.concatenate(zs)
-    print(f"{name}: position RMS / floor {np.round(ratios_p, 4)}, orientation {np.round(ratios_o, 4)}, "
+    print(f"{name}: position RMS / floor {np.round(ratios_p, 4)}, orientation "
+          f"{np.round(ratios_o, 4)}, "
           f"within 2 SE {np.mean(np.abs(z) < 2):.3f} of {z.size}")
     assert np.mean(ratios_p) <= 1.05 and np.mean(ratios_o) <= 1.05
     assert max(ratios_p + ratios_o) <= 1.10
@@ -82,7 +86,8 @@ def test_robust_loss_resists_outliers(ur10):
     val = simulate(ur10, 100, {1: "tool0"}, seed=8, errors=sim.truth, base=sim.base,
                    marker_placements=sim.markers)
     lin = calibrate(ur10, sim.measurements, params="full", validation=val.measurements)
-    hub = calibrate(ur10, sim.measurements, params="full", validation=val.measurements, loss="huber")
+    hub = calibrate(ur10, sim.measurements, params="full", validation=val.measurements,
+                    loss="huber")
     floor = error_metrics(build_problem(ur10, val.measurements, "full", base=sim.base,
                                         markers=sim.markers).errors(sim.x_true))["position_m"]["norm"]["rms"]
     r_lin = lin.metrics["calibrated"].validation["position_m"]["norm"]["rms"]

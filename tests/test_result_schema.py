@@ -69,7 +69,8 @@ def test_a_file_of_an_earlier_writer_still_reads(written, tmp_path, capsys):
     old = copy.deepcopy(written)
     for k in ("residual", "uncertainty", "targets", "diagnostics", "kincal_pin_version"):
         del old[k]
-    del old["frames_only"]["targets"], old["selection"]["tie"], old["identifiability"]["blind_spots"]
+    del old["frames_only"]["targets"], old["selection"]["tie"]
+    del old["identifiability"]["blind_spots"]
     for split in ("train", "validation"):
         del old["data"][split]["payload_kg"]
     for k in [k for k in old["solver"] if k.startswith("total_") or k == "dof"]:

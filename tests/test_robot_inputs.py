@@ -52,7 +52,8 @@ def _chain(n_links: int, movable: int | None = None) -> str:
     default), the others fixed."""
     movable = n_links if movable is None else movable
     out = ['<robot name="chain">', '<link name="l0"/>']
-    out += [f'<link name="l{i}"/><joint name="j{i}" type="{"revolute" if i <= movable else "fixed"}">'
+    out += [f'<link name="l{i}"/><joint name="j{i}" '
+            f'type="{"revolute" if i <= movable else "fixed"}">'
             f'<parent link="l{i - 1}"/><child link="l{i}"/><origin xyz="0.01 0 0"/>'
             f'<axis xyz="0 0 1"/>{LIMIT}</joint>' for i in range(1, n_links)]
     return "\n".join(out + ["</robot>"])
@@ -99,7 +100,8 @@ def _child(argv, env=None, stack=None):
     Its address space is capped at 4 GB: a regression fails the test, not the machine."""
     def limit():
         if stack is not None:
-            resource.setrlimit(resource.RLIMIT_STACK, (stack, resource.getrlimit(resource.RLIMIT_STACK)[1]))
+            resource.setrlimit(resource.RLIMIT_STACK,
+                               (stack, resource.getrlimit(resource.RLIMIT_STACK)[1]))
         resource.setrlimit(resource.RLIMIT_AS, (4 << 30, resource.getrlimit(resource.RLIMIT_AS)[1]))
     t = time.perf_counter()
     r = subprocess.run([sys.executable, "-c", CHILD, *map(str, argv)], capture_output=True,
@@ -149,7 +151,10 @@ def test_kincal_max_links_lifts_the_limit_up_to_its_cap(tmp_path):
                                                  "number from 1 to 3000"):
             kp.load_robot(tmp_path / "c.urdf")
     finally:
-        os.environ.pop("KINCAL_MAX_LINKS") if old is None else os.environ.update(KINCAL_MAX_LINKS=old)
+        if old is None:
+            os.environ.pop("KINCAL_MAX_LINKS")
+        else:
+            os.environ.update(KINCAL_MAX_LINKS=old)
     assert len(robot.joint_names) == 6 and robot.model.nframes >= 3000
     with pytest.raises(RobotLoadError, match="1500 links, more than the limit of 1000.*"
                                              "KINCAL_MAX_LINKS=1500"):
@@ -160,12 +165,15 @@ def test_a_chain_deeper_than_the_stack_allows_is_refused(tmp_path):
     """The crash is the chain's depth against the stack: with 4 MB, 2000 levels crashed
     Pinocchio (measured: 1800 load, 2000 crash); the link limit alone would let it through."""
     (tmp_path / "c.urdf").write_text(_chain(2500))
-    _child_one_error(["simulate", tmp_path / "c.urdf", "--marker", "1=l5", "-o", tmp_path / "o.csv"],
+    _child_one_error(["simulate", tmp_path / "c.urdf", "--marker", "1=l5", "-o",
+                      tmp_path / "o.csv"],
                      "a chain 2499 joints deep", env={"KINCAL_MAX_LINKS": "2500"},
                      stack=4 * 1024 * 1024)
     # a flat tree as big loads: the count is not what crashes
-    star = _star(2500).replace('type="fixed"><parent link="l0"/><child link="l1"/><origin xyz="0.01 0 0"/>',
-                               f'type="revolute"><parent link="l0"/><child link="l1"/><axis xyz="0 0 1"/>{LIMIT}', 1)
+    star = _star(2500).replace('type="fixed"><parent link="l0"/><child link="l1"/><origin '
+                               'xyz="0.01 0 0"/>',
+                               f'type="revolute"><parent link="l0"/><child link="l1"/><axis '
+                               f'xyz="0 0 1"/>{LIMIT}', 1)
     (tmp_path / "s.urdf").write_text(star)
     rc, err, peak, dt = _child(["simulate", tmp_path / "s.urdf", "--marker", "1=l1", "-n", "5",
                                 "--params", "offsets", "-o", tmp_path / "o.csv"],
@@ -197,7 +205,8 @@ def test_urdfdom_complaints_are_inside_our_error_line(tmp_path, capfd):
     """urdfdom printed 'Error: ... at line 274 in .../model.cpp' on fd 2 before our line."""
     two_roots = TWO.replace('<link name="tip"/>', '<link name="tip"/><link name="other"/>')
     (tmp_path / "r.urdf").write_text(two_roots)
-    rc = main(["simulate", str(tmp_path / "r.urdf"), "--marker", "1=tip", "-o", str(tmp_path / "o.csv")])
+    rc = main(["simulate", str(tmp_path / "r.urdf"), "--marker", "1=tip", "-o",
+               str(tmp_path / "o.csv")])
     err = capfd.readouterr().err
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert rc == 2
@@ -254,10 +263,12 @@ def test_a_marker_on_the_base_is_refused_where_the_problem_is_built(tmp_path, ca
 @pytest.mark.parametrize("old,new,culprit", [
     ('<origin xyz="0.3 0 0"/>', '<origin xyz="1e308 0 0"/>',
      "joint 'joint2': <origin xyz='1e+308 0 0'> is not finite or beyond 1000 m"),
-    ('<origin xyz="0.3 0 0"/>', '<origin xyz="0.3 nan 0"/>', "joint 'joint2': <origin xyz='0.3 nan 0'>"),
+    ('<origin xyz="0.3 0 0"/>', '<origin xyz="0.3 nan 0"/>',
+     "joint 'joint2': <origin xyz='0.3 nan 0'>"),
     ('<origin xyz="0.3 0 0"/>', '<origin xyz="0.3 0 0" rpy="0 0 1e9"/>',
      "joint 'joint2': <origin rpy='0 0 1e+09'> is not finite or beyond 100 rad"),
-    ('<axis xyz="0 1 0"/>', '<axis xyz="0 1e308 1e308"/>', "joint 'joint2': <axis xyz='0 1e308 1e308'>"),
+    ('<axis xyz="0 1 0"/>', '<axis xyz="0 1e308 1e308"/>',
+     "joint 'joint2': <axis xyz='0 1e308 1e308'>"),
 ])
 def test_absurd_joint_geometry_is_refused_at_load(tmp_path, capsys, old, new, culprit):
     """An origin of 1e308 loaded, then calibrate blamed the sigmas."""
@@ -272,7 +283,8 @@ def test_absurd_joint_geometry_is_refused_at_load(tmp_path, capsys, old, new, cu
 
 def test_large_finite_limits_stay_the_unbounded_convention(tmp_path):
     """example-robot-data's iris.urdf writes +-1e16 for an unbounded revolute joint."""
-    (tmp_path / "r.urdf").write_text(TWO.replace('lower="-2" upper="2"', 'lower="-1e16" upper="1e16"'))
+    (tmp_path / "r.urdf").write_text(TWO.replace('lower="-2" upper="2"',
+                                                 'lower="-1e16" upper="1e16"'))
     lo, hi = kp.load_robot(tmp_path / "r.urdf").joint_limits()
     assert np.allclose(hi, np.pi)
 
@@ -297,9 +309,11 @@ def test_loop_reference_values_are_checked(tmp_path, reference, culprit):
 
 
 @pytest.mark.parametrize("old,new,culprit", [
-    ('<kincal:frame link="coupler" xyz="0.3 0 0"/>', '<kincal:frame link="coupler" xyz="1e308 0 0"/>',
+    ('<kincal:frame link="coupler" xyz="0.3 0 0"/>',
+     '<kincal:frame link="coupler" xyz="1e308 0 0"/>',
      "<kincal:loop name='close'> frame on 'coupler': xyz='1e308 0 0': beyond 1000"),
-    ('<kincal:frame link="rocker" xyz="0 0.1 0"/>', '<kincal:frame link="rocker" xyz="0 0.1 0" rpy="1e300 0 0"/>',
+    ('<kincal:frame link="rocker" xyz="0 0.1 0"/>',
+     '<kincal:frame link="rocker" xyz="0 0.1 0" rpy="1e300 0 0"/>',
      "<kincal:loop name='close'> frame on 'rocker': rpy='1e300 0 0': beyond 100"),
     ("REFERENCE", '<kincal:parameter name="p" loop="close" side="a" component="tx" scale="1e300"/>',
      "<kincal:parameter name='p'>: scale='1e300': beyond 1000"),
@@ -316,10 +330,13 @@ def test_loop_definition_numbers_are_bounded(tmp_path, capsys, old, new, culprit
 
 # ----------------------------------------------------------------------------- loop sidecar
 @pytest.mark.parametrize("yaml_text,culprit", [
-    ("closed_loop: 0.0\ntype: [3d]\nname_mot: [joint1]\n", "closed_loop: expected a list, got float 0.0"),
+    ("closed_loop: 0.0\ntype: [3d]\nname_mot: [joint1]\n",
+     "closed_loop: expected a list, got float 0.0"),
     ("closed_loop: ''\ntype: [3d]\nname_mot: [joint1]\n", "closed_loop: expected a list, got str"),
-    ("closed_loop: [[base, tip]]\ntype: 0\nname_mot: [joint1]\n", "type: expected a list, got int 0"),
-    ("closed_loop: [[base, tip]]\ntype: [3d]\nname_mot: false\n", "name_mot: expected a list, got bool"),
+    ("closed_loop: [[base, tip]]\ntype: 0\nname_mot: [joint1]\n",
+     "type: expected a list, got int 0"),
+    ("closed_loop: [[base, tip]]\ntype: [3d]\nname_mot: false\n",
+     "name_mot: expected a list, got bool"),
     ("closed_loop: []\ntype: []\nname_mot: []\njoint_name: 0\n", "joint_name: expected a list"),
 ])
 def test_a_sidecar_of_wrong_types_is_refused_naming_the_key(tmp_path, capsys, yaml_text, culprit):
@@ -349,7 +366,8 @@ def test_a_marker_on_a_joint_frame_is_exported_on_its_child_link(tmp_path, ur10,
     data = plain.createData()
     q = sim.measurements.q[5]
     pin.framesForwardKinematics(plain, data, q)
-    pred = data.oMf[plain.getFrameId("kincal_sensor")].inverse() * data.oMf[plain.getFrameId("kincal_marker1")]
+    pred = (data.oMf[plain.getFrameId("kincal_sensor")].inverse()
+            * data.oMf[plain.getFrameId("kincal_marker1")])
     assert np.linalg.norm(pred.translation - sim.measurements.markers[0].position[5]) < 5e-4
 
 

@@ -43,7 +43,8 @@ def _qidx(cl, name):
 def test_hybrid_ideal_transmissions(hybrid):
     robot, cl = hybrid
     q = cl.solve(np.array([0.3, 0.2, 0.5, 0.4, 0.1]))
-    # parallelograms carry absolute angles: theta3 = motor3 - theta2, crank = theta2 + theta3 - motor
+    # parallelograms carry absolute angles: theta3 = motor3 - theta2,
+    # crank = theta2 + theta3 - motor
     assert abs(q[_qidx(cl, "theta3")] - 0.3) < 1e-12
     assert abs(q[_qidx(cl, "wrist_a_crank")] - 0.1) < 1e-12
     assert abs(q[_qidx(cl, "wrist_b_crank")] - 0.4) < 1e-12
@@ -60,7 +61,8 @@ def test_rus_closed_form_matches_loop_model(hybrid):
         q = cl.solve(qa)
         g, b = q[_qidx(cl, "wrist_gamma")], q[_qidx(cl, "wrist_beta")]
         q1, q2 = wrist.inverse(g, b)
-        worst_fk = max(worst_fk, abs(q1 - q[_qidx(cl, "wrist_a_crank")]), abs(q2 - q[_qidx(cl, "wrist_b_crank")]))
+        worst_fk = max(worst_fk, abs(q1 - q[_qidx(cl, "wrist_a_crank")]),
+                       abs(q2 - q[_qidx(cl, "wrist_b_crank")]))
         # numeric IK on the loop model: platform angles fixed, motors and the rest free
         fixed = cl.joint_v(["wrist_gamma", "wrist_beta", "theta1", "theta2", "motor3"])
         free = np.setdiff1d(np.arange(cl.model.nv), fixed)
@@ -106,7 +108,8 @@ def test_pus_geometry_is_seed004(docking):
     assert np.allclose(G.L, 1.2) and np.allclose(np.linalg.norm(G.m, axis=1), 0.45)
     ang = np.round(np.degrees(np.arctan2(G.m[:, 2], G.m[:, 1]))) % 360
     assert np.allclose(np.sort(ang), [0, 90, 120, 210, 240, 330])
-    assert np.allclose(np.abs(G.k[:3, 0]), 0) and np.allclose(G.k[3:], [1, 0, 0])  # 3 horizontal, 3 vertical
+    assert np.allclose(np.abs(G.k[:3, 0]), 0) and np.allclose(G.k[3:],
+                                                              [1, 0, 0])  # 3 horizontal, 3 vertical
 
 
 def test_pus_closed_form_matches_loop_model(docking):
@@ -204,7 +207,8 @@ def test_hybrid_link_length_error_changes_transmitted_angle():
 def test_serial_only_models_refused_on_loop_robots_and_physical_on_trees(hybrid):
     robot, cl = hybrid
     act = list(robot.loops.actuated)
-    meas = kp.from_arrays(act, np.zeros((5, len(act))), {1: {"frame": "tool", "position": np.zeros((5, 3))}})
+    meas = kp.from_arrays(act, np.zeros((5, len(act))),
+                          {1: {"frame": "tool", "position": np.zeros((5, 3))}})
     for kind in ("dh", "mdh"):
         with pytest.raises(kp.ModelError, match=f"the '{kind}' model is for serial chains"):
             kp.build_problem(robot, meas, kind)
@@ -212,7 +216,8 @@ def test_serial_only_models_refused_on_loop_robots_and_physical_on_trees(hybrid)
     prob = kp.build_problem(robot, meas, "offsets")
     assert prob.names[:prob.n_geometric] == [f"{a}.offset" for a in act]
     ur = kp.load_robot("ur10")
-    m2 = kp.from_arrays(ur.joint_names, np.zeros((5, 6)), {1: {"frame": "tool0", "position": np.zeros((5, 3))}})
+    m2 = kp.from_arrays(ur.joint_names, np.zeros((5, 6)),
+                        {1: {"frame": "tool0", "position": np.zeros((5, 3))}})
     with pytest.raises(kp.ModelError, match="declared <kincal:parameter> elements"):
         kp.build_problem(ur, m2, "physical")
 

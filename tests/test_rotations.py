@@ -58,7 +58,8 @@ def test_urdf_origin_rpy_is_read_by_pinocchio_as_rpy_to_matrix():
     rpy = _angles(4, seed=2)
     joints = "".join(
         f'<link name="l{i + 1}"/><joint name="j{i}" type="fixed"><parent link="l0"/>'
-        f'<child link="l{i + 1}"/><origin xyz="0.1 {i} -0.3" rpy="{" ".join(repr(float(x)) for x in a)}"/>'
+        f'<child link="l{i + 1}"/><origin xyz="0.1 {i} -0.3" '
+        f'rpy="{" ".join(repr(float(x)) for x in a)}"/>'
         "</joint>" for i, a in enumerate(rpy))
     model = pin.buildModelFromXML(f'<robot name="r"><link name="l0"/>{joints}</robot>')
     for i, a in enumerate(rpy):

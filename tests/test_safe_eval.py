@@ -80,7 +80,8 @@ def _run(expr):
 
 # --------------------------------------------------------------------------- the issue's payloads
 ISSUE_PAYLOAD = ("[GA(GA(c,'__init__'),'__globals__')['system']('touch X') for V in "
-                 "[list(map(python['vars'],[python['type']]))[0]] for O in [V['mro'](python['tuple'])[1]] "
+                 "[list(map(python['vars'],[python['type']]))[0]] for O in "
+                 "[V['mro'](python['tuple'])[1]] "
                  "for GA in [list(map(python['vars'],[O]))[0]['__getattribute__']] for c in "
                  "V['__subclasses__'](O) if GA(c,'__name__')=='_wrap_close']")
 
@@ -123,9 +124,11 @@ def test_the_issues_payload_is_refused_by_name_not_by_accident():
     ("[1 for i in range(999999) for j in range(999999)]", "budget"),
     ("'a' * 10**10", "items"), ("9 ** 9 ** 9", "large"), ("1 << 10**9", "large"),
     ("sum([[1] * 1000] * 1000, [])", "items"), ("str([[[0] * 100] * 100] * 100)", "items"),
-    ("('x' * 20).replace('', 'y' * 100000)", "large"), ("('\\t' * 1000).expandtabs(10**6)", "large"),
+    ("('x' * 20).replace('', 'y' * 100000)", "large"),
+    ("('\\t' * 1000).expandtabs(10**6)", "large"),
     ("'-'.join(['a' * 100000] * 20)", "large"),
-    ("-" * 100_000 + "1", "too long"), ("-" * 5000 + "1", "nested"), ("(" * 300 + "1" + ")" * 300, "nested"),
+    ("-" * 100_000 + "1", "too long"), ("-" * 5000 + "1", "nested"),
+    ("(" * 300 + "1" + ")" * 300, "nested"),
 ])
 def test_every_result_and_the_work_are_bounded(expr, limit):
     t0 = time.perf_counter()
@@ -160,14 +163,16 @@ def test_time_budget_ends_slow_work():
     ("pi / 4", 3.141592653589793 / 4), ("radians(90) if x > 0.5 else 0", 1.5707963267948966),
     ("python.sum([i * 2 for i in python.range(3)]) + len([1, 2])", 8),
     ("'%s_%d' % ('l', 2)", "l_2"), ("'%.3f' % x", "1.500"), ("f'{x:.2f}'", "1.50"),
-    ("math.sqrt(16)", 4.0), ("max(1, 2) - fabs(-1)", 1.0), ("list(map(float, '1 2'.split()))", [1.0, 2.0]),
+    ("math.sqrt(16)", 4.0), ("max(1, 2) - fabs(-1)", 1.0),
+    ("list(map(float, '1 2'.split()))", [1.0, 2.0]),
     ("[a for a in L if a > 1]", [2, 3]), ("{k: v for k, v in zip('ab', L)}", {"a": 1, "b": 2}),
     ("D.a + D['a']", 2), ("s.upper() + s[::-1]", "ABCcba"), ("dict(a=1).get('b', 3)", 3),
     ("xacro.tokenize('a,b;c')", ["a", "b", "c"]), ("sorted(L, reverse=True)", [3, 2, 1]),
     ("'b' in s and not 'z' in s", True), ("python.abs(-2) ** 10", 1024), ("int('12') // 5", 2),
     ("math.factorial(20)", 2432902008176640000), ("filter(None, [0, 1, ''])", [1]),
     ("xacro.dotify({'a': {'b': 2}}).a.b", 2),
-    ("D['__class__'] + D.__class__", 4),  # a dict key is data, whatever its name ("true and True", True), ("divmod(7, 2)", (3, 1)),
+    ("D['__class__'] + D.__class__",
+     4),  # a dict key is data, whatever its name ("true and True", True), ("divmod(7, 2)", (3, 1)),
 ])
 def test_what_descriptions_use_still_evaluates(expr, value):
     kind, got = _run(expr)
@@ -193,7 +198,8 @@ def _grammar():
         return st.one_of(
             st.tuples(inner, st.sampled_from(ATTRS)).map(lambda t: f"{t[0]}.{t[1]}"),
             st.tuples(inner, inner).map(lambda t: f"{t[0]}[{t[1]}]"),
-            st.tuples(inner, st.lists(inner, max_size=2)).map(lambda t: f"{t[0]}({', '.join(t[1])})"),
+            st.tuples(inner,
+                      st.lists(inner, max_size=2)).map(lambda t: f"{t[0]}({', '.join(t[1])})"),
             st.tuples(inner, inner).map(lambda t: f"[{t[0]} for c in {t[1]}]"),
             st.tuples(inner, inner).map(lambda t: f"({t[0]} if 1 else {t[1]})"),
             st.lists(inner, max_size=3).map(lambda xs: f"[{', '.join(xs)}]"),
@@ -226,7 +232,8 @@ def test_every_table_function_gives_plain_data_or_an_error():
     try:
         for table in tables:
             for name, fn in table.items():
-                for args in [(), *[(a,) for a in samples], *[(a, b) for a in samples[:6] for b in samples[:6]]]:
+                for args in [(), *[(a,) for a in samples],
+                             *[(a, b) for a in samples[:6] for b in samples[:6]]]:
                     try:
                         out = fn(ip, *args)
                     except Exception:
@@ -256,7 +263,9 @@ def _benign():
 
     def extend(inner):
         return st.one_of(
-            st.tuples(inner, st.sampled_from(["+", "-", "*", "/", "//", "%", "**", "<", "==", "and", "or", "in"]),
+            st.tuples(inner,
+                      st.sampled_from(["+", "-", "*", "/", "//", "%", "**", "<", "==", "and", "or",
+                                       "in"]),
                       inner).map(lambda t: f"({t[0]} {t[1]} {t[2]})"),
             st.tuples(st.sampled_from(["-", "not ", "+"]), inner).map(lambda t: f"({t[0]}{t[1]})"),
             st.tuples(st.sampled_from(["len", "abs", "str", "float", "int", "sorted", "min", "max",
@@ -266,7 +275,9 @@ def _benign():
             st.tuples(inner, inner, inner).map(lambda t: f"({t[0]} if {t[1]} else {t[2]})"),
             st.tuples(inner, inner).map(lambda t: f"[{t[0]} for i in {t[1]}]"),
             st.lists(inner, max_size=3).map(lambda xs: f"[{', '.join(xs)}]"),
-            st.tuples(inner, st.sampled_from(["upper", "split", "strip"])).map(lambda t: f"{t[0]}.{t[1]}()"),
+            st.tuples(inner,
+                      st.sampled_from(["upper", "split",
+                                       "strip"])).map(lambda t: f"{t[0]}.{t[1]}()"),
         )
     return st.recursive(leaf, extend, max_leaves=8)
 
@@ -286,7 +297,8 @@ def test_the_safe_subset_agrees_with_python(expr):  # noqa: C901
         want = ("error", type(exc))
     if want[0] == "ok" and not _plain(want[1]):
         return  # (a complex from (-1) ** 0.5 and the like: refused by us, rightly)
-    if want[0] == "ok" and "**" in expr and isinstance(want[1], int) and want[1].bit_length() > 4096:
+    if want[0] == "ok" and "**" in expr and isinstance(want[1],
+                                                       int) and want[1].bit_length() > 4096:
         return
     got = _run_lookup(expr, {k: v for k, v in names.items() if k in ("x", "s", "L", "D")})
     assert got[0] == want[0], (expr, want, got)

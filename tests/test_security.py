@@ -69,9 +69,11 @@ def test_xacro_cannot_execute_code(tmp_path, case):
 def test_xacro_safe_subset_still_evaluates_what_descriptions_use(tmp_path):
     props = ('<xacro:property name="a" value="${pi / 4}"/>'
              '<xacro:property name="b" value="${radians(90) if a > 0.5 else 0}"/>'
-             '<xacro:property name="c" value="${python.sum([i * 2 for i in python.range(3)]) + len([1, 2])}"/>'
+             '<xacro:property name="c" value="${python.sum([i * 2 for i in python.range(3)]) + '
+             'len([1, 2])}"/>'
              '<xacro:property name="d" value="$(eval 1 + 2 * 3)"/>'
-             '<xacro:property name="ee" value="${max(1, 2) - fabs(-1) + float(xacro.arg(\'len\'))}"/>'
+             '<xacro:property name="ee" value="${max(1, 2) - fabs(-1) + '
+             'float(xacro.arg(\'len\'))}"/>'
              '<xacro:property name="f" value="${\'%s_%d\' % (\'l\', 2)}"/>'
              '<xacro:property name="g" value="${math.sqrt(16)}"/>')
     p = _xacro(tmp_path, props, "${a + b + c + d + ee + g}")
@@ -96,7 +98,8 @@ def test_xacro_include_and_yaml_outside_the_robot_are_refused(tmp_path):
     (tmp_path / "secret.yaml").write_text("a: 1\n")
     for body in (f'<xacro:include filename="{secret}"/>',
                  '<xacro:include filename="../secret.xacro"/>',
-                 f'<xacro:property name="y" value="${{xacro.load_yaml(\'{tmp_path}/secret.yaml\')}}"/>'
+                 f'<xacro:property name="y" '
+                 f'value="${{xacro.load_yaml(\'{tmp_path}/secret.yaml\')}}"/>'
                  '<link name="y${y[\'a\']}"/>'):
         p = _xacro(tmp_path, body)
         with pytest.raises(RobotLoadError, match="outside the robot's folders"):
@@ -139,7 +142,8 @@ MESH_URDF = """<robot name="m">
   <joint name="j3" type="fixed"><parent link="l2"/><child link="l3"/></joint>
 </robot>"""
 
-STL = "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid t\n"
+STL = ("solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\n"
+       "endloop\nendfacet\nendsolid t\n")
 
 
 def test_mesh_paths_outside_the_robot_are_not_read(tmp_path):
@@ -154,10 +158,12 @@ def test_mesh_paths_outside_the_robot_are_not_read(tmp_path):
     (pkg / "meshes" / "ok.stl").write_text(STL)
     urdf = pkg / "urdf" / "m.urdf"
     urdf.write_text(MESH_URDF.format(f"file://{tmp_path}/secret.stl", "../../../secret.obj",
-                                     "package://pkg/../../secret/x.dae", "package://pkg/meshes/ok.stl"))
+                                     "package://pkg/../../secret/x.dae",
+                                     "package://pkg/meshes/ok.stl"))
     robot = kp.load_robot(urdf)
     assert any("3 mesh file(s) refused" in n for n in robot.notes), robot.notes
-    for uri in (f"file://{tmp_path}/secret.stl", "../../../secret.obj", "package://pkg/../../secret/x.dae"):
+    for uri in (f"file://{tmp_path}/secret.stl", "../../../secret.obj",
+                "package://pkg/../../secret/x.dae"):
         path, why = robot.resources.resolve(uri)
         assert path is None and ("outside" in why or "leaves" in why)
     meshes = _visual_meshes(robot)
@@ -218,13 +224,17 @@ def _variants(flag, secret):
         "subscript of python": (f'<link name="x${{{payload}}}"/>', None, "namespace"),
         "python.get": (f'<link name="x${{{via_get}}}"/>', None, "not an allowed function"),
         "!degrees in YAML": ('<xacro:property name="y" value="${xacro.load_yaml(\'p.yaml\')}"/>'
-                             '<link name="x${y[\'a\']}"/>', f'a: !degrees "{payload}"\n', "namespace"),
-        "load_yaml through map": (f"<link name=\"x${{list(map(xacro.load_yaml, ['{secret}']))[0]}}\"/>",
-                                  None, "outside the robot's folders"),
-        "load_yaml as a sort key": (f"<link name=\"x${{sorted(['{secret}'], key=xacro.load_yaml)}}\"/>",
-                                    None, "is a function"),
-        "load_yaml by its direct name": (f"<link name=\"x${{list(map(load_yaml, ['{secret}']))}}\"/>",
-                                         None, "outside the robot's folders"),
+                             '<link name="x${y[\'a\']}"/>', f'a: !degrees "{payload}"\n',
+                             "namespace"),
+        "load_yaml through map": (
+            f"<link name=\"x${{list(map(xacro.load_yaml, ['{secret}']))[0]}}\"/>",
+            None, "outside the robot's folders"),
+        "load_yaml as a sort key": (
+            f"<link name=\"x${{sorted(['{secret}'], key=xacro.load_yaml)}}\"/>",
+            None, "is a function"),
+        "load_yaml by its direct name": (
+            f"<link name=\"x${{list(map(load_yaml, ['{secret}']))}}\"/>",
+            None, "outside the robot's folders"),
         "$(env)": ('<link name="x$(env HOME)"/>', None, "may not read environment variables"),
         "$(eval) with env": ('<link name="x$(eval env)"/>', None, "'env' is not defined"),
     }
@@ -284,7 +294,7 @@ def test_yaml_alias_bomb_and_huge_documents_are_refused_quickly(tmp_path):
     bomb = "a: &a [x, x, x, x, x, x, x, x, x, x]\n"
     for k in "bcdefghi":
         prev = chr(ord(k) - 1)
-        bomb += f"{k}: &{k} [*{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}]\n"
+        bomb += f"{k}: &{k} [" + ", ".join([f"*{prev}"] * 10) + "]\n"
     t0 = time.perf_counter()
     with pytest.raises(YamlError, match="too large"):
         loads(bomb)
@@ -309,7 +319,8 @@ def test_hangs_of_the_issue_end_within_seconds_with_a_short_message(tmp_path):
              "${len([1 for i in range(999999) for j in range(999999)])}",
              "${" + "-" * 100_000 + "1}", None]
     for expr in cases:
-        props = doubling + '<link name="x${len(p39)}"/>' if expr is None else f'<link name="x{expr}"/>'
+        props = (doubling + '<link name="x${len(p39)}"/>' if expr is None else
+                 f'<link name="x{expr}"/>')
         p = _xacro(tmp_path, props)
         t0 = time.perf_counter()
         with pytest.raises(RobotLoadError) as e:

@@ -56,13 +56,16 @@ def test_exact_geometry_small_noisy_data_chooses_frames(ur10):
                    marker_placements=sim.markers, noise=(1e-3, np.deg2rad(0.1)), seed=2)
     full = calibrate(ur10, sim.measurements, params="full", validation=val.measurements)
     m = full.metrics
-    assert m["calibrated"].train["position_m"]["norm"]["rms"] < m["frames"].train["position_m"]["norm"]["rms"]
-    assert m["calibrated"].validation["position_m"]["norm"]["rms"] > m["frames"].validation["position_m"]["norm"]["rms"]
+    def rms(split):
+        return split["position_m"]["norm"]["rms"]
+    assert rms(m["calibrated"].train) < rms(m["frames"].train)
+    assert rms(m["calibrated"].validation) > rms(m["frames"].validation)
     auto = calibrate(ur10, sim.measurements, params="auto", validation=val.measurements)
     assert auto.params == "frames"
     assert "<- chosen" in auto.report() and "leave-one-out" in auto.report()
     d = auto.to_dict()["selection"]
-    assert d["chosen"] == "frames" and {c["kind"] for c in d["candidates"]} >= {"frames", "full", "offsets"}
+    assert d["chosen"] == "frames" and {c["kind"] for c in d["candidates"]} >= {"frames", "full",
+                                                                                "offsets"}
 
 
 def test_real_errors_choose_a_geometric_model(ur10):
@@ -110,7 +113,8 @@ def test_prior_rows_jacobian_matches_finite_differences(ur10):
     for i in (0, 5, prob.n_geometric - 1, prob.n_geometric + 2):
         dx = np.zeros(prob.n)
         dx[i] = eps
-        fd = (prob.residuals(x + dx, jacobian=False)[0] - prob.residuals(x - dx, jacobian=False)[0]) / (2 * eps)
+        fd = (prob.residuals(x + dx, jacobian=False)[0]
+              - prob.residuals(x - dx, jacobian=False)[0]) / (2 * eps)
         assert np.allclose(J[:, i], fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
 
 

@@ -43,7 +43,8 @@ print("RESULT", len(calls), allocator.applied())
 
 
 def _allocator_child(mode, tmp_path, **env):
-    full = {k: v for k, v in os.environ.items() if k not in ("KINCAL_MALLOPT", "KINCAL_KEEP_MEMORY")}
+    full = {k: v for k,
+            v in os.environ.items() if k not in ("KINCAL_MALLOPT", "KINCAL_KEEP_MEMORY")}
     r = subprocess.run([sys.executable, "-P", "-c", ALLOCATOR_CHILD, mode], capture_output=True,
                        text=True, cwd=tmp_path, env={**full, **env})
     assert r.returncode == 0, r.stderr
@@ -75,7 +76,8 @@ val = kp.simulate(robot, 15, {1: "tip"}, orientation=False, seed=1, errors=sim.t
 res = kp.calibrate(robot, sim.measurements, params="offsets", validation=val.measurements)
 write_report(res.to_dict(), out + "/r.html", markdown=out + "/md/r.md")  # PNG + SVG files
 sensitivity(robot, "tip", params="offsets", samples=20, levels=2).plot(out + "/s.png")
-plan(robot, 6, {1: "tip"}, params="offsets", candidates=60, orientation=False).plot_curve(out + "/c.png")
+plan(robot, 6, {1: "tip"}, params="offsets", candidates=60,
+     orientation=False).plot_curve(out + "/c.png")
 print("RESULT", "matplotlib.pyplot" in sys.modules, matplotlib.get_backend())
 """
 

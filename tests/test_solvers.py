@@ -26,9 +26,11 @@ def test_swarm_variants_find_the_minima_of_standard_functions(variant):
     kw = dict(crossover=variant == "qpso", annealing=variant == "sapso")
     best = swarm(sphere, np.full(5, -2.0), np.full(5, 2.0), 40, 300, np.random.default_rng(0), **kw)
     assert np.abs(best - 0.3).max() < 1e-4
-    best = swarm(rastrigin, np.full(3, -5.12), np.full(3, 5.12), 40, 300, np.random.default_rng(0), **kw)
+    best = swarm(rastrigin, np.full(3, -5.12), np.full(3, 5.12), 40, 300, np.random.default_rng(0),
+                 **kw)
     assert rastrigin(best[None])[0] < 1e-6  # the global minimum among its many local ones
-    best = swarm(rosenbrock, np.full(2, -2.0), np.full(2, 2.0), 40, 300, np.random.default_rng(0), **kw)
+    best = swarm(rosenbrock, np.full(2, -2.0), np.full(2, 2.0), 40, 300, np.random.default_rng(0),
+                 **kw)
     assert np.abs(best - 1.0).max() < 1e-3
     # seeded: the same run twice, another with another seed
     a = swarm(sphere, np.full(3, -2.0), np.full(3, 2.0), 10, 5, np.random.default_rng(7), **kw)
@@ -55,7 +57,8 @@ def test_every_global_solver_calibrates_and_lm_polishes_it(cmm, solver):
     nominal = raw.metrics["nominal"].train["position_m"]["norm"]["rms"]
     got = raw.metrics["calibrated"].train["position_m"]["norm"]["rms"]
     best = lm.metrics["calibrated"].train["position_m"]["norm"]["rms"]
-    print(f"{solver}: {1e3 * got:.4f} mm alone, LM {1e3 * best:.4f} mm, nominal {1e3 * nominal:.4f} mm")
+    print(f"{solver}: {1e3 * got:.4f} mm alone, LM {1e3 * best:.4f} mm, nominal "
+          f"{1e3 * nominal:.4f} mm")
     assert got < nominal and got >= best * (1 - 1e-9)
     # reproducible with its seed
     again = kp.calibrate(robot, sim.measurements, params="dh", sigmas=(2e-5, 1e-4), solver=solver,
@@ -77,7 +80,8 @@ def test_solver_from_the_command_line_and_bad_names(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["calibrate", "cmm3dof", str(data), "--marker", "1=tip", "--solver", "annealing"])
     with pytest.raises(kp.KincalError, match="unknown solver 'bfgs'"):
-        kp.calibrate("cmm3dof", kp.read_csv(data, {1: "tip"}, ["joint1", "joint2", "joint3"]), solver="bfgs")
+        kp.calibrate("cmm3dof", kp.read_csv(data, {1: "tip"}, ["joint1", "joint2", "joint3"]),
+                     solver="bfgs")
 
 
 @pytest.mark.parametrize("solver", GLOBAL_SOLVERS)
@@ -137,8 +141,10 @@ def test_pymoo_ga_and_pso_start_from_the_starting_point_like_seed_003(method):
     c = np.array([0.3, -0.2, 0.1, 0.05])
     free = np.ones(4, bool)
     lo, hi = -np.ones(4), np.ones(4)
-    kept = solve_global(_Offset(c), c.copy(), free, method, lo, hi, population=6, generations=1, seed=3)
-    lost = solve_global(_Offset(c), c.copy(), free, method, lo, hi, population=6, generations=1, seed=3,
+    kept = solve_global(_Offset(c), c.copy(), free, method, lo, hi, population=6, generations=1,
+                        seed=3)
+    lost = solve_global(_Offset(c), c.copy(), free, method, lo, hi, population=6, generations=1,
+                        seed=3,
                         include_start=False)
     assert kept.cost == 0.0 and np.array_equal(kept.x, c)
     assert lost.cost > 1e-4

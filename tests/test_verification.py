@@ -131,9 +131,11 @@ def _small_files(tmp, mm_targets=False):
     t = _write(tmp / "t.csv", ["pose", "x_mm", "y_mm", "z_mm", "roll_deg", "pitch_deg",
                                "yaw_deg"],
                [["A", 100, 0, 0, 0, 0, 0], ["B", 0, 200, 0, 0, 0, 90]])
-    rows = [["A", "compensated", 100.1, 0, 0, 0, 0, 0.01], ["A", "compensated", 99.9, 0, 0, 0, 0, 0.03],
+    rows = [["A", "compensated", 100.1, 0, 0, 0, 0, 0.01],
+            ["A", "compensated", 99.9, 0, 0, 0, 0, 0.03],
             ["A", "compensated", 100.0, 0.3, 0, 0, 0, 0.02],
-            ["B", "compensated", 0, 200, 0.2, 0, 0, 90], ["B", "compensated", 0, 200, 0.4, 0, 0, 90],
+            ["B", "compensated", 0, 200, 0.2, 0, 0, 90],
+            ["B", "compensated", 0, 200, 0.4, 0, 0, 90],
             ["A", "nominal", 101, 0, 0, 0, 0, 0], ["A", "nominal", 103, 0, 0, 0, 0, 0],
             ["B", "nominal", 0, 198, 0, 0, 0, 90], ["B", "nominal", 0, 196, 0, 0, 0, 90]]
     a = _write(tmp / "a.csv", ["pose", "commands", "x_mm", "y_mm", "z_mm", "roll_deg",
@@ -187,9 +189,11 @@ BAD = {
     "bad commands": (lambda a: a.replace("A,nominal,103", "A,nominel,103"),
                      "a.csv, row 8, column 'commands': 'nominel'"),
     "another robot": (lambda a: "# robot: docking_pus\n" + a,
-                      "a.csv, row 1: '# robot: docking_pus': these poses are of another robot than ur10"),
+                      "a.csv, row 1: '# robot: docking_pus': these poses are of another robot "
+                      "than ur10"),
     "another robot's joints": (lambda a: a.replace("pose,commands", "pose,slider_joint_1,commands")
-                               .replace("compensated,", "1,compensated,").replace("nominal,", "1,nominal,"),
+                               .replace("compensated,", "1,compensated,").replace("nominal,",
+                                                                                  "1,nominal,"),
                                "'slider_joint_1'"),
 }
 

@@ -16,7 +16,8 @@ from kincal_pin.view.report import render_html, write_report
 from kincal_pin.view.scene import show, static_html, stop
 
 needs_chromium = pytest.mark.skipif(find_chromium() is None,
-                                    reason="no Chromium on this machine (.ci/run installs Debian's)")
+                                    reason="no Chromium on this machine (.ci/run installs "
+                                           "Debian's)")
 
 
 @pytest.fixture(scope="module")
@@ -59,8 +60,10 @@ def test_report_numbers_equal_result_json(results):
     for value, key, shown in cells:
         truth = _lookup(d, key)
         assert float(value) == truth, key
-        unit_deg = "orientation" in key or (key.startswith("parameters.") and
-                                             next(p for p in d["parameters"] if key.startswith("parameters." + p["name"] + "."))["unit"] == "rad")
+        unit_deg = "orientation" in key or (
+            key.startswith("parameters.")
+            and next(p for p in d["parameters"]
+                     if key.startswith("parameters." + p["name"] + "."))["unit"] == "rad")
         if "score" in key:
             expect = f"{truth:.4g}"
         else:
@@ -77,10 +80,13 @@ def test_report_files_and_plots(results, tmp_path):
     page = html_out.read_text()
     assert page.count("data:image/png;base64,") >= 9  # 4 plots per split x 2 + convergence
     md = md_out.read_text()
-    assert "| train | calibrated | position [mm] |" in md and "![spatial_map_train](r_plots/spatial_map_train.png)" in md
+    assert "| train | calibrated | position [mm] |" in md
+    assert "![spatial_map_train](r_plots/spatial_map_train.png)" in md
     plots = save_figures(d, tmp_path / "p")
-    for name in ("per_pose_train", "boxes_validation", "histograms_train", "spatial_map_validation", "convergence"):
-        assert plots[name]["png"].stat().st_size > 5000 and plots[name]["svg"].read_text().startswith("<?xml")
+    for name in ("per_pose_train", "boxes_validation", "histograms_train", "spatial_map_validation",
+                 "convergence"):
+        assert plots[name]["png"].stat().st_size > 5000
+        assert plots[name]["svg"].read_text().startswith("<?xml")
     with pytest.raises(kp.KincalError, match="exists"):
         write_report(d, html_out)
 
@@ -93,7 +99,8 @@ def test_result_data_reproduces_stored_figures(results):
             e = data.errors(split, model)
             dp = np.vstack([v[0] for v in e.values()])
             rms = np.sqrt(np.mean(np.sum(dp ** 2, axis=1)))
-            assert np.isclose(rms, data.d["metrics"][key][split]["position_m"]["norm"]["rms"], rtol=1e-9)
+            assert np.isclose(rms, data.d["metrics"][key][split]["position_m"]["norm"]["rms"],
+                              rtol=1e-9)
 
 
 def _pixels(png):

@@ -141,7 +141,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="kincal-peers-") as tmp:
         work = Path(tmp)
         print(f"{'data set':38s} {'held-out position RMS [mm]':>19s} {'calibration time [s]':>21s}")
-        print(f"{'':38s} {'kincal':>9s} {'FIGAROH':>9s} {'kincal':>10s} {'FIGAROH':>10s} {'ratio':>8s}")
+        print(f"{'':38s} {'kincal':>9s} {'FIGAROH':>9s} {'kincal':>10s} {'FIGAROH':>10s} "
+              f"{'ratio':>8s}")
         # UR10 camera, real: leave-one-out
         ur10 = kp.load_robot("ur10")
         case = Case(ur10, work, "wrist_3_link", "wrist_3_joint", True, "wrist_3_link")
@@ -169,7 +170,8 @@ def main(argv=None) -> int:
             cut = int(round(len(order) * 2 / 3))
             tcase = Case(talos, work, "gripper_left_base_link", "arm_left_7_joint", False,
                          "gripper_left_base_link")
-            tcase.job["joints"] = ["torso_1_joint", "torso_2_joint"] + [f"arm_left_{k}_joint" for k in range(1, 8)]
+            tcase.job["joints"] = ["torso_1_joint",
+                                   "torso_2_joint"] + [f"arm_left_{k}_joint" for k in range(1, 8)]
             tr = split_csv(src, order[:cut], work / "talos_train.csv")
             va = split_csv(src, order[cut:], work / "talos_val.csv")
             ours, theirs = tcase.both(tr, va, cut)
@@ -182,7 +184,8 @@ def main(argv=None) -> int:
             for s in seeds:
                 sim = kp.simulate(ur10, n, {1: "wrist_3_link"}, noise=NOISE, seed=1000 * s + n)
                 val = kp.simulate(ur10, 200, {1: "wrist_3_link"}, noise=NOISE, errors=sim.truth,
-                                  base=sim.base, marker_placements=sim.markers, seed=1000 * s + n + 1)
+                                  base=sim.base, marker_placements=sim.markers,
+                                  seed=1000 * s + n + 1)
                 tr, va = work / f"sim_{n}_{s}.csv", work / f"sim_{n}_{s}_val.csv"
                 kp.write_csv(sim.measurements, tr)
                 kp.write_csv(val.measurements, va)

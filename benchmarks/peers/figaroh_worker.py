@@ -70,7 +70,8 @@ def main():
     seconds = time.perf_counter() - t
     var = np.asarray(cal.LM_result.x, float)
     out = {"seconds": seconds, "n_parameters": int(var.size),
-           "train_position_rms_m": position_rms(cal.model, cal.data, var, cal.calib_config, job["train"])}
+           "train_position_rms_m": position_rms(cal.model, cal.data, var, cal.calib_config,
+                                                job["train"])}
     if job.get("validation"):
         out["validation_position_rms_m"] = position_rms(cal.model, cal.data, var, cal.calib_config,
                                                         job["validation"])

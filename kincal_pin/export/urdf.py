@@ -5,8 +5,9 @@ of its child link relative to its parent link, evaluated with the calibrated joi
 folded in (so a consumer feeding raw readings gets the calibrated poses; ``<calibration>``
 tags, which consumers ignore, are not used). A closed-loop robot's ``<kincal:frame>``
 elements get their calibrated placements (coupler lengths, S/U joint positions). Meshes,
-inertias, comments and unknown elements are kept. Markers and the sensor frame are added as fixed links
-(``kincal_marker<k>``, ``kincal_sensor``) so the whole measurement chain is in the file.
+inertias, comments and unknown elements are kept. Markers and the sensor frame are added as
+fixed links (``kincal_marker<k>``, ``kincal_sensor``) so the whole measurement chain is in the
+file.
 """
 
 from __future__ import annotations
@@ -78,7 +79,8 @@ def _write_loop_frames(root, model: pin.Model) -> None:
         frames = [c for c in el if isinstance(c.tag, str) and c.tag == f"{{{NS}}}frame"]
         for side, fr in zip("ab", frames, strict=False):
             name = loop_frame_name(el.get("name"), side)
-            if not model.existFrame(name) or not model.existFrame(fr.get("link"), pin.FrameType.BODY):
+            if not model.existFrame(name) or not model.existFrame(fr.get("link"),
+                                                                  pin.FrameType.BODY):
                 continue
             body = model.frames[model.getFrameId(fr.get("link"), pin.FrameType.BODY)]
             M = body.placement.inverse() * model.frames[model.getFrameId(name)].placement

@@ -137,7 +137,8 @@ class _Source:
                     self.definitions[el.get("name")] += 1
                     if k == 0 and not _in_macro(el):
                         self.properties.setdefault(el.get("name"), []).append(el)
-                if k == 0 and _is_xacro(el, "include") and not os.path.isabs(el.get("filename", "/")) \
+                if k == 0 and _is_xacro(el, "include") and not os.path.isabs(el.get("filename",
+                                                                                    "/")) \
                         and "$(find" not in el.get("filename", ""):
                     self.relative_files.append(el.get("filename"))
                 if el.tag == "joint" and el.get("name") and "$" not in el.get("name") \

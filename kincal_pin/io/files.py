@@ -164,7 +164,8 @@ def check_writable(path) -> None:
         folder = folder.parent
     if not folder.is_dir():
         raise UnsafeOutput(f"{path}: {folder} is not a folder")
-    what = "its folder" if folder == path.parent else f"{folder} (where its folder would be created)"
+    what = ("its folder" if folder == path.parent else
+            f"{folder} (where its folder would be created)")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise UnsafeOutput(f"{path}: cannot write in {what}: permission denied")
     try:  # named as the write's temporary file will be (a name too long fails here too)
@@ -175,7 +176,8 @@ def check_writable(path) -> None:
     _unlink(probe)
 
 
-def check_outputs(outputs: Mapping[str, object], inputs: Iterable = (), overwrite: bool = False) -> None:
+def check_outputs(outputs: Mapping[str, object], inputs: Iterable = (),
+                  overwrite: bool = False) -> None:
     """Check every output of a command before any work is done: not an input, not another
     output, not a special file, not existing without ``overwrite``, in a writable folder.
 

@@ -399,7 +399,8 @@ METHODS: dict[type, dict[str, Callable]] = {
 
 # printf-style conversions: flags, width, precision, conversion; '*' and big widths refused
 _PERCENT = re.compile(r"%(?:\([^)]*\))?[-#0 +]*(\*|\d+)?(?:\.(\*|\d+))?[hlL]?(.)", re.DOTALL)
-_FORMAT_SPEC = re.compile(r"^(?:.?[<>=^])?[-+ ]?#?0?(\d{0,3})[,_]?(?:\.(\d{1,3}))?[bcdeEfFgGnosxX%]?$")
+_FORMAT_SPEC = re.compile(r"^(?:.?[<>=^])?[-+ ]?#?0?(\d{0,3})[,_]?(?:\.(\d{1,3}))?"
+                          r"[bcdeEfFgGnosxX%]?$")
 
 
 # --------------------------------------------------------------------------- interpreter
@@ -562,7 +563,8 @@ class _Interpreter:
             obj = self.ev(node.value)
             if type(obj) not in (*_SEQUENCES, dict):
                 raise TypeError(f"a {type(obj).__name__} cannot be indexed")
-            key = self.ev(node.slice) if type(node.slice) is not ast.Slice else self.slice(node.slice)
+            key = (self.ev(node.slice) if type(node.slice) is not ast.Slice else
+                   self.slice(node.slice))
             return obj[key]
         if t in (ast.Tuple, ast.List, ast.Set):
             items = self._items(node.elts)
@@ -699,10 +701,12 @@ class _Interpreter:
             return self.sizes.check(table[f.attr](self, obj, *args, **kwargs))
         name, fn = self._function(f)
         if fn is None:  # map / filter: the function by literal name
-            if len(node.args) != 2 or node.keywords or any(type(a) is ast.Starred for a in node.args):
+            if (len(node.args) != 2 or node.keywords
+                    or any(type(a) is ast.Starred for a in node.args)):
                 raise UnsafeExpression(f"{name}() takes a function name and an iterable")
             items = self._iterable(self.ev(node.args[1]))
-            if name == "filter" and type(node.args[0]) is ast.Constant and node.args[0].value is None:
+            if (name == "filter" and type(node.args[0]) is ast.Constant
+                    and node.args[0].value is None):
                 return self.sizes.check([v for v in items if v])
             fname, g = self._function(node.args[0])
             if g is None:

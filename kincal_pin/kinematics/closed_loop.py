@@ -148,7 +148,8 @@ class ClosedLoopKinematics(Kinematics):
 
     def closures(self) -> list:
         cl = self.closed_loop()
-        return [(lp.name, fa, fb) for (lp, _, _), (fa, fb) in zip(cl.constraints, cl.loop_frames, strict=True)]
+        return [(lp.name, fa, fb)
+                for (lp, _, _), (fa, fb) in zip(cl.constraints, cl.loop_frames, strict=True)]
 
     def closure_residual(self, q) -> float:
         return float(max(self.closed_loop().loop_residuals(q).values()))

@@ -80,7 +80,8 @@ def add_loop_frames(m: pin.Model, spec: LoopSpec) -> list[tuple[int, int]]:
                 continue
             if fr.link is None:  # given on a joint (MJCF constraints)
                 parent_joint, placement = fr.joint, fr.placement
-                parent_frame = next((f for f in range(m.nframes) if m.frames[f].parentJoint == fr.joint
+                parent_frame = next((f for f in range(m.nframes)
+                                     if m.frames[f].parentJoint == fr.joint
                                      and m.frames[f].type == pin.FrameType.JOINT), 0)
             else:
                 parent_frame = m.getFrameId(fr.link, pin.FrameType.BODY)
@@ -114,7 +115,8 @@ class ClosedLoop:
         self.constraints = []
         for lp, ids in zip(spec.loops, self.loop_frames, strict=True):
             fa, fb = m.frames[ids[0]], m.frames[ids[1]]
-            C = pin.FrameAnchorConstraintModel if lp.kind == "rigid" else pin.PointAnchorConstraintModel
+            C = (pin.FrameAnchorConstraintModel if lp.kind == "rigid" else
+                 pin.PointAnchorConstraintModel)
             cm = C(m, fa.parentJoint, fa.placement, fb.parentJoint, fb.placement)
             self.constraints.append((lp, cm, cm.createData()))
         self.data = m.createData()
@@ -371,7 +373,8 @@ class ClosedLoop:
         Jf = pin.getFrameJacobian(m, d, frame_id, pin.LOCAL)
         return Jf[:, self.actuated_v] + Jf[:, self.passive_v] @ S
 
-    def constraint_parameter_jacobian(self, q: np.ndarray, J: np.ndarray | None = None) -> np.ndarray:
+    def constraint_parameter_jacobian(self, q: np.ndarray,
+                                      J: np.ndarray | None = None) -> np.ndarray:
         """d c / d theta for the elementary geometric errors ``theta`` (rows, n_geometry):
         joint placements from the frame kinematic regressors of the loop frames, loop frames
         directly (their local twist), reading offsets through the actuated columns of the

@@ -196,7 +196,8 @@ def parse_loops(root: etree._Element, source: str, links: set[str],
         if tag == "actuated":
             names = (el.get("joints") or "").split()
             if not names:
-                raise LoopDefinitionError(source, "<kincal:actuated> needs joints=\"...\"", line=line)
+                raise LoopDefinitionError(source, "<kincal:actuated> needs joints=\"...\"",
+                                          line=line)
             for n in names:
                 if n not in joints:
                     raise LoopDefinitionError(
@@ -206,24 +207,29 @@ def parse_loops(root: etree._Element, source: str, links: set[str],
                     raise LoopDefinitionError(source, f"<kincal:actuated>: joint {n!r} is "
                                               f"{joints[n]}, not a one-dof joint", line=line)
                 if n in spec.actuated:
-                    raise LoopDefinitionError(source, f"<kincal:actuated>: joint {n!r} listed twice", line=line)
+                    raise LoopDefinitionError(source,
+                                              f"<kincal:actuated>: joint {n!r} listed twice",
+                                              line=line)
                 spec.actuated.append(n)
         elif tag == "loop":
             name = el.get("name")
             if not name:
                 raise LoopDefinitionError(source, "<kincal:loop> without a name", line=line)
             if name in seen:
-                raise LoopDefinitionError(source, f"<kincal:loop name={name!r}> defined twice", line=line)
+                raise LoopDefinitionError(source, f"<kincal:loop name={name!r}> defined twice",
+                                          line=line)
             seen.add(name)
             kind = el.get("type")
             if kind not in KINDS:
-                raise LoopDefinitionError(source, f"<kincal:loop name={name!r}>: type {kind!r} is not "
+                raise LoopDefinitionError(source,
+                                          f"<kincal:loop name={name!r}>: type {kind!r} is not "
                                           f"one of {', '.join(KINDS)}", line=line)
             frames = [c for c in el if isinstance(c.tag, str) and c.tag == _q("frame")]
             others = [c for c in el if isinstance(c.tag, str) and c.tag != _q("frame")]
             if others:
                 raise LoopDefinitionError(source, f"<kincal:loop name={name!r}>: unexpected "
-                                          f"<{etree.QName(others[0]).localname}>", line=others[0].sourceline)
+                                          f"<{etree.QName(others[0]).localname}>",
+                                          line=others[0].sourceline)
             if len(frames) != 2:
                 raise LoopDefinitionError(source, f"<kincal:loop name={name!r}> needs exactly two "
                                           f"<kincal:frame>, found {len(frames)}", line=line)
@@ -232,7 +238,8 @@ def parse_loops(root: etree._Element, source: str, links: set[str],
                 link = f.get("link")
                 if link not in links:
                     raise LoopDefinitionError(source, f"<kincal:loop name={name!r}>: frame link "
-                                              f"{link!r} is not a link of the robot", line=f.sourceline)
+                                              f"{link!r} is not a link of the robot",
+                                              line=f.sourceline)
                 el_name = f"<kincal:loop name={name!r}> frame on {link!r}"
                 xyz = _floats(f.get("xyz"), 3, "xyz", source, f.sourceline, MAX_LENGTH_M, el_name)
                 rpy = _floats(f.get("rpy"), 3, "rpy", source, f.sourceline, MAX_ANGLE_RAD, el_name)
@@ -261,14 +268,17 @@ def parse_loops(root: etree._Element, source: str, links: set[str],
             spec.workspace = _workspace(el, source, links)
         elif tag == "term":
             if el.getparent() is None or el.getparent().tag != _q("parameter"):
-                raise LoopDefinitionError(source, "<kincal:term> outside a <kincal:parameter>", line=line)
+                raise LoopDefinitionError(source, "<kincal:term> outside a <kincal:parameter>",
+                                          line=line)
         elif tag != "frame":
             raise LoopDefinitionError(source, f"unknown element <kincal:{tag}> (known: actuated, "
-                                      "loop, frame, reference, parameter, term, workspace)", line=line)
+                                      "loop, frame, reference, parameter, term, workspace)",
+                                      line=line)
         elif el.getparent() is None or el.getparent().tag != _q("loop"):
             raise LoopDefinitionError(source, "<kincal:frame> outside a <kincal:loop>", line=line)
     if spec.loops and not spec.actuated:
-        raise LoopDefinitionError(source, "the robot has loops but no <kincal:actuated joints=\"...\"/>: "
+        raise LoopDefinitionError(source,
+                                  "the robot has loops but no <kincal:actuated joints=\"...\"/>: "
                                   "say which joints are driven", line=root.sourceline)
     _check_parameters(spec, source, joints)
     return spec
@@ -437,7 +447,8 @@ def loops_from_yaml(path, links: set[str], joints: dict[str, str]) -> LoopSpec:
                                       f"{type(d.get(key)).__name__} {d.get(key)!r:.60}")
     for k, name in enumerate(mots):
         if not isinstance(name, str):
-            raise LoopDefinitionError(src, f"name_mot[{k}]: expected a joint name, got {name!r:.60}")
+            raise LoopDefinitionError(src,
+                                      f"name_mot[{k}]: expected a joint name, got {name!r:.60}")
     for k, pair in enumerate(pairs):
         if not (isinstance(pair, list) and all(isinstance(f, str) for f in pair)):
             raise LoopDefinitionError(src, f"closed_loop {k}: expected two frame names, got "
@@ -453,7 +464,8 @@ def loops_from_yaml(path, links: set[str], joints: dict[str, str]) -> LoopSpec:
         if not isinstance(t, str) or t not in YAML_TYPES:
             raise LoopDefinitionError(src, f"closed_loop {k}: type {t!r} is not one of 6d, 3d")
         if not isinstance(pair, (list, tuple)) or len(pair) != 2:
-            raise LoopDefinitionError(src, f"closed_loop {k}: expected two frame names, got {pair!r}")
+            raise LoopDefinitionError(src,
+                                      f"closed_loop {k}: expected two frame names, got {pair!r}")
         for f in pair:
             if f not in links:
                 raise LoopDefinitionError(src, f"closed_loop {k}: {f!r} is not a link of the robot")
@@ -479,15 +491,18 @@ def loops_from_mjcf(path, model: pin.Model, point_constraints, frame_constraints
     for kind, cms in (("point", point_constraints), ("rigid", frame_constraints)):
         for k, cm in enumerate(cms):
             name = cm.name or f"{kind}{k}"
-            spec.loops.append(LoopDef(name, kind, LoopFrame(None, cm.joint1_placement, cm.joint1_id),
+            spec.loops.append(LoopDef(name, kind, LoopFrame(None, cm.joint1_placement,
+                                                            cm.joint1_id),
                                       LoopFrame(None, cm.joint2_placement, cm.joint2_id)))
     root = etree.parse(src).getroot()
     for act in root.iter():
-        if isinstance(act.tag, str) and act.getparent() is not None and act.getparent().tag == "actuator":
+        if isinstance(act.tag,
+                      str) and act.getparent() is not None and act.getparent().tag == "actuator":
             j = act.get("joint")
             if j and j not in spec.actuated:
                 if not model.existJointName(j):
-                    raise LoopDefinitionError(src, f"<{act.tag} joint={j!r}>: no such joint", line=act.sourceline)
+                    raise LoopDefinitionError(src, f"<{act.tag} joint={j!r}>: no such joint",
+                                              line=act.sourceline)
                 spec.actuated.append(j)
     if spec.loops and not spec.actuated:
         raise LoopDefinitionError(src, "the MJCF has equality constraints but no <actuator> naming "

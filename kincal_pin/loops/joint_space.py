@@ -188,7 +188,8 @@ class JointSpaceProblem:
             try:
                 Q[i] = cl.solve(targets[i])
             except LoopNotClosed as exc:
-                raise LoopNotClosed(exc.loops, exc.residual, f"{self.source} pose {i}: {exc}") from None
+                raise LoopNotClosed(exc.loops, exc.residual,
+                                    f"{self.source} pose {i}: {exc}") from None
             if D is not None:
                 dqp = cl.passive_parameter_jacobian(Q[i])[0][rows]
                 D[i, :, :prefix] = dqp[:, :prefix]

@@ -45,7 +45,8 @@ class PUSLegs:
         legs, names = [], []
         data = model.createData()
         pin.computeJointJacobians(model, data, pin.neutral(model))
-        for kk, ((lp, _, _), (fa, fb)) in enumerate(zip(cl.constraints, cl.loop_frames, strict=True)):
+        for kk, ((lp, _, _), (fa, fb)) in enumerate(zip(cl.constraints, cl.loop_frames,
+                                                        strict=True)):
             if lp.kind != "point":
                 continue
             j = model.frames[fa].parentJoint

@@ -71,7 +71,8 @@ class RUSWrist:
 
         ``branch``: "nominal" (continuous with the home assembly), "other", or a pair of
         angles to stay closest to (continuity along a trajectory)."""
-        K11, K12, K13, K21, K22, K23 = self.coefficients(np.asarray(gamma, float), np.asarray(beta, float))
+        K11, K12, K13, K21, K22, K23 = self.coefficients(np.asarray(gamma, float), np.asarray(beta,
+                                                                                              float))
         b1, b2 = (branch, branch) if isinstance(branch, str) else branch
         return self._solve(K11, K12, K13, b1), self._solve(K21, K22, K23, b2)
 

@@ -11,5 +11,6 @@ from .dataset import KincalWarning, MarkerData, Measurements, from_arrays
 from .pose import orientation_residual
 from .position import position_residual
 
-__all__ = ["from_bag", "read_bag", "read_csv", "write_csv", "KincalWarning", "MarkerData", "Measurements", "from_arrays",
+__all__ = ["from_bag", "read_bag", "read_csv", "write_csv", "KincalWarning", "MarkerData",
+           "Measurements", "from_arrays",
            "orientation_residual", "position_residual"]

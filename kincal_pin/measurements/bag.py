@@ -357,7 +357,8 @@ def _joint_stream(rec: _Recording, topic: str, names: list[str], notes: list, co
     missing = np.isnan(q)
     lacks = missing.any(axis=1) | ~np.isfinite(q).all(axis=1)
     if lacks.any():
-        per = ", ".join(f"{n} ({int(c)})" for n, c in zip(kept, missing.sum(axis=0), strict=True) if c)
+        per = ", ".join(f"{n} ({int(c)})" for n, c in zip(kept, missing.sum(axis=0),
+                                                          strict=True) if c)
         notes.append(f"{topic}: {int(lacks.sum())} of {len(q)} message(s) lack a joint "
                      f"reading ({per or 'non-finite values'}): dropped")
     counts["joint_messages_incomplete"] = int(lacks.sum())
@@ -455,7 +456,8 @@ def _marker_stream(rec: _Recording, src: MarkerSource, notes: list, counts: dict
     counts[f"marker{src.index}_samples"] = len(stamps) + bad
     if not stamps and src.parent is not None:
         raise MeasurementError(f"{name}: no transform between {src.parent} and {src.child} on "
-                               f"{src.topic}; the edges there: {', '.join(sorted(edges)) or 'none'}",
+                               f"{src.topic}; the edges there: "
+                               f"{', '.join(sorted(edges)) or 'none'}",
                                source=rec.src)
     if not stamps:
         raise MeasurementError(f"{name}: no usable sample on {src.topic}", source=rec.src)
@@ -537,7 +539,8 @@ def read_bag(path, robot, joints_topic: str = "/joint_states", measure=(),
         member[m.index] = stretch_of
         counts[f"marker{m.index}_unpaired"] = unpaired
         counts[f"marker{m.index}_moving"] = moving
-        notes.append(f"marker {m.index} ({m}): {len(tm)} sample(s), {int((stretch_of >= 0).sum())} in "
+        notes.append(f"marker {m.index} ({m}): {len(tm)} sample(s), "
+                     f"{int((stretch_of >= 0).sum())} in "
                      f"still stretches, {moving} taken while the robot moved or settled "
                      f"(dropped), {unpaired} with no joint state within {opts.tolerance:g} s "
                      "(unpaired, dropped)")
@@ -555,7 +558,8 @@ def read_bag(path, robot, joints_topic: str = "/joint_states", measure=(),
                  f"{len(t)} joint states of {joints_topic} ({', '.join(names)}); still: every "
                  f"joint slower than {opts.velocity:g} rad/s for at least {opts.window:g} s (from "
                  f"{how}): {len(stretches)} stretch(es), {short} shorter run(s) dropped"
-                 + (f", {lost} stretch(es) without a sample of every marker dropped" if lost else "")
+                 + (f", {lost} stretch(es) without a sample of every marker dropped" if lost
+                    else "")
                  + f"; {len(poses)} pose(s), each the mean of its samples")
     if not poses:
         raise MeasurementError(f"no still stretch of {joints_topic} has a sample of every marker "

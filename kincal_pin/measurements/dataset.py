@@ -245,8 +245,8 @@ class Measurements:
                         None if m.target is None else m.target[idx],
                         None if m.distance is None else m.distance[idx])
              for m in self.markers],
-            source=self.source, rows=None if self.rows is None else self.rows[idx], notes=list(self.notes), ordered=self.ordered,
-            payload_kg=self.payload_kg)
+            source=self.source, rows=None if self.rows is None else self.rows[idx],
+            notes=list(self.notes), ordered=self.ordered, payload_kg=self.payload_kg)
 
     def bind(self, robot: Robot) -> np.ndarray:
         """(N, nq) Pinocchio configurations of ``robot`` for these readings (read-only: one

@@ -73,7 +73,8 @@ class TargetBlock:
 
     @property
     def parameters(self) -> list[Parameter]:
-        return [Parameter(f"{self.name}.{a}", u, "frames") for a, u in zip(self.axes, self.units, strict=True)]
+        return [Parameter(f"{self.name}.{a}", u, "frames")
+                for a, u in zip(self.axes, self.units, strict=True)]
 
     def __len__(self) -> int:
         return len(self.axes)

@@ -115,7 +115,8 @@ def convert_to_dh(model: pin.Model, joint_ids: list[int], end_point: np.ndarray)
         alpha = np.arctan2(np.cross(Z, w) @ Xn, Z @ w)
         vals = np.array([theta, d, a, alpha])
         Gn = Gp * dh_transform(vals, ("theta", "d", "a", "alpha"))
-        if not (np.allclose(Gn.translation, F2, atol=1e-9) and np.allclose(Gn.rotation[:, 2], w, atol=1e-9)):
+        if not (np.allclose(Gn.translation, F2, atol=1e-9) and np.allclose(Gn.rotation[:, 2], w,
+                                                                           atol=1e-9)):
             raise ModelError(f"DH conversion failed at joint {model.names[joint_ids[i]]!r}")
         params.append(vals)
         Qs.append(Gp.inverse() * data.oMi[joint_ids[i]])
@@ -164,7 +165,8 @@ class DHErrors(ErrorModel):
         fr = model.frames[f]
         if fr.type == pin.FrameType.JOINT:
             return True
-        return fr.type == pin.FrameType.BODY and model.frames[fr.parentFrame].type == pin.FrameType.JOINT
+        return (fr.type == pin.FrameType.BODY
+                and model.frames[fr.parentFrame].type == pin.FrameType.JOINT)
 
     def table(self, x: np.ndarray | None = None) -> np.ndarray:
         """(n, k) DH table at values ``x`` (nominal + errors) [rad, m]."""

@@ -42,7 +42,8 @@ class FrameBlock:
     @property
     def parameters(self) -> list[Parameter]:
         c = self._cols
-        return [Parameter(f"{self.name}.{a}", u, "frames") for a, u in zip(AXES[c], AXIS_UNITS[c], strict=True)]
+        return [Parameter(f"{self.name}.{a}", u, "frames")
+                for a, u in zip(AXES[c], AXIS_UNITS[c], strict=True)]
 
     def __len__(self) -> int:
         return self._cols.stop - self._cols.start

@@ -88,7 +88,8 @@ class LoopGeometryErrors(ErrorModel):
         from ..robot import is_prismatic
         for i, name in enumerate(spec.actuated):
             cols.append(int(lay.offset_columns[i]))
-            params.append(Parameter(f"{name}.offset", "m" if is_prismatic(model, model.getJointId(name))
+            params.append(Parameter(f"{name}.offset", "m" if is_prismatic(model,
+                                                                          model.getJointId(name))
                                     else "rad", "offset"))
 
     @classmethod
@@ -99,7 +100,8 @@ class LoopGeometryErrors(ErrorModel):
                              "(<kincal:parameter> elements); use params='full'")
         lay = GeometryLayout(model.njoints, len(spec.loops), len(spec.actuated))
         loops = {lp.name: k for k, lp in enumerate(spec.loops)}
-        frames = dict(zip([lp.name for lp in spec.loops], add_loop_frames(model, spec), strict=True))
+        frames = dict(zip([lp.name for lp in spec.loops], add_loop_frames(model, spec),
+                          strict=True))
         S = np.zeros((lay.n, len(spec.parameters)))
         for c, p in enumerate(spec.parameters):
             for t in p.terms:

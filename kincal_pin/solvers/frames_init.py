@@ -150,7 +150,8 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
                 B = pin.SE3(Z.rotation.T, np.zeros(3))
                 markers[m.index] = pin.SE3(X.rotation, np.zeros(3))
             else:
-                Rm = project_so3(sum((Ri.T @ B.rotation.T @ Rc for Ri, Rc in zip(R, m.rotation, strict=True)),
+                Rm = project_so3(sum((Ri.T @ B.rotation.T @ Rc for Ri, Rc in zip(R, m.rotation,
+                                                                                 strict=True)),
                                      np.zeros((3, 3))))
                 markers[m.index] = pin.SE3(Rm, np.zeros(3))
         elif m.has_orientation:

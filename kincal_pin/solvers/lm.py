@@ -45,7 +45,8 @@ def _settled(history: list, dof: int, J: np.ndarray | None = None,
     if not (len(history) > SETTLED_STEPS and history[-SETTLED_STEPS - 1] - history[-1]
             < SETTLED_COST * max(2 * history[-1] / dof, 1e-12)):
         return False
-    return J is None or r is None or gn_decrement(J, r) < SETTLED_COST * max(2 * history[-1] / dof, 1e-12)
+    return J is None or r is None or gn_decrement(J, r) < SETTLED_COST * max(2 * history[-1] / dof,
+                                                                             1e-12)
 
 
 def gn_decrement(J: np.ndarray, r: np.ndarray) -> float:
@@ -68,10 +69,10 @@ def _settled_message() -> str:
 #: condition number from which plain least squares uses the dogleg trust region (scipy's
 #: dogbox, unbounded) rather than Levenberg-Marquardt (normal_lm, or MINPACK's). On TALOS's
 #: arm (full model, condition 9e4) LM's damped steps crawl along a curved valley of nearly
-#: redundant parameters, ~1000 iterations to the optimum, and the settle rule stops them wherever the crawl is (held-out
-#: figures then differ by 0.05 mm between models of the same span); the dogleg's Gauss-Newton
-#: steps reach the optimum in ~100. On well-conditioned problems (UR10: 7-220) LM is faster
-#: per iteration (one QR against dogbox's SVD).
+#: redundant parameters, ~1000 iterations to the optimum, and the settle rule stops them
+#: wherever the crawl is (held-out figures then differ by 0.05 mm between models of the same
+#: span); the dogleg's Gauss-Newton steps reach the optimum in ~100. On well-conditioned
+#: problems (UR10: 7-220) LM is faster per iteration (one QR against dogbox's SVD).
 DOGLEG_CONDITION = 1e4
 
 
@@ -188,7 +189,8 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     kw["max_nfev"] = max_nfev or (100 * (idx.size + 1) if method != "trf" else 200)
     try:
         sol = least_squares(fun, x0[idx], **kw)
-        z, ok, nfev, msg = np.asarray(sol.x, float), bool(sol.success), int(sol.nfev), str(sol.message)
+        z, ok, nfev, msg = np.asarray(sol.x,
+                                      float), bool(sol.success), int(sol.nfev), str(sol.message)
     except _Settled:
         z, ok, nfev = settled["z"], True, len(history)
         msg = _settled_message()

@@ -34,9 +34,11 @@ def screenshot(page: str | os.PathLike, png: str | os.PathLike, size=(1280, 800)
                           "KINCAL_CHROMIUM to a Chrome/Chromium executable)")
     page, png = Path(page).resolve(), Path(png).resolve()
     with tempfile.TemporaryDirectory(prefix="kincal-chromium-") as profile:
-        cmd = [exe, "--headless=new", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+        cmd = [exe, "--headless=new", "--no-sandbox", "--disable-gpu",
+               "--enable-unsafe-swiftshader",
                "--use-angle=swiftshader", "--disable-background-networking",
-               "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars",
+               "--disable-component-update", "--disable-sync", "--no-first-run",
+               "--hide-scrollbars",
                f"--user-data-dir={profile}", f"--window-size={size[0]},{size[1]}",
                f"--virtual-time-budget={wait_ms}", f"--screenshot={png}", page.as_uri()]
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)

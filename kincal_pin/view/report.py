@@ -85,10 +85,12 @@ def render_html(d: dict, figures: dict | None = None) -> str:
         f"{_mm(d['sigmas']['position_m'])} mm"
         + (f", σ orientation {_deg(d['sigmas']['orientation_rad'])}°"
            if any(m['orientation'] for m in d['markers']) else " (no orientation measured)")
-        + f" ({'estimated from the residuals' if d['sigmas']['estimated_from_residuals'] else 'given'})</p>")))
+        + " (" + ("estimated from the residuals" if d["sigmas"]["estimated_from_residuals"]
+                  else "given") + ")</p>")))
     if d.get("diagnostics"):
         parts.append(_section("Diagnostics: check before using this result", "<ul>" + "".join(
-            f"<li class='diag'><b>{html.escape(x.get('code', ''))}</b>: {html.escape(x['message'])}</li>"
+            f"<li class='diag'><b>{html.escape(x.get('code', ''))}</b>: "
+            f"{html.escape(x['message'])}</li>"
             for x in d["diagnostics"]) + "</ul>"))
     if d.get("selection"):
         sel = d["selection"]
@@ -103,7 +105,8 @@ def render_html(d: dict, figures: dict | None = None) -> str:
                         f"<td>{c['n_identifiable']}</td>"
                         + _cell(c["score"], lambda v: f"{v:.4g}", f"selection.{c['kind']}.score")
                         + _cell(c["position_rms_m"], _mm, f"selection.{c['kind']}.position_rms_m")
-                        + _cell(c["orientation_rms_rad"], _deg, f"selection.{c['kind']}.orientation_rms_rad")
+                        + _cell(c["orientation_rms_rad"], _deg,
+                                f"selection.{c['kind']}.orientation_rms_rad")
                         + "</tr>")
         parts.append(_section(f"Model choice ({sel['scheme']})", _table(
             ["model", "parameters", "identifiable", "held-out score", "position RMS [mm]",
@@ -121,8 +124,8 @@ def render_html(d: dict, figures: dict | None = None) -> str:
         f"<p>model <b>{d['params']}</b>: {ida['n_requested']} parameters requested, "
         f"<span data-key='identifiability.rank' data-value='{ida['rank']}'>{ida['rank']}</span> "
         f"identifiable, condition number {_condition(ida)}.</p>"
-        + (f"<p>not identifiable (fixed at nominal, their effect carried by others):</p><ul>{drops}</ul>"
-           if drops else ""))))
+        + ("<p>not identifiable (fixed at nominal, their effect carried by others):</p>"
+           f"<ul>{drops}</ul>" if drops else ""))))
     rows = []
     for split, m, q, st in metric_rows(d):
         fmt = _mm if q == "position_m" else _deg
@@ -133,7 +136,8 @@ def render_html(d: dict, figures: dict | None = None) -> str:
     parts.append(_section("Accuracy (ISO 9283 style)", _table(
         ["data", "model", "quantity", "RMS", "mean", "max", "std"], rows)
         + "<p><i>nominal</i>: nominal geometry, closed-form frames; <i>frames</i>: nominal "
-          "geometry, fitted frames (the fair before); <i>calibrated</i>: the identified model.</p>"))
+          "geometry, fitted frames (the fair before); <i>calibrated</i>: the identified "
+          "model.</p>"))
     rows = []
     for p in d["parameters"]:
         if not p["identifiable"] or p["group"] == "frames":
@@ -171,7 +175,8 @@ def render_html(d: dict, figures: dict | None = None) -> str:
                     f"evaluations in {s['total_wall_time_s']:.2f} s"
                     if "total_residual_evaluations" in s else "") + "</p>")
     if d["notes"]:
-        parts.append(_section("Notes", "<ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in d["notes"]) + "</ul>"))
+        parts.append(_section("Notes", "<ul>" + "".join(f"<li>{html.escape(n)}</li>"
+                                                        for n in d["notes"]) + "</ul>"))
     style = ("body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}"
              "table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;"
              "padding:2px 8px;text-align:right}td:first-child,th:first-child{text-align:left}"
@@ -185,7 +190,8 @@ def render_markdown(d: dict, plot_paths: dict, base: Path) -> str:
     ida = d["identifiability"]
     L = [f"# Calibration report: {d['robot']['name']}", "",
          f"{d['n_train_poses']} training poses, {d['n_validation_poses']} validation poses; model "
-         f"**{d['params']}**: {ida['n_requested']} parameters requested, {ida['rank']} identifiable, "
+         f"**{d['params']}**: {ida['n_requested']} parameters requested, {ida['rank']} "
+         "identifiable, "
          f"condition number {_condition(ida)}.", ""]
     if d.get("diagnostics"):
         L += ["## Diagnostics: check before using this result", ""]
@@ -193,7 +199,8 @@ def render_markdown(d: dict, plot_paths: dict, base: Path) -> str:
     if d.get("selection"):
         sel = d["selection"]
         L += [f"## Model choice ({sel['scheme']})", "",
-              "| model | parameters | identifiable | held-out score | position RMS [mm] | orientation RMS [deg] |",
+              "| model | parameters | identifiable | held-out score | position RMS [mm] "
+              "| orientation RMS [deg] |",
               "|---|---|---|---|---|---|"]
         for c in sel["candidates"]:
             if c["score"] is None:
@@ -211,10 +218,12 @@ def render_markdown(d: dict, plot_paths: dict, base: Path) -> str:
                    ", ".join(f"`{n}` ({c:+.3g})" for n, c in x["combined_with"][:4]))
             L.append(f"- `{x['name']}`: {why}")
         L.append("")
-    L += ["## Accuracy", "", "| data | model | quantity | RMS | mean | max | std |", "|---|---|---|---|---|---|---|"]
+    L += ["## Accuracy", "", "| data | model | quantity | RMS | mean | max | std |",
+          "|---|---|---|---|---|---|---|"]
     for split, m, q, st in metric_rows(d):
         fmt, unit = (_mm, "mm") if q == "position_m" else (_deg, "deg")
-        L.append(f"| {split} | {m} | {q.split('_')[0]} [{unit}] | " + " | ".join(fmt(st[s]) for s in STATS) + " |")
+        L.append(f"| {split} | {m} | {q.split('_')[0]} [{unit}] | "
+                 + " | ".join(fmt(st[s]) for s in STATS) + " |")
     L += ["", "## Identified parameters", ""]
     unc = d.get("uncertainty") or {"ok": True}
     if not unc["ok"]:

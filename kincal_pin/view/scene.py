@@ -39,7 +39,8 @@ class Legend:
     residuals: bool
 
     def lines(self) -> list[str]:
-        out = [f"{self.robot}: {self.model} model vs nominal ({self.split} data, {self.n_poses} poses)",
+        out = [f"{self.robot}: {self.model} model vs nominal ({self.split} data, "
+               f"{self.n_poses} poses)",
                "blue: calibrated robot and its predicted points; orange: nominal (skeleton ghost)",
                "green: measured points"]
         if self.residuals:
@@ -71,7 +72,8 @@ def _nice(x: float) -> float:
 def _ramp(t: np.ndarray) -> np.ndarray:
     """(N,) in [0, 1] -> (N, 3) colours blue -> green -> red."""
     t = np.clip(t, 0, 1)[:, None]
-    blue, green, red = np.array([0.1, 0.3, 1.0]), np.array([0.1, 0.8, 0.2]), np.array([1.0, 0.1, 0.1])
+    blue, green, red = np.array([0.1, 0.3, 1.0]), np.array([0.1, 0.8, 0.2]), np.array([1.0, 0.1,
+                                                                                       0.1])
     return np.where(t < 0.5, blue + (green - blue) * 2 * t, green + (red - green) * (2 * t - 1))
 
 
@@ -157,7 +159,8 @@ def _visual_meshes(robot):
             rpy = [float(v) for v in (o.get("rpy", "0 0 0") if o is not None else "0 0 0").split()]
             scale = [float(v) for v in mesh.get("scale", "1 1 1").split()]
             M = frame.placement * rpy_se3(xyz, rpy)
-            out.append((frame.parentJoint, M.homogeneous @ np.diag([*scale, 1.0]), loader.from_file(str(path))))
+            out.append((frame.parentJoint, M.homogeneous @ np.diag([*scale, 1.0]),
+                        loader.from_file(str(path))))
     return out or None
 
 
@@ -201,7 +204,8 @@ class SceneBuilder:
             model, _ = st.problem.model_at(st.x)
             # the calibrated robot with its meshes where it has them; the nominal ghost always
             # as its kinematic skeleton (light, and legible through the meshes)
-            parts = self.meshes if (self.meshes and name == "calibrated") else _skeleton(model, self.size)
+            parts = self.meshes if (self.meshes and name == "calibrated") else _skeleton(model,
+                                                                                         self.size)
             mat = g.MeshLambertMaterial(color=color, opacity=opacity, transparent=opacity < 1)
             for k, (j, H, geom) in enumerate(parts):
                 vis["kincal"][name][f"j{j}"][f"g{k}"].set_object(geom, mat)
@@ -224,23 +228,27 @@ class SceneBuilder:
         pred_c = np.vstack([pc.p[m.index] for m in meas.markers]) @ D.rotation.T + D.translation
         pred_n = np.vstack([pn.p[m.index] for m in meas.markers]) @ D.rotation.T + D.translation
         ps = 0.03 * self.size
-        for name, pts, col in (("measured", measured, MEAS_COLOR), ("calibrated", pred_c, CAL_COLOR),
+        for name, pts, col in (("measured", measured, MEAS_COLOR), ("calibrated", pred_c,
+                                                                    CAL_COLOR),
                                ("nominal", pred_n, NOM_COLOR)):
             rgb = np.array([(col >> 16) & 255, (col >> 8) & 255, col & 255]) / 255.0
             vis["kincal"]["points"][name].set_object(
-                g.PointsGeometry(pts.T, color=np.tile(rgb, (len(pts), 1)).T), g.PointsMaterial(size=ps))
+                g.PointsGeometry(pts.T, color=np.tile(rgb, (len(pts), 1)).T),
+                g.PointsMaterial(size=ps))
         res_c, res_n = measured - pred_c, measured - pred_n
         mc, mn = np.linalg.norm(res_c, axis=1).max(), np.linalg.norm(res_n, axis=1).max()
         sc, sn = _nice(0.15 * self.size / max(mc, 1e-12)), _nice(0.15 * self.size / max(mn, 1e-12))
         if residuals:
             for name, pred, res, s, colors in (
-                    ("calibrated", pred_c, res_c, sc, _ramp(np.linalg.norm(res_c, axis=1) / max(mc, 1e-12))),
+                    ("calibrated", pred_c, res_c, sc,
+                     _ramp(np.linalg.norm(res_c, axis=1) / max(mc, 1e-12))),
                     ("nominal", pred_n, res_n, sn, np.tile([0.94, 0.54, 0.14], (len(pred_n), 1)))):
                 seg = np.empty((2 * len(pred), 3))
                 seg[0::2], seg[1::2] = pred, pred + s * res
                 seg_colors = np.repeat(colors, 2, axis=0)
                 vis["kincal"]["residuals"][name].set_object(g.LineSegments(
-                    g.PointsGeometry(seg.T, color=seg_colors.T), g.LineBasicMaterial(vertexColors=True, linewidth=2)))
+                    g.PointsGeometry(seg.T, color=seg_colors.T),
+                    g.LineBasicMaterial(vertexColors=True, linewidth=2)))
         # one animation frame per pose: both robots move through the measured poses
         anim = ma.Animation(default_framerate=2)
         for i in range(len(poses["calibrated"])):
@@ -250,7 +258,8 @@ class SceneBuilder:
                         frame["kincal"][name][f"j{j}"].set_transform(poses[name][i, j])
         vis.set_animation(anim, play=False)
         frame_camera(vis, np.vstack([measured, poses["calibrated"][pose, :, :3, 3]]))
-        return Legend(self.data.robot.name, self.data.params, self.split, len(measured) // len(meas.markers),
+        return Legend(self.data.robot.name, self.data.params, self.split,
+                      len(measured) // len(meas.markers),
                       sc, sn, float(mc), float(mn), residuals)
 
 def frame_camera(vis, pts: np.ndarray) -> None:
@@ -262,7 +271,8 @@ def frame_camera(vis, pts: np.ndarray) -> None:
     span = max(float(np.ptp(pts, axis=0).max()), 0.2)
     vis["kincal"].set_transform(tf.translation_matrix(-center))
     # camera offset in three.js coordinates (y up): front-right, above
-    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.8 * span, 0.6 * span, 0.8 * span])
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.8 * span, 0.6 * span,
+                                                                       0.8 * span])
 
 
 def new_visualizer(host: str = "127.0.0.1"):

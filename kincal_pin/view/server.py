@@ -3,8 +3,8 @@
 meshcat's own server listens for browsers on every interface (only its ZeroMQ socket is on
 127.0.0.1) and, started in a session of its own, outlives a parent killed by SIGKILL. This
 module runs the same server (``meshcat.servers.zmqserver``) with both sockets on one host
-(127.0.0.1, or another loopback address: ``check_host``), and ends it when its parent process ends: by the
-kernel's parent-death signal on Linux, and by a watchdog thread everywhere.
+(127.0.0.1, or another loopback address: ``check_host``), and ends it when its parent
+process ends: by the kernel's parent-death signal on Linux, and by a watchdog thread everywhere.
 
     python -m kincal_pin.view.server --host 127.0.0.1 --parent PID
 """
@@ -92,8 +92,10 @@ def serve(host: str, parent: int) -> None:
     _die_with_parent(parent)
     signal.signal(signal.SIGTERM, lambda *_: os._exit(0))
     listen = tornado.web.Application.listen
-    # every server the bridge starts listens on host only (mypy refuses a method assigned)
-    setattr(tornado.web.Application, "listen", functools.partialmethod(listen, address=host))  # noqa: B010
+    # every server the bridge starts listens on host only (setattr: mypy refuses a method
+    # assigned, and this patch is deliberate)
+    patched = functools.partialmethod(listen, address=host)
+    setattr(tornado.web.Application, "listen", patched)  # noqa: B010
     bridge = ZMQWebSocketBridge(host=host)
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)
