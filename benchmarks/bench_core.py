@@ -10,8 +10,8 @@ Prints, for 100 and 1000 poses, side by side in one run:
   Jacobian and floor timed in alternation), by wall time and by the process's CPU time
   (which, under load, leaves out the waits for a CPU: a 3 ms Jacobian is preempted mid-way
   by the busy processes far more often than a 1 ms floor).
-Times are the median of repeated runs [ms], with one BLAS thread as calibrate() uses. Targets (issue 2): <= 50 ms for 100 poses,
-<= 0.5 s for 1000, Jacobian within 3x of the floor.
+Times are the median of repeated runs [ms], with one BLAS thread as calibrate() uses.
+Targets (issue 2): <= 50 ms for 100 poses, <= 0.5 s for 1000, Jacobian within 3x of the floor.
 The allocator setting is on, as the ``kincal`` command has it (``allocator.keep_freed_memory``;
 a library user opts in): ``KINCAL_MALLOPT=0`` times the library's default instead.
 
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from functools import partial
 
 import numpy as np
 import pinocchio as pin
@@ -32,7 +33,6 @@ from kincal_pin.calibrate import calibrate
 from kincal_pin.fit import fit
 from kincal_pin.problem import Sigmas, build_problem
 from kincal_pin.simulate import simulate
-
 
 #: seconds of untimed Jacobian and floor calls before each size is timed
 WARM_UP_S = 2.0
@@ -62,28 +62,28 @@ def _main():
     fid = robot.frame_id("tool0")
     print(f"{'poses':>6s} {'calibrate':>10s} {'one fit':>9s} {'jacobian':>9s} {'floor':>8s} "
           f"{'(reg only)':>10s} {'jac/floor':>9s} {'(CPU)':>9s}   [ms]")
+    reg, fk, L = pin.computeFrameKinematicRegressor, pin.forwardKinematics, pin.LOCAL
     for n in (100, 1000):
         sim = simulate(robot, n, {1: "tool0"}, seed=0)
         rep = 15 if n == 100 else 5
         calibrate(robot, sim.measurements, params="full")  # warm-up
-        t_cal = median_ms(lambda: calibrate(robot, sim.measurements, params="full"), rep)
+        t_cal = median_ms(partial(calibrate, robot, sim.measurements, params="full"), rep)
         sig = Sigmas(50e-6, np.deg2rad(0.01), estimated=False)
-        t_fit = median_ms(lambda: fit(robot, sim.measurements, "full", sig), rep)
+        t_fit = median_ms(partial(fit, robot, sim.measurements, "full", sig), rep)
         prob = build_problem(robot, sim.measurements, "full", sig, base=sim.base,
                              markers=sim.markers)
         x = np.random.default_rng(0).normal(0, 1e-4, prob.n)
         qs = prob.qs
-        reg, fk, L = pin.computeFrameKinematicRegressor, pin.forwardKinematics, pin.LOCAL
+        # (the timed functions are called within this iteration: the defaults only bind
+        # this iteration's values explicitly)
+        jacobian = partial(prob.residuals, x, jacobian=True)
 
-        def jacobian():
-            prob.residuals(x, jacobian=True)
-
-        def floor():
+        def floor(qs=qs):
             for q in qs:
                 fk(model, data, q)
                 reg(model, data, fid, L)
 
-        def reg_only():
+        def reg_only(qs=qs):
             for _ in qs:
                 reg(model, data, fid, L)
 

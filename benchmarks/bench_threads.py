@@ -13,6 +13,7 @@ import multiprocessing as mp
 import statistics
 import sys
 import time
+from functools import partial
 
 from threadpoolctl import threadpool_info
 
@@ -35,16 +36,15 @@ def median_s(fn, repeat=3):
 
 def main(sizes):
     robot = kp.load_robot("ur10")
-    blas = [(i["internal_api"], i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]
+    blas = [(i["internal_api"],
+             i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]
     print(f"BLAS: {blas}")
     print(f"{'poses':>7s} {'idle, pool':>10s} {'idle, 1 thread':>15s} {'loaded, pool':>13s} "
           f"{'loaded, 1 thread':>17s}")
     for n in sizes:
         sim = kp.simulate(robot, n, {1: "tool0"}, seed=0)
-        job = lambda: kp.calibrate(robot, sim.measurements, params="full", blas_threads=None)
-
-        def one_thread():
-            kp.calibrate(robot, sim.measurements, params="full")  # blas_threads=1
+        job = partial(kp.calibrate, robot, sim.measurements, params="full", blas_threads=None)
+        one_thread = partial(kp.calibrate, robot, sim.measurements, params="full")  # 1 thread
         row = [median_s(job), median_s(one_thread)]
         busy = [mp.Process(target=_busy, daemon=True) for _ in range(2)]
         for p in busy:

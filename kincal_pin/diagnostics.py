@@ -153,7 +153,7 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
     med = float(np.median(pose_err)) if pos else 0.0
     mad = _robust_sigma(pose_err) if pos else 0.0
     scale = max(mad, 1e-12)
-    bad = np.flatnonzero(pose_err > med + 5 * scale) if len(pose_err) >= 10 else []
+    bad = np.flatnonzero(pose_err > med + 5 * scale) if len(pose_err) >= 10 else np.zeros(0, int)
     if len(bad):
         rows = ", ".join(str(int(meas.rows[i])) for i in bad[:10])
         out.append(Diagnostic(
@@ -292,7 +292,7 @@ def axis_effects(fit, align: bool = True) -> list[tuple[str, float, float]]:
     if align and not getattr(prob.base, "known", False) and len(joints) > 1:
         R, t = _align(nominal, calibrated)
     out = []
-    for j, (p0, d0, prismatic), (p1, d1, _) in zip(joints, nominal, calibrated):
+    for j, (p0, d0, prismatic), (p1, d1, _) in zip(joints, nominal, calibrated, strict=True):
         p1, d1 = R @ p1 + t, R @ d1
         angle = float(np.arctan2(np.linalg.norm(_cross(d0[None], d1[None])), abs(float(d0 @ d1))))
         dist = 0.0 if prismatic else float(np.linalg.norm(_cross((p0 - p1)[None], d1[None])))
@@ -349,7 +349,8 @@ def large_values(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[
 def _shown(big: list, most: int = 4) -> str:
     def one(n, v, u):
         if n.endswith(" axis"):
-            return f"{n} moved {v * 1e3:.1f} mm" if u == "m" else f"{n} turned {np.rad2deg(v):.2f} deg"
+            return (f"{n} moved {v * 1e3:.1f} mm" if u == "m" else
+                    f"{n} turned {np.rad2deg(v):.2f} deg")
         return f"{n} {v * 1e3:+.1f} mm" if u == "m" else f"{n} {np.rad2deg(v):+.2f} deg"
     return ", ".join(one(*b) for b in big[:most])
 
@@ -411,7 +412,8 @@ def _no_length_scale(fit) -> list[Diagnostic]:
     if not kinds or not kinds <= {"plane", "point"}:
         return []
     lengths = [p.name for p, free in zip(prob.parameters[:prob.n_geometric],
-                                         fit.identifiability.free) if free and p.unit == "m"]
+                                         fit.identifiability.free,
+                                         strict=False) if free and p.unit == "m"]
     tools = [prob.markers[m.index] for m in prob.meas.markers]
     if not lengths or all(b.known for b in tools):
         return []

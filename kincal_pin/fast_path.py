@@ -19,7 +19,8 @@ Two ways to get the marker poses and ``Ml`` (``MarkerRows``), one set of rows:
   number of markers of any kinds, each on a link of its own): each marker is a frame of a
   work model of its own (placement: the link frame's times ``M_k``, set per evaluation), so
   the one frame kinematic regressor per pose and marker is already the marker's local twist
-  per joint-placement error ``G`` (N, 6, 6 n_joints). The root joint's block of ``G`` is ``Ad(Y)``, ``Y = oMm^-1 M_0``
+  per joint-placement error ``G`` (N, 6, 6 n_joints). The root joint's block of ``G`` is
+  ``Ad(Y)``, ``Y = oMm^-1 M_0``
   (``M_0`` the root joint's placement), so it gives the marker's pose ``oMm = M_0 Y^-1`` and
   the sensor frame's columns: ``B exp6(V dz) oMm = B oMm exp6(Ad(oMm^-1) V dz)``,
   ``Ad(oMm^-1) = Ad(Y) Ad(M_0^-1)``; ``Ml = [G blockdiag(Jexp6(xi_j)) | Ad(Y) Ad(M_0^-1) V | Jk]``.
@@ -37,7 +38,6 @@ import pinocchio as pin
 from . import lie
 from .measurements.kinds import KINDS, tool_kind
 from .parameters.joint_placement import JointPlacementErrors
-
 
 regressor_root = lie.regressor_root  # (where the pose rows read it)
 
@@ -72,7 +72,11 @@ class MarkerRows:
     def __init__(self, prob, x, kinematic: bool, jacobian: bool, cols: dict):
         self.n, self.x, self.kinematic, self.jacobian = len(prob.qs), x, kinematic, jacobian
         self.sigmas, self.cols = prob.sigmas, cols
-        self.world, self.sensor, self.Ml, self.Jk, self.Tg = {}, {}, {}, {}, {}
+        self.world: dict = {}
+        self.sensor: dict = {}
+        self.Ml: dict = {}
+        self.Jk: dict = {}
+        self.Tg: dict = {}
 
     def put(self, Jr: np.ndarray, k: int, A, part: str) -> None:
         """``Jr`` (N, rows, n) = ``A Ml_k[part]`` on marker k's columns, zero elsewhere, with
@@ -155,7 +159,7 @@ class MarkerFrames:
     (the full model on a serial chain from the universe: see the module)."""
 
     @classmethod
-    def for_problem(cls, prob) -> "MarkerFrames | None":
+    def for_problem(cls, prob) -> MarkerFrames | None:
         """This kinematics for ``prob`` if its case is the one above, else None."""
         if prob.robot.kinematics.closed or prob.residual_kind != "pose":
             return None
@@ -247,7 +251,8 @@ class PoseRows:
         self.prob = prob
         #: the marker frames (``MarkerFrames``) or None where they do not apply; made with
         #: the first Jacobian (a model copy and its Data: 450 us on TALOS)
-        self._frames, self._use_frames = None, marker_frames
+        self._frames: MarkerFrames | None = None
+        self._use_frames = marker_frames
         self._markers = {m.index: m for m in prob.meas.markers}
         self._cols = {way: {m.index: Columns(prob, m.index, tool_kind(m) is None, way)
                             for m in prob.meas.markers} for way in (True, False)}
@@ -257,7 +262,7 @@ class PoseRows:
                        for blk in prob.layout]
 
     @property
-    def frames(self) -> "MarkerFrames | None":
+    def frames(self) -> MarkerFrames | None:
         if self._use_frames:
             self._frames, self._use_frames = MarkerFrames.for_problem(self.prob), False
         return self._frames

@@ -9,19 +9,30 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 from lxml import etree
 
-from .errors import (KincalError, ModelError, RobotLoadError, UnknownFrame, UnknownJoint,
-                     UnknownRobot)
+from .errors import (
+    KincalError,
+    ModelError,
+    RobotLoadError,
+    UnknownFrame,
+    UnknownJoint,
+    UnknownRobot,
+)
 from .geometry import MAX_ANGLE_RAD, MAX_LENGTH_M, is_prismatic  # noqa: F401 (public here too)
 from .io.paths import ResourceRoots
 from .registry import REGISTRY, robot_path
+
+if TYPE_CHECKING:
+    from .kinematics.base import Kinematics
+    from .loops.definition import LoopSpec
 
 _XACRO_SUFFIXES = (".xacro", ".urdf.xacro")
 
@@ -61,7 +72,8 @@ class Robot:
 
     name: str
     model: pin.Model
-    urdf_xml: str
+    #: None for an MJCF model (no URDF export)
+    urdf_xml: str | None
     source: str
     urdf_path: Path | None = None
     package_dirs: list[Path] = field(default_factory=list)
@@ -69,7 +81,7 @@ class Robot:
     #: the arguments of ``load_robot`` that rebuild this robot (saved in result files)
     load_args: dict = field(default_factory=dict)
     #: loop definitions (``kincal:`` elements of the description), empty for a tree
-    loops: object = None
+    loops: LoopSpec | None = None
     #: the folders the description may read from (meshes, includes): its own and the given ones
     resources: ResourceRoots = field(default_factory=ResourceRoots)
     #: every file the load read (description, xacro includes, loop sidecar): never an output
@@ -79,7 +91,7 @@ class Robot:
 
     #: the robot's kinematics (``kincal_pin.kinematics``): serial or closed-loop, built by
     #: the loader; everything else asks it instead of asking whether there are loops
-    kinematics: object = field(default=None, repr=False, compare=False)
+    kinematics: Kinematics = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         from .kinematics import kinematics_of
@@ -180,7 +192,8 @@ class Robot:
             if jm.nv != 1:
                 continue
             if jm.nq == 1:
-                a, b = self.model.lowerPositionLimit[jm.idx_q], self.model.upperPositionLimit[jm.idx_q]
+                a = self.model.lowerPositionLimit[jm.idx_q]
+                b = self.model.upperPositionLimit[jm.idx_q]
             else:
                 a, b = -np.pi, np.pi
             if not np.isfinite(a) or not np.isfinite(b) or b - a > 1e6:
@@ -193,7 +206,7 @@ class Robot:
         """``name = value beyond [lower, upper]`` for each joint value outside its URDF limits
         (joints without finite limits, continuous ones, are never beyond)."""
         out = []
-        for name, v in zip(names, values):
+        for name, v in zip(names, values, strict=False):
             jm = self.model.joints[self.joint_id(name)]
             if jm.nq != 1:
                 continue
@@ -332,19 +345,20 @@ def _check_size(source: str, what: str, n: int, line=None) -> None:
                              f"links and slows quadratically with the count); {lift}", line=line)
 
 
-def _check_depth(source: str, parent_of: dict, line=None) -> None:
+def _check_depth(source: str, parent_of: dict[str, tuple[str, ...]], line=None) -> None:
     """Refuse a chain deeper than the stack allows Pinocchio's recursive parser to walk."""
     limit = _max_depth()
     depth: dict[str, int] = {}
     for start in parent_of:
-        path, link = [], start
+        path: list[str] = []
+        link = start
         while link in parent_of and link not in depth and len(path) <= len(parent_of):
             path.append(link)
             link = parent_of[link][0]
         base = depth.get(link, 0)
         for k, lk in enumerate(reversed(path)):
             depth[lk] = base + k + 1
-    deepest = max(depth, key=depth.get, default=None)
+    deepest = max(depth, key=depth.__getitem__, default=None)
     if deepest is not None and depth[deepest] > limit:
         raise RobotLoadError(source, f"a chain {depth[deepest]} joints deep (to link "
                              f"{deepest!r}), deeper than {limit}: Pinocchio's URDF parser "
@@ -375,7 +389,8 @@ def _parse_urdf(text: str, source: str) -> etree._Element:
     _check_size(source, "joints", len(root.findall("joint")), line=root.sourceline)
     links = {e.get("name") for e in link_elements}
     seen_joints: dict[str, int] = {}
-    parent_of: dict[str, tuple[str, int]] = {}
+    #: child link -> (joint, its line, parent link)
+    parent_of: dict[str, tuple[str, int, str]] = {}
     for j in root.findall("joint"):
         name = j.get("name")
         if not name:
@@ -527,7 +542,7 @@ def _pinocchio(source, what: str, label: str, build):
         try:
             out = build()
         except Exception as exc:
-            failed = exc
+            failed: Exception | None = exc
         else:
             failed = None
     if failed is not None:
@@ -581,7 +596,8 @@ def load_robot(source: str | os.PathLike, package_dirs: Sequence[str | os.PathLi
     """
     robot = _load_robot(source, package_dirs, xacro_args)
     src = Path(str(source))
-    sidecar = Path(loops) if loops is not None else (src.parent / "robot.yaml" if src.is_file() else None)
+    sidecar = Path(loops) if loops is not None else \
+        (src.parent / "robot.yaml" if src.is_file() else None)
     if robot.urdf_xml is not None and not robot.loops and sidecar is not None and sidecar.is_file():
         from .loops.definition import loops_from_yaml
         root = etree.fromstring(robot.urdf_xml.encode())
@@ -634,9 +650,12 @@ def _load_mjcf(path: Path) -> Robot:
     world = root.find("worldbody")
     bodies = [] if world is None else world.findall("body")
     if len(bodies) != 1:
-        raise RobotLoadError(path, f"Pinocchio parses only the first <body> under <worldbody>; this "
-                             f"file has {len(bodies)} ({', '.join(b.get('name', '?') for b in bodies)}): "
-                             "wrap the mechanism in one root body", line=None if world is None else world.sourceline)
+        raise RobotLoadError(path,
+                             f"Pinocchio parses only the first <body> under <worldbody>; this "
+                             f"file has {len(bodies)} "
+                             f"({', '.join(b.get('name', '?') for b in bodies)}): "
+                             "wrap the mechanism in one root body",
+                             line=None if world is None else world.sourceline)
     _check_size(str(path), "bodies", sum(1 for _ in root.iter("body")))
     (model, points, frames), _ = _pinocchio(
         path, "read the MJCF", "", lambda: pin.buildModelAndConstraintsFromMJCF(str(path)))
@@ -676,8 +695,8 @@ def _load_file(path: Path, dirs: list[Path], xacro_args: dict) -> Robot:
 
 
 def _load_erd(name: str, dirs: list[Path]) -> Robot:
-    from example_robot_data.robots_loader import ROBOTS
     import example_robot_data
+    from example_robot_data.robots_loader import ROBOTS
 
     loader = ROBOTS[name]
     sub = os.path.join(loader.path, loader.urdf_subpath, loader.urdf_filename)

@@ -105,15 +105,16 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
         raise InvalidArgument(f"draw={draw!r}: normal or uniform")
     if errors is None:
         tol = prob.tolerances(tolerance, declared=tolerance is None)
-        for i, p in enumerate(prob.parameters[:prob.n_geometric]):
+        for i, par in enumerate(prob.parameters[:prob.n_geometric]):
             t = tol[i]
             x[i] = rng.normal(0, t) if draw == "normal" else rng.uniform(-t, t)
-            if p.group == "compliance":  # a joint yields, it does not stiffen: c >= 0
+            if par.group == "compliance":  # a joint yields, it does not stiffen: c >= 0
                 x[i] = abs(x[i])
     else:
         unknown = set(errors) - set(prob.names[:prob.n_geometric])
         if unknown:
-            raise KeyError(f"unknown parameter(s) {sorted(unknown)}; valid: {prob.names[:prob.n_geometric]}")
+            raise KeyError(f"unknown parameter(s) {sorted(unknown)}; "
+                           f"valid: {prob.names[:prob.n_geometric]}")
         for i, n in enumerate(prob.names[:prob.n_geometric]):
             x[i] = errors.get(n, 0.0)
     pred = prob.predict(x)
@@ -128,7 +129,7 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
             R = np.array([Ri @ pin.exp3(rng.normal(0, noise[1], 3)) for Ri in pred.R[k]])
         ms.append(MarkerData(k, f, p, R))
     meas = Measurements(names, q, ms, source="simulation")
-    truth = {n: float(v) for n, v in zip(prob.names[:prob.n_geometric], x)}
+    truth = {n: float(v) for n, v in zip(prob.names[:prob.n_geometric], x, strict=False)}
     sim = Simulation(meas, truth, params, base, marker_placements, tuple(noise), x)
     return sim
 
@@ -147,6 +148,7 @@ def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | No
     (a plane: signed distance = noise; a point: tool point = point + noise (3)); for a
     distance, as drawn, with the measured distance = true distance + noise. ``noise`` [m].
     """
+    from .measurements.kind import ToolPointKind
     from .measurements.kinds import KINDS, TOOL_KINDS
     if kind not in TOOL_KINDS:
         raise InvalidArgument(f"kind={kind!r}: one of {', '.join(TOOL_KINDS)}")
@@ -195,7 +197,9 @@ def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | No
     else:  # a pivot 0.3-0.6 m from a tool point
         truth_t = [c + rng.normal(size=3) * 0.25 for c in seeds]
     ids = np.arange(n_poses) % n_targets
-    qs, dist, tries = [], [], 0
+    qs: list[np.ndarray] = []
+    dist: list[float] = []
+    tries = 0
     while len(qs) < n_poses and tries < 50 * n_poses:
         tries += 1
         qr = robot.kinematics.sample(1, rng)[0]
@@ -225,8 +229,9 @@ def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | No
                    distance=np.array(dist) if kind == "distance" else None)
     meas = Measurements(names, np.array(qs), [m], source="simulation")
     k = KINDS[kind]
+    assert isinstance(k, ToolPointKind)  # kind is checked above: plane, point or distance
     targets = {k.target_name(marker, j): np.asarray(v, float) for j, v in enumerate(truth_t)}
-    truth = {nm: float(v) for nm, v in zip(prob.names[:prob.n_geometric], x)}
+    truth = {nm: float(v) for nm, v in zip(prob.names[:prob.n_geometric], x, strict=False)}
     return Simulation(meas, truth, params, pin.SE3.Identity(),
                       {marker: pin.SE3(np.eye(3), tool)}, (noise, 0.0), x[:prob.n_geometric],
                       targets)
@@ -328,8 +333,8 @@ def simulate_attained(robot: Robot, commands: np.ndarray, truth: Simulation,
         repeat's number, the measured position [m] and roll-pitch-yaw [rad] in the sensor
         frame, and the commands [rad, m] (as commanded, not as reached).
     """
-    from .verification.attained import PoseTable
     from .rotations import matrix_to_rpy
+    from .verification.attained import PoseTable
     commands = np.asarray(commands, float)
     names = robot.reading_names
     if commands.ndim != 2 or commands.shape[1] != len(names):

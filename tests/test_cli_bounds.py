@@ -213,11 +213,11 @@ def test_a_count_beyond_its_limit_is_refused_naming_the_limit(capsys, name, argv
 def test_the_limits_are_far_above_the_defaults_and_kincal_limits_off_lifts_them(monkeypatch):
     assert LIMITS["poses"] == LIMITS["samples"] == 10**6 and LIMITS["population"] == 10**4
     assert LIMITS["generations"] == 10**5
-    for name, argv, option, limit in OVER:
+    for _name, argv, _option, _limit in OVER:
         with pytest.raises(SystemExit):
             build_parser().parse_args(argv)
     monkeypatch.setenv("KINCAL_LIMITS", "off")
-    for name, argv, option, limit in OVER:
+    for _name, argv, _option, _limit in OVER:
         build_parser().parse_args(argv)  # no error
 
 
@@ -243,7 +243,8 @@ def test_absurd_parameter_values_are_refused_by_view_and_report(d, tmp_path, cap
     ("huge_base.json", "key 'base_in_sensor.matrix[0]': 1e+300 is beyond any physical value"),
     ("huge_position.json", "key 'data.train.markers[0].position_m[2]': -1e+300 is beyond"),
 ])
-def test_absurd_translations_and_data_are_refused_by_view_and_report(d, tmp_path, capsys, name, key):
+def test_absurd_translations_and_data_are_refused_by_view_and_report(d, tmp_path, capsys, name,
+                                                                     key):
     """They gave overflow warnings and a scene or report of nonsense (exit 0)."""
     for argv in (["view", str(d / name), "--static", str(tmp_path / "s.html")],
                  ["report", str(d / name), "-o", str(tmp_path / "r.html")]):

@@ -90,6 +90,7 @@ def test_plan_cli_writes_joint_csv_and_prediction(tmp_path, capsys):
 
 def test_self_collisions_and_sensor_volume_are_respected(ur10, tmp_path):
     import pinocchio as pin
+
     from kincal_pin.planning import collision_checker, inside_volume
     from kincal_pin.simulate import sample_configurations
     cand = sample_configurations(ur10, 800, np.random.default_rng(0))
@@ -111,7 +112,8 @@ def test_self_collisions_and_sensor_volume_are_respected(ur10, tmp_path):
     for q in p.q:
         pin.framesForwardKinematics(ur10.model, d, q)
         pts.append(d.oMf[fid].translation.copy())
-    assert inside_volume(np.array(pts), box=box).all() and p.rejected["outside the sensor's volume"] > 0
+    assert inside_volume(np.array(pts),
+                         box=box).all() and p.rejected["outside the sensor's volume"] > 0
     cone = ((2.5, 0, 0.5), (-1, 0, 0), np.deg2rad(25), 3.5)
     p = plan(ur10, 10, {1: "tool0"}, candidate_q=cand, cone=cone)
     assert p.rejected["outside the sensor's volume"] > 0

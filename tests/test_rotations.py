@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 
 from kincal_pin.rotations import matrix_to_rpy, rpy_se3, rpy_to_matrix
+
 from oracle import rx, ry, rz
 
 
@@ -23,7 +24,7 @@ def test_rpy_to_matrix_is_fixed_axis_xyz_batched_and_single():
     rpy = _angles(200)
     R = rpy_to_matrix(rpy)
     assert R.shape == (200, 3, 3)
-    for a, M in zip(rpy, R):
+    for a, M in zip(rpy, R, strict=True):
         assert np.allclose(M, _hand(*a), atol=1e-14)
     # one angle triple gives one matrix; a (2, 5, 3) block gives (2, 5, 3, 3)
     assert rpy_to_matrix(rpy[0]).shape == (3, 3)
@@ -57,7 +58,8 @@ def test_urdf_origin_rpy_is_read_by_pinocchio_as_rpy_to_matrix():
     rpy = _angles(4, seed=2)
     joints = "".join(
         f'<link name="l{i + 1}"/><joint name="j{i}" type="fixed"><parent link="l0"/>'
-        f'<child link="l{i + 1}"/><origin xyz="0.1 {i} -0.3" rpy="{" ".join(repr(float(x)) for x in a)}"/>'
+        f'<child link="l{i + 1}"/><origin xyz="0.1 {i} -0.3" '
+        f'rpy="{" ".join(repr(float(x)) for x in a)}"/>'
         "</joint>" for i, a in enumerate(rpy))
     model = pin.buildModelFromXML(f'<robot name="r"><link name="l0"/>{joints}</robot>')
     for i, a in enumerate(rpy):

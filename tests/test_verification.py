@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 import kincal_pin as kp
 from kincal_pin.cli import main
 from kincal_pin.verification import accuracy, improvement, pose_figures
+
 from oracle import perturbed_urdf
 
 
@@ -130,9 +131,11 @@ def _small_files(tmp, mm_targets=False):
     t = _write(tmp / "t.csv", ["pose", "x_mm", "y_mm", "z_mm", "roll_deg", "pitch_deg",
                                "yaw_deg"],
                [["A", 100, 0, 0, 0, 0, 0], ["B", 0, 200, 0, 0, 0, 90]])
-    rows = [["A", "compensated", 100.1, 0, 0, 0, 0, 0.01], ["A", "compensated", 99.9, 0, 0, 0, 0, 0.03],
+    rows = [["A", "compensated", 100.1, 0, 0, 0, 0, 0.01],
+            ["A", "compensated", 99.9, 0, 0, 0, 0, 0.03],
             ["A", "compensated", 100.0, 0.3, 0, 0, 0, 0.02],
-            ["B", "compensated", 0, 200, 0.2, 0, 0, 90], ["B", "compensated", 0, 200, 0.4, 0, 0, 90],
+            ["B", "compensated", 0, 200, 0.2, 0, 0, 90],
+            ["B", "compensated", 0, 200, 0.4, 0, 0, 90],
             ["A", "nominal", 101, 0, 0, 0, 0, 0], ["A", "nominal", 103, 0, 0, 0, 0, 0],
             ["B", "nominal", 0, 198, 0, 0, 0, 90], ["B", "nominal", 0, 196, 0, 0, 0, 90]]
     a = _write(tmp / "a.csv", ["pose", "commands", "x_mm", "y_mm", "z_mm", "roll_deg",
@@ -186,9 +189,11 @@ BAD = {
     "bad commands": (lambda a: a.replace("A,nominal,103", "A,nominel,103"),
                      "a.csv, row 8, column 'commands': 'nominel'"),
     "another robot": (lambda a: "# robot: docking_pus\n" + a,
-                      "a.csv, row 1: '# robot: docking_pus': these poses are of another robot than ur10"),
+                      "a.csv, row 1: '# robot: docking_pus': these poses are of another robot "
+                      "than ur10"),
     "another robot's joints": (lambda a: a.replace("pose,commands", "pose,slider_joint_1,commands")
-                               .replace("compensated,", "1,compensated,").replace("nominal,", "1,nominal,"),
+                               .replace("compensated,", "1,compensated,").replace("nominal,",
+                                                                                  "1,nominal,"),
                                "'slider_joint_1'"),
 }
 
@@ -320,14 +325,14 @@ def test_end_to_end_against_plain_pinocchio(tmp_path, capsys):
     f0 = nom.getFrameId("tool0")
     ft = nom.addFrame(pin.Frame("tool", nom.frames[f0].parentJoint, f0,
                                 nom.frames[f0].placement * Mn, pin.FrameType.OP_FRAME))
-    q_before = [_tool_ik(nom, ft, Bn.inverse() * T, q) for T, q in zip(targets, qt)]
+    q_before = [_tool_ik(nom, ft, Bn.inverse() * T, q) for T, q in zip(targets, qt, strict=False)]
     # compensated commands: the calibrated URDF's sensor and marker frames
     cal = pin.buildModelFromUrdf(str(tmp_path / "cal.urdf"))
     cdata = cal.createData()
     pin.framesForwardKinematics(cal, cdata, pin.neutral(cal))
     S = cdata.oMf[cal.getFrameId("kincal_sensor")]
     q_after = [_tool_ik(cal, cal.getFrameId("kincal_marker1"), S * T, q)
-               for T, q in zip(targets, q_before)]
+               for T, q in zip(targets, q_before, strict=False)]
 
     _write(tmp_path / "targets.csv", ["pose", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad",
                                       "yaw_rad"],
@@ -358,8 +363,8 @@ def test_end_to_end_against_plain_pinocchio(tmp_path, capsys):
         P, R = arrays[which]
         bary = P.mean(axis=1)
         ap = bary - Pc
-        l = np.linalg.norm(P - bary[:, None], axis=2)
-        rp = l.mean(axis=1) + 3 * l.std(axis=1, ddof=1)
+        dist = np.linalg.norm(P - bary[:, None], axis=2)
+        rp = dist.mean(axis=1) + 3 * dist.std(axis=1, ddof=1)
         rv = np.array([[Rotation.from_matrix(R[i, j] @ Rc[i].T).as_rotvec() for j in range(5)]
                        for i in range(8)])
         got = rep[which]["poses"]

@@ -141,7 +141,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="kincal-peers-") as tmp:
         work = Path(tmp)
         print(f"{'data set':38s} {'held-out position RMS [mm]':>19s} {'calibration time [s]':>21s}")
-        print(f"{'':38s} {'kincal':>9s} {'FIGAROH':>9s} {'kincal':>10s} {'FIGAROH':>10s} {'ratio':>8s}")
+        print(f"{'':38s} {'kincal':>9s} {'FIGAROH':>9s} {'kincal':>10s} {'FIGAROH':>10s} "
+              f"{'ratio':>8s}")
         # UR10 camera, real: leave-one-out
         ur10 = kp.load_robot("ur10")
         case = Case(ur10, work, "wrist_3_link", "wrist_3_joint", True, "wrist_3_link")
@@ -153,10 +154,12 @@ def main(argv=None) -> int:
         splits = [(split_csv(src, [j for j in range(n) if j != i], work / f"loo_train_{i}.csv"),
                    split_csv(src, [i], work / f"loo_val_{i}.csv")) for i in range(n)]
         ours = [case.ours(tr, va) for tr, va in splits]
-        res = [(o, case.theirs(tr, va, n - 1)) for o, (tr, va) in zip(ours, splits)]
-        agg = lambda side: {
-            "validation_position_rms_m": float(np.sqrt(np.mean([r[side]["validation_position_rms_m"] ** 2 for r in res]))),
-            "seconds": statistics.median(r[side]["seconds"] for r in res)}
+        res = [(o, case.theirs(tr, va, n - 1)) for o, (tr, va) in zip(ours, splits, strict=True)]
+
+        def agg(side):
+            rms = [r[side]["validation_position_rms_m"] for r in res]
+            return {"validation_position_rms_m": float(np.sqrt(np.mean(np.square(rms)))),
+                    "seconds": statistics.median(r[side]["seconds"] for r in res)}
         row(f"UR10 camera, real ({n}, leave-one-out)", agg(0), agg(1), f"times: median of {n} fits")
         # TALOS left arm, real: the last third by time held out
         if not a.skip_talos:
@@ -167,7 +170,8 @@ def main(argv=None) -> int:
             cut = int(round(len(order) * 2 / 3))
             tcase = Case(talos, work, "gripper_left_base_link", "arm_left_7_joint", False,
                          "gripper_left_base_link")
-            tcase.job["joints"] = ["torso_1_joint", "torso_2_joint"] + [f"arm_left_{k}_joint" for k in range(1, 8)]
+            tcase.job["joints"] = ["torso_1_joint",
+                                   "torso_2_joint"] + [f"arm_left_{k}_joint" for k in range(1, 8)]
             tr = split_csv(src, order[:cut], work / "talos_train.csv")
             va = split_csv(src, order[cut:], work / "talos_val.csv")
             ours, theirs = tcase.both(tr, va, cut)
@@ -180,15 +184,17 @@ def main(argv=None) -> int:
             for s in seeds:
                 sim = kp.simulate(ur10, n, {1: "wrist_3_link"}, noise=NOISE, seed=1000 * s + n)
                 val = kp.simulate(ur10, 200, {1: "wrist_3_link"}, noise=NOISE, errors=sim.truth,
-                                  base=sim.base, marker_placements=sim.markers, seed=1000 * s + n + 1)
+                                  base=sim.base, marker_placements=sim.markers,
+                                  seed=1000 * s + n + 1)
                 tr, va = work / f"sim_{n}_{s}.csv", work / f"sim_{n}_{s}_val.csv"
                 kp.write_csv(sim.measurements, tr)
                 kp.write_csv(val.measurements, va)
                 res.append(case.both(tr, va, n))
-            med = lambda side, k: statistics.median(r[side][k] for r in res)
-            agg = lambda side: {k: med(side, k) for k in ("validation_position_rms_m", "seconds")}
+            def medians(side, res=res):  # (called in this iteration)
+                return {k: statistics.median(r[side][k] for r in res)
+                        for k in ("validation_position_rms_m", "seconds")}
             bad = [sum(failed(r[side]) for r in res) for side in (0, 1)]
-            row(f"UR10 simulated ({n} + 200 held out)", agg(0), agg(1),
+            row(f"UR10 simulated ({n} + 200 held out)", medians(0), medians(1),
                 f"medians of {len(res)} seeds; diverged: kincal {bad[0]}, FIGAROH {bad[1]}")
     return 0
 

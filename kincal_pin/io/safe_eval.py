@@ -72,7 +72,7 @@ class Limits:
     max_depth: int = 100
 
     @classmethod
-    def from_environment(cls) -> "Limits":
+    def from_environment(cls) -> Limits:
         """The defaults, with ``KINCAL_XACRO_STEPS`` / ``KINCAL_XACRO_SECONDS`` lifting the
         work and time budgets deliberately (a description that truly needs more)."""
         kw: dict = {}
@@ -399,7 +399,8 @@ METHODS: dict[type, dict[str, Callable]] = {
 
 # printf-style conversions: flags, width, precision, conversion; '*' and big widths refused
 _PERCENT = re.compile(r"%(?:\([^)]*\))?[-#0 +]*(\*|\d+)?(?:\.(\*|\d+))?[hlL]?(.)", re.DOTALL)
-_FORMAT_SPEC = re.compile(r"^(?:.?[<>=^])?[-+ ]?#?0?(\d{0,3})[,_]?(?:\.(\d{1,3}))?[bcdeEfFgGnosxX%]?$")
+_FORMAT_SPEC = re.compile(r"^(?:.?[<>=^])?[-+ ]?#?0?(\d{0,3})[,_]?(?:\.(\d{1,3}))?"
+                          r"[bcdeEfFgGnosxX%]?$")
 
 
 # --------------------------------------------------------------------------- interpreter
@@ -496,8 +497,8 @@ class _Interpreter:
             raise UnsafeExpression(f"name {n!r} is not plain data ({type(v).__name__})")
         raise NameError(f"name {n!r} is not defined")
 
-    def _function(self, node) -> tuple[str, Callable]:
-        """The function a call names literally: ``f`` or ``ns.f``."""
+    def _function(self, node) -> tuple[str, Callable | None]:
+        """The function a call names literally: ``f`` or ``ns.f`` (None: ``map``, ``filter``)."""
         if type(node) is ast.Name:
             n = node.id
             if self._bound(n)[0]:
@@ -548,7 +549,7 @@ class _Interpreter:
             return val
         if t is ast.Compare:
             left = self.ev(node.left)
-            for op, comp in zip(node.ops, node.comparators):
+            for op, comp in zip(node.ops, node.comparators, strict=True):
                 right = self.ev(comp)
                 if not _CMPOPS[type(op)](left, right):
                     return False
@@ -562,14 +563,15 @@ class _Interpreter:
             obj = self.ev(node.value)
             if type(obj) not in (*_SEQUENCES, dict):
                 raise TypeError(f"a {type(obj).__name__} cannot be indexed")
-            key = self.ev(node.slice) if type(node.slice) is not ast.Slice else self.slice(node.slice)
+            key = (self.ev(node.slice) if type(node.slice) is not ast.Slice else
+                   self.slice(node.slice))
             return obj[key]
         if t in (ast.Tuple, ast.List, ast.Set):
             items = self._items(node.elts)
             return self.sizes.check({ast.Tuple: tuple, ast.List: list, ast.Set: set}[t](items))
         if t is ast.Dict:
             out = {}
-            for k, v in zip(node.keys, node.values):
+            for k, v in zip(node.keys, node.values, strict=True):
                 if k is None:
                     d = self.ev(v)
                     if type(d) is not dict:
@@ -699,10 +701,12 @@ class _Interpreter:
             return self.sizes.check(table[f.attr](self, obj, *args, **kwargs))
         name, fn = self._function(f)
         if fn is None:  # map / filter: the function by literal name
-            if len(node.args) != 2 or node.keywords or any(type(a) is ast.Starred for a in node.args):
+            if (len(node.args) != 2 or node.keywords
+                    or any(type(a) is ast.Starred for a in node.args)):
                 raise UnsafeExpression(f"{name}() takes a function name and an iterable")
             items = self._iterable(self.ev(node.args[1]))
-            if name == "filter" and type(node.args[0]) is ast.Constant and node.args[0].value is None:
+            if (name == "filter" and type(node.args[0]) is ast.Constant
+                    and node.args[0].value is None):
                 return self.sizes.check([v for v in items if v])
             fname, g = self._function(node.args[0])
             if g is None:
@@ -743,7 +747,7 @@ class _Interpreter:
                 kwargs[kw.arg] = self.ev(kw.value)
         return args, kwargs
 
-    def comprehension(self, node):
+    def comprehension(self, node) -> Any:
         results: list = []
 
         def loop(gens):
@@ -778,7 +782,7 @@ class _Interpreter:
             vals = list(self._iterable(value))
             if len(vals) != len(target.elts):
                 raise UnsafeExpression("cannot unpack")
-            for t, v in zip(target.elts, vals):
+            for t, v in zip(target.elts, vals, strict=True):
                 self.bind(t, v)
         else:
             raise UnsafeExpression(f"{type(target).__name__} is not allowed as a loop target")

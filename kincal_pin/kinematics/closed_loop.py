@@ -14,7 +14,6 @@ from ..loops.pus import PUSGeometry
 from .base import Chain, Kinematics
 
 
-
 class ClosedLoopKinematics(Kinematics):
     """A closed-loop robot's kinematics: the readings are its actuated joints."""
 
@@ -70,10 +69,12 @@ class ClosedLoopKinematics(Kinematics):
 
     def close(self, readings: np.ndarray):
         cl = self.closed_loop()
+        q_reference = cl.q_reference
+        assert q_reference is not None  # closed by closed_loop()
         closed, ok = np.empty((len(readings), cl.model.nq)), np.ones(len(readings), bool)
         for i, a in enumerate(readings):
             try:
-                cl.q = cl.q_reference.copy()
+                cl.q = q_reference.copy()
                 closed[i] = cl.solve(a)
             except LoopNotClosed:
                 ok[i] = False
@@ -116,7 +117,7 @@ class ClosedLoopKinematics(Kinematics):
             robot.cache["ik_link"] = link
         return robot.cache["ik_link"]
 
-    def chain(self, model, dv, frame_id) -> "ClosedChain":
+    def chain(self, model, dv, frame_id) -> ClosedChain:
         return ClosedChain(self, model, dv, frame_id)
 
     def closed_form_inverse(self, model, dv, frame_id):
@@ -147,7 +148,8 @@ class ClosedLoopKinematics(Kinematics):
 
     def closures(self) -> list:
         cl = self.closed_loop()
-        return [(lp.name, fa, fb) for (lp, _, _), (fa, fb) in zip(cl.constraints, cl.loop_frames)]
+        return [(lp.name, fa, fb)
+                for (lp, _, _), (fa, fb) in zip(cl.constraints, cl.loop_frames, strict=True)]
 
     def closure_residual(self, q) -> float:
         return float(max(self.closed_loop().loop_residuals(q).values()))
@@ -174,7 +176,7 @@ class ClosedLoopKinematics(Kinematics):
         cl = ClosedLoop(model, self.spec, self.reference_configuration())
         cl.q_reference = cl.solve(cl.q[cl.actuated_q])
         geo, _, _ = prob.split(x)
-        for b, xb in zip(prob.blocks, geo):
+        for b, xb in zip(prob.blocks, geo, strict=True):
             b.prepare(model, xb)
         n, frames = len(prob.qs), prob._uniq_frames
         Q = np.empty((n, model.nq))
@@ -271,7 +273,7 @@ def sample_closed(robot, n: int, rng: np.random.Generator, margin: float = 0.05,
     span = hi - lo
     alo, ahi = lo + margin * span, hi - margin * span
     s_ref = cl.closeness_to_singularity(cl.q_reference)
-    out = []
+    out: list[np.ndarray] = []
     refused = {} if refused is None else refused
     for reason in ("unreachable", "near-singular", "passive limits"):
         refused.setdefault(reason, 0)

@@ -12,13 +12,14 @@ warm-started from the last solution. Derivatives follow from the implicit functi
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dgesv
 
 from ..errors import LoopDefinitionError, LoopNotClosed
 from .definition import LoopSpec
-
 
 #: closure residual [m, rad] below which one simplified-Newton step (the Jacobian kept)
 #: finishes the closure: from 1e-8 it lands at ~1e-16, below ``ClosedLoop.tol`` (1e-12);
@@ -79,7 +80,8 @@ def add_loop_frames(m: pin.Model, spec: LoopSpec) -> list[tuple[int, int]]:
                 continue
             if fr.link is None:  # given on a joint (MJCF constraints)
                 parent_joint, placement = fr.joint, fr.placement
-                parent_frame = next((f for f in range(m.nframes) if m.frames[f].parentJoint == fr.joint
+                parent_frame = next((f for f in range(m.nframes)
+                                     if m.frames[f].parentJoint == fr.joint
                                      and m.frames[f].type == pin.FrameType.JOINT), 0)
             else:
                 parent_frame = m.getFrameId(fr.link, pin.FrameType.BODY)
@@ -111,9 +113,10 @@ class ClosedLoop:
         m = self.model
         self.loop_frames = add_loop_frames(m, spec)
         self.constraints = []
-        for lp, ids in zip(spec.loops, self.loop_frames):
+        for lp, ids in zip(spec.loops, self.loop_frames, strict=True):
             fa, fb = m.frames[ids[0]], m.frames[ids[1]]
-            C = pin.FrameAnchorConstraintModel if lp.kind == "rigid" else pin.PointAnchorConstraintModel
+            C = (pin.FrameAnchorConstraintModel if lp.kind == "rigid" else
+                 pin.PointAnchorConstraintModel)
             cm = C(m, fa.parentJoint, fa.placement, fb.parentJoint, fb.placement)
             self.constraints.append((lp, cm, cm.createData()))
         self.data = m.createData()
@@ -142,11 +145,11 @@ class ClosedLoop:
         self._rows = tuple(rows)
         self.q = pin.neutral(m) if q_reference is None else np.asarray(q_reference, float).copy()
         #: the reference assembly (closed by the first solve): where a failed walk restarts
-        self.q_reference = None
+        self.q_reference: np.ndarray | None = None
         #: (q, closure Jacobian at q) of the last closure (to round-off): a walk that starts
         #: where the last one ended (forward kinematics along a trajectory) takes its first
         #: predictor from it instead of evaluating the closure again
-        self._last_closed = None
+        self._last_closed: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ residual
     def residual(self, q: np.ndarray, jacobian: bool = True):
@@ -162,16 +165,16 @@ class ClosedLoop:
             cm.calc(m, d, cd)
             if kind == "point":
                 r[i:j] = cd.constraint_position_error
-                if jacobian:
+                if J is not None:
                     J[i:j] = cm.jacobian(m, d, cd)
             elif kind == "planar":
                 r[i:j] = cd.constraint_position_error[:2]
-                if jacobian:
+                if J is not None:
                     J[i:j] = cm.jacobian(m, d, cd)[:2]
             else:
                 e = cd.constraint_position_error
                 r[i:j] = e
-                if jacobian:
+                if J is not None:
                     M = pin.exp6(e)  # aMb
                     J[i:j] = pin.Jlog6(M) @ M.inverse().action @ cm.jacobian(m, d, cd)
         return r, J
@@ -211,7 +214,7 @@ class ClosedLoop:
         starts = [self.q if q_guess is None else np.asarray(q_guess, float)]
         if self.q_reference is not None:
             starts.append(self.q_reference)
-        err = None
+        err: LoopNotClosed | None = None
         for start in starts:
             try:
                 q = self._walk(start.copy(), q_act)
@@ -222,6 +225,7 @@ class ClosedLoop:
             if self._last_closed is not None and self._last_closed[0] is q:
                 self._last_closed = (self.q, self._last_closed[1])  # the same pose, wrapped
             return self.q
+        assert err is not None  # starts is never empty: every walk failed
         raise err
 
     def _walk(self, q: np.ndarray, q_act: np.ndarray) -> np.ndarray:
@@ -285,7 +289,8 @@ class ClosedLoop:
         q[self._revolute_q] = np.arctan2(np.sin(q[self._revolute_q]), np.cos(q[self._revolute_q]))
         return q
 
-    def close(self, q: np.ndarray, free_v: np.ndarray, where: str = "") -> np.ndarray:
+    def close(self, q: np.ndarray, free_v: np.ndarray,
+              where: str | Callable[[], str] = "") -> np.ndarray:
         """Close the loops moving only the velocity indices ``free_v`` (damped Gauss-Newton).
 
         With ``free_v`` the passive joints this is forward kinematics; with the actuated
@@ -368,7 +373,8 @@ class ClosedLoop:
         Jf = pin.getFrameJacobian(m, d, frame_id, pin.LOCAL)
         return Jf[:, self.actuated_v] + Jf[:, self.passive_v] @ S
 
-    def constraint_parameter_jacobian(self, q: np.ndarray, J: np.ndarray | None = None) -> np.ndarray:
+    def constraint_parameter_jacobian(self, q: np.ndarray,
+                                      J: np.ndarray | None = None) -> np.ndarray:
         """d c / d theta for the elementary geometric errors ``theta`` (rows, n_geometry):
         joint placements from the frame kinematic regressors of the loop frames, loop frames
         directly (their local twist), reading offsets through the actuated columns of the
@@ -377,7 +383,8 @@ class ClosedLoop:
         if J is None:  # else the caller's residual(q) has the kinematics of q in self.data
             _, J = self.residual(q)
         nj, out, i = self.n_joint_columns, np.zeros((self.n_rows, self.n_geometry)), 0
-        for k, ((lp, cm, cd), (fa, fb)) in enumerate(zip(self.constraints, self.loop_frames)):
+        for k, ((lp, _, _), (fa, fb)) in enumerate(zip(self.constraints, self.loop_frames,
+                                                       strict=True)):
             Ra = np.zeros((6, self.n_geometry))
             Rb = np.zeros((6, self.n_geometry))
             Ra[:, :nj] = pin.computeFrameKinematicRegressor(m, d, fa, pin.LOCAL)

@@ -82,7 +82,7 @@ class JointSpaceProblem:
         self.measured = np.column_stack([np.asarray(measured[k], float) for k in measured])
         if self.measured.shape[0] != n:
             raise InvalidArgument(f"measured joints: {self.measured.shape[0]} values for {n} poses")
-        for name, column in zip(self.measured_names, self.measured.T):
+        for name, column in zip(self.measured_names, self.measured.T, strict=True):
             if not np.all(np.isfinite(column)):
                 raise InvalidArgument(f"measured joint {name!r}: non-finite value at pose "
                                       f"{int(np.flatnonzero(~np.isfinite(column))[0])}")
@@ -117,7 +117,7 @@ class JointSpaceProblem:
         self.n_measurement_residuals = self.n_residuals = n * len(self.predicted)
         self._pred_i = [self.actuated.index(p) for p in self.predicted]
         self._kept_i = [self.actuated.index(k) for k in kept]
-        self._warm = None
+        self._warm: np.ndarray | None = None
         self.nominal = model
 
     @property
@@ -188,8 +188,9 @@ class JointSpaceProblem:
             try:
                 Q[i] = cl.solve(targets[i])
             except LoopNotClosed as exc:
-                raise LoopNotClosed(exc.loops, exc.residual, f"{self.source} pose {i}: {exc}") from None
-            if jacobian:
+                raise LoopNotClosed(exc.loops, exc.residual,
+                                    f"{self.source} pose {i}: {exc}") from None
+            if D is not None:
                 dqp = cl.passive_parameter_jacobian(Q[i])[0][rows]
                 D[i, :, :prefix] = dqp[:, :prefix]
                 for k, a in enumerate(self._kept_i):

@@ -16,12 +16,16 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from ..errors import KincalError, LoopNotClosed
 from ..measurements.pose import skew
+
+if TYPE_CHECKING:
+    from .closure import GeometryLayout
 
 
 @dataclass
@@ -32,16 +36,17 @@ class PUSLegs:
     legs: list
     names: list
     platform: int
-    layout: object
+    layout: GeometryLayout
 
     @classmethod
-    def of(cls, cl, platform: str = "platform") -> "PUSLegs":
+    def of(cls, cl, platform: str = "platform") -> PUSLegs:
         model = cl.model
         pf = model.getFrameId(platform, pin.FrameType.BODY)
         legs, names = [], []
         data = model.createData()
         pin.computeJointJacobians(model, data, pin.neutral(model))
-        for kk, ((lp, _, _), (fa, fb)) in enumerate(zip(cl.constraints, cl.loop_frames)):
+        for kk, ((lp, _, _), (fa, fb)) in enumerate(zip(cl.constraints, cl.loop_frames,
+                                                        strict=True)):
             if lp.kind != "point":
                 continue
             j = model.frames[fa].parentJoint
@@ -88,11 +93,13 @@ class PUSGeometry:
     @functools.cached_property
     def _dgmk(self) -> np.ndarray:
         """dg, dm, dk, dL stacked per leg (6, 10, n_theta), made once."""
+        assert self.dg is not None and self.dm is not None and self.dk is not None \
+            and self.dL is not None, "made by from_model(..., derivatives=True)"
         return np.concatenate([self.dg, self.dm, self.dk, self.dL[:, None, :]], axis=1)
 
     @classmethod
     def from_closed_loop(cls, cl, platform: str = "platform",
-                         derivatives: bool = False) -> "PUSGeometry":
+                         derivatives: bool = False) -> PUSGeometry:
         """g, k, m, L of every point loop of ``cl`` (one actuated rail each) at the model's
         initial configuration, and with ``derivatives`` their first-order change per
         elementary geometric error (joint placements, loop frames: ``cl.layout``), from the
@@ -100,8 +107,8 @@ class PUSGeometry:
         return cls.from_model(cl.model, PUSLegs.of(cl, platform), derivatives)
 
     @classmethod
-    def from_model(cls, model: pin.Model, legs: "PUSLegs", derivatives: bool = False,
-                   data: pin.Data | None = None) -> "PUSGeometry":
+    def from_model(cls, model: pin.Model, legs: PUSLegs, derivatives: bool = False,
+                   data: pin.Data | None = None) -> PUSGeometry:
         """The same from any model with the legs' structure (e.g. a perturbed copy);
         ``data``: a Data of a model of that structure to work in (made when None)."""
         data = model.createData() if data is None else data

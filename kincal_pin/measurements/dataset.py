@@ -11,12 +11,10 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 
 from ..errors import MeasurementError, ModelError, UnknownJoint
 from ..robot import Robot
 from ..rotations import rpy_to_matrix
-
 
 #: the largest magnitude a joint reading or a measured coordinate may have [m, rad]: far
 #: beyond any robot or sensor; larger values are refused where they are read
@@ -111,7 +109,7 @@ class Measurements:
         if not (np.isfinite(self.payload_kg) and self.payload_kg >= 0):
             raise MeasurementError(f"payload {self.payload_kg!r} kg: a mass >= 0 is needed",
                                    source=self.source)
-        for name, col in zip(self.joint_names, self.q.T):
+        for name, col in zip(self.joint_names, self.q.T, strict=True):
             self._finite(col, name)
         for m in self.markers:
             if m.contact is not None:
@@ -125,7 +123,7 @@ class Measurements:
                 if len(m.position) != n:
                     raise MeasurementError(f"marker {m.index}: {len(m.position)} positions for "
                                            f"{n} joint rows", source=self.source)
-                for a, col in zip("xyz", m.position.T):
+                for a, col in zip("xyz", m.position.T, strict=True):
                     self._finite(col, f"{a}{m.index}")
             if m.rotation is not None:
                 m.rotation = np.asarray(m.rotation, dtype=float).reshape(-1, 3, 3)
@@ -204,7 +202,7 @@ class Measurements:
     @classmethod
     def placeholder(cls, joint_names, q, markers: dict, position: bool = True,
                     orientation: bool = True, source: str = "arrays",
-                    contacts: dict | None = None) -> "Measurements":
+                    contacts: dict | None = None) -> Measurements:
         """Configurations ``q`` with markers {k: link} whose measured values are zeros and
         identities: the structure a problem needs to predict, plan or simulate, before any
         value is measured. ``contacts``: {k: "plane" | "point" | "distance"} for tool-point
@@ -222,7 +220,7 @@ class Measurements:
         return cls(list(joint_names), np.asarray(q, float),
                    [marker(k, f) for k, f in sorted(markers.items())], source=source)
 
-    def subset(self, idx) -> "Measurements":
+    def subset(self, idx) -> Measurements:
         """The poses at ``idx`` (integer indices, negative from the end, or a boolean mask of
         one entry per pose)."""
         idx = np.asarray(idx)
@@ -247,8 +245,8 @@ class Measurements:
                         None if m.target is None else m.target[idx],
                         None if m.distance is None else m.distance[idx])
              for m in self.markers],
-            source=self.source, rows=self.rows[idx], notes=list(self.notes), ordered=self.ordered,
-            payload_kg=self.payload_kg)
+            source=self.source, rows=None if self.rows is None else self.rows[idx],
+            notes=list(self.notes), ordered=self.ordered, payload_kg=self.payload_kg)
 
     def bind(self, robot: Robot) -> np.ndarray:
         """(N, nq) Pinocchio configurations of ``robot`` for these readings (read-only: one
@@ -407,7 +405,8 @@ def _array(value, shape_tail: tuple, what: str, finite: bool = False) -> np.ndar
     if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail:
         want = "(N, " + ", ".join(map(str, shape_tail)) + ")"
         raise MeasurementError(f"{what}: shape {a.shape}, expected {want}", source="arrays")
-    bad = np.flatnonzero(~np.isfinite(a.reshape(len(a), -1)).all(axis=1)) if finite else ()
+    bad = np.flatnonzero(~np.isfinite(a.reshape(len(a), -1)).all(axis=1)) if finite else \
+        np.zeros(0, int)
     if len(bad):
         raise MeasurementError(f"{what}: row index {int(bad[0])} holds a value that is not a "
                                "finite number", source="arrays")

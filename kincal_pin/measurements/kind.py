@@ -47,6 +47,11 @@ class ResidualKind:
     #: it needs the sensor-to-base frame (the rows are in the sensor's frame)
     uses_sensor: bool = True
 
+    def fill(self, prob, ctx, m, blk, r, J) -> None:
+        """The rows of ``blk`` (marker ``m``) in ``r`` and ``J`` (``fast_path.PoseRows``): each
+        kind of marker rows fills its own (the ik and joint-space rows are not made there)."""
+        raise NotImplementedError
+
     def __repr__(self) -> str:
         return f"<residual kind {self.name}: {self.rows_per_pose} rows per pose [{self.unit}]>"
 
@@ -68,7 +73,8 @@ class TargetBlock:
 
     @property
     def parameters(self) -> list[Parameter]:
-        return [Parameter(f"{self.name}.{a}", u, "frames") for a, u in zip(self.axes, self.units)]
+        return [Parameter(f"{self.name}.{a}", u, "frames")
+                for a, u in zip(self.axes, self.units, strict=True)]
 
     def __len__(self) -> int:
         return len(self.axes)
@@ -146,7 +152,7 @@ class ToolPointKind(ResidualKind):
             return
         Jr = J[blk.rows].reshape(n, kk, prob.n)
         ctx.put(Jr, k, (Dp / s) @ Rw, "lin")
-        for (tb, _), D in zip(tg, Dt):
+        for (tb, _), D in zip(tg, Dt, strict=True):
             Jr[:, :, prob.target_cols[tb.name]] = D / s
 
     def errors(self, m, p: np.ndarray, targets: list) -> np.ndarray:

@@ -52,12 +52,13 @@ class RowLayout:
         self.rows_per_pose = sum(b.per_pose for b in self.blocks)
 
     @classmethod
-    def of(cls, meas, residual: str = "pose", n_actuated: int | None = None) -> "RowLayout":
+    def of(cls, meas, residual: str = "pose", n_actuated: int | None = None) -> RowLayout:
         """The layout of ``meas`` for the residual kind of the problem: "pose" (each marker's
         own kinds, ``kinds.marker_kinds``) or "ik" (one block of actuator rows)."""
         from .kinds import KINDS, marker_kinds
         n, blocks, start = len(meas), [], 0
         if residual == "ik":
+            assert n_actuated is not None, "an ik layout needs n_actuated"
             kind = KINDS["ik"]
             k = meas.markers[0].index
             return cls([RowBlock(k, "ik", 0, n * n_actuated, n_actuated, kind.unit, kind.sigma)], n)

@@ -5,7 +5,10 @@ Figs. 7d / 9d: measured positions coloured by error), and the solver's convergen
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +46,7 @@ def per_pose(d: dict, split: str = "train"):
     qs = _quantities(d, split)
     fig = figure(figsize=(9, 3.2 * len(qs)))
     axes = fig.subplots(len(qs), 1, squeeze=False)
-    for ax, (kind, label) in zip(axes[:, 0], qs):
+    for ax, (kind, label) in zip(axes[:, 0], qs, strict=True):
         for m, v in _per_pose(d, split, kind).items():
             ax.plot(np.arange(1, len(v) + 1), v, "o-", ms=3, lw=1, color=COLORS[m], label=m)
         ax.set_xlabel("pose")
@@ -62,7 +65,7 @@ def _panels(d: dict, split: str, title: str, height: float, draw):
     qs = _quantities(d, split)
     fig = figure(figsize=(4.5 * len(qs), height))
     axes = fig.subplots(1, len(qs), squeeze=False)
-    for ax, (kind, label) in zip(axes[0], qs):
+    for ax, (kind, label) in zip(axes[0], qs, strict=True):
         draw(ax, _per_pose(d, split, kind), label)
     fig.suptitle(f"{title} ({split})")
     fig.tight_layout()
@@ -126,14 +129,14 @@ def convergence(d: dict):
 def _figure_plan(d: dict) -> dict:
     """{name: function drawing it} for every plot the result supports."""
     splits = [s for s in ("train", "validation") if d["metrics"]["calibrated"].get(s)]
-    plan = {}
+    plan: dict[str, Callable[[], Any]] = {}
     for s in splits:
-        plan[f"per_pose_{s}"] = lambda s=s: per_pose(d, s)
-        plan[f"boxes_{s}"] = lambda s=s: boxes(d, s)
-        plan[f"histograms_{s}"] = lambda s=s: histograms(d, s)
+        plan[f"per_pose_{s}"] = partial(per_pose, d, s)
+        plan[f"boxes_{s}"] = partial(boxes, d, s)
+        plan[f"histograms_{s}"] = partial(histograms, d, s)
         if d["data"][s]["markers"][0]["position_m"] is not None:  # not an attitude sensor
-            plan[f"spatial_map_{s}"] = lambda s=s: spatial_map(d, s)
-    plan["convergence"] = lambda: convergence(d)
+            plan[f"spatial_map_{s}"] = partial(spatial_map, d, s)
+    plan["convergence"] = partial(convergence, d)
     return plan
 
 

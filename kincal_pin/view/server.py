@@ -3,8 +3,8 @@
 meshcat's own server listens for browsers on every interface (only its ZeroMQ socket is on
 127.0.0.1) and, started in a session of its own, outlives a parent killed by SIGKILL. This
 module runs the same server (``meshcat.servers.zmqserver``) with both sockets on one host
-(127.0.0.1, or another loopback address: ``check_host``), and ends it when its parent process ends: by the
-kernel's parent-death signal on Linux, and by a watchdog thread everywhere.
+(127.0.0.1, or another loopback address: ``check_host``), and ends it when its parent
+process ends: by the kernel's parent-death signal on Linux, and by a watchdog thread everywhere.
 
     python -m kincal_pin.view.server --host 127.0.0.1 --parent PID
 """
@@ -92,7 +92,10 @@ def serve(host: str, parent: int) -> None:
     _die_with_parent(parent)
     signal.signal(signal.SIGTERM, lambda *_: os._exit(0))
     listen = tornado.web.Application.listen
-    tornado.web.Application.listen = functools.partialmethod(listen, address=host)
+    # every server the bridge starts listens on host only (setattr: mypy refuses a method
+    # assigned, and this patch is deliberate)
+    patched = functools.partialmethod(listen, address=host)
+    setattr(tornado.web.Application, "listen", patched)  # noqa: B010
     bridge = ZMQWebSocketBridge(host=host)
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)
@@ -108,9 +111,11 @@ def start(host: str = "127.0.0.1"):
            "--parent", str(os.getpid())]
     errfile = tempfile.TemporaryFile()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=errfile)
-    urls = {}
+    out = proc.stdout
+    assert out is not None  # stdout=PIPE
+    urls: dict[str, str] = {}
     while len(urls) < 2:
-        line = proc.stdout.readline().decode(errors="replace").strip()
+        line = out.readline().decode(errors="replace").strip()
         if not line and proc.poll() is not None:
             errfile.seek(0)
             err = errfile.read().decode(errors="replace").strip().splitlines()
@@ -120,7 +125,7 @@ def start(host: str = "127.0.0.1"):
         if sep and key in ("zmq_url", "web_url"):
             urls[key] = value
     # keep reading what it prints, so that a full pipe never blocks it
-    threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()
+    threading.Thread(target=lambda: [None for _ in out], daemon=True).start()
 
     def cleanup():
         if proc.poll() is None:
