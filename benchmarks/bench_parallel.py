@@ -3,12 +3,12 @@
 declared parameters, M draws each, loops closed) serially in this process and in the local
 pool of processes (one per core, ``run_tasks``' default), side by side; the results must be
 identical. ``--trivial``: the overhead alone (this file imports kincal_pin only inside the
-functions, so a spawned worker that imports it as its main module stays light), 40 trivial tasks in the local pool against a
-Dask LocalCluster of processes (one single-threaded worker per core, as run_tasks' default
-was before issue 23), start and shutdown included.
+functions, so a spawned worker that imports it as its main module stays light), 40 trivial
+tasks in the local pool against a Dask LocalCluster of processes (one single-threaded worker
+per core, as run_tasks' default was before issue 23), start and shutdown included.
 
     python benchmarks/bench_parallel.py [M]      # default M = 1000 (seed 002)
-    python benchmarks/bench_parallel.py --trivial [TASKS]   # default 40 tasks; needs kincal_pin[dask]
+    python benchmarks/bench_parallel.py --trivial [TASKS]   # 40 tasks; needs kincal_pin[dask]
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from __future__ import annotations
 import os
 import sys
 import time
-
 
 
 def square(v):

@@ -269,7 +269,7 @@ def _resolve_subset(robot, meas, opts: CalibrationOptions) -> tuple:
     if subset is None:
         return opts, ()
     names = [p.name for b in models.get(opts.params).blocks(robot, meas) for p in b.parameters]
-    held = [n for n, h in zip(names, subset.held(names, opts.params)) if h]
+    held = [n for n, h in zip(names, subset.held(names, opts.params), strict=True) if h]
     shown = ", ".join(held[:20]) + (f", ... ({len(held)} in all)" if len(held) > 20 else "")
     return opts, (f"parameter subset ({subset.describe()}): {len(names) - len(held)} of the "
                   f"{len(names)} {opts.params} parameters estimated, {len(held)} held at "

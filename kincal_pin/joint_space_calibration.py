@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import MeasurementError, ModelError
+from .loops.joint_space import JointSpaceProblem
 from .parameters.subset import ParameterSubset, is_pattern_list, split_patterns
 from .robot import Robot, load_robot
 
@@ -67,7 +68,7 @@ class JointSpaceResult:
     """The outcome of ``calibrate_joint_space``."""
 
     robot: Robot
-    problem: object  # JointSpaceProblem
+    problem: JointSpaceProblem
     free: np.ndarray
     x: np.ndarray
     std: np.ndarray
@@ -84,7 +85,8 @@ class JointSpaceResult:
     def parameters(self) -> list[dict]:
         return [{"name": p.name, "unit": p.unit, "group": p.group, "value": float(v),
                  "std": float(s) if f else None, "identifiable": bool(f)}
-                for p, v, s, f in zip(self.problem.parameters, self.x, self.std, self.free)]
+                for p, v, s, f in zip(self.problem.parameters, self.x, self.std, self.free,
+                                      strict=True)]
 
     def report(self) -> str:
         p = self.problem

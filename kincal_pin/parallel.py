@@ -128,10 +128,12 @@ def _in_pool(fn, items, shared, workers, tell) -> list:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     n = max(1, min(workers or os.cpu_count() or 1, len(items)))
-    init = {} if shared is None else {"initializer": _receive, "initargs": (shared,)}
     out: list = [None] * len(items)
     # spawn: a fresh interpreter per worker, never a fork of this (threaded) process
-    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"), **init) as pool:
+    ctx = multiprocessing.get_context("spawn")
+    pool_of = (ProcessPoolExecutor(n, mp_context=ctx) if shared is None else
+               ProcessPoolExecutor(n, mp_context=ctx, initializer=_receive, initargs=(shared,)))
+    with pool_of as pool:
         if shared is None:
             futures = {pool.submit(fn, item): k for k, item in enumerate(items)}
         else:

@@ -35,8 +35,8 @@ import dataclasses
 import json
 import os
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 import pinocchio as pin
@@ -118,14 +118,17 @@ def rail_directions(prob: Problem, x: np.ndarray, jacobian: bool = True, legs=No
     those of a residual="ik" problem)."""
     from .loops.pus import PUSGeometry
     model, _ = prob.model_at(x)
-    legs = prob._ik["legs"] if legs is None else legs
+    if legs is None:
+        assert prob._ik is not None, "a residual='ik' problem"
+        legs = prob._ik["legs"]
     geo = PUSGeometry.from_model(model, legs, derivatives=jacobian)
     if not jacobian:
         return geo.k, None, list(geo.legs)
     D = np.zeros(geo.k.shape + (prob.n,))
     if prob.blocks:
+        assert geo.dk is not None  # (derivatives=True)
         geo_x = prob.split(x)[0]
-        for b, xb in zip(prob.blocks, geo_x):
+        for b, xb in zip(prob.blocks, geo_x, strict=True):
             b.prepare(model, xb)
         D[..., :prob.n_geometric] = np.concatenate([b.finish(geo.dk) for b in prob.blocks],
                                                    axis=-1)
@@ -136,7 +139,7 @@ def _fit_group1(prob, x, cols, targets):
     """Gauss-Newton of the Group 1 columns to the measured directions (legs' order)."""
     x = x.copy()
     steps = 0
-    for steps in range(1, GROUP1_STEPS + 1):
+    for steps in range(1, GROUP1_STEPS + 1):  # noqa: B007 (the count is returned)
         k, D, _ = rail_directions(prob, x)
         r = (k - targets).ravel()
         A = D[..., cols].reshape(len(r), len(cols))
@@ -257,7 +260,7 @@ class Separation:
                      f"{o['seconds']:.3f} s")
             for split in ("validation", "train"):
                 a, b = self.index("calibrated", split), self.index("one-shot", split)
-                if a is not None:
+                if a is not None and b is not None:
                     L.append(f"  separated / one-shot, mean position index ({split}): "
                              f"{a[:3].mean() / b[:3].mean():.3f}")
                     break
@@ -277,7 +280,7 @@ class Separation:
             "one_shot": None if self.one_shot is None else
             {k: v for k, v in self.one_shot.items() if k != "x"}
             | {"parameters": dict(zip(self.result.fit.problem.names,
-                                      self.one_shot["x"].tolist()))}}
+                                      self.one_shot["x"].tolist(), strict=True))}}
         return d
 
     def to_json(self, path, overwrite: bool = False):
@@ -354,7 +357,7 @@ def separate(robot: Robot | str, measurements: Measurements, rails: Rails,
                               "(position [m], orientation [rad]; CLI: --sigma-position, "
                               "--sigma-orientation)")
     if isinstance(sigmas, tuple):
-        sigmas = Sigmas(*sigmas, estimated=False)
+        sigmas = Sigmas(sigmas[0], sigmas[1], estimated=False)
     sig = sigmas or Sigmas(1e-3, 1e-2, estimated=False)
     if len(measurements.markers) != 1:
         raise ModelError(f"separation inverts the measured pose of {link!r}: give one marker")
@@ -479,5 +482,5 @@ def separate(robot: Robot | str, measurements: Measurements, rails: Rails,
                       rails_source=None if rails.source == "arrays" else rails.source)
 
 
-__all__ = ["Chain", "LineFit", "check_robot", "Rails", "Separation", "WEIGHTINGS", "line_fit", "rail_directions",
-           "read_rails", "separate"]
+__all__ = ["Chain", "LineFit", "Rails", "Separation", "WEIGHTINGS", "check_robot", "line_fit",
+           "rail_directions", "read_rails", "separate"]

@@ -10,7 +10,8 @@
 install there the wheel of a clean copy of the source tree with its dependencies and the
 test extra (lowest: each dependency's lower bound pinned, ``name==X`` for ``name>=X``, and
 what they need, and the test tools, at whatever version pip resolves for them; highest: the
-newest release within each range, ``--upgrade``), print the versions of the direct dependencies, and run
+newest release within each range, ``--upgrade``), print the versions of the direct
+dependencies, and run
 pytest against the installed package. Without pytest arguments, the whole suite.
 
 ``--freeze`` writes ``constraints.txt``: the exact version of every package that
@@ -118,7 +119,8 @@ print("\n".join(f"{k}=={v}" for k, v in sorted(seen.items())))
     out = subprocess.run([str(dev.PY), "-c", code], capture_output=True, text=True, check=True)
     text = ("# The exact versions the tests ran with (scripts/dev.py test and CI install them).\n"
             "# Written by: python3 scripts/check_versions.py --freeze (from .venv); the ranges\n"
-            "# are in pyproject.toml, their two ends tested by check_versions.py --lowest/--highest.\n"
+            "# are in pyproject.toml, their two ends tested by check_versions.py\n"
+            "# --lowest/--highest.\n"
             + out.stdout)
     (ROOT / "constraints.txt").write_text(text)
     print(f"[versions] wrote constraints.txt ({len(out.stdout.splitlines())} packages)")

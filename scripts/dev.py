@@ -3,6 +3,7 @@
 
     python3 scripts/dev.py demo    # venv + install, then simulate, calibrate, report, export
     python3 scripts/dev.py test    # venv + install, then the test suite (pytest)
+    python3 scripts/dev.py lint    # venv + install, then ruff and mypy on the sources
 
 The dependencies are installed at the exact versions the tests were run with
 (``constraints.txt``, from ``scripts/check_versions.py --freeze``); the other ends of the
@@ -36,7 +37,8 @@ STAMP = VENV / ".kincal-installed"
 #: the exact versions of every dependency the tests ran with
 CONSTRAINTS = ROOT / "constraints.txt"
 #: never copied into the build: local environments, earlier builds, outputs
-IGNORED = (".git", ".venv", ".venv-*", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache",
+IGNORED = (".git", ".venv", ".venv-*", "build", "dist", "*.egg-info", "__pycache__",
+           ".pytest_cache",
            ".hypothesis", "demo_output", "out")
 
 
@@ -83,13 +85,20 @@ def ensure_env() -> None:
 
 
 def main(argv: list[str]) -> int:
-    if not argv or argv[0] not in ("demo", "test"):
+    if not argv or argv[0] not in ("demo", "test", "lint"):
         print(__doc__)
         return 2
     ensure_env()
     env = dict(os.environ, KINCAL_TEST_INSTALLED="1")
     if argv[0] == "demo":
         cmd = [str(BIN / "kincal"), "demo", *argv[1:]]
+    elif argv[0] == "lint":
+        # ruff (the rule sets of pyproject's [tool.ruff.lint]) on the whole tree, then mypy
+        # (mypy.ini) on the package's sources
+        ruff = subprocess.run([str(BIN / "ruff"), "check", "kincal_pin", "tests", "scripts",
+                               "benchmarks", *argv[1:]], cwd=ROOT)
+        mypy = subprocess.run([str(BIN / "mypy")], cwd=ROOT)
+        return ruff.returncode or mypy.returncode
     else:
         # the pytest script, not ``python -m pytest``: the latter puts the working directory
         # (the source tree) first on sys.path and would test the sources, not the install

@@ -45,6 +45,7 @@ def _exported_urdfs_agree_with_a_second_parser(monkeypatch):
     ``export_urdf`` and the CLI call) must load in yourdfpy, a second, independent parser, with
     the link placements plain Pinocchio gives at random configurations (``oracle``)."""
     from kincal_pin import export
+
     from oracle import second_parser_mismatch
 
     written = []

@@ -106,7 +106,7 @@ def chain(tmp_path_factory):
     with open(f["targets.csv"], "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["pose", "x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg", *joints])
-        for i, (t, s) in enumerate(zip(T, seeds)):
+        for i, (t, s) in enumerate(zip(T, seeds, strict=True)):
             rpy = np.rad2deg(Rotation.from_matrix(t.rotation).as_euler("ZYX"))[::-1]
             w.writerow([f"T{i}", *map(_num, t.translation), *map(_num, rpy), *map(_num, s)])
     with open(f["q.csv"], "w", newline="") as fh:
@@ -136,7 +136,7 @@ def test_the_truth_file_is_the_oracle_robot(chain):
     hand-written truth URDF does (the truth's convention, M0 exp6(xi), checked)."""
     rows = _rows(chain["f"]["exact.csv"])
     assert [r["pose"] for r in rows] == [f"T{i}" for i in range(100)]
-    for r, t in zip(rows, chain["T"]):
+    for r, t in zip(rows, chain["T"], strict=True):
         p = np.array([float(r[k]) for k in ("x_m", "y_m", "z_m")])
         R = Rotation.from_euler("ZYX", [float(r[k]) for k in ("yaw_rad", "pitch_rad",
                                                               "roll_rad")]).as_matrix()
@@ -150,7 +150,8 @@ def test_compensated_commands_reach_the_predicted_floor(chain, capsys):
     f = chain["f"]
     cmds = _rows(f["commands.csv"])
     nominal = _rows(f["nominal.csv"])
-    assert [r["pose"] for r in cmds] == [r["pose"] for r in nominal] == [f"T{i}" for i in range(100)]
+    ids = [f"T{i}" for i in range(100)]
+    assert [r["pose"] for r in cmds] == [r["pose"] for r in nominal] == ids
     assert [int(r["row"]) for r in cmds] == list(range(2, 102))
     se_p = np.array([float(r["predicted_position_se_m"]) for r in cmds])
     se_o = np.deg2rad([float(r["predicted_angle_se_deg"]) for r in cmds])

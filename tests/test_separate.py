@@ -23,9 +23,9 @@ B = pin.SE3(pin.rpy.rpyToMatrix(0.05, -0.1, 0.2), np.array([0.3, -0.1, 0.2]))
 
 @pytest.fixture(scope="module")
 def dock(tmp_path_factory):
-    from oracle import perturbed_urdf, write_pose_csv
-
     from kincal_pin.simulate import sample_closed_configurations
+
+    from oracle import perturbed_urdf, write_pose_csv
     d = tmp_path_factory.mktemp("dock")
     nominal = kp.load_robot("docking_pus")
     rng = np.random.default_rng(4)
@@ -112,7 +112,8 @@ def test_separate_identifies_the_docking_simulator_in_two_groups(dock, capsys):
     assert err.max() < 1.5e-4 and before.max() > 20 * err.max(), (err, before)
     # held-out accuracy: the nominal index mm-sized, the separated one at the noise
     nom, sep, one = _index(r, "nominal"), _index(r, "calibrated"), _index(r, "one-shot")
-    assert nom[:3].mean() > 1e-3 and sep[:3].mean() < 0.1e-3 and sep[:3].mean() < 0.05 * nom[:3].mean()
+    assert nom[:3].mean() > 1e-3 and sep[:3].mean() < 0.1e-3
+    assert sep[:3].mean() < 0.05 * nom[:3].mean()
     assert sep[3:].mean() < np.deg2rad(0.04)
     # like with like (both unweighted): the two figures are close (measured 0.86 here)
     ratio = sep[:3].mean() / one[:3].mean()
@@ -130,7 +131,8 @@ def test_separate_weighted_is_one_problem_and_needs_the_noise(dock, capsys):
     code, r = _separate(d, "--weighting", "weighted", "--sigma-position", "1e-5",
                         "--sigma-orientation", "0.008", out="w.json")
     assert code == 0
-    assert len(r["separation"]["group2"]) == 1 and len(r["separation"]["group2"][0]["parameters"]) == 42
+    group2 = r["separation"]["group2"]
+    assert len(group2) == 1 and len(group2[0]["parameters"]) == 42
     assert _index(r, "calibrated")[:3].mean() < 0.1e-3
     assert "whitened by the stated pose noise" in capsys.readouterr().out
 

@@ -172,7 +172,7 @@ def _ids(src, header, body, linenos) -> list | None:
         return None
     c = header.index("pose")
     ids, first = [], {}
-    for line, row in zip(body, linenos):
+    for line, row in zip(body, linenos, strict=True):
         cells = next(csv.reader([line]))
         pid = cells[c].strip() if c < len(cells) else ""
         if not pid:

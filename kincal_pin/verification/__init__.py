@@ -11,5 +11,6 @@ from .experiment import Experiment, confirmatory_experiment
 from .iso9283 import Accuracy, PoseFigures, accuracy, improvement, pose_figures
 from .verify import Verification, verify
 
-__all__ = ["Accuracy", "Experiment", "confirmatory_experiment", "PoseFigures", "PoseTable", "Verification", "accuracy", "improvement",
-           "pose_figures", "read_commands", "read_pose_table", "verify", "write_pose_table"]
+__all__ = ["Accuracy", "Experiment", "PoseFigures", "PoseTable", "Verification", "accuracy",
+           "confirmatory_experiment", "improvement", "pose_figures", "read_commands",
+           "read_pose_table", "verify", "write_pose_table"]

@@ -83,11 +83,17 @@ def _rpy(R):
     return None if R is None else matrix_to_rpy(R)
 
 
+#: the default measurement noise: position [m], orientation [rad] per axis
+NOISE = (50e-6, float(np.deg2rad(0.01)))
+#: the default joint repeatability: revolute [rad], prismatic [m]
+REPEATABILITY = (float(np.deg2rad(0.002)), 5e-6)
+
+
 def confirmatory_experiment(robot, n_calibration: int = 60, targets=100, link: str | None = None,
                             params: str = "full", calibrate_params: str | None = None,
                             errors: dict | None = None, tolerance=None, draw: str = "normal",
-                            noise=(50e-6, np.deg2rad(0.01)), repeats: int = 5,
-                            repeatability=(np.deg2rad(0.002), 5e-6),
+                            noise=NOISE, repeats: int = 5,
+                            repeatability=REPEATABILITY,
                             target_orientation: bool | None = None, frame: str = "sensor",
                             base=None, marker_placement=None, known_frames: bool = False,
                             seed_jitter: float = 0.05, seed: int = 0) -> Experiment:

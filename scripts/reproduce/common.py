@@ -45,7 +45,8 @@ def parser(doc: str, seeds: int, quick: str, swarm: tuple[int, int] | None = Non
         ap.add_argument("--population", type=int, default=swarm[0])
         ap.add_argument("--generations", type=int, default=swarm[1])
     ap.add_argument("--scheduler", default="serial",
-                    help="serial, local (a pool of processes on this machine) or a Dask scheduler address")
+                    help="serial, local (a pool of processes on this machine) or a Dask "
+                    "scheduler address")
     ap.add_argument("--out", type=Path, default=DOCS, help="folder of the report")
     return ap
 

@@ -119,7 +119,7 @@ def main(argv=None) -> int:
     paper_holds = bool(paper_worst[:3].max() < 0.25 and paper_worst[3:].max() < 0.02)
     e0 = runs[0][0]
     rows = []
-    for i, (cmd, ours, theirs) in enumerate(zip(TABLE_IV, after[0], paper)):
+    for i, (cmd, ours, theirs) in enumerate(zip(TABLE_IV, after[0], paper, strict=True)):
         rows.append([i + 1, str(cmd), fmt_pose(ours),
                      "[" + ", ".join(f"{v:+.4f}" for v in theirs[:3]) + " | "
                      + ", ".join(f"{v:+.4f}" for v in theirs[3:]) + "]"])
@@ -169,7 +169,7 @@ def main(argv=None) -> int:
         "(compensated), on the confirmatory measurements",
         "The paper's Table III is over its calibration measurements; ours over the 13 x 5 "
         "confirmatory ones (seed 0).", tab_iii,
-        f"Run time per seed (simulation, calibration, compensation, verification): "
+        "Run time per seed (simulation, calibration, compensation, verification): "
         + ", ".join(f"{t:.1f} s" for _, t in runs) + ".",
         "![seed 004 confirmatory](seed004_confirm.png)", "## Verdicts", "\n".join(V)]) + "\n"
     fig = bars("seed 004 Table IV: largest |mean error| per axis", list(AXES),
