@@ -8,9 +8,9 @@ import functools
 import logging
 import time
 import warnings
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Callable, Mapping
 
 import numpy as np
 import pinocchio as pin
@@ -24,22 +24,22 @@ from .metrics import error_metrics, per_pose_errors
 from .options import CalibrationOptions, FitOptions
 from .parameters import models
 from .parameters.models import FRAMES
-from .problem import Sigmas, build_problem
-from .result import CalibrationResult, ModelMetrics
+from .problem import Problem, Sigmas, build_problem
 from .progress import stage_messages
+from .result import CalibrationResult, ModelMetrics
 from .robot import Robot, load_robot
 from .selection import Selection, choose, same_span_as
 from .solvers.frames_init import initial_frames
 
-
-_EMPTY = MappingProxyType({})
+_EMPTY: Mapping = MappingProxyType({})
 log = logging.getLogger(__name__)
 
 
 def _usable_candidates(robot: Robot, meas: Measurements) -> tuple[list[str], tuple]:
     """The registry's models ``auto`` considers that apply to this robot and these marker
     links, and a note for each left out."""
-    out, notes = [], ()
+    out: list[str] = []
+    notes: tuple[str, ...] = ()
     for kind in models.names(auto=True):
         model = models.get(kind)
         if not model.offered_for(robot):
@@ -159,10 +159,11 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             polish the best point by LM). Model choice and the weight re-estimation use LM.
     """
     opts = CalibrationOptions(
-        params=params, sigmas=sigmas, loss=loss, folds=folds, base=base, markers=markers,
-        verbose=verbose, plausible=plausible, prior=prior, known_base=known_base,
-        known_markers=known_markers, cv_order=cv_order, residual=residual, solver=solver,
-        solver_options=solver_options, rule=rule, only=only or (), exclude=exclude or ())
+        params=params, sigmas=Sigmas.given(sigmas), loss=loss, folds=folds, base=base,
+        markers=markers or {}, verbose=verbose, plausible=plausible, prior=prior,
+        known_base=known_base, known_markers=known_markers or {}, cv_order=cv_order,
+        residual=residual, solver=solver, solver_options=solver_options or {}, rule=rule,
+        only=only or (), exclude=exclude or ())
     with _blas_limit(blas_threads):  # the whole job with a limited BLAS pool
         return run(robot, measurements, validation, opts)
 
@@ -202,7 +203,7 @@ class _Start:
     """Stage frames: the closed-form frames' problem (nominal geometry), the frames-only
     fit, the weights after it, and the options every later fit starts from."""
 
-    nominal: object  # Problem
+    nominal: Problem
     frames_fit: Fit
     sigmas: Sigmas
     options: FitOptions
@@ -308,7 +309,7 @@ def _candidates(job: _Job, start: _Start) -> _Candidates:
     cands, notes = _usable_candidates(job.robot, job.meas)
     job.say("comparing the candidates' parameter spans")
     twins = same_span_as(job.robot, job.meas, cands, start.sigmas, base=start.options.base,
-                         markers=dict(start.options.markers))
+                         markers=dict(start.options.markers or {}))
     notes += tuple(f"candidate {b!r} spans the same parameter space as {a!r} on these "
                    "poses: not cross-validated again, its held-out figures apply"
                    for b, (a, _) in twins.items())
@@ -360,7 +361,7 @@ def _final_fit(job: _Job, start: _Start, choice: _Choice) -> _Final:
     say(f"fitting the {choice.model} model on all {len(job.meas)} poses")
     final, sig = final_fit(start.sigmas), start.sigmas
     first_message = final.solution.message
-    notes = ()
+    notes: tuple[str, ...] = ()
     if opts.unrefined:  # the global optimizer's own answer: no LM re-fit with new weights
         notes = (f"solver {solver} without LM refinement: the weights stay those of the "
                  "frames-only fit",)

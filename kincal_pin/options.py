@@ -11,9 +11,9 @@ fields replaced (``but``).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Mapping
 
 import pinocchio as pin
 
@@ -25,7 +25,7 @@ from .parameters.subset import ParameterSubset, is_pattern_list
 from .problem import Sigmas
 from .robot import Robot
 
-_EMPTY = MappingProxyType({})
+_EMPTY: Mapping = MappingProxyType({})
 
 
 def _frozen(mapping) -> Mapping:
@@ -70,12 +70,13 @@ class FitOptions:
     def robust(self) -> bool:
         return self.loss != "linear"
 
-    def but(self, **changes) -> "FitOptions":
+    def but(self, **changes) -> FitOptions:
         """A copy with ``changes`` (other poses, weights, frames ...)."""
         return dataclasses.replace(self, **changes)
 
     def fit_args(self, kind: str) -> dict:
-        """``fit.fit``'s arguments for the model ``kind``: ``fit(**o.fit_args(kind), start=...)``."""
+        """``fit.fit``'s arguments for the model ``kind``:
+        ``fit(**o.fit_args(kind), start=...)``."""
         return {"robot": self.robot, "meas": self.measurements, "kind": kind,
                 "sigmas": self.sigmas, "base": self.base,
                 "markers": None if self.markers is None else dict(self.markers),
@@ -112,8 +113,7 @@ class CalibrationOptions:
         from .solvers.global_opt import SOLVERS
         for name in ("markers", "known_markers", "solver_options"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
-        if isinstance(self.sigmas, tuple):
-            object.__setattr__(self, "sigmas", Sigmas(*self.sigmas, estimated=False))
+        object.__setattr__(self, "sigmas", Sigmas.given(self.sigmas))
         if self.solver not in SOLVERS:
             raise InvalidArgument(f"unknown solver {self.solver!r}; choose one of "
                                   f"{', '.join(SOLVERS)}")

@@ -46,6 +46,12 @@ class Sigmas:
             raise InvalidArgument(f"sigmas must be positive and finite, got position="
                                   f"{self.position} m, orientation={self.orientation} rad")
 
+    @classmethod
+    def given(cls, sigmas: Sigmas | tuple[float, float] | None) -> Sigmas | None:
+        """The user's noise: a ``Sigmas``, a (position [m], orientation [rad]) pair (fixed
+        weights: ``estimated=False``), or None (estimated from the residuals)."""
+        return cls(*sigmas, estimated=False) if isinstance(sigmas, tuple) else sigmas
+
 
 @dataclass
 class Prediction:
