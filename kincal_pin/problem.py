@@ -11,6 +11,7 @@ sigma_orientation [rad], so the weighted residual is dimensionless.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,8 +21,11 @@ from . import allocator, counters, lie
 from .errors import InvalidArgument, ModelError
 from .fast_path import PoseRows, compose
 from .measurements.dataset import Measurements
+from .measurements.kind import TargetBlock, ToolPointKind
 from .measurements.kinds import KINDS, tool_kind
 from .measurements.layout import RowLayout
+from .measurements.pose import Orientation
+from .measurements.position import Position
 from .parameters import ErrorModel, FrameBlock, Parameter, models
 from .parameters.models import COMPLIANCE_PRIOR, PRIOR  # noqa: F401 (public names here too)
 from .robot import Robot
@@ -69,6 +73,13 @@ class _ThreadEvaluations:
         return counters.evaluations()
 
 
+def _tool(kind: str) -> ToolPointKind:
+    """The tool-point kind ``kind`` of a target (planes, points, pivots)."""
+    k = KINDS[kind]
+    assert isinstance(k, ToolPointKind)
+    return k
+
+
 class Problem:
     """One identification problem: robot, measurements, error model, frames, weights.
 
@@ -82,22 +93,25 @@ class Problem:
     def __init__(self, robot: Robot, meas: Measurements, blocks: list[ErrorModel],
                  base: FrameBlock, markers: dict[int, FrameBlock], sigmas: Sigmas,
                  kind: str, residual: str = "pose", ik: dict | None = None,
-                 targets: tuple = ()):
+                 targets: Sequence[TargetBlock] = ()):
         allocator.from_environment()  # glibc's thresholds only if KINCAL_MALLOPT=1 asks
         self.robot, self.meas, self.blocks, self.kind = robot, meas, blocks, kind
         #: "pose": measured minus predicted marker poses; "ik": actuator values predicted by
         #: the closed-form inverse kinematics of the measured pose minus the readings
         self.residual_kind = residual
-        self._n_meas_rows = None
+        self._n_meas_rows: int | None = None
         #: residual "ik": the legs and actuated indices (``_check_ik``), given at construction
-        self._ik = None if ik is None else dict(ik)
-        self._ik_w = None  # (whitening matrices or None,) once the first "ik" evaluation made them
+        self._ik: dict | None = None if ik is None else dict(ik)
+        #: (whitening matrices or None,) once the first "ik" evaluation made them
+        self._ik_w: tuple[np.ndarray | None] | None = None
         #: "ik" residuals whitened by the pose noise (generalized least squares; default) or
         #: plain actuator differences [m] (each row one leg only: chain-by-chain solutions)
         self.ik_whiten = True
         self.base, self.markers, self.sigmas = base, markers, sigmas
-        self._errors = None  # (x, errors at x) of the last errors() call
-        self._last_residuals = None  # (x, sigmas, pose residuals) of the last evaluation
+        #: (x, errors at x) of the last errors() call
+        self._errors: tuple[np.ndarray, dict] | None = None
+        #: (x, sigmas, pose residuals) of the last evaluation
+        self._last_residuals: tuple[np.ndarray, tuple[float, float], np.ndarray] | None = None
         self.nominal = robot.model
         self.qs = meas.bind(robot)
         self.frame_ids = {m.index: robot.frame_id(m.frame) for m in meas.markers}
@@ -117,7 +131,8 @@ class Problem:
             + [p for t in self.targets for p in t.parameters])
         nm = len(blocks) + 1 + len(meas.markers)
         #: {target name: its columns}
-        self.target_cols = {t.name: sl for t, sl in zip(self.targets, self._slices[nm:])}
+        self.target_cols = {t.name: sl
+                            for t, sl in zip(self.targets, self._slices[nm:], strict=True)}
         self.n_geometric = sum(len(b) for b in blocks)
         self._static = None  # link poses of a model without geometric blocks (constant)
         self._closed_cache = None  # closed configurations of the last evaluation (loops)
@@ -125,13 +140,15 @@ class Problem:
         #: True for the geometric parameters held at nominal by a parameter subset
         #: (``build_problem(subset=)``: ablations), never estimated
         self.held = np.zeros(self.n, bool)
-        self._data = None  # (structure, pin.Data) reused by every evaluation (_work_data)
-        self._wmodel = None  # the perturbed model of the last evaluation (_perturbed_work_model)
-        self._q_rows = None  # the readings as a list of rows (reading_rows)
-        self._layout = None
-        self._plans = {}  # per-pose calls of _link_poses, with and without the Jacobian
+        #: (structure, pin.Data) reused by every evaluation (_work_data)
+        self._data: tuple[tuple[int, int], pin.Data] | None = None
+        #: the perturbed model of the last evaluation (_perturbed_work_model)
+        self._wmodel: pin.Model | None = None
+        self._q_rows: list | None = None  # the readings as a list of rows (reading_rows)
+        self._layout: RowLayout | None = None
+        self._plans: dict = {}  # per-pose calls of _link_poses, with and without the Jacobian
         #: the pose rows of residuals() (``fast_path.PoseRows``), made on the first call
-        self._rows = None
+        self._rows: PoseRows | None = None
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -144,7 +161,7 @@ class Problem:
         out = np.zeros(self.n, bool)
         nb = len(self.blocks)
         blocks = [self.base] + [self.markers[m.index] for m in self.meas.markers]
-        for blk, sl in zip(blocks, self._slices[nb:]):
+        for blk, sl in zip(blocks, self._slices[nb:], strict=False):
             out[sl] = blk.known
         return out
 
@@ -203,7 +220,7 @@ class Problem:
         """{target name: its value at x} (a plane: unit normal and offset [m] (4,); a point
         or a pivot: coordinates [m] (3,)), in the robot's base frame."""
         x = np.asarray(x, float)
-        return {t.name: KINDS[t.kind].truth_value(t.reference, x[self.target_cols[t.name]])
+        return {t.name: _tool(t.kind).truth_value(t.reference, x[self.target_cols[t.name]])
                 for t in self.targets}
 
     @property
@@ -240,13 +257,15 @@ class Problem:
     def marker_cols(self) -> dict:
         """{marker index: its frame's columns of x}."""
         nb = len(self.blocks)
-        return {m.index: sl for m, sl in zip(self.meas.markers, self._slices[nb + 1:])}
+        # (the targets' slices after the markers')
+        return {m.index: sl
+                for m, sl in zip(self.meas.markers, self._slices[nb + 1:], strict=False)}
 
     def split(self, x):
         nb = len(self.blocks)
         geo = [x[s] for s in self._slices[:nb]]
         base = x[self._slices[nb]]
-        mk = {m.index: x[s] for m, s in zip(self.meas.markers, self._slices[nb + 1:])}
+        mk = {m.index: x[s] for m, s in zip(self.meas.markers, self._slices[nb + 1:], strict=False)}
         return geo, base, mk
 
     def model_at(self, x: np.ndarray) -> tuple[pin.Model, np.ndarray]:
@@ -261,7 +280,7 @@ class Problem:
         ``geo`` of x; every block's ``apply`` writes its fields from the nominal values, so
         any such model may be re-perturbed. Returns the tangent joint offsets."""
         dv = np.zeros(model.nv)
-        for b, xb in zip(self.blocks, geo):
+        for b, xb in zip(self.blocks, geo, strict=False):
             b.apply(model, xb)
             if b.has_offsets:
                 off = b.offsets(xb, model.nv)
@@ -274,7 +293,7 @@ class Problem:
         per-pose deflections of the blocks that have them (joint compliance, at the
         problem's own poses)."""
         if geo is not None:
-            for b, xb in zip(self.blocks, geo):
+            for b, xb in zip(self.blocks, geo, strict=False):
                 if b.has_pose_offsets:
                     per_pose = b.pose_offsets(xb, model.nv)
                     if per_pose is not None:
@@ -284,7 +303,7 @@ class Problem:
         if np.ndim(dv) == 2:
             if model.nq == model.nv:
                 return qs + dv
-            return np.array([pin.integrate(model, q, d) for q, d in zip(qs, dv)])
+            return np.array([pin.integrate(model, q, d) for q, d in zip(qs, dv, strict=False)])
         if model.nq == model.nv:
             return qs + dv
         return np.array([pin.integrate(model, q, dv) for q in qs])
@@ -378,6 +397,7 @@ class Problem:
         same estimator. The weights stay fixed during a fit (exact Jacobian)."""
         from .loops.pus import PUSGeometry
 
+        assert self._ik is not None  # (residual "ik": given at construction, _check_ik)
         if self._ik_w is None:
             self._ik_w = (self._ik_weights() if self.ik_whiten else None,)
         model, dv = self.model_at(x)
@@ -405,13 +425,15 @@ class Problem:
             if self.blocks:
                 # (a fresh array from inverse_with_derivatives: changed in place)
                 Jgeo[:, np.arange(nl), legs.layout.offset_columns[order]] -= 1.0
-                for b, xb_ in zip(self.blocks, geo_x):
+                for b, xb_ in zip(self.blocks, geo_x, strict=True):
                     b.prepare(model, xb_)
-                Jr[:, :, :self.n_geometric] = np.concatenate([b.finish(Jgeo) for b in self.blocks], axis=2)
+                Jr[:, :, :self.n_geometric] = np.concatenate([b.finish(Jgeo) for b in self.blocks],
+                                                             axis=2)
             # base: P <- exp(-Jr dzeta) P, a right twist -Ad(P^-1) Jr dzeta
             Jr[:, :, self._slices[nb]] = Jpose @ (-lie.ad_inv(R, p) @ self.base.right_jacobian(xb))
             # marker: P <- P exp(-Ad(Mk) Jr deta)
-            Jr[:, :, self._slices[nb + 1]] = Jpose @ (-Mk.action @ self.markers[k].right_jacobian(xm[k]))
+            Jr[:, :, self._slices[nb + 1]] = Jpose @ (-Mk.action
+                                                      @ self.markers[k].right_jacobian(xm[k]))
             J[:nm] = (Jr if W is None else W @ Jr).reshape(nm, self.n)
         self._prior_rows(x, r, J, nm)
         return r, J
@@ -437,6 +459,7 @@ class Problem:
     def _ik_weights(self) -> np.ndarray:
         """(N, 6, 6) whitening matrices of the actuator residuals at the starting point."""
         from .loops.pus import PUSGeometry
+        assert self._ik is not None
         x0 = np.zeros(self.n)
         model, _ = self.model_at(x0)
         geo = PUSGeometry.from_model(model, self._ik["legs"])
@@ -457,6 +480,7 @@ class Problem:
             return self._errors[1]
         last = self._last_residuals
         tools = any(tool_kind(m) is not None for m in self.meas.markers)
+        out: dict[int, tuple[np.ndarray | None, np.ndarray | None]]
         if last is not None and np.array_equal(last[0], x) and not tools:
             # (unweighted by the sigmas they were weighted with, whatever the problem's now)
             out = self._errors_from_residuals(last[2], *last[1])
@@ -471,9 +495,10 @@ class Problem:
                     pw = np.einsum("nij,j->ni", R[f], Mk.translation) + p[f]
                     out[m.index] = (tk.errors(m, pw, self.targets_of(m.index, x)), None)
                     continue
-                dp = KINDS["position"].errors(m, pred.p[m.index]) if m.has_position else None
-                do = (KINDS["orientation"].errors(m, pred.R[m.index]) if m.has_orientation
-                      else None)
+                pos, ori = KINDS["position"], KINDS["orientation"]
+                assert isinstance(pos, Position) and isinstance(ori, Orientation)
+                dp = pos.errors(m, pred.p[m.index]) if m.has_position else None
+                do = ori.errors(m, pred.R[m.index]) if m.has_orientation else None
                 out[m.index] = (dp, do)
         self._errors = (x.copy(), out)
         return out
@@ -516,7 +541,8 @@ def _check_ik(robot: Robot, meas: Measurements, params: str) -> dict:
     if link is None:
         raise ModelError(f"residual='ik' needs a closed-form inverse kinematics: robot "
                          f"{robot.name!r} is not a platform on PUS legs (use residual='pose')")
-    if len(meas.markers) != 1 or not meas.markers[0].has_orientation or meas.markers[0].frame != link:
+    if (len(meas.markers) != 1 or not meas.markers[0].has_orientation
+            or meas.markers[0].frame != link):
         raise ModelError(f"residual='ik' inverts the measured pose of {link!r}: give one marker "
                          f"with position and orientation on {link!r}")
     if not models.get(params).ik:
