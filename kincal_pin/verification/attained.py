@@ -82,9 +82,12 @@ class PoseTable:
     def row(self, i: int) -> int | None:
         return None if self.rows is None else int(self.rows[i])
 
-    def subset(self, idx) -> "PoseTable":
+    def subset(self, idx) -> PoseTable:
         idx = np.asarray(idx, int)
-        pick = (lambda v: None if v is None else v[idx])
+
+        def pick(v):
+            return None if v is None else v[idx]
+
         return PoseTable(self.source, [self.pose[i] for i in idx], self.position[idx],
                          pick(self.rpy), pick(self.rows),
                          None if self.commands is None else [self.commands[i] for i in idx],
@@ -187,8 +190,12 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
         raise MeasurementError(f"cannot read as CSV: {exc}", source=src) from None
     hrow = numbers[0]
     seen: dict = {}
-    pos_col, rpy_col, joint_col, ignored = {}, {}, {}, []
-    special, quat_col = {}, {}
+    pos_col: dict[str, tuple[int, float]] = {}  # axis: (column, scale to [m])
+    rpy_col: dict[int, tuple[int, float]] = {}  # angle 0-2: (column, scale to [rad])
+    joint_col: dict[str, int] = {}
+    ignored: list[str] = []
+    special: dict[str, int] = {}
+    quat_col: dict[str, int] = {}
     reading_names = list(reading_names or [])
     for c, h in enumerate(header):
         if h in seen:
@@ -201,15 +208,15 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
             special[h] = c
         elif h in _QUATERNION:
             quat_col[h] = c
-        elif m_p or m_mp:
-            axis = (m_p or m_mp).group(1)
+        elif mp := m_p or m_mp:
+            axis = mp.group(1)
             unit = m_p.group(2) if m_p else "m"
             if axis in pos_col:
                 raise MeasurementError(f"two columns give {axis}: {header[pos_col[axis][0]]!r} "
                                        f"and {h!r}; one tool pose per row", source=src, row=hrow)
             pos_col[axis] = (c, _SCALE[unit])
-        elif m_o or m_mo:
-            axis = _ANGLE[(m_o or m_mo).group(1)]
+        elif mo := m_o or m_mo:
+            axis = _ANGLE[mo.group(1)]
             unit = m_o.group(2) if m_o else "rad"
             if axis in rpy_col:
                 raise MeasurementError(f"two columns give the same angle: "
@@ -252,7 +259,7 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
     ids, P = [], np.empty((n, 3))
     R = np.empty((n, 3)) if rpy_col or quat_col else None
     Q = np.empty((n, len(joint_col))) if joint_col else None
-    commands = [] if "commands" in special else None
+    commands: list[str] | None = [] if "commands" in special else None
     repeat = np.empty(n, int) if "repeat" in special else None
     first_row: dict = {}
     for i, cells in enumerate(body):
@@ -273,12 +280,15 @@ def read_pose_table(path: str | os.PathLike, what: str = "targets",
         ids.append(pid)
         for a, (c, s) in pos_col.items():
             P[i, "xyz".index(a)] = _number(cells[c], src, row, header[c]) * s
-        for a, (c, s) in rpy_col.items():
-            R[i, a] = _number(cells[c], src, row, header[c]) * s
+        for k, (c, s) in rpy_col.items():
+            assert R is not None  # (made with angle columns)
+            R[i, k] = _number(cells[c], src, row, header[c]) * s
         if quat_col:
+            assert R is not None
             R[i] = _quaternion_rpy([_number(cells[quat_col[k]], src, row, k)
                                     for k in _QUATERNION], src, row)
         for j, nm in enumerate(reading_names if joint_col else ()):
+            assert Q is not None  # (made with joint columns)
             Q[i, j] = _number(cells[joint_col[nm]], src, row, nm)
         if commands is not None:
             word = cells[special["commands"]].strip().lower()
@@ -324,6 +334,7 @@ def write_pose_table(table: PoseTable, path: str | os.PathLike, overwrite: bool 
         header += ["roll_rad", "pitch_rad", "yaw_rad"]
         cols.append(table.rpy)
     if table.q is not None:
+        assert table.joint_names is not None  # (the q columns' names)
         header += list(table.joint_names)
         cols.append(table.q)
     values = np.hstack(cols)
@@ -364,8 +375,9 @@ def read_commands(path: str | os.PathLike, reading_names: list[str],
     if key is None:
         return [str(i + 1) for i in range(len(q))], q
     c = header.index(key)
-    ids, first = [], {}
-    for ln, row in zip(lines[1:], numbers[1:]):
+    ids: list[str] = []
+    first: dict[str, int] = {}
+    for ln, row in zip(lines[1:], numbers[1:], strict=False):
         cells = next(csv.reader([ln]))
         pid = cells[c].strip() if c < len(cells) else ""
         if not pid:

@@ -92,8 +92,8 @@ def pose_figures(pose: str, commanded: np.ndarray, attained: np.ndarray,
         raise ValueError(f"pose {pose}: {n} attained measurement(s); RP needs n >= 2")
     bary = attained.mean(axis=0)
     ap = bary - commanded
-    l = np.linalg.norm(attained - bary, axis=1)
-    rp_l = float(l.mean() + 3 * sample_std(l))
+    dist = np.linalg.norm(attained - bary, axis=1)
+    rp_l = float(dist.mean() + 3 * sample_std(dist))
     mean_rot = sigma_rot = None
     if commanded_R is not None and attained_R is not None:
         d = rotation_errors(commanded_R, attained_R)
@@ -145,8 +145,8 @@ class Accuracy:
 
     def to_dict(self) -> dict:
         def axes(v, names):
-            return None if v is None else {a: float(x) for a, x in zip(names, v)}
-        out = {"n_poses": len(self.poses), "n_measurements": self.n_measurements,
+            return None if v is None else {a: float(x) for a, x in zip(names, v, strict=True)}
+        out: dict = {"n_poses": len(self.poses), "n_measurements": self.n_measurements,
                "AP_p_max_m": self.ap_p_max, "AP_p_mean_m": self.ap_p_mean,
                "RP_l_max_m": self.rp_l_max,
                "axes": {a: {"mean" + _unit(a): v.mean, "three_sigma" + _unit(a): v.three_sigma}
@@ -177,12 +177,13 @@ def accuracy(ids: list[str], commanded: np.ndarray, commanded_R: np.ndarray | No
     rpy = commanded_R is not None and attained_R is not None
     poses, errs = [], []
     for i, rows in enumerate(groups):
-        pf = pose_figures(ids[i], commanded[i], attained[rows],
-                          commanded_R[i] if rpy else None, attained_R[rows] if rpy else None)
+        cR, aR = ((commanded_R[i], attained_R[rows])
+                  if commanded_R is not None and attained_R is not None else (None, None))
+        pf = pose_figures(ids[i], commanded[i], attained[rows], cR, aR)
         poses.append(pf)
         e = attained[rows] - commanded[i]
-        if rpy:
-            e = np.hstack([e, rotation_errors(commanded_R[i], attained_R[rows])])
+        if cR is not None and aR is not None:
+            e = np.hstack([e, rotation_errors(cR, aR)])
         errs.append(e)
     e = np.vstack(errs)
     names = POSITION_AXES + (ORIENTATION_AXES if rpy else ())

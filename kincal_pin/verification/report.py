@@ -40,6 +40,11 @@ def table_iii(v: Verification) -> tuple[list, list]:
     return head, rows
 
 
+def _degrees(v: np.ndarray | None) -> list:
+    """Angles [rad] as a list in degrees (none without orientation)."""
+    return [] if v is None else list(np.rad2deg(v))
+
+
 def table_iv(acc: Accuracy) -> tuple[list, list]:
     """(header, rows) of seed 004's Table IV, with ISO 9283's AP_p and RP_l per pose."""
     axes = POSITION_AXES + (ORIENTATION_AXES if acc.orientation else ())
@@ -48,10 +53,8 @@ def table_iv(acc: Accuracy) -> tuple[list, list]:
             + [f"Δ{a} [{_scale(a)[1]}]" for a in axes] + ["AP_p [mm]", "RP_l [mm]"])
     rows = []
     for p in acc.poses:
-        cmd = list(p.commanded * 1e3) + (list(np.rad2deg(p.commanded_rpy))
-                                         if acc.orientation else [])
-        err = list(p.mean_error * 1e3) + (list(np.rad2deg(p.mean_error_rot))
-                                          if acc.orientation else [])
+        cmd = list(p.commanded * 1e3) + (_degrees(p.commanded_rpy) if acc.orientation else [])
+        err = list(p.mean_error * 1e3) + (_degrees(p.mean_error_rot) if acc.orientation else [])
         rows.append([p.pose, str(p.n)] + [f"{c:.2f}" for c in cmd] + [f"{e:+.4f}" for e in err]
                     + [f"{1e3 * p.ap_p:.4f}", f"{1e3 * p.rp_l:.4f}"])
     return head, rows
@@ -76,8 +79,8 @@ def _header(v: Verification) -> list[str]:
 
 
 def _text_table(head, rows) -> list[str]:
-    w = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
-    return ["  ".join(str(x).rjust(n) for x, n in zip(r, w)) for r in [head, *rows]]
+    w = [max(len(str(x)) for x in col) for col in zip(head, *rows, strict=False)]
+    return ["  ".join(str(x).rjust(n) for x, n in zip(r, w, strict=False)) for r in [head, *rows]]
 
 
 def render_text(v: Verification) -> str:
@@ -139,8 +142,8 @@ def axis_bars(v: Verification):
     sets = _sets(v)
     fig = figure(figsize=(4.5 * len(groups), 2.8 * len(sets) + 0.6))
     axs = fig.subplots(len(sets), len(groups), squeeze=False)
-    for row, (k, acc) in zip(axs, sets):
-        for ax, axes in zip(row, groups):
+    for row, (k, acc) in zip(axs, sets, strict=False):
+        for ax, axes in zip(row, groups, strict=False):
             s, u = _scale(axes[0])
             x = np.arange(len(axes))
             ax.errorbar(x, [s * acc.axes[a].mean for a in axes],
@@ -165,7 +168,7 @@ def pose_bars(v: Verification):
     x = np.arange(len(v.after.poses))
     sets = _sets(v)
     w = 0.8 / len(sets)
-    for ax, what in zip(axs, ("ap_p", "rp_l")):
+    for ax, what in zip(axs, ("ap_p", "rp_l"), strict=False):
         values = []
         for i, (k, acc) in enumerate(sets):
             vals = [1e3 * getattr(p, what) for p in acc.poses]

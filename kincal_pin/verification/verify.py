@@ -71,7 +71,7 @@ def _groups(targets: PoseTable, attained: PoseTable, label: str) -> list:
     """Per target, the rows of ``attained`` that reached it; every attained row's pose must
     be a target and every target reached at least twice (RP needs repeats)."""
     index = {p: i for i, p in enumerate(targets.pose)}
-    groups = [[] for _ in targets.pose]
+    groups: list[list[int]] = [[] for _ in targets.pose]
     for r, p in enumerate(attained.pose):
         if p not in index:
             raise MeasurementError(f"pose {p!r} is not a target of {targets.source}",
