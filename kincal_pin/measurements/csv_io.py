@@ -100,7 +100,7 @@ def _open_quote(line: str) -> int | None:
 def _check_quotes(src, lines, linenos, header) -> None:
     """A quoted field that spans lines, named by its row and column (csv would otherwise
     give a cell count)."""
-    for line, lineno in zip(lines, linenos):
+    for line, lineno in zip(lines, linenos, strict=True):
         c = _open_quote(line)
         if c is not None:
             name = header[c] if header is not None and c < len(header) else f"{c + 1}"
@@ -137,7 +137,7 @@ def _skip_comments(raw: bytes, pos: int, lineno: int):
 
 def _locate_bad_cell(src, lines, linenos, header, used) -> MeasurementError:
     """The first bad cell of the data (slow path, run only when the fast parse failed)."""
-    for line, lineno in zip(lines, linenos):
+    for line, lineno in zip(lines, linenos, strict=False):
         if line.lstrip().startswith("#"):
             return MeasurementError("a line starting with '#': comment lines are allowed only "
                                     "before the header", source=src, row=int(lineno))
@@ -172,7 +172,8 @@ def _read_input(path: Path, what: str) -> bytes:
         raise MeasurementError(exc.reason, source=str(path)) from None
 
 
-def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list[str]) -> Measurements:
+def read_csv(path: str | os.PathLike, markers: dict[int, str],
+             joint_names: list[str]) -> Measurements:
     """Read a measurement CSV (vectorized: 10⁶ rows in a few seconds).
 
     Args:
@@ -195,7 +196,8 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
         try:
             raw.decode("utf-8-sig")
         except UnicodeDecodeError as exc:
-            raise MeasurementError(f"not a UTF-8 text file (byte {exc.start})", source=src) from None
+            raise MeasurementError(f"not a UTF-8 text file (byte {exc.start})",
+                                   source=src) from None
     if raw.startswith(b"\xef\xbb\xbf"):
         raw = raw[3:]
     if b"\r" in raw and raw.count(b"\r") != raw.count(b"\r\n"):
@@ -236,7 +238,11 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
     if not len(linenos):
         raise MeasurementError("header only, no data rows", source=src, row=first + 1)
 
-    joint_cols, marker_cols, ignored, seen, upper = {}, {}, [], {}, []
+    joint_cols: dict[str, int] = {}  # joint name: column
+    marker_cols: dict[int, dict[str, int]] = {}  # marker: {quantity (x, phiy, plane ...): column}
+    seen: dict[str, int] = {}
+    ignored: list[str] = []
+    upper: list[str] = []
     for c, h in enumerate(header):
         if h and h in seen:
             raise MeasurementError(f"column {h!r} appears twice (columns {seen[h] + 1} and "
@@ -273,12 +279,13 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
     for k, cols in sorted(marker_cols.items()):
         if k not in markers:
             raise MeasurementError(f"marker {k} has columns but no link: say which link carries "
-                                   f"it (--marker {k}=LINK, or markers={{{k}: 'link'}})", source=src)
+                                   f"it (--marker {k}=LINK, or markers={{{k}: 'link'}})",
+                                   source=src)
         xyz = [a for a in "xyz" if a in cols]
         phis = [p for p in ("phix", "phiy", "phiz") if p in cols]
-        contact = [c for c in _CONTACT_COLS if c in cols]
-        if contact or "pivot" in cols:
-            if len(contact) != 1 or xyz or phis or ("pivot" in cols and contact != ["dist"]):
+        contacts = [c for c in _CONTACT_COLS if c in cols]
+        if contacts or "pivot" in cols:
+            if len(contacts) != 1 or xyz or phis or ("pivot" in cols and contacts != ["dist"]):
                 raise MeasurementError(
                     f"marker {k}: a tool-point marker has one of plane{k} (plane number), "
                     f"point{k} (point number) or dist{k} [m] (with pivot{k}, the pivot "
@@ -292,7 +299,8 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
             raise MeasurementError(f"marker {k}: orientation needs phix{k}, phiy{k}, phiz{k}; "
                                    f"found only {', '.join(p + str(k) for p in phis)}", source=src)
 
-    used = sorted(list(joint_cols.values()) + [c for cols in marker_cols.values() for c in cols.values()])
+    used = sorted(list(joint_cols.values())
+                  + [c for cols in marker_cols.values() for c in cols.values()])
 
     def lines_of_data():
         if data_lines is not None:
@@ -301,7 +309,8 @@ def read_csv(path: str | os.PathLike, markers: dict[int, str], joint_names: list
 
     try:
         if data_lines is not None:
-            source, skip = data_lines, 0
+            source: list[str] | io.BytesIO = data_lines
+            skip = 0
         else:
             source, skip = io.BytesIO(raw), lineno
         values = np.loadtxt(source, delimiter=",", quotechar='"', usecols=used, dtype=float,
@@ -380,7 +389,9 @@ def write_csv(meas: Measurements, path: str | os.PathLike, overwrite: bool = Fal
     header, cols = [], []
     for m in meas.markers:
         if m.contact is not None:  # a tool-point marker: its target number (and distance)
+            assert m.target is not None  # (a tool-point marker's targets)
             if m.contact == "distance":
+                assert m.distance is not None
                 header += [f"dist{m.index}", f"pivot{m.index}"]
                 cols.append(np.column_stack([m.distance, m.target]))
             else:
