@@ -114,7 +114,10 @@ def estimate_sigmas(problem: Problem, x: np.ndarray | None, n_free: int, robust:
     inflate the scale that a robust loss measures them against. ``residuals``: the weighted
     residual vector to use instead of those at ``x``.
     """
-    r = problem.residuals(x, jacobian=False)[0] if residuals is None else residuals
+    if residuals is None:
+        assert x is not None  # (where to evaluate them, without residuals)
+        residuals = problem.residuals(x, jacobian=False)[0]
+    r = residuals
     m = problem.n_measurement_residuals
     share = max(1e-9, 1.0 - n_free / m)
 
@@ -303,21 +306,22 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     prob = build_problem(robot, meas, kind, sigmas=sigmas, base=base, markers=markers,
                          known=known, residual=residual, subset=subset, **kw)
     x0 = np.zeros(prob.n)
-    same = start is not None and start.problem.names == prob.names
+    # a start of the same model (its parameters' names), or None
+    same = start if start is not None and start.problem.names == prob.names else None
     at0: dict = {}
-    if same and _same_references(start.problem, prob) and start.rtol == rtol:
+    if same is not None and _same_references(same.problem, prob) and same.rtol == rtol:
         # the same model, poses and frames with other weights: scaling the position and
         # orientation rows by positive factors changes no linear relation between the
         # Jacobian's columns, so the base parameter set is the start's (only a margin at
         # the rtol threshold could move, and the conditioning by the ratio's change)
-        ida = start.identifiability
+        ida = same.identifiability
     else:
         ida = _analysis(prob, at0, rtol)
     if prob.n_residuals <= ida.rank:
         raise NotEnoughData(len(meas), ida.rank, prob.equations_per_pose, source=meas.source,
                             n_requested=prob.n)
-    if same:
-        x0 = np.where(ida.free, start.x, 0.0)
+    if same is not None:
+        x0 = np.where(ida.free, same.x, 0.0)
     elif first_weights and sigmas.estimated and prob.residual_kind == "pose":
         J0 = _nominal_jacobian(prob, at0)
         prob.sigmas = linearized_sigmas(prob, ida.free, at0["r"], J0, robust=loss != "linear")

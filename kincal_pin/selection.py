@@ -87,7 +87,8 @@ class Selection:
             if s.score is None:
                 lines.append(f"  {s.kind:8s} not fitted: {s.note}")
                 continue
-            ori = "-" if s.orientation_rms_rad is None else f"{np.rad2deg(s.orientation_rms_rad):.4f}"
+            ori = ("-" if s.orientation_rms_rad is None
+                   else f"{np.rad2deg(s.orientation_rms_rad):.4f}")
             pos = "-" if s.position_rms_m is None else f"{1e3 * s.position_rms_m:.4f}"
             mark = "  <- chosen" if s.kind == self.chosen else ""
             lines.append(f"  {s.kind:8s} {s.n_parameters:6d} {s.n_identifiable:6d} "
@@ -287,25 +288,25 @@ def choose(options: FitOptions, candidates, k: int | None = None, progress=None,
         # the prior's width by the same folds: from the widest (nearest the full model)
         # inward, while the score improves
         base_prior = np.asarray(options.prior if options.prior is not None else PRIOR, float)
-        tried = []
+        tried: list[tuple[float, float, CandidateScore]] = []  # (scale, score, its figures)
         for f in PRIOR_SCALES:
             if progress:
                 progress(f"{scheme}: {kind}, prior x{f:g}")
             sc = score(kind, tuple(base_prior * f))
             if sc.score is None:
                 break
-            tried.append((f, sc))
-            if len(tried) > 1 and sc.score >= tried[-2][1].score:
+            tried.append((f, sc.score, sc))
+            if len(tried) > 1 and sc.score >= tried[-2][1]:
                 break
         if not tried:
             sel.scores.append(sc)
             continue
-        f, sc = min(tried, key=lambda t: t[1].score)
+        f, _, sc = min(tried, key=lambda t: t[1])
         sel.shrunk_prior = tuple(float(v) for v in base_prior * f)
         sc.note = (f"prior {1e3 * sel.shrunk_prior[0]:.3g} mm / "
                    f"{np.rad2deg(sel.shrunk_prior[1]):.3g} deg (x{f:g} of "
                    f"{1e3 * base_prior[0]:.3g} mm / {np.rad2deg(base_prior[1]):.3g} deg) chosen "
-                   "by these folds; scores " + ", ".join(f"x{g:g} {t.score:.4g}" for g, t in tried))
+                   "by these folds; scores " + ", ".join(f"x{g:g} {s:.4g}" for g, s, _ in tried))
         sel.scores.append(sc)
     fitted = [s for s in sel.scores if s.score is not None]
     if not fitted:
