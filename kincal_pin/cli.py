@@ -37,7 +37,8 @@ class _Parser(argparse.ArgumentParser):
 #: (``-n 1000000000``) into an error at once instead of hours of work or gigabytes of memory.
 #: ``KINCAL_LIMITS=off`` in the environment lifts them all, deliberately.
 LIMITS = {"poses": 10**6, "samples": 10**6, "candidates": 10**6, "population": 10**4,
-          "generations": 10**5, "iterations": 10**5, "folds": 1000, "workers": 4 * (os.cpu_count() or 1)}
+          "generations": 10**5, "iterations": 10**5, "folds": 1000,
+          "workers": 4 * (os.cpu_count() or 1)}
 LIMITS_ENV = "KINCAL_LIMITS"
 LIMITS_HELP = (f"Counts are bounded (poses and -n {LIMITS['poses']:.0e}, --samples "
                f"{LIMITS['samples']:.0e}, --candidates {LIMITS['candidates']:.0e}, --population "
@@ -120,7 +121,7 @@ def _count(limit):
 
 
 def _markers(items) -> dict[int, str]:
-    out = {}
+    out: dict[int, str] = {}
     for it in items or []:
         k, sep, link = it.partition("=")
         k, link = k.strip(), link.strip()
@@ -147,7 +148,8 @@ def _xacro_args(items) -> dict:
 
 def _load(args):
     from .robot import load_robot
-    return load_robot(args.robot, package_dirs=args.package_dir or (), **_xacro_args(args.xacro_arg))
+    return load_robot(args.robot, package_dirs=args.package_dir or (),
+                      **_xacro_args(args.xacro_arg))
 
 
 def _regular_inputs(*items) -> None:
@@ -176,10 +178,12 @@ class _ParamsChoices:
 
 
 def _add_robot_args(p):
-    p.add_argument("robot", metavar="ROBOT", help="URDF/xacro file, robots/ name or example-robot-data name")
+    p.add_argument("robot", metavar="ROBOT",
+                   help="URDF/xacro file, robots/ name or example-robot-data name")
     p.add_argument("--package-dir", action="append", metavar="DIR",
                    help="folder to resolve $(find pkg) and package:// against (repeatable)")
-    p.add_argument("--xacro-arg", action="append", metavar="NAME=VALUE", help="xacro argument (repeatable)")
+    p.add_argument("--xacro-arg", action="append", metavar="NAME=VALUE",
+                   help="xacro argument (repeatable)")
 
 
 def _add_bag_args(p, calibrate: bool):
@@ -228,10 +232,9 @@ def _bag_inputs(path) -> list:
 
 def cmd_calibrate(args) -> int:
     from .calibrate import calibrate
+    from .io.files import check_outputs
     from .measurements import read_csv
     from .problem import Sigmas
-
-    from .io.files import check_outputs
 
     if args.joint_space is not None:  # seed 002 eq. 39: joint angles, no markers
         return _calibrate_joint_space(args)
@@ -516,7 +519,8 @@ def _simulate(robot, args, markers, seed, n, sim_truth=None):
     tol = None
     if args.tolerance_mm is not None or args.tolerance_deg is not None:
         tol = (DEFAULT_TOLERANCE[0] if args.tolerance_mm is None else args.tolerance_mm * 1e-3,
-               DEFAULT_TOLERANCE[1] if args.tolerance_deg is None else np.deg2rad(args.tolerance_deg))
+               DEFAULT_TOLERANCE[1] if args.tolerance_deg is None
+               else np.deg2rad(args.tolerance_deg))
     return simulate(robot, n, markers, params=args.params, orientation=not args.position_only,
                     tolerance=tol, draw=args.draw,
                     noise=(args.noise_mm * 1e-3, np.deg2rad(args.noise_deg)), seed=seed, **kw)
@@ -568,11 +572,9 @@ def _simulate_attained(args, robot, markers) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from .io.files import atomic_write_text
+    from .io.files import atomic_write_text, check_outputs
     from .measurements import write_csv
     from .registry import REGISTRY
-
-    from .io.files import check_outputs
 
     markers = _markers(args.marker)
     robot = _load(args)
@@ -708,7 +710,8 @@ def cmd_view(args) -> int:
                 from .view.scene import robot_static_html
                 page = robot_static_html(robot, q_act, loops=not args.no_residuals)
             else:
-                page = static_html(data, residuals=not args.no_residuals, split=args.split, pose=args.pose)
+                page = static_html(data, residuals=not args.no_residuals, split=args.split,
+                                   pose=args.pose)
         w = dict(overwrite=args.overwrite, protect=inputs)
         if args.static:
             print(f"wrote {atomic_write_text(args.static, page, **w)}")
@@ -720,7 +723,8 @@ def cmd_view(args) -> int:
             with tempfile.TemporaryDirectory() as tmp:
                 page_path = Path(tmp) / "scene.html"
                 page_path.write_text(page)
-                shot = screenshot(page_path, Path(tmp) / "scene.png", size=(args.width, args.height))
+                shot = screenshot(page_path, Path(tmp) / "scene.png",
+                                  size=(args.width, args.height))
                 atomic_write_bytes(args.png, Path(shot).read_bytes(), **w)
             print(f"wrote {args.png}")
         return 0
@@ -738,7 +742,8 @@ def cmd_view(args) -> int:
             from .view.scene import draw_robot
             print("\n".join(draw_robot(vis, robot, q_act)))
         else:
-            legend = SceneBuilder(data, args.split).draw(vis, residuals=not args.no_residuals, pose=args.pose)
+            legend = SceneBuilder(data, args.split).draw(vis, residuals=not args.no_residuals,
+                                                         pose=args.pose)
             print("\n".join(legend.lines()))
         print(f"meshcat viewer: {vis.url()}  (Ctrl-C to stop)", flush=True)
         try:
@@ -829,7 +834,9 @@ def cmd_sensitivity(args) -> int:
                     workers=args.workers)
     print(s.table())
     if args.json:
-        print(f"wrote {atomic_write_text(args.json, json.dumps(s.to_dict(), indent=1), overwrite=args.overwrite)}")
+        wrote = atomic_write_text(args.json, json.dumps(s.to_dict(), indent=1),
+                                  overwrite=args.overwrite)
+        print(f"wrote {wrote}")
     if args.png:
         print(f"wrote {s.plot(args.png, overwrite=args.overwrite)}")
     return 0
@@ -892,8 +899,7 @@ def cmd_plan(args) -> int:
 
 def cmd_compensate(args) -> int:
     """Compensated commands for targets (or a taught program) from a calibration result."""
-    from .compensation import (IKOptions, compensate, map_program, read_program,
-                               read_targets)
+    from .compensation import IKOptions, compensate, map_program, read_program, read_targets
     from .compensation.model import CalibratedTool
     from .io.files import atomic_write_text, check_outputs
 
@@ -933,7 +939,7 @@ def cmd_compensate(args) -> int:
     return 0
 
 
-def _se3(v) -> "object":
+def _se3(v) -> object:
     from .rotations import rpy_se3
     return rpy_se3(v[:3], v[3:6])
 
@@ -970,7 +976,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(c)
     c.add_argument("data", metavar="DATA.csv", nargs="?",
                    help="the measurement CSV (or --bag REC)")
-    c.add_argument("--marker", action="append", metavar="K=LINK", help="link carrying marker K (repeatable)")
+    c.add_argument("--marker", action="append", metavar="K=LINK",
+                   help="link carrying marker K (repeatable)")
     c.add_argument("--validate", metavar="VAL.csv", help="held-out measurements for the report")
     c.add_argument("--params", default="auto", choices=_ParamsChoices(), metavar="MODEL|NAMES",
                    help="error model: auto = cross-validated choice (default); "
@@ -989,8 +996,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "Levenberg-Marquardt, the dogleg past condition 1e4), minpack, trf, dogbox; or "
                    "a global optimizer for the final fit (ga, pso, qpso, sapso, de), searching "
                    "within the parameters' tolerances, then polished by LM (--no-refine: not)")
-    c.add_argument("--population", type=_count("population"), default=40, help="global optimizers' population")
-    c.add_argument("--generations", type=_count("generations"), default=100, help="global optimizers' generations")
+    c.add_argument("--population", type=_count("population"), default=40,
+                   help="global optimizers' population")
+    c.add_argument("--generations", type=_count("generations"), default=100,
+                   help="global optimizers' generations")
     c.add_argument("--seed", type=_seed, default=0, help="global optimizers' random seed")
     c.add_argument("--no-refine", action="store_true",
                    help="keep the global optimizer's best point (no LM polish)")
@@ -1014,12 +1023,16 @@ def build_parser() -> argparse.ArgumentParser:
                    "(acquisition); auto = acquisition when the CSV has a time column")
     c.add_argument("--folds", type=_number(int, 1, what="a whole number", limit="folds"),
                    help="k of k-fold CV, >= 2 (default LOO up to 30 poses, else 5)")
-    c.add_argument("--sigma-position", type=POSITIVE, metavar="M", help="position noise [m] (default: estimated)")
-    c.add_argument("--sigma-orientation", type=POSITIVE, metavar="DEG", help="orientation noise [deg] (default: estimated)")
+    c.add_argument("--sigma-position", type=POSITIVE, metavar="M",
+                   help="position noise [m] (default: estimated)")
+    c.add_argument("--sigma-orientation", type=POSITIVE, metavar="DEG",
+                   help="orientation noise [deg] (default: estimated)")
     c.add_argument("--plausible-mm", type=POSITIVE, default=20.0, metavar="MM",
-                   help="length corrections beyond this are flagged as implausible [mm] (default 20)")
+                   help="length corrections beyond this are flagged as implausible [mm] "
+                        "(default 20)")
     c.add_argument("--plausible-deg", type=POSITIVE, default=2.0, metavar="DEG",
-                   help="angle corrections beyond this are flagged as implausible [deg] (default 2)")
+                   help="angle corrections beyond this are flagged as implausible [deg] "
+                        "(default 2)")
     _add_known_frames_args(c)
     c.add_argument("--export-urdf", metavar="OUT.urdf", help="write the corrected URDF")
     c.add_argument("--export-yaml", metavar="OUT.yaml",
@@ -1174,7 +1187,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "--static/--png, starts a live viewer on 127.0.0.1 and prints its URL.")
     v.add_argument("result", metavar="RESULT.json|ROBOT",
                    help="a result file, or a robot (drawn alone, loops closed and marked)")
-    v.add_argument("--actuated", metavar="V1,V2,...", help="actuated joint values for a robot [rad, m]")
+    v.add_argument("--actuated", metavar="V1,V2,...",
+                   help="actuated joint values for a robot [rad, m]")
     v.add_argument("--package-dir", action="append", metavar="DIR",
                    help="folder the robot may read from, besides its own (repeatable); the "
                    "package folders a result file records are not used")
@@ -1208,7 +1222,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "largest marker position [mm] and orientation [deg] error each causes, "
                         "ranked, and the reduced parameter set.")
     _add_robot_args(se)
-    se.add_argument("--marker", required=True, metavar="LINK", help="the link whose pose is the output")
+    se.add_argument("--marker", required=True, metavar="LINK",
+                    help="the link whose pose is the output")
     se.add_argument("--params", default=None, choices=models.names(geometric=True),
                     help="the parameters studied (default: the robot's declared ones, else full)")
     se.add_argument("-M", "--samples", type=_count("samples"), default=1000,
@@ -1220,7 +1235,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="serial (this process, default), local (a pool of processes on this "
                     "machine) or an existing Dask scheduler's address (tcp://host:8786, needs "
                     "pip install 'kincal_pin[dask]'); the result is the same")
-    se.add_argument("--workers", type=_count("workers"), help="local pool's processes (default: cores)")
+    se.add_argument("--workers", type=_count("workers"),
+                    help="local pool's processes (default: cores)")
     se.add_argument("--png", metavar="OUT.png", help="bar chart of the ranking")
     se.add_argument("--json", metavar="OUT.json")
     se.add_argument("--overwrite", action="store_true")
@@ -1253,7 +1269,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="minimum joint-space distance between planned poses [rad]")
     pl.add_argument("--noise-mm", type=POSITIVE, default=0.05, help="position noise std [mm]")
     pl.add_argument("--noise-deg", type=POSITIVE, default=0.01, help="orientation noise std [deg]")
-    pl.add_argument("--position-only", action="store_true", help="the sensor measures positions only")
+    pl.add_argument("--position-only", action="store_true",
+                    help="the sensor measures positions only")
     pl.add_argument("--no-collisions", action="store_true",
                     help="keep candidates in self-collision (default: rejected where the URDF "
                     "has collision geometry)")
@@ -1351,8 +1368,11 @@ def main(argv=None) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("always", KincalWarning)
             warnings.simplefilter("always", RobotWarning)
-            warnings.showwarning = lambda m, c, f, l, file=None, line=None: print(
-                f"warning: {m}", file=sys.stderr)
+
+            def showwarning(message, category, filename, lineno, file=None, line=None):
+                print(f"warning: {message}", file=sys.stderr)
+
+            warnings.showwarning = showwarning
             from .console import showing
             with showing():  # the library's messages and progress bars, for this command
                 return args.func(args)
@@ -1369,8 +1389,8 @@ def main(argv=None) -> int:
     except Exception as exc:  # a bug of ours, or an input nothing above checks: still one line
         if os.environ.get("KINCAL_DEBUG") == "1":
             raise
-        print(f"kincal: error: unexpected {type(exc).__name__}: {_one_line(exc)} (please report it; "
-              "KINCAL_DEBUG=1 shows where)", file=sys.stderr)
+        print(f"kincal: error: unexpected {type(exc).__name__}: {_one_line(exc)} "
+              "(please report it; KINCAL_DEBUG=1 shows where)", file=sys.stderr)
         return 2
 
 

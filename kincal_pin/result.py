@@ -11,10 +11,11 @@ import pinocchio as pin
 
 from .fit import Fit
 from .io.files import atomic_write_text
+from .measurements.dataset import Measurements
 from .parameters.base import display
 from .problem import Sigmas
-from .rotations import matrix_to_rpy
 from .robot import Robot
+from .rotations import matrix_to_rpy
 from .selection import Selection
 
 
@@ -102,7 +103,7 @@ class CalibrationResult:
     notes: list = field(default_factory=list)
     n_train: int = 0
     n_validation: int = 0
-    validation: object = None
+    validation: Measurements | None = None
     #: plausibility findings (``kincal_pin.diagnostics``); empty when nothing looks wrong
     diagnostics: list = field(default_factory=list)
     #: the whole calibration: residual evaluations (every fit, fold and metric), wall time [s]
@@ -187,7 +188,8 @@ class CalibrationResult:
             "marker_on_link": {str(k): se3_dict(v) for k, v in self.markers.items()},
             # the tool-point kinds' targets (planes: unit normal and offset [m]; points and
             # pivots [m]) in the robot's base frame
-            "targets": {k: v.tolist() for k, v in self.fit.problem.target_values(self.fit.x).items()},
+            "targets": {k: v.tolist()
+                        for k, v in self.fit.problem.target_values(self.fit.x).items()},
             "frames_only": {"base_in_sensor": se3_dict(self.frames_fit.base_placement()),
                             "marker_on_link": {str(k): se3_dict(v) for k, v in
                                                self.frames_fit.marker_placements().items()},
@@ -227,7 +229,7 @@ class CalibrationResult:
     def input_files(self) -> list:
         """Every file this result was made from (robot description and includes, CSVs):
         no output may replace one."""
-        files = list(self.robot.input_files)
+        files: list[str | os.PathLike] = list(self.robot.input_files)
         for m in (self.fit.problem.meas, self.validation):
             if m is not None and m.source not in ("arrays", "simulation", "result file"):
                 files.append(m.source)
@@ -263,7 +265,8 @@ class CalibrationResult:
         ida = self.fit.identifiability
         L = [f"kincal_pin calibration of {self.robot.name} ({self.robot.source})",
              f"  {self.n_train} training poses, {self.n_validation} validation poses; markers: "
-             + ", ".join(f"{m.index} on {m.frame} ({m.kind})" for m in self.fit.problem.meas.markers),
+             + ", ".join(f"{m.index} on {m.frame} ({m.kind})"
+                         for m in self.fit.problem.meas.markers),
              *([f"  payload {self.fit.problem.meas.payload_kg:.4g} kg at the "
                 f"{self.fit.problem.meas.markers[0].frame} origin (in the gravity torques)"]
                if self.fit.problem.meas.payload_kg else []),
@@ -306,7 +309,8 @@ class CalibrationResult:
                     f"{1e3 * p['norm']['max']:9.4f}" if p else f"{'-':>9s} {'-':>9s} {'-':>9s}"))
                 o = fig["orientation_rad"]
                 if o:
-                    line += f"   {np.rad2deg(o['norm']['rms']):8.4f} {np.rad2deg(o['norm']['max']):8.4f}"
+                    line += (f"   {np.rad2deg(o['norm']['rms']):8.4f}"
+                             f" {np.rad2deg(o['norm']['max']):8.4f}")
                 L.append(line)
         if self.fit.covariance_problem:
             L += ["", "parameters (value; no standard errors: the covariance is not to be "
@@ -322,7 +326,8 @@ class CalibrationResult:
         L += ["", "base in sensor frame: xyz [m] " + np.array2string(B.translation, precision=5)
               + ", rpy [rad] " + np.array2string(matrix_to_rpy(B.rotation), precision=5)]
         for k, M in self.markers.items():
-            L.append(f"marker {k} on its link: xyz [m] " + np.array2string(M.translation, precision=5)
+            L.append(f"marker {k} on its link: xyz [m] "
+                     + np.array2string(M.translation, precision=5)
                      + ", rpy [rad] " + np.array2string(matrix_to_rpy(M.rotation), precision=5))
         corr = self.fit.correlations()
         if corr:
@@ -332,7 +337,8 @@ class CalibrationResult:
                  f"(final fit: {self.fit.solution.nfev} evaluations): {self.fit.solution.message}")
         if self.totals:
             L.append(f"the whole calibration: {self.totals['residual_evaluations']} residual "
-                     f"evaluations (every fit, fold and figure) in {self.totals['wall_time_s']:.2f} s")
+                     "evaluations (every fit, fold and figure) in "
+                     f"{self.totals['wall_time_s']:.2f} s")
         if self.notes:
             L += ["", "notes:"] + [f"  - {n}" for n in self.notes]
         return "\n".join(L)

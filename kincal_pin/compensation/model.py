@@ -69,7 +69,7 @@ class ToolChain:
         self._A = M.inverse().action
 
     @classmethod
-    def of(cls, side: ToolSide) -> "ToolChain":
+    def of(cls, side: ToolSide) -> ToolChain:
         return cls(side.chain, side.M)
 
     def poses(self, readings):
@@ -139,10 +139,10 @@ class CalibratedTool:
                                 kin.chain(nmodel, ndv, self.fid),
                                 kin.closed_form_inverse(nmodel, ndv, self.fid))
         self.sigmas = (float(d["sigmas"]["position_m"]), float(d["sigmas"]["orientation_rad"]))
-        self._covariance = None
+        self._covariance: np.ndarray | None = None
 
     @classmethod
-    def of(cls, result, marker: int | None = None, package_dirs=()) -> "CalibratedTool":
+    def of(cls, result, marker: int | None = None, package_dirs=()) -> CalibratedTool:
         """From a ``CalibrationResult``, a result file's path, or a result dict."""
         from ..view.data import ResultData
         if isinstance(result, (str, os.PathLike)):

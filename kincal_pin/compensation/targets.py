@@ -23,16 +23,16 @@ unless comments come first).
 
 from __future__ import annotations
 
-import io
 import csv
+import io
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from ..errors import MeasurementError, UnknownJoint
-from ..rotations import matrix_to_rpy, rpy_to_matrix
 from ..measurements.csv_io import read_table, table_numbers
+from ..rotations import matrix_to_rpy, rpy_to_matrix
 
 POSITION = ("x_m", "y_m", "z_m")
 RPY = {"deg": ("roll_deg", "pitch_deg", "yaw_deg"), "rad": ("roll_rad", "pitch_rad", "yaw_rad")}
@@ -128,7 +128,8 @@ def read_targets(path, joint_names) -> Targets:
     seen = set()
     for h in header:
         if h and h in seen:
-            raise MeasurementError(f"column {h!r} appears twice", source=src, row=int(linenos[0]) - 1)
+            raise MeasurementError(f"column {h!r} appears twice", source=src,
+                                   row=int(linenos[0]) - 1)
         seen.add(h)
     missing = [c for c in POSITION if c not in header]
     if missing:
@@ -140,7 +141,7 @@ def read_targets(path, joint_names) -> Targets:
         raise MeasurementError(f"orientation given twice ({' and '.join(kinds)}): give one of "
                                "roll/pitch/yaw or a quaternion", source=src)
     kind = kinds[0] if kinds else None
-    ocols = {"rpy_deg": RPY["deg"], "rpy_rad": RPY["rad"], "quaternion": QUATERNION}.get(kind, ())
+    ocols = orientation_columns(kind)
     lack = [c for c in ocols if c not in header]
     if lack:
         raise MeasurementError(f"orientation columns incomplete: missing {', '.join(lack)}",
@@ -171,7 +172,8 @@ def _ids(src, header, body, linenos) -> list | None:
     if "pose" not in header:
         return None
     c = header.index("pose")
-    ids, first = [], {}
+    ids: list[str] = []
+    first: dict[str, int] = {}  # pose id: its row
     for line, row in zip(body, linenos, strict=True):
         cells = next(csv.reader([line]))
         pid = cells[c].strip() if c < len(cells) else ""
@@ -199,6 +201,8 @@ def read_program(path, joint_names) -> tuple[np.ndarray, np.ndarray]:
 
 
 def orientation_columns(kind: str | None) -> tuple:
+    if kind is None:
+        return ()
     return {"rpy_deg": RPY["deg"], "rpy_rad": RPY["rad"], "quaternion": QUATERNION}.get(kind, ())
 
 
