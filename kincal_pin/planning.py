@@ -135,7 +135,7 @@ class Plan:
             pts = [(r["n"], 1e3 * r[f"{key}_position_rms_m"]) for r in self.curve
                    if r[f"{key}_position_rms_m"] is not None]
             if pts:
-                ax.plot(*zip(*pts), style, label=f"{key} poses")
+                ax.plot(*zip(*pts, strict=True), style, label=f"{key} poses")
         ax.axhline(1e3 * self.noise[0] * np.sqrt(3), color="grey", lw=0.8,
                    label="noise floor (perfect model)")
         ax.axvline(len(self.q), color="k", lw=0.6, ls=":")
@@ -214,16 +214,17 @@ def _criterion(kind: str, M: np.ndarray, m_rows: int, W: np.ndarray | None = Non
 
 def _gains(Minv, Jc, kind, W=None):
     """Criterion gain of adding each candidate, batched: D, the log-det increase; A (W = I)
-    and I, the decrease of trace(W M^-1) (Woodbury: trace(W M^-1 J^T (I + J M^-1 J^T)^-1 J M^-1))."""
+    and I, the decrease of trace(W M^-1) (Woodbury:
+    trace(W M^-1 J^T (I + J M^-1 J^T)^-1 J M^-1))."""
     n, k, p = Jc.shape
     T = (Jc.reshape(n * k, p) @ Minv).reshape(n, k, p)  # J M^-1, one BLAS product
     S = T @ Jc.transpose(0, 2, 1)
-    I = np.eye(k)
+    eye = np.eye(k)
     if kind in ("A", "I"):
-        X = np.linalg.solve(I + S, T)
+        X = np.linalg.solve(eye + S, T)
         TW = T if kind == "A" else (T.reshape(n * k, p) @ W).reshape(n, k, p)
         return np.einsum("nkq,nkq->n", TW, X)
-    sign, ld = np.linalg.slogdet(I + S)
+    sign, ld = np.linalg.slogdet(eye + S)
     return np.where(sign > 0, ld, -np.inf)
 
 
@@ -273,7 +274,7 @@ def design_bound(Jc: np.ndarray, W: np.ndarray, n: int, iterations: int = 60,
 
 
 def collision_checker(robot: Robot, srdf: str | os.PathLike | None = None,
-                      notes: list | None = None):
+                      notes: list | None = None) -> _CollisionCheck | None:
     """A function ``colliding(q (N, J)) -> (N,) bool`` from the URDF's collision geometry
     (Pinocchio's collision model, coal), or None when the robot has none.
 
@@ -311,6 +312,7 @@ def collision_checker(robot: Robot, srdf: str | os.PathLike | None = None,
     geom.addAllCollisionPairs()
     if srdf is not None:
         from pathlib import Path
+
         from .errors import RobotLoadError
         from .io.files import InputFileError, read_input_bytes
         try:  # a regular file only: a pipe or a device would block or never end
@@ -326,17 +328,25 @@ def collision_checker(robot: Robot, srdf: str | os.PathLike | None = None,
         j2 = geom.geometryObjects[cp.second].parentJoint
         if j1 == j2 or model.parents[j1] == j2 or model.parents[j2] == j1:
             geom.removeCollisionPair(cp)
-    gdata, data = pin.GeometryData(geom), model.createData()
+    return _CollisionCheck(robot, model, geom)
 
-    def colliding(q, configurations: bool = False):
+
+class _CollisionCheck:
+    """``colliding(q) -> (N,) bool`` of ``collision_checker``; ``n_pairs``: the geometry
+    pairs it checks."""
+
+    def __init__(self, robot: Robot, model: pin.Model, geom: pin.GeometryModel):
+        self.robot, self.model, self.geom = robot, model, geom
+        self.gdata, self.data = pin.GeometryData(geom), model.createData()
+        self.n_pairs = len(geom.collisionPairs)
+
+    def __call__(self, q, configurations: bool = False) -> np.ndarray:
         """``q``: (N, J) joint readings, or with ``configurations`` (N, nq) full
         configurations (a closed-loop robot's, loops closed)."""
         qs = (np.atleast_2d(q) if configurations else
-              np.array([robot.configuration(a) for a in np.atleast_2d(q)]))
-        return np.array([pin.computeCollisions(model, data, geom, gdata, qi, True) for qi in qs])
-
-    colliding.n_pairs = len(geom.collisionPairs)
-    return colliding
+              np.array([self.robot.configuration(a) for a in np.atleast_2d(q)]))
+        return np.array([pin.computeCollisions(self.model, self.data, self.geom, self.gdata,
+                                               qi, True) for qi in qs])
 
 
 def check_volume(box=None, cone=None, names=("box", "cone")) -> None:
@@ -348,15 +358,16 @@ def check_volume(box=None, cone=None, names=("box", "cone")) -> None:
         if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite([lo, hi])):
             raise InvalidArgument(f"{names[0]}: expected (xmin, ymin, zmin), (xmax, ymax, zmax), "
                                   "six finite numbers [m]")
-        for a, l, h in zip("xyz", lo, hi):
-            if not l < h:
-                raise InvalidArgument(f"{names[0]}: {a}min {l:g} is not below {a}max {h:g}; "
+        for a, low, h in zip("xyz", lo, hi, strict=True):
+            if not low < h:
+                raise InvalidArgument(f"{names[0]}: {a}min {low:g} is not below {a}max {h:g}; "
                                       "give XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX [m]")
     if cone is not None:
         apex, axis, half, rng = cone
         axis = np.asarray(axis, float)
         if axis.shape != (3,) or not np.all(np.isfinite(axis)) or not np.linalg.norm(axis) > 0:
-            raise InvalidArgument(f"{names[1]}: the axis ({', '.join(f'{v:g}' for v in np.ravel(axis))}) "
+            shown = ", ".join(f"{v:g}" for v in np.ravel(axis))
+            raise InvalidArgument(f"{names[1]}: the axis ({shown}) "
                                   "must be a non-zero direction")
         if not 0 < half <= np.pi:
             raise InvalidArgument(f"{names[1]}: half angle {np.rad2deg(half):g} deg must be "
@@ -438,20 +449,22 @@ def _plan(robot, n, markers, params, candidates, criterion, noise, orientation, 
           collisions, srdf, box, cone, verbose, contacts, targets, predict_at) -> Plan:
     check_volume(box, cone)
     if criterion not in CRITERIA:
-        raise InvalidArgument(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)}")
+        raise InvalidArgument(f"unknown criterion {criterion!r}; choose one of "
+                              f"{', '.join(CRITERIA)}")
     for link in markers.values():  # an unknown link is named before any sampling
         robot.frame_id(link)
     names = robot.reading_names
     say = stage_messages(log, "plan", verbose)
 
     rng = np.random.default_rng(seed)
-    rejected, notes = {}, []
+    rejected: dict[str, int] = {}  # why: how many candidates
+    notes: list[str] = []
     kin = robot.kinematics
     if candidate_q is None:
         # within the limits (a closed-loop robot's: closing on the reference branch, clear of
         # singularities all along the path)
         say(f"sampling {candidates} candidates")
-        refused = {}
+        refused: dict[str, int] = {}
         cand = kin.sample(candidates, rng, min_singularity=SINGULAR, refused=refused)
         rejected.update({f"sampling: {k}": v for k, v in refused.items() if v})
     else:
@@ -481,6 +494,7 @@ def _plan(robot, n, markers, params, candidates, criterion, noise, orientation, 
             closed = None if closed is None else closed[~hit]
     if evaluate is None and (box is not None or cone is not None):
         data = robot.model.createData()
+        assert closed is not None  # (closed above for the volume test)
         keep = np.ones(len(cand), bool)
         for k, link in markers.items():
             fid = robot.frame_id(link)
@@ -497,7 +511,8 @@ def _plan(robot, n, markers, params, candidates, criterion, noise, orientation, 
         say("rejected: " + ", ".join(f"{v} {k}" for k, v in rejected.items()))
     if evaluate is None and not 0 < n <= len(cand):
         raise InvalidArgument(f"cannot plan {n} poses from {len(cand)} candidates"
-                              + (f" ({', '.join(f'{v} rejected: {k}' for k, v in rejected.items())})"
+                              + (" (" + ", ".join(f"{v} rejected: {k}"
+                                                  for k, v in rejected.items()) + ")"
                                  if rejected else ""))
     sig = Sigmas(noise[0], noise[1], estimated=False)
     base = pin.SE3.Identity() if base is None else base
@@ -620,7 +635,7 @@ def _plan(robot, n, markers, params, candidates, criterion, noise, orientation, 
         planned = greedy_order[:m] if m <= n else greedy_order + list(rng.choice(
             np.setdiff1d(np.arange(len(cand)), greedy_order), m - n, replace=False))
         rand = rng.choice(len(cand), m, replace=False)
-        row = {"n": int(m)}
+        row: dict[str, float | None] = {"n": int(m)}
         for key, idx in (("planned", planned), ("random", rand)):
             Mm = sum(Jc[i].T @ Jc[i] for i in idx)
             try:
@@ -637,8 +652,9 @@ def _plan(robot, n, markers, params, candidates, criterion, noise, orientation, 
                                else kin.close(cand[chosen_arr])[0], SINGULAR)
     say("done")
     return Plan(names, cand[chosen_arr], orig[chosen_arr], criterion, float(value),
-                {nm: float(s) for nm, s in zip(pnames, std)}, pred, curve, tuple(noise),
-                len(cand), closest, rejected, {nm: str(u) for nm, u in zip(pnames, unit)},
+                {nm: float(s) for nm, s in zip(pnames, std, strict=False)}, pred, curve,
+                tuple(noise), len(cand), closest, rejected,
+                {nm: str(u) for nm, u in zip(pnames, unit, strict=False)},
                 singular, bound, notes)
 
 
@@ -649,9 +665,9 @@ def _predict(Jw: np.ndarray, cov: np.ndarray, noise: tuple, layout) -> dict:
     n, k, p = Jw.shape
     T = (Jw.reshape(n * k, p) @ cov).reshape(n, k, p)
     diag = np.einsum("nkp,nkp->nk", T, Jw)  # diagonal of J cov J^T, weighted units
-    out = {"position_m": None, "orientation_rad": None}
+    out: dict[str, float | None] = {"position_m": None, "orientation_rad": None}
     sig = {"position": noise[0], "orientation": noise[1]}
-    parts = {"position": [], "orientation": []}
+    parts: dict[str, list[np.ndarray]] = {"position": [], "orientation": []}
     for b, cols in layout.pose_row_blocks():
         s2 = sig[b.sigma] ** 2
         parts[b.sigma].append(diag[:, cols].sum(1) * s2 + b.per_pose * s2)
