@@ -286,7 +286,10 @@ def axis_effects(fit, align: bool = True) -> list[tuple[str, float, float]]:
     if not joints:
         return []
     q_ref = kin.reference_configuration()
-    nominal = _axis_lines(prob, np.zeros_like(fit.x), joints, q_ref)
+    key = tuple(joints)
+    if key not in prob._nominal_axes:  # the nominal model's, the same at every check
+        prob._nominal_axes[key] = _axis_lines(prob, np.zeros_like(fit.x), joints, q_ref)
+    nominal = prob._nominal_axes[key]
     calibrated = _axis_lines(prob, fit.x, joints, q_ref)
     R, t = np.eye(3), np.zeros(3)
     if align and not getattr(prob.base, "known", False) and len(joints) > 1:
