@@ -436,7 +436,8 @@ def cmd_report(args) -> int:
 
 
 def cmd_sensitivity(args) -> int:
-    """One-at-a-time Monte Carlo sensitivity of a marker to each parameter (seed 002 eq. 37)."""
+    """One-at-a-time Monte Carlo sensitivity of a marker (or, in joint space, of predicted
+    actuated joints) to each parameter (seed 002 section 3, eq. 37)."""
     import json
 
     from .io.files import atomic_write_text, check_outputs
@@ -444,8 +445,21 @@ def cmd_sensitivity(args) -> int:
     robot = _load(args)
     check_outputs({"--png": args.png, "--json": args.json}, list(robot.input_files),
                   args.overwrite)
+    joint_space = None
+    if args.measured or args.predicted:
+        split = lambda v: [t.strip() for t in (v or "").split(",") if t.strip()]  # noqa: E731
+        joint_space = {"measured": split(args.measured), "predicted": split(args.predicted)}
+        if not joint_space["measured"] or not joint_space["predicted"] or args.marker:
+            raise KincalError("the joint-space variant takes --measured J1,J2 and --predicted "
+                              "A1,A2 (joints), instead of --marker")
+    elif not args.marker:
+        raise KincalError("sensitivity: give --marker LINK (pose variant) or --measured and "
+                          "--predicted (joint-space variant)")
     say = None if args.quiet else (lambda m: print(f"[sensitivity] {m}", file=sys.stderr))
+    select = [t.strip() for v in (args.select or []) for t in v.split(",") if t.strip()]
     s = sensitivity(robot, args.marker, params=args.params, samples=args.samples,
+                    poses=args.poses, method=args.method, weights=tuple(args.weights),
+                    select=select or None, joint_space=joint_space,
                     keep=args.keep, seed=args.seed, progress=say,
                     scheduler=None if args.scheduler == "local" else args.scheduler,
                     workers=args.workers)
@@ -664,17 +678,36 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=cmd_report)
 
     se = sub.add_parser("sensitivity", help="which parameters move the end effector most",
-                        description="One-at-a-time Monte Carlo sensitivity (seed 002 eq. 37): "
-                        "for each parameter, errors uniform within its tolerance (declared by "
-                        "the robot, else 1 mm / 0.1 deg) at random configurations; prints the "
-                        "largest marker position [mm] and orientation [deg] error each causes, "
-                        "ranked, and the reduced parameter set.")
+                        description="One-at-a-time Monte Carlo sensitivity (seed 002 section 3, "
+                        "eq. 37). Default method 'normal' (the paper's): each parameter's error "
+                        "drawn M times from N(0, (tolerance/6)^2) (tolerance declared by the "
+                        "robot, else 1 mm / 0.1 deg), each draw evaluated at the same N random "
+                        "configurations; the index is the largest E_pose = w_p E_p [mm] + w_o "
+                        "E_o [deg] of the marker (pose variant, --marker) or the largest "
+                        "joint-space error ||dq|| [rad] of the --predicted actuated joints with "
+                        "the --measured joints imposed (joint-space variant: seed 002's wrist "
+                        "and drive chains). Method 'uniform-levels' (the earlier reading): "
+                        "errors uniform within the tolerance, 10 levels x M/10 configurations, "
+                        "ranked by the largest position error. Prints the ranking and the "
+                        "reduced parameter set.")
     _add_robot_args(se)
-    se.add_argument("--marker", required=True, metavar="LINK", help="the link whose pose is the output")
+    se.add_argument("--marker", metavar="LINK", help="the link whose pose is the output (pose variant)")
+    se.add_argument("--measured", metavar="J1,J2", help="joint-space variant: the tree joints a "
+                    "sensor gives (e.g. wrist_beta,wrist_gamma)")
+    se.add_argument("--predicted", metavar="A1,A2", help="joint-space variant: the actuated "
+                    "joints the loops then predict (e.g. wrist_a_motor,wrist_b_motor)")
+    se.add_argument("--method", choices=("normal", "uniform-levels"), default="normal",
+                    help="normal (seed 002, default) or uniform-levels (the earlier reading)")
     se.add_argument("--params", default=None, choices=models.names(geometric=True),
                     help="the parameters studied (default: the robot's declared ones, else full)")
+    se.add_argument("--select", action="append", metavar="NAME|GLOB[,...]",
+                    help="study only these parameters (names or globs, e.g. 'main.*,arm.*')")
     se.add_argument("-M", "--samples", type=_count("samples"), default=1000,
                     help="draws per parameter (default 1000, as seed 002)")
+    se.add_argument("-N", "--poses", type=_count("poses"), default=20,
+                    help="configurations every draw is evaluated at (method normal; default 20)")
+    se.add_argument("--weights", type=NONNEGATIVE, nargs=2, default=(1.0, 1.0),
+                    metavar=("WP", "WO"), help="eq. 37's w_p [1/mm] and w_o [1/deg] (default 1 1)")
     se.add_argument("--keep", type=POSITIVE, default=0.1,
                     help="reduced set: effect at least this share of the largest (default 0.1)")
     se.add_argument("--seed", type=_seed, default=0)

@@ -1,38 +1,94 @@
-"""One-at-a-time Monte Carlo sensitivity (seed 002 eq. 37)."""
+"""One-at-a-time Monte Carlo sensitivity (seed 002 section 3, eq. 37): the paper's method
+("normal") and the earlier reading kept by name ("uniform-levels")."""
 
 import json
 
 import numpy as np
 import pinocchio as pin
+import pytest
 
 import kincal_pin as kp
 from kincal_pin.cli import main
 from kincal_pin.sensitivity import sensitivity
 
 
-def test_sensitivity_of_a_serial_arm_matches_hand_computed_lever_arms():
-    """cmm3dof, DH model: an error e of a joint zero moves the tip by |e| times the distance
-    from that joint's axis; the largest over the draws approaches tolerance x the largest
-    lever arm over the configurations (hand computation with plain Pinocchio)."""
-    robot = kp.load_robot("cmm3dof")
-    s = sensitivity(robot, "tip", params="offsets", samples=400, levels=20, seed=1)
-    assert s.names == [f"{j}.offset" for j in robot.joint_names]
-    assert np.allclose(s.tolerances, np.deg2rad(0.1))
+def _lever_arms(robot, q, link):
+    """The largest distance of ``link``'s origin from each joint's axis over the
+    configurations ``q`` (plain Pinocchio)."""
     model, data = robot.model, robot.model.createData()
-    rng = np.random.default_rng(1)
-    from kincal_pin.simulate import sample_configurations
-    q = sample_configurations(robot, 20, rng)
-    fid = robot.frame_id("tip")
-    # the largest distance of the tip from each joint's axis over these configurations
-    arms = np.zeros(3)
+    fid = robot.frame_id(link)
+    arms = np.zeros(model.njoints - 1)
     for qi in q:
         pin.framesForwardKinematics(model, data, qi)
         p = data.oMf[fid].translation
-        for k, j in enumerate(range(1, 4)):
+        for k, j in enumerate(range(1, model.njoints)):
             M = data.oMi[j]
             axis = M.rotation[:, 2]
             d = p - M.translation
             arms[k] = max(arms[k], np.linalg.norm(d - axis * (axis @ d)))
+    return arms
+
+
+def test_seed002_index_of_a_serial_arm_equals_the_hand_computed_one():
+    """cmm3dof, joint zeros, the paper's method: an error e of joint k's zero rotates the
+    tip about that joint's axis, by 2 d sin(|e|/2) [m] at distance d from the axis and by
+    |e| [rad]; eq. 37's index with w_p = 2/mm, w_o = 0.5/deg is then the largest of
+    2 (1000 * 2 d_max sin(|e|/2)) + 0.5 deg(|e|) over the draws, |e| the largest of the
+    M draws of N(0, (0.1 deg / 6)^2) (the task's stream: default_rng([seed, k])), d_max the
+    largest lever arm over the N poses (drawn from default_rng(seed)). The draws' largest
+    lies between 2.5 and 4.5 sigma for M = 300 (a normal's tail), independently of the stream."""
+    robot = kp.load_robot("cmm3dof")
+    M, N, seed, tol = 300, 7, 4, np.deg2rad(0.1)
+    s = sensitivity(robot, "tip", params="offsets", samples=M, poses=N, weights=(2.0, 0.5),
+                    seed=seed)
+    assert s.method == "normal" and s.poses == N and s.samples == M
+    from kincal_pin.simulate import sample_configurations
+    arms = _lever_arms(robot, sample_configurations(robot, N, np.random.default_rng(seed)), "tip")
+    for k in range(3):
+        e = np.abs(np.random.default_rng([seed, k]).normal(0, tol / 6, M)).max()
+        assert 2.5 * tol / 6 < e < 4.5 * tol / 6
+        by_hand = 2.0 * 1e3 * 2 * arms[k] * np.sin(e / 2) + 0.5 * np.rad2deg(e)
+        assert s.index[k] == pytest.approx(by_hand, rel=1e-7)
+        assert s.position[k] == pytest.approx(2 * arms[k] * np.sin(e / 2), rel=1e-7)
+        assert s.orientation[k] == pytest.approx(e, rel=1e-7)
+    assert list(s.order) == list(np.argsort(-s.index))
+
+
+def test_seed002_joint_space_index_of_a_motor_zero_is_the_largest_draw():
+    """hybrid5dof, joint-space variant (platform angles imposed, wrist motors predicted): a
+    zero offset e of wrist motor a shifts its predicted reading by e and nothing else, so its
+    index is max |e| over the M draws of N(0, (0.2 deg / 6)^2); the main arm's joint zero
+    theta1 does not enter the wrist's joint space at all (index 0)."""
+    robot = kp.load_robot("hybrid5dof")
+    M, seed = 40, 2
+    s = sensitivity(robot, joint_space={"measured": ["wrist_beta", "wrist_gamma"],
+                                        "predicted": ["wrist_a_motor", "wrist_b_motor"]},
+                    select=["wrist_a.q0", "main.theta1", "wrist_a_stage3.l_t"], samples=M,
+                    poses=3, seed=seed)
+    assert sorted(s.names) == ["main.theta1", "wrist_a.q0", "wrist_a_stage3.l_t"]
+    from kincal_pin.loops.joint_space import JointSpaceProblem
+    names = JointSpaceProblem(robot, np.zeros((1, 5)), {"wrist_beta": [0.0], "wrist_gamma": [0.0]},
+                              ["wrist_a_motor", "wrist_b_motor"], 1.0).names
+    e = np.abs(np.random.default_rng([seed, names.index("wrist_a.q0")])
+               .normal(0, np.deg2rad(0.2) / 6, M)).max()
+    K = dict(zip(s.names, s.joint))
+    assert K["wrist_a.q0"] == pytest.approx(e, rel=1e-6)
+    assert K["main.theta1"] < 1e-9 and K["wrist_a_stage3.l_t"] > 1e-6
+    assert s.index_unit.startswith("rad") and np.array_equal(s.index, s.joint)
+
+
+def test_sensitivity_of_a_serial_arm_matches_hand_computed_lever_arms():
+    """The earlier reading, kept by name (method="uniform-levels"): cmm3dof, an error e of a
+    joint zero moves the tip by |e| times the distance from that joint's axis; the largest
+    over the draws approaches tolerance x the largest lever arm over the configurations
+    (hand computation with plain Pinocchio)."""
+    robot = kp.load_robot("cmm3dof")
+    s = sensitivity(robot, "tip", params="offsets", samples=400, levels=20, seed=1,
+                    method="uniform-levels")
+    assert s.names == [f"{j}.offset" for j in robot.joint_names]
+    assert np.allclose(s.tolerances, np.deg2rad(0.1))
+    from kincal_pin.simulate import sample_configurations
+    arms = _lever_arms(robot, sample_configurations(robot, 20, np.random.default_rng(1)), "tip")
     bound = np.deg2rad(0.1) * arms
     assert np.all(s.position <= bound * (1 + 1e-6))
     assert np.all(s.position >= 0.8 * bound)  # 20 error levels reach close to the bound
@@ -41,8 +97,8 @@ def test_sensitivity_of_a_serial_arm_matches_hand_computed_lever_arms():
 
 def test_sensitivity_of_hybrid5dof_ranks_its_table_2(tmp_path):
     png, js = tmp_path / "s.png", tmp_path / "s.json"
-    assert main(["sensitivity", "hybrid5dof", "--marker", "tool", "-M", "60", "--png", str(png),
-                 "--json", str(js), "--quiet"]) == 0
+    assert main(["sensitivity", "hybrid5dof", "--marker", "tool", "-M", "12", "-N", "5",
+                 "--png", str(png), "--json", str(js), "--quiet"]) == 0
     d = json.loads(js.read_text())
     assert len(d["parameters"]) == 36 and png.stat().st_size > 1000
     ranks = {p["name"]: p for p in d["parameters"]}
@@ -54,9 +110,9 @@ def test_sensitivity_of_hybrid5dof_ranks_its_table_2(tmp_path):
 
 def test_sensitivity_on_a_local_dask_cluster_equals_the_serial_run():
     robot = kp.load_robot("cmm3dof")
-    serial = sensitivity(robot, "tip", params="dh", samples=60, levels=6, seed=3)
-    dask = sensitivity(robot, "tip", params="dh", samples=60, levels=6, seed=3,
-                       scheduler=None, workers=2)
+    kw = dict(params="dh", samples=60, levels=6, seed=3, method="uniform-levels")
+    serial = sensitivity(robot, "tip", **kw)
+    dask = sensitivity(robot, "tip", scheduler=None, workers=2, **kw)
     assert np.array_equal(serial.position, dask.position)
     assert np.array_equal(serial.orientation, dask.orientation)
     assert serial.reduced == dask.reduced
@@ -66,11 +122,16 @@ def test_closed_loop_sensitivity_on_dask_is_identical_too():
     """Each task closes its loops from the nominal closure, whatever ran before it on its
     worker: bit-identical to the serial run."""
     robot = kp.load_robot("hybrid5dof")
-    kw = dict(samples=8, levels=2, seed=5)
+    kw = dict(samples=3, poses=3, seed=5)
     serial = sensitivity(robot, "tool", **kw)
     dask = sensitivity(robot, "tool", scheduler=None, workers=2, **kw)
     assert np.array_equal(serial.position, dask.position)
-    assert np.array_equal(serial.orientation, dask.orientation)
+    assert np.array_equal(serial.index, dask.index)
+    js = dict(joint_space={"measured": ["wrist_beta", "wrist_gamma"],
+                           "predicted": ["wrist_a_motor", "wrist_b_motor"]}, select=["wrist_a*"])
+    serial = sensitivity(robot, **js, **kw)
+    dask = sensitivity(robot, scheduler=None, workers=2, **js, **kw)
+    assert np.array_equal(serial.joint, dask.joint)
 
 
 def test_sensitivity_defaults_and_bad_links(capsys):
@@ -80,6 +141,14 @@ def test_sensitivity_defaults_and_bad_links(capsys):
     assert main(["sensitivity", "cmm3dof", "--marker", "nosuch"]) == 2
     err = capsys.readouterr().err
     assert "nosuch" in err and err.count("kincal: error:") == 1
+    for argv, word in ((["--select", "nosuch*"], "nosuch*"), ([], "--marker"),
+                       (["--measured", "joint1"], "--predicted")):
+        base = ["sensitivity", "cmm3dof", "-M", "2", "-N", "2", "--quiet"]
+        if word != "--marker" and word != "--predicted":
+            base += ["--marker", "tip"]
+        assert main(base + argv) == 2
+        err = capsys.readouterr().err
+        assert word in err and err.count("kincal: error:") == 1, (argv, err)
 
 
 def test_the_local_dask_cluster_listens_on_loopback_only():
