@@ -85,17 +85,20 @@ class Sensitivity:
                 f"poses per parameter, index: the largest {what}")
 
     def table(self) -> str:
+        joint = self.joint is not None
         L = [f"one-at-a-time Monte Carlo sensitivity of {self.robot} ({self.params} model, "
              f"{self.describe()})",
              f"  {'rank':>4s} {'parameter':32s} {'tolerance':>14s} {'index':>12s} "
-             f"{'max position':>14s} {'max orientation':>16s}"]
+             + (f"{'max joint error':>16s}" if joint else
+                f"{'max position':>14s} {'max orientation':>16s}")]
         for r, i in enumerate(self.order):
             tol = (f"{1e3 * self.tolerances[i]:.4g} mm" if self.units[i] == "m"
                    else f"{np.rad2deg(self.tolerances[i]):.4g} deg")
             mark = "" if self.names[i] in self.reduced else "   (below the reduced set)"
+            what = (f"{1e3 * self.joint[i]:12.5f} mrad" if joint else
+                    f"{1e3 * self.position[i]:11.4f} mm {np.rad2deg(self.orientation[i]):12.5f} deg")
             L.append(f"  {r + 1:4d} {self.names[i]:32s} {tol:>14s} {self.index[i]:12.5g} "
-                     f"{1e3 * self.position[i]:11.4f} mm "
-                     f"{np.rad2deg(self.orientation[i]):12.5f} deg{mark}")
+                     f"{what}{mark}")
         L.append(f"index unit: {self.index_unit}")
         L.append(f"reduced set ({len(self.reduced)} of {len(self.names)}: index at least "
                  f"{100 * self.keep:g} % of the largest): " + ", ".join(self.reduced))

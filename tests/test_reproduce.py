@@ -59,42 +59,117 @@ def test_seed004_separation_and_one_shot_both_calibrate():
     assert pos > 0 and par > 0
 
 
-def test_seed002_main_arm_models_and_their_verdicts():
+def test_seed002_main_arm_models_registered_frames_and_the_registration():
+    """LM on the main arm: the frames registered first (the paper's AOP) make more of the 15
+    identifiable than the frames searched; the four-bar's two parameters matter; a small GA
+    budget stays far from the least-squares optimum. The registration (Kabsch on four
+    noisy markers) recovers a known base placement to the noise."""
     s2 = _script("seed002")
+    truth = pin.SE3(pin.exp3(np.array([0.3, -0.2, 1.1])), np.array([1.2, -0.4, 0.3]))
+    est = s2.register_base(truth, 3, noise=0.0)
+    assert np.allclose(est.homogeneous, truth.homogeneous, atol=1e-12)
+    est = s2.register_base(truth, 3)
+    assert np.linalg.norm(est.translation - truth.translation) < 0.5e-3
     robot, train, val = s2.data(0)
-    lm15, _, rank15 = s2.fit(robot, train, val, s2.MDH + s2.FOURBAR, "lm")
-    lm13, _, rank13 = s2.fit(robot, train, val, s2.MDH, "lm")
-    ga15, _, _ = s2.fit(robot, train, val, s2.MDH + s2.FOURBAR, "ga", population=8, generations=3)
+    reg = s2.register_base(train.base, 77)
+    lm15, _, rank15 = s2.fit(robot, train, val, s2.MDH + s2.FOURBAR, "lm", registered=reg)
+    lm13, _, rank13 = s2.fit(robot, train, val, s2.MDH, "lm", registered=reg)
+    _, _, rank_searched = s2.fit(robot, train, val, s2.MDH + s2.FOURBAR, "lm")
+    ga15, _, _ = s2.fit(robot, train, val, s2.MDH + s2.FOURBAR, "ga", population=8,
+                        generations=3, registered=reg)
     vp = kp.build_problem(robot, val.measurements, "physical")
     before = np.mean(np.linalg.norm(vp.errors(np.zeros(vp.n))[1][0], axis=1))
     assert lm15 < 0.2 * before and lm13 > lm15 and rank13 < rank15
+    assert rank15 > rank_searched  # the registered base makes d1 and theta1 identifiable
     assert ga15 >= lm15  # a small GA budget: far from the least-squares optimum
 
 
-def test_seed002_quick_study_writes_its_report_and_every_verdict_points_the_measured_way(tmp_path):
-    """``seed002.py --quick``: main arm, stress test and wrist (joint space, eq. 39), small."""
+def _paper_like_figures():
+    """Figures (as seed002.figures returns them) that agree with every claim of the paper:
+    each verdict holds; each test below changes one figure to contradict one claim."""
     s2 = _script("seed002")
-    r = s2.run(quick=True, log=lambda s: None)
-    m, w = r["main"], r["wrist"]
-    assert m["LM15"]["error"] < 0.2 * r["before"]          # calibration: an order of magnitude
+    a = lambda *v: np.array(v, float)  # noqa: E731
+    f = {"draws": 2, "before": a(2.2e-3, 2.1e-3), "stress before": a(4.5e-3, 4.4e-3),
+         "GA15": a(0.66e-3, 0.65e-3), "LM15": a(0.81e-3, 0.80e-3), "GA13": a(0.89e-3, 0.88e-3),
+         "LM13": a(0.9e-3, 0.9e-3), "GA15 frames searched": a(1e-3, 1e-3),
+         "LM15 frames searched": a(1e-3, 1e-3), "stress GA15": a(2.2e-3, 2.2e-3),
+         "stress LM15": a(2e-3, 2e-3), "stress GA13": a(3e-3, 3e-3), "stress LM13": a(3e-3, 3e-3),
+         "stress lost GA15": a(0, 0), "wrist before": a(0.9, 0.9), "wrist floor": a(0.05, 0.05),
+         "wrist physics GA": a(0.177, 0.176), "wrist physics LM": a(0.193, 0.192),
+         "wrist 2nd-poly GA": a(0.257, 0.256), "wrist 1st-poly GA": a(0.384, 0.383),
+         "wrist 2nd-poly LM": a(0.3, 0.3), "wrist 1st-poly LM": a(0.4, 0.4),
+         "ga seeds": a(0.5722e-3, 0.5793e-3, 0.5651e-3), "ga seeds searched": a(1e-3, 2e-3),
+         "sens main top": ["arm.l_t", "arm.l_s"] + s2.MDH, "sens main old top": s2.MDH + s2.FOURBAR,
+         "sens rank l_t": 1, "sens rank l_s": 2, "sens old rank l_t": 14,
+         "sens smallest five": sorted(s2.PAPER_EXCLUDED), "sens chain top": "wrist_a_stage3.l_t",
+         "sens K wrist": {"wrist_a_stage3.l_t": 0.0167}}
+    return s2, f
+
+
+def test_seed002_verdicts_hold_on_the_papers_figures_and_each_flips_when_one_figure_contradicts_it():
+    """Every verdict is computed from the figures by its stated criterion: on figures that
+    agree with the paper they all hold; changing the one figure a criterion reads makes that
+    verdict (and only that one) fail."""
+    s2, f = _paper_like_figures()
+    base = {c: h for c, h, _ in s2.verdicts(f)}
+    assert [h for h in base.values()] == [True] * (len(base) - 1) + [None]
+    assert all("criterion:" in why for c, h, why in s2.verdicts(f) if h is not None)
+    flips = {"GA15 beats LM15": {"LM15": f["GA15"] * 0.99},
+             "the four-bar transmission": {"GA13": f["GA15"] * 1.05},
+             "GA is repeatable": {"ga seeds": np.array([0.4e-3, 0.6e-3, 0.8e-3])},
+             "GA15 still improves": {"stress GA15": f["stress before"] * 0.8},
+             "the physics-based": {"wrist 2nd-poly GA": f["wrist physics GA"] * 0.99},
+             "GA beats LM on the wrist": {"wrist physics GA": f["wrist physics LM"] * 1.01},
+             "the main arm's transmission": {"sens main top": ["main.theta1", "arm.l_t"] + s2.MDH},
+             "the reduced set": {"sens smallest five": ["main.alpha3", "main.beta3", "main.d3",
+                                                       "wrist_a_stage1.l_s", "wrist_a.u"]},
+             "the third stage's": {"sens chain top": "wrist_a_stage1.l_t",
+                                   "sens K wrist": {"wrist_a_stage3.l_t": 0.01,
+                                                    "wrist_a_stage1.l_t": 0.02}}}
+    for start, change in flips.items():
+        out = {c: h for c, h, _ in s2.verdicts({**f, **change})}
+        flipped = [c for c in out if out[c] != base[c]]
+        assert len(flipped) == 1 and flipped[0].startswith(start), (start, flipped)
+    # the stress verdict is about GA15 as the paper's: LM15's success does not rescue it
+    out = {c: h for c, h, _ in s2.verdicts({**f, "stress GA15": f["stress before"] * 1.5,
+                                            "stress LM15": f["stress before"] * 0.05})}
+    assert out[next(c for c in out if c.startswith("GA15 still improves"))] is False
+    # the four-bar verdict reads the GA pair: the LM pair agreeing does not rescue it
+    out = {c: h for c, h, _ in s2.verdicts({**f, "GA13": f["GA15"], "LM13": 3 * f["LM15"]})}
+    assert out[next(c for c in out if c.startswith("the four-bar"))] is False
+    # geometry or method: both methods fail on the geometry -> it is the geometry
+    g = {**f, "sens main top": s2.MDH + s2.FOURBAR}
+    assert "it is our geometry" in s2.geometry_or_method(g)
+    assert "reproduces" in s2.geometry_or_method(f)
+
+
+def test_seed002_small_study_writes_its_tables_figures_and_verdicts(tmp_path):
+    """One truth draw of the study, small (main arm with frames registered and searched,
+    stress set, wrist in joint space, the sensitivity at M = 20 / N = 2): the report holds
+    Tables 3-5 with the paper's values beside ours, the redrawn figures, and verdicts."""
+    s2 = _script("seed002")
+    d = s2.run_draw(0, quick=True, population=6, generations=2, log=lambda s: None)
+    m, w = d["main"], d["wrist"]
+    assert m["LM15"]["error"] < 0.2 * d["before"]          # calibration: an order of magnitude
     assert m["LM13"]["error"] > 1.1 * m["LM15"]["error"]   # the four-bar's two parameters matter
-    assert m["LM13"]["identifiable"] < m["LM15"]["identifiable"]
-    assert r["stress before"] > r["before"]                # the singularity amplifies the errors
-    assert m["LM15"]["stress"][0] < 0.7 * r["stress before"]
+    assert d["stress before"] > d["before"]                # the singularity amplifies the errors
+    assert m["LM15"]["rmse"] >= m["LM15"]["error"]         # RMSE >= mean error
     assert w["physics LM"]["error"] < 0.5 * w["before"]
     assert w["physics LM"]["error"] < 1.3 * w["floor"]     # down to the attitude sensor's noise
-    for k in ("2nd-poly LM", "1st-poly LM", "zero-cal LM"):
-        assert w["physics LM"]["error"] < w[k]["error"], k
-    holds = {c: h for c, h, _ in s2.verdicts(r)}
-    assert holds[next(c for c in holds if c.startswith("the four-bar"))] is True
-    assert holds[next(c for c in holds if c.startswith("the physics-based"))] is True
-    assert holds[next(c for c in holds if c.startswith("GA15 beats LM15"))] is False
+    r = {"settings": dict(quick=True, draws=1, seeds=2, population=6, generations=2, samples=20,
+                          poses=2, n_train=40, n_val=40, n_stress=6, n_wrist=30),
+         "sensitivity": s2.sensitivity_study(20, 2, log=lambda s: None), "draws": [d],
+         "ga_seeds": [m["GA15"]["rmse"], 1.01 * m["GA15"]["rmse"]],
+         "ga_seeds searched": [m["GA15 frames searched"]["rmse"]] * 2}
     text, figs = s2.report(r)
     common = _script("common")
     path = common.write_report(tmp_path, "seed002", text, figs)
-    assert path.read_text().count("| physics LM |") == 1
-    assert (tmp_path / "seed002_main.png").stat().st_size > 1000
-    assert (tmp_path / "seed002_wrist.png").stat().st_size > 1000
+    body = path.read_text()
+    for head in ("## Table 3", "## Table 4", "## Table 5", "## Sensitivity", "## Verdicts"):
+        assert head in body, head
+    assert "| main.a1 | 0.209 |" in body and "| physics GA |" in body and "0.5722" in body
+    for name in ("main", "wrist", "fig4", "fig7", "fig9"):
+        assert (tmp_path / f"seed002_{name}.png").stat().st_size > 1000, name
     assert not list(tmp_path.glob(".*partial*"))
 
 
@@ -119,7 +194,7 @@ def test_normal_equations_lm_stops_at_the_optimum_without_a_crawl_of_rejections(
     from kincal_pin.loops.joint_space import JointSpaceProblem
     from kincal_pin.solvers import lm
     s2 = _script("seed002")
-    robot, _, _ = s2.data(0, 40, 40)
+    robot = kp.load_robot("hybrid5dof")
     truth = s2.truth_of(0)
     tp = JointSpaceProblem(robot, np.zeros((1, 5)), {"wrist_beta": [0.0], "wrist_gamma": [0.0]},
                            s2.MOTORS, s2.ATTITUDE)
