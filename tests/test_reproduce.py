@@ -167,7 +167,8 @@ def test_seed002_small_study_writes_its_tables_figures_and_verdicts(tmp_path):
     body = path.read_text()
     for head in ("## Table 3", "## Table 4", "## Table 5", "## Sensitivity", "## Verdicts"):
         assert head in body, head
-    assert "| main.a1 | 0.209 |" in body and "| physics GA |" in body and "0.5722" in body
+    assert "| serial arm | main.a1 | **" in body and "(0.209; " in body
+    assert "| physics GA |" in body and "0.5722" in body
     for name in ("main", "wrist", "fig4", "fig7", "fig9"):
         assert (tmp_path / f"seed002_{name}.png").stat().st_size > 1000, name
     assert not list(tmp_path.glob(".*partial*"))

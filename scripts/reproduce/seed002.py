@@ -637,17 +637,31 @@ def report(r) -> tuple[str, dict]:
     wnames = [n_ for n_ in PAPER_24 if n_.startswith("wrist")]
     wrows = [[name, f"{1e3 * sf['K wrist'][name]:.4f}", PAPER_SENS.get(name, ""),
               f"{sf['relative'][name]:.3f}"] for name in wnames]
-    # Table 3
+    # Table 3, in the paper's layout: four parameters per row, each cell ours (paper; truth)
     x_ga, x_w = d0["main"]["GA15"]["x"], d0["wrist"]["physics GA"]["x"]
     ident = set(d0["main"]["GA15"]["identified"]) | set(d0["wrist"]["physics GA"]["identified"])
+
+    def cell(name):
+        pv = PAPER_TABLE3[name]
+        ours = x_w[name] if name.startswith("wrist") else x_ga[name]
+        unit = "deg" if _val(name, 1.0) != 1e3 else "mm"
+        mark = "" if name in ident else "†"
+        return (f"**{_val(name, ours):.3f}**{mark} ({'-' if pv is None else pv}; "
+                f"{_val(name, d0['truth'][name]):.3f}) {unit}")
+    layout = [["main.a1", "main.alpha1", "main.d1", "main.theta1"],
+              ["main.a2", "main.alpha2", "main.d2", "main.theta2"],
+              ["main.a3", "main.alpha3", "main.d3", "main.theta3"],
+              ["main.beta3", "arm.l_s", "arm.l_t"],
+              ["wrist_a_stage1.l_s", "wrist_a_stage1.l_t", "wrist_a_stage2.l_s", "wrist_a_stage2.l_t"],
+              ["wrist_a_stage3.l_s", "wrist_a_stage3.l_t", "wrist_b_stage1.l_s", "wrist_b_stage1.l_t"],
+              ["wrist_b_stage2.l_s", "wrist_b_stage2.l_t", "wrist_b_stage3.l_s", "wrist_b_stage3.l_t"],
+              ["wrist_a.s", "wrist.r", "wrist_a.u"]]
     t3 = []
-    for name, pv in PAPER_TABLE3.items():
-        ours = x_ga.get(name) if name in x_ga and not name.startswith("wrist") else x_w.get(name)
-        note = "" if name in ident else (" (not identifiable: merged with another, kept at 0)"
-                                         if name.startswith("wrist") else
-                                         " (not identifiable from o4)")
-        t3.append([name, "-" if pv is None else pv, f"{_val(name, ours):.4f}{note}",
-                   f"{_val(name, d0['truth'][name]):.4f}", "deg" if _val(name, 1.0) != 1e3 else "mm"])
+    for k, row in enumerate(layout):
+        cells = []
+        for name in row + [None] * (4 - len(row)):
+            cells += ["", ""] if name is None else [name, cell(name)]
+        t3.append(["serial arm" if k == 0 else "parallel wrist" if k == 4 else ""] + cells)
     # Table 4 (main arm) and 5 (wrist)
     t4 = [["before", _pm(f["before"]), f"{1e3 * PAPER['before']:.3f}", "", "", ""]]
     for k in ("GA15", "LM15", "GA13", "LM13", "GA15 frames searched", "LM15 frames searched"):
@@ -706,9 +720,17 @@ def report(r) -> tuple[str, dict]:
         f"{sf['K']['arm.l_s'] / sf['K']['arm.l_t']:.2f}, the paper's {0.1736 / 0.2402:.2f}; "
         "l_t against the largest MDH index: ours "
         f"{sf['K']['arm.l_t'] / max(v for k, v in sf['K'].items() if k.startswith('main.')):.2f}.",
-        "## Table 3: identified values (draw 0; GA15 with frames registered, wrist physics GA)",
-        table(["parameter", "paper", "ours (identified)", "ours (truth)", "unit"], t3),
-        "## Table 4: main arm on the validation poses [mm] (figure 7a)",
+        "## Table 3: the kinematic parameter calibration results (draw 0)",
+        "Each cell: **ours** (the paper's value; our truth), GA15 with the frames registered "
+        "for the serial arm, the physics GA for the wrist. †: not identifiable from our data "
+        "(the main arm's a3, d3, alpha3, beta3 do not move o4 in our model; in the wrist, "
+        "stage 3 merges with stage 2 and r with the cranks' s), the GA's unconstrained value "
+        "or 0. The paper's '-': not identified (its reduced set).",
+        table(["", "parameter", "identified", "parameter", "identified", "parameter",
+               "identified", "parameter", "identified"], t3),
+        "## Table 4: main arm on the validation poses [mm] (section 6.1, figure 7a)",
+        "Our copy of the paper gives these figures in its text and Figs. 7a / 9a, not as "
+        "numbered tables; Tables 4 and 5 here collect them in one place.",
         table(["model", "ours: mean error", "paper: mean error", "ours: RMSE",
                "identifiable (draw 0)", "evaluations"], t4),
         f"GA15's repeatability on draw 0, validation RMSE: frames registered {_pm(s)} mm over "
@@ -718,7 +740,7 @@ def report(r) -> tuple[str, dict]:
         table(["", "ours: mean error", "paper", "poses beyond the model's reach (per draw)"], stress),
         f"{st['n_stress']} poses per draw with theta3 within 5 deg of ±90 deg, the models "
         "fitted on the ordinary training poses (frames registered).",
-        "## Table 5: wrist on the validation poses, mean orientation error [deg] (figure 9a)",
+        "## Table 5: wrist on the validation poses, mean orientation error [deg] (section 6.3, figure 9a)",
         table(["model", "ours", "paper", "parameters", "evaluations"], t5),
         "## Figures (draw 0)",
         "![Fig. 4](seed002_fig4.png)\n\n![Fig. 7a](seed002_main.png)\n\n"
