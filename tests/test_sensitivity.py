@@ -149,6 +149,14 @@ def test_sensitivity_defaults_and_bad_links(capsys):
         assert main(base + argv) == 2
         err = capsys.readouterr().err
         assert word in err and err.count("kincal: error:") == 1, (argv, err)
+    base = ["sensitivity", "hybrid5dof", "-M", "2", "-N", "2", "--quiet"]
+    for argv, word in ((["--measured", "nosuch", "--predicted", "wrist_a_motor"], "nosuch"),
+                       (["--measured", "wrist_beta", "--predicted", "wrist_beta"], "not actuated"),
+                       (["--measured", "wrist_beta,wrist_gamma", "--predicted", "wrist_a_motor"],
+                        "as many")):
+        assert main(base + argv) == 2
+        err = capsys.readouterr().err
+        assert word in err and err.count("kincal: error:") == 1, (argv, err)
 
 
 def test_the_local_dask_cluster_listens_on_loopback_only():

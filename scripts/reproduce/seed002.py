@@ -29,7 +29,7 @@ are the mean +- std over the draws). Then, as the paper does:
    physics model, 2nd/1st-order polynomial fits and the zero calibration, by GA and by LM.
 
     python scripts/reproduce/seed002.py [--quick] [--draws 10] [--seeds 20] [--population 30]
-        [--generations 40] [--scheduler serial|local|ADDRESS] [--out docs/reproductions]
+        [--generations 40] [--poses 20] [--scheduler serial|local|ADDRESS] [--out docs/reproductions]
 """
 
 from __future__ import annotations
@@ -403,11 +403,11 @@ def run_draw(draw, quick=False, population=30, generations=40, log=print) -> dic
 
 # ---------------------------------------------------------------------------- the study
 def run(quick=False, draws=10, seeds=20, population=30, generations=40, scheduler="serial",
-        log=print):
-    """Every figure of the study, in a dict."""
+        log=print, poses=20):
+    """Every figure of the study, in a dict (``poses``: the sensitivity's N)."""
     if quick:
         draws, seeds, population, generations = 2, 2, 8, 3
-    M, N = (30, 5) if quick else (1000, 20)
+    M, N = (30, 5) if quick else (1000, poses)
     out = {"settings": dict(quick=quick, draws=draws, seeds=seeds, population=population,
                             generations=generations, samples=M, poses=N,
                             n_train=40, n_val=40 if quick else 80, n_stress=6 if quick else 30,
@@ -774,9 +774,10 @@ def report(r) -> tuple[str, dict]:
 def main(argv=None) -> int:
     ap = parser(__doc__, 20, "2 truth draws, fewer poses, tiny GA, M = 30 / N = 5", swarm=(30, 40))
     ap.add_argument("--draws", type=int, default=10, help="truth draws (default 10)")
+    ap.add_argument("--poses", type=int, default=20, help="the sensitivity's N (default 20)")
     a = ap.parse_args(argv)
     r = run(a.quick, a.draws, a.seeds, a.population, a.generations, a.scheduler,
-            log=lambda s: print(s, file=sys.stderr))
+            log=lambda s: print(s, file=sys.stderr), poses=a.poses)
     text, figs = report(r)
     publish(a.out, "seed002", text, figs)
     return 0
