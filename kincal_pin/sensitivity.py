@@ -187,8 +187,6 @@ def sensitivity(robot: Robot, marker: str | None = None, params: str | None = No
         raise InvalidArgument("the joint-space variant is seed 002's method: method='normal'")
     if marker is not None:
         robot.frame_id(marker)  # an unknown link is named before any work
-    else:
-        _check_joint_space(robot, joint_space)
     if params is None:
         params = "physical" if robot.kinematics.declares_parameters else "full"
     rng = np.random.default_rng(seed)
@@ -220,24 +218,6 @@ def sensitivity(robot: Robot, marker: str | None = None, params: str | None = No
                        tol[chosen], pos, ori, n_draws, order, reduced, keep, method,
                        n_conf, tuple(weights), worst if joint_space is not None else None,
                        index, unit)
-
-
-def _check_joint_space(robot: Robot, joint_space: dict) -> None:
-    """The joint-space variant's joints, named before any work: measured ones among the
-    robot's joints, predicted ones among its actuated joints, as many of each."""
-    names = [robot.model.names[j] for j in range(1, robot.model.njoints)]
-    measured, predicted = list(joint_space.get("measured", ())), list(joint_space.get("predicted", ()))
-    bad = [m for m in measured if m not in names]
-    if bad:
-        raise InvalidArgument(f"measured joint(s) {', '.join(bad)}: no such joint in "
-                              f"{robot.name!r}")
-    bad = [p for p in predicted if p not in robot.reading_names]
-    if bad:
-        raise InvalidArgument(f"predicted joint(s) {', '.join(bad)} are not actuated "
-                              f"({', '.join(robot.reading_names)})")
-    if not measured or len(measured) != len(predicted):
-        raise InvalidArgument(f"joint-space variant: {len(measured)} measured joints cannot "
-                              f"predict {len(predicted)} actuated ones: give as many of each")
 
 
 class _Study:
@@ -281,6 +261,9 @@ class _Study:
         from .loops.joint_space import JointSpaceProblem
         robot, js = self._robot, self.joint_space
         measured, predicted = list(js["measured"]), list(js["predicted"])
+        # the joints named (one error) before any closure: the problem checks them
+        JointSpaceProblem(robot, self.q, {m: np.zeros(len(self.q)) for m in measured},
+                          predicted, 1.0, params=self.params, source="sensitivity poses")
         cl = robot.closed_loop()
         model = robot.model
         Q = np.array([cl.solve(np.asarray(qi, float)) for qi in self.q])
