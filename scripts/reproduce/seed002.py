@@ -94,10 +94,12 @@ WRIST_JS = {"measured": ["wrist_beta", "wrist_gamma"], "predicted": MOTORS}
 
 
 def truth_of(draw=0) -> dict:
-    """Table 2 errors, uniform within the tolerances, on all 36 parameters."""
+    """Table 2 errors, uniform within the tolerances, on all 36 parameters (drawn at the
+    reference readings, so that no pose sampling can refuse a draw)."""
     robot = kp.load_robot("hybrid5dof")
-    return kp.simulate(robot, 2, {1: "wrist_base"}, params="physical", draw="uniform",
-                       seed=draw).truth
+    q0 = np.zeros((1, len(robot.reading_names)))
+    return kp.simulate(robot, 1, {1: "wrist_base"}, params="physical", draw="uniform",
+                       q=q0, seed=draw).truth
 
 
 def data(draw=0, n_train=40, n_val=80):
