@@ -713,7 +713,7 @@ def report(r) -> tuple[str, dict]:
         f"imposed. {sens['seconds']:.0f} s.",
         table(["main-arm parameter", "ours E_pose [mm + deg]", "paper", "our rank"], srows),
         f"The earlier reading (uniform within ± tolerance, position only) ranks: {orow}.",
-        table(["wrist parameter (chain A, RUS)", "ours ||dq|| [mrad]", "paper", "relative to its subsystem's largest"], wrows),
+        table(["wrist parameter (chain A, RUS)", "ours ‖dq‖ [mrad]", "paper", "relative to its subsystem's largest"], wrows),
         f"Transmission errors dominate? {geometry_or_method(f)}. At the study's poses the "
         f"theta3 parallelogram's crank angle phi2 spans {sens['phi2'][0]:.1f} to "
         f"{sens['phi2'][1]:.1f} deg (eq. 7's gain 1 / |sin phi2| at most {sens['phi2'][2]:.2f}); "
