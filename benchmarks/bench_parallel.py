@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Scale-out benchmark: the Monte Carlo one-at-a-time sensitivity of hybrid5dof (36
-declared parameters, M draws each, loops closed) serially in this process and in the local
+declared parameters, M draws each, loops closed; method "uniform-levels", the one these
+figures were measured with) serially in this process and in the local
 pool of processes (one per core, ``run_tasks``' default), side by side; the results must be
 identical. ``--trivial``: the overhead alone (this file imports kincal_pin only inside the
 functions, so a spawned worker that imports it as its main module stays light), 40 trivial
@@ -48,10 +49,10 @@ def main(samples: int) -> None:
     from kincal_pin.sensitivity import sensitivity
     robot = kp.load_robot("hybrid5dof")
     t = time.perf_counter()
-    serial = sensitivity(robot, "tool", samples=samples)
+    serial = sensitivity(robot, "tool", samples=samples, method="uniform-levels")
     ts = time.perf_counter() - t
     t = time.perf_counter()
-    pooled = sensitivity(robot, "tool", samples=samples, scheduler="local")
+    pooled = sensitivity(robot, "tool", samples=samples, method="uniform-levels", scheduler="local")
     td = time.perf_counter() - t
     same = (np.array_equal(serial.position, pooled.position)
             and np.array_equal(serial.orientation, pooled.orientation))
