@@ -32,15 +32,9 @@ from kincal_pin.verification import confirmatory_experiment
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import FAILS, HOLDS, bars, parser, publish, table, verdict  # noqa: E402
 
-DEG = np.pi / 180
-TRACKER = (10e-6, 0.008 * DEG)
-ENCODER = 5e-6
-#: Table IV: commanded poses [px, py, pz] mm, [alpha, beta, gamma] deg
-TABLE_IV = [[10, 0, 130, 13, -14, 14], [10, 130, 0, -13, 14, -14], [10, -91, -91, 13, -14, 14],
-            [-80, 0, 230, 6, -5, 5], [-80, 230, 0, -6, 5, -5], [-80, -162, -162, 6, -5, 5],
-            [-80, 0, 130, 13, -14, 14], [-80, 130, 0, -13, 14, -14], [-80, -91, -91, 13, -14, 14],
-            [-80, 0, 0, 30, 0, 0], [-160, 0, 90, 13, -6, 6], [-160, 90, 0, -13, 6, -6],
-            [-160, 64, 64, 13, -6, 6]]
+# the study's constants and Table IV's commanded poses: seed004.py's (one copy)
+from seed004 import DEG, ENCODER, TABLE_IV, TRACKER  # noqa: E402
+
 #: Table IV: the paper's mean pose error per pose [mm, mm, mm, deg, deg, deg]
 PAPER_IV = [[0.0062, -0.0552, 0.0645, 0.0013, 0.0054, 0.0039],
             [0.0056, 0.2338, -0.0697, 0.0107, 0.0076, 0.0103],
