@@ -15,7 +15,7 @@ from types import MappingProxyType
 import numpy as np
 import pinocchio as pin
 
-from .diagnostics import NOT_CONVERGED, PLAUSIBLE, objective, verdict
+from .diagnostics import NOT_CONVERGED, PLAUSIBLE, implausible, objective, verdict
 from .diagnostics import check as check_diagnostics
 from .errors import InvalidArgument, KincalError, ModelError, NotEnoughData
 from .fit import Fit, estimate_sigmas, fit, noise_sigmas, reweighted
@@ -236,6 +236,9 @@ class _Final:
     fit: Fit
     sigmas: Sigmas
     notes: tuple
+    #: its corrections beyond the plausible range (``diagnostics.implausible``), found once
+    #: for the verdict and the diagnostics; None: not looked at (the frames-only fit)
+    implausible: list | None = None
 
 
 def _read(robot, measurements, validation, opts: CalibrationOptions) -> _Job:
@@ -375,14 +378,15 @@ def _final_fit(job: _Job, start: _Start, choice: _Choice) -> _Final:
                    f"{message}")
     # the verdict: the frames-only fit is this problem at x = 0 (its frames the references)
     r0, _ = final.problem.residuals(np.zeros(final.problem.n), jacobian=False)
-    reason = verdict(final, objective(r0, opts.loss), opts.plausible, opts.loss)
+    big = implausible(final, opts.plausible)
+    reason = verdict(final, objective(r0, opts.loss), opts.plausible, opts.loss, big=big)
     converged = final.solution.converged and reason is None
     if reason is not None:
         message = f"{NOT_CONVERGED} {reason} (the solver: {message})"
     if (converged, message) != (final.solution.converged, final.solution.message):
         final = dataclasses.replace(final, solution=dataclasses.replace(
             final.solution, converged=converged, message=message))
-    return _Final(final, sig, notes)
+    return _Final(final, sig, notes, big)
 
 
 def _figures(job: _Job, start: _Start, choice: _Choice, final: _Final) -> dict:
@@ -407,7 +411,8 @@ def _result(job: _Job, start: _Start, cands: _Candidates, choice: _Choice, final
         notes=list(job.notes + cands.notes + final.notes), n_train=len(job.meas),
         n_validation=0 if job.validation is None else len(job.validation),
         validation=job.validation)
-    found = check_diagnostics(result, opts.plausible, opts.loss, opts.user_sigmas)
+    found = check_diagnostics(result, opts.plausible, opts.loss, opts.user_sigmas,
+                              big=final.implausible)
     totals = {"residual_evaluations": evaluations() - evals0,
               "wall_time_s": time.perf_counter() - t0}
     for dg in found:

@@ -91,12 +91,14 @@ def _robust_sigma(v: np.ndarray) -> float:
 
 
 def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linear",
-          user_sigmas: bool = False) -> list[Diagnostic]:
-    """The diagnostics of a CalibrationResult (see the module docstring)."""
+          user_sigmas: bool = False, big: list | None = None) -> list[Diagnostic]:
+    """The diagnostics of a CalibrationResult (see the module docstring); ``big``: the
+    fit's ``implausible`` corrections when already found (else looked for here)."""
     out: list[Diagnostic] = []
     fit = result.fit
     # --- corrections beyond the plausible range
-    big = implausible(fit, plausible)
+    if big is None:
+        big = implausible(fit, plausible)
     if big:
         out.append(Diagnostic(
             "implausible_correction",
@@ -383,13 +385,14 @@ def objective(r: np.ndarray, loss: str = "linear", f_scale: float = F_SCALE) -> 
 
 
 def verdict(fit, frames_objective: float | None, plausible: tuple[float, float] = PLAUSIBLE,
-            loss: str = "linear") -> str | None:
+            loss: str = "linear", big: list | None = None) -> str | None:
     """Why ``fit`` is not converged whatever its solver says, or None: identified
     corrections beyond the plausible range, or a training objective (``objective`` of its
     residuals at the solution) above ``frames_objective``, the same objective at the
     frames-only fit (a model that contains the frames-only one ends at most there)."""
     reasons = []
-    big = implausible(fit, plausible)
+    if big is None:
+        big = implausible(fit, plausible)
     if big:
         reasons.append(f"{len(big)} correction(s) beyond the plausible range "
                        f"({plausible[0] * 1e3:g} mm / {np.rad2deg(plausible[1]):g} deg): "
