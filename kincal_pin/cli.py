@@ -981,6 +981,8 @@ def cmd_robots(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="kincal", description=DESCRIPTION, epilog=LIMITS_HELP,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    from . import __version__
+    ap.add_argument("--version", action="version", version=f"kincal {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     c = sub.add_parser("calibrate", help="identify geometric errors from a measurement CSV",

@@ -130,3 +130,12 @@ def test_demo_prints_the_exports_notes(tmp_path, capsys):
                  "--out", str(tmp_path)]) == 0
     err = capsys.readouterr().err
     assert "note:" in err and "wrist_3_joint" in err.split("note:", 1)[1]
+
+
+def test_version_is_the_package_version(capsys):
+    import kincal_pin
+    from kincal_pin.cli import main
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"kincal {kincal_pin.__version__}"
