@@ -13,8 +13,16 @@ import logging as _logging
 
 from .calibrate import calibrate
 from .compensation import Compensation, IKOptions, Targets, compensate, map_program
-from .errors import (KincalError, MeasurementError, ModelError, NotEnoughData, RobotLoadError,
-                     UnknownFrame, UnknownJoint, UnknownRobot)
+from .errors import (
+    KincalError,
+    MeasurementError,
+    ModelError,
+    NotEnoughData,
+    RobotLoadError,
+    UnknownFrame,
+    UnknownJoint,
+    UnknownRobot,
+)
 from .measurements import Measurements, from_arrays, read_csv, write_csv
 from .problem import CANDIDATES, Problem, Sigmas, build_problem
 from .result import CalibrationResult

@@ -99,7 +99,8 @@ class Sensitivity:
                    else f"{np.rad2deg(self.tolerances[i]):.4g} deg")
             mark = "" if self.names[i] in self.reduced else "   (below the reduced set)"
             what = (f"{1e3 * jv[i]:12.5f} mrad" if jv is not None else
-                    f"{1e3 * self.position[i]:11.4f} mm {np.rad2deg(self.orientation[i]):12.5f} deg")
+                    f"{1e3 * self.position[i]:11.4f} mm "
+                    f"{np.rad2deg(self.orientation[i]):12.5f} deg")
             L.append(f"  {r + 1:4d} {self.names[i]:32s} {tol:>14s} {index[i]:12.5g} "
                      f"{what}{mark}")
         L.append(f"index unit: {self.index_unit}")

@@ -37,7 +37,7 @@ def write_pose_csv(path, joints, q, P, R) -> None:
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["x1", "y1", "z1", "phix1", "phiy1", "phiz1", *joints])
-        for p, (yaw, pitch, roll), qi in zip(P, zyx, q):
+        for p, (yaw, pitch, roll), qi in zip(P, zyx, q, strict=True):
             w.writerow([repr(float(v)) for v in (*p, roll, pitch, yaw, *qi)])
 
 

@@ -49,9 +49,11 @@ def test_a_registered_model_is_offered_everywhere(ur10, monkeypatch):
                                                    description="offsets by another name"))
     assert "toy" in _params_choices("calibrate")
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    assert "toy = offsets by another name" in " ".join(sub.choices["calibrate"].format_help().split())
+    help_text = " ".join(sub.choices["calibrate"].format_help().split())
+    assert "toy = offsets by another name" in help_text
     assert "toy" in _params_choices("simulate") and "toy" in _params_choices("plan")
-    assert build_parser().parse_args(["calibrate", "ur10", "d.csv", "--params", "toy"]).params == "toy"
+    args = build_parser().parse_args(["calibrate", "ur10", "d.csv", "--params", "toy"])
+    assert args.params == "toy"
     sim = kp.simulate(ur10, 20, {1: "tool0"}, seed=0)
     res = kp.calibrate(ur10, sim.measurements, params="toy")
     assert res.params == "toy" and len(res.parameters()) == 6 + 12
@@ -131,7 +133,8 @@ def test_implausible_corrections_are_not_converged(ur10, tmp_path, capsys):
     msg = res.fit.solution.message
     assert msg.startswith("not converged: ") and "beyond the plausible range" in msg
     assert "(the solver: " in msg  # what the solver said is kept
-    assert f"solver: NOT converged (final fit: {res.fit.solution.nfev} evaluations): {msg}" in res.report()
+    assert (f"solver: NOT converged (final fit: {res.fit.solution.nfev} evaluations): {msg}"
+            in res.report())
     d = res.to_dict()["solver"]
     assert d["converged"] is False and d["message"] == msg
     nc = next(x for x in res.diagnostics if x.code == "not_converged")
@@ -186,7 +189,7 @@ def test_the_verdict_rule(ur10):
     rng = np.random.default_rng(0)
     for loss in ("linear", "huber", "soft_l1"):
         y = rng.standard_normal(40) * 4
-        sol = least_squares(lambda x: y - x, np.zeros(40) + 0.3, loss=loss, f_scale=3.0,
+        sol = least_squares(lambda x, y=y: y - x, np.zeros(40) + 0.3, loss=loss, f_scale=3.0,
                             max_nfev=1)
         assert objective(sol.fun, loss, 3.0) == pytest.approx(sol.cost, rel=1e-12), loss
 

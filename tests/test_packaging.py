@@ -8,9 +8,9 @@ from importlib import metadata
 from pathlib import Path
 
 import pytest
+from conftest import ROOT
 
 import kincal_pin
-from conftest import ROOT
 
 INSTALLED = os.environ.get("KINCAL_TEST_INSTALLED") == "1"
 needs_install = pytest.mark.skipif(

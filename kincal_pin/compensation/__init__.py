@@ -8,8 +8,15 @@ their nominal model, each command's predicted accuracy.
 - ``compensate.py``: ``compensate`` and ``map_program``.
 """
 
-from .compensate import (FRAMES, OUTPUT_KINDS, Compensation, TargetError, compensate,
-                         map_program, solve_targets)
+from .compensate import (
+    FRAMES,
+    OUTPUT_KINDS,
+    Compensation,
+    TargetError,
+    compensate,
+    map_program,
+    solve_targets,
+)
 from .ik import IKOptions, IKSolution, solve_ik
 from .model import CalibratedTool, ResultMismatch
 from .targets import Targets, read_program, read_targets

@@ -139,13 +139,15 @@ class Compensation:
              f"{self.nominal_iterations.max()}",
              "  change from the nominal commands: max "
              + ", ".join(f"{n} {v:.4g}" for n, v in zip(
-                 self.tool.robot.reading_names, np.abs(self.q - self.nominal_q).max(0)))]
+                 self.tool.robot.reading_names, np.abs(self.q - self.nominal_q).max(0),
+                 strict=True))]
         if np.isfinite(self.predicted_position).any():
             L.append("  predicted accuracy (standard error from the calibration's covariance): "
                      f"position RMS {1e3 * np.sqrt(np.mean(self.predicted_position ** 2)):.4f} "
                      f"mm, max {1e3 * self.predicted_position.max():.4f} mm"
-                     + (f"; angle RMS {np.rad2deg(np.sqrt(np.nanmean(self.predicted_angle ** 2))):.4f}"
-                        " deg" if np.isfinite(self.predicted_angle).any() else ""))
+                     + (f"; angle RMS "
+                        f"{np.rad2deg(np.sqrt(np.nanmean(self.predicted_angle ** 2))):.4f} deg"
+                        if np.isfinite(self.predicted_angle).any() else ""))
         L += [f"  note: {n}" for n in self.notes]
         return "\n".join(L)
 
@@ -216,12 +218,13 @@ def _solve_side(side, p, R, seeds, options, path: bool):
                 one = solve_ik(chain, p[i:i + 1], None if R is None else R[i:i + 1],
                                seed[None], options)
                 for arr, v in zip(out, (one.q, one.iterations, one.position_error,
-                                        one.angle_error, one.reached, one.closed)):
+                                        one.angle_error, one.reached, one.closed),
+                                  strict=True):
                     arr[i] = v[0]
                 seed = one.q[0]
             continue
         for arr, v in zip(out, (s.q, s.iterations, s.position_error, s.angle_error,
-                                s.reached, s.closed)):
+                                s.reached, s.closed), strict=True):
             arr[sl] = v
         seed = s.q[-1]
     return tuple(out)
@@ -372,7 +375,8 @@ def _compensate(result, targets, frame, seed, path, marker, options, robot, pred
         q = _closed_form(side, p, R, targets)
         H, _, closed = ToolChain.of(side).poses(q)
         perr = np.linalg.norm(H[:, :3, 3] - p, axis=1)
-        aerr = np.array([np.linalg.norm(pin.log3(Rt.T @ Hi[:3, :3])) for Rt, Hi in zip(R, H)])
+        aerr = np.array([np.linalg.norm(pin.log3(Rt.T @ Hi[:3, :3]))
+                         for Rt, Hi in zip(R, H, strict=True)])
         its = np.zeros(len(q), int)
         reached = closed & (perr <= options.reach[0]) & (aerr <= options.reach[1])
         methods.append("closed form of the PUS legs (seed 004 eq. 5) on the calibrated "
@@ -386,7 +390,7 @@ def _compensate(result, targets, frame, seed, path, marker, options, robot, pred
             again = _solve_side(side, p[retry], None if R is None else R[retry],
                                 seeds[retry], options, False)
             better = again[4] | (again[2] < perr[retry])
-            for arr, v in zip((q, its, perr, aerr, reached, closed), again):
+            for arr, v in zip((q, its, perr, aerr, reached, closed), again, strict=True):
                 arr[retry[better]] = v[better]
             notes.append(f"{int(better.sum())} target(s) solved from their seeds instead of "
                          "the nominal solution (not reached from there)")

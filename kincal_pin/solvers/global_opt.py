@@ -162,9 +162,10 @@ def _de(costs, lo, hi, population, generations, seed, report):
         gen[0] += 1
         report(gen[0], float(intermediate_result.fun))
 
-    res = differential_evolution(f, list(zip(lo, hi)), popsize=max(1, population // len(lo)),
-                                 maxiter=generations, seed=seed, vectorized=True,
-                                 updating="deferred", polish=False, tol=0.0, callback=cb)
+    res = differential_evolution(f, list(zip(lo, hi, strict=True)),
+                                 popsize=max(1, population // len(lo)), maxiter=generations,
+                                 seed=seed, vectorized=True, updating="deferred", polish=False,
+                                 tol=0.0, callback=cb)
     return np.asarray(res.x, float)
 
 

@@ -29,7 +29,8 @@ are the mean +- std over the draws). Then, as the paper does:
    physics model, 2nd/1st-order polynomial fits and the zero calibration, by GA and by LM.
 
     python scripts/reproduce/seed002.py [--quick] [--draws 10] [--seeds 20] [--population 30]
-        [--generations 40] [--poses 20] [--scheduler serial|local|ADDRESS] [--out docs/reproductions]
+        [--generations 40] [--poses 20] [--scheduler serial|local|ADDRESS]
+        [--out docs/reproductions]
 """
 
 from __future__ import annotations
@@ -86,7 +87,8 @@ PAPER_TABLE3 = {
 #: 24 it leaves out of the reduced set
 PAPER_SENS = {"arm.l_t": 0.2402, "arm.l_s": 0.1736, "wrist_a_stage3.l_t": 0.0167,
               "wrist.r": 0.0007, "wrist_a.s": 0.0008, "wrist_a.u": 0.0001}
-PAPER_EXCLUDED = {"main.alpha3", "main.beta3", "wrist_a_stage2.l_s", "wrist_a_stage1.l_s", "wrist_a.u"}
+PAPER_EXCLUDED = {"main.alpha3", "main.beta3", "wrist_a_stage2.l_s", "wrist_a_stage1.l_s",
+                  "wrist_a.u"}
 #: the paper's 24 (Table 2) by our names: the main arm, one drive chain (A), the RUS s, r, u
 PAPER_24 = MDH + FOURBAR + ["wrist_a.s", "wrist.r", "wrist_a.u"] + [
     f"wrist_a_stage{k}.{p}" for k in (1, 2, 3) for p in ("l_s", "l_t")]
@@ -211,7 +213,7 @@ def fit(robot, train, val, names, solver, seed=0, population=30, generations=40,
     if not full:
         return float(e.mean()), dt, rank
     return float(e.mean()), dt, rank, {
-        "evaluations": ev, "x": dict(zip(prob.names, x)), "points": e,
+        "evaluations": ev, "x": dict(zip(prob.names, x, strict=True)), "points": e,
         "rmse": float(np.sqrt(np.mean(e ** 2))),
         "identified": [prob.names[i] for i in np.flatnonzero(free[:prob.n_geometric])],
         "stress": None if stress is None else _evaluate_each(robot, prob, x, stress)}
@@ -254,7 +256,8 @@ def wrist_data(robot, truth_vec, n, seed):
 
 
 def _orientation(beta, gamma):
-    return np.array([pin.utils.rotate("y", b) @ pin.utils.rotate("x", g) for b, g in zip(beta, gamma)])
+    return np.array([pin.utils.rotate("y", b) @ pin.utils.rotate("x", g)
+                     for b, g in zip(beta, gamma, strict=True)])
 
 
 def wrist_errors(robot, p, x, q, meas) -> np.ndarray:
@@ -264,7 +267,7 @@ def wrist_errors(robot, p, x, q, meas) -> np.ndarray:
     Q, model = closed(robot, p.corrected_readings(x, q), x[:nb])
     Rp = _orientation(*_platform(model, Q))
     Rm = _orientation(meas["wrist_beta"], meas["wrist_gamma"])
-    return np.rad2deg([np.linalg.norm(pin.log3(a.T @ b)) for a, b in zip(Rp, Rm)])
+    return np.rad2deg([np.linalg.norm(pin.log3(a.T @ b)) for a, b in zip(Rp, Rm, strict=True)])
 
 
 def wrist_error(robot, p, x, q, meas) -> float:
@@ -329,8 +332,8 @@ def sensitivity_figures(sens) -> dict:
     24 relative to their subsystem's largest index, and the paper's method against the
     earlier reading on the main arm."""
     m, w, old = sens["main"], sens["wrist"], sens["main uniform-levels"]
-    K = {n: float(v) for n, v in zip(m.names, m.index)}
-    Kw = {n: float(v) for n, v in zip(w.names, w.index)}
+    K = {n: float(v) for n, v in zip(m.names, m.index, strict=True)}
+    Kw = {n: float(v) for n, v in zip(w.names, w.index, strict=True)}
     rel = {n: K[n] / max(K.values()) for n in K}
     chain = [n for n in PAPER_24 if n.startswith("wrist_a_stage")]
     rus = ["wrist_a.s", "wrist.r", "wrist_a.u"]
@@ -358,13 +361,15 @@ def run_draw(draw, quick=False, population=30, generations=40, log=print) -> dic
     stress = stress_configurations(robot, n_stress, 7 + 1000 * draw, **kw)
     vp = main_problem(robot, train, reg)
     before = point_errors(robot, vp, np.zeros(vp.n), val.measurements)
-    out = {"draw": draw, "before": float(before.mean()), "before rmse": float(np.sqrt(np.mean(before ** 2))),
+    out = {"draw": draw, "before": float(before.mean()),
+           "before rmse": float(np.sqrt(np.mean(before ** 2))),
            "before points": before,
            "val positions": (val.measurements.markers[0].position - train.base.translation)
            @ train.base.rotation,  # [m] in the base frame
            "registration mm": 1e3 * float(np.linalg.norm(reg.translation - train.base.translation)),
            "truth": truth}
-    sp = kp.build_problem(robot, stress, "physical", kp.Sigmas(*NOISE), base=reg, markers=train.markers)
+    sp = kp.build_problem(robot, stress, "physical", kp.Sigmas(*NOISE), base=reg,
+                          markers=train.markers)
     out["stress before"] = float(np.mean(point_errors(robot, sp, np.zeros(sp.n), stress)))
     main = {}
     for label, (names, solver) in MAIN_MODELS.items():
@@ -396,7 +401,8 @@ def run_draw(draw, quick=False, population=30, generations=40, log=print) -> dic
             e = wrist_errors(robot, p, x, qv, mv)
             key = f"{model} {solver.upper()}"
             wrist[key] = dict(error=float(e.mean()), points=e, parameters=nfree, evaluations=ev,
-                              seconds=dt, x=dict(zip(p.names, x)), identified=p.identified)
+                              seconds=dt, x=dict(zip(p.names, x, strict=True)),
+                              identified=p.identified)
             log(f"[seed002] draw {draw} wrist {key}: {wrist[key]['error']:.4f} deg, {nfree} "
                 f"parameters, {ev} evaluations, {dt:.1f} s")
     out["wrist"] = wrist
@@ -422,7 +428,8 @@ def run(quick=False, draws=10, seeds=20, population=30, generations=40, schedule
                                      generations=generations, log=log), range(draws),
                              scheduler=sch)
     out["draws_seconds"] = time.perf_counter() - t
-    for registered, key, n in ((True, "ga_seeds", seeds), (False, "ga_seeds searched", max(2, seeds // 4))):
+    for registered, key, n in ((True, "ga_seeds", seeds),
+                               (False, "ga_seeds searched", max(2, seeds // 4))):
         t = time.perf_counter()
         out[key] = run_tasks(partial(ga_run, population=population, generations=generations,
                                      registered=registered), range(n), scheduler=sch,
@@ -468,13 +475,15 @@ def verdicts(f) -> list[tuple[str, bool | None, str]]:
          bool(np.mean(f["GA15"]) < np.mean(f["LM15"])),
          f"criterion: mean validation error of GA15 < LM15's, over {n} truth draws. GA15 "
          f"{pm(f['GA15'])}, LM15 {pm(f['LM15'])}; GA15 lower in {wins(f['GA15'], f['LM15'])} of "
-         f"{n} draws. Frames searched too (our earlier set-up): GA15 {pm(f['GA15 frames searched'])}, "
+         f"{n} draws. Frames searched too (our earlier set-up): GA15 "
+         f"{pm(f['GA15 frames searched'])}, "
          f"LM15 {pm(f['LM15 frames searched'])}"),
         ("the four-bar transmission error matters: GA13 0.885 against GA15 0.658 mm (1.34x)",
          bool(np.mean(f["GA13"]) > 1.1 * np.mean(f["GA15"])),
          f"criterion: GA13's mean validation error > 1.1 x GA15's (the paper's pair). GA13 "
          f"{pm(f['GA13'])}, GA15 {pm(f['GA15'])} ({np.mean(f['GA13']) / np.mean(f['GA15']):.2f}x); "
-         f"LM13 {pm(f['LM13'])}, LM15 {pm(f['LM15'])} ({np.mean(f['LM13']) / np.mean(f['LM15']):.2f}x)"),
+         f"LM13 {pm(f['LM13'])}, LM15 {pm(f['LM15'])} "
+         f"({np.mean(f['LM13']) / np.mean(f['LM15']):.2f}x)"),
         ("GA is repeatable: validation RMSE 0.5722 +- 0.0071 mm over 20 seeds",
          bool(s.std() < 0.1 * s.mean()),
          f"criterion: std < 10 % of the mean over the seeds (the paper's: 1.2 %). Frames "
@@ -495,7 +504,8 @@ def verdicts(f) -> list[tuple[str, bool | None, str]]:
          bool(np.mean(f["wrist physics GA"]) < min(np.mean(f["wrist 2nd-poly GA"]),
                                                    np.mean(f["wrist 1st-poly GA"]))),
          f"criterion: physics GA's mean orientation error < both polynomial GA fits'. GA: "
-         f"physics {np.mean(f['wrist physics GA']):.4f}, 2nd-poly {np.mean(f['wrist 2nd-poly GA']):.4f}, "
+         f"physics {np.mean(f['wrist physics GA']):.4f}, "
+         f"2nd-poly {np.mean(f['wrist 2nd-poly GA']):.4f}, "
          f"1st-poly {np.mean(f['wrist 1st-poly GA']):.4f}; LM: physics "
          f"{np.mean(f['wrist physics LM']):.4f}, 2nd-poly {np.mean(f['wrist 2nd-poly LM']):.4f}, "
          f"1st-poly {np.mean(f['wrist 1st-poly LM']):.4f} deg (floor "
@@ -518,7 +528,8 @@ def verdicts(f) -> list[tuple[str, bool | None, str]]:
          bool(set(f["sens smallest five"]) == PAPER_EXCLUDED),
          f"criterion: the five smallest indices (relative to their subsystem's largest: main "
          f"arm, drive chain A, RUS s/r/u) are the paper's five. Ours: "
-         f"{', '.join(f['sens smallest five'])} ({len(set(f['sens smallest five']) & PAPER_EXCLUDED)} "
+         f"{', '.join(f['sens smallest five'])} "
+         f"({len(set(f['sens smallest five']) & PAPER_EXCLUDED)} "
          "of the paper's five)"),
         ("the third stage's l_tA3 is the wrist chain's most sensitive parameter (0.0167)",
          bool(f["sens chain top"] == "wrist_a_stage3.l_t"),
@@ -564,20 +575,22 @@ def plot_fig4(sens):
     fig = figure(figsize=(12, 4.2))
     axs = fig.subplots(1, 3, gridspec_kw={"width_ratios": [15, 6, 3]})
     m, w = sens["main"], sens["wrist"]
-    Kw = dict(zip(w.names, w.index))
-    groups = [("(a) main arm: E_pose [mm + deg]", list(m.names), dict(zip(m.names, m.index))),
+    Kw = dict(zip(w.names, w.index, strict=True))
+    groups = [("(a) main arm: E_pose [mm + deg]", list(m.names),
+               dict(zip(m.names, m.index, strict=True))),
               ("(b) drive chain A: ||dq|| [mrad]",
                [f"wrist_a_stage{k}.{p}" for k in (1, 2, 3) for p in ("l_s", "l_t")], Kw),
               ("(c) RUS wrist: ||dq|| [mrad]", ["wrist_a.s", "wrist.r", "wrist_a.u"], Kw)]
-    for ax, (title, names, K) in zip(axs, groups):
+    for ax, (title, names, K) in zip(axs, groups, strict=True):
         sc = 1.0 if ax is axs[0] else 1e3
         x = np.arange(len(names))
         ax.bar(x - 0.2, [sc * K[n] for n in names], 0.4, label="ours (simulation)", color="#3b7dd8")
         ax2 = ax.twinx()
         ax2.bar(x + 0.2, [PAPER_SENS.get(n, np.nan) for n in names], 0.4, color="#d8893b",
                 label="paper (its text's values, its unit)")
-        ax.set_xticks(x, [n.split(".", 1)[1] if n.startswith("main.") else n.replace("wrist_a_stage", "A")
-                          for n in names], rotation=60, fontsize=7)
+        ax.set_xticks(x, [n.split(".", 1)[1] if n.startswith("main.")
+                          else n.replace("wrist_a_stage", "A") for n in names],
+                      rotation=60, fontsize=7)
         ax.set_title(title, fontsize=9)
     axs[0].legend(loc="upper left", fontsize=7)
     ax2.legend(loc="upper right", fontsize=7)
@@ -598,11 +611,12 @@ def plot_points(title, keys, points, paper_means, positions, before_key, after_k
     for i, k in enumerate(keys, 1):
         if paper_means.get(k) is not None:
             ax_b.plot(i, scale * paper_means[k], "x", color="#d8893b", ms=9,
-                      label="paper's mean" if i == 1 or not ax_b.get_legend_handles_labels()[0] else None)
+                      label="paper's mean"
+                      if i == 1 or not ax_b.get_legend_handles_labels()[0] else None)
     ax_b.set_ylabel(unit)
     ax_b.set_title("(b) distribution, ours; x: the paper's mean", fontsize=9)
     ax_b.legend(fontsize=7)
-    for k, d in zip(keys, data):
+    for k, d in zip(keys, data, strict=True):
         line, = ax_c.plot(np.arange(1, len(d) + 1), d, ".-", lw=0.7, ms=3, label=k)
         ax_c.axhline(d.mean(), ls="--", lw=0.8, color=line.get_color())
     ax_c.set_xlabel("validation point")
@@ -631,7 +645,7 @@ def report(r) -> tuple[str, dict]:
     m = sens["main"]
     srows = [[name, f"{K:.4f}", "" if PAPER_SENS.get(name) is None else PAPER_SENS[name],
               m.order.tolist().index(i) + 1]
-             for i, (name, K) in enumerate(zip(m.names, m.index))]
+             for i, (name, K) in enumerate(zip(m.names, m.index, strict=True))]
     srows.sort(key=lambda row: row[3])
     old = sens["main uniform-levels"]
     orow = ", ".join(f"{old.names[i]} {1e3 * old.index[i]:.3f} mm" for i in old.order[:5])
@@ -653,9 +667,12 @@ def report(r) -> tuple[str, dict]:
               ["main.a2", "main.alpha2", "main.d2", "main.theta2"],
               ["main.a3", "main.alpha3", "main.d3", "main.theta3"],
               ["main.beta3", "arm.l_s", "arm.l_t"],
-              ["wrist_a_stage1.l_s", "wrist_a_stage1.l_t", "wrist_a_stage2.l_s", "wrist_a_stage2.l_t"],
-              ["wrist_a_stage3.l_s", "wrist_a_stage3.l_t", "wrist_b_stage1.l_s", "wrist_b_stage1.l_t"],
-              ["wrist_b_stage2.l_s", "wrist_b_stage2.l_t", "wrist_b_stage3.l_s", "wrist_b_stage3.l_t"],
+              ["wrist_a_stage1.l_s", "wrist_a_stage1.l_t",
+               "wrist_a_stage2.l_s", "wrist_a_stage2.l_t"],
+              ["wrist_a_stage3.l_s", "wrist_a_stage3.l_t",
+               "wrist_b_stage1.l_s", "wrist_b_stage1.l_t"],
+              ["wrist_b_stage2.l_s", "wrist_b_stage2.l_t",
+               "wrist_b_stage3.l_s", "wrist_b_stage3.l_t"],
               ["wrist_a.s", "wrist.r", "wrist_a.u"]]
     t3 = []
     for k, row in enumerate(layout):
@@ -685,7 +702,8 @@ def report(r) -> tuple[str, dict]:
     s, ss = f["ga seeds"], f["ga seeds searched"]
     text = "\n\n".join([
         "# Seed 002 reproduced in simulation: hierarchical calibration of the hybrid arm",
-        "Generated by `python scripts/reproduce/seed002.py`" + (" --quick (a smaller run)" if st["quick"] else "")
+        "Generated by `python scripts/reproduce/seed002.py`"
+        + (" --quick (a smaller run)" if st["quick"] else "")
         + f". The robot is our model `robots/hybrid5dof` of the paper's prototype (Table 1); {n} "
         "truth draws, each with every Table 2 parameter (36) wrong, uniform within its tolerance; "
         "figures are mean ± std over the draws. Main arm: optical tracker 60 um / 0.01 deg, "
@@ -712,7 +730,8 @@ def report(r) -> tuple[str, dict]:
         f"imposed. {sens['seconds']:.0f} s.",
         table(["main-arm parameter", "ours E_pose [mm + deg]", "paper", "our rank"], srows),
         f"The earlier reading (uniform within ± tolerance, position only) ranks: {orow}.",
-        table(["wrist parameter (chain A, RUS)", "ours ‖dq‖ [mrad]", "paper", "relative to its subsystem's largest"], wrows),
+        table(["wrist parameter (chain A, RUS)", "ours ‖dq‖ [mrad]", "paper",
+               "relative to its subsystem's largest"], wrows),
         f"Transmission errors dominate? {geometry_or_method(f)}. At the study's poses the "
         f"theta3 parallelogram's crank angle phi2 spans {sens['phi2'][0]:.1f} to "
         f"{sens['phi2'][1]:.1f} deg (eq. 7's gain 1 / |sin phi2| at most {sens['phi2'][2]:.2f}); "
@@ -738,14 +757,17 @@ def report(r) -> tuple[str, dict]:
         f"{len(s)} seeds; frames searched {_pm(ss)} mm over {len(ss)} seeds (paper 0.5722 ± "
         f"0.0071 mm over 20). The paper's 0.5722 is an RMSE, its 0.658 a mean error.",
         "## Stress test: near the transmission singularity [mm] (figure 8)",
-        table(["", "ours: mean error", "paper", "poses beyond the model's reach (per draw)"], stress),
+        table(["", "ours: mean error", "paper", "poses beyond the model's reach (per draw)"],
+              stress),
         f"{st['n_stress']} poses per draw with theta3 within 5 deg of ±90 deg, the models "
         "fitted on the ordinary training poses (frames registered).",
-        "## Table 5: wrist on the validation poses, mean orientation error [deg] (section 6.3, figure 9a)",
+        "## Table 5: wrist on the validation poses, mean orientation error [deg] (section 6.3, "
+        "figure 9a)",
         table(["model", "ours", "paper", "parameters", "evaluations"], t5),
         "## Figures (draw 0)",
         "![Fig. 4](seed002_fig4.png)\n\n![Fig. 7a](seed002_main.png)\n\n"
-        "![Fig. 7b-d](seed002_fig7.png)\n\n![Fig. 9a](seed002_wrist.png)\n\n![Fig. 9b-d](seed002_fig9.png)",
+        "![Fig. 7b-d](seed002_fig7.png)\n\n![Fig. 9a](seed002_wrist.png)\n\n"
+        "![Fig. 9b-d](seed002_fig9.png)",
         "## Verdicts",
         "\n".join(verdict(c, marks[h], why) for c, h, why in verdicts(f)),
     ]) + "\n"
@@ -762,7 +784,8 @@ def report(r) -> tuple[str, dict]:
     pts = {"before": d0["before points"], **{k: d0["main"][k]["points"] for k in keys[1:]}}
     pos = d0["val positions"][:, [0, 2]]
     figs["seed002_fig7.png"] = plot_points(
-        "seed 002 Fig. 7b-d, main arm, draw 0 (d: validation points, x and z of the base frame [m])",
+        "seed 002 Fig. 7b-d, main arm, draw 0 (d: validation points, x and z of the base "
+        "frame [m])",
         keys, pts, PAPER, pos, "before", "GA15", "position error [mm]", 1e3)
     wpts = {"before": d0["wrist"]["before points"], **{k: d0["wrist"][k]["points"] for k in wk[1:]}}
     figs["seed002_fig9.png"] = plot_points(

@@ -21,7 +21,8 @@ box of the global optimizers (the paper gives none): nominal +-100 mm, +-10 deg,
 every estimate of Tables 7-9. Budgets: the paper's iteration counts (Tables 8-9: PSO 400, GA
 800, QPSO 400, SA-PSO 108), 40 individuals (the paper does not say).
 
-    python scripts/reproduce/seed003.py [--quick] [--out docs/reproductions] [--seeds 10] [--population 40]
+    python scripts/reproduce/seed003.py [--quick] [--out docs/reproductions] [--seeds 10]
+                                        [--population 40]
                                         [--scheduler serial|local|tcp://host:8786]
 """
 
@@ -51,14 +52,17 @@ NOMINAL = np.array([-0.51, 0.0, 0.31, 0.15, 0, -90 * DEG, 0, 0, 0.10, 0.02, -0.0
 PAPER_PARAMS = {
     "lm": [-51.62, 1.5, 31.14, 14.99, 0.2521, -88.9286, -3.9534, -9.683, 10.1, 1.91, -1.89, 1.12],
     "pso": [-52.12, 0.38, 30.91, 15.37, 0.8422, -89.9885, -4.1138, 0.1604, 10.20, 2.37, 1.3, 0.25],
-    "ga": [-52.10, 7.03, 30.53, 14.34, 0.8422, -87.3578, -4.1769, 2.6643, 10.25, 3.11, -2.10, -0.21],
+    "ga": [-52.10, 7.03, 30.53, 14.34, 0.8422, -87.3578, -4.1769, 2.6643, 10.25, 3.11, -2.10,
+           -0.21],
     "qpso": [-52.16, 1.43, 30, 15.19, 0.8537, -91.2605, -4.068, -0.636, 10.18, 1.94, -1.09, 0.4],
-    "sapso": [-52.20, 8.8, 30.53, 15.21, 0.7678, -89.6963, -4.0795, 2.6643, 10.14, 2.37, -1.62, 0.61]}
+    "sapso": [-52.20, 8.8, 30.53, 15.21, 0.7678, -89.6963, -4.0795, 2.6643, 10.14, 2.37, -1.62,
+              0.61]}
 #: Tables 7-9's last rows: iterations, final fitness (eq. 3, its units), elapsed time [s]
 PAPER_RUN = {"lm": (5, 3.4e-5, 1.039), "pso": (400, 0.68e-6, 3.65), "ga": (800, 5.11e-6, 3.21),
              "qpso": (400, 1.68e-6, 3.87), "sapso": (108, 8.11e-6, 5.43)}
 #: the paper's RMS (x, y, z) [m] and its sum (Tables 2-6)
-PAPER = {"nominal": ([2.14e-3, 10.6e-3, 7.7e-3], 0.0204), "lm": ([1.7e-3, 0.884e-3, 1.6e-3], 0.0041),
+PAPER = {"nominal": ([2.14e-3, 10.6e-3, 7.7e-3], 0.0204),
+         "lm": ([1.7e-3, 0.884e-3, 1.6e-3], 0.0041),
          "pso": ([1.1e-3, 0.673e-3, 1.1e-3], 0.0028), "ga": ([1.2e-3, 0.725e-3, 1.3e-3], 0.0033),
          "qpso": ([1.1e-3, 0.69e-3, 1.1e-3], 0.0029), "sapso": ([1.1e-3, 0.74e-3, 0.85e-3], 0.0027)}
 LABEL = {"nominal": "nominal", "lm": "LS (TRF)", "lm_minpack": "LS, MINPACK LM",
@@ -85,7 +89,8 @@ def to_cm_deg(values_si) -> np.ndarray:
 
 def mdh_placement(alpha: float, a: float, d: float) -> pin.SE3:
     """Rx(alpha) Tx(a) Tz(d) (the joint's Rz(theta) commutes with Tz(d))."""
-    return pin.SE3(pin.utils.rotate("x", alpha), np.array([a, -d * np.sin(alpha), d * np.cos(alpha)]))
+    return pin.SE3(pin.utils.rotate("x", alpha),
+                   np.array([a, -d * np.sin(alpha), d * np.cos(alpha)]))
 
 
 def urdf(params: np.ndarray) -> str:
@@ -95,10 +100,13 @@ def urdf(params: np.ndarray) -> str:
     for k in range(4):
         child = f"link{k + 1}" if k < 3 else "tip"
         kind = "revolute" if k < 3 else "fixed"
-        axis = '<axis xyz="0 0 1"/><limit lower="-2.967" upper="2.967" effort="1" velocity="1"/>' if k < 3 else ""
-        rows.append(f'<joint name="{"joint%d" % (k + 1) if k < 3 else "tip_joint"}" type="{kind}">'
+        axis = ('<axis xyz="0 0 1"/><limit lower="-2.967" upper="2.967" effort="1" '
+                'velocity="1"/>' if k < 3 else "")
+        name = f"joint{k + 1}" if k < 3 else "tip_joint"
+        rows.append(f'<joint name="{name}" type="{kind}">'
                     f'<parent link="{parent}"/><child link="{child}"/>'
-                    f'<origin xyz="{a[k]!r} {float(-d[k] * np.sin(al[k]))!r} {float(d[k] * np.cos(al[k]))!r}" '
+                    f'<origin xyz="{a[k]!r} {float(-d[k] * np.sin(al[k]))!r} '
+                    f'{float(d[k] * np.cos(al[k]))!r}" '
                     f'rpy="{al[k]!r} 0 0"/>{axis}</joint><link name="{child}"/>')
         parent = child
     return '<robot name="cmm3dof_true"><link name="base"/>' + "".join(rows) + "</robot>"
@@ -220,14 +228,15 @@ def run(seed: int, population: int = 40, budget: float = 1.0) -> dict:
     runs = {}
     a3_14 = np.where(np.array(NAMES) == "a3", -0.01, 0.0)  # Table 7's nominal a3, 14 cm
     out["nominal_a3_14"] = {"train": rms_xyz(train, a3_14), "held": rms_xyz(held, a3_14)}
-    for key, method, start in (("lm", "trf", x0), ("lm_minpack", "lm", x0), ("floor", "trf", truth - NOMINAL),
-                               ("lm_a3_14", "trf", a3_14)):
+    for key, method, start in (("lm", "trf", x0), ("lm_minpack", "lm", x0),
+                               ("floor", "trf", truth - NOMINAL), ("lm_a3_14", "trf", a3_14)):
         t = time.perf_counter()
         ls = least_squares(fun, start, jac=jac, method=method)
         runs[key] = (ls.x, time.perf_counter() - t, int(ls.njev), None)
     variants = {k: (k, {}) for k in GLOBAL}
     variants["pso_pymoo"] = ("pso", {"include_start": False,
-                                     "algorithm_options": {"pertube_best": True, "max_velocity_rate": 0.2}})
+                                     "algorithm_options": {"pertube_best": True,
+                                                           "max_velocity_rate": 0.2}})
     variants["ga_random"] = ("ga", {"include_start": False})
     for key, (method, extra) in variants.items():
         gens = max(2, int(round(budget * PAPER_RUN[method][0])))
@@ -252,16 +261,21 @@ def summary(runs: list) -> dict:
     keys = ["nominal", "lm", *GLOBAL, "pso_pymoo", "ga_random", "lm_minpack", "floor",
             "nominal_a3_14", "lm_a3_14"]
     s = {k: np.array([r[k]["train"].sum() for r in runs]) for k in keys}
-    return {"sum": {k: (float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0) for k, v in s.items()},
+    return {"sum": {k: (float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0)
+                    for k, v in s.items()},
             "improvement": {k: float(np.mean(100 * (1 - s[k] / s["nominal"]))) for k in keys},
-            "rank_nominal": [r["rank_nominal"] for r in runs], "rank_truth": [r["rank_truth"] for r in runs],
+            "rank_nominal": [r["rank_nominal"] for r in runs],
+            "rank_truth": [r["rank_truth"] for r in runs],
             "cond_truth": [r["cond_truth"] for r in runs], "n": len(runs)}
 
 
 def verdicts(f: dict) -> list[tuple[str, bool | None, str, str]]:
     """(claim, holds, criterion, measured) from the figures ``summary`` makes."""
     m = {k: v[0] for k, v in f["sum"].items()}
-    mm = lambda k: f"{1e3 * f['sum'][k][0]:.2f} +- {1e3 * f['sum'][k][1]:.2f} mm"
+
+    def mm(k):
+        return f"{1e3 * f['sum'][k][0]:.2f} +- {1e3 * f['sum'][k][1]:.2f} mm"
+
     ratio = m["lm"] / PAPER["lm"][1]
     best = min(("lm", *GLOBAL), key=m.get)
     return [
@@ -311,7 +325,8 @@ def param_table(runs, keys) -> str:
         for k in keys:
             row += [f"{PAPER_PARAMS[k][i]:g}", fmt_pm(P[k][:, i], IS_ANGLE[i])]
         rows.append(row)
-    for label, j, form in (("iteration", 0, "{:.0f}"), ("final value of the fitness function E [m^2]", 1, "{:.3g}"),
+    for label, j, form in (("iteration", 0, "{:.0f}"),
+                           ("final value of the fitness function E [m^2]", 1, "{:.3g}"),
                            ("elapsed time [s]", 2, "{:.3f}")):
         row = [label, "", ""]
         for k in keys:
@@ -322,7 +337,8 @@ def param_table(runs, keys) -> str:
     err = ["parameter error, RMS of (ours - truth) over the lengths [cm] / angles [deg]", "", ""]
     for k in keys:
         e = P[k] - T
-        err += ["", f"{np.sqrt(np.mean(e[:, ~IS_ANGLE] ** 2)):.2f} / {np.sqrt(np.mean(e[:, IS_ANGLE] ** 2)):.2f}"]
+        err += ["", f"{np.sqrt(np.mean(e[:, ~IS_ANGLE] ** 2)):.2f} / "
+                    f"{np.sqrt(np.mean(e[:, IS_ANGLE] ** 2)):.2f}"]
     rows.append(err)
     return table_md(header, rows)
 
@@ -341,14 +357,18 @@ def report(runs, population, budget, quick) -> tuple[str, dict]:
                      f"{f['improvement'][key]:.1f}",
                      "" if pp is None else " / ".join(f"{1e3 * v:.3f}" for v in pp),
                      "" if ps is None else f"{1e3 * ps:.1f}", pimp,
-                     f"{1e3 * held.mean():.3f} ± {1e3 * held.std(ddof=1) if len(held) > 1 else 0:.3f}"])
-    kin = {k: np.array([r[k] for r in runs]) for k in ("kincal_dh_base_known", "kincal_dh_base_estimated")}
+                     f"{1e3 * held.mean():.3f} ± "
+                     f"{1e3 * held.std(ddof=1) if len(held) > 1 else 0:.3f}"])
+    kin = {k: np.array([r[k] for r in runs])
+           for k in ("kincal_dh_base_known", "kincal_dh_base_estimated")}
     dev_rows = [["the paper's 12 parameters (a0, alpha0 in)", f"{1e3 * f['sum']['lm'][0]:.3f}",
                  f"{1e3 * np.mean([r['lm']['held'].sum() for r in runs]):.3f}"],
                 ["kincal dh, base known (no a0, alpha0: the previous report)",
-                 f"{1e3 * kin['kincal_dh_base_known'][:, 0].mean():.3f}", f"{1e3 * kin['kincal_dh_base_known'][:, 1].mean():.3f}"],
+                 f"{1e3 * kin['kincal_dh_base_known'][:, 0].mean():.3f}",
+                 f"{1e3 * kin['kincal_dh_base_known'][:, 1].mean():.3f}"],
                 ["kincal dh, base estimated (6 base parameters)",
-                 f"{1e3 * kin['kincal_dh_base_estimated'][:, 0].mean():.3f}", f"{1e3 * kin['kincal_dh_base_estimated'][:, 1].mean():.3f}"]]
+                 f"{1e3 * kin['kincal_dh_base_estimated'][:, 0].mean():.3f}",
+                 f"{1e3 * kin['kincal_dh_base_estimated'][:, 1].mean():.3f}"]]
     by_truth = []
     for j, k in enumerate(PAPER_PARAMS):
         rs = [r for i, r in enumerate(runs) if i % 5 == j]
@@ -369,7 +389,8 @@ def report(runs, population, budget, quick) -> tuple[str, dict]:
         "12 modified-DH parameters with the base row (a0, alpha0, d1), no joint offsets, the "
         "cost E = sum |P_r - P_n|^2 unweighted (eq. 3), every method from nominal. LS: "
         "scipy's trust-region reflective method, the 'interior-reflective Newton' the paper "
-        "names (MINPACK's Levenberg-Marquardt, the paper's other option, is a row below). Global optimizers: the paper's iteration counts"
+        "names (MINPACK's Levenberg-Marquardt, the paper's other option, is a row below). "
+        "Global optimizers: the paper's iteration counts"
         + (f" x {budget:g}" if budget != 1 else "") + f", {population} individuals, search box "
         "nominal ±100 mm / ±10 deg, no LM polish.",
         "## RMS position error on the 12 training points (Tables 2-6) [mm]",
@@ -427,9 +448,11 @@ def figures(runs, f) -> dict:
     fig = Figure(figsize=(7, 3.2))
     ax = fig.subplots()
     x = np.arange(len(keys))
-    ax.bar(x - 0.2, [1e3 * f["sum"][k][0] for k in keys], 0.4, yerr=[1e3 * f["sum"][k][1] for k in keys],
+    ax.bar(x - 0.2, [1e3 * f["sum"][k][0] for k in keys], 0.4,
+           yerr=[1e3 * f["sum"][k][1] for k in keys],
            label=f"ours (simulation, {f['n']} draws, ± std)", color="#3b7dd8")
-    ax.bar(x + 0.2, [1e3 * PAPER[k][1] for k in keys], 0.4, label="paper (real arm)", color="#d8893b")
+    ax.bar(x + 0.2, [1e3 * PAPER[k][1] for k in keys], 0.4, label="paper (real arm)",
+           color="#d8893b")
     ax.set_xticks(x, [LABEL[k] for k in keys], rotation=20)
     ax.set_ylabel("sum of the axis RMS [mm]")
     ax.set_title("seed 003, Tables 2-6: 12 training points")

@@ -20,7 +20,8 @@ noise, where the paper says separation converges better. Figures: Table III's in
 of the 3-sigma index), beside the paper's numbers; Table IV's 13 commanded poses reached by
 the true robot under the calibrated controller's IK (issue 22's).
 
-    python scripts/reproduce/seed004.py [--quick] [--out docs/reproductions] [--seeds 10] [--scheduler serial|local|tcp://host:8786]
+    python scripts/reproduce/seed004.py [--quick] [--out docs/reproductions] [--seeds 10]
+        [--scheduler serial|local|tcp://host:8786]
 """
 
 from __future__ import annotations
@@ -56,7 +57,8 @@ def simulate(robot, seed, scale=1.0, noise_scale=1.0):
     """Truth (declared parameters within scale x Table I, rail zeros exact), 49 training and
     100 held-out poses of the workspace with tracker and encoder noise."""
     rng = np.random.default_rng(seed)
-    draw = kp.simulate(robot, 2, {1: "platform"}, params="physical", draw="uniform", seed=seed).truth
+    draw = kp.simulate(robot, 2, {1: "platform"}, params="physical", draw="uniform",
+                       seed=seed).truth
     truth = {k: (0.0 if k.endswith(".q0") else scale * v) for k, v in draw.items()}
     noise = (TRACKER[0] * noise_scale, TRACKER[1] * noise_scale)
     kw = dict(params="physical", noise=noise, errors=truth, base=pin.SE3.Identity(),
@@ -65,7 +67,8 @@ def simulate(robot, seed, scale=1.0, noise_scale=1.0):
     held = kp.simulate(robot, 100, {1: "platform"}, seed=seed + 2000, **kw)
     for s in (train, held):  # the encoders' noise on the readings
         m = s.measurements
-        s.measurements = kp.Measurements(m.joint_names, m.q + rng.normal(0, ENCODER * noise_scale, m.q.shape),
+        s.measurements = kp.Measurements(m.joint_names,
+                                         m.q + rng.normal(0, ENCODER * noise_scale, m.q.shape),
                                          m.markers, source="simulation")
     return truth, train, held, rng, noise
 
@@ -95,7 +98,10 @@ def group1_line_fits(robot, truth_x, prob, rng, noise):
         d = np.linalg.svd(pts - pts.mean(0))[2][0]
         R0 = nominal.jointPlacements[j].rotation
         d = d if (R0[:, 0] @ d) > 0 else -d
-        fitres = least_squares(lambda a: R0 @ pin.exp3(np.array([0.0, a[0], a[1]]))[:, 0] - d, [0.0, 0.0])
+        # solved here, in this iteration: R0 and d bound as this rail's
+        fitres = least_squares(
+            lambda a, R0=R0, d=d: R0 @ pin.exp3(np.array([0.0, a[0], a[1]]))[:, 0] - d,
+            [0.0, 0.0])
         out[f"leg_{i}.k_a"], out[f"leg_{i}.k_b"] = fitres.x
     return out
 
@@ -288,12 +294,16 @@ def run(seed, scale=1.0, noise_scale=1.0):
     xs["paper"], t2, steps = paper_group2(robot, train, x1, noise)
     times, evals = {"paper": t1 + t2}, {"paper": max(len(v) for v in steps.values())}
     k_true = {n: truth_x[prob.names.index(n)] for n in k}
-    for key, kk, w in (("sep_none", k, "none"), ("sep_leg", k, "leg"), ("sep_ktrue", k_true, "none")):
+    for key, kk, w in (("sep_none", k, "none"), ("sep_leg", k, "leg"),
+                       ("sep_ktrue", k_true, "none")):
         xs[key], times[key], ev = separated(robot, train, kk, noise, w)
         evals[key] = max(ev)
     for w in ("none", "leg", "gls"):
         xs[f"one_{w}"], times[f"one_{w}"], evals[f"one_{w}"], _ = one_shot(robot, train, noise, w)
-    pe = lambda x: index(pose_errors(robot, held.measurements, x, noise))
+
+    def pe(x):
+        return index(pose_errors(robot, held.measurements, x, noise))
+
     res = {"before": pe(np.zeros(prob.n)), "floor": pe(truth_x), "time": times, "evals": evals,
            "steps": steps, "group1_time": t1, "group2_time": t2,
            "maxabs": {k: np.abs(pose_errors(robot, held.measurements, x, noise)).max(0)
@@ -329,7 +339,8 @@ def ci(v) -> str:
 
 
 def fmt(v):
-    return " ".join(f"{1e3 * a:.4f}" for a in v[:3]) + " mm | " + " ".join(f"{np.rad2deg(a):.4f}" for a in v[3:]) + " deg"
+    return (" ".join(f"{1e3 * a:.4f}" for a in v[:3]) + " mm | "
+            + " ".join(f"{np.rad2deg(a):.4f}" for a in v[3:]) + " deg")
 
 
 #: Table III of the paper: per axis (mean, 3 sigma) before and after [mm, deg], improved by [%]
@@ -343,8 +354,10 @@ SETTINGS = (("Table I errors, paper's noise", 1.0, 1.0), ("3x errors, 5x noise",
 #: like-with-like pairs of the separation verdict, and the reference ones
 PAIRS = {"unweighted": ("sep_none", "one_none"), "weighted per leg": ("sep_leg", "one_leg")}
 REFERENCE = {"the paper's eqs. 20-26 / one-shot unweighted": ("paper", "one_none"),
-             "separated unweighted / one-shot GLS (the previous report's pair)": ("sep_none", "one_gls"),
-             "separated, k at the truth / k from the line fits (both unweighted)": ("sep_ktrue", "sep_none")}
+             "separated unweighted / one-shot GLS (the previous report's pair)":
+                 ("sep_none", "one_gls"),
+             "separated, k at the truth / k from the line fits (both unweighted)":
+                 ("sep_ktrue", "sep_none")}
 
 
 def unit(i, v):
@@ -356,11 +369,13 @@ def summary(allruns: dict) -> dict:
     """The figures the verdicts read, from the runs of each setting."""
     f = {"n": {k: len(v) for k, v in allruns.items()}, "ratio": {}, "settings": list(allruns)}
     for label, runs in allruns.items():
-        f["ratio"][label] = {name: ratios(runs, a, b)[0] for name, (a, b) in {**PAIRS, **REFERENCE}.items()}
+        f["ratio"][label] = {name: ratios(runs, a, b)[0]
+                             for name, (a, b) in {**PAIRS, **REFERENCE}.items()}
     runs = allruns[SETTINGS[0][0]]
-    f["improved"] = np.array([[100 * (1 - r["paper"][1, i] / r["before"][1, i]) for i in range(6)] for r in runs])
-    f["improved_floor"] = np.array([[100 * (1 - r["floor"][1, i] / r["before"][1, i]) for i in range(6)]
-                                    for r in runs])
+    f["improved"] = np.array([[100 * (1 - r["paper"][1, i] / r["before"][1, i])
+                               for i in range(6)] for r in runs])
+    f["improved_floor"] = np.array([[100 * (1 - r["floor"][1, i] / r["before"][1, i])
+                                     for i in range(6)] for r in runs])
     f["after_max"] = np.array([r["maxabs"]["paper"] for r in runs])
     f["steps_at_5"] = max((v[4] if len(v) > 4 else 0.0) for r in runs for v in r["steps"].values())
     f["max_steps"] = max(len(v) for r in runs for v in r["steps"].values())
@@ -442,15 +457,18 @@ def comparison(runs, label) -> str:
             perr = f"{1e3 * np.mean([r['param_error'][k] for r in runs]):.3f}"
             ev = f"{max(r['evals'][k] for r in runs)}"
             t = f"{np.mean([r['time'][k] for r in runs]):.3f}"
-        name = FITS[k] if k in FITS else {"before": "before calibration", "floor": "the truth (noise floor)"}[k]
+        name = FITS[k] if k in FITS else {"before": "before calibration",
+                                          "floor": "the truth (noise floor)"}[k]
         rows.append([name,
                      " / ".join(f"{1e3 * a:.4f}" for a in v[:3]),
                      " / ".join(f"{np.rad2deg(a):.4f}" for a in v[3:]), ci(pos), perr, ev, t])
     return (f"### {label}\n\n3-sigma index per axis on 100 held-out poses, mean over "
             f"{len(runs)} truth draws.\n\n"
             + table(["identification", "3σ x / y / z [mm]", "3σ rx / ry / rz [deg]",
-                     "mean 3σ position [mm], 95 % interval", "largest parameter error, mean [mm or mrad]",
-                     "steps / evaluations, largest (per chain when separated)", "time [s], mean"], rows))
+                     "mean 3σ position [mm], 95 % interval",
+                     "largest parameter error, mean [mm or mrad]",
+                     "steps / evaluations, largest (per chain when separated)", "time [s], mean"],
+                    rows))
 
 
 def figures(allruns) -> dict:
@@ -464,12 +482,14 @@ def figures(allruns) -> dict:
     for ax, sl, unit_label in ((axs[0], slice(0, 3), "mm"), (axs[1], slice(3, 6), "deg")):
         idx = range(sl.start, sl.stop)
         x = np.arange(3)
-        for off, key, col, lab in ((-0.3, "before", "#999999", "ours before"), (-0.1, "paper", "#3b7dd8", "ours after"),
-                                   (0.1, None, "#bbbbbb", "paper before"), (0.3, None, "#d8893b", "paper after")):
+        for off, key, col, lab in ((-0.3, "before", "#999999", "ours before"),
+                                   (-0.1, "paper", "#3b7dd8", "ours after"),
+                                   (0.1, None, "#bbbbbb", "paper before"),
+                                   (0.3, None, "#d8893b", "paper after")):
             if key is not None:
                 vals = np.array([[unit(i, r[key][1, i]) for i in idx] for r in runs])
-                ax.bar(x + off, vals.mean(0), 0.2, yerr=vals.std(0, ddof=1) if len(runs) > 1 else None,
-                       color=col, label=lab)
+                ax.bar(x + off, vals.mean(0), 0.2,
+                       yerr=vals.std(0, ddof=1) if len(runs) > 1 else None, color=col, label=lab)
             else:
                 which = "before" if "before" in lab else "after"
                 ax.bar(x + off, [PAPER_III[which][i][1] for i in idx], 0.2, color=col, label=lab)
@@ -478,7 +498,8 @@ def figures(allruns) -> dict:
         ax.set_ylabel(f"3σ index [{unit_label}]")
     handles, labels = axs[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, bbox_to_anchor=(0.5, -0.06))
-    fig.suptitle("seed 004, Table III: 3σ index before / after calibration (ours: ± std over draws)")
+    fig.suptitle("seed 004, Table III: 3σ index before / after calibration "
+                 "(ours: ± std over draws)")
     f8 = Figure(figsize=(5.5, 3.5))
     ax = f8.subplots()
     for r in runs[1:]:
@@ -502,8 +523,10 @@ def report(allruns, quick=False) -> tuple[str, dict]:
     worst = np.max([np.abs(t["separated"]).max(0) for t in tiv], axis=0) if tiv else None
     before = np.max([np.abs(t["before"]).max(0) for t in tiv], axis=0) if tiv else None
     V = [judged(*v) for v in verdicts(f)]
-    V.insert(4, verdict("Table IV: the 13 docking poses within 0.25 mm and 0.02 deg", UNTESTABLE if worst is None
-                        else HOLDS if worst[:3].max() < 0.25e-3 and worst[3:].max() < np.deg2rad(0.02) else FAILS,
+    V.insert(4, verdict("Table IV: the 13 docking poses within 0.25 mm and 0.02 deg",
+                        UNTESTABLE if worst is None
+                        else HOLDS if worst[:3].max() < 0.25e-3
+                        and worst[3:].max() < np.deg2rad(0.02) else FAILS,
                         "no Table IV run" if worst is None else
                         f"largest |error| over seeds, before {fmt(before)}; after {fmt(worst)}"))
     rat_rows = []
@@ -538,7 +561,8 @@ def report(allruns, quick=False) -> tuple[str, dict]:
         "## Fig. 8: |ΔΘ_i| per iteration step", "![Fig. 8](seed004_fig8.png)",
         "The paper: 'converges quickly in the first three iteration steps and eventually "
         "approaches zero within five steps', 'less than 1 s' in MATLAB on an Intel Core i3 M350.",
-        "## Table IV: the 13 commanded docking poses, reached by the true robot under the calibrated IK",
+        "## Table IV: the 13 commanded docking poses, reached by the true robot under the "
+        "calibrated IK",
         "Here with the paper's own pipeline: the separated estimate (eqs. 20-26) commanded "
         "through the PUS closed form, each pose measured 5 times. The whole confirmatory "
         "experiment with kincal's calibration, `kp.compensate` and the ISO 9283 figures of "
