@@ -131,7 +131,8 @@ def calibrate(robot: Robot | str, measurements: Measurements, params: str = "aut
             (20 mm, 2 deg).
         prior: standard deviations (length [m], angle [rad]) of the ``shrunk`` model's
             Gaussian prior on the geometric errors; default (1 mm, 0.1 deg). With
-            params="auto" the base of the widths tried (x10, x3, x1, chosen by the folds).
+            params="auto" the base of the widths tried (x10, x3, x1, x0.3, x0.1, chosen by
+            the folds).
         cv_order: folds of the model choice: "random", "acquisition" (contiguous blocks in
             row order, later poses held out) or "auto" (acquisition when the CSV has a time
             column such as ``t``).

@@ -26,7 +26,7 @@ from .robot import Robot
 
 #: widths tried for the shrunk model's prior, as multiples of its base prior (the default
 #: ``models.PRIOR`` or the user's), widest first
-PRIOR_SCALES = (10.0, 3.0, 1.0)
+PRIOR_SCALES = (10.0, 3.0, 1.0, 0.3, 0.1)
 
 
 @dataclass
@@ -289,12 +289,18 @@ def choose(options: FitOptions, candidates, k: int | None = None, progress=None,
         # inward, while the score improves
         base_prior = np.asarray(options.prior if options.prior is not None else PRIOR, float)
         tried: list[tuple[float, float, CandidateScore]] = []  # (scale, score, its figures)
+        failed: list[tuple[float, str]] = []  # (scale, why) of widths no fold could score
         for f in PRIOR_SCALES:
             if progress:
                 progress(f"{scheme}: {kind}, prior x{f:g}")
             sc = score(kind, tuple(base_prior * f))
             if sc.score is None:
-                break
+                if tried:
+                    break
+                # a prior too wide for the data (on a closed-loop robot: a fold's fit where
+                # the loops do not close at a held-out pose): a narrower one may fit
+                failed.append((f, sc.note))
+                continue
             tried.append((f, sc.score, sc))
             if len(tried) > 1 and sc.score >= tried[-2][1]:
                 break
@@ -307,6 +313,9 @@ def choose(options: FitOptions, candidates, k: int | None = None, progress=None,
                    f"{np.rad2deg(sel.shrunk_prior[1]):.3g} deg (x{f:g} of "
                    f"{1e3 * base_prior[0]:.3g} mm / {np.rad2deg(base_prior[1]):.3g} deg) chosen "
                    "by these folds; scores " + ", ".join(f"x{g:g} {s:.4g}" for g, s, _ in tried))
+        if failed:
+            sc.note += "; not scored: " + "; ".join(
+                f"x{g:g} ({' '.join(why.split())[:120]})" for g, why in failed)
         sel.scores.append(sc)
     fitted = [s for s in sel.scores if s.score is not None]
     if not fitted:

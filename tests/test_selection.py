@@ -175,3 +175,41 @@ def test_scores_are_in_noise_units_not_the_frames_residuals(ur10):
                        fr.marker_placements())
     assert abs(got.position / noise[0] - 1) < 0.2 and abs(got.orientation / noise[1] - 1) < 0.2
     assert raw.position > 3 * noise[0]  # the frames-only residuals: geometry, not noise
+
+
+def test_prior_width_search_passes_over_widths_no_fold_can_score(ur10, monkeypatch):
+    """A width whose fold fits fail (on a closed-loop robot: a held-out pose where the loops
+    do not close under a prior that lets the out-of-plane errors wander) does not end the
+    search: the narrower widths are scored, and the note names the one passed over.
+    (hybrid5dof's zoo cases: every width from x10 to x1 failed, and the shrunk model was
+    never compared with full.)"""
+    import kincal_pin.fit as fit_module
+    from kincal_pin.errors import LoopNotClosed
+    from kincal_pin.selection import cross_validate
+    real_fit = fit_module.fit
+
+    def too_wide_fails(robot, meas, kind, *a, prior=None, **kw):
+        if kind == "shrunk" and prior is not None and prior[0] > 5e-3:
+            raise LoopNotClosed(["stage1"], 1e-4, "at actuated [0.1]")
+        return real_fit(robot, meas, kind, *a, prior=prior, **kw)
+
+    monkeypatch.setattr(fit_module, "fit", too_wide_fails)
+    sim = simulate(ur10, 40, {1: "tool0"}, seed=3)
+    sel = cross_validate(ur10, sim.measurements, ["full", "shrunk"], kp_sigmas(), k=4)
+    shrunk = next(s for s in sel.scores if s.kind == "shrunk")
+    assert shrunk.score is not None
+    assert sel.shrunk_prior[0] <= 3e-3 + 1e-12
+    assert "not scored: x10 (" in shrunk.note and "stage1" in shrunk.note
+    assert "x3 " in shrunk.note  # the next width was scored
+
+
+def test_prior_width_follows_a_robot_built_tighter_than_the_base_prior(ur10):
+    """Errors of 0.05 mm / 0.005 deg (a twentieth of the base prior): the folds go on past
+    x1 to the narrower widths while the held-out score improves."""
+    sim = simulate(ur10, 40, {1: "tool0"}, tolerance=(5e-5, np.deg2rad(0.005)),
+                   noise=(50e-6, np.deg2rad(0.01)), seed=4)
+    from kincal_pin.selection import cross_validate
+    sel = cross_validate(ur10, sim.measurements, ["shrunk"], kp_sigmas(), k=4)
+    shrunk = sel.scores[0]
+    assert sel.shrunk_prior[0] < 1e-3, shrunk.note  # x0.3 or x0.1 of 1 mm
+    assert "x0.3 " in shrunk.note
