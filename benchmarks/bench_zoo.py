@@ -198,7 +198,12 @@ def run(case: Case, robots: dict) -> dict:
     train = from_arrays(robot.reading_names, q_tr, m_tr)
     val = from_arrays(robot.reading_names, q_va, m_va)
     t0 = time.perf_counter()
-    res = kp.calibrate(robot, train, params=case.model, validation=val)
+    # the shrunk model's prior is the tolerance the errors were drawn with (the default,
+    # 1 mm / 0.1 deg, = ERRORS, but for hybrid5dof's twentieth); auto keeps its default base
+    # and chooses the width by its folds
+    scale = ERROR_SCALE.get(case.robot, 1.0)
+    kw = {"prior": (scale * ERRORS[0], scale * ERRORS[1])} if case.model == "shrunk" else {}
+    res = kp.calibrate(robot, train, params=case.model, validation=val, **kw)
     wall = time.perf_counter() - t0
     cal = res.metrics["calibrated"].validation
     held = cal["position_m"]["norm"]["rms"]
