@@ -58,6 +58,13 @@ MODELS = ["auto", "full", "dh", "mdh", "offsets", "shrunk"]
 #: dh cannot where consecutive axes are parallel, offsets never: their ratios are not held to
 #: the floor, and the table says so
 SPANS_TRUTH = {"auto", "full", "mdh", "shrunk"}
+#: (robot, model) pairs that span the truth but are not held to the floor, and why:
+#: hybrid5dof's full model is unregularized least squares on the base set chosen at nominal;
+#: the truth's second-order effects (of parameters dependent to first order at the nominal
+#: geometry) leave 6.9 mdeg on noise-free data where the shrunk model leaves 0.03, and a crank
+#: zero / leg length pair at -0.988 correlation makes its three-marker figure a matter of the
+#: draw (1.21 in draw 0, 1.02-1.07 in five others): README, "hybrid5dof"
+NOT_HELD = {("hybrid5dof", "full")}
 SETUPS = ["pose", "3pos"]
 NOISE = (50e-6, np.deg2rad(0.01))
 ERRORS = (1e-3, np.deg2rad(0.1))
@@ -275,7 +282,13 @@ def main(argv=None) -> int:
     print(table(rows))
     print("\n* the model cannot represent the truth (dh with parallel consecutive axes, offsets): "
           "not held to the floor")
-    held = [r for r in rows if r["model"] in SPANS_TRUTH]
+    held = [r for r in rows if r["model"] in SPANS_TRUTH
+            and (r["robot"], r["model"]) not in NOT_HELD]
+    for r in rows:
+        if (r["robot"], r["model"]) in NOT_HELD:
+            print(f"not held (NOT_HELD): {r['robot']} {r['model']} {r['setup']}: ratio "
+                  f"{r['ratio']:.3f}" + ("" if r["ratio_o"] is None else
+                                         f", orientation {r['ratio_o']:.3f}"))
     if held:
         worst = max(held, key=lambda r: max(r["ratio"], r["ratio_o"] or 0))
         print(f"models that span the truth: {len(held)} cases, worst ratio "
