@@ -82,19 +82,21 @@ class Fit:
 def check_covariance(C: np.ndarray) -> str:
     """"" when ``C`` (the free parameters' covariance) is finite, symmetric and positive
     semi-definite with positive variances, so that every correlation is within [-1, 1];
-    otherwise the reason. Positive semi-definiteness is judged on the correlation matrix
-    (scale-free: lengths and angles alike), to round-off relative to its largest eigenvalue."""
+    otherwise the reason. Symmetry and positive semi-definiteness are judged on the
+    correlation matrix (scale-free: lengths and angles alike), to round-off: element by
+    element, an inverse's round-off on a covariance near zero is a large relative error (1.8 %
+    on a shrunk fit of cmm3dof whose correlations are symmetric to 1.2e-15)."""
     if C.size == 0:
         return ""
     if not np.all(np.isfinite(C)):
         return "it has non-finite entries"
-    if not np.allclose(C, C.T, rtol=1e-8, atol=1e-300):
-        return "it is not symmetric"
     d = np.diag(C)
     if np.any(d <= 0):
         return f"{int(np.sum(d <= 0))} variance(s) are not positive"
     s = np.sqrt(d)
     rho = C / np.outer(s, s)
+    if float(np.max(np.abs(rho - rho.T))) > 1e-9:
+        return "it is not symmetric"
     w = np.linalg.eigvalsh(0.5 * (rho + rho.T))
     if w[0] < -1e-9 * max(w[-1], 1.0):
         return (f"it is not positive semi-definite (smallest eigenvalue of the correlation "

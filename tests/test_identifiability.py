@@ -150,6 +150,21 @@ def test_covariance_check_names_what_is_wrong():
     assert "not symmetric" in check_covariance(np.array([[1.0, 0.5], [0.1, 1.0]]))
     assert "not positive" in check_covariance(np.array([[1.0, 0.0], [0.0, -1e-3]]))
     assert "non-finite" in check_covariance(np.array([[np.nan, 0.0], [0.0, 1.0]]))
+    # round-off on a covariance near zero is no asymmetry: judged on the correlations
+    # (correlations 1e-12 and 1.02e-12: 2 % apart element by element, 2e-14 as correlations)
+    assert check_covariance(np.array([[1.0, 1e-18], [1.02e-18, 1e-12]])) == ""
+    assert "not symmetric" in check_covariance(np.array([[1.0, 1e-3], [2e-3, 1.0]]))
+
+
+def test_a_shrunk_fit_with_a_narrow_prior_has_standard_errors(cmm):
+    """The shrunk model at 0.3 mm / 0.03 deg (what the folds choose for this data): its
+    covariance passes the check, so the result has finite standard errors and the result
+    file reads back (the elementwise symmetry test refused it: 1.8 % on a near-zero entry)."""
+    sim = kp.simulate(cmm, 30, {1: "tip"}, orientation=False, seed=4)
+    res = kp.calibrate(cmm, sim.measurements, params="shrunk", prior=(3e-4, np.deg2rad(0.03)))
+    assert res.fit.covariance_problem == ""
+    idx = np.flatnonzero(res.fit.identifiability.free)
+    assert np.all(np.isfinite(res.fit.std[idx]))
 
 
 def test_an_untrustworthy_covariance_is_reported_not_printed(ur10, tmp_path):
