@@ -377,7 +377,7 @@ def _final_fit(job: _Job, start: _Start, choice: _Choice) -> _Final:
         message = (f"{first_message}; re-fitted by LM with the re-estimated weights: "
                    f"{message}")
     # the verdict: the frames-only fit is this problem at x = 0 (its frames the references)
-    r0, _ = final.problem.residuals(np.zeros(final.problem.n), jacobian=False)
+    r0 = _at_frames_fit(final.problem, fr)
     big = implausible(final, opts.plausible)
     reason = verdict(final, objective(r0, opts.loss), opts.plausible, opts.loss, big=big)
     converged = final.solution.converged and reason is None
@@ -387,6 +387,30 @@ def _final_fit(job: _Job, start: _Start, choice: _Choice) -> _Final:
         final = dataclasses.replace(final, solution=dataclasses.replace(
             final.solution, converged=converged, message=message))
     return _Final(final, sig, notes, big)
+
+
+def _at_frames_fit(prob: Problem, fr: Fit) -> np.ndarray:
+    """The weighted residuals of ``prob`` at x = 0: the nominal geometry about the frames of
+    the frames-only fit ``fr`` (its references), the predictions of ``fr`` at its solution.
+    Where the rows are the same (pose rows of the same measurements, no tool-point targets:
+    those ``prob`` starts from their closed form), ``fr``'s own residuals there, weighted
+    by ``prob``'s sigmas instead of ``fr``'s (the prior's rows, if any, are zero at x = 0):
+    no evaluation (one forward kinematics per pose: 3 ms at 1000 poses). Otherwise
+    evaluated, and the residuals the problem kept for ``errors()`` at the solution kept."""
+    fp, rf = fr.problem, fr.solution.residuals
+    m = prob.n_measurement_residuals
+    if (rf is not None and fp.meas is prob.meas and prob.residual_kind == "pose"
+            and fp.residual_kind == "pose" and not prob.targets and not fp.targets
+            and len(rf) == fp.n_measurement_residuals == m):
+        r0 = np.zeros(prob.n_residuals)
+        for blk in prob.layout:  # unweighted by fr's sigmas, weighted by prob's
+            r0[blk.rows] = rf[blk.rows] * (prob.layout.sigma_of(blk, fp.sigmas)
+                                           / prob.layout.sigma_of(blk, prob.sigmas))
+        return r0
+    kept = prob._last_residuals
+    r0, _ = prob.residuals(np.zeros(prob.n), jacobian=False)
+    prob._last_residuals = kept
+    return r0
 
 
 def _figures(job: _Job, start: _Start, choice: _Choice, final: _Final) -> dict:

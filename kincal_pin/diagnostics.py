@@ -206,21 +206,33 @@ CHAIN_GROUPS = frozenset({"placement", "dh", "mdh", "offset"})
 AXIS_LEVER = 0.5
 
 
-def _axis_lines(prob, x, joints, q_ref):
+def _axis_lines(prob, x, joints, q_ref, local=None):
     """[(point (3,), unit direction (3,), prismatic)] of ``joints``' axes in the robot's
     base frame, on the problem's model at parameters ``x`` at the reference configuration
-    (with the model's joint offsets)."""
-    model, dv = prob.model_at(x)
-    data = model.createData()
-    pin.computeJointJacobians(model, data, pin.integrate(model, q_ref, dv))
+    (with the model's joint offsets), and the axes in the joints' own frames [(unit
+    direction (3,), prismatic)]. ``local``: those already found (a constant of the model's
+    structure: a parameter moves a joint's placement, never its motion subspace), so that
+    the forward kinematics alone places them; else read from the joint Jacobians. On the
+    problem's work model and data (``Problem._perturbed_work_model``): no copies."""
+    geo, _, _ = prob.split(np.asarray(x, float))
+    model, dv = prob._perturbed_work_model(geo)
+    data = prob._work_data(model)
+    q = pin.integrate(model, q_ref, dv)
+    if local is None:
+        pin.computeJointJacobians(model, data, q)
+        local = []
+        for j in joints:
+            s = pin.getJointJacobian(model, data, j, pin.LOCAL)[:, model.joints[j].idx_v]
+            prismatic = bool(np.linalg.norm(s[3:]) < 0.5)
+            a = s[:3] if prismatic else s[3:]
+            local.append((a / np.linalg.norm(a), prismatic))
+    else:
+        pin.forwardKinematics(model, data, q)
     out = []
-    for j in joints:
-        s = pin.getJointJacobian(model, data, j, pin.LOCAL)[:, model.joints[j].idx_v]
-        prismatic = bool(np.linalg.norm(s[3:]) < 0.5)
-        a = s[:3] if prismatic else s[3:]
+    for j, (a, prismatic) in zip(joints, local, strict=True):
         M = data.oMi[j]
-        out.append((M.translation.copy(), M.rotation @ (a / np.linalg.norm(a)), prismatic))
-    return out
+        out.append((M.translation.copy(), M.rotation @ a, prismatic))
+    return out, local
 
 
 def _rigid(P: np.ndarray, Q: np.ndarray):
@@ -284,25 +296,38 @@ def axis_effects(fit, align: bool = True) -> list[tuple[str, float, float]]:
     they are, in the robot's base frame."""
     prob = fit.problem
     kin = prob.robot.kinematics
-    joints = kin.shape_joints(sorted(set(prob.frame_ids.values())))
+    frames = tuple(sorted(set(prob.frame_ids.values())))
+    hit = prob.robot.cache.get(("shape_joints", frames))  # (a constant of the robot's model)
+    if hit is None or hit[0] is not prob.nominal:
+        hit = prob.robot.cache[("shape_joints", frames)] = (prob.nominal,
+                                                             kin.shape_joints(list(frames)))
+    joints = hit[1]
     if not joints:
         return []
     q_ref = kin.reference_configuration()
     key = tuple(joints)
     if key not in prob._nominal_axes:  # the nominal model's, the same at every check
-        prob._nominal_axes[key] = _axis_lines(prob, np.zeros_like(fit.x), joints, q_ref)
-    nominal = prob._nominal_axes[key]
-    calibrated = _axis_lines(prob, fit.x, joints, q_ref)
+        # the axes in the joints' frames: the robot's, found once per model (``Robot.cache``)
+        ck = ("joint_axes", id(prob.nominal), key)
+        hit = prob.robot.cache.get(ck)
+        local = hit[1] if hit is not None and hit[0] is prob.nominal else None
+        prob._nominal_axes[key] = _axis_lines(prob, np.zeros_like(fit.x), joints, q_ref, local)
+        prob.robot.cache[ck] = (prob.nominal, prob._nominal_axes[key][1])
+    nominal, local = prob._nominal_axes[key]
+    calibrated, _ = _axis_lines(prob, fit.x, joints, q_ref, local)
     R, t = np.eye(3), np.zeros(3)
     if align and not getattr(prob.base, "known", False) and len(joints) > 1:
         R, t = _align(nominal, calibrated)
-    out = []
-    for j, (p0, d0, prismatic), (p1, d1, _) in zip(joints, nominal, calibrated, strict=True):
-        p1, d1 = R @ p1 + t, R @ d1
-        angle = float(np.arctan2(np.linalg.norm(_cross(d0[None], d1[None])), abs(float(d0 @ d1))))
-        dist = 0.0 if prismatic else float(np.linalg.norm(_cross((p0 - p1)[None], d1[None])))
-        out.append((prob.robot.model.names[j], angle, dist))
-    return out
+    # every joint at once: (n, 3) points and directions
+    p0, d0 = np.array([a[0] for a in nominal]), np.array([a[1] for a in nominal])
+    p1 = np.array([a[0] for a in calibrated]) @ R.T + t
+    d1 = np.array([a[1] for a in calibrated]) @ R.T
+    angle = np.arctan2(np.sqrt(np.sum(_cross(d0, d1) ** 2, axis=1)),
+                       np.abs(np.sum(d0 * d1, axis=1)))
+    dist = np.sqrt(np.sum(_cross(p0 - p1, d1) ** 2, axis=1))
+    names = prob.robot.model.names
+    return [(names[j], float(angle[i]), 0.0 if nominal[i][2] else float(dist[i]))
+            for i, j in enumerate(joints)]
 
 
 def implausible(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[str, float, str]]:
@@ -440,13 +465,18 @@ def distinct_configurations(q: np.ndarray, tol: float = SAME_READING) -> int:
         return 0
     if np.ptp(q, axis=0).max(initial=0.0) <= tol:
         return 1
-    return len(np.unique(np.round(q / tol), axis=0))
+    # np.unique(..., axis=0)'s count, by one lexicographic sort of the rows (4x faster)
+    k = np.round(q / tol)
+    k = k[np.lexsort(k.T[::-1])]
+    return 1 + int(np.count_nonzero(np.any(k[1:] != k[:-1], axis=1)))
 
 
 def _identical_poses(fit) -> list[Diagnostic]:
     meas = fit.problem.meas
     n, eq = len(meas), meas.equations_per_pose
-    k = distinct_configurations(meas.q)
+    k = meas.cache.get("distinct_configurations")  # (a constant of the measurements)
+    if k is None:
+        k = meas.cache["distinct_configurations"] = distinct_configurations(meas.q)
     rank = fit.identifiability.rank
     if k == 1 and n > 1:
         return [Diagnostic(
@@ -519,6 +549,25 @@ def _percent(a: float, b: float) -> str:
     return f"{100 * a / b:.0f} %" if b > 0 and a < 1e3 * b else "over 100000 %"
 
 
+def _spreads(meas, m) -> tuple:
+    """(RMS distance of the measured positions from their centroid [m], RMS angle of the
+    measured orientations from their chordal mean [rad]) of marker ``m`` (None where it
+    measures none): constants of the measurements, found once (``Measurements.cache``)."""
+    key = ("spreads", m.index)
+    hit = meas.cache.get(key)
+    if hit is None:
+        pos = ori = None
+        if m.position is not None:
+            pos = float(np.sqrt(np.mean(np.sum((m.position - m.position.mean(axis=0)) ** 2,
+                                               axis=1))))
+        if m.rotation is not None:
+            M = _chordal_mean(m.rotation)
+            c = (np.einsum("ij,nij->n", M, m.rotation) - 1.0) / 2.0  # cos of angle to M
+            ori = float(np.sqrt(np.mean(np.arccos(np.clip(c, -1.0, 1.0)) ** 2)))
+        hit = meas.cache[key] = (pos, ori)
+    return hit
+
+
 def _unexplained(fit, errs: dict) -> list[Diagnostic]:
     """Per marker, the calibrated residuals against the spread of what was measured."""
     said = []
@@ -529,8 +578,7 @@ def _unexplained(fit, errs: dict) -> list[Diagnostic]:
         if m.contact is not None:  # a tool point against a target: no measured positions
             dp = None
         if dp is not None and len(dp) > 1:
-            spread = float(np.sqrt(np.mean(np.sum((m.position - m.position.mean(axis=0)) ** 2,
-                                                  axis=1))))
+            spread = _spreads(fit.problem.meas, m)[0]
             res = float(np.sqrt(np.mean(np.sum(dp ** 2, axis=1))))
             reach = float(np.max(np.linalg.norm(m.position + dp - origin, axis=1)))
             if res > UNEXPLAINED * spread or res > UNEXPLAINED_REACH * reach:
@@ -540,9 +588,7 @@ def _unexplained(fit, errs: dict) -> list[Diagnostic]:
                              f"centroid) and {_percent(res, reach)} of the "
                              f"marker's reach ({1e3 * reach:.4g} mm from the robot's base)")
         if do is not None and len(do) > 1:
-            M = _chordal_mean(m.rotation)
-            c = (np.einsum("ij,nij->n", M, m.rotation) - 1.0) / 2.0  # cos of angle to M
-            spread = float(np.sqrt(np.mean(np.arccos(np.clip(c, -1.0, 1.0)) ** 2)))
+            spread = _spreads(fit.problem.meas, m)[1]
             res = float(np.sqrt(np.mean(np.sum(do ** 2, axis=1))))
             if res > UNEXPLAINED * spread and res > UNEXPLAINED_MIN_ANGLE:
                 found.append(f"orientation residuals "

@@ -86,21 +86,31 @@ def check_covariance(C: np.ndarray) -> str:
     (scale-free: lengths and angles alike), to round-off relative to its largest eigenvalue."""
     if C.size == 0:
         return ""
-    if not np.all(np.isfinite(C)):
+    if not np.isfinite(C).all():
         return "it has non-finite entries"
-    if not np.allclose(C, C.T, rtol=1e-8, atol=1e-300):
+    # np.allclose(C, C.T, rtol=1e-8, atol=1e-300) on finite entries, without its overhead
+    if not (np.abs(C - C.T) <= 1e-300 + 1e-8 * np.abs(C.T)).all():
         return "it is not symmetric"
     d = np.diag(C)
-    if np.any(d <= 0):
+    if (d <= 0).any():
         return f"{int(np.sum(d <= 0))} variance(s) are not positive"
     s = np.sqrt(d)
     rho = C / np.outer(s, s)
-    w = np.linalg.eigvalsh(0.5 * (rho + rho.T))
-    if w[0] < -1e-9 * max(w[-1], 1.0):
+    sym = 0.5 * (rho + rho.T)
+    # the eigenvalue test below passes whenever rho + 1e-9 I factors by Cholesky (its
+    # largest eigenvalue is at least 1: the diagonal is ones): 10 us against eigvalsh's 50
+    try:
+        np.linalg.cholesky(sym + 1e-9 * np.eye(len(sym)))
+        w = None
+    except np.linalg.LinAlgError:
+        w = np.linalg.eigvalsh(sym)
+    if w is not None and w[0] < -1e-9 * max(w[-1], 1.0):
         return (f"it is not positive semi-definite (smallest eigenvalue of the correlation "
                 f"matrix {w[0]:.3g}): the identification Jacobian is numerically singular at "
                 "the solution")
-    worst = float(np.max(np.abs(rho - np.diag(np.diag(rho))))) if len(rho) > 1 else 0.0
+    off = np.abs(rho)
+    np.fill_diagonal(off, 0.0)  # (the off-diagonal coefficients)
+    worst = float(off.max()) if len(rho) > 1 else 0.0
     if worst > 1 + 1e-9:
         return f"a correlation coefficient is {worst:.3g}, beyond 1"
     return ""

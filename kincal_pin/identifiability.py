@@ -139,7 +139,7 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6,
     excluded: set = set()
     while True:  # a parameter test 2 drops may have been what an earlier one leaned on
         chosen, Q, Rk = _gram_schmidt(Js, [i for i in order if i not in excluded], rtol)
-        pruned = _prune(Rk, unique)
+        pruned, s = _prune(Rk, unique)
         if not pruned:
             break
         excluded |= {chosen[j] for j in pruned}
@@ -168,7 +168,8 @@ def analyze(J: np.ndarray, names: list, groups: list, rtol: float = 1e-6,
         partners = [(names[base[b]], float(K[b, c])) for b in ranked[:counts[c], c]]
         dropped.append(Dropped(names[i], "combined", partners, float(own[c])))
     # Js_base = Q Rk with orthonormal Q: the same singular values as the triangular factor
-    s = np.linalg.svd(Rk, compute_uv=False) if base.size else np.array([0.0])
+    # (those _prune found, nothing pruned)
+    s = s if base.size else np.array([0.0])
     cond = float(s[0] / s[-1]) if s[-1] > 0 else np.inf
     return Identifiability(list(names), free, int(base.size), cond, dropped, K, s)
 
@@ -198,19 +199,25 @@ def _gram_schmidt(Js: np.ndarray, order: list, rtol: float):
     return chosen, Qall[:, :t], Rk[:t, :t]
 
 
-def _prune(R: np.ndarray, unique: float) -> set:
+def _prune(R: np.ndarray, unique: float) -> tuple[set, np.ndarray]:
     """Positions (in R's column order, the priority order) of the kept parameters to drop
     until the normalized columns have no combination of norm below ``unique``: while the
     smallest singular value of the kept set is below it, its singular vector names the
     parameters of that near-dependence, and the one of them latest in priority order (among
     those weighing at least half the largest) goes (Golub, Klema and Stewart's subset
-    selection, with the priority order breaking the choice)."""
+    selection, with the priority order breaking the choice). Also returns the singular
+    values of ``R`` (the condition number's, when nothing is dropped): the vectors are
+    computed only where a value is below ``unique``."""
     alive = list(range(R.shape[1]))
     out: set = set()
     Ra = R
+    s = np.linalg.svd(R, compute_uv=False) if alive else np.zeros(0)
+    sv = s
     while alive:
-        _, sv, vt = np.linalg.svd(Ra)
         if sv[-1] >= unique:
+            break
+        _, sv, vt = np.linalg.svd(Ra)
+        if sv[-1] >= unique:  # (round-off of the two drivers at the threshold)
             break
         v = np.abs(vt[-1])
         near = np.flatnonzero(v >= 0.5 * v.max())
@@ -218,4 +225,4 @@ def _prune(R: np.ndarray, unique: float) -> set:
         if alive:
             Ra = np.linalg.qr(R[:, alive],
                               mode="r")  # type: ignore[assignment]  # an array (numpy's stub: QRResult)
-    return out
+    return out, s

@@ -7,6 +7,7 @@ or from the user. A position-only marker has three parameters (its translation).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,9 +42,7 @@ class FrameBlock:
 
     @property
     def parameters(self) -> list[Parameter]:
-        c = self._cols
-        return [Parameter(f"{self.name}.{a}", u, "frames")
-                for a, u in zip(AXES[c], AXIS_UNITS[c], strict=True)]
+        return list(_parameters(self.name, self.full, self.rotation_only))
 
     def __len__(self) -> int:
         return self._cols.stop - self._cols.start
@@ -65,3 +64,12 @@ class FrameBlock:
         """``placement(x)`` and ``right_jacobian(x)`` from one twist."""
         z = self.twist(x)
         return self.reference * pin.exp6(z), pin.Jexp6(z)[:, self._cols]
+
+
+@functools.lru_cache(maxsize=256)
+def _parameters(name: str, full: bool, rotation_only: bool) -> tuple[Parameter, ...]:
+    """A frame block's parameters (immutable), made once per name and kind: every problem
+    builds its frame blocks anew (12 dataclasses of a pose marker's problem each time)."""
+    c = slice(0, 6) if full else slice(3, 6) if rotation_only else slice(0, 3)
+    return tuple(Parameter(f"{name}.{a}", u, "frames")
+                 for a, u in zip(AXES[c], AXIS_UNITS[c], strict=True))
