@@ -408,10 +408,7 @@ def _at_frames_fit(prob: Problem, fr: Fit) -> np.ndarray:
             r0[blk.rows] = rf[blk.rows] * (prob.layout.sigma_of(blk, fp.sigmas)
                                            / prob.layout.sigma_of(blk, prob.sigmas))
         return r0
-    kept = prob._last_residuals
-    r0, _ = prob.residuals(np.zeros(prob.n), jacobian=False)
-    prob._last_residuals = kept
-    return r0
+    return prob.residuals_elsewhere(np.zeros(prob.n))
 
 
 def _figures(job: _Job, start: _Start, choice: _Choice, final: _Final) -> dict:

@@ -297,22 +297,21 @@ def axis_effects(fit, align: bool = True) -> list[tuple[str, float, float]]:
     prob = fit.problem
     kin = prob.robot.kinematics
     frames = tuple(sorted(set(prob.frame_ids.values())))
-    hit = prob.robot.cache.get(("shape_joints", frames))  # (a constant of the robot's model)
-    if hit is None or hit[0] is not prob.nominal:
-        hit = prob.robot.cache[("shape_joints", frames)] = (prob.nominal,
-                                                             kin.shape_joints(list(frames)))
-    joints = hit[1]
+    joints = prob.robot.cached(("shape_joints", frames), lambda: kin.shape_joints(list(frames)))
     if not joints:
         return []
     q_ref = kin.reference_configuration()
     key = tuple(joints)
     if key not in prob._nominal_axes:  # the nominal model's, the same at every check
-        # the axes in the joints' frames: the robot's, found once per model (``Robot.cache``)
-        ck = ("joint_axes", id(prob.nominal), key)
-        hit = prob.robot.cache.get(ck)
-        local = hit[1] if hit is not None and hit[0] is prob.nominal else None
-        prob._nominal_axes[key] = _axis_lines(prob, np.zeros_like(fit.x), joints, q_ref, local)
-        prob.robot.cache[ck] = (prob.nominal, prob._nominal_axes[key][1])
+        # the axes in the joints' frames: the robot's, found once per model (``Robot.cached``)
+        x0, made = np.zeros_like(fit.x), {}
+
+        def make():  # (the nominal lines found on the way are this problem's)
+            made["lines"] = _axis_lines(prob, x0, joints, q_ref)
+            return made["lines"][1]
+        local = prob.robot.cached(("joint_axes", key), make)
+        prob._nominal_axes[key] = made.get("lines") or _axis_lines(prob, x0, joints, q_ref,
+                                                                     local)
     nominal, local = prob._nominal_axes[key]
     calibrated, _ = _axis_lines(prob, fit.x, joints, q_ref, local)
     R, t = np.eye(3), np.zeros(3)

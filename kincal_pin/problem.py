@@ -377,6 +377,14 @@ class Problem:
         r, J = self._rows.residuals(x, jacobian, kinematic)
         return self._finish_residuals(x, r, J, self.n_measurement_residuals)
 
+    def residuals_elsewhere(self, x: np.ndarray) -> np.ndarray:
+        """The weighted residuals at ``x`` without replacing those kept for ``errors()`` (the
+        metrics read the solution's while a verdict asks at another point)."""
+        kept = self._last_residuals
+        r, _ = self.residuals(x, jacobian=False)
+        self._last_residuals = kept
+        return r
+
     def _finish_residuals(self, x, r, J, row: int):
         """The prior's rows after the measurement rows (from ``row``), and the residuals kept
         for errors() at the same x (the metrics ask where the fit ended): a copy, as solvers

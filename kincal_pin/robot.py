@@ -142,16 +142,27 @@ class Robot:
         """Refuse markers none of which is moved by a joint (a marker on the root link): the
         data would say nothing about the joints. ``markers``: (index, link) pairs."""
         markers = list(markers)
-        key = ("moved", id(self.model), tuple(f for _, f in markers))
-        if self.cache.get(key) is self.model:  # (checked before: every problem asks)
-            return
+        # (every problem asks: checked once per set of links)
+        self.cached(("moved", tuple(f for _, f in markers)),
+                    lambda: self._check_moved(markers))
+
+    def _check_moved(self, markers: list) -> bool:
         moved = [any(self.model.joints[j].nv > 0 for j in self.chain_joints(f)) for _, f in markers]
         if markers and not any(moved):
             which = "; ".join(f"marker {k}'s link {f}" for k, f in markers)
             raise ModelError(f"{which} {'is' if len(markers) == 1 else 'are'} not moved by any "
                              "joint: nothing to calibrate; put the marker on a link the joints "
                              f"move (the robot's joints: {', '.join(self.joint_names)})")
-        self.cache[key] = self.model
+        return True
+
+    def cached(self, key, make):
+        """``make()``'s value, made once per ``key`` for the robot's current model (a
+        constant of it: frame ids, chains, joint axes), in ``Robot.cache``; made again when
+        the model has been replaced. A ``make`` that raises caches nothing."""
+        hit = self.cache.get(key)
+        if hit is None or hit[0] is not self.model:
+            hit = self.cache[key] = (self.model, make())
+        return hit[1]
 
     def is_prismatic(self, joint_id: int) -> bool:
         """True for a translational one-dof joint (readings in m, not rad)."""
@@ -159,12 +170,8 @@ class Robot:
 
     def frame_id(self, name: str) -> int:
         """Id of a Pinocchio frame (link, joint or fixed-joint frame) by name."""
-        hit = self.cache.get(("frame_id", name))  # (every problem asks for its markers')
-        if hit is not None and hit[0] is self.model:
-            return hit[1]
-        fid = self._frame_id(name)
-        self.cache[("frame_id", name)] = (self.model, fid)
-        return fid
+        # (every problem asks for its markers')
+        return self.cached(("frame_id", name), lambda: self._frame_id(name))
 
     def _frame_id(self, name: str) -> int:
         if not self.model.existFrame(name):

@@ -42,7 +42,8 @@ class FrameBlock:
 
     @property
     def parameters(self) -> list[Parameter]:
-        return list(_parameters(self.name, self.full, self.rotation_only))
+        c = self._cols
+        return list(_parameters(self.name, c.start, c.stop))
 
     def __len__(self) -> int:
         return self._cols.stop - self._cols.start
@@ -67,9 +68,10 @@ class FrameBlock:
 
 
 @functools.lru_cache(maxsize=256)
-def _parameters(name: str, full: bool, rotation_only: bool) -> tuple[Parameter, ...]:
-    """A frame block's parameters (immutable), made once per name and kind: every problem
-    builds its frame blocks anew (12 dataclasses of a pose marker's problem each time)."""
-    c = slice(0, 6) if full else slice(3, 6) if rotation_only else slice(0, 3)
+def _parameters(name: str, start: int, stop: int) -> tuple[Parameter, ...]:
+    """A frame block's parameters (immutable), made once per name and columns (``_cols``):
+    every problem builds its frame blocks anew (12 dataclasses of a pose marker's problem
+    each time)."""
+    c = slice(start, stop)
     return tuple(Parameter(f"{name}.{a}", u, "frames")
                  for a, u in zip(AXES[c], AXIS_UNITS[c], strict=True))
