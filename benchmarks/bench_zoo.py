@@ -15,10 +15,11 @@ robots of robots/), each error model and each sensor set-up:
 Models: auto (the default: the cross-validated choice), full, dh, mdh, offsets, shrunk.
 Set-ups: one pose marker (position + orientation), three position markers. Printed per case:
 held-out position RMS [mm], its floor, the ratio (and the orientation ratio for pose markers),
-the solver's verdict, whether a correction is beyond the plausible range, residual
-evaluations, time. Models that cannot represent the
-truth (offsets, dh on a robot whose placements DH cannot express) are expected above 1.10:
-the table says which model spans the truth.
+the solver's verdict, whether a correction is beyond the plausible range, the calibrated
+model's largest own uncertainty at a held-out pose in noise sigmas (``unc``; above 1 the
+training poses leave that pose open: ``validation_extrapolates``), residual evaluations,
+time. Models that cannot represent the truth (offsets, dh on a robot whose placements DH
+cannot express) are expected above 1.10: the table says which model spans the truth.
 
     python benchmarks/bench_zoo.py               # the whole zoo (about 10-20 minutes)
     python benchmarks/bench_zoo.py --quick       # every robot, the default model, 80 poses
@@ -63,7 +64,9 @@ SPANS_TRUTH = {"auto", "full", "mdh", "shrunk"}
 #: the truth's second-order effects (of parameters dependent to first order at the nominal
 #: geometry) leave 6.9 mdeg on noise-free data where the shrunk model leaves 0.03, and a crank
 #: zero / leg length pair at -0.988 correlation makes its three-marker figure a matter of the
-#: draw (1.21 in draw 0, 1.02-1.07 in five others): README, "hybrid5dof"
+#: draw (1.21 in draw 0, 1.02-1.07 in five others): in draw 0 one held-out pose has an own
+#: uncertainty of 2.0 noise sigmas (the training poses' at most 0.55) and the result says so
+#: (``validation_extrapolates``); README, "hybrid5dof"
 NOT_HELD = {("hybrid5dof", "full")}
 SETUPS = ["pose", "3pos"]
 NOISE = (50e-6, np.deg2rad(0.01))
@@ -228,6 +231,10 @@ def run(case: Case, robots: dict) -> dict:
            # new data with mean square sigma^2 (1 + p / m): the ratio a perfect solver expects
            "expected": float(np.sqrt(1 + res.fit.identifiability.rank
                                      / res.fit.problem.n_residuals))}
+    # the calibrated model's own uncertainty at the held-out poses [noise sigmas]: above 1
+    # where the training poses do not determine it (diagnostic validation_extrapolates)
+    u = res.metrics["calibrated"].validation_uncertainty
+    row["u_max"] = max(u) if u else float("nan")
     if orientation and cal.get("orientation_rad"):
         floor_o = _rms_norm(noise_va[1][1])
         row["ratio_o"] = cal["orientation_rad"]["norm"]["rms"] / floor_o
@@ -237,7 +244,7 @@ def run(case: Case, robots: dict) -> dict:
 def table(rows) -> str:
     head = (f"{'robot':14s} {'dof':>3s} {'model':14s} {'setup':5s} {'held mm':>8s} {'floor':>7s} "
             f"{'ratio':>6s} {'rat.o':>6s} {'expect':>6s} {'rank':>4s} {'cond':>8s} {'conv':>4s} "
-            f"{'impl':>4s} {'evals':>6s} "
+            f"{'impl':>4s} {'unc':>5s} {'evals':>6s} "
             f"{'final':>5s} {'time s':>7s}")
     out = [head, "-" * len(head)]
     for r in rows:
@@ -248,7 +255,8 @@ def table(rows) -> str:
                    f"{r['held_mm']:8.4f} {r['floor_mm']:7.4f} {r['ratio']:6.2f} {ro:>6s} "
                    f"{r['expected']:6.2f} {r['rank']:4d} "
                    f"{r['condition']:8.2g} {'yes' if r['converged'] else 'NO':>4s} "
-                   f"{'YES' if r['implausible'] else '':>4s} {r['evaluations']:6d} "
+                   f"{'YES' if r['implausible'] else '':>4s} {r['u_max']:5.2f} "
+                   f"{r['evaluations']:6d} "
                    f"{r['final_nfev']:5d} {r['wall_s']:7.2f}")
     return "\n".join(out)
 

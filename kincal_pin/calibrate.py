@@ -20,7 +20,7 @@ from .diagnostics import check as check_diagnostics
 from .errors import InvalidArgument, KincalError, ModelError, NotEnoughData
 from .fit import Fit, estimate_sigmas, fit, noise_sigmas, reweighted
 from .measurements.dataset import Measurements
-from .metrics import error_metrics, per_pose_errors
+from .metrics import error_metrics, per_pose_errors, pose_uncertainty
 from .options import CalibrationOptions, FitOptions
 from .parameters import models
 from .parameters.models import FRAMES
@@ -68,9 +68,12 @@ def _score_units(robot, meas, cands, sig, frames_fit, known) -> Sigmas:
         return sig
 
 
-def _metrics(prob, x, validation, robot, kind, sigmas, held: dict | None = None):
+def _metrics(prob, x, validation, robot, kind, sigmas, held: dict | None = None,
+             fit: Fit | None = None):
     """Figures of ``prob`` at ``x`` on its poses and on ``validation``; ``held`` keeps the
-    validation problems by model and frames (the nominal and frames-only models share one)."""
+    validation problems by model and frames (the nominal and frames-only models share one).
+    With ``fit`` (the calibrated model's) and validation data, also its own uncertainty at
+    each training and held-out pose (``metrics.pose_uncertainty``)."""
     train = prob.errors(x)
     out = ModelMetrics(kind=kind, train=error_metrics(train), train_per_pose=per_pose_errors(train))
     if validation is not None:
@@ -87,6 +90,10 @@ def _metrics(prob, x, validation, robot, kind, sigmas, held: dict | None = None)
         val = vp.errors(x)
         out.validation = error_metrics(val)
         out.validation_per_pose = per_pose_errors(val)
+        if fit is not None:
+            ut, uv = pose_uncertainty(fit), pose_uncertainty(fit, vp)
+            if ut is not None and uv is not None:
+                out.train_uncertainty, out.validation_uncertainty = ut.tolist(), uv.tolist()
     return out
 
 
@@ -419,7 +426,7 @@ def _figures(job: _Job, start: _Start, choice: _Choice, final: _Final) -> dict:
                             "nominal", sig, held),
         "frames": _metrics(fr.problem, fr.x, job.validation, job.robot, FRAMES, sig, held),
         "calibrated": _metrics(final.fit.problem, final.fit.x, job.validation, job.robot,
-                               choice.model, sig, held),
+                               choice.model, sig, held, fit=final.fit),
     }
 
 

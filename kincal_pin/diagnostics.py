@@ -29,6 +29,11 @@ and are printed in the report, the CLI output, the HTML report and the result fi
   says nothing about outliers: ``heavy_tails`` and ``outlier_poses`` are not given);
 - ``validation_is_training``: validation poses that are training poses too (same joint
   readings and measured values): the held-out figures are not held out;
+- ``validation_extrapolates``: validation poses where the calibrated model's own uncertainty
+  (from the parameters' covariance, ``metrics.pose_uncertainty``) exceeds the measurement
+  noise (``EXTRAPOLATED``), named by their CSV rows: no training pose can be that uncertain,
+  so the training poses do not determine the model there and the held-out error is mostly
+  the model's, not the noise;
 - ``measurements_unexplained``: the calibrated model leaves position residuals above
   ``UNEXPLAINED`` (10 %) of the measured positions' own spread about their centroid or
   above ``UNEXPLAINED_REACH`` (3 %) of the marker's reach (its largest distance from the
@@ -73,6 +78,12 @@ UNEXPLAINED = 0.1
 UNEXPLAINED_REACH = 0.03
 #: orientation residuals below this RMS [rad] are never called unexplained
 UNEXPLAINED_MIN_ANGLE = np.deg2rad(1.0)
+#: a held-out pose where the calibrated model's own uncertainty exceeds this many noise
+#: sigmas lies where the training poses do not determine it (``metrics.pose_uncertainty``:
+#: at a training pose it is at most 1, the hat matrix's diagonal); not tuned: on the robot
+#: zoo (full, mdh, shrunk, both set-ups) every held-out pose is at most 0.58 but for
+#: hybrid5dof's full model's, 1.31 and 2.02 (held-out 1.14x and 1.21x the floor)
+EXTRAPOLATED = 1.0
 
 
 @dataclass
@@ -187,6 +198,7 @@ def check(result, plausible: tuple[float, float] = PLAUSIBLE, loss: str = "linea
                               f"the final fit is {said}" if said.startswith(NOT_CONVERGED) else
                               f"the solver did not report convergence: {said}"))
     data = _identical_poses(fit) + _validation_is_training(meas, result.validation)
+    out += _extrapolated(result)
     same = any(d.code == "identical_poses" for d in data)
     if same:  # repeats of few configurations: no robust loss helps, nothing to explain
         out = [d for d in out if d.code not in ("heavy_tails", "outlier_poses")]
@@ -534,6 +546,29 @@ def _validation_is_training(train, val) -> list[Diagnostic]:
         "validation_is_training",
         f"{what}: the validation figures are not held out and overstate how well the model "
         "predicts new poses; validate on poses measured apart from the training set")]
+
+
+def _extrapolated(result) -> list[Diagnostic]:
+    m, val = result.metrics.get("calibrated"), result.validation
+    if m is None or val is None or m.validation_uncertainty is None:
+        return []
+    u = np.asarray(m.validation_uncertainty)
+    far = np.flatnonzero(u > EXTRAPOLATED)
+    if not far.size:
+        return []
+    worst = far[np.argsort(-u[far], kind="stable")]
+    rows = ", ".join(f"{int(val.rows[i])} ({u[i]:.2f}x)" for i in worst[:10])
+    train = f"; at most {max(m.train_uncertainty):.2f}x at a training pose" \
+        if m.train_uncertainty else ""
+    return [Diagnostic(
+        "validation_extrapolates",
+        f"{far.size} of the {len(u)} validation poses {'lies' if far.size == 1 else 'lie'} "
+        "where the training poses do not "
+        f"determine the calibrated model: its own uncertainty there exceeds the measurement "
+        f"noise ({val.source} row(s) {rows}{' …' if far.size > 10 else ''}, in noise "
+        f"sigmas{train}). Their held-out errors are mostly the model's uncertainty, not the "
+        "noise, and other poses like them will be as uncertain: add training poses near them "
+        "(kincal plan), or use fewer parameters (params='auto' or 'shrunk')")]
 
 
 def _chordal_mean(R: np.ndarray) -> np.ndarray:

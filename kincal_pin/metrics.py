@@ -45,3 +45,43 @@ def per_pose_errors(errors: dict) -> dict:
     angs = [np.linalg.norm(do, axis=1) for _, do in errors.values() if do is not None]
     return {"position_m": np.max(pos, axis=0).tolist() if pos else None,
             "orientation_rad": np.max(angs, axis=0).tolist() if angs else None}
+
+
+def pose_uncertainty(fit, prob=None) -> np.ndarray | None:
+    """(N,) the calibrated model's own uncertainty at each pose of ``prob``: the standard
+    deviation of its predicted marker pose that the parameters' covariance gives, in units of
+    the fitted noise (per component, the largest over the pose's row blocks: position,
+    orientation, ...). ``prob``: a problem over the fit's parameters at other poses (the
+    validation poses': ``build_problem`` with the fit's frames and targets); default the
+    fit's own (training) poses. None when the covariance failed its check.
+
+    With ``H = (J^T J)^-1`` (the covariance over the reduced chi-square; the prior's rows
+    included) and ``J_i`` a pose's weighted Jacobian rows, it is the square root of the mean
+    of ``J_i H J_i^T``'s diagonal. At a training pose that is the hat matrix's diagonal, at
+    most 1: a fitted pose is never more uncertain than its own measurement. Above 1 at a
+    held-out pose, the training poses do not determine the model there, and its held-out
+    error is mostly the model's uncertainty, not the noise (``diagnostics``,
+    ``validation_extrapolates``)."""
+    if fit.covariance_problem:
+        return None
+    s2 = 2.0 * fit.solution.cost / max(fit.dof, 1)
+    idx = np.flatnonzero(fit.identifiability.free)
+    if s2 <= 0 or not idx.size:
+        return None
+    p = fit.problem if prob is None else prob
+    J = fit.solution.jacobian if prob is None else None
+    if J is None:
+        _, J = p.residuals(fit.x, jacobian=True)
+    Jf = J[:p.n_measurement_residuals, idx]
+    if p is not fit.problem:  # its rows in the fit's noise units (its weights may differ)
+        w = np.ones(len(Jf))
+        for b in p.layout:
+            w[b.rows] = p.layout.sigma_of(b, p.sigmas) / p.layout.sigma_of(b, fit.problem.sigmas)
+        Jf = Jf * w[:, None]
+    H = fit.covariance[np.ix_(idx, idx)] / s2
+    h = np.einsum("ij,jk,ik->i", Jf, H, Jf)
+    rows = p.layout.pose_rows()
+    out = np.zeros(len(rows))
+    for _, cols in p.layout.pose_row_blocks():
+        out = np.maximum(out, h[rows[:, cols]].mean(axis=1))
+    return np.sqrt(np.clip(out, 0.0, None))

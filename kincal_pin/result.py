@@ -28,6 +28,11 @@ class ModelMetrics:
     train_per_pose: dict
     validation: dict | None = None
     validation_per_pose: dict | None = None
+    #: the calibrated model's own uncertainty at each training / held-out pose, in noise
+    #: sigmas (``metrics.pose_uncertainty``): given for the calibrated model with validation
+    #: data, else None
+    train_uncertainty: list | None = None
+    validation_uncertainty: list | None = None
 
 
 def measurements_dict(meas) -> dict:
@@ -204,7 +209,9 @@ class CalibrationResult:
                        **{f"total_{k}": v for k, v in self.totals.items()}},
             "metrics": {k: {"train": m.train, "validation": m.validation,
                             "train_per_pose": m.train_per_pose,
-                            "validation_per_pose": m.validation_per_pose}
+                            "validation_per_pose": m.validation_per_pose,
+                            "train_uncertainty": m.train_uncertainty,
+                            "validation_uncertainty": m.validation_uncertainty}
                         for k, m in self.metrics.items()},
             "selection": None,
             "notes": self.notes,

@@ -356,6 +356,9 @@ class ModelFigures(_Model):
     validation: Figures | None = None
     train_per_pose: PerPose
     validation_per_pose: PerPose | None = None
+    #: the calibrated model's own uncertainty per pose [noise sigmas] (with validation data)
+    train_uncertainty: list[Number] | None = None
+    validation_uncertainty: list[Number] | None = None
 
 
 class Metrics(_Model):
@@ -476,6 +479,10 @@ class ResultFile(_Model):
                     if v is not None and len(v) != sizes[split]:
                         raise _bad(f"expected a list of {sizes[split]} numbers",
                                    f"metrics.{model}.{split}_per_pose.{key}")
+                u = getattr(m, f"{split}_uncertainty")
+                if u is not None and len(u) != sizes[split]:
+                    raise _bad(f"expected a list of {sizes[split]} numbers",
+                               f"metrics.{model}.{split}_uncertainty")
         return self
 
 

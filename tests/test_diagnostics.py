@@ -187,6 +187,103 @@ def test_cli_validate_with_the_training_file_warns(tmp_path, capsys):
         assert "[validation_is_training]" in out and "are the training data" in out
 
 
+# --------------------------------------------------- held-out poses the training leaves open
+#: UR10 training poses in a box of +-0.35 rad about one configuration
+BOX_CENTER = np.array([0.3, -1.2, 1.3, -1.0, 1.2, 0.4])
+
+
+def _box_and_far(ur10, seed, n_box, n_far):
+    rng = np.random.default_rng(seed)
+    lo, hi = ur10.joint_limits()
+    qt = BOX_CENTER + rng.uniform(-0.35, 0.35, (60, 6))
+    qv = np.vstack([BOX_CENTER + rng.uniform(-0.35, 0.35, (n_box, 6)),
+                    rng.uniform(np.maximum(lo, -3), np.minimum(hi, 3), (n_far, 6))])
+    return qt, qv
+
+
+def test_pose_uncertainty_at_training_poses_is_the_hat_matrix(ur10):
+    """Oracle: the hat matrix's diagonal from an orthonormal basis of the weighted free
+    columns (numpy's QR), not the covariance the code reads."""
+    from kincal_pin.metrics import pose_uncertainty
+    sim = kp.simulate(ur10, 40, {1: "tool0"}, seed=3)
+    for params in ("full", "shrunk"):
+        fit = kp.calibrate(ur10, sim.measurements, params=params).fit
+        prob = fit.problem
+        _, J = prob.residuals(fit.x, jacobian=True)
+        Q, _ = np.linalg.qr(J[:, fit.identifiability.free])
+        hat = np.sum(Q[:prob.n_measurement_residuals] ** 2, axis=1)
+        rows = prob.layout.pose_rows()
+        want = np.sqrt(np.max([hat[rows[:, c]].mean(axis=1)
+                               for _, c in prob.layout.pose_row_blocks()], axis=0))
+        got = pose_uncertainty(fit)
+        np.testing.assert_allclose(got, want, rtol=1e-6)
+        assert got.max() <= 1.0
+
+
+def test_pose_uncertainty_predicts_the_held_out_model_error(ur10):
+    """Oracle: the simulated truth. Training poses in a box, 40 validation poses anywhere,
+    measured without noise (their error is the model's alone); over 20 noise draws of the
+    training data the mean squared error per component, in noise variances, is the predicted
+    mean u^2 (measured: 121 against 134; a draw's own ranges 33-299)."""
+    qt, qv = _box_and_far(ur10, 3, 0, 40)
+    truth = kp.simulate(ur10, q=qt, markers={1: "tool0"}, seed=0, orientation=False)
+    frames = dict(errors=truth.truth, base=truth.base, marker_placements=truth.markers,
+                  orientation=False)
+    val = kp.simulate(ur10, q=qv, markers={1: "tool0"}, seed=1, noise=(0.0, 0.0), **frames)
+    realized, predicted = [], []
+    for s in range(20):
+        sim = kp.simulate(ur10, q=qt, markers={1: "tool0"}, seed=100 + s, **frames)
+        m = kp.calibrate(ur10, sim.measurements, params="full",
+                         validation=val.measurements).metrics["calibrated"]
+        e = np.array(m.validation_per_pose["position_m"])
+        realized.append(np.mean(e ** 2) / (3 * 50e-6 ** 2))
+        predicted.append(np.mean(np.square(m.validation_uncertainty)))
+    assert np.mean(predicted) > 10  # far poses: the model's uncertainty, not the noise
+    assert abs(np.mean(realized) / np.mean(predicted) - 1) < 0.25
+
+
+def test_validation_poses_the_training_leaves_open_are_named(ur10, tmp_path, capsys):
+    """Training in a box, validation: 20 poses in it, 5 anywhere (CSV rows 22-26): the five
+    are named, and their held-out errors are the largest."""
+    qt, qv = _box_and_far(ur10, 3, 20, 5)
+    sim = kp.simulate(ur10, q=qt, markers={1: "tool0"}, seed=1)
+    val = kp.simulate(ur10, q=qv, markers={1: "tool0"}, seed=2, errors=sim.truth,
+                      base=sim.base, marker_placements=sim.markers)
+    res = kp.calibrate(ur10, sim.measurements, params="full", validation=val.measurements)
+    d = next(d for d in res.diagnostics if d.code == "validation_extrapolates")
+    assert d.message.startswith("5 of the 25 validation poses lie where")
+    m = res.metrics["calibrated"]
+    u = np.array(m.validation_uncertainty)
+    assert set(np.flatnonzero(u > 1.0)) == set(range(20, 25))
+    assert max(m.train_uncertainty) <= 1.0
+    for row in range(22, 27):
+        assert f" {row} (" in d.message
+    e = np.array(m.validation_per_pose["position_m"])
+    assert np.median(e[20:]) > 1.5 * np.median(e[:20])
+    # through the command line: the same finding, in the CSV's rows
+    from kincal_pin.cli import main
+    from kincal_pin.measurements import write_csv
+    train, held = tmp_path / "train.csv", tmp_path / "held.csv"
+    write_csv(sim.measurements, train)
+    write_csv(val.measurements, held)
+    assert main(["calibrate", "ur10", str(train), "--marker", "1=tool0", "--validate",
+                 str(held), "--params", "full", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "[validation_extrapolates]" in out and f"{held} row(s) 26 (" in out
+
+
+def test_held_out_poses_like_the_training_ones_are_not_flagged(ur10, panda, cmm):
+    """Validation poses drawn as the training ones are: nothing said (the robot zoo: at most
+    0.58 noise sigmas on any held-out pose, ``diagnostics.EXTRAPOLATED``)."""
+    for robot, mk in ((ur10, {1: "tool0"}), (panda, None), (cmm, None)):
+        sim = kp.simulate(robot, 40, mk, seed=7)
+        val = kp.simulate(robot, 40, mk, seed=8, errors=sim.truth, base=sim.base,
+                          marker_placements=sim.markers)
+        res = kp.calibrate(robot, sim.measurements, params="full", validation=val.measurements)
+        assert "validation_extrapolates" not in _codes(res), res.diagnostics
+        assert max(res.metrics["calibrated"].validation_uncertainty) < 1.0
+
+
 def test_new_checks_are_silent_on_good_data_of_several_robots(ur10, panda, cmm):
     """None of the checks above fires on simulated good data (the measured ratios: residuals
     1e-4 of the spread; 30 poses leave 60-150 degrees of freedom)."""

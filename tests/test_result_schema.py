@@ -65,12 +65,15 @@ def test_every_written_key_is_declared_and_the_published_schema_accepts_the_file
 
 def test_a_file_of_an_earlier_writer_still_reads(written, tmp_path, capsys):
     """Keys recorded later (residual, uncertainty, payload, targets, diagnostics, the tie, the
-    solver's totals) absent: the file reads, the report and the viewer's data are made."""
+    solver's totals, the per-pose uncertainty) absent: the file reads, the report and the
+    viewer's data are made."""
     old = copy.deepcopy(written)
     for k in ("residual", "uncertainty", "targets", "diagnostics", "kincal_pin_version"):
         del old[k]
     del old["frames_only"]["targets"], old["selection"]["tie"]
     del old["identifiability"]["blind_spots"]
+    for m in old["metrics"].values():
+        del m["train_uncertainty"], m["validation_uncertainty"]
     for split in ("train", "validation"):
         del old["data"][split]["payload_kg"]
     for k in [k for k in old["solver"] if k.startswith("total_") or k == "dof"]:
@@ -108,6 +111,8 @@ def _edit(d, path, value=None, delete=False):
      "key 'data.validation.markers[0].position_m[2]': 1e+300 is beyond any physical value"),
     (("metrics", "frames", "validation_per_pose", "position_m"), [0.1], False,
      "key 'metrics.frames.validation_per_pose.position_m': expected a list of 10 numbers"),
+    (("metrics", "calibrated", "validation_uncertainty"), [0.5], False,
+     "key 'metrics.calibrated.validation_uncertainty': expected a list of 10 numbers"),
     (("sigmas", "orientation_rad"), -1, False, "key 'sigmas.orientation_rad': expected a positive"),
     (("sigmas", "estimated_from_residuals"), 1, False,
      "key 'sigmas.estimated_from_residuals': expected true/false, got 1"),

@@ -8,7 +8,8 @@ kincal_pin's error models; the floor is the noise actually drawn on the validati
 hybrid5dof is not here: its full-model fit reaches the noise on the training poses (reduced
 chi-square 1.01) but predicts new ones at 1.08x / 1.21x the floor (pose marker / three
 position markers) where a correctly specified fit expects 1.05x / 1.04x, and its auto run
-takes ~75 s; bench_zoo.py reports it, and the closing note of issue 20 says it is open."""
+takes minutes; bench_zoo.py reports it, and the closing note of issue 20 says it is open. Its
+worst case is here for what the result says about it."""
 
 import sys
 import warnings
@@ -31,6 +32,23 @@ def test_every_robot_reaches_the_noise_floor_with_the_default_model(robot, setup
     assert row["ratio"] <= 1.10, row
     assert row["ratio_o"] is None or row["ratio_o"] <= 1.10, row
     assert row["converged"] and not row["implausible"], row
+    assert row["u_max"] < 1.0, row  # no held-out pose the training poses leave open
+
+
+def test_hybrid5dofs_worst_case_says_why(monkeypatch):
+    """hybrid5dof, full model, three position markers (bench_zoo's draw 0): 1.21x the floor,
+    and the result says why: one held-out pose where the model's own uncertainty is 2.0
+    noise sigmas (no training pose above 0.55), named by its row."""
+    cap, calibrate = {}, zoo.kp.calibrate
+
+    def keep(robot, train, **kw):
+        cap["res"] = res = calibrate(robot, train, **kw)
+        return res
+    monkeypatch.setattr(zoo.kp, "calibrate", keep)
+    row = zoo.run(zoo.Case("hybrid5dof", "full", "3pos"), ROBOTS)
+    assert row["ratio"] > 1.10 and row["u_max"] > 1.0, row
+    d = next(d for d in cap["res"].diagnostics if d.code == "validation_extrapolates")
+    assert d.message.startswith("1 of the 100 validation poses lies") and " 31 (" in d.message
 
 
 @pytest.mark.parametrize("model, setup", [("full", "3pos"), ("mdh", "3pos"), ("full", "pose")])
