@@ -122,6 +122,48 @@ def test_local_methods_by_name_reach_the_same_optimum(ur10):
         kp.calibrate(ur10, sim.measurements, params="full", solver="newton")
 
 
+class _Cubes:
+    """residuals x_0^3 - 8 - x_1 / 100, x_1^3 - 8, x_0 - x_1 (a stand-in closed-loop problem):
+    the optimum near x = 2, and "loops that do not close" (LoopNotClosed) beyond |x_i| = 2.1,
+    where the undamped Gauss-Newton step from 1.2 lands (2.65)."""
+
+    n_residuals = n_measurement_residuals = 3
+
+    def __init__(self):
+        self.open_steps = 0
+
+    def residuals(self, x, jacobian=True):
+        from kincal_pin.errors import LoopNotClosed
+        if np.any(np.abs(x) > 2.1):
+            self.open_steps += 1
+            raise LoopNotClosed(["stand-in"], float(np.max(np.abs(x)) - 2.1))
+        x = np.asarray(x, float)
+        r = np.array([x[0] ** 3 - 8 - 0.01 * x[1], x[1] ** 3 - 8, x[0] - x[1]])
+        J = np.array([[3 * x[0] ** 2, -0.01], [0, 3 * x[1] ** 2], [1, -1]])
+        return r, J
+
+
+@pytest.mark.parametrize("method, condition, loss", [
+    ("lm", 1.0, "linear"), ("lm", 1e6, "linear"), ("trf", 1.0, "huber"), ("dogbox", 1, "linear")])
+def test_a_step_where_the_loops_do_not_close_is_a_rejected_step(method, condition, loss):
+    """normal_lm (lm, well conditioned), the dogleg (lm past DOGLEG_CONDITION; dogbox) and
+    trf (a robust loss) step back from a trial where the loops do not close instead of
+    ending in LoopNotClosed, and reach the optimum the open-free fit reaches from nearby."""
+    from kincal_pin.errors import LoopNotClosed
+    from kincal_pin.solvers.lm import solve
+    free = np.ones(2, bool)
+    prob = _Cubes()
+    got = solve(prob, np.array([1.2, 1.2]), free, loss=loss, condition=condition, method=method)
+    assert prob.open_steps >= 1  # (the case is the one described)
+    near = solve(_Cubes(), np.array([1.99, 1.99]), free, loss=loss, condition=condition,
+                 method=method)
+    assert got.converged and np.allclose(got.x, near.x, atol=1e-6), (got, near)
+    assert abs(got.x[1] - 2.0) < 1e-3
+    with pytest.raises(LoopNotClosed):  # the starting point itself: an error, as before
+        solve(_Cubes(), np.array([2.5, 1.2]), free, loss=loss, condition=condition,
+              method=method)
+
+
 class _Offset:
     """residuals x - c: the optimum c, cost 0.5 |x - c|^2 (a stand-in problem)."""
 

@@ -11,6 +11,12 @@ would make ``JᵀJ`` singular) and reach MINPACK's optimum (a test); beyond it t
 (scipy's dogbox) is used. A robust loss (Huber, soft-L1) uses scipy's trust-region
 reflective method, which supports it. The Jacobian always comes from
 ``Problem.residuals`` (Pinocchio), never from finite differences.
+
+A trial step at which a closed-loop robot's loops do not close at some pose (``LoopNotClosed``
+from the residuals) is a rejected step, like one that raises the cost (an open step):
+``normal_lm`` damps and tries a shorter one; scipy's trf and dogbox get non-finite residuals
+and shrink their trust region. Only at the starting point, and with MINPACK (which cannot
+take non-finite residuals), is it an error.
 """
 
 from __future__ import annotations
@@ -19,6 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
+
+from ..errors import LoopNotClosed
 
 LOSSES = ("linear", "huber", "soft_l1")
 #: a fit has settled when the cost (half the weighted chi-square) fell by less than
@@ -152,8 +160,16 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     def evaluate(z):
         key = z.tobytes()
         if key not in cache:  # fun and jac at the same point share one evaluation
+            first = not history and not cache
             cache.clear()
-            cache[key] = problem.residuals(full(z), jacobian=True)
+            try:
+                cache[key] = problem.residuals(full(z), jacobian=True)
+            except LoopNotClosed:
+                # a trial step where the loops do not close: non-finite residuals, which
+                # scipy's trf and dogbox answer with a shorter step (an open step)
+                if first or method == "lm":  # (MINPACK would take them in)
+                    raise
+                cache[key] = (np.full(problem.n_residuals, np.inf), None)
         return cache[key]
 
     def fun(z):
@@ -253,8 +269,15 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
         trial[idx] += h
         # the Jacobian with the residuals: most steps are taken, and one evaluation of both
         # costs less than two (the link poses are shared)
-        r_new, J_new = problem.residuals(trial, jacobian=True)
         nfev += 1
+        try:
+            r_new, J_new = problem.residuals(trial, jacobian=True)
+        except LoopNotClosed:  # an open step (the module): rejected
+            mu, nu = mu * nu, nu * 2
+            if mu > 1e16:
+                converged, message = True, "no step reduces the cost further"
+                break
+            continue
         cost_new = 0.5 * float(r_new @ r_new)
         predicted = 0.5 * float(h @ (mu * d * h - g))
         rho = (cost - cost_new) / predicted if predicted > 0 else -1.0
