@@ -78,15 +78,20 @@ def test_report_files_and_plots(results, tmp_path):
     html_out, md_out = tmp_path / "r.html", tmp_path / "md" / "r.md"
     write_report(d, html_out, markdown=md_out)
     page = html_out.read_text()
-    assert page.count("data:image/png;base64,") >= 9  # 4 plots per split x 2 + convergence
+    # 4 plots per split x 2, the model's uncertainty per pose, convergence
+    assert page.count("data:image/png;base64,") >= 10
     md = md_out.read_text()
     assert "| train | calibrated | position [mm] |" in md
     assert "![spatial_map_train](r_plots/spatial_map_train.png)" in md
     plots = save_figures(d, tmp_path / "p")
     for name in ("per_pose_train", "boxes_validation", "histograms_train", "spatial_map_validation",
-                 "convergence"):
+                 "uncertainty", "convergence"):
         assert plots[name]["png"].stat().st_size > 5000
         assert plots[name]["svg"].read_text().startswith("<?xml")
+    from kincal_pin.view.plots import uncertainty
+    drawn = {ln.get_label(): ln.get_ydata() for ln in uncertainty(d).axes[0].lines}
+    for split in ("train", "validation"):  # the result file's figures, as they are
+        np.testing.assert_array_equal(drawn[split], d["metrics"]["calibrated"][f"{split}_uncertainty"])
     with pytest.raises(kp.KincalError, match="exists"):
         write_report(d, html_out)
 

@@ -1,6 +1,7 @@
 """Plots of a calibration result (matplotlib, PNG and SVG), all read from the result dict:
 error per pose for each model, box plots, histograms, the spatial error map (seed 002
-Figs. 7d / 9d: measured positions coloured by error), and the solver's convergence."""
+Figs. 7d / 9d: measured positions coloured by error), the calibrated model's own uncertainty
+per pose (with validation data), and the solver's convergence."""
 
 from __future__ import annotations
 
@@ -113,6 +114,27 @@ def spatial_map(d: dict, split: str = "train"):
     return fig
 
 
+def uncertainty(d: dict):
+    """The calibrated model's own uncertainty per pose (``metrics.pose_uncertainty``, noise
+    sigmas), training and validation poses: a training pose's is at most 1 (the line); a
+    held-out pose above it lies where the training poses do not determine the model."""
+    m = d["metrics"]["calibrated"]
+    fig = figure(figsize=(9, 3.2))
+    ax = fig.subplots()
+    for split, color in (("train", COLORS["frames"]), ("validation", COLORS["calibrated"])):
+        u = m.get(f"{split}_uncertainty")
+        if u:
+            ax.plot(np.arange(1, len(u) + 1), u, "o", ms=3, color=color, label=split)
+    ax.axhline(1.0, color="0.4", lw=1, ls="--", label="the noise (no training pose above)")
+    ax.set_xlabel("pose")
+    ax.set_ylabel("model uncertainty [noise sigmas]")
+    ax.set_title(f"the calibrated {d['params']} model's own uncertainty per pose")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
 def convergence(d: dict):
     h = np.array(d["solver"]["history"], float)
     fig = figure(figsize=(6, 3.2))
@@ -136,6 +158,8 @@ def _figure_plan(d: dict) -> dict:
         plan[f"histograms_{s}"] = partial(histograms, d, s)
         if d["data"][s]["markers"][0]["position_m"] is not None:  # not an attitude sensor
             plan[f"spatial_map_{s}"] = partial(spatial_map, d, s)
+    if d["metrics"]["calibrated"].get("validation_uncertainty"):
+        plan["uncertainty"] = partial(uncertainty, d)
     plan["convergence"] = partial(convergence, d)
     return plan
 
