@@ -65,8 +65,8 @@ SPANS_TRUTH = {"auto", "full", "mdh", "shrunk"}
 #: geometry) leave 6.9 mdeg on noise-free data where the shrunk model leaves 0.03, and a crank
 #: zero / leg length pair at -0.988 correlation makes its three-marker figure a matter of the
 #: draw (1.21 in draw 0, 1.02-1.07 in five others): in draw 0 one held-out pose has an own
-#: uncertainty of 2.0 noise sigmas (the training poses' at most 0.55) and the result says so
-#: (``validation_extrapolates``); README, "hybrid5dof"
+#: uncertainty of 2.0 noise sigmas (the training poses' at most 1.20, left out of the fit)
+#: and the result says so (``validation_extrapolates``); README, "hybrid5dof"
 NOT_HELD = {("hybrid5dof", "full")}
 SETUPS = ["pose", "3pos"]
 NOISE = (50e-6, np.deg2rad(0.01))

@@ -73,7 +73,7 @@ def _metrics(prob, x, validation, robot, kind, sigmas, held: dict | None = None,
     """Figures of ``prob`` at ``x`` on its poses and on ``validation``; ``held`` keeps the
     validation problems by model and frames (the nominal and frames-only models share one).
     With ``fit`` (the calibrated model's) and validation data, also its own uncertainty at
-    each training and held-out pose (``metrics.pose_uncertainty``)."""
+    each held-out pose and at each training pose left out (``metrics.pose_uncertainty``)."""
     train = prob.errors(x)
     out = ModelMetrics(kind=kind, train=error_metrics(train), train_per_pose=per_pose_errors(train))
     if validation is not None:
@@ -91,7 +91,12 @@ def _metrics(prob, x, validation, robot, kind, sigmas, held: dict | None = None,
         out.validation = error_metrics(val)
         out.validation_per_pose = per_pose_errors(val)
         if fit is not None:
-            ut, uv = pose_uncertainty(fit), pose_uncertainty(fit, vp)
+            # the training poses left out, on the validation figures' (pose) rows
+            tp = fit.problem if fit.problem.residual_kind == "pose" else build_problem(
+                robot, prob.meas, prob.kind, sigmas, base=prob.base.reference,
+                markers={k: b.reference for k, b in prob.markers.items()},
+                targets=prob.target_references)
+            ut, uv = pose_uncertainty(fit, tp, left_out=True), pose_uncertainty(fit, vp)
             if ut is not None and uv is not None:
                 out.train_uncertainty, out.validation_uncertainty = ut.tolist(), uv.tolist()
     return out

@@ -31,9 +31,9 @@ and are printed in the report, the CLI output, the HTML report and the result fi
   readings and measured values): the held-out figures are not held out;
 - ``validation_extrapolates``: validation poses where the calibrated model's own uncertainty
   (from the parameters' covariance, ``metrics.pose_uncertainty``) exceeds the measurement
-  noise (``EXTRAPOLATED``), named by their CSV rows: no training pose can be that uncertain,
-  so the training poses do not determine the model there and the held-out error is mostly
-  the model's, not the noise;
+  noise (``EXTRAPOLATED``) and any training pose's left out of the fit, named by their CSV
+  rows: the training poses do not determine the model there, and the held-out error is
+  mostly the model's, not the noise;
 - ``measurements_unexplained``: the calibrated model leaves position residuals above
   ``UNEXPLAINED`` (10 %) of the measured positions' own spread about their centroid or
   above ``UNEXPLAINED_REACH`` (3 %) of the marker's reach (its largest distance from the
@@ -79,10 +79,14 @@ UNEXPLAINED_REACH = 0.03
 #: orientation residuals below this RMS [rad] are never called unexplained
 UNEXPLAINED_MIN_ANGLE = np.deg2rad(1.0)
 #: a held-out pose where the calibrated model's own uncertainty exceeds this many noise
-#: sigmas lies where the training poses do not determine it (``metrics.pose_uncertainty``:
-#: at a training pose it is at most 1, the hat matrix's diagonal); not tuned: on the robot
-#: zoo (full, mdh, shrunk, both set-ups) every held-out pose is at most 0.58 but for
-#: hybrid5dof's full model's, 1.31 and 2.02 (held-out 1.14x and 1.21x the floor)
+#: sigmas, and any training pose's left out of the fit, lies where the training poses do not
+#: determine it (``metrics.pose_uncertainty``; at a training pose in the fit it is at most
+#: 1, the hat matrix's diagonal; left out, it is what a new pose like it gets). With few
+#: poses for the parameters new poses drawn like the training ones pass 1 (UR10 full, 12 /
+#: 16 poses: up to 1.35 / 1.03), and so do training poses left out (1.80 / 1.17): those are
+#: not flagged. Not tuned: on the robot zoo (full, mdh, shrunk, both set-ups) every held-out
+#: pose is at most 0.58 but for hybrid5dof's full model's, 1.30 and 2.0 (training poses left
+#: out: 1.14, 1.20; held-out 1.14x and 1.21x the floor)
 EXTRAPOLATED = 1.0
 
 
@@ -550,25 +554,26 @@ def _validation_is_training(train, val) -> list[Diagnostic]:
 
 def _extrapolated(result) -> list[Diagnostic]:
     m, val = result.metrics.get("calibrated"), result.validation
-    if m is None or val is None or m.validation_uncertainty is None:
+    if m is None or val is None or not m.validation_uncertainty or not m.train_uncertainty:
         return []
     u = np.asarray(m.validation_uncertainty)
-    far = np.flatnonzero(u > EXTRAPOLATED)
+    loo = max(m.train_uncertainty)
+    far = np.flatnonzero(u > max(EXTRAPOLATED, loo))
     if not far.size:
         return []
     worst = far[np.argsort(-u[far], kind="stable")]
-    rows = ", ".join(f"{int(val.rows[i])} ({u[i]:.2f}x)" for i in worst[:10])
-    train = f"; at most {max(m.train_uncertainty):.2f}x at a training pose" \
-        if m.train_uncertainty else ""
+    rows = ", ".join(f"{int(val.rows[i])} ({u[i]:.2f})" for i in worst[:10])
     return [Diagnostic(
         "validation_extrapolates",
         f"{far.size} of the {len(u)} validation poses {'lies' if far.size == 1 else 'lie'} "
-        "where the training poses do not "
-        f"determine the calibrated model: its own uncertainty there exceeds the measurement "
-        f"noise ({val.source} row(s) {rows}{' …' if far.size > 10 else ''}, in noise "
-        f"sigmas{train}). Their held-out errors are mostly the model's uncertainty, not the "
-        "noise, and other poses like them will be as uncertain: add training poses near them "
-        "(kincal plan), or use fewer parameters (params='auto' or 'shrunk')")]
+        "where the training poses do not determine the calibrated model: its own uncertainty "
+        "there exceeds the measurement noise and any training pose's left out of the fit "
+        f"(at most {loo:.2f}), in noise sigmas: {val.source} row(s) {rows}"
+        f"{' …' if far.size > 10 else ''}. Their held-out errors are mostly the model's "
+        "uncertainty, not the noise, and other poses like them will be as uncertain: measure "
+        "training poses covering those configurations (`kincal plan --candidates-csv` "
+        "chooses among configurations you give), or use fewer parameters (params='auto' or "
+        "'shrunk')")]
 
 
 def _chordal_mean(R: np.ndarray) -> np.ndarray:

@@ -47,29 +47,36 @@ def per_pose_errors(errors: dict) -> dict:
             "orientation_rad": np.max(angs, axis=0).tolist() if angs else None}
 
 
-def pose_uncertainty(fit, prob=None) -> np.ndarray | None:
+def pose_uncertainty(fit, prob=None, left_out: bool = False) -> np.ndarray | None:
     """(N,) the calibrated model's own uncertainty at each pose of ``prob``: the standard
     deviation of its predicted marker pose that the parameters' covariance gives, in units of
     the fitted noise (per component, the largest over the pose's row blocks: position,
     orientation, ...). ``prob``: a problem over the fit's parameters at other poses (the
     validation poses': ``build_problem`` with the fit's frames and targets); default the
-    fit's own (training) poses. None when the covariance failed its check.
+    fit's own (training) poses. ``left_out``: at each of the fit's own poses, the uncertainty
+    of the fit made without that pose (leave-one-out; what a new pose like it gets).
+    None when the covariance failed its check, no parameter is free, the residuals are zero
+    or a figure is not finite.
 
     With ``H = (J^T J)^-1`` (the covariance over the reduced chi-square; the prior's rows
-    included) and ``J_i`` a pose's weighted Jacobian rows, it is the square root of the mean
-    of ``J_i H J_i^T``'s diagonal. At a training pose that is the hat matrix's diagonal, at
-    most 1: a fitted pose is never more uncertain than its own measurement. Above 1 at a
-    held-out pose, the training poses do not determine the model there, and its held-out
-    error is mostly the model's uncertainty, not the noise (``diagnostics``,
-    ``validation_extrapolates``)."""
+    included) and ``J_i`` a pose's weighted Jacobian rows, ``P_i = J_i H J_i^T``, it is the
+    square root of the mean of ``P_i``'s diagonal over a block's rows. At a training pose
+    ``P_i`` is a block of the hat matrix, at most 1: a fitted pose is never more uncertain
+    than its own measurement; left out, a linear fit's is ``P_i (I - P_i)^-1`` (unbounded: a
+    pose that alone determines a direction). A held-out pose above both lies where the
+    training poses do not determine the model, and its held-out error is mostly the model's
+    uncertainty, not the noise (``diagnostics``, ``validation_extrapolates``)."""
     if fit.covariance_problem:
         return None
     s2 = 2.0 * fit.solution.cost / max(fit.dof, 1)
     idx = np.flatnonzero(fit.identifiability.free)
-    if s2 <= 0 or not idx.size:
+    if not s2 > 0 or not idx.size:
         return None
     p = fit.problem if prob is None else prob
-    J = fit.solution.jacobian if prob is None else None
+    if list(p.names) != list(fit.problem.names):
+        from .errors import InvalidArgument
+        raise InvalidArgument("pose_uncertainty: the problem's parameters are not the fit's")
+    J = fit.solution.jacobian if p is fit.problem else None
     if J is None:
         _, J = p.residuals(fit.x, jacobian=True)
     Jf = J[:p.n_measurement_residuals, idx]
@@ -79,9 +86,20 @@ def pose_uncertainty(fit, prob=None) -> np.ndarray | None:
             w[b.rows] = p.layout.sigma_of(b, p.sigmas) / p.layout.sigma_of(b, fit.problem.sigmas)
         Jf = Jf * w[:, None]
     H = fit.covariance[np.ix_(idx, idx)] / s2
-    h = np.einsum("ij,jk,ik->i", Jf, H, Jf)
     rows = p.layout.pose_rows()
+    if left_out:
+        d = np.empty(rows.shape)
+        for a in range(0, len(rows), 4096):  # (N, k, k) blocks, a bounded number at a time
+            Ji = Jf[rows[a:a + 4096]]
+            lam, V = np.linalg.eigh(Ji @ H @ Ji.transpose(0, 2, 1))
+            lam = np.clip(lam, 0.0, 1.0)
+            with np.errstate(divide="ignore"):
+                g = np.where(lam < 1.0 - 1e-12, lam / (1.0 - lam), np.inf)
+            d[a:a + 4096] = np.einsum("nij,nj,nij->ni", V, g, V)
+    else:
+        d = np.einsum("ij,jk,ik->i", Jf, H, Jf)[rows]
     out = np.zeros(len(rows))
     for _, cols in p.layout.pose_row_blocks():
-        out = np.maximum(out, h[rows[:, cols]].mean(axis=1))
-    return np.sqrt(np.clip(out, 0.0, None))
+        out = np.maximum(out, d[:, cols].mean(axis=1))
+    out = np.sqrt(np.clip(out, 0.0, None))
+    return out if np.all(np.isfinite(out)) else None

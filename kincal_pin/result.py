@@ -28,9 +28,9 @@ class ModelMetrics:
     train_per_pose: dict
     validation: dict | None = None
     validation_per_pose: dict | None = None
-    #: the calibrated model's own uncertainty at each training / held-out pose, in noise
-    #: sigmas (``metrics.pose_uncertainty``): given for the calibrated model with validation
-    #: data, else None
+    #: the calibrated model's own uncertainty at each training pose left out (leave-one-out)
+    #: / at each held-out pose, in noise sigmas (``metrics.pose_uncertainty``): given for the
+    #: calibrated model with validation data, else None
     train_uncertainty: list | None = None
     validation_uncertainty: list | None = None
 

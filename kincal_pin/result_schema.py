@@ -80,6 +80,12 @@ def _positive(v: float) -> float:
     return v
 
 
+def _non_negative(v: float) -> float:
+    if v < 0:
+        raise _bad(f"expected a number >= 0, got {v!r}")
+    return v
+
+
 def _mass(v: float) -> float:
     if v < 0:
         raise _bad(f"expected a mass >= 0 [kg], got {v!r}")
@@ -94,6 +100,7 @@ def _bounded_row(row: list) -> list:
 
 
 Positive = Annotated[Number, AfterValidator(_positive)]
+NonNegative = Annotated[Number, AfterValidator(_non_negative)]
 #: one row of a matrix of measured or read values [m, rad], each within MAGNITUDE_BOUND
 BoundedRow = Annotated[list[Number], AfterValidator(_bounded_row)]
 
@@ -356,9 +363,10 @@ class ModelFigures(_Model):
     validation: Figures | None = None
     train_per_pose: PerPose
     validation_per_pose: PerPose | None = None
-    #: the calibrated model's own uncertainty per pose [noise sigmas] (with validation data)
-    train_uncertainty: list[Number] | None = None
-    validation_uncertainty: list[Number] | None = None
+    #: the calibrated model's own uncertainty per pose [noise sigmas] (with validation data;
+    #: training poses: each left out)
+    train_uncertainty: list[NonNegative] | None = None
+    validation_uncertainty: list[NonNegative] | None = None
 
 
 class Metrics(_Model):

@@ -203,7 +203,8 @@ def _box_and_far(ur10, seed, n_box, n_far):
 
 def test_pose_uncertainty_at_training_poses_is_the_hat_matrix(ur10):
     """Oracle: the hat matrix's diagonal from an orthonormal basis of the weighted free
-    columns (numpy's QR), not the covariance the code reads."""
+    columns (numpy's QR), not the covariance the code reads; left out, the refit's normal
+    equations without the pose."""
     from kincal_pin.metrics import pose_uncertainty
     sim = kp.simulate(ur10, 40, {1: "tool0"}, seed=3)
     for params in ("full", "shrunk"):
@@ -218,6 +219,17 @@ def test_pose_uncertainty_at_training_poses_is_the_hat_matrix(ur10):
         got = pose_uncertainty(fit)
         np.testing.assert_allclose(got, want, rtol=1e-6)
         assert got.max() <= 1.0
+        # left out: the fit without the pose, J_i (J^T J - J_i^T J_i)^-1 J_i^T, by its own
+        # normal equations (the prior's rows kept)
+        Jf = J[:, fit.identifiability.free]
+        N = Jf.T @ Jf
+        loo = pose_uncertainty(fit, left_out=True)
+        for i in (0, 7, 23):
+            Ji = Jf[rows[i]]
+            Pi = Ji @ np.linalg.inv(N - Ji.T @ Ji) @ Ji.T
+            w = max(np.diag(Pi)[c].mean() for _, c in prob.layout.pose_row_blocks())
+            assert loo[i] == pytest.approx(np.sqrt(w), rel=1e-6)
+        assert np.all(loo >= got)
 
 
 def test_pose_uncertainty_predicts_the_held_out_model_error(ur10):
@@ -255,7 +267,7 @@ def test_validation_poses_the_training_leaves_open_are_named(ur10, tmp_path, cap
     m = res.metrics["calibrated"]
     u = np.array(m.validation_uncertainty)
     assert set(np.flatnonzero(u > 1.0)) == set(range(20, 25))
-    assert max(m.train_uncertainty) <= 1.0
+    assert max(m.train_uncertainty) <= 1.0  # (left out)
     for row in range(22, 27):
         assert f" {row} (" in d.message
     e = np.array(m.validation_per_pose["position_m"])
@@ -274,7 +286,17 @@ def test_validation_poses_the_training_leaves_open_are_named(ur10, tmp_path, cap
 
 def test_held_out_poses_like_the_training_ones_are_not_flagged(ur10, panda, cmm):
     """Validation poses drawn as the training ones are: nothing said (the robot zoo: at most
-    0.58 noise sigmas on any held-out pose, ``diagnostics.EXTRAPOLATED``)."""
+    0.58 noise sigmas on any held-out pose, ``diagnostics.EXTRAPOLATED``), also with few
+    poses for the parameters, where held-out poses pass the noise (UR10 full, 12 and 16
+    poses: 69 and 4 of 100 above 1) and so do training poses left out."""
+    for n in (12, 16):
+        sim = kp.simulate(ur10, n, {1: "tool0"}, seed=1)
+        val = kp.simulate(ur10, 100, {1: "tool0"}, seed=2, errors=sim.truth, base=sim.base,
+                          marker_placements=sim.markers)
+        res = kp.calibrate(ur10, sim.measurements, params="full", validation=val.measurements)
+        m = res.metrics["calibrated"]
+        assert max(m.validation_uncertainty) > 1.0 and max(m.train_uncertainty) > 1.0
+        assert "validation_extrapolates" not in _codes(res), res.diagnostics
     for robot, mk in ((ur10, {1: "tool0"}), (panda, None), (cmm, None)):
         sim = kp.simulate(robot, 40, mk, seed=7)
         val = kp.simulate(robot, 40, mk, seed=8, errors=sim.truth, base=sim.base,

@@ -162,6 +162,9 @@ def test_a_step_where_the_loops_do_not_close_is_a_rejected_step(method, conditio
     with pytest.raises(LoopNotClosed):  # the starting point itself: an error, as before
         solve(_Cubes(), np.array([2.5, 1.2]), free, loss=loss, condition=condition,
               method=method)
+    if method == "lm" and loss == "linear":  # MINPACK cannot take an open step: an error
+        with pytest.raises(LoopNotClosed):
+            solve(_Cubes(), np.array([1.2, 1.2]), free, method="minpack")
 
 
 class _Offset:

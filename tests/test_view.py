@@ -90,8 +90,9 @@ def test_report_files_and_plots(results, tmp_path):
         assert plots[name]["svg"].read_text().startswith("<?xml")
     from kincal_pin.view.plots import uncertainty
     drawn = {ln.get_label(): ln.get_ydata() for ln in uncertainty(d).axes[0].lines}
-    for split in ("train", "validation"):  # the result file's figures, as they are
-        np.testing.assert_array_equal(drawn[split],
+    for split, label in (("train", "training poses, each left out"),
+                         ("validation", "validation poses")):  # the result file's figures
+        np.testing.assert_array_equal(drawn[label],
                                       d["metrics"]["calibrated"][f"{split}_uncertainty"])
     with pytest.raises(kp.KincalError, match="exists"):
         write_report(d, html_out)

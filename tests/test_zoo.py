@@ -38,7 +38,7 @@ def test_every_robot_reaches_the_noise_floor_with_the_default_model(robot, setup
 def test_hybrid5dofs_worst_case_says_why(monkeypatch):
     """hybrid5dof, full model, three position markers (bench_zoo's draw 0): 1.21x the floor,
     and the result says why: one held-out pose where the model's own uncertainty is 2.0
-    noise sigmas (no training pose above 0.55), named by its row."""
+    noise sigmas (no training pose above 1.20, even left out of the fit), named by its row."""
     cap, calibrate = {}, zoo.kp.calibrate
 
     def keep(robot, train, **kw):

@@ -149,6 +149,7 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     history: list[float] = []
     cache: dict[bytes, tuple] = {}
     settled: dict[str, np.ndarray] = {}
+    accepted: dict[str, tuple] = {}  # the last accepted point's (key, r, J)
     # past DOGLEG_CONDITION the settle rule asks the Gauss-Newton model too (``_settled``)
     ill = condition > DOGLEG_CONDITION
 
@@ -175,8 +176,9 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     def fun(z):
         return evaluate(z)[0]
 
-    def jac(z):
+    def jac(z):  # (scipy asks it at the start and at every accepted point only)
         r, J = evaluate(z)
+        accepted["at"] = (z.tobytes(), r, J)
         history.append(0.5 * float(r @ r))
         if _settled(history, dof, J[:, idx] if ill else None, r):
             settled["z"] = np.array(z, float)
@@ -211,7 +213,9 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
         z, ok, nfev = settled["z"], True, len(history)
         msg = _settled_message()
     x = full(z)
-    r, J = evaluate(z)  # usually the last point evaluated: no new work
+    key, r, J = accepted.get("at", (None, None, None))
+    if key != z.tobytes():  # (usually the last point accepted: no new work)
+        r, J = problem.residuals(x, jacobian=True)  # (an open step here is an error)
     cost = 0.5 * float(r @ r)
     history.append(cost)
     return SolveResult(x, cost, ok, nfev, msg, history, r, J)
@@ -275,7 +279,8 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
         except LoopNotClosed:  # an open step (the module): rejected
             mu, nu = mu * nu, nu * 2
             if mu > 1e16:
-                converged, message = True, "no step reduces the cost further"
+                message = ("no step keeps the loops closed: every shorter step leaves a pose "
+                           "where they do not close")
                 break
             continue
         cost_new = 0.5 * float(r_new @ r_new)

@@ -116,16 +116,18 @@ def spatial_map(d: dict, split: str = "train"):
 
 def uncertainty(d: dict):
     """The calibrated model's own uncertainty per pose (``metrics.pose_uncertainty``, noise
-    sigmas), training and validation poses: a training pose's is at most 1 (the line); a
-    held-out pose above it lies where the training poses do not determine the model."""
+    sigmas): at each training pose left out of the fit, and at each validation pose; a
+    held-out pose above the noise (the line) and the training poses lies where the training
+    poses do not determine the model."""
     m = d["metrics"]["calibrated"]
     fig = figure(figsize=(9, 3.2))
     ax = fig.subplots()
-    for split, color in (("train", COLORS["frames"]), ("validation", COLORS["calibrated"])):
+    for split, color, label in (("train", COLORS["frames"], "training poses, each left out"),
+                                ("validation", COLORS["calibrated"], "validation poses")):
         u = m.get(f"{split}_uncertainty")
         if u:
-            ax.plot(np.arange(1, len(u) + 1), u, "o", ms=3, color=color, label=split)
-    ax.axhline(1.0, color="0.4", lw=1, ls="--", label="the noise (no training pose above)")
+            ax.plot(np.arange(1, len(u) + 1), u, "o", ms=3, color=color, label=label)
+    ax.axhline(1.0, color="0.4", lw=1, ls="--", label="the measurement noise")
     ax.set_xlabel("pose")
     ax.set_ylabel("model uncertainty [noise sigmas]")
     ax.set_title(f"the calibrated {d['params']} model's own uncertainty per pose")
