@@ -25,8 +25,46 @@ from .progress import steps
 from .robot import Robot
 
 #: widths tried for the shrunk model's prior, as multiples of its base prior (the default
-#: ``models.PRIOR`` or the user's), widest first
+#: ``models.PRIOR`` or the user's), widest first (``search_widths``)
 PRIOR_SCALES = (10.0, 3.0, 1.0, 0.3, 0.1)
+
+
+def search_widths(score_of, scales=PRIOR_SCALES, start: float = 1.0) -> None:
+    """Call ``score_of(f)`` (a held-out score, lower is better, or None when no fold could
+    score width x``f``) on the widths ``scales`` (widest first) a search needs: ``start``
+    first, then wider while the score improves, else narrower while it improves. A width
+    that cannot be scored ends the widening (wider priors fail first: on a closed-loop robot
+    a fold's fit leaves a held-out pose where the loops do not close) and is passed over
+    when narrowing (from ``start`` too, when it fails itself). On scores that fall and then
+    rise with the width this finds the lowest, as a sweep from the widest inward does, with
+    fewer widths, and the widest (the costliest fits: the most evaluations) only where the
+    wider widths keep improving (hybrid5dof, README's 100 poses: x10's folds 241 s of 632)."""
+    i0 = scales.index(start)
+    best = None
+    i = i0
+    while i < len(scales):  # the start, or the first narrower width that can be scored
+        best = score_of(scales[i])
+        if best is not None:
+            break
+        i += 1
+    if best is None:
+        return
+    widened = False
+    if i == i0:  # (widen only from the start)
+        for f in reversed(scales[:i0]):
+            s = score_of(f)
+            if s is None or s >= best:
+                break
+            best, widened = s, True
+    if widened:  # the score improved on widening: the narrower side is not tried
+        return
+    for f in scales[i + 1:]:
+        s = score_of(f)
+        if s is None:
+            continue
+        if s >= best:
+            break
+        best = s
 
 
 @dataclass
@@ -285,28 +323,31 @@ def choose(options: FitOptions, candidates, k: int | None = None, progress=None,
                 progress(f"{scheme}: {kind}")
             sel.scores.append(score(kind, options.prior))
             continue
-        # the prior's width by the same folds: from the widest (nearest the full model)
-        # inward, while the score improves
+        # the prior's width by the same folds: from the base width (x1) outward while the
+        # score improves (``search_widths``)
         base_prior = np.asarray(options.prior if options.prior is not None else PRIOR, float)
         tried: list[tuple[float, float, CandidateScore]] = []  # (scale, score, its figures)
         failed: list[tuple[float, str]] = []  # (scale, why) of widths no fold could score
-        for f in PRIOR_SCALES:
+        last: list[CandidateScore] = []
+
+        def width(f: float, kind=kind, base_prior=base_prior, tried=tried, failed=failed,
+                  last=last) -> float | None:
             if progress:
                 progress(f"{scheme}: {kind}, prior x{f:g}")
             sc = score(kind, tuple(base_prior * f))
+            last[:] = [sc]
             if sc.score is None:
-                if tried:
-                    break
-                # a prior too wide for the data (on a closed-loop robot: a fold's fit where
-                # the loops do not close at a held-out pose): a narrower one may fit
                 failed.append((f, sc.note))
-                continue
-            tried.append((f, sc.score, sc))
-            if len(tried) > 1 and sc.score >= tried[-2][1]:
-                break
+            else:
+                tried.append((f, sc.score, sc))
+            return sc.score
+
+        search_widths(width)
         if not tried:
-            sel.scores.append(sc)
+            sel.scores.append(last[0])
             continue
+        tried.sort(key=lambda t: -t[0])  # (widest first, as the note lists them)
+        failed.sort(key=lambda t: -t[0])
         f, _, sc = min(tried, key=lambda t: t[1])
         sel.shrunk_prior = tuple(float(v) for v in base_prior * f)
         sc.note = (f"prior {1e3 * sel.shrunk_prior[0]:.3g} mm / "

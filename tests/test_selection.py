@@ -182,14 +182,15 @@ def test_prior_width_search_passes_over_widths_no_fold_can_score(ur10, monkeypat
     do not close under a prior that lets the out-of-plane errors wander) does not end the
     search: the narrower widths are scored, and the note names the one passed over.
     (hybrid5dof's zoo cases: every width from x10 to x1 failed, and the shrunk model was
-    never compared with full.)"""
+    never compared with full.) Here x3 and wider fail: from x1 the search widens to x3, which
+    fails, and goes on narrower."""
     import kincal_pin.fit as fit_module
     from kincal_pin.errors import LoopNotClosed
     from kincal_pin.selection import cross_validate
     real_fit = fit_module.fit
 
     def too_wide_fails(robot, meas, kind, *a, prior=None, **kw):
-        if kind == "shrunk" and prior is not None and prior[0] > 5e-3:
+        if kind == "shrunk" and prior is not None and prior[0] > 2e-3:
             raise LoopNotClosed(["stage1"], 1e-4, "at actuated [0.1]")
         return real_fit(robot, meas, kind, *a, prior=prior, **kw)
 
@@ -198,9 +199,55 @@ def test_prior_width_search_passes_over_widths_no_fold_can_score(ur10, monkeypat
     sel = cross_validate(ur10, sim.measurements, ["full", "shrunk"], kp_sigmas(), k=4)
     shrunk = next(s for s in sel.scores if s.kind == "shrunk")
     assert shrunk.score is not None
-    assert sel.shrunk_prior[0] <= 3e-3 + 1e-12
-    assert "not scored: x10 (" in shrunk.note and "stage1" in shrunk.note
-    assert "x3 " in shrunk.note  # the next width was scored
+    assert sel.shrunk_prior[0] <= 1e-3 + 1e-12
+    assert "not scored: x3 (" in shrunk.note and "stage1" in shrunk.note
+    assert "x1 " in shrunk.note and "x0.3 " in shrunk.note  # scored on both sides
+    assert "x10" not in shrunk.note  # (not tried past a width that failed)
+
+
+def _sweep_inward(table, scales):
+    """The search before: every width from the widest inward while the score improves."""
+    tried = []
+    for f in scales:
+        s = table[f]
+        if s is None:
+            if tried:
+                break
+            continue
+        tried.append((s, f))
+        if len(tried) > 1 and s >= tried[-2][0]:
+            break
+    return min(tried)[1] if tried else None
+
+
+def test_the_width_search_finds_the_inward_sweeps_width_with_fewer_widths():
+    """Oracle: the sweep from the widest inward (the search before). On 2000 random score
+    curves that fall and then rise with the width (the lowest anywhere, ties none), the
+    search from x1 outward chooses the same width, scores at most one width more (a lowest
+    at x10: x1, x3, x10 against x10, x3), fewer wherever the lowest is at x1 or narrower,
+    and scores x10 (the costliest fits) only where x3 beats x1."""
+    from kincal_pin.selection import PRIOR_SCALES, search_widths
+    rng = np.random.default_rng(0)
+    fewer = 0
+    for _ in range(2000):
+        low = rng.integers(len(PRIOR_SCALES))
+        dist = np.abs(np.arange(len(PRIOR_SCALES)) - low)
+        vals = np.cumsum(rng.uniform(0.1, 2.0, len(PRIOR_SCALES)))[dist] + rng.uniform(0, 0.05)
+        table = dict(zip(PRIOR_SCALES, vals.tolist(), strict=True))
+        seen = []
+
+        def score_of(f, table=table, seen=seen):
+            seen.append(f)
+            return table[f]
+        search_widths(score_of)
+        chosen = min(seen, key=lambda f: table[f])
+        assert chosen == _sweep_inward(table, PRIOR_SCALES), (table, seen)
+        n_before = PRIOR_SCALES.index(chosen) + 1 + (chosen != PRIOR_SCALES[-1])
+        assert len(seen) <= n_before + (chosen == 10.0)
+        fewer += len(seen) < n_before
+        assert (len(seen) < n_before) == (chosen <= 1.0), (table, seen)
+        assert (10.0 in seen) == (table[3.0] < table[1.0])
+    assert fewer > 500
 
 
 def test_prior_width_follows_a_robot_built_tighter_than_the_base_prior(ur10):
