@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import KincalError
+from .errors import KincalError, LoopNotClosed
 from .parameters import models
 from .solvers.global_opt import SOLVERS
 
@@ -1412,6 +1412,8 @@ def main(argv=None) -> int:
             with showing():  # the library's messages and progress bars, for this command
                 return args.func(args)
     except KincalError as exc:
+        if isinstance(exc, LoopNotClosed):
+            exc = exc.for_cli()  # its way out in options, not in arguments
         print(f"kincal: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

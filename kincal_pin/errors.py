@@ -106,11 +106,39 @@ class LoopNotClosed(KincalError):
 
     Attributes:
         loops: names of the loops left open; residual: the largest closure residual
-            [m or rad].
+            [m or rad]; detail: where and why (the actuated values, the singularity met);
+        source, row: the data (a file, ``"simulation"``) and its row (header = row 1), where
+            known (``at``);
+        hint: what to do about it, where known, in the library's terms (arguments);
+            cli_hint: the same in the command line's (options), which ``kincal`` prints.
+
+    The message says each of these once: ``source, row R: loop(s) ... do not close:
+    residual ... (m / rad): detail; hint``.
     """
 
-    def __init__(self, loops, residual: float, detail: str = ""):
+    def __init__(self, loops, residual: float, detail: str = "", source: str | None = None,
+                 row: int | None = None, hint: str = "", cli_hint: str = ""):
         self.loops = list(loops)
         self.residual = float(residual)
-        super().__init__(f"loop(s) {', '.join(self.loops)} do not close: residual "
-                         f"{self.residual:.3g} (m / rad){': ' + detail if detail else ''}")
+        self.detail, self.source, self.row = detail, source, row
+        self.hint, self.cli_hint = hint, cli_hint
+        where = ", ".join([str(source)] * (source is not None)
+                          + [f"row {row}"] * (row is not None))
+        super().__init__(f"{where + ': ' if where else ''}loop(s) {', '.join(self.loops)} do not "
+                         f"close: residual {self.residual:.3g} (m / rad)"
+                         f"{': ' + detail if detail else ''}{'; ' + hint if hint else ''}")
+
+    def at(self, source: str | None, row: int | None = None, hint: str | None = None,
+           cli_hint: str | None = None) -> LoopNotClosed:
+        """The same failure located in the data (``source``, ``row``; None: as it is) and with
+        ``hint``/``cli_hint`` (None: as they are): one message naming the loops and the
+        residual once (not this one's text wrapped in another's)."""
+        return LoopNotClosed(self.loops, self.residual, self.detail,
+                             self.source if source is None else source,
+                             self.row if row is None else row,
+                             self.hint if hint is None else hint,
+                             self.cli_hint if cli_hint is None else cli_hint)
+
+    def for_cli(self) -> LoopNotClosed:
+        """This failure with the command line's hint in its message (where there is one)."""
+        return self.at(None, hint=self.cli_hint) if self.cli_hint else self

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .errors import InvalidArgument, KincalError
+from .errors import InvalidArgument, KincalError, LoopNotClosed
 from .measurements.dataset import MarkerData, Measurements
 from .problem import build_problem
 from .robot import Robot
@@ -117,7 +117,11 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
                            f"valid: {prob.names[:prob.n_geometric]}")
         for i, n in enumerate(prob.names[:prob.n_geometric]):
             x[i] = errors.get(n, 0.0)
-    pred = prob.predict(x)
+    try:
+        pred = prob.predict(x)
+    except LoopNotClosed as exc:  # the drawn truth's loops, at one of the poses
+        raise exc.at("simulation", *_truth_hints(prob, params, errors, tolerance, draw,
+                                                 len(q))) from None
     ms = []
     if not (position or orientation):
         raise InvalidArgument("simulate: measure positions, orientations or both")
@@ -132,6 +136,36 @@ def simulate(robot: Robot, n_poses: int = 100, markers: dict[int, str] | None = 
     truth = {n: float(v) for n, v in zip(prob.names[:prob.n_geometric], x, strict=False)}
     sim = Simulation(meas, truth, params, base, marker_placements, tuple(noise), x)
     return sim
+
+
+def drawn_tolerance(prob, tolerance: tuple[float, float] | None = None) -> str:
+    """The tolerance ``simulate`` draws the errors of ``prob``'s geometric parameters with,
+    as words: "1 mm / 0.1 deg" (lengths / angles), "up to" where they differ by parameter."""
+    tol = prob.tolerances(tolerance, declared=tolerance is None)
+    units = [p.unit for p in prob.parameters[:prob.n_geometric]]
+    parts = []
+    for unit, scale, label in (("m", 1e3, "mm"), ("rad", np.rad2deg(1.0), "deg")):
+        t = [v for v, u in zip(tol, units, strict=True) if u == unit]
+        if t:
+            parts.append(f"{'up to ' if max(t) > min(t) else ''}{scale * max(t):.3g} {label}")
+    return " / ".join(parts)
+
+
+def _truth_hints(prob, params: str, errors, tolerance, draw: str, n: int) -> tuple:
+    """(None, hint, CLI hint) when the drawn truth's loops do not close at a pose
+    (``simulate``; the row stays the one the closure named)."""
+    if errors is not None:
+        hint = (f"the true robot of the errors given ({params} model) does not close its "
+                f"loops at this one of the {n} poses: give smaller errors")
+        return None, hint, hint
+    spread = "standard deviation" if draw == "normal" else "half-range"
+    cause = (f"the true robot drawn ({params} model, errors of {spread} "
+             f"{drawn_tolerance(prob, tolerance)} on each of its {prob.n_geometric} "
+             "parameters) does not close its loops there; draw errors its loops survive: ")
+    return (None, cause + "params='physical' (the parameters and tolerances the robot "
+            "declares) or a smaller tolerance=(length [m], angle [rad])",
+            cause + "--params physical (the parameters and tolerances the robot declares) "
+            "or a smaller --tolerance-mm / --tolerance-deg")
 
 
 def simulate_contact(robot: Robot, kind: str, n_poses: int = 100, link: str | None = None,
@@ -387,7 +421,8 @@ def simulate_attained(robot: Robot, commands: np.ndarray, truth: Simulation,
                 return True
             return False
         bad = next((pose[i] for i in range(len(pose)) if fails(i)), "?")
-        detail = str(exc).split(": ", 1)[0]
+        detail = (f"loop(s) {', '.join(exc.loops)} do not close" if isinstance(exc, LoopNotClosed)
+                  else str(exc).split(": ", 1)[0])
         raise InvalidArgument(f"simulate_attained: pose {bad!r}: the true robot does not "
                               f"reach its commands ({detail})") from None
     p = pred.p[marker] + rng.normal(0, noise[0], size=pred.p[marker].shape)

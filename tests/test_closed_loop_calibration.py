@@ -316,3 +316,88 @@ def test_closed_loop_calibration_against_a_perturbed_urdf(tmp_path):
           1e3 * fr["position_m"]["norm"]["rms"], "mm; floor", 1e3 * floor)
     assert fr["position_m"]["norm"]["rms"] > 3 * floor
     assert v["position_m"]["norm"]["rms"] < 1.6 * floor
+
+
+#: actuated readings at which the nominal hybrid5dof's loops cannot assemble (the arm's
+#: parallelogram stretched past its reach from the reference; found by sampling the limits)
+UNREACHABLE = [0.06856542326148896, 1.4414838282429931, -2.206210401138271, 2.781626572250912,
+               -1.1666449975349902]
+
+
+def _said_once(text, exc):
+    """The loops and the residual appear once in ``text`` (not a message wrapped in itself)."""
+    assert text.count("do not close") == 1 and text.count("residual") == 1, text
+    assert text.count(", ".join(exc.loops)) == 1, text
+
+
+def test_simulated_truth_whose_loops_do_not_close_says_why_and_what_to_do():
+    """1 mm / 0.1 deg on every joint of the full model of a robot with planar parallelograms:
+    the truth's loops do not close at a pose. One LoopNotClosed naming the simulated row, the
+    loops once, the tolerance drawn and the way out (the physical model, a smaller tolerance),
+    in the library's words (str) and the command line's (cli_hint)."""
+    from kincal_pin.errors import LoopNotClosed
+    robot = kp.load_robot("hybrid5dof")
+    with pytest.raises(LoopNotClosed) as e:
+        kp.simulate(robot, 100, {1: "tool"}, params="full", seed=0)
+    exc, text = e.value, str(e.value)
+    assert exc.loops and exc.residual > 1e-6
+    assert exc.source == "simulation" and 2 <= exc.row <= 101
+    assert text.startswith(f"simulation, row {exc.row}: loop(s) ")
+    assert exc.detail.startswith("at actuated [") and exc.detail in text
+    _said_once(text, exc)
+    assert "standard deviation 1 mm / 0.1 deg" in exc.hint and exc.hint in text
+    assert "params='physical'" in exc.hint and "tolerance=" in exc.hint
+    assert "--params physical" in exc.cli_hint and "--tolerance-mm" in exc.cli_hint
+    assert "--params" not in text
+    cli = str(exc.for_cli())
+    assert cli.replace(exc.cli_hint, exc.hint) == text
+    # the tolerance said is the one drawn with
+    with pytest.raises(LoopNotClosed) as e:
+        kp.simulate(robot, 100, {1: "tool"}, params="full", tolerance=(2e-3, np.deg2rad(0.2)),
+                    draw="uniform", seed=0)
+    assert "half-range 2 mm / 0.2 deg" in e.value.hint
+
+
+def test_cli_simulate_whose_truth_does_not_close_is_one_error_line_with_the_way_out(
+        tmp_path, capsys):
+    out = tmp_path / "x.csv"
+    assert main(["simulate", "hybrid5dof", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("kincal: error: simulation, row "), err
+    line = err[0]
+    assert line.count("do not close") == 1 and line.count("residual") == 1, line
+    assert "1 mm / 0.1 deg" in line
+    assert "--params physical" in line and "--tolerance-mm / --tolerance-deg" in line
+    assert "params='physical'" not in line
+    assert not out.exists()
+
+
+def test_data_whose_loops_do_not_close_name_their_row_once(tmp_path):
+    """Calibrating data with a row the nominal robot cannot assemble at: the file and its row,
+    the loops said once, what to check. The same data as validation of a calibration (the
+    calibrated robot's loops closed at each held-out row): located once too."""
+    from kincal_pin.errors import LoopNotClosed
+    robot = kp.load_robot("hybrid5dof")
+    sim = kp.simulate(robot, 20, {1: "tool"}, params="physical", noise=NOISE, draw="uniform",
+                      seed=1)
+    good = tmp_path / "good.csv"
+    kp.write_csv(sim.measurements, good)
+    lines = good.read_text().splitlines()
+    cells = lines[6].split(",")  # row 7 (the header is row 1)
+    cells[-5:] = [repr(v) for v in UNREACHABLE]
+    lines[6] = ",".join(cells)
+    path = tmp_path / "bad.csv"
+    path.write_text("\n".join(lines) + "\n")
+    bad = kp.read_csv(path, {1: "tool"}, robot.reading_names)
+    with pytest.raises(LoopNotClosed) as e:
+        kp.calibrate(robot, bad, params="physical")
+    exc, text = e.value, str(e.value)
+    assert (exc.source, exc.row) == (str(path), 7)
+    assert text.startswith(f"{path}, row 7: loop(s) ")
+    _said_once(text, exc)
+    assert "leave the row out" in exc.hint
+    with pytest.raises(LoopNotClosed) as e:
+        kp.calibrate(robot, sim.measurements, params="physical", validation=bad)
+    exc, text = e.value, str(e.value)
+    assert (exc.source, exc.row) == (str(path), 7)
+    _said_once(text, exc)

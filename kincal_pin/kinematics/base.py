@@ -71,10 +71,11 @@ class Kinematics(ABC):
         """Refuse a marker link the readings cannot place (ModelError)."""
 
     @abstractmethod
-    def nominal_configurations(self, qs: np.ndarray, model=None):
+    def nominal_configurations(self, qs: np.ndarray, model=None, meas=None):
         """(model, (N, nq) configurations) of the nominal robot at bound readings ``qs``
         (``bind``): a tree's as they are (on ``model`` if given), a closed-loop robot's with
-        its loops closed (on the nominal model)."""
+        its loops closed (on the nominal model; a pose where they do not close raises
+        LoopNotClosed naming its row of ``meas``, the measurements ``qs`` are bound from)."""
 
     @abstractmethod
     def close(self, readings: np.ndarray):

@@ -63,9 +63,20 @@ class ClosedLoopKinematics(Kinematics):
         """Nothing to refuse: a closed-loop robot's multi-dof joints are passive (a free
         platform located by its legs): loop closure sets them."""
 
-    def nominal_configurations(self, qs: np.ndarray, model=None):
+    def nominal_configurations(self, qs: np.ndarray, model=None, meas=None):
         cl = self.closed_loop()  # (the nominal model's closure: ``model`` is not used)
-        return cl.model, np.array([cl.solve(q[cl.actuated_q], cl.q_reference) for q in qs])
+        out = np.empty((len(qs), cl.model.nq))
+        for i, q in enumerate(qs):
+            try:
+                out[i] = cl.solve(q[cl.actuated_q], cl.q_reference)
+            except LoopNotClosed as exc:
+                if meas is None:
+                    raise
+                hint = ("the nominal robot cannot assemble at this row's actuated readings: "
+                        "check them (units, zeros, column order) or leave the row out")
+                raise exc.at(meas.source, None if meas.rows is None else int(meas.rows[i]),
+                             hint=hint, cli_hint=hint) from None
+        return cl.model, out
 
     def close(self, readings: np.ndarray):
         cl = self.closed_loop()
@@ -192,9 +203,7 @@ class ClosedLoopKinematics(Kinematics):
             try:
                 q = cl.solve(act[i])
             except LoopNotClosed as exc:
-                raise LoopNotClosed(exc.loops, exc.residual,
-                                    f"{prob.meas.source} row {int(prob.meas.rows[i])}: "
-                                    f"{exc}") from None
+                raise exc.at(prob.meas.source, int(prob.meas.rows[i])) from None
             Q[i] = q
             pin.framesForwardKinematics(cl.model, data, q)
             for f in frames:

@@ -45,7 +45,7 @@ class SerialKinematics(Kinematics):
                              f"degrees of freedom: {', '.join(multi)}; kincal_pin reads one value "
                              "per joint: describe them as chains of 1-dof joints, or fix them")
 
-    def nominal_configurations(self, qs: np.ndarray, model=None):
+    def nominal_configurations(self, qs: np.ndarray, model=None, meas=None):
         return (self.robot.model if model is None else model), qs
 
     def close(self, readings: np.ndarray):

@@ -188,8 +188,7 @@ class JointSpaceProblem:
             try:
                 Q[i] = cl.solve(targets[i])
             except LoopNotClosed as exc:
-                raise LoopNotClosed(exc.loops, exc.residual,
-                                    f"{self.source} pose {i}: {exc}") from None
+                raise exc.at(f"{self.source}, pose {i}") from None  # (its poses count from 0)
             if D is not None:
                 dqp = cl.passive_parameter_jacobian(Q[i])[0][rows]
                 D[i, :, :prefix] = dqp[:, :prefix]

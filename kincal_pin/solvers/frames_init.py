@@ -121,7 +121,7 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
         meas = meas.subset(np.linspace(0, len(meas) - 1, INIT_POSES).round().astype(int))
     # a closed-loop robot's readings are its actuated joints: its kinematics closes the loops
     # (nominal model)
-    model, qs = robot.kinematics.nominal_configurations(meas.bind(robot), model)
+    model, qs = robot.kinematics.nominal_configurations(meas.bind(robot), model, meas)
     data = model.createData()
     link = {}
     for m in meas.markers:
@@ -200,7 +200,7 @@ def tool_starts(robot: Robot, meas: Measurements, link: dict | None = None) -> d
 
 
 def _nominal_link_poses(robot: Robot, meas: Measurements, f: int):
-    model, qs = robot.kinematics.nominal_configurations(meas.bind(robot))
+    model, qs = robot.kinematics.nominal_configurations(meas.bind(robot), meas=meas)
     data = model.createData()
     R, t = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3))
     for i, q in enumerate(qs):
