@@ -77,32 +77,62 @@ class MarkerRows:
         self.Ml: dict = {}
         self.Jk: dict = {}
         self.Tg: dict = {}
+        #: with the link poses: the sensor frame's twists per parameter in the sensor frame,
+        #: ``S = Ad(B) V``, as (R_B V_lin, R_B V_ang, t_B) (S_lin = R_B V_lin + [t_B]x S_ang)
+        self.spatial: tuple | None = None
 
     def put(self, Jr: np.ndarray, k: int, A, part: str) -> None:
-        """``Jr`` (N, rows, n) = ``A Ml_k[part]`` on marker k's columns, zero elsewhere, with
-        ``A`` (N, rows, 3) or a number, ``part`` "lin" (the twist's first three rows) or
-        "ang": one batched product on ``Ml``; with the link poses' geometry
-        ``Ml_geo = T Jg`` (``Tg``), ``(A T) Jg``; and one BLAS product on the marker's own
-        columns when they are apart (``Columns``)."""
-        lin = part == "lin"
-        rows = slice(0, 3) if lin else slice(3, 6)
-        M = self.Ml[k][:, rows]
+        """``Jr`` (N, rows, n) = ``A`` times a part of ``Ml_k`` on marker k's columns, zero
+        elsewhere, with ``A`` (N, rows, 3) or a number and ``part``:
+
+        - "point": ``R Ml_lin``, the velocity of the marker's origin along the axes its pose
+          is given in (R its rotation there: the sensor frame's for a sensor marker, the
+          base frame's for a tool point);
+        - "ang": ``Ml_ang``, the marker frame's angular velocity along its own axes.
+
+        One batched product on ``Ml``; with the link poses, three blocks stay factored: the
+        geometry ``Ml_geo = T Jg`` (``Tg``): ``(A R T) Jg``; the sensor frame's, from its
+        twists in the sensor frame ``S = Ad(B) V`` (``spatial``): ``R Ml_lin = S_lin -
+        [p]x S_ang`` and ``Ml_ang = R^T S_ang`` (no per-pose 3x3 product); and the marker's
+        own columns when they are apart (``Columns``): one BLAS product."""
+        point = part == "point"
         number = isinstance(A, float)
         c = self.cols[k]
-        if c.full:  # marker k's columns are all of x's, in order: straight into J
-            (np.multiply if number else np.matmul)(A, M, out=Jr[:, :, :c.width])
-        else:
-            for z in c.zero:  # (the other markers', the targets', ...: written by no one here)
-                Jr[:, :, z] = 0.0
-            if c.width:
+        for z in c.zero:  # (the other markers', the targets', ...: written by no one here)
+            Jr[:, :, z] = 0.0
+        if c.spatial:  # the sensor frame's columns, on S = Ad(B) V: (R_B V_lin, R_B V_ang)
+            BV, W, tB = self.spatial
+            R, p = self.sensor[k]
+            if point:  # R_B V_lin - [p - t_B]x R_B V_ang, [q]x W = sum_a q_a [e_a]x W
+                if number:
+                    BV, W = BV * A, W * A
+                P = BV - ((p - tB) @ (lie.SKEW_BASIS @ W).reshape(3, -1)).reshape(self.n, 3, -1)
+                if number:
+                    Jr[:, :, c.base] = P
+                else:
+                    np.matmul(A, P, out=Jr[:, :, c.base])
+            else:  # R^T W: one BLAS product on R's transposed view (a transposed view)
+                P = lie.lmul(W.T, R).transpose(0, 2, 1)
+                if number:
+                    np.multiply(P, A, out=Jr[:, :, c.base])
+                else:
+                    np.matmul(A, P, out=Jr[:, :, c.base])
+        if point and (c.width or c.factored or c.apart):  # A R, on Ml_lin
+            R = (self.sensor if c.sensor else self.world)[k][0]
+            A, number = (R * A if number else A @ R), False
+        rows = slice(0, 3) if point else slice(3, 6)
+        if c.width:
+            M = self.Ml[k][:, rows]
+            if c.full:  # marker k's columns are all of x's, in order: straight into J
+                (np.multiply if number else np.matmul)(A, M, out=Jr[:, :, :c.width])
+            else:
                 P = M * A if number else A @ M
                 for src, dst in c.pairs:
                     Jr[:, :, dst] = P[:, :, src]
         if c.factored:  # Ml_geo = T Jg, T = Ad(M_k^-1) = [[Rk^T, -Rk^T [tk]x], [0, Rk^T]]
             T, Jg = self.Tg[k]
-            if lin:
-                AT = T[:3] * A if number else lie.rmul(A, T[:3])
-                np.matmul(AT, Jg, out=Jr[:, :, c.geo])
+            if point:
+                np.matmul(lie.rmul(A, T[:3]), Jg, out=Jr[:, :, c.geo])
             else:  # (the angular rows of T: zero on the translations)
                 AT = T[3:, 3:] * A if number else lie.rmul(A, T[3:, 3:])
                 np.matmul(AT, Jg[:, 3:], out=Jr[:, :, c.geo])
@@ -114,24 +144,28 @@ class MarkerRows:
 class Columns:
     """Marker k's columns: ``pairs`` [(Ml columns, x columns)] of what ``Ml`` holds, ``width``
     its number of columns, ``full`` (the pairs are all of x's columns in order), ``zero``
-    (slices of the columns neither they nor ``geo`` and ``own`` write), ``sensor``.
+    (slices of the columns neither they nor ``geo``, ``base`` and ``own`` write),
+    ``sensor``.
 
     With the marker frames (``frames``) Ml holds the geometry's columns, the sensor frame's
     (a sensor marker) and the marker frame's own (``own``), one batched product over all.
-    From the link poses the geometry is ``factored`` (``Ml_geo = Ad(M_k^-1) Jg``: the
-    constant Ad folded into the kind's A, one BLAS product, then one batched product on Jg),
-    and the marker's own columns, the same at every pose, are ``apart`` (a BLAS product)."""
+    From the link poses Ml holds none: the geometry is ``factored`` (``Ml_geo = Ad(M_k^-1)
+    Jg``: the constant Ad folded into the kind's A, one BLAS product, then one batched
+    product on Jg), the sensor frame's columns (``base``) are ``spatial`` (from the sensor
+    frame's twists in the sensor frame, ``MarkerRows.put``), and the marker's own columns,
+    the same at every pose, are ``apart`` (a BLAS product)."""
 
     def __init__(self, prob, k: int, sensor: bool, frames: bool):
         ng = prob.n_geometric
-        self.own, self.sensor = prob.marker_cols[k], sensor
+        self.own, self.sensor, self.base = prob.marker_cols[k], sensor, prob.base_cols
         self.factored, self.apart = not frames and ng > 0, not frames
+        self.spatial = sensor and not frames
         self.geo = slice(0, ng)
         pairs, c = [], 0
         if frames:
             pairs.append((slice(0, ng), slice(0, ng)))
             c = ng
-        if sensor:
+        if sensor and frames:
             pairs.append((slice(c, c + 6), prob.base_cols))
             c += 6
         if not self.apart:
@@ -145,6 +179,8 @@ class Columns:
             covered |= set(range(ng))
         if self.apart:
             covered |= set(range(self.own.start, self.own.stop))
+        if self.spatial:
+            covered |= set(range(self.base.start, self.base.stop))
         self.zero, start = [], None
         for i in range(prob.n + 1):
             if i < prob.n and i not in covered:
@@ -279,7 +315,9 @@ class PoseRows:
         if mf is not None:
             mf.evaluate(out, x, B, V, frames)
         else:
-            self._from_link_poses(out, x, B, V, frames)
+            if jacobian:
+                out.spatial = (B.rotation @ V[:3], B.rotation @ V[3:], B.translation)
+            self._from_link_poses(out, x, B, frames)
         r = np.empty(prob.n_residuals)
         J = np.empty((prob.n_residuals, prob.n)) if jacobian else None
         # the rows of each (marker, kind) block, by its kind (measurements/<kind>.py)
@@ -289,28 +327,21 @@ class PoseRows:
             J[prob.n_measurement_residuals:] = 0.0
         return r, J
 
-    def _from_link_poses(self, out: MarkerRows, x, B, V, frames) -> None:
+    def _from_link_poses(self, out: MarkerRows, x, B, frames) -> None:
+        """The marker poses and, with a Jacobian, Ml's factors (``MarkerRows.put``: the
+        geometry's ``Ad(M_k^-1) Jg``, the marker's own ``Jk``; the sensor frame's are
+        ``out.spatial``)."""
         prob = self.prob
         R, p, Jg = prob.link_poses(x, jacobian=out.jacobian)
-        ng, n = prob.n_geometric, out.n
+        ng = prob.n_geometric
         for m in prob.meas.markers:
             k, f = m.index, prob.frame_ids[m.index]
             Mk, Jk = frames[k]
-            sensor = out.cols[k].sensor
             Rw, pw = out.world[k] = marker_pose(R[f], p[f], Mk)
-            if sensor:
+            if out.cols[k].sensor:
                 out.sensor[k] = in_sensor_frame(B, Rw, pw)
             if not out.jacobian:
                 continue
-            Ml = np.empty((n, 6, out.cols[k].width))
             if ng:  # Ml_geo = Ad(M_k^-1) Jg, left factored (MarkerRows.put)
                 out.Tg[k] = Mk.inverse().action, Jg[f]
-            c = 0
-            if sensor:
-                # Ad(oMm^-1) V = [R_w^T (V_lin - [p_w]x V_ang); R_w^T V_ang], with
-                # [p_w]x V_ang = sum_a p_w,a [e_a]x V_ang as one product
-                Va, RwT = V[3:], np.ascontiguousarray(Rw.transpose(0, 2, 1))
-                C = V[:3] - (pw @ (lie.SKEW_BASIS @ Va).reshape(3, -1)).reshape(n, 3, 6)
-                np.matmul(RwT, C, out=Ml[:, :3, c:c + 6])
-                Ml[:, 3:, c:c + 6] = lie.rmul(RwT, Va)
-            out.Ml[k], out.Jk[k] = Ml, Jk
+            out.Jk[k] = Jk

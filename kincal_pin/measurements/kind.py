@@ -151,7 +151,7 @@ class ToolPointKind(ResidualKind):
         if J is None:
             return
         Jr = J[blk.rows].reshape(n, kk, prob.n)
-        ctx.put(Jr, k, (Dp / s) @ Rw, "lin")
+        ctx.put(Jr, k, Dp / s, "point")
         for (tb, _), D in zip(tg, Dt, strict=True):
             Jr[:, :, prob.target_cols[tb.name]] = D / s
 

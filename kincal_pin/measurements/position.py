@@ -39,7 +39,7 @@ class Position(ResidualKind):
         sp = prob.layout.sigma_of(blk, ctx.sigmas)  # the block's weight
         np.divide(position_residual(p, m.position), sp, out=r[blk.rows].reshape(n, 3))
         if J is not None:
-            ctx.put(J[blk.rows].reshape(n, 3, -1), k, R * (1 / sp), "lin")
+            ctx.put(J[blk.rows].reshape(n, 3, -1), k, 1 / sp, "point")
 
     def errors(self, m, pred_p):
         return pred_p - m.position
