@@ -100,10 +100,10 @@ def check_covariance(C: np.ndarray) -> str:
     sym = 0.5 * (rho + rho.T)
     # the eigenvalue test below passes whenever rho + 1e-9 I factors by Cholesky (its
     # largest eigenvalue is at least 1: the diagonal is ones): 10 us against eigvalsh's 50
-    try:
-        np.linalg.cholesky(sym + 1e-9 * np.eye(len(sym)))
-        w = None
-    except np.linalg.LinAlgError:
+    # (LAPACK's potrf itself: numpy's and scipy's wrappers cost more than the factorization)
+    from scipy.linalg.lapack import dpotrf
+    w = None
+    if dpotrf(sym + 1e-9 * np.eye(len(sym)), lower=1, clean=0)[1] != 0:
         w = np.linalg.eigvalsh(sym)
     if w is not None and w[0] < -1e-9 * max(w[-1], 1.0):
         return (f"it is not positive semi-definite (smallest eigenvalue of the correlation "
@@ -249,14 +249,17 @@ def _solve_global(prob, x0, free, solver, loss, opts, condition=1.0):
 def _inverse_normal(H: np.ndarray) -> np.ndarray:
     """Inverse of the normal matrix of the identifiable parameters: by Cholesky (positive
     definite by construction, 30 us at 30 parameters), the pseudo-inverse where it is not
-    (116 us)."""
-    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+    (116 us). LAPACK's potrf / potrs themselves, as scipy's cho_factor / cho_solve call them
+    (the same numbers without their wrappers' checks: 32 us against 55 at 42 parameters)."""
+    from scipy.linalg.lapack import dpotrf, dpotrs
     if not len(H):  # nothing identifiable (every frame known): SciPy < 1.14 refuses 0 x 0
         return np.zeros((0, 0))
-    try:
-        return cho_solve(cho_factor(H, check_finite=False), np.eye(len(H)), check_finite=False)
-    except (LinAlgError, ValueError):
-        return np.linalg.pinv(H)
+    c, info = dpotrf(H, lower=0, clean=0)
+    if info == 0:
+        inv, info = dpotrs(c, np.eye(len(H)), lower=0)
+        if info == 0:
+            return inv
+    return np.linalg.pinv(H)
 
 
 def _nominal_jacobian(prob: Problem, cache: dict) -> np.ndarray:

@@ -201,6 +201,19 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     return SolveResult(x, cost, ok, nfev, msg, history, r, J)
 
 
+def _cholesky_solve(M: np.ndarray, g: np.ndarray, potrf, potrs) -> np.ndarray | None:
+    """``M^-1 g`` by Cholesky, or None where ``M`` (or ``g``) is not finite or ``M`` not
+    positive definite: scipy's ``cho_solve(cho_factor(M), g)`` (the same LAPACK potrf and
+    potrs, the same refusals) without its wrappers, ~20 us per LM step."""
+    if not (np.isfinite(M).all() and np.isfinite(g).all()):
+        return None
+    c, info = potrf(M, lower=0, clean=0)
+    if info != 0:
+        return None
+    h, info = potrs(c, g, lower=0)
+    return h if info == 0 else None
+
+
 def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
               ftol: float = 1e-8, xtol: float = 1e-8, gtol: float = 1e-8) -> SolveResult:
     """Levenberg–Marquardt on the normal equations (Marquardt's diagonal scaling, Nielsen's
@@ -213,7 +226,7 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
     without it the damping would grow through rejected steps until xtol), or the cost has
     settled (``SETTLED_COST``).
     """
-    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+    from scipy.linalg.lapack import dpotrf, dpotrs
 
     x = np.asarray(x0, float).copy()
     r, J = problem.residuals(x, jacobian=True)
@@ -241,11 +254,11 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
             converged, message = True, "gtol: the residuals are orthogonal to the Jacobian"
             break
         d = np.maximum(np.diag(A), 1e-300)
-        try:
-            h = -cho_solve(cho_factor(A + mu * np.diag(d)), g)
-        except (LinAlgError, ValueError):
+        h = _cholesky_solve(A + mu * np.diag(d), g, dpotrf, dpotrs)
+        if h is None:
             mu, nu = mu * nu, nu * 2
             continue
+        h = -h
         if np.linalg.norm(h) <= xtol * (np.linalg.norm(x[idx]) + xtol):
             converged, message = True, "xtol: the step is below the tolerance"
             break
