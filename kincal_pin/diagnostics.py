@@ -206,33 +206,49 @@ CHAIN_GROUPS = frozenset({"placement", "dh", "mdh", "offset"})
 AXIS_LEVER = 0.5
 
 
-def _axis_lines(prob, x, joints, q_ref, local=None):
-    """[(point (3,), unit direction (3,), prismatic)] of ``joints``' axes in the robot's
-    base frame, on the problem's model at parameters ``x`` at the reference configuration
-    (with the model's joint offsets), and the axes in the joints' own frames [(unit
-    direction (3,), prismatic)]. ``local``: those already found (a constant of the model's
-    structure: a parameter moves a joint's placement, never its motion subspace), so that
-    the forward kinematics alone places them; else read from the joint Jacobians. On the
-    problem's work model and data (``Problem._perturbed_work_model``): no copies."""
+def _nominal_axes(robot, joints, q_ref) -> tuple:
+    """The nominal model's axes of ``joints`` at the reference configuration: points P0
+    (n, 3) and unit directions D0 (n, 3) in the robot's base frame, the axes in the joints'
+    own frames A (n, 3) (read from the joint Jacobians: a constant of the model's structure,
+    as a parameter moves a joint's placement, never its motion subspace), whether each is
+    prismatic (n,) and the joints' names. A constant of the robot (``Robot.cached``): every
+    check compares with it."""
+    def make():
+        model = robot.model
+        data = model.createData()
+        pin.computeJointJacobians(model, data, pin.integrate(model, q_ref, np.zeros(model.nv)))
+        A, prismatic = np.empty((len(joints), 3)), np.empty(len(joints), bool)
+        for i, j in enumerate(joints):
+            s = pin.getJointJacobian(model, data, j, pin.LOCAL)[:, model.joints[j].idx_v]
+            prismatic[i] = np.linalg.norm(s[3:]) < 0.5
+            a = s[:3] if prismatic[i] else s[3:]
+            A[i] = a / np.linalg.norm(a)
+        P0, D0 = _placed(data, joints, A)
+        return P0, D0, A, prismatic, [model.names[j] for j in joints]
+    return robot.cached(("nominal_axes", tuple(joints), q_ref.tobytes()), make)
+
+
+def _placed(data, joints, A) -> tuple[np.ndarray, np.ndarray]:
+    """Points (n, 3) and directions (n, 3) in the base frame of the joints' axes ``A`` (in
+    their own frames) after a forward kinematics on ``data``."""
+    P, D = np.empty((len(joints), 3)), np.empty((len(joints), 3))
+    for i, j in enumerate(joints):
+        M = data.oMi[j]
+        P[i], D[i] = M.translation, M.rotation @ A[i]
+    return P, D
+
+
+def _axis_lines(prob, x, joints, q_ref, A) -> tuple[np.ndarray, np.ndarray]:
+    """Points (n, 3) and unit directions (n, 3) of ``joints``' axes ``A`` (in the joints'
+    own frames, ``_nominal_axes``) in the robot's base frame, on the problem's model at
+    parameters ``x`` at the reference configuration (with the model's joint offsets): the
+    forward kinematics alone, on the problem's work model and data
+    (``Problem._perturbed_work_model``): no copies."""
     geo, _, _ = prob.split(np.asarray(x, float))
     model, dv = prob._perturbed_work_model(geo)
     data = prob._work_data(model)
-    q = pin.integrate(model, q_ref, dv)
-    if local is None:
-        pin.computeJointJacobians(model, data, q)
-        local = []
-        for j in joints:
-            s = pin.getJointJacobian(model, data, j, pin.LOCAL)[:, model.joints[j].idx_v]
-            prismatic = bool(np.linalg.norm(s[3:]) < 0.5)
-            a = s[:3] if prismatic else s[3:]
-            local.append((a / np.linalg.norm(a), prismatic))
-    else:
-        pin.forwardKinematics(model, data, q)
-    out = []
-    for j, (a, prismatic) in zip(joints, local, strict=True):
-        M = data.oMi[j]
-        out.append((M.translation.copy(), M.rotation @ a, prismatic))
-    return out, local
+    pin.forwardKinematics(model, data, pin.integrate(model, q_ref, dv))
+    return _placed(data, joints, A)
 
 
 def _rigid(P: np.ndarray, Q: np.ndarray):
@@ -250,15 +266,15 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _align(nominal, calibrated, iterations: int = 20):
-    """(R, t) moving the calibrated axis lines onto the nominal ones: least squares of each
+    """(R, t) moving the calibrated axis lines (points, directions) onto the nominal ones
+    (points, directions, prismatic): least squares of each
     nominal joint origin's distance from its calibrated line and of ``AXIS_LEVER`` times the
     directions' cross product (zero for an exact rigid move), by Gauss-Newton (forward
     differences in the 6 alignment coordinates) from Kabsch's alignment of the joint origins
     and a point ``AXIS_LEVER`` along each axis."""
-    p0, d0, pr = (np.array([a[i] for a in nominal]) for i in range(3))
-    p1, d1 = (np.array([a[i] for a in calibrated]) for i in range(2))
+    (p0, d0, pr), (p1, d1) = nominal, calibrated
     R0, t0 = _rigid(np.vstack([p1, p1 + AXIS_LEVER * d1]), np.vstack([p0, p0 + AXIS_LEVER * d0]))
-    revolute = ~pr.astype(bool)
+    revolute = ~pr
 
     def misfit(z):
         R = pin.exp3(z[:3]) @ R0
@@ -301,32 +317,18 @@ def axis_effects(fit, align: bool = True) -> list[tuple[str, float, float]]:
     if not joints:
         return []
     q_ref = kin.reference_configuration()
-    key = tuple(joints)
-    if key not in prob._nominal_axes:  # the nominal model's, the same at every check
-        # the axes in the joints' frames: the robot's, found once per model (``Robot.cached``)
-        x0, made = np.zeros_like(fit.x), {}
-
-        def make():  # (the nominal lines found on the way are this problem's)
-            made["lines"] = _axis_lines(prob, x0, joints, q_ref)
-            return made["lines"][1]
-        local = prob.robot.cached(("joint_axes", key), make)
-        prob._nominal_axes[key] = made.get("lines") or _axis_lines(prob, x0, joints, q_ref,
-                                                                     local)
-    nominal, local = prob._nominal_axes[key]
-    calibrated, _ = _axis_lines(prob, fit.x, joints, q_ref, local)
-    R, t = np.eye(3), np.zeros(3)
+    p0, d0, local, prismatic, names = _nominal_axes(prob.robot, joints, q_ref)
+    p1, d1 = _axis_lines(prob, fit.x, joints, q_ref, local)
     if align and not getattr(prob.base, "known", False) and len(joints) > 1:
-        R, t = _align(nominal, calibrated)
+        R, t = _align((p0, d0, prismatic), (p1, d1))
+        p1, d1 = p1 @ R.T + t, d1 @ R.T
     # every joint at once: (n, 3) points and directions
-    p0, d0 = np.array([a[0] for a in nominal]), np.array([a[1] for a in nominal])
-    p1 = np.array([a[0] for a in calibrated]) @ R.T + t
-    d1 = np.array([a[1] for a in calibrated]) @ R.T
     angle = np.arctan2(np.sqrt(np.sum(_cross(d0, d1) ** 2, axis=1)),
                        np.abs(np.sum(d0 * d1, axis=1)))
     dist = np.sqrt(np.sum(_cross(p0 - p1, d1) ** 2, axis=1))
-    names = prob.robot.model.names
-    return [(names[j], float(angle[i]), 0.0 if nominal[i][2] else float(dist[i]))
-            for i, j in enumerate(joints)]
+    return [(name, a, 0.0 if pr else d)
+            for name, a, d, pr in zip(names, angle.tolist(), dist.tolist(), prismatic.tolist(),
+                                      strict=True)]
 
 
 def implausible(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[str, float, str]]:

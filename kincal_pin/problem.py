@@ -147,8 +147,6 @@ class Problem:
         self._q_rows: list | None = None  # the readings as a list of rows (reading_rows)
         self._layout: RowLayout | None = None
         self._plans: dict = {}  # per-pose calls of _link_poses, with and without the Jacobian
-        #: the nominal model's joint axes by joints (diagnostics.axis_effects): a constant
-        self._nominal_axes: dict = {}
         #: the pose rows of residuals() (``fast_path.PoseRows``), made on the first call
         self._rows: PoseRows | None = None
 
