@@ -230,12 +230,11 @@ def _nominal_axes(robot, joints, q_ref) -> tuple:
 
 def _placed(data, joints, A) -> tuple[np.ndarray, np.ndarray]:
     """Points (n, 3) and directions (n, 3) in the base frame of the joints' axes ``A`` (in
-    their own frames) after a forward kinematics on ``data``."""
-    P, D = np.empty((len(joints), 3)), np.empty((len(joints), 3))
-    for i, j in enumerate(joints):
-        M = data.oMi[j]
-        P[i], D[i] = M.translation, M.rotation @ A[i]
-    return P, D
+    their own frames) after a forward kinematics on ``data`` (one homogeneous matrix read per
+    joint: each read of a Pinocchio placement's part costs ~1 us)."""
+    oMi = data.oMi
+    H = np.array([oMi[j].homogeneous for j in joints])
+    return H[:, :3, 3], np.einsum("nij,nj->ni", H[:, :3, :3], A)
 
 
 def _axis_lines(prob, x, joints, q_ref, A) -> tuple[np.ndarray, np.ndarray]:
@@ -259,10 +258,14 @@ def _rigid(P: np.ndarray, Q: np.ndarray):
     return R, cq - R @ cp
 
 
+#: the rolled component orders of a cross product, (1, 2, 0) and (2, 0, 1)
+_ROLL1, _ROLL2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of (n, 3) arrays (without np.cross's per-call overhead)."""
-    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+    """Row-wise cross products of (n, 3) arrays (without np.cross's per-call overhead):
+    a_(i+1) b_(i+2) - a_(i+2) b_(i+1) per component i, on rolled copies (``take``)."""
+    return a.take(_ROLL1, 1) * b.take(_ROLL2, 1) - a.take(_ROLL2, 1) * b.take(_ROLL1, 1)
 
 
 def _align(nominal, calibrated, iterations: int = 20):
