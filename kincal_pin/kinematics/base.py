@@ -76,6 +76,31 @@ class Kinematics(ABC):
         (``bind``): a tree's as they are (on ``model`` if given), a closed-loop robot's with
         its loops closed (on the nominal model)."""
 
+    def nominal_link_poses(self, meas, frame_ids) -> tuple[dict, dict]:
+        """The nominal robot's placements of the links ``frame_ids`` at the measurements'
+        readings (``nominal_configurations``: a closed-loop robot's loops closed):
+        ({fid: R (N, 3, 3)}, {fid: p (N, 3)}), made once per measurements, model and links
+        (``meas.cache``): the closed-form frames and a tree's nominal-geometry problems on
+        these measurements read the same (one forward kinematics per pose, not two)."""
+        import pinocchio as pin
+        frames = tuple(sorted({int(f) for f in frame_ids}))
+        key = ("nominal_link_poses", id(self.robot.model), frames)
+        hit = meas.cache.get(key)
+        if hit is not None and hit[0] is self.robot.model:
+            return hit[1]
+        model, qs = self.nominal_configurations(meas.bind(self.robot))
+        data = model.createData()
+        R = {f: np.empty((len(qs), 3, 3)) for f in frames}
+        p = {f: np.empty((len(qs), 3)) for f in frames}
+        fk, update = pin.forwardKinematics, pin.updateFramePlacement
+        for i, q in enumerate(qs):
+            fk(model, data, q)
+            for f in frames:
+                M = update(model, data, f)
+                R[f][i], p[f][i] = M.rotation, M.translation
+        meas.cache[key] = (self.robot.model, (R, p))
+        return R, p
+
     @abstractmethod
     def close(self, readings: np.ndarray):
         """((N, nq) nominal configurations, (N,) bool: where they exist) at readings

@@ -75,14 +75,11 @@ class SerialKinematics(Kinematics):
     # ------------------------------------------------------------------ link poses
     def link_poses(self, prob, x, qs=None, jacobian=False):
         if not prob.blocks and qs is None:
-            # nominal geometry: the link poses do not depend on x; compute them once
+            # nominal geometry: the link poses do not depend on x; computed once, shared by
+            # every nominal-geometry problem on these measurements and robot and by the
+            # closed-form frames (``Kinematics.nominal_link_poses``)
             if prob._static is None:
-                # shared by every nominal-geometry problem on these measurements and robot
-                cache = prob.meas.cache
-                key = ("nominal_link_poses", id(prob.robot.model), tuple(prob._uniq_frames))
-                if key not in cache:
-                    cache[key] = _link_poses(prob, x, None, False)[:2]
-                prob._static = cache[key]
+                prob._static = self.nominal_link_poses(prob.meas, prob._uniq_frames)
             R, p = prob._static
             return R, p, ({f: np.zeros((len(prob.qs), 6, 0)) for f in R} if jacobian else None)
         return _link_poses(prob, x, qs, jacobian)

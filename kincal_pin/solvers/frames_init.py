@@ -126,19 +126,21 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
         meas = meas.subset(np.linspace(0, len(meas) - 1, INIT_POSES).round().astype(int))
     # a closed-loop robot's readings are its actuated joints: its kinematics closes the loops
     # (nominal model)
-    model, qs = robot.kinematics.nominal_configurations(meas.bind(robot), model)
-    data = model.createData()
-    link = {}
-    for m in meas.markers:
-        f = robot.frame_id(m.frame)
-        if f in link:
-            continue
-        R, t = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3))
-        for i, q in enumerate(qs):
-            pin.forwardKinematics(model, data, q)
-            M = pin.updateFramePlacement(model, data, f)
-            R[i], t[i] = M.rotation, M.translation
-        link[f] = (R, t)
+    fids = {robot.frame_id(m.frame) for m in meas.markers}
+    if model is None:  # the nominal model's (shared with the nominal-geometry problems)
+        Rs, ts = robot.kinematics.nominal_link_poses(meas, fids)
+        link = {f: (Rs[f], ts[f]) for f in fids}
+    else:
+        model, qs = robot.kinematics.nominal_configurations(meas.bind(robot), model)
+        data = model.createData()
+        link = {}
+        for f in sorted(fids):
+            R, t = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3))
+            for i, q in enumerate(qs):
+                pin.forwardKinematics(model, data, q)
+                M = pin.updateFramePlacement(model, data, f)
+                R[i], t[i] = M.rotation, M.translation
+            link[f] = (R, t)
     B = None
     markers = {}
     order = {"pose": 0, "position": 1, "orientation": 2}
@@ -205,11 +207,5 @@ def tool_starts(robot: Robot, meas: Measurements, link: dict | None = None) -> d
 
 
 def _nominal_link_poses(robot: Robot, meas: Measurements, f: int):
-    model, qs = robot.kinematics.nominal_configurations(meas.bind(robot))
-    data = model.createData()
-    R, t = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3))
-    for i, q in enumerate(qs):
-        pin.forwardKinematics(model, data, q)
-        M = pin.updateFramePlacement(model, data, f)
-        R[i], t[i] = M.rotation, M.translation
-    return R, t
+    R, t = robot.kinematics.nominal_link_poses(meas, [f])
+    return R[f], t[f]
