@@ -64,9 +64,10 @@ class MarkerRows:
     Attributes: ``n`` poses, ``x``, ``sigmas``, ``kinematic`` (orientation rows without
     Jlog3), ``jacobian``; per marker k: ``world[k]`` (R (N,3,3), p (N,3)) the marker frame in
     the robot's base frame (tool-point markers), ``sensor[k]`` the same in the sensor frame
-    (sensor markers), and its local twist per parameter: ``Ml[k]`` (N, 6, w) over the columns
-    that vary per pose (geometry, the sensor frame: ``cols[k]``, a ``Columns``) and ``Jk[k]``
-    (6, len) over the marker's own (the same at every pose).
+    (sensor markers), and its local twist per parameter: with the marker frames ``Ml[k]``
+    (N, 6, w) over its columns (``cols[k]``, a ``Columns``); from the link poses its factors:
+    ``Tg[k]`` (the geometry's), ``spatial`` (the sensor frame's twists in the sensor frame)
+    and ``Jk[k]`` (6, len) over the marker's own (the same at every pose).
     """
 
     def __init__(self, prob, x, kinematic: bool, jacobian: bool, cols: dict):
@@ -101,6 +102,7 @@ class MarkerRows:
         for z in c.zero:  # (the other markers', the targets', ...: written by no one here)
             Jr[:, :, z] = 0.0
         if c.spatial:  # the sensor frame's columns, on S = Ad(B) V: (R_B V_lin, R_B V_ang)
+            assert self.spatial is not None  # (set with the link poses' Jacobian)
             BV, W, tB = self.spatial
             R, p = self.sensor[k]
             if point:  # R_B V_lin - [p - t_B]x R_B V_ang, [q]x W = sum_a q_a [e_a]x W
