@@ -41,10 +41,15 @@ def hand_eye(RA, tA, RC, tC):
     K = np.zeros((n, 9, 18))
     for a in range(3):  # kron(I3, RA_i): RA_i on the diagonal blocks
         K[:, 3 * a:3 * a + 3, 3 * a:3 * a + 3] = RA
-    # -kron(RC_i^T, I3): block (a, b) is RC_i[b, a] * I3
-    K[:, :, 9:] = -np.einsum("nba,rc->narbc", RC, I3).reshape(n, 9, 9)
+    # -kron(RC_i^T, I3): block (a, b) is RC_i[b, a] * I3, i.e. entry (3a + r, 3b + r)
+    Kc = K[:, :, 9:].reshape(n, 3, 3, 3, 3)  # (pose, a, r, b, c)
+    for r in range(3):
+        Kc[:, :, r, :, r] = -RC.transpose(0, 2, 1)
     K = K.reshape(9 * n, 18)
-    _, _, Vt = np.linalg.svd(K, full_matrices=False)
+    # the null vector from the 18 x 18 triangular factor (the same right singular vectors,
+    # a fraction of the SVD of 9 N rows: 1.4 against 2.8 ms at 1000 poses)
+    _, _, Vt = np.linalg.svd(np.linalg.qr(K, mode="r") if len(K) > 18 else K,
+                             full_matrices=False)
     v = Vt[-1]
     RX = v[:9].reshape(3, 3, order="F")
     RZ = v[9:].reshape(3, 3, order="F")
@@ -121,19 +126,21 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
         meas = meas.subset(np.linspace(0, len(meas) - 1, INIT_POSES).round().astype(int))
     # a closed-loop robot's readings are its actuated joints: its kinematics closes the loops
     # (nominal model)
-    model, qs = robot.kinematics.nominal_configurations(meas.bind(robot), model, meas)
-    data = model.createData()
-    link = {}
-    for m in meas.markers:
-        f = robot.frame_id(m.frame)
-        if f in link:
-            continue
-        R, t = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3))
-        for i, q in enumerate(qs):
-            pin.forwardKinematics(model, data, q)
-            M = pin.updateFramePlacement(model, data, f)
-            R[i], t[i] = M.rotation, M.translation
-        link[f] = (R, t)
+    fids = {robot.frame_id(m.frame) for m in meas.markers}
+    if model is None:  # the nominal model's (shared with the nominal-geometry problems)
+        Rs, ts = robot.kinematics.nominal_link_poses(meas, fids)
+        link = {f: (Rs[f], ts[f]) for f in fids}
+    else:
+        model, qs = robot.kinematics.nominal_configurations(meas.bind(robot), model, meas)
+        data = model.createData()
+        link = {}
+        for f in sorted(fids):
+            R, t = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3))
+            for i, q in enumerate(qs):
+                pin.forwardKinematics(model, data, q)
+                M = pin.updateFramePlacement(model, data, f)
+                R[i], t[i] = M.rotation, M.translation
+            link[f] = (R, t)
     B = None
     markers = {}
     order = {"pose": 0, "position": 1, "orientation": 2}
@@ -200,11 +207,5 @@ def tool_starts(robot: Robot, meas: Measurements, link: dict | None = None) -> d
 
 
 def _nominal_link_poses(robot: Robot, meas: Measurements, f: int):
-    model, qs = robot.kinematics.nominal_configurations(meas.bind(robot), meas=meas)
-    data = model.createData()
-    R, t = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3))
-    for i, q in enumerate(qs):
-        pin.forwardKinematics(model, data, q)
-        M = pin.updateFramePlacement(model, data, f)
-        R[i], t[i] = M.rotation, M.translation
-    return R, t
+    R, t = robot.kinematics.nominal_link_poses(meas, [f])
+    return R[f], t[f]
