@@ -68,6 +68,14 @@ def _score_units(robot, meas, cands, sig, frames_fit, known) -> Sigmas:
         return sig
 
 
+def _pose_problem(robot, meas, prob, sigmas) -> Problem:
+    """The pose-residual problem of ``prob``'s model on ``meas``, about ``prob``'s frames and
+    targets (its references): the same parameters, other poses or rows."""
+    return build_problem(robot, meas, prob.kind, sigmas, base=prob.base.reference,
+                         markers={k: b.reference for k, b in prob.markers.items()},
+                         targets=prob.target_references)
+
+
 def _metrics(prob, x, validation, robot, kind, sigmas, held: dict | None = None,
              fit: Fit | None = None):
     """Figures of ``prob`` at ``x`` on its poses and on ``validation``; ``held`` keeps the
@@ -82,20 +90,15 @@ def _metrics(prob, x, validation, robot, kind, sigmas, held: dict | None = None,
                tuple((k, v.tobytes()) for k, v in prob.target_references.items()))
         held = {} if held is None else held
         if key not in held:
-            held[key] = build_problem(robot, validation, prob.kind, sigmas,
-                                      base=prob.base.reference,
-                                      markers={k: b.reference for k, b in prob.markers.items()},
-                                      targets=prob.target_references)
+            held[key] = _pose_problem(robot, validation, prob, sigmas)
         vp = held[key]
         val = vp.errors(x)
         out.validation = error_metrics(val)
         out.validation_per_pose = per_pose_errors(val)
         if fit is not None:
             # the training poses left out, on the validation figures' (pose) rows
-            tp = fit.problem if fit.problem.residual_kind == "pose" else build_problem(
-                robot, prob.meas, prob.kind, sigmas, base=prob.base.reference,
-                markers={k: b.reference for k, b in prob.markers.items()},
-                targets=prob.target_references)
+            tp = (fit.problem if fit.problem.residual_kind == "pose" else
+                  _pose_problem(robot, prob.meas, prob, sigmas))
             ut, uv = pose_uncertainty(fit, tp, left_out=True), pose_uncertainty(fit, vp)
             if ut is not None and uv is not None:
                 out.train_uncertainty, out.validation_uncertainty = ut.tolist(), uv.tolist()

@@ -494,9 +494,7 @@ def distinct_configurations(q: np.ndarray, tol: float = SAME_READING) -> int:
 def _identical_poses(fit) -> list[Diagnostic]:
     meas = fit.problem.meas
     n, eq = len(meas), meas.equations_per_pose
-    k = meas.cache.get("distinct_configurations")  # (a constant of the measurements)
-    if k is None:
-        k = meas.cache["distinct_configurations"] = distinct_configurations(meas.q)
+    k = meas.cached("distinct_configurations", lambda: distinct_configurations(meas.q))
     rank = fit.identifiability.rank
     if k == 1 and n > 1:
         return [Diagnostic(
@@ -597,9 +595,7 @@ def _spreads(meas, m) -> tuple:
     """(RMS distance of the measured positions from their centroid [m], RMS angle of the
     measured orientations from their chordal mean [rad]) of marker ``m`` (None where it
     measures none): constants of the measurements, found once (``Measurements.cache``)."""
-    key = ("spreads", m.index)
-    hit = meas.cache.get(key)
-    if hit is None:
+    def make():
         pos = ori = None
         if m.position is not None:
             pos = float(np.sqrt(np.mean(np.sum((m.position - m.position.mean(axis=0)) ** 2,
@@ -608,8 +604,8 @@ def _spreads(meas, m) -> tuple:
             M = _chordal_mean(m.rotation)
             c = (np.einsum("ij,nij->n", M, m.rotation) - 1.0) / 2.0  # cos of angle to M
             ori = float(np.sqrt(np.mean(np.arccos(np.clip(c, -1.0, 1.0)) ** 2)))
-        hit = meas.cache[key] = (pos, ori)
-    return hit
+        return pos, ori
+    return meas.cached(("spreads", m.index), make)
 
 
 def _unexplained(fit, errs: dict) -> list[Diagnostic]:

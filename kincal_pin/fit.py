@@ -12,7 +12,7 @@ from .identifiability import Identifiability, analyze
 from .measurements.dataset import Measurements
 from .problem import Problem, Sigmas, build_problem
 from .robot import Robot
-from .solvers.lm import SolveResult, solve
+from .solvers.lm import SolveResult, cholesky_solve, solve
 
 
 @dataclass
@@ -249,17 +249,15 @@ def _solve_global(prob, x0, free, solver, loss, opts, condition=1.0):
 def _inverse_normal(H: np.ndarray) -> np.ndarray:
     """Inverse of the normal matrix of the identifiable parameters: by Cholesky (positive
     definite by construction, 30 us at 30 parameters), the pseudo-inverse where it is not
-    (116 us). LAPACK's potrf / potrs themselves, as scipy's cho_factor / cho_solve call them
-    (the same numbers without their wrappers' checks: 32 us against 55 at 42 parameters)."""
-    from scipy.linalg.lapack import dpotrf, dpotrs
+    (116 us). LAPACK's potrf / potrs themselves (``lm.cholesky_solve``), as scipy's
+    cho_factor / cho_solve call them (the same numbers without their wrappers' checks: 32 us
+    against 55 at 42 parameters)."""
     if not len(H):  # nothing identifiable (every frame known): SciPy < 1.14 refuses 0 x 0
         return np.zeros((0, 0))
-    c, info = dpotrf(H, lower=0, clean=0)
-    if info == 0:
-        inv, info = dpotrs(c, np.eye(len(H)), lower=0)
-        if info == 0:
-            return inv
-    return np.linalg.pinv(H)
+    if not np.isfinite(H).all():  # (the covariance check says so; no inverse of it)
+        return np.full(H.shape, np.nan)
+    inv = cholesky_solve(H, np.eye(len(H)))
+    return np.linalg.pinv(H) if inv is None else inv
 
 
 def _nominal_jacobian(prob: Problem, cache: dict) -> np.ndarray:

@@ -326,28 +326,21 @@ def choose(options: FitOptions, candidates, k: int | None = None, progress=None,
         # the prior's width by the same folds: from the base width (x1) outward while the
         # score improves (``search_widths``)
         base_prior = np.asarray(options.prior if options.prior is not None else PRIOR, float)
-        tried: list[tuple[float, float, CandidateScore]] = []  # (scale, score, its figures)
-        failed: list[tuple[float, str]] = []  # (scale, why) of widths no fold could score
-        last: list[CandidateScore] = []
+        by_width: dict[float, CandidateScore] = {}  # the widths scored (or not), in order
 
-        def width(f: float, kind=kind, base_prior=base_prior, tried=tried, failed=failed,
-                  last=last) -> float | None:
+        def width(f: float, kind=kind, base_prior=base_prior, by_width=by_width):
             if progress:
                 progress(f"{scheme}: {kind}, prior x{f:g}")
-            sc = score(kind, tuple(base_prior * f))
-            last[:] = [sc]
-            if sc.score is None:
-                failed.append((f, sc.note))
-            else:
-                tried.append((f, sc.score, sc))
-            return sc.score
+            by_width[f] = score(kind, tuple(base_prior * f))
+            return by_width[f].score
 
         search_widths(width)
+        widest = sorted(by_width.items(), key=lambda t: -t[0])  # (as the note lists them)
+        tried = [(f, s.score, s) for f, s in widest if s.score is not None]
+        failed = [(f, s.note) for f, s in widest if s.score is None]
         if not tried:
-            sel.scores.append(last[0])
+            sel.scores.append(list(by_width.values())[-1])
             continue
-        tried.sort(key=lambda t: -t[0])  # (widest first, as the note lists them)
-        failed.sort(key=lambda t: -t[0])
         f, _, sc = min(tried, key=lambda t: t[1])
         sel.shrunk_prior = tuple(float(v) for v in base_prior * f)
         sc.note = (f"prior {1e3 * sel.shrunk_prior[0]:.3g} mm / "

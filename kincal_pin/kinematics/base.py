@@ -13,6 +13,22 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 
+def link_placements(model, qs: np.ndarray, frames) -> tuple[dict, dict]:
+    """({fid: R (N, 3, 3)}, {fid: p (N, 3)}): the placements of the frames ``frames`` of
+    ``model`` at the configurations ``qs`` (one forward kinematics per configuration)."""
+    import pinocchio as pin
+    data = model.createData()
+    R = {f: np.empty((len(qs), 3, 3)) for f in frames}
+    p = {f: np.empty((len(qs), 3)) for f in frames}
+    fk, update = pin.forwardKinematics, pin.updateFramePlacement
+    for i, q in enumerate(qs):
+        fk(model, data, q)
+        for f in frames:
+            M = update(model, data, f)
+            R[f][i], p[f][i] = M.rotation, M.translation
+    return R, p
+
+
 class Chain(ABC):
     """One frame's pose in the readings on one model (``Kinematics.chain``).
 
@@ -83,24 +99,12 @@ class Kinematics(ABC):
         ({fid: R (N, 3, 3)}, {fid: p (N, 3)}), made once per measurements, model and links
         (``meas.cache``): the closed-form frames and a tree's nominal-geometry problems on
         these measurements read the same (one forward kinematics per pose, not two)."""
-        import pinocchio as pin
         frames = tuple(sorted({int(f) for f in frame_ids}))
-        key = ("nominal_link_poses", id(self.robot.model), frames)
-        hit = meas.cache.get(key)
-        if hit is not None and hit[0] is self.robot.model:
-            return hit[1]
-        model, qs = self.nominal_configurations(meas.bind(self.robot), meas=meas)
-        data = model.createData()
-        R = {f: np.empty((len(qs), 3, 3)) for f in frames}
-        p = {f: np.empty((len(qs), 3)) for f in frames}
-        fk, update = pin.forwardKinematics, pin.updateFramePlacement
-        for i, q in enumerate(qs):
-            fk(model, data, q)
-            for f in frames:
-                M = update(model, data, f)
-                R[f][i], p[f][i] = M.rotation, M.translation
-        meas.cache[key] = (self.robot.model, (R, p))
-        return R, p
+
+        def make():
+            model, qs = self.nominal_configurations(meas.bind(self.robot), meas=meas)
+            return link_placements(model, qs, frames)
+        return meas.cached(("nominal_link_poses", frames), make, self.robot.model)
 
     @abstractmethod
     def close(self, readings: np.ndarray):

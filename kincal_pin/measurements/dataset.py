@@ -255,12 +255,21 @@ class Measurements:
         Joints the robot has but the data lacks are set to zero, with a note, unless a marker
         depends on them (then UnknownJoint-style error listing the missing ones).
         """
-        key = ("bind", id(robot.model))
-        hit = self.cache.get(key)
-        if hit is None or hit[0] is not robot.model:  # the model kept: its id stays its own
+        def make():
             q = self._bind(robot)
             q.flags.writeable = False
-            hit = self.cache[key] = (robot.model, q)
+            return q
+        return self.cached("bind", make, robot.model)
+
+    def cached(self, key, make, model=None):
+        """``make()``'s value, made once per ``key`` for these measurements (in ``cache``)
+        and, for what depends on a robot's model too, per ``model``: made again when the
+        robot's model has been replaced (the model is kept with it: its id stays its own).
+        A ``make`` that raises caches nothing."""
+        k = key if model is None else (key, id(model))
+        hit = self.cache.get(k)
+        if hit is None or hit[0] is not model:
+            hit = self.cache[k] = (model, make())
         return hit[1]
 
     def _bind(self, robot: Robot) -> np.ndarray:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..kinematics.base import link_placements
 from ..measurements.dataset import Measurements
 from ..robot import Robot
 
@@ -126,21 +127,13 @@ def initial_frames(robot: Robot, meas: Measurements, model: pin.Model | None = N
         meas = meas.subset(np.linspace(0, len(meas) - 1, INIT_POSES).round().astype(int))
     # a closed-loop robot's readings are its actuated joints: its kinematics closes the loops
     # (nominal model)
-    fids = {robot.frame_id(m.frame) for m in meas.markers}
+    fids = sorted({robot.frame_id(m.frame) for m in meas.markers})
     if model is None:  # the nominal model's (shared with the nominal-geometry problems)
         Rs, ts = robot.kinematics.nominal_link_poses(meas, fids)
-        link = {f: (Rs[f], ts[f]) for f in fids}
     else:
         model, qs = robot.kinematics.nominal_configurations(meas.bind(robot), model, meas)
-        data = model.createData()
-        link = {}
-        for f in sorted(fids):
-            R, t = np.empty((len(qs), 3, 3)), np.empty((len(qs), 3))
-            for i, q in enumerate(qs):
-                pin.forwardKinematics(model, data, q)
-                M = pin.updateFramePlacement(model, data, f)
-                R[i], t[i] = M.rotation, M.translation
-            link[f] = (R, t)
+        Rs, ts = link_placements(model, qs, fids)
+    link = {f: (Rs[f], ts[f]) for f in fids}
     B = None
     markers = {}
     order = {"pose": 0, "position": 1, "orientation": 2}
@@ -187,23 +180,20 @@ def tool_starts(robot: Robot, meas: Measurements, link: dict | None = None) -> d
     tools = [m for m in meas.markers if tool_kind(m) is not None]
     if not tools:
         return {}
-    key = ("tool_starts", id(robot.model))
-    hit = meas.cache.get(key)
-    if hit is not None and hit[0] is robot.model:
-        return hit[1]
-    out = {}
-    for m in tools:
-        f = robot.frame_id(m.frame)
-        if link is None or f not in link or len(link[f][0]) != len(meas):
-            R, t = _nominal_link_poses(robot, meas, f)
-        else:
-            R, t = link[f]
-        kind = tool_kind(m)
-        assert kind is not None  # one of tools
-        tk, refs = kind.initial(m, R, t)
-        out[m.index] = (tk, refs)
-    meas.cache[key] = (robot.model, out)
-    return out
+
+    def make():
+        out = {}
+        for m in tools:
+            f = robot.frame_id(m.frame)
+            if link is None or f not in link or len(link[f][0]) != len(meas):
+                R, t = _nominal_link_poses(robot, meas, f)
+            else:
+                R, t = link[f]
+            kind = tool_kind(m)
+            assert kind is not None  # one of tools
+            out[m.index] = kind.initial(m, R, t)
+        return out
+    return meas.cached("tool_starts", make, robot.model)
 
 
 def _nominal_link_poses(robot: Robot, meas: Measurements, f: int):

@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg.lapack import dpotrf, dpotrs
 from scipy.optimize import least_squares
 
 from ..errors import LoopNotClosed
@@ -221,16 +222,16 @@ def solve(problem, x0: np.ndarray, free: np.ndarray, loss: str = "linear",
     return SolveResult(x, cost, ok, nfev, msg, history, r, J)
 
 
-def _cholesky_solve(M: np.ndarray, g: np.ndarray, potrf, potrs) -> np.ndarray | None:
+def cholesky_solve(M: np.ndarray, g: np.ndarray) -> np.ndarray | None:
     """``M^-1 g`` by Cholesky, or None where ``M`` (or ``g``) is not finite or ``M`` not
     positive definite: scipy's ``cho_solve(cho_factor(M), g)`` (the same LAPACK potrf and
     potrs, the same refusals) without its wrappers, ~20 us per LM step."""
     if not (np.isfinite(M).all() and np.isfinite(g).all()):
         return None
-    c, info = potrf(M, lower=0, clean=0)
+    c, info = dpotrf(M, lower=0, clean=0)
     if info != 0:
         return None
-    h, info = potrs(c, g, lower=0)
+    h, info = dpotrs(c, g, lower=0)
     return h if info == 0 else None
 
 
@@ -246,8 +247,6 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
     without it the damping would grow through rejected steps until xtol), or the cost has
     settled (``SETTLED_COST``).
     """
-    from scipy.linalg.lapack import dpotrf, dpotrs
-
     x = np.asarray(x0, float).copy()
     r, J = problem.residuals(x, jacobian=True)
     nfev = 1
@@ -274,7 +273,7 @@ def normal_lm(problem, x0: np.ndarray, idx: np.ndarray, max_iter: int = 100,
             converged, message = True, "gtol: the residuals are orthogonal to the Jacobian"
             break
         d = np.maximum(np.diag(A), 1e-300)
-        h = _cholesky_solve(A + mu * np.diag(d), g, dpotrf, dpotrs)
+        h = cholesky_solve(A + mu * np.diag(d), g)
         if h is None:
             mu, nu = mu * nu, nu * 2
             continue
