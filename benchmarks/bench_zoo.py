@@ -24,6 +24,7 @@ cannot express) are expected above 1.10: the table says which model spans the tr
     python benchmarks/bench_zoo.py               # the whole zoo (about 10-20 minutes)
     python benchmarks/bench_zoo.py --quick       # every robot, the default model, 80 poses
     python benchmarks/bench_zoo.py --robots xarm7 --models full mdh
+    python benchmarks/bench_zoo.py --robots hybrid5dof --models full --design planned
 """
 
 from __future__ import annotations
@@ -66,9 +67,15 @@ SPANS_TRUTH = {"auto", "full", "mdh", "shrunk"}
 #: zero / leg length pair at -0.988 correlation makes its three-marker figure a matter of the
 #: draw (1.21 in draw 0, 1.02-1.07 in five others): in draw 0 one held-out pose has an own
 #: uncertainty of 2.0 noise sigmas (the training poses' at most 1.20, left out of the fit)
-#: and the result says so (``validation_extrapolates``); README, "hybrid5dof"
+#: and the result says so (``validation_extrapolates``). The bias grows as the square of the
+#: truth's size (the kept parameters carry the dropped ones' effects far past the truth's own
+#: size); planned training poses (``--design planned``) remove the variance (three markers
+#: 1.02-1.04 in draws 0-3) but not the bias (orientation 1.00-1.10); README, "hybrid5dof"
 NOT_HELD = {("hybrid5dof", "full")}
 SETUPS = ["pose", "3pos"]
+DESIGNS = ["random", "planned"]
+#: candidates the planned design chooses from
+PLAN_CANDIDATES = 2000
 NOISE = (50e-6, np.deg2rad(0.01))
 ERRORS = (1e-3, np.deg2rad(0.1))
 
@@ -81,6 +88,11 @@ class Case:
     n_train: int = 100
     n_val: int = 100
     seed: int = 0
+    #: the training poses: "random" (uniform within the limits, as the validation poses) or
+    #: "planned" (kincal_pin's D-optimal plan for the full model, from PLAN_CANDIDATES
+    #: random candidates, before anything is measured: identity sensor and marker frames);
+    #: the truth, the validation poses and every noise draw are the same for both
+    design: str = "random"
 
 
 #: marker links where the last moving joint is not the arm's (a gripper's finger)
@@ -135,6 +147,14 @@ def configurations(robot, n, rng) -> np.ndarray:
     lo, hi = robot.joint_limits()
     span = hi - lo
     return rng.uniform(lo + 0.05 * span, hi - 0.05 * span, size=(n, len(lo)))
+
+
+def planned_configurations(robot, n, markers, orientation, seed) -> np.ndarray:
+    """n training readings chosen by kincal_pin's planner (D-optimal for the full model,
+    nominal geometry, identity sensor and marker frames: what is known before measuring)."""
+    from kincal_pin.planning import plan
+    return plan(robot, n, markers, params="full", candidates=PLAN_CANDIDATES,
+                orientation=orientation, seed=seed, collisions=False).q
 
 
 def measure(robot, true_model, q_read, link, base, placements, orientation, rng, closure=None):
@@ -201,8 +221,13 @@ def run(case: Case, robots: dict) -> dict:
     ks = [1] if orientation else [1, 2, 3]
     placements = {k: pin.SE3(pin.exp3(rng.normal(size=3)) if orientation else np.eye(3),
                              rng.uniform(-0.1, 0.1, 3)) for k in ks}
-    q_tr = configurations(robot, case.n_train, rng)
+    q_tr = configurations(robot, case.n_train, rng)  # (drawn in both designs: the same rng after)
     q_va = configurations(robot, case.n_val, rng)
+    if case.design == "planned":
+        q_tr = planned_configurations(robot, case.n_train, {k: link for k in ks}, orientation,
+                                      case.seed)
+    elif case.design != "random":
+        raise ValueError(f"design {case.design!r}: choose one of {', '.join(DESIGNS)}")
     m_tr, _ = measure(robot, true, q_tr, link, base, placements, orientation, rng, closure)
     m_va, noise_va = measure(robot, true, q_va, link, base, placements, orientation, rng, closure)
     train = from_arrays(robot.reading_names, q_tr, m_tr)
@@ -219,6 +244,7 @@ def run(case: Case, robots: dict) -> dict:
     held = cal["position_m"]["norm"]["rms"]
     floor = _rms_norm(np.vstack([noise_va[k][0] for k in ks]))
     row = {"robot": case.robot, "model": case.model, "chosen": res.params, "setup": case.setup,
+           "design": case.design,
            "dof": len(robot.reading_names), "held_mm": held * 1e3, "floor_mm": floor * 1e3,
            "ratio": held / floor, "ratio_o": None,
            "converged": res.fit.solution.converged, "message": res.fit.solution.message,
@@ -267,7 +293,13 @@ def main(argv=None) -> int:
     ap.add_argument("--models", nargs="+", default=MODELS)
     ap.add_argument("--setups", nargs="+", default=SETUPS)
     ap.add_argument("-n", type=int, default=100, help="training and validation poses")
-    ap.add_argument("--quick", action="store_true", help="the default model, 40 poses")
+    ap.add_argument("--quick", action="store_true", help="the default model, 80 poses")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="the draw (truth, frames, poses, noise); the zoo's is 0")
+    ap.add_argument("--design", choices=DESIGNS, default="random",
+                    help="training poses: random (the zoo's) or planned by kincal_pin.planning "
+                         "(D-optimal for the full model; validation poses, truth and noise "
+                         "the same)")
     args = ap.parse_args(argv)
     if args.quick:
         args.models, args.n = ["auto"], 80
@@ -277,7 +309,8 @@ def main(argv=None) -> int:
         for model in args.models:
             for setup in args.setups:
                 try:
-                    row = run(Case(name, model, setup, args.n, args.n), robots)
+                    row = run(Case(name, model, setup, args.n, args.n,
+                                   seed=args.seed, design=args.design), robots)
                 except Exception as exc:  # noqa: BLE001 - a model the robot cannot take
                     errors.append(f"{name} {model} {setup}: {type(exc).__name__}: "
                                   f"{' '.join(str(exc).split())[:150]}")
@@ -287,6 +320,9 @@ def main(argv=None) -> int:
                 print(f"[zoo] {name} {model} {setup}: ratio {row['ratio']:.2f} "
                       f"({row['evaluations']} evaluations, {row['wall_s']:.1f} s)",
                       file=sys.stderr, flush=True)
+    print(f"training poses: {args.design}"
+          + (f" (D-optimal plan of {args.n} from {PLAN_CANDIDATES} candidates, full model)"
+             if args.design == "planned" else " (uniform within the joint limits)"))
     print(table(rows))
     print("\n* the model cannot represent the truth (dh with parallel consecutive axes, offsets): "
           "not held to the floor")

@@ -73,3 +73,28 @@ def test_a_description_with_rounded_angles():
     assert row["condition"] > 1e4, row  # the regime the rule is for
     assert row["ratio"] <= 1.10, row
     assert row["converged"] and not row["implausible"], row
+
+
+def test_a_planned_design_changes_the_training_poses_only(monkeypatch):
+    """bench_zoo --design planned: the training readings are the planner's (D-optimal for the
+    full model), while the truth, the validation poses and their noise are the random
+    design's, so the two designs' held-out figures compare on the same data."""
+    monkeypatch.setattr(zoo, "PLAN_CANDIDATES", 300)
+    cap, calibrate = {}, zoo.kp.calibrate
+
+    def keep(robot, train, **kw):
+        cap.setdefault("train", []).append(train.q.copy())
+        cap.setdefault("val", []).append(kw["validation"].q.copy())
+        return calibrate(robot, train, **kw)
+    monkeypatch.setattr(zoo.kp, "calibrate", keep)
+    rows = [zoo.run(zoo.Case("cmm3dof", "full", "pose", n_train=40, n_val=30, design=d), ROBOTS)
+            for d in ("random", "planned")]
+    assert rows[0]["floor_mm"] == rows[1]["floor_mm"]  # the same validation noise
+    assert (cap["val"][0] == cap["val"][1]).all()
+    robot = ROBOTS["cmm3dof"]
+    planned = zoo.planned_configurations(robot, 40, {1: zoo.tip_link(robot)}, True, 0)
+    assert (cap["train"][1] == planned).all() and not (cap["train"][0] == planned).all()
+    assert rows[1]["ratio"] <= 1.10 and rows[1]["ratio_o"] <= 1.10, rows[1]  # (measured 1.03)
+    with pytest.raises(ValueError, match="design 'grid'"):
+        zoo.run(zoo.Case("cmm3dof", "full", "pose", n_train=40, n_val=30, design="grid"),
+                ROBOTS)
