@@ -61,16 +61,15 @@ MODELS = ["auto", "full", "dh", "mdh", "offsets", "shrunk"]
 #: the floor, and the table says so
 SPANS_TRUTH = {"auto", "full", "mdh", "shrunk"}
 #: (robot, model) pairs that span the truth but are not held to the floor, and why:
-#: hybrid5dof's full model is unregularized least squares on the base set chosen at nominal;
-#: the truth's second-order effects (of parameters dependent to first order at the nominal
-#: geometry) leave 6.9 mdeg on noise-free data where the shrunk model leaves 0.03, and a crank
-#: zero / leg length pair at -0.988 correlation makes its three-marker figure a matter of the
-#: draw (1.21 in draw 0, 1.02-1.07 in five others): in draw 0 one held-out pose has an own
-#: uncertainty of 2.0 noise sigmas (the training poses' at most 1.20, left out of the fit)
-#: and the result says so (``validation_extrapolates``). The bias grows as the square of the
-#: truth's size (the kept parameters carry the dropped ones' effects far past the truth's own
-#: size); planned training poses (``--design planned``) remove the variance (three markers
-#: 1.02-1.04 in draws 0-3) but not the bias (orientation 1.00-1.10); README, "hybrid5dof"
+#: hybrid5dof's full model is unregularized least squares on the base set chosen at nominal.
+#: Its pose marker's bias (the kept parameters carried the dropped ones' effects far past the
+#: truth's size, 1.14x in orientation) is gone with the minimum-norm representation (1.08x;
+#: parameters/representation.py); with three markers a crank zero / leg length pair at
+#: -0.988 correlation makes the figure a matter of the draw (1.31 in draw 0, 1.02-1.07 in
+#: others): in draw 0 one held-out pose has an own uncertainty of 2.85 noise sigmas (the
+#: training poses' at most 1.36, left out of the fit) and the result says so
+#: (``validation_extrapolates``); planned training poses (``--design planned``) remove that
+#: variance (1.02-1.04 in draws 0-3); README, "hybrid5dof"
 NOT_HELD = {("hybrid5dof", "full")}
 SETUPS = ["pose", "3pos"]
 DESIGNS = ["random", "planned"]

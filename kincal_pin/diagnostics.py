@@ -361,7 +361,8 @@ def implausible(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[s
     ida = fit.identifiability
     chain = False
     for i, p in enumerate(fit.problem.parameters):
-        if not ida.free[i] or p.group == "frames" or p.unit not in ("m", "rad"):
+        held = not ida.free[i] and fit.x[i] == 0.0  # (a minimum-norm share is judged too)
+        if held or p.group == "frames" or p.unit not in ("m", "rad"):
             continue
         if p.group in CHAIN_GROUPS:
             chain = True
@@ -391,7 +392,8 @@ def large_values(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[
     (``axis_effects``), a compensating set of a parameterization near its singularity."""
     ida = fit.identifiability
     big = [(p.name, float(fit.x[i]), p.unit) for i, p in enumerate(fit.problem.parameters)
-           if ida.free[i] and p.group in CHAIN_GROUPS and p.unit in ("m", "rad")
+           if (ida.free[i] or fit.x[i] != 0.0) and p.group in CHAIN_GROUPS
+           and p.unit in ("m", "rad")
            and abs(fit.x[i]) > (plausible[0] if p.unit == "m" else plausible[1])]
     return sorted(big, key=lambda b: -abs(b[1]) / (plausible[0] if b[2] == "m" else plausible[1]))
 

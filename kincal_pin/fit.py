@@ -1,4 +1,5 @@
-"""One fit of one candidate model: identifiability, solve on the base set, covariance."""
+"""One fit of one candidate model: identifiability, solve on the base set (and, where it fits
+better, on the minimum-norm representation: ``parameters.representation``), covariance."""
 
 from __future__ import annotations
 
@@ -7,9 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .errors import NotEnoughData
+from .errors import LoopNotClosed, NotEnoughData
 from .identifiability import Identifiability, analyze
 from .measurements.dataset import Measurements
+from .parameters.representation import MIN_GAIN, Along, minimum_norm_map, tolerance_weights
 from .problem import Problem, Sigmas, build_problem
 from .robot import Robot
 from .solvers.lm import SolveResult, cholesky_solve, solve
@@ -41,6 +43,13 @@ class Fit:
     #: why the covariance cannot be trusted ("" when it passed ``check_covariance``): then
     #: no standard error or correlation is reported
     covariance_problem: str = ""
+    #: how the parameters the data cannot identify are held (``parameters.representation``):
+    #: "base" (at nominal, the kept ones carrying their effects) or "minimum-norm" (each its
+    #: least-norm share; their values and standard errors are then nonzero)
+    representation: str = "base"
+    #: chi-square [noise sigmas^2] the minimum-norm representation gained on the training
+    #: rows over the base one (0 when the base one was kept)
+    representation_gain: float = 0.0
 
     @property
     def x(self) -> np.ndarray:
@@ -332,18 +341,104 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
     if prob.n_residuals <= ida.rank:
         raise NotEnoughData(len(meas), ida.rank, prob.equations_per_pose, source=meas.source,
                             n_requested=prob.n)
-    if same is not None:
-        x0 = np.where(ida.free, same.x, 0.0)
+    if same is not None:  # (a minimum-norm start's base values are not a base solution's)
+        x0 = (np.where(ida.free, same.x, 0.0) if same.representation == "base"
+              else np.zeros(prob.n))
     elif first_weights and sigmas.estimated and prob.residual_kind == "pose":
         J0 = _nominal_jacobian(prob, at0)
         prob.sigmas = linearized_sigmas(prob, ida.free, at0["r"], J0, robust=loss != "linear")
     from .solvers.global_opt import LOCAL_SOLVERS
     if solver in LOCAL_SOLVERS:  # by name, as scipy's least_squares takes its method
+        if (same is not None and same.representation == "minimum-norm"
+                and ida is same.identifiability):
+            # the start's representation with the start's base set (other weights): its
+            # family solved again from its theta (its base representative is a different
+            # point beyond first order, where the loops may not close)
+            B = minimum_norm_map(ida, tolerance_weights(prob.parameters))
+            assert B is not None  # (a minimum-norm start has dropped parameters)
+            theta = np.linalg.lstsq(B, same.x, rcond=None)[0]
+            again = _solve_along(prob, ida, B, theta, loss, solver, rtol, budget=None,
+                                 gain=same.representation_gain)
+            if again is not None:
+                return again
         sol = solve(prob, x0, ida.free, loss=loss, condition=ida.condition_number, method=solver)
+        least = _minimum_norm(prob, ida, sol, loss, solver, rtol)
+        if least is not None:
+            return least
     else:
         sol = _solve_global(prob, x0, ida.free, solver, loss, dict(solver_options or {}),
                             condition=ida.condition_number)
     return finished(prob, ida, sol, rtol)
+
+
+def _minimum_norm(prob: Problem, ida: Identifiability, sol: SolveResult, loss: str,
+                  method: str, rtol: float = 1e-6) -> Fit | None:
+    """The fit on the minimum-norm representation (``parameters.representation``) when it
+    fits the training rows better than the base one ``sol`` by ``MIN_GAIN``; else None.
+
+    The family is linearized first at its representative of ``sol``'s class (one
+    evaluation with the Jacobian): where one Gauss-Newton step from there predicts less than
+    ``MIN_GAIN``, the base values stand without a solve."""
+    if not sol.converged or not (~ida.free).any():
+        return None
+    B = minimum_norm_map(ida, tolerance_weights(prob.parameters))
+    if B is None:
+        return None
+    theta0 = sol.x[ida.free]
+    try:
+        r, J = prob.residuals(B @ theta0, jacobian=True)
+        rb = sol.residuals if sol.residuals is not None else prob.residuals(sol.x,
+                                                                            jacobian=False)[0]
+    except LoopNotClosed:
+        return None
+    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
+        return None
+    # the gain one Gauss-Newton step of the family predicts from there: where it is below
+    # MIN_GAIN the base values stand without a solve (the dependencies hold beyond first
+    # order, or the family fits no better)
+    Jt = J @ B
+    step = np.linalg.lstsq(Jt, -r, rcond=None)[0]
+    if float(rb @ rb) - float(np.sum((r + Jt @ step) ** 2)) < MIN_GAIN:
+        return None
+    return _solve_along(prob, ida, B, theta0, loss, method, rtol, budget=max(sol.nfev, 10),
+                        base=sol)
+
+
+def _solve_along(prob: Problem, ida: Identifiability, B: np.ndarray, theta0: np.ndarray,
+                 loss: str, method: str, rtol: float, budget: int | None,
+                 base: SolveResult | None = None, gain: float = 0.0) -> Fit | None:
+    """The fit on the minimum-norm family x = B theta from ``theta0``: None when it does not
+    converge within ``budget`` evaluations, or (against the ``base`` solution) gains less
+    than ``MIN_GAIN``. Without ``base`` (a start's family solved again), ``gain`` is the
+    start's."""
+    along = Along(prob, B)
+    try:
+        t = solve(along, theta0, np.ones(B.shape[1], bool), loss=loss, max_nfev=budget,
+                  condition=ida.condition_number, method=method)
+    except LoopNotClosed:  # (at its start: the loops do not close there)
+        return None
+    gain = gain if base is None else 2.0 * (base.cost - t.cost)
+    if not t.converged or (base is not None and not gain >= MIN_GAIN):
+        return None
+    x = B @ t.x
+    # the solution in the problem's parameters (its Jacobian there is not J B: evaluated again
+    # by whoever needs the full one)
+    nfev = t.nfev + (0 if base is None else base.nfev + 1)
+    history = t.history if base is None else base.history + t.history
+    sol_x = SolveResult(x, t.cost, t.converged, nfev, t.message, history, t.residuals, None)
+    Jt = t.jacobian
+    if Jt is None:
+        _, Jt = along.residuals(t.x, jacobian=True)
+    dof = prob.n_residuals - B.shape[1]
+    s2 = 2 * t.cost / dof
+    Ht = _inverse_normal(Jt.T @ Jt)
+    cov = s2 * (B @ Ht @ B.T)
+    Jm = Jt[:prob.n_measurement_residuals]
+    n_eff = (float(np.trace(Ht @ (Jm.T @ Jm))) if prob.n_residuals > len(Jm)
+             else float(B.shape[1]))
+    return Fit(prob, ida, sol_x, cov, dof, n_eff, rtol,
+               covariance_problem=check_covariance(s2 * Ht), representation="minimum-norm",
+               representation_gain=float(gain))
 
 
 def finished(prob: Problem, ida: Identifiability, sol: SolveResult, rtol: float = 1e-6) -> Fit:

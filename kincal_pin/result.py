@@ -125,11 +125,14 @@ class CalibrationResult:
 
     def parameters(self) -> list[dict]:
         """One row per requested parameter: name, value, std (standard error), unit,
-        identifiable. Fixed parameters have value 0 and std None."""
+        identifiable. Parameters the data cannot identify have value 0 and std None, but
+        with the minimum-norm representation (``fit.representation``), where they hold
+        their least-norm share and its standard error."""
         prob, ida = self.fit.problem, self.fit.identifiability
         std = self.fit.std
+        moved = ida.free | (np.diag(self.fit.covariance) > 0)
         return [{"name": p.name, "value": float(self.fit.x[i]),
-                 "std": float(std[i]) if ida.free[i] and np.isfinite(std[i]) else None,
+                 "std": float(std[i]) if moved[i] and np.isfinite(std[i]) else None,
                  "unit": p.unit,
                  "group": p.group, "identifiable": bool(ida.free[i])}
                 for i, p in enumerate(prob.parameters)]
@@ -181,6 +184,11 @@ class CalibrationResult:
                 "dropped": [{"name": x.name, "reason": x.reason,
                              "combined_with": [[n, c] for n, c in x.combined_with]}
                             for x in ida.dropped],
+                # how the dropped parameters are held: "base" (at nominal) or
+                # "minimum-norm" (their least-norm share, with its chi-square gain on the
+                # training rows; parameters.representation)
+                "representation": self.fit.representation,
+                "representation_gain": self.fit.representation_gain,
                 # what each tool-point kind's rows cannot see (measurements/<kind>.py)
                 "blind_spots": {b.kind: _kinds()[b.kind].blind_spot
                                 for b in self.fit.problem.layout
@@ -296,6 +304,11 @@ class CalibrationResult:
                      f"pose minus the readings [m], {weights}); metrics below "
                      "in pose space, loops closed")
         L += ["identifiability: " + ida.summary().replace("\n", "\n  ")]
+        if self.fit.representation == "minimum-norm":
+            L.append("  the parameters not identifiable hold their minimum-norm share "
+                     "(tolerance-weighted) instead of their nominal value: it fits the training "
+                     f"poses better by {self.fit.representation_gain:.1f} chi-square "
+                     "(the dependencies hold only to first order)")
         from .measurements.kinds import KINDS
         for b in self.fit.problem.layout:  # what each kind of rows cannot see
             if b.kind in ("plane", "point", "distance"):
@@ -325,10 +338,11 @@ class CalibrationResult:
         else:
             L += ["", "parameters (value ± standard error):"]
         for p in self.parameters():
-            if p["identifiable"] and p["group"] != "frames":
+            if (p["identifiable"] or p["value"] != 0.0) and p["group"] != "frames":
                 scale, unit = display(p["unit"])
                 err = "" if p["std"] is None else f" ± {p['std'] * scale:.4f}"
-                L.append(f"  {p['name']:32s} {p['value'] * scale:+10.4f}{err} {unit}")
+                share = "" if p["identifiable"] else " (minimum-norm share)"
+                L.append(f"  {p['name']:32s} {p['value'] * scale:+10.4f}{err} {unit}{share}")
         B = self.base
         L += ["", "base in sensor frame: xyz [m] " + np.array2string(B.translation, precision=5)
               + ", rpy [rad] " + np.array2string(matrix_to_rpy(B.rotation), precision=5)]

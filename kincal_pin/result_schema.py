@@ -168,6 +168,10 @@ class Identifiability(_Model):
     dropped: list[Dropped]
     #: per tool-point kind, what its rows cannot see
     blind_spots: dict[str, Text] = {}
+    #: how the parameters not identifiable are held: at nominal ("base") or at their
+    #: least-norm share ("minimum-norm"), and the chi-square that gained on the training rows
+    representation: Literal["base", "minimum-norm"] = "base"
+    representation_gain: NonNegative = 0.0
 
 
 class Uncertainty(_Model):

@@ -6,14 +6,16 @@ the platform as its perturbed description (every joint origin and loop frame), n
 kincal_pin's error models; the floor is the noise actually drawn on the validation poses.
 
 hybrid5dof is not here: its full-model fit reaches the noise on the training poses (reduced
-chi-square 1.01) but predicts new ones at 1.08x / 1.21x the floor (pose marker / three
-position markers) where a correctly specified fit expects 1.05x / 1.04x, and its auto run
-takes minutes; bench_zoo.py reports it, and the closing note of issue 20 says it is open. Its
-worst case is here for what the result says about it."""
+chi-square 1.01) but predicts new ones with three position markers at 1.31x the floor where
+a correctly specified fit expects 1.04x (one held-out pose the training poses leave open),
+and its auto run takes minutes; bench_zoo.py reports it, and the closing note of issue 20
+says it is open. Its worst case is here for what the result says about it, and its pose
+marker's case for the representation that took its bias away."""
 
 import sys
 import warnings
 
+import numpy as np
 import pytest
 from conftest import ROOT
 
@@ -36,9 +38,9 @@ def test_every_robot_reaches_the_noise_floor_with_the_default_model(robot, setup
 
 
 def test_hybrid5dofs_worst_case_says_why(monkeypatch):
-    """hybrid5dof, full model, three position markers (bench_zoo's draw 0): 1.21x the floor,
-    and the result says why: one held-out pose where the model's own uncertainty is 2.0
-    noise sigmas (no training pose above 1.20, even left out of the fit), named by its row."""
+    """hybrid5dof, full model, three position markers (bench_zoo's draw 0): 1.31x the floor,
+    and the result says why: one held-out pose where the model's own uncertainty is 2.85
+    noise sigmas (no training pose above 1.36, even left out of the fit), named by its row."""
     cap, calibrate = {}, zoo.kp.calibrate
 
     def keep(robot, train, **kw):
@@ -98,3 +100,32 @@ def test_a_planned_design_changes_the_training_poses_only(monkeypatch):
     with pytest.raises(ValueError, match="design 'grid'"):
         zoo.run(zoo.Case("cmm3dof", "full", "pose", n_train=40, n_val=30, design="grid"),
                 ROBOTS)
+
+
+def test_hybrid5dofs_full_model_takes_the_minimum_norm_representation(monkeypatch):
+    """hybrid5dof, full model, pose marker (bench_zoo's draw 0; the truth its perturbed
+    description, closed by plain Pinocchio constraints): held at nominal, the dropped
+    parameters' effects were carried by kept ones at 70x the truth's size, and the curvature
+    there left 1.14x the floor in orientation; the minimum-norm share fits the training poses
+    better (32 chi-square) and predicts the validation poses at 1.08x."""
+    cap, calibrate = {}, zoo.kp.calibrate
+
+    def keep(robot, train, **kw):
+        cap["res"] = res = calibrate(robot, train, **kw)
+        return res
+    monkeypatch.setattr(zoo.kp, "calibrate", keep)
+    row = zoo.run(zoo.Case("hybrid5dof", "full", "pose"), ROBOTS)
+    fit = cap["res"].fit
+    assert fit.representation == "minimum-norm" and fit.representation_gain > 10, row
+    assert row["ratio"] <= 1.10 and row["ratio_o"] <= 1.10, row
+    assert row["converged"] and not row["implausible"], row
+    shares = fit.x[~fit.identifiability.free]
+    assert np.count_nonzero(shares) > 0
+    values = cap["res"].to_dict()  # (the result file's models validate it)
+    assert values["identifiability"]["representation"] == "minimum-norm"
+    # held at nominal instead, the same data: the bias is back
+    import kincal_pin.fit as fit_module
+    monkeypatch.setattr(fit_module, "MIN_GAIN", np.inf)
+    base = zoo.run(zoo.Case("hybrid5dof", "full", "pose"), ROBOTS)
+    assert cap["res"].fit.representation == "base"
+    assert base["ratio_o"] > 1.10 and base["ratio_o"] > row["ratio_o"] + 0.03, (base, row)
