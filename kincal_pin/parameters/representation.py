@@ -19,9 +19,11 @@ x + N z, not a point in it; two representatives of it are used:
   family x = B theta (B = P restricted to the base columns; ``Along``).
 
 ``fit.fit`` solves the base representation, and takes the minimum-norm one only when it
-fits the training data better by at least one unit of chi-square (``MIN_GAIN``: what one
-parameter fitted to noise would explain), so robots whose dependencies are exact keep their
-base values unchanged.
+fits the training data better by ``MIN_GAIN`` chi-square, the 95 % point of a chi-square of
+one degree of freedom (a gain that noise alone gives one choice of one in 20 data sets), so
+robots whose dependencies are exact keep their base values unchanged, and so does a gain at
+the noise's level (hybrid5dof's wrist from 100 attitude readings: 1.3, where the base and
+minimum-norm values of the same data part by more than their standard errors).
 """
 
 from __future__ import annotations
@@ -31,8 +33,8 @@ import numpy as np
 from .models import PRIOR
 
 #: chi-square units [noise sigmas^2] the minimum-norm representative must gain on the
-#: training rows to be taken instead of the base one
-MIN_GAIN = 1.0
+#: training rows to be taken instead of the base one: chi2.ppf(0.95, 1)
+MIN_GAIN = 3.841
 
 
 def null_directions(ida) -> np.ndarray:
