@@ -14,7 +14,7 @@ from .measurements.dataset import Measurements
 from .parameters.representation import MIN_GAIN, Along, minimum_norm_map, tolerance_weights
 from .problem import Problem, Sigmas, build_problem
 from .robot import Robot
-from .solvers.lm import SolveResult, cholesky_solve, solve
+from .solvers.lm import SolveResult, cholesky_solve, gn_decrement, solve
 
 
 @dataclass
@@ -354,7 +354,7 @@ def fit(robot: Robot, meas: Measurements, kind: str, sigmas: Sigmas,
             # the start's representation with the start's base set (other weights): its
             # family solved again from its theta (its base representative is a different
             # point beyond first order, where the loops may not close)
-            B = minimum_norm_map(ida, tolerance_weights(prob.parameters))
+            B = minimum_norm_map(ida, tolerance_weights(prob))
             assert B is not None  # (a minimum-norm start has dropped parameters)
             theta = np.linalg.lstsq(B, same.x, rcond=None)[0]
             again = _solve_along(prob, ida, B, theta, loss, solver, rtol, budget=None,
@@ -381,7 +381,7 @@ def _minimum_norm(prob: Problem, ida: Identifiability, sol: SolveResult, loss: s
     ``MIN_GAIN``, the base values stand without a solve."""
     if not sol.converged or not (~ida.free).any():
         return None
-    B = minimum_norm_map(ida, tolerance_weights(prob.parameters))
+    B = minimum_norm_map(ida, tolerance_weights(prob))
     if B is None:
         return None
     theta0 = sol.x[ida.free]
@@ -393,31 +393,36 @@ def _minimum_norm(prob: Problem, ida: Identifiability, sol: SolveResult, loss: s
         return None
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
         return None
-    # the gain one Gauss-Newton step of the family predicts from there: where it is below
-    # MIN_GAIN the base values stand without a solve (the dependencies hold beyond first
-    # order, or the family fits no better)
+    # the gain one Gauss-Newton step of the family predicts from there, against what one step
+    # of the base set still predicts from its solution (a solve that settled early leaves
+    # some: not a gain of the representation): below MIN_GAIN the base values stand without
+    # a solve (the dependencies hold beyond first order, or the family fits no better)
+    Jb = sol.jacobian if sol.jacobian is not None else prob.residuals(sol.x, jacobian=True)[1]
+    left = gn_decrement(Jb[:, ida.free], rb)
     Jt = J @ B
     step = np.linalg.lstsq(Jt, -r, rcond=None)[0]
-    if float(rb @ rb) - float(np.sum((r + Jt @ step) ** 2)) < MIN_GAIN:
+    if float(rb @ rb) - 2.0 * left - float(np.sum((r + Jt @ step) ** 2)) < MIN_GAIN:
         return None
     return _solve_along(prob, ida, B, theta0, loss, method, rtol, budget=max(sol.nfev, 10),
-                        base=sol)
+                        base=sol, base_left=left)
 
 
 def _solve_along(prob: Problem, ida: Identifiability, B: np.ndarray, theta0: np.ndarray,
                  loss: str, method: str, rtol: float, budget: int | None,
-                 base: SolveResult | None = None, gain: float = 0.0) -> Fit | None:
+                 base: SolveResult | None = None, gain: float = 0.0,
+                 base_left: float = 0.0) -> Fit | None:
     """The fit on the minimum-norm family x = B theta from ``theta0``: None when it does not
     converge within ``budget`` evaluations, or (against the ``base`` solution) gains less
-    than ``MIN_GAIN``. Without ``base`` (a start's family solved again), ``gain`` is the
-    start's."""
+    than ``MIN_GAIN`` (``base_left``: the cost one more Gauss-Newton step of the base set
+    predicts to remove, not counted as gain). Without ``base`` (a start's family solved
+    again), ``gain`` is the start's."""
     along = Along(prob, B)
     try:
         t = solve(along, theta0, np.ones(B.shape[1], bool), loss=loss, max_nfev=budget,
                   condition=ida.condition_number, method=method)
     except LoopNotClosed:  # (at its start: the loops do not close there)
         return None
-    gain = gain if base is None else 2.0 * (base.cost - t.cost)
+    gain = gain if base is None else 2.0 * (base.cost - base_left - t.cost)
     if not t.converged or (base is not None and not gain >= MIN_GAIN):
         return None
     x = B @ t.x

@@ -37,7 +37,7 @@ def test_the_null_directions_change_no_residual_to_first_order(ur10_fit):
 
 def test_the_minimum_norm_map_is_the_least_norm_member_of_the_class(ur10_fit):
     ida, prob = ur10_fit.identifiability, ur10_fit.problem
-    w = rep.tolerance_weights(prob.parameters)
+    w = rep.tolerance_weights(prob)
     B = rep.minimum_norm_map(ida, w)
     N = rep.null_directions(ida)
     theta = np.random.default_rng(0).normal(size=ida.rank) * 1e-3
@@ -55,7 +55,7 @@ def test_the_minimum_norm_map_is_the_least_norm_member_of_the_class(ur10_fit):
 
 def test_the_reparametrized_jacobian_matches_finite_differences(ur10_fit):
     ida, prob = ur10_fit.identifiability, ur10_fit.problem
-    B = rep.minimum_norm_map(ida, rep.tolerance_weights(prob.parameters))
+    B = rep.minimum_norm_map(ida, rep.tolerance_weights(prob))
     along = rep.Along(prob, B)
     theta = ur10_fit.x[ida.free] + np.random.default_rng(1).normal(size=ida.rank) * 1e-4
     _, J = along.residuals(theta)

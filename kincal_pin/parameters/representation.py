@@ -10,7 +10,8 @@ x + N z, not a point in it; two representatives of it are used:
   carrying their effects. Interpretable, and exact where the dependencies are (a base
   frame's translation and the first joint's along the same axis).
 - **minimum norm**: the representative of least tolerance-weighted norm,
-  x = P x_base with P = I - N (N^T W N)^-1 N^T W (W = 1 / PRIOR^2 by unit): every parameter
+  x = P x_base with P = I - N (N^T W N)^-1 N^T W (W = 1 / tolerance^2:
+  ``Problem.tolerances``, the frames by ``PRIOR``): every parameter
   takes its share. Where the dependencies hold only to first order (closed loops:
   hybrid5dof's kept parameters carried its dropped ones' effects at 70x the truth's size,
   0.34 deg for errors of 0.005 deg, and the curvature there left a bias that grows as the
@@ -48,10 +49,13 @@ def null_directions(ida) -> np.ndarray:
     return N
 
 
-def tolerance_weights(parameters, prior: tuple[float, float] = PRIOR) -> np.ndarray:
-    """1 / scale^2 per parameter: ``prior`` (length [m], angle [rad]) by unit, 1 otherwise."""
+def tolerance_weights(problem, prior: tuple[float, float] = PRIOR) -> np.ndarray:
+    """1 / scale^2 per parameter of ``problem``: the geometric parameters' tolerances (the
+    robot's declared ones, else ``prior`` by unit; compliances their scale:
+    ``Problem.tolerances``), the frames' and targets' ``prior`` by unit."""
     scale = np.array([prior[0] if p.unit == "m" else prior[1] if p.unit == "rad" else 1.0
-                      for p in parameters])
+                      for p in problem.parameters])
+    scale[:problem.n_geometric] = problem.tolerances(prior)
     return 1.0 / scale ** 2
 
 

@@ -124,8 +124,12 @@ def render_html(d: dict, figures: dict | None = None) -> str:
         f"<p>model <b>{d['params']}</b>: {ida['n_requested']} parameters requested, "
         f"<span data-key='identifiability.rank' data-value='{ida['rank']}'>{ida['rank']}</span> "
         f"identifiable, condition number {_condition(ida)}.</p>"
-        + ("<p>not identifiable (fixed at nominal, their effect carried by others):</p>"
-           f"<ul>{drops}</ul>" if drops else ""))))
+        + (("<p>not identifiable (held at their minimum-norm share, which fitted the "
+            f"training poses better by {ida.get('representation_gain', 0.0):.1f} chi-square "
+            "than holding them at nominal):</p>"
+            if ida.get("representation") == "minimum-norm" else
+            "<p>not identifiable (fixed at nominal, their effect carried by others):</p>")
+           + f"<ul>{drops}</ul>" if drops else ""))))
     rows = []
     for split, m, q, st in metric_rows(d):
         fmt = _mm if q == "position_m" else _deg
@@ -140,8 +144,8 @@ def render_html(d: dict, figures: dict | None = None) -> str:
           "model.</p>"))
     rows = []
     for p in d["parameters"]:
-        if not p["identifiable"] or p["group"] == "frames":
-            continue
+        if (not p["identifiable"] and not p["value"]) or p["group"] == "frames":
+            continue  # (a minimum-norm share is listed)
         fmt, unit = _unit_fmt(p["unit"])
         rows.append(f"<tr><td><code>{html.escape(p['name'])}</code></td>"
                     + _cell(p["value"], fmt, f"parameters.{p['name']}.value")
@@ -213,6 +217,11 @@ def render_markdown(d: dict, plot_paths: dict, base: Path) -> str:
         L.append("")
     if ida["dropped"]:
         L += ["## Not identifiable", ""]
+        if ida.get("representation") == "minimum-norm":
+            L += ["Held at their minimum-norm share (listed with the identified parameters), "
+                  f"which fitted the training poses better by "
+                  f"{ida.get('representation_gain', 0.0):.1f} chi-square than holding them "
+                  "at nominal.", ""]
         for x in ida["dropped"]:
             why = ("no effect" if x["reason"] == "no effect" else "combined with " +
                    ", ".join(f"`{n}` ({c:+.3g})" for n, c in x["combined_with"][:4]))
@@ -230,10 +239,11 @@ def render_markdown(d: dict, plot_paths: dict, base: Path) -> str:
         L += [f"No standard errors: the covariance is not to be trusted: {unc['problem']}.", ""]
     L += ["| parameter | value | standard error | unit |", "|---|---|---|---|"]
     for p in d["parameters"]:
-        if p["identifiable"] and p["group"] != "frames":
+        if (p["identifiable"] or p["value"]) and p["group"] != "frames":
             fmt, unit = _unit_fmt(p["unit"])
             err = "–" if p["std"] is None else fmt(p["std"])
-            L.append(f"| `{p['name']}` | {fmt(p['value'])} | {err} | {unit} |")
+            share = "" if p["identifiable"] else " (share)"
+            L.append(f"| `{p['name']}`{share} | {fmt(p['value'])} | {err} | {unit} |")
     L += ["", "## Plots", ""]
     for name, paths in plot_paths.items():
         L.append(f"![{name}]({os.path.relpath(paths['png'], base)})")
