@@ -358,11 +358,10 @@ def implausible(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[s
     corrections (loop frames, declared physical parameters) by their values; compliances have
     no geometric limit."""
     big = []
-    ida = fit.identifiability
     chain = False
+    moved = fit.moved  # (a minimum-norm share is judged too)
     for i, p in enumerate(fit.problem.parameters):
-        held = not ida.free[i] and fit.x[i] == 0.0  # (a minimum-norm share is judged too)
-        if held or p.group == "frames" or p.unit not in ("m", "rad"):
+        if not moved[i] or p.group == "frames" or p.unit not in ("m", "rad"):
             continue
         if p.group in CHAIN_GROUPS:
             chain = True
@@ -390,10 +389,9 @@ def large_values(fit, plausible: tuple[float, float] = PLAUSIBLE) -> list[tuple[
     """(name, value, unit) of the chain's identified corrections (``CHAIN_GROUPS``) whose
     values lie beyond the plausible range, the largest first: beside a plausible effect
     (``axis_effects``), a compensating set of a parameterization near its singularity."""
-    ida = fit.identifiability
+    moved = fit.moved
     big = [(p.name, float(fit.x[i]), p.unit) for i, p in enumerate(fit.problem.parameters)
-           if (ida.free[i] or fit.x[i] != 0.0) and p.group in CHAIN_GROUPS
-           and p.unit in ("m", "rad")
+           if moved[i] and p.group in CHAIN_GROUPS and p.unit in ("m", "rad")
            and abs(fit.x[i]) > (plausible[0] if p.unit == "m" else plausible[1])]
     return sorted(big, key=lambda b: -abs(b[1]) / (plausible[0] if b[2] == "m" else plausible[1]))
 

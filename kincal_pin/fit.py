@@ -56,6 +56,12 @@ class Fit:
         return self.solution.x
 
     @property
+    def moved(self) -> np.ndarray:
+        """Mask of the parameters the fit moves: the base set, and with the minimum-norm
+        representation every parameter holding a share (nonzero variance)."""
+        return self.identifiability.free | (np.diag(self.covariance) > 0)
+
+    @property
     def std(self) -> np.ndarray:
         """Standard errors [parameter units]; NaN when the covariance failed its check."""
         if self.covariance_problem:
@@ -425,45 +431,48 @@ def _solve_along(prob: Problem, ida: Identifiability, B: np.ndarray, theta0: np.
     gain = gain if base is None else 2.0 * (base.cost - base_left - t.cost)
     if not t.converged or (base is not None and not gain >= MIN_GAIN):
         return None
-    x = B @ t.x
     # the solution in the problem's parameters (its Jacobian there is not J B: evaluated again
     # by whoever needs the full one)
     nfev = t.nfev + (0 if base is None else base.nfev + 1)
     history = t.history if base is None else base.history + t.history
-    sol_x = SolveResult(x, t.cost, t.converged, nfev, t.message, history, t.residuals, None)
-    Jt = t.jacobian
-    if Jt is None:
-        _, Jt = along.residuals(t.x, jacobian=True)
-    dof = prob.n_residuals - B.shape[1]
-    s2 = 2 * t.cost / dof
-    Ht = _inverse_normal(Jt.T @ Jt)
-    cov = s2 * (B @ Ht @ B.T)
-    Jm = Jt[:prob.n_measurement_residuals]
-    n_eff = (float(np.trace(Ht @ (Jm.T @ Jm))) if prob.n_residuals > len(Jm)
-             else float(B.shape[1]))
-    return Fit(prob, ida, sol_x, cov, dof, n_eff, rtol,
-               covariance_problem=check_covariance(s2 * Ht), representation="minimum-norm",
-               representation_gain=float(gain))
+    sol_x = SolveResult(B @ t.x, t.cost, t.converged, nfev, t.message, history, t.residuals,
+                        None)
+    JB = t.jacobian if t.jacobian is not None else along.residuals(t.x, jacobian=True)[1]
+    return finished(prob, ida, sol_x, rtol, B=B, JB=JB, gain=gain)
 
 
-def finished(prob: Problem, ida: Identifiability, sol: SolveResult, rtol: float = 1e-6) -> Fit:
+def finished(prob: Problem, ida: Identifiability, sol: SolveResult, rtol: float = 1e-6,
+             B: np.ndarray | None = None, JB: np.ndarray | None = None,
+             gain: float = 0.0) -> Fit:
     """The Fit of a solution ``sol`` of ``prob`` over the free parameters of ``ida``: the
     covariance of those (scaled by the reduced chi-square), the degrees of freedom and the
-    effective parameter count (any solver's answer: ``fit``, ``separation``)."""
-    J = sol.jacobian
-    if J is None:
-        _, J = prob.residuals(sol.x, jacobian=True)
+    effective parameter count (any solver's answer: ``fit``, ``separation``). With ``B``, a
+    solution on the minimum-norm family x = B theta (``parameters.representation``; ``JB``
+    its Jacobian J B at ``sol.x`` when at hand, ``gain`` its chi-square gain): the covariance
+    s^2 B (B^T J^T J B)^-1 B^T over every parameter."""
     idx = np.flatnonzero(ida.free)
-    dof = prob.n_residuals - idx.size
+    if JB is not None:
+        Jc = JB
+    else:
+        J = sol.jacobian
+        if J is None:
+            _, J = prob.residuals(sol.x, jacobian=True)
+        Jc = J[:, idx] if B is None else J @ B
+    dof = prob.n_residuals - Jc.shape[1]
     s2 = 2 * sol.cost / dof
-    cov = np.zeros((prob.n, prob.n))
-    Jf = J[:, idx]
-    H_inv = _inverse_normal(Jf.T @ Jf)
-    cov[np.ix_(idx, idx)] = s2 * H_inv
-    Jm = Jf[:prob.n_measurement_residuals]
-    n_eff = float(np.trace(H_inv @ (Jm.T @ Jm))) if prob.n_residuals > len(Jm) else float(idx.size)
+    H_inv = _inverse_normal(Jc.T @ Jc)
+    if B is None:
+        cov = np.zeros((prob.n, prob.n))
+        cov[np.ix_(idx, idx)] = s2 * H_inv
+    else:
+        cov = s2 * (B @ H_inv @ B.T)
+    Jm = Jc[:prob.n_measurement_residuals]
+    n_eff = (float(np.trace(H_inv @ (Jm.T @ Jm))) if prob.n_residuals > len(Jm)
+             else float(Jc.shape[1]))
     return Fit(prob, ida, sol, cov, dof, n_eff, rtol,
-               covariance_problem=check_covariance(cov[np.ix_(idx, idx)]))
+               covariance_problem=check_covariance(s2 * H_inv),
+               representation="base" if B is None else "minimum-norm",
+               representation_gain=0.0 if B is None else float(gain))
 
 
 def identifiability(prob: Problem, rtol: float = 1e-6) -> Identifiability:

@@ -69,10 +69,9 @@ def pose_uncertainty(fit, prob=None, left_out: bool = False) -> np.ndarray | Non
     if fit.covariance_problem:
         return None
     s2 = 2.0 * fit.solution.cost / max(fit.dof, 1)
-    # the parameters the fit moves: the base set, and with the minimum-norm representation
-    # every parameter with a share (``parameters.representation``; H then has the base
-    # set's rank)
-    idx = np.flatnonzero(fit.identifiability.free | (np.diag(fit.covariance) > 0))
+    # the parameters the fit moves (with the minimum-norm representation H has the base
+    # set's rank over more of them)
+    idx = np.flatnonzero(fit.moved)
     if not s2 > 0 or not idx.size:
         return None
     p = fit.problem if prob is None else prob

@@ -130,7 +130,7 @@ class CalibrationResult:
         their least-norm share and its standard error."""
         prob, ida = self.fit.problem, self.fit.identifiability
         std = self.fit.std
-        moved = ida.free | (np.diag(self.fit.covariance) > 0)
+        moved = self.fit.moved
         return [{"name": p.name, "value": float(self.fit.x[i]),
                  "std": float(std[i]) if moved[i] and np.isfinite(std[i]) else None,
                  "unit": p.unit,

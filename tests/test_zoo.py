@@ -25,6 +25,17 @@ import bench_zoo as zoo
 ROBOTS: dict = {}
 
 
+def _keeping_results(monkeypatch) -> dict:
+    """bench_zoo's calibrate calls, their result kept in the returned dict ("res")."""
+    cap, calibrate = {}, zoo.kp.calibrate
+
+    def keep(robot, train, **kw):
+        cap["res"] = res = calibrate(robot, train, **kw)
+        return res
+    monkeypatch.setattr(zoo.kp, "calibrate", keep)
+    return cap
+
+
 @pytest.mark.parametrize("setup", ["pose", "3pos"])
 @pytest.mark.parametrize("robot", zoo.ERD_ARMS + ["cmm3dof", "docking_pus"])
 def test_every_robot_reaches_the_noise_floor_with_the_default_model(robot, setup):
@@ -41,12 +52,7 @@ def test_hybrid5dofs_worst_case_says_why(monkeypatch):
     """hybrid5dof, full model, three position markers (bench_zoo's draw 0): 1.31x the floor,
     and the result says why: one held-out pose where the model's own uncertainty is 2.85
     noise sigmas (no training pose above 1.36, even left out of the fit), named by its row."""
-    cap, calibrate = {}, zoo.kp.calibrate
-
-    def keep(robot, train, **kw):
-        cap["res"] = res = calibrate(robot, train, **kw)
-        return res
-    monkeypatch.setattr(zoo.kp, "calibrate", keep)
+    cap = _keeping_results(monkeypatch)
     row = zoo.run(zoo.Case("hybrid5dof", "full", "3pos"), ROBOTS)
     assert row["ratio"] > 1.10 and row["u_max"] > 1.0, row
     d = next(d for d in cap["res"].diagnostics if d.code == "validation_extrapolates")
@@ -108,12 +114,7 @@ def test_hybrid5dofs_full_model_takes_the_minimum_norm_representation(monkeypatc
     parameters' effects were carried by kept ones at 70x the truth's size, and the curvature
     there left 1.14x the floor in orientation; the minimum-norm share fits the training poses
     better (32 chi-square) and predicts the validation poses at 1.08x."""
-    cap, calibrate = {}, zoo.kp.calibrate
-
-    def keep(robot, train, **kw):
-        cap["res"] = res = calibrate(robot, train, **kw)
-        return res
-    monkeypatch.setattr(zoo.kp, "calibrate", keep)
+    cap = _keeping_results(monkeypatch)
     row = zoo.run(zoo.Case("hybrid5dof", "full", "pose"), ROBOTS)
     fit = cap["res"].fit
     assert fit.representation == "minimum-norm" and fit.representation_gain > 10, row

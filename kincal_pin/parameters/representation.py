@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .base import unit_scale
 from .models import PRIOR
 
 #: chi-square units [noise sigmas^2] the minimum-norm representative must gain on the
@@ -52,9 +53,8 @@ def null_directions(ida) -> np.ndarray:
 def tolerance_weights(problem, prior: tuple[float, float] = PRIOR) -> np.ndarray:
     """1 / scale^2 per parameter of ``problem``: the geometric parameters' tolerances (the
     robot's declared ones, else ``prior`` by unit; compliances their scale:
-    ``Problem.tolerances``), the frames' and targets' ``prior`` by unit."""
-    scale = np.array([prior[0] if p.unit == "m" else prior[1] if p.unit == "rad" else 1.0
-                      for p in problem.parameters])
+    ``Problem.tolerances``), the frames' and targets' ``prior`` by unit (``unit_scale``)."""
+    scale = np.array([unit_scale(p.unit, *prior) for p in problem.parameters])
     scale[:problem.n_geometric] = problem.tolerances(prior)
     return 1.0 / scale ** 2
 
