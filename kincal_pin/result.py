@@ -12,7 +12,8 @@ import pinocchio as pin
 from .fit import Fit
 from .io.files import atomic_write_text
 from .measurements.dataset import Measurements
-from .parameters.base import display
+from .parameters.base import display, unit_scale
+from .parameters.models import PRIOR
 from .problem import Sigmas
 from .robot import Robot
 from .rotations import matrix_to_rpy
@@ -337,12 +338,23 @@ class CalibrationResult:
                   f"trusted, {self.fit.covariance_problem}):"]
         else:
             L += ["", "parameters (value ± standard error):"]
+        shares = []
         for p in self.parameters():
-            if (p["identifiable"] or p["value"] != 0.0) and p["group"] != "frames":
-                scale, unit = display(p["unit"])
-                err = "" if p["std"] is None else f" ± {p['std'] * scale:.4f}"
-                share = "" if p["identifiable"] else " (minimum-norm share)"
-                L.append(f"  {p['name']:32s} {p['value'] * scale:+10.4f}{err} {unit}{share}")
+            if p["group"] == "frames" or not (p["identifiable"] or p["value"] != 0.0):
+                continue
+            scale, unit = display(p["unit"])
+            err = "" if p["std"] is None else f" ± {p['std'] * scale:.4f}"
+            line = f"  {p['name']:32s} {p['value'] * scale:+10.4f}{err} {unit}"
+            if p["identifiable"]:
+                L.append(line)
+            else:  # (hundreds on a closed-loop robot: the largest here, all in the file)
+                shares.append((abs(p["value"]) / unit_scale(p["unit"], *PRIOR), line))
+        if shares:
+            shares.sort(key=lambda t: -t[0])
+            L.append(f"  and {len(shares)} minimum-norm shares of the parameters not "
+                     "identifiable (all in the result file), the largest against "
+                     f"{PRIOR[0] * 1e3:g} mm / {np.rad2deg(PRIOR[1]):g} deg:")
+            L += [line for _, line in shares[:5]]
         B = self.base
         L += ["", "base in sensor frame: xyz [m] " + np.array2string(B.translation, precision=5)
               + ", rpy [rad] " + np.array2string(matrix_to_rpy(B.rotation), precision=5)]
